@@ -1,0 +1,48 @@
+"""The one place that calls ``ti.init``.
+
+Taichi may be initialised once per process. Every part of :mod:`dem` that needs Taichi calls
+:func:`init` first; the first call decides the architecture, later calls with a different
+architecture raise instead of silently re-initialising (which would drop every field).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+
+import taichi as ti
+
+log = logging.getLogger(__name__)
+
+_ARCHES = {"cpu": "cpu", "cuda": "cuda", "vulkan": "vulkan", "gpu": "gpu"}
+_state: dict[str, str | None] = {"arch": None}
+
+
+def init(arch: str | None = None, *, threads: int | None = None) -> str:
+    """Initialise Taichi once (default arch ``cpu``, default float f64) and return the arch name.
+
+    ``arch`` comes from the scene; the environment variable ``RAINSLIDE_ARCH`` overrides it.
+    ``threads`` pins the CPU thread count (results are deterministic for a fixed count).
+    """
+    requested = os.environ.get("RAINSLIDE_ARCH") or arch or "cpu"
+    if requested not in _ARCHES:
+        raise ValueError(f"arch={requested!r} is not one of {sorted(_ARCHES)}")
+    if _state["arch"] is not None:
+        if requested != _state["arch"] and arch is not None:
+            raise RuntimeError(
+                f"Taichi already initialised with arch={_state['arch']!r}; "
+                f"cannot switch to {requested!r} in the same process"
+            )
+        return _state["arch"]  # type: ignore[return-value]
+    kwargs = {"default_fp": ti.f64, "default_ip": ti.i32, "random_seed": 0, "log_level": ti.WARN}
+    if threads is not None:
+        kwargs["cpu_max_num_threads"] = int(threads)
+    ti.init(arch=getattr(ti, _ARCHES[requested]), **kwargs)
+    _state["arch"] = requested
+    log.info("taichi initialised on %s", requested)
+    return requested
+
+
+def arch() -> str | None:
+    """The architecture Taichi was initialised with, or ``None`` before :func:`init`."""
+    return _state["arch"]
