@@ -5,4 +5,13 @@ from .result import Solution
 from .solve import METHODS, methods, solve
 
 __all__ = ["FractalProblem", "FractionalProblem", "Noise", "PowerLaw", "Solution", "METHODS",
-           "methods", "solve"]
+           "methods", "solve", "ColumnBatch"]
+
+
+def __getattr__(name: str):
+    # The batched stepper pulls in the ABM core; import it only when a caller asks for it.
+    if name == "ColumnBatch":
+        from .columns import ColumnBatch
+
+        return ColumnBatch
+    raise AttributeError(f"module 'hydro' has no attribute {name!r}")
