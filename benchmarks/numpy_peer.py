@@ -148,6 +148,7 @@ class NumpyPeer:
         self, positions: np.ndarray, masses: np.ndarray, *, velocities: np.ndarray | None = None,
         dt: float = 1e-3, k1: float = K1, k2: float = K2, diameter: float = DIAMETER,
         cutoff: float = CUTOFF, skin: float = 0.2, gamma: float = 0.0, brute_force: bool = False,
+        integrator: str = "euler",
     ) -> None:
         pos = np.array(positions, dtype=np.float64)
         if pos.ndim != 2 or pos.shape[1] != 3:
@@ -159,6 +160,8 @@ class NumpyPeer:
             _check_positive(name, v)
         if not (skin >= 0):
             raise ValueError(f"skin={skin!r} is out of range: must be >= 0")
+        if integrator not in ("euler", "verlet"):
+            raise ValueError(f"integrator={integrator!r} is out of range: 'euler' or 'verlet'")
         if not (gamma >= 0):
             raise ValueError(f"gamma={gamma!r} is out of range: must be >= 0")
         self.positions = pos
@@ -171,6 +174,8 @@ class NumpyPeer:
             float(diameter), float(cutoff), float(skin), float(gamma)
         )
         self.brute_force = bool(brute_force)
+        self.integrator = integrator
+        self._f: np.ndarray | None = None
         self.time = 0.0
         self.rebuilds = 0
         self._pairs: tuple[np.ndarray, np.ndarray] | None = None
@@ -200,10 +205,23 @@ class NumpyPeer:
         return f
 
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` explicit-Euler steps of eq. (14): forces at t, then r and v together."""
+        """Advance ``n`` steps of explicit Euler, eq. (14) (forces at t, then r and v together), or
+        of velocity Verlet (``integrator="verlet"``, as LAMMPS ``fix nve``; needs ``gamma = 0``)."""
         if int(n) != n or n < 0:
             raise ValueError(f"n={n!r} is out of range: must be an integer >= 0")
         inv_m = (self.dt / self.masses)[:, None]
+        if self.integrator == "verlet":
+            if self.gamma:
+                raise ValueError(f"gamma={self.gamma!r} is out of range: must be 0 for 'verlet'")
+            f = self.forces() if self._f is None else self._f
+            for _ in range(int(n)):
+                self.velocities += 0.5 * inv_m * f
+                self.positions += self.dt * self.velocities
+                f = self.forces()
+                self.velocities += 0.5 * inv_m * f
+                self.time += self.dt
+            self._f = f
+            return
         for _ in range(int(n)):
             f = self.forces()
             self.positions += self.dt * self.velocities

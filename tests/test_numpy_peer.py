@@ -79,20 +79,22 @@ def test_verlet_list_matches_brute_force():
     np.testing.assert_allclose(a.velocities, b.velocities, rtol=0, atol=1e-10)
 
 
-def test_euler_energy_error_is_first_order():
+@pytest.mark.parametrize(("integrator", "order"), [("euler", 1.0), ("verlet", 2.0)])
+def test_energy_error_order(integrator, order):
     """Two particles released at rest at r = 1.2 fall together (attractive branch); at t = 0.5 they
-    are still at r > D, so eq. (14) integrates a smooth force and its energy error is O(dt)."""
+    are still at r > D, so the force is smooth and the energy error at fixed t is O(dt) for Euler
+    (eq. 14) and O(dt^2) for velocity Verlet (LAMMPS's fix nve)."""
     pos, _ = _two(1.2)
     m = np.array([0.007, 0.009])
     errs = []
     for dt in (2e-2, 1e-2, 5e-3):
-        sim = peer.NumpyPeer(pos, m, dt=dt, skin=0.0, brute_force=True)
+        sim = peer.NumpyPeer(pos, m, dt=dt, skin=0.0, brute_force=True, integrator=integrator)
         e0 = sim.energy()
         sim.step(round(0.5 / dt))
         assert np.linalg.norm(sim.positions[1] - sim.positions[0]) > 1.0
         errs.append(abs(sim.energy() - e0))
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-    assert np.all(np.abs(orders - 1.0) < 0.15), orders
+    assert np.all(np.abs(orders - order) < 0.15), orders
 
 
 def _dem_simulation():
@@ -136,3 +138,20 @@ def test_dem_euler_step_matches_numpy_peer():
                                atol=1e-9 * scale + 1e-13)
     np.testing.assert_allclose(np.asarray(sim.velocities), ref.velocities, rtol=0,
                                atol=1e-9 * np.abs(ref.velocities).max() + 1e-15)
+
+
+_LMP = importlib.util.spec_from_file_location(
+    "lammps_peer", Path(__file__).resolve().parents[1] / "benchmarks" / "lammps_peer.py"
+)
+lammps_peer = importlib.util.module_from_spec(_LMP)
+_LMP.loader.exec_module(lammps_peer)
+
+
+@pytest.mark.skipif(lammps_peer.lammps_available() is None, reason="LAMMPS (lmp) not installed")
+def test_lammps_table_reproduces_eq10_forces():
+    """The benchmark's LAMMPS peer (pair_style table) computes the peer's eq.-(10) forces."""
+    pos, _, m = peer.jittered_grid(6, 5, 4, seed=11, jitter=0.15)
+    f_lmp = lammps_peer.lammps_forces(pos, m, table_n=20000)
+    f_np = peer.NumpyPeer(pos, m).forces()
+    # linear interpolation in r^2 on 20000 nodes: relative error ~1e-7 away from r = D
+    np.testing.assert_allclose(f_lmp, f_np, rtol=0, atol=1e-6 * np.abs(f_np).max())
