@@ -1,0 +1,170 @@
+"""Hydrology -> particles: one 1D column per (x, y) cell, theta(x, y, z, t) = k(x, y) theta(z, t).
+
+The initial particle layer is cut into the grid's ``nx * ny`` cells in the (x, y) plane of the
+slope (x along the slope, y across it). Each cell carries one infiltration column of eq. (2)
+(or eq. (1)), all columns solved together by :class:`hydro.columns.ColumnBatch`; the column is
+scaled by the Gaussian factor of eq. (8), ``k = max(0, 1 + k_sigma N(0, 1))``.
+
+A particle reads theta at its depth below the initial local surface in the column of its
+initial (x, y): the water travels with the grain (a grain that slides away keeps the water
+history of the soil it came from, and keeps following that column's infiltration). The map
+(column index, interpolation node and weight) is computed once, so an exchange costs one
+gather over the particles.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+import hydro
+
+log = logging.getLogger(__name__)
+
+
+def column_index(xy: np.ndarray, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
+    """Assign points to the ``nx * ny`` equal cells of their bounding box (eq. (8)'s (x, y)).
+
+    Returns ``(col, centres)``: ``col`` (N,) int with ``col = ix * ny + iy`` and ``centres``
+    (nx * ny, 2) the cell centres. Points on the upper edge go to the last cell.
+    """
+    xy = np.asarray(xy, dtype=float)
+    if xy.ndim != 2 or xy.shape[1] != 2 or xy.shape[0] == 0:
+        raise ValueError(f"xy.shape={xy.shape!r} is invalid: xy must have shape (N, 2), N >= 1")
+    for name, n in (("nx", nx), ("ny", ny)):
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"{name}={n!r} is invalid: {name} must be an integer >= 1")
+    lo = xy.min(axis=0)
+    hi = xy.max(axis=0)
+    width = np.where(hi > lo, hi - lo, 1.0)
+    counts = np.array([nx, ny])
+    idx = np.floor((xy - lo) / width * counts).astype(np.int64)
+    idx = np.clip(idx, 0, counts - 1)
+    col = idx[:, 0] * ny + idx[:, 1]
+    cx = lo[0] + (np.arange(nx) + 0.5) * width[0] / nx
+    cy = lo[1] + (np.arange(ny) + 0.5) * width[1] / ny
+    centres = np.stack(np.meshgrid(cx, cy, indexing="ij"), axis=-1).reshape(-1, 2)
+    return col, centres
+
+
+def k_field(ncol: int, k_sigma: float, seed: int) -> np.ndarray:
+    """Eq. (8): k(x, y) = max(0, 1 + k_sigma N(0, 1)) per column, reproducible from ``seed``."""
+    if isinstance(ncol, bool) or not isinstance(ncol, (int, np.integer)) or ncol < 1:
+        raise ValueError(f"ncol={ncol!r} is invalid: ncol must be an integer >= 1")
+    if not (math.isfinite(k_sigma) and k_sigma >= 0):
+        raise ValueError(f"k_sigma={k_sigma!r} is invalid: k_sigma must be a finite number >= 0")
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 8]))
+    return np.maximum(0.0, 1.0 + k_sigma * rng.standard_normal(int(ncol)))
+
+
+def depth_weights(z: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Linear interpolation in depth on the column nodes ``z`` (nz+1,): ``(j, w)`` per depth.
+
+    theta(depth) = (1 - w) theta[j] + w theta[j + 1]. Depths outside [0, L] are clamped to
+    the surface / bottom value (a grain above the initial surface reads the surface, one
+    below the column the bottom condition).
+    """
+    z = np.asarray(z, dtype=float)
+    depth = np.asarray(depth, dtype=float)
+    if z.ndim != 1 or z.size < 2 or np.any(np.diff(z) <= 0):
+        raise ValueError("z is invalid: z must be an increasing 1D array of >= 2 nodes")
+    if not np.all(np.isfinite(depth)):
+        raise ValueError("depth is invalid: depth must be finite")
+    d = np.clip(depth, z[0], z[-1])
+    j = np.clip(np.searchsorted(z, d, side="right") - 1, 0, z.size - 2)
+    w = (d - z[j]) / (z[j + 1] - z[j])
+    return j.astype(np.int64), w
+
+
+def particle_theta(theta_cols: np.ndarray, col: np.ndarray, j: np.ndarray,
+                   w: np.ndarray) -> np.ndarray:
+    """Gather eq. (8)'s theta(x_i, y_i, z_i, t) for every particle from the k-scaled columns.
+
+    ``theta_cols`` (ncol, nz+1), ``col``/``j``/``w`` from :func:`column_index` and
+    :func:`depth_weights`.
+    """
+    return (1.0 - w) * theta_cols[col, j] + w * theta_cols[col, j + 1]
+
+
+class ParticleMap:
+    """The fixed particle -> (column, depth) map of a run (see the module docstring)."""
+
+    def __init__(self, xy0: np.ndarray, depth0: np.ndarray, nx: int, ny: int, z: np.ndarray):
+        self.col, self.centres = column_index(xy0, nx, ny)
+        self.depth = np.asarray(depth0, dtype=float).copy()
+        self.j, self.w = depth_weights(z, self.depth)
+
+    def theta(self, theta_cols: np.ndarray) -> np.ndarray:
+        """Per-particle theta from the k-scaled column profiles (ncol, nz+1)."""
+        return particle_theta(theta_cols, self.col, self.j, self.w)
+
+
+class Hydrology:
+    """All columns of a scene, advanced to exact physical times.
+
+    Fractal scenes (eq. (2)) step a :class:`hydro.columns.ColumnBatch`. Fractional scenes
+    (eq. (1)) have no batch stepper and no column noise: one column is solved up front with
+    ``hydro.solve(method="caputo-abm")`` at every time the run will ask for and each column
+    is that profile times its k.
+    """
+
+    def __init__(self, problem, k: np.ndarray, nz: int, dt: float, noise=None,
+                 corrector: str = "solve", times: np.ndarray | None = None):
+        self.problem = problem
+        self.k = np.asarray(k, dtype=float)
+        self.ncol = self.k.size
+        self.fractional = isinstance(problem, hydro.FractionalProblem)
+        if self.fractional:
+            if times is None or len(times) == 0:
+                raise ValueError("times=None is invalid: a fractional scene needs the "
+                                 "exchange times up front")
+            self._times = np.unique(np.concatenate([[0.0], np.asarray(times, float)]))
+            t_end = float(self._times[-1]) if self._times[-1] > 0 else dt
+            sol = hydro.solve(problem, t_end, method="caputo-abm", nz=nz, dt=dt,
+                              t_eval=self._times)
+            self._profiles = sol.theta
+            self.z = sol.z
+            self._time = 0.0
+            self._i = 0
+            log.info("fractional column solved once (caputo-abm, %d outputs)", self._times.size)
+        else:
+            self._batch = hydro.ColumnBatch(problem, self.ncol, nz=nz, dt=dt, k=self.k,
+                                            noise=noise, corrector=corrector)
+            self.z = np.asarray(self._batch.z)
+
+    @property
+    def time(self) -> float:
+        return self._time if self.fractional else float(self._batch.time)
+
+    def advance(self, t: float) -> None:
+        """Advance every column to physical time ``t`` (never backwards)."""
+        if self.fractional:
+            i = int(np.searchsorted(self._times, t * (1 - 1e-12) - 1e-300))
+            if i >= self._times.size or abs(self._times[i] - t) > 1e-9 * max(1.0, t):
+                raise ValueError(f"t={t!r} is invalid: not one of the precomputed exchange times")
+            self._i = i
+            self._time = float(self._times[i])
+        else:
+            if t > self._batch.time:
+                self._batch.advance(t)
+
+    @property
+    def theta(self) -> np.ndarray:
+        """k-scaled theta of every column at the current time, (ncol, nz+1)."""
+        if self.fractional:
+            return self.k[:, None] * self._profiles[self._i][None, :]
+        return np.asarray(self._batch.theta)
+
+    def state(self) -> dict:
+        if self.fractional:
+            return {"i": np.int64(self._i), "time": np.float64(self._time)}
+        return self._batch.state()
+
+    def load_state(self, state: dict) -> None:
+        if self.fractional:
+            self._i = int(state["i"])
+            self._time = float(state["time"])
+        else:
+            self._batch.load_state(state)

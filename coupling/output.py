@@ -1,0 +1,359 @@
+"""The files of a run directory (the contract with ``coupling.analysis``).
+
+::
+
+    DIR/summary.json        resolved scene, versions, first trigger, final state, status
+    DIR/timeseries.csv      step,time,mean_ke,mean_vx,mean_vy,mean_vz,n_mobile,mean_theta,mean_mu_D
+    DIR/triggers.csv        particle,trigger_time,x0,y0,z0,radius,mass
+    DIR/particles.pvd       ParaView collection of DIR/snapshots/particles_NNNNNN.vtu
+    DIR/columns.npz         z, t, theta (nt, ncol, nz+1) k-scaled, xy (ncol, 2), k (ncol,)
+    DIR/columns.xdmf/.h5    the same as a meshio XDMF time series (one polyline per column)
+    DIR/checkpoints/step_NNNNNNNNN.npz
+    DIR/run.log
+
+Floats in the CSV files are written with ``repr`` so a value read back is the value written,
+bit for bit (this is what makes a resumed run's files identical to an uninterrupted one's).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import platform
+import re
+import shutil
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+TIMESERIES_COLUMNS = ["step", "time", "mean_ke", "mean_vx", "mean_vy", "mean_vz", "n_mobile",
+                      "mean_theta", "mean_mu_D"]
+TRIGGER_COLUMNS = ["particle", "trigger_time", "x0", "y0", "z0", "radius", "mass"]
+
+
+def _fmt(v) -> str:
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    return repr(float(v))
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+# ------------------------------------------------------------------------------------------
+class TimeSeries:
+    """``timeseries.csv``: rows buffered in memory and appended on :meth:`flush`."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self._rows: list[str] = []
+        if not self.path.exists():
+            self.path.write_text(",".join(TIMESERIES_COLUMNS) + "\n")
+
+    def add(self, step: int, time: float, mean_ke: float, mean_v, n_mobile: int,
+            mean_theta: float, mean_mu_d: float) -> None:
+        vals = [step, time, mean_ke, mean_v[0], mean_v[1], mean_v[2], int(n_mobile), mean_theta,
+                mean_mu_d]
+        self._rows.append(",".join(_fmt(v) for v in vals) + "\n")
+
+    def flush(self) -> None:
+        if self._rows:
+            with self.path.open("a") as f:
+                f.writelines(self._rows)
+            self._rows.clear()
+
+    def truncate_after(self, step: int, every: int) -> None:
+        """Keep the rows a run that never stopped would have up to ``step``.
+
+        Rows after ``step`` (what a resume from ``step`` rewrites) and the extra final row of
+        a run that ended off the ``every`` grid are dropped.
+        """
+        self._rows.clear()
+        lines = self.path.read_text().splitlines(keepends=True)
+
+        def keep_row(ln: str) -> bool:
+            s = int(ln.split(",", 1)[0])
+            return s <= step and s % every == 0
+
+        keep = [lines[0]] + [ln for ln in lines[1:] if ln.strip() and keep_row(ln)]
+        _atomic_write_text(self.path, "".join(keep))
+
+
+def write_triggers(path: Path, trigger_times: np.ndarray, positions0: np.ndarray,
+                   radii: np.ndarray, masses: np.ndarray) -> int:
+    """``triggers.csv``: one row per particle that ever became mobile; returns the row count."""
+    tt = np.asarray(trigger_times, dtype=float)
+    idx = np.flatnonzero(np.isfinite(tt))
+    lines = [",".join(TRIGGER_COLUMNS) + "\n"]
+    for i in idx:
+        x, y, z = positions0[i]
+        lines.append(",".join(_fmt(v) for v in (int(i), tt[i], x, y, z, radii[i], masses[i]))
+                     + "\n")
+    _atomic_write_text(Path(path), "".join(lines))
+    return idx.size
+
+
+# ------------------------------------------------------------------------------------------
+def snapshot_name(step: int) -> str:
+    return f"particles_{step:06d}.vtu"
+
+
+def write_vtu(path: Path, positions: np.ndarray, point_data: dict[str, np.ndarray]) -> None:
+    """One particle snapshot as a VTU of ``vertex`` cells (meshio)."""
+    import meshio
+
+    n = positions.shape[0]
+    cells = [("vertex", np.arange(n, dtype=np.int64).reshape(-1, 1))]
+    mesh = meshio.Mesh(np.asarray(positions, dtype=float), cells,
+                       point_data={k: np.asarray(v) for k, v in point_data.items()})
+    tmp = Path(path).with_name(Path(path).stem + ".tmp.vtu")
+    meshio.write(tmp, mesh, file_format="vtu")
+    os.replace(tmp, path)
+
+
+def snapshot_point_data(velocities, mobile, theta, radii, masses, trigger_times) -> dict:
+    """The point data of a snapshot (trigger_time inf -> -1)."""
+    tt = np.asarray(trigger_times, dtype=float)
+    return {
+        "mobile": np.asarray(mobile).astype(np.int32),
+        "velocity": np.asarray(velocities, dtype=float),
+        "theta": np.asarray(theta, dtype=float),
+        "radius": np.asarray(radii, dtype=float),
+        "mass": np.asarray(masses, dtype=float),
+        "trigger_time": np.where(np.isfinite(tt), tt, -1.0),
+        "id": np.arange(tt.size, dtype=np.int64),
+    }
+
+
+def write_pvd(path: Path, entries: list[tuple[float, str]]) -> None:
+    """A ParaView collection listing ``(time, relative file)`` entries."""
+    lines = ['<?xml version="1.0"?>',
+             '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">',
+             "  <Collection>"]
+    for t, f in entries:
+        lines.append(f'    <DataSet timestep="{float(t)!r}" group="" part="0" '
+                     f'file={quoteattr(f)}/>')
+    lines += ["  </Collection>", "</VTKFile>", ""]
+    _atomic_write_text(Path(path), "\n".join(lines))
+
+
+def read_pvd(path: Path) -> list[tuple[float, str]]:
+    """The ``(time, file)`` entries of a .pvd written by :func:`write_pvd`."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(path).getroot()
+    return [(float(d.get("timestep")), d.get("file")) for d in root.iter("DataSet")]
+
+
+# ------------------------------------------------------------------------------------------
+class ColumnsRecorder:
+    """Column profiles at fixed steps, kept in a memory-mapped scratch file until the end.
+
+    Frame ``i`` is the state at step ``i * every``; a resumed run rewrites the frames after
+    its checkpoint, so the final ``columns.npz`` is the uninterrupted run's.
+    """
+
+    def __init__(self, run_dir: Path, every: int, total_steps: int, ncol: int, nz1: int,
+                 dt: float, resume: bool = False):
+        self.path = Path(run_dir) / "columns.scratch.npy"
+        self.every = int(every)
+        self.dt = float(dt)
+        nframes = total_steps // self.every + 1
+        shape = (nframes, ncol, nz1)
+        old = None
+        if resume and self.path.exists():
+            old = np.load(self.path, mmap_mode="r")
+        elif resume and (Path(run_dir) / "columns.npz").exists():
+            with np.load(Path(run_dir) / "columns.npz") as f:
+                old = f["theta"]
+        self._mm = np.lib.format.open_memmap(self.path.with_suffix(".new.npy"), mode="w+",
+                                             dtype=np.float64, shape=shape)
+        if old is not None:
+            n = min(old.shape[0], nframes)
+            self._mm[:n] = old[:n]
+            del old
+        os.replace(self.path.with_suffix(".new.npy"), self.path)
+        self.steps: list[int] = []
+
+    def due(self, step: int) -> bool:
+        return self.every > 0 and step % self.every == 0
+
+    def record(self, step: int, theta_cols: np.ndarray) -> None:
+        i = step // self.every
+        if i < self._mm.shape[0]:
+            self._mm[i] = theta_cols
+
+    def finish(self, run_dir: Path, last_step: int, z: np.ndarray, xy: np.ndarray,
+               k: np.ndarray, write_xdmf: bool = True) -> list[Path]:
+        n = last_step // self.every + 1
+        theta = np.array(self._mm[:n])
+        t = np.arange(n) * self.every * self.dt
+        self._mm.flush()
+        out = Path(run_dir) / "columns.npz"
+        np.savez_compressed(out, z=np.asarray(z, float), t=t, theta=theta,
+                            xy=np.asarray(xy, float), k=np.asarray(k, float))
+        paths = [out]
+        if write_xdmf:
+            paths += write_columns_xdmf(Path(run_dir) / "columns.xdmf", z, t, theta, xy)
+        return paths
+
+    def close(self, delete: bool = False) -> None:
+        self._mm.flush()
+        del self._mm
+        if delete and self.path.exists():
+            self.path.unlink()
+
+
+def write_columns_xdmf(path: Path, z: np.ndarray, t: np.ndarray, theta: np.ndarray,
+                       xy: np.ndarray) -> list[Path]:
+    """The columns as a meshio XDMF time series: points (x, y, -z), one polyline per column.
+
+    Written with meshio's ``Binary`` data format (no HDF5 needed): the raw arrays go to
+    ``columns_xdmf/columnsN.bin`` next to ``columns.xdmf``.
+    """
+    import meshio
+
+    path = Path(path)
+    ncol, nz1 = theta.shape[1], theta.shape[2]
+    pts = np.zeros((ncol * nz1, 3))
+    pts[:, 0] = np.repeat(xy[:, 0], nz1)
+    pts[:, 1] = np.repeat(xy[:, 1], nz1)
+    pts[:, 2] = -np.tile(np.asarray(z, float), ncol)
+    base = np.arange(ncol)[:, None] * nz1
+    seg = np.stack([base + np.arange(nz1 - 1)[None, :], base + np.arange(1, nz1)[None, :]],
+                   axis=-1).reshape(-1, 2)
+    bindir = path.parent / f"{path.stem}_xdmf"
+    if bindir.exists():
+        shutil.rmtree(bindir)
+    bindir.mkdir()
+    cwd = os.getcwd()
+    try:
+        # meshio writes the .bin files into the working directory
+        os.chdir(bindir)
+        with meshio.xdmf.TimeSeriesWriter(path.name, data_format="Binary") as w:
+            w.write_points_cells(pts, [("line", seg)])
+            for i, ti in enumerate(t):
+                w.write_data(float(ti), point_data={"theta": np.ascontiguousarray(
+                    theta[i].reshape(-1))})
+    finally:
+        os.chdir(cwd)
+    text = (bindir / path.name).read_text()
+    text = re.sub(r">(\s*)(" + re.escape(path.stem) + r"\d+\.bin)(\s*)<",
+                  lambda m: f">{m.group(1)}{bindir.name}/{m.group(2)}{m.group(3)}<", text)
+    _atomic_write_text(path, text)
+    (bindir / path.name).unlink()
+    return [path, bindir]
+
+
+# ------------------------------------------------------------------------------------------
+_CKPT = re.compile(r"^step_(\d{9})\.npz$")
+
+
+def _flatten(prefix: str, d: dict, out: dict) -> None:
+    for k, v in d.items():
+        key = f"{prefix}/{k}"
+        if isinstance(v, dict):
+            _flatten(key, v, out)
+        else:
+            out[key] = np.asarray(v)
+
+
+def _unflatten(flat: dict, prefix: str) -> dict:
+    out: dict = {}
+    for key, v in flat.items():
+        parts = key.split("/")
+        if parts[0] != prefix:
+            continue
+        d = out
+        for p in parts[1:-1]:
+            d = d.setdefault(p, {})
+        d[parts[-1]] = v.item() if v.ndim == 0 and v.dtype.kind in "biufUS" else v
+    return out
+
+
+def checkpoint_path(run_dir: Path, step: int) -> Path:
+    return Path(run_dir) / "checkpoints" / f"step_{step:09d}.npz"
+
+
+def save_checkpoint(run_dir: Path, step: int, dem_state: dict | None, hydro_state: dict,
+                    meta: dict, keep: int = 3, arrays: dict | None = None) -> Path:
+    """Write ``checkpoints/step_NNNNNNNNN.npz`` atomically and keep the latest ``keep``.
+
+    ``arrays`` are the run's own arrays (e.g. the water content last handed to the DEM).
+    """
+    flat: dict[str, np.ndarray] = {}
+    if dem_state is not None:
+        _flatten("dem", dem_state, flat)
+    _flatten("hydro", hydro_state, flat)
+    _flatten("run", arrays or {}, flat)
+    flat["meta"] = np.asarray(json.dumps(meta))
+    path = checkpoint_path(run_dir, step)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp.npz")
+    np.savez(tmp, **flat)
+    os.replace(tmp, path)
+    for old in list_checkpoints(run_dir)[:-keep]:
+        old.unlink()
+    return path
+
+
+def list_checkpoints(run_dir: Path) -> list[Path]:
+    d = Path(run_dir) / "checkpoints"
+    if not d.is_dir():
+        return []
+    return sorted(p for p in d.iterdir() if _CKPT.match(p.name))
+
+
+def load_checkpoint(path: Path) -> tuple[dict | None, dict, dict]:
+    """(dem state or None, hydro state, meta) of a checkpoint file; meta["arrays"] holds the
+    run's own arrays."""
+    with np.load(path, allow_pickle=False) as f:
+        flat = {k: f[k] for k in f.files}
+    meta = json.loads(str(flat.pop("meta")))
+    meta["arrays"] = _unflatten(flat, "run")
+    dem_state = _unflatten(flat, "dem") if any(k.startswith("dem/") for k in flat) else None
+    return dem_state, _unflatten(flat, "hydro"), meta
+
+
+# ------------------------------------------------------------------------------------------
+def versions() -> dict[str, str]:
+    """Versions of everything a result depends on."""
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version()}
+    for name in ("rainslide", "numpy", "scipy", "taichi", "meshio"):
+        try:
+            out[name] = md.version(name)
+        except md.PackageNotFoundError:
+            out[name] = "unknown"
+    return out
+
+
+def _json_safe(v):
+    if isinstance(v, dict):
+        return {str(k): _json_safe(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_json_safe(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _json_safe(v.tolist())
+    if isinstance(v, (np.floating, float)):
+        v = float(v)
+        if math.isfinite(v):
+            return v
+        return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+def write_summary(path: Path, summary: dict) -> None:
+    """``summary.json`` (non-finite floats become null / "inf" so any JSON reader reads it)."""
+    _atomic_write_text(Path(path), json.dumps(_json_safe(summary), indent=2) + "\n")

@@ -1,0 +1,519 @@
+"""Run a scene into a run directory: coupled, first-trigger or hydrology-only.
+
+The coupled loop advances the particles between *events* that fall on fixed step multiples:
+exchange (every ``coupling.exchange_interval`` steps: hydrology advanced to the exchange time,
+eq. (8) gathered per particle, ``sim.set_water_content``), a time-series row
+(``output.timeseries_every``), a column frame (``output.columns_every``), a snapshot
+(``output.snapshot_interval``) and a checkpoint (``output.checkpoint_interval``). Particle
+arrays are copied to NumPy only at those events.
+
+A checkpoint holds the DEM state, the hydrology state and the output counters; a resumed run
+truncates the time series to the checkpoint and continues, so its files and its final state
+equal the uninterrupted run's bit for bit. SIGINT (Ctrl-C) is turned into a stop at the next
+event with a checkpoint (status ``"interrupted"``); a non-finite state or a mean kinetic energy
+above ``dem.max_kinetic_energy`` stops the run (status ``"diverged"``) without overwriting the
+last good checkpoint.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import shutil
+import signal
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from . import output
+from .exchange import Hydrology, ParticleMap, k_field
+from .scene import Scene
+
+log = logging.getLogger(__name__)
+
+RUN_DIR_MARKERS = ("summary.json", "run.log", "checkpoints")
+
+
+class RunDirError(ValueError):
+    """The run directory cannot be used as asked (exists, or has nothing to resume)."""
+
+
+class Diverged(RuntimeError):
+    """The particle state became non-finite or its kinetic energy exploded."""
+
+
+# ------------------------------------------------------------------------------------------
+def prepare_run_dir(out_dir: Path, overwrite: bool = False, resume: bool = False) -> Path:
+    """Create ``out_dir`` for a new run, or check it for a resume.
+
+    A non-empty directory is refused unless ``overwrite`` (and then only if it is a run
+    directory, so a typo cannot wipe an unrelated folder) or ``resume``.
+    """
+    out_dir = Path(out_dir)
+    if resume:
+        if not output.list_checkpoints(out_dir):
+            raise RunDirError(f"out={str(out_dir)!r} is invalid for --resume: it holds no "
+                              "checkpoints/step_*.npz")
+        return out_dir
+    if out_dir.exists() and any(out_dir.iterdir()):
+        if not overwrite:
+            raise RunDirError(f"out={str(out_dir)!r} is invalid: the directory exists and is not "
+                              "empty; pass --overwrite to replace it or --resume to continue it")
+        if not any((out_dir / m).exists() for m in RUN_DIR_MARKERS):
+            raise RunDirError(f"out={str(out_dir)!r} is invalid: it is not a run directory (no "
+                              f"{' / '.join(RUN_DIR_MARKERS)}); refusing to delete it")
+        shutil.rmtree(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return out_dir
+
+
+@contextlib.contextmanager
+def _log_to(path: Path):
+    handler = logging.FileHandler(path, mode="a")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    handler.setLevel(logging.INFO)
+    root = logging.getLogger()
+    old = root.level
+    if root.level > logging.INFO or root.level == logging.NOTSET:
+        root.setLevel(logging.INFO)
+    root.addHandler(handler)
+    try:
+        yield
+    finally:
+        root.removeHandler(handler)
+        root.setLevel(old)
+        handler.close()
+
+
+class _SigintFlag:
+    """SIGINT sets a flag the loop checks at every event; a second SIGINT raises at once."""
+
+    def __init__(self):
+        self.set = False
+        self._old = None
+
+    def __enter__(self):
+        try:
+            self._old = signal.signal(signal.SIGINT, self._handler)
+        except ValueError:  # not the main thread
+            self._old = None
+        return self
+
+    def _handler(self, signum, frame):
+        if self.set:
+            raise KeyboardInterrupt
+        self.set = True
+
+    def __exit__(self, *exc):
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+        return False
+
+
+def _next_multiple(step: int, every: int) -> int:
+    return (step // every + 1) * every
+
+
+# ------------------------------------------------------------------------------------------
+class Run:
+    """One run of a scene into ``out_dir`` (see the module docstring)."""
+
+    def __init__(self, scene: Scene, out_dir: Path, *, resume: bool = False,
+                 overwrite: bool = False,
+                 progress: Callable[[int, int, dict], None] | None = None):
+        self.scene = scene
+        self.out = prepare_run_dir(out_dir, overwrite=overwrite, resume=resume)
+        self.resume = resume
+        self.progress = progress
+        self.res = scene.resolved
+        self.total = scene.steps
+        self.dt = scene.dt
+        self.write = set(self.res["output"]["write"])
+        self.status = "running"
+        self.message = ""
+        self.step = 0
+        self.wall_before = 0.0
+        self.snapshots: list[int] = []
+        self.sim = None
+        self.first_trigger_time: float | None = None
+
+    # --------------------------------------------------------------------------------------
+    def execute(self) -> dict:
+        """Run to the end (or interruption / divergence); returns the summary dict."""
+        with _log_to(self.out / "run.log"):
+            log.info("%s scene %r (%s) into %s", "resuming" if self.resume else "starting",
+                     self.scene.name, self.scene.mode, self.out)
+            t0 = time.perf_counter()
+            self._t0 = t0
+            try:
+                if self.scene.mode == "hydro":
+                    self._run_hydro()
+                elif self.scene.mode == "first_trigger":
+                    self._run_first_trigger()
+                else:
+                    self._run_coupled()
+            finally:
+                self.wall = self.wall_before + time.perf_counter() - t0
+            summary = self._summary()
+            output.write_summary(self.out / "summary.json", summary)
+            log.info("%s at step %d (t=%g): %s", self.status, self.step, self.step * self.dt,
+                     self.message)
+            return summary
+
+    # --------------------------------------------------------------------------------------
+    def _build_hydrology(self, ncol: int, times: np.ndarray | None) -> Hydrology:
+        h = self.res["hydro"]
+        self.k = k_field(ncol, h["k_sigma"], self.scene.seed)
+        return Hydrology(self.scene.problem, self.k, nz=h["nz"], dt=h["dt"],
+                         noise=self.scene.noise, corrector=h["corrector"], times=times)
+
+    def _event_times(self, intervals: list[int]) -> np.ndarray:
+        steps = set([0, self.total])
+        for e in intervals:
+            if e > 0:
+                steps.update(range(0, self.total + 1, e))
+        return np.array(sorted(steps), dtype=float) * self.dt
+
+    def _columns_recorder(self, ncol: int, nz1: int):
+        ce = self.res["output"]["columns_every"]
+        if "columns" not in self.write or ce <= 0:
+            return None
+        return output.ColumnsRecorder(self.out, ce, self.total, ncol, nz1, self.dt,
+                                      resume=self.resume)
+
+    def _finish_columns(self, rec, hyd: Hydrology, xy: np.ndarray) -> None:
+        if rec is None:
+            return
+        last = (self.step // rec.every) * rec.every
+        rec.finish(self.out, last, hyd.z, xy, self.k)
+        rec.close(delete=self.status == "completed")
+
+    # --------------------------------------------------------------------------------------
+    def _build_particles(self):
+        import dem
+        import dem.initial
+        import dem.runtime
+
+        sc = self.res["scene"]
+        dem.runtime.init(sc["arch"], threads=sc["threads"] or None)
+        p = dict(self.res["particles"])
+        kind = p.pop("kind")
+        nx, ny, nz = p.pop("nx"), p.pop("ny"), p.pop("nz")
+        kwargs = {k: v for k, v in p.items() if v is not None}
+        pos, radii, masses = getattr(dem.initial, kind)(nx, ny, nz, seed=self.scene.seed,
+                                                        **kwargs)
+        d = self.res["dem"]
+        self.sim = dem.Simulation(pos, radii, masses, self.scene.dem_config,
+                                  integrator=d["integrator"], dt=d["dt"], seed=self.scene.seed,
+                                  arch=sc["arch"])
+        self.positions0 = np.asarray(pos, dtype=float).copy()
+        self.radii = np.asarray(self.sim.radii, dtype=float)
+        self.masses = np.asarray(self.sim.masses, dtype=float)
+        self.n = self.positions0.shape[0]
+        self.nxy = (nx, ny)
+
+    def _map(self, hyd: Hydrology) -> ParticleMap:
+        depth0 = np.asarray(self.sim.depth, dtype=float)
+        return ParticleMap(self.positions0[:, :2], depth0, self.nxy[0], self.nxy[1], hyd.z)
+
+    def _exchange(self, hyd: Hydrology, pmap: ParticleMap, step: int) -> None:
+        hyd.advance(step * self.dt)
+        self.theta_p = pmap.theta(hyd.theta)
+        self.sim.set_water_content(self.theta_p)
+
+    def _mu_d(self, mobile: np.ndarray) -> float:
+        """Mean eq. (13) friction coefficient over the mobile particles (NaN if none)."""
+        if not mobile.any():
+            return math.nan
+        sim = self.sim
+        if hasattr(sim, "mu_D"):
+            return float(np.mean(np.asarray(sim.mu_D)[mobile]))
+        c = self.scene.dem_config
+        mu_d = getattr(c, "mu_d0", getattr(c, "mu_d", math.nan))
+        mu_low = getattr(c, "mu_dlow0", getattr(c, "mu_dlow", math.nan))
+        k_theta = getattr(c, "k_theta", math.nan)
+        e = np.exp(-k_theta * self.theta_p[mobile])
+        return float(np.mean(mu_d * e + mu_low * (1.0 - e)))
+
+    def _observe(self, step: int) -> dict:
+        """Copy the particle state once; checks it (raises Diverged)."""
+        sim = self.sim
+        vel = np.asarray(sim.velocities, dtype=float)
+        pos = np.asarray(sim.positions, dtype=float)
+        mobile = np.asarray(sim.mobile).astype(bool)
+        ke = 0.5 * self.masses * np.einsum("ij,ij->i", vel, vel)
+        mean_ke = float(ke.mean())
+        bound = self.res["dem"]["max_kinetic_energy"]
+        t = step * self.dt
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
+            raise Diverged(f"diverged at step {step} (t={t:g}): non-finite particle "
+                           "positions or velocities")
+        if mean_ke > bound:
+            raise Diverged(f"diverged at step {step} (t={t:g}): mean kinetic energy "
+                           f"{mean_ke:.6g} exceeds dem.max_kinetic_energy={bound:g}")
+        return {"pos": pos, "vel": vel, "mobile": mobile, "mean_ke": mean_ke,
+                "mean_v": vel.mean(axis=0), "n_mobile": int(mobile.sum())}
+
+    def _snapshot(self, step: int, obs: dict) -> None:
+        name = output.snapshot_name(step)
+        (self.out / "snapshots").mkdir(exist_ok=True)
+        data = output.snapshot_point_data(obs["vel"], obs["mobile"], self.theta_p, self.radii,
+                                          self.masses, np.asarray(self.sim.trigger_times))
+        output.write_vtu(self.out / "snapshots" / name, obs["pos"], data)
+        if step not in self.snapshots:
+            self.snapshots.append(step)
+        self._write_pvd()
+
+    def _write_pvd(self) -> None:
+        entries = [(s * self.dt, f"snapshots/{output.snapshot_name(s)}") for s in self.snapshots]
+        output.write_pvd(self.out / "particles.pvd", entries)
+
+    def _meta(self) -> dict:
+        return {"step": self.step, "snapshots": self.snapshots, "wall_time":
+                self.wall_before + time.perf_counter() - self._t0,
+                "first_trigger_time": self.first_trigger_time,
+                "scene": output._json_safe(self._scene_key())}
+
+    def _scene_key(self) -> dict:
+        """The resolved scene without the step count (a resume may extend the run)."""
+        import copy
+
+        r = copy.deepcopy(self.res)
+        if "dem" in r:
+            r["dem"].pop("steps", None)
+        r["hydro"].pop("t_end", None)
+        return r
+
+    def _checkpoint(self, hyd: Hydrology, ts: output.TimeSeries | None) -> None:
+        if ts is not None:
+            ts.flush()
+        if self.sim is not None and "triggers" in self.write:
+            self._write_triggers()
+        dem_state = self.sim.state() if self.sim is not None else None
+        arrays = {"theta_p": self.theta_p} if self.sim is not None else {}
+        output.save_checkpoint(self.out, self.step, dem_state, hyd.state(), self._meta(),
+                               keep=self.res["output"]["keep_checkpoints"], arrays=arrays)
+
+    def _write_triggers(self) -> None:
+        output.write_triggers(self.out / "triggers.csv", np.asarray(self.sim.trigger_times),
+                              self.positions0, self.radii, self.masses)
+
+    def _restore(self, hyd: Hydrology, ts: output.TimeSeries | None) -> None:
+        path = output.list_checkpoints(self.out)[-1]
+        dem_state, hyd_state, meta = output.load_checkpoint(path)
+        if meta["scene"] != output._json_safe(self._scene_key()):
+            raise RunDirError(f"scene={self.scene.source!r} is invalid for --resume: it differs "
+                              f"from the scene of the run in {str(self.out)!r} (only the step "
+                              "count may change)")
+        self.step = int(meta["step"])
+        if self.step > self.total:
+            raise RunDirError(f"steps={self.total} is invalid for --resume: the checkpoint is "
+                              f"at step {self.step}")
+        self.wall_before = float(meta["wall_time"])
+        self.first_trigger_time = meta.get("first_trigger_time")
+        sn = self.res["output"]["snapshot_interval"]
+        self.snapshots = [s for s in meta["snapshots"] if s <= self.step and sn and s % sn == 0]
+        if self.sim is not None and dem_state is not None:
+            self.sim.load_state(dem_state)
+            self.theta_p = np.asarray(meta["arrays"]["theta_p"], dtype=float)
+            self.sim.set_water_content(self.theta_p)
+        hyd.load_state(hyd_state)
+        if ts is not None:
+            ts.truncate_after(self.step, self.res["output"]["timeseries_every"])
+        self._prune_snapshots()
+        log.info("resumed from %s (step %d)", path.name, self.step)
+
+    def _prune_snapshots(self) -> None:
+        d = self.out / "snapshots"
+        if not d.is_dir():
+            return
+        keep = {output.snapshot_name(s) for s in self.snapshots}
+        for f in d.glob("particles_*.vtu"):
+            if f.name not in keep:
+                f.unlink()
+        self._write_pvd()
+
+    def _report(self, step: int, info: dict) -> None:
+        if self.progress is not None:
+            self.progress(step, self.total, info)
+
+    # --------------------------------------------------------------------------------------
+    def _run_coupled(self) -> None:
+        self._build_particles()
+        o = self.res["output"]
+        E = self.res["coupling"]["exchange_interval"]
+        TS, SN, CK = o["timeseries_every"], o["snapshot_interval"], o["checkpoint_interval"]
+        ncol = self.nxy[0] * self.nxy[1]
+        times = self._event_times([E, o["columns_every"]])
+        hyd = self._build_hydrology(ncol, times)
+        pmap = self._map(hyd)
+        self.column_xy = pmap.centres
+        ts = output.TimeSeries(self.out / "timeseries.csv") if "timeseries" in self.write \
+            else None
+        rec = self._columns_recorder(ncol, hyd.z.size)
+        if not self.resume:
+            output.write_summary(self.out / "summary.json", self._summary())
+        fresh = not self.resume
+        if self.resume:
+            self._restore(hyd, ts)
+        else:
+            self._exchange(hyd, pmap, 0)
+        step = self.step
+        intervals = [E, TS, CK] + [x for x in (SN, o["columns_every"]) if x > 0]
+        with _SigintFlag() as sig:
+            try:
+                while True:
+                    if fresh or step != self.step:
+                        self._events(step, hyd, pmap, ts, rec, E, TS, SN, CK, fresh)
+                    fresh = False
+                    self.step = step
+                    if step >= self.total:
+                        break
+                    if sig.set:
+                        raise KeyboardInterrupt
+                    nxt = min([_next_multiple(step, e) for e in intervals if e > 0]
+                              + [self.total])
+                    self.sim.step(nxt - step)
+                    step = nxt
+                self._final(hyd, ts)
+            except Diverged as err:
+                self.status, self.message = "diverged", str(err)
+                self.step = step
+                if ts is not None:
+                    ts.flush()
+                if "triggers" in self.write:
+                    self._write_triggers()
+            except KeyboardInterrupt:
+                # a second Ctrl-C may land inside sim.step: the DEM's own counter is the truth
+                self.step = int(self.sim.steps)
+                self.status = "interrupted"
+                self.message = f"interrupted at step {self.step}; resume with --resume"
+                self._checkpoint(hyd, ts)
+            finally:
+                self._finish_columns(rec, hyd, pmap.centres)
+                self._finalise_sim_summary()
+
+    def _events(self, step, hyd, pmap, ts, rec, E, TS, SN, CK, fresh) -> None:
+        if step % E == 0:
+            self._exchange(hyd, pmap, step)
+        last = step >= self.total
+        obs = None
+        if step % TS == 0 or last or (SN and step % SN == 0) or (CK and step % CK == 0):
+            obs = self._observe(step)
+            self._report(step, obs)
+        if ts is not None and (step % TS == 0 or last):
+            ts.add(step, step * self.dt, obs["mean_ke"], obs["mean_v"], obs["n_mobile"],
+                   float(np.mean(self.theta_p)), self._mu_d(obs["mobile"]))
+        if rec is not None and rec.due(step):
+            if step % E != 0:
+                hyd.advance(step * self.dt)
+            rec.record(step, hyd.theta)
+        if "snapshots" in self.write and ((SN and step % SN == 0) or (last and SN)):
+            self._snapshot(step, obs)
+        self.step = step
+        if (CK and step % CK == 0) or step == 0:
+            self._checkpoint(hyd, ts)
+        self._last_obs = obs
+
+    def _final(self, hyd, ts) -> None:
+        self.status = "completed"
+        self.message = f"completed {self.step} steps"
+        self._checkpoint(hyd, ts)
+
+    def _finalise_sim_summary(self) -> None:
+        tt = np.asarray(self.sim.trigger_times, dtype=float)
+        fin = np.isfinite(tt)
+        self.first_trigger_time = float(tt[fin].min()) if fin.any() else None
+        self.triggered_fraction = float(fin.mean())
+        obs = getattr(self, "_last_obs", None)
+        self.final_mean_velocity = (None if obs is None else
+                                    [float(x) for x in obs["mean_v"]])
+
+    # --------------------------------------------------------------------------------------
+    def _run_hydro(self) -> None:
+        nx, ny = self.scene.ncol_xy
+        ncol = nx * ny
+        o = self.res["output"]
+        chunk = o["columns_every"] if o["columns_every"] > 0 else max(1, self.total // 100)
+        CK = o["checkpoint_interval"]
+        times = self._event_times([chunk, CK])
+        hyd = self._build_hydrology(ncol, times)
+        cx = np.arange(nx) + 0.5
+        cy = np.arange(ny) + 0.5
+        xy = np.stack(np.meshgrid(cx, cy, indexing="ij"), axis=-1).reshape(-1, 2)
+        rec = self._columns_recorder(ncol, hyd.z.size)
+        if self.resume:
+            self._restore(hyd, None)
+        else:
+            output.write_summary(self.out / "summary.json", self._summary())
+        step = self.step
+        with _SigintFlag() as sig:
+            try:
+                while True:
+                    hyd.advance(step * self.dt)
+                    self.step = step
+                    if rec is not None and rec.due(step):
+                        rec.record(step, hyd.theta)
+                    if not np.all(np.isfinite(hyd.theta)):
+                        raise Diverged(f"diverged at step {step}: non-finite water content")
+                    if (CK and step % CK == 0) or step == 0:
+                        self._checkpoint(hyd, None)
+                    self._report(step, {"n_mobile": 0})
+                    if step >= self.total:
+                        break
+                    if sig.set:
+                        raise KeyboardInterrupt
+                    step = min([_next_multiple(step, e) for e in (chunk, CK) if e > 0]
+                               + [self.total])
+                self.status, self.message = "completed", f"completed {self.step} hydro steps"
+                self._checkpoint(hyd, None)
+            except Diverged as err:
+                self.status, self.message = "diverged", str(err)
+            except KeyboardInterrupt:
+                self.status = "interrupted"
+                self.message = f"interrupted at step {self.step}; resume with --resume"
+                self._checkpoint(hyd, None)
+            finally:
+                self._finish_columns(rec, hyd, xy)
+        self.triggered_fraction = 0.0
+        self.final_mean_velocity = None
+        self.n = 0
+
+    # --------------------------------------------------------------------------------------
+    def _run_first_trigger(self) -> None:
+        from .trigger import first_trigger
+
+        first_trigger(self)
+
+    # --------------------------------------------------------------------------------------
+    def _summary(self) -> dict:
+        dem_config = None
+        if self.scene.dem_config is not None:
+            import dataclasses
+
+            dem_config = output._json_safe(dataclasses.asdict(self.scene.dem_config))
+        return {
+            "scene": self.res,
+            "versions": output.versions(),
+            "first_trigger_time": self.first_trigger_time,
+            "triggered_fraction": getattr(self, "triggered_fraction", 0.0),
+            "final_mean_velocity": getattr(self, "final_mean_velocity", None),
+            "steps": self.step,
+            "time": self.step * self.dt,
+            "wall_time": getattr(self, "wall", 0.0),
+            "n_particles": getattr(self, "n", 0),
+            "status": self.status,
+            "message": self.message,
+            "dem_config": dem_config,
+            "mode": self.scene.mode,
+        }
+
+
+def run(scene: Scene, out_dir: Path | str, *, resume: bool = False, overwrite: bool = False,
+        progress: Callable[[int, int, dict], None] | None = None) -> dict:
+    """Run ``scene`` into ``out_dir`` and return its summary (the run directory format)."""
+    return Run(scene, Path(out_dir), resume=resume, overwrite=overwrite,
+               progress=progress).execute()
