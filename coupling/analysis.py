@@ -1,0 +1,954 @@
+"""Statistics and figures of a coupled run (Section 3 of the paper, Figs. 7-18).
+
+:func:`analyze` reads a run directory (``summary.json``, ``timeseries.csv``, ``triggers.csv``,
+``particles.pvd`` + VTU snapshots) and writes PNG figures, ``report.md`` (one section per figure:
+what is shown, the numbers, both kinds of fit, an interpretation) and ``analysis.json`` (the
+numbers). Each section is computed independently; a section whose data are missing or too few is
+skipped with a note in the report, never an exception.
+
+Definitions (see docs/parts/analysis.md for the reasons):
+
+* first trigger ``t_first``: earliest ``trigger_time`` in triggers.csv;
+* early window (initial phase of triggering): ``t_first < t <= t_10``, ``t_10`` the first time
+  10 % of the particles are mobile (at least the first 20 increments after ``t_first``);
+* end of triggering ``t_end``: the earlier of the last trigger and the first time 95 % are mobile;
+* failure instant ``t0`` of eq. 19: the first time 50 % are mobile, else ``t_first``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import analysis_io as aio
+from . import fits
+
+log = logging.getLogger(__name__)
+
+EARLY_FRACTION = 0.10
+END_FRACTION = 0.95
+FAILURE_FRACTION = 0.50
+MIN_EARLY_INCREMENTS = 20
+LARGE_RADIUS = (0.62, 0.6667)  # paper: "range ~[0.62, 0.6666]"; 0.6667 keeps r = 2/3
+N_LAYERS = 4
+N_BOOT = 200
+
+# Table 1 / Table 2 values used when summary.json lacks them (the report says so)
+_TABLE1 = {"phi": math.radians(60.0), "gamma": 0.01, "g": 1.0}
+
+
+# ----------------------------------------------------------------------------- physics / windows
+def effective_terminal_velocity(
+    m: float, mu_D: float, phi: float, gamma: float, g: float = 1.0
+) -> float:
+    """Steady velocity of eq. 19, ``<m> g (sin phi - <mu_D> cos phi) / gamma``.
+
+    ``phi`` in radians; ``gamma > 0`` (viscosity of eq. 12), ``m > 0``.
+    """
+    if not gamma > 0:
+        raise ValueError(f"gamma={gamma} must be > 0")
+    if not m > 0:
+        raise ValueError(f"m={m} must be > 0")
+    return m * g * (math.sin(phi) - mu_D * math.cos(phi)) / gamma
+
+
+def effective_velocity(
+    t: np.ndarray | float,
+    v0: float,
+    m: float,
+    mu_D: float,
+    phi: float,
+    gamma: float,
+    g: float = 1.0,
+) -> np.ndarray:
+    """Eq. 19: velocity of the effective 1D model of eq. 18.
+
+    ``dv/dt = g sin phi - mu_D g cos phi - gamma v / m`` is solved by
+
+    ``v(t) = (v0 - v_inf) exp(-gamma t / m) + v_inf`` with ``v_inf`` from
+    :func:`effective_terminal_velocity`; ``t`` is measured from the failure instant (``v(0) = v0``),
+    ``phi`` in radians, ``m`` = <m>, ``mu_D`` = <mu_D> (eqs. 17-18).
+    """
+    v_inf = effective_terminal_velocity(m, mu_D, phi, gamma, g)
+    t = np.asarray(t, dtype=float)
+    return (v0 - v_inf) * np.exp(-gamma * t / m) + v_inf
+
+
+def trigger_intervals(trigger_times: np.ndarray) -> np.ndarray:
+    """Intervals between successive trigger events (Figs. 8, 15): sorted finite times, diffs > 0.
+
+    Simultaneous triggers (same step) form one event, hence only positive differences.
+    """
+    t = np.asarray(trigger_times, dtype=float)
+    t = np.sort(t[np.isfinite(t) & (t >= 0)])
+    d = np.diff(t)
+    return d[d > 0]
+
+
+def count_large_by_layer(
+    z: np.ndarray,
+    radius: np.ndarray,
+    n_layers: int = N_LAYERS,
+    r_range: tuple[float, float] = LARGE_RADIUS,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Segregation statistic of Fig. 14: large particles in ``n_layers`` equal-thickness layers.
+
+    The layers split ``[min z, max z]`` of the configuration (z normal to the slope) into equal
+    slabs, layer 1 at the bottom; a particle is large when ``r_range[0] <= radius <= r_range[1]``.
+    Returns (layer edges (n_layers + 1,), large count per layer, all particles per layer).
+    """
+    if n_layers < 1:
+        raise ValueError(f"n_layers={n_layers} must be >= 1")
+    z = np.asarray(z, dtype=float)
+    r = np.asarray(radius, dtype=float)
+    if z.shape != r.shape:
+        raise ValueError(f"z and radius shapes differ: {z.shape} vs {r.shape}")
+    if z.size == 0:
+        raise ValueError("z is empty: no particles")
+    lo, hi = float(np.min(z)), float(np.max(z))
+    if hi <= lo:
+        hi = lo + 1.0
+    edges = np.linspace(lo, hi, n_layers + 1)
+    layer = np.clip(np.searchsorted(edges, z, side="right") - 1, 0, n_layers - 1)
+    large = (r >= r_range[0]) & (r <= r_range[1])
+    n_large = np.bincount(layer[large], minlength=n_layers)
+    n_all = np.bincount(layer, minlength=n_layers)
+    return edges, n_large, n_all
+
+
+def first_time_fraction(
+    time: np.ndarray, n_mobile: np.ndarray, n_particles: int, fraction: float
+) -> float | None:
+    """First time at which ``n_mobile / n_particles >= fraction`` (``None`` if never)."""
+    if n_particles <= 0 or time.size == 0:
+        return None
+    hit = np.nonzero(np.asarray(n_mobile, dtype=float) >= fraction * n_particles - 1e-9)[0]
+    return float(time[hit[0]]) if hit.size else None
+
+
+@dataclass
+class Windows:
+    """Times that delimit the triggering phases (module docstring)."""
+
+    t_first: float | None = None
+    t_last: float | None = None
+    t_10: float | None = None
+    t_95: float | None = None
+    t_end: float | None = None
+    t_failure: float | None = None
+    failure_rule: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain dictionary."""
+        return dict(self.__dict__)
+
+
+def triggering_windows(
+    ts: dict[str, np.ndarray] | None, trigger_times: np.ndarray | None, n_particles: int
+) -> Windows:
+    """The phase times: first/last trigger, 10 %, 50 % and 95 % mobile, end of triggering."""
+    w = Windows()
+    tt = np.asarray(trigger_times if trigger_times is not None else [], dtype=float)
+    tt = tt[np.isfinite(tt) & (tt >= 0)]
+    if tt.size:
+        w.t_first, w.t_last = float(tt.min()), float(tt.max())
+    t50 = None
+    if ts is not None and ts["time"].size:
+        t, nm = ts["time"], ts["n_mobile"]
+        w.t_10 = first_time_fraction(t, nm, n_particles, EARLY_FRACTION)
+        w.t_95 = first_time_fraction(t, nm, n_particles, END_FRACTION)
+        t50 = first_time_fraction(t, nm, n_particles, FAILURE_FRACTION)
+        if w.t_first is None:
+            w.t_first = first_time_fraction(t, nm, n_particles, 1e-12 / max(n_particles, 1))
+            if w.t_first is not None and not np.any(nm > 0):
+                w.t_first = None
+    ends = [x for x in (w.t_last, w.t_95) if x is not None]
+    w.t_end = min(ends) if ends else None
+    if t50 is not None:
+        w.t_failure, w.failure_rule = t50, "first time 50 % of the particles are mobile"
+    elif w.t_first is not None:
+        w.t_failure, w.failure_rule = w.t_first, "first trigger (50 % mobile never reached)"
+    return w
+
+
+# ----------------------------------------------------------------------------- constants
+def _find_number(d: dict, names: tuple[str, ...]) -> tuple[str, float] | None:
+    for n in names:
+        v = d.get(n)
+        if isinstance(v, bool) or v is None:
+            continue
+        if isinstance(v, int | float) and math.isfinite(v):
+            return n, float(v)
+    return None
+
+
+def dem_constants(summary: dict[str, Any]) -> dict[str, Any]:
+    """Slope angle phi (radians), viscosity gamma, gravity g and dt from summary.json.
+
+    Looked up in ``dem_config`` and then in ``scene["dem"]`` under the usual names; an angle whose
+    key ends in ``_rad`` is radians, one ending in ``_deg`` (or larger than pi/2) degrees. A value
+    not found falls back to Table 1 and is listed under ``"defaults"``.
+    """
+    sources = []
+    cfg = summary.get("dem_config") if isinstance(summary.get("dem_config"), dict) else {}
+    scene = summary.get("scene") if isinstance(summary.get("scene"), dict) else {}
+    sdem = scene.get("dem") if isinstance(scene.get("dem"), dict) else {}
+    if isinstance(cfg, dict):
+        sources.append(("dem_config", cfg))
+    sources.append(("scene.dem", sdem))
+    wanted = {
+        "phi": (
+            "slope_deg",
+            "slope_angle_deg",
+            "slope",
+            "slope_angle",
+            "phi_deg",
+            "phi",
+            "slope_rad",
+            "phi_rad",
+            "varphi",
+        ),
+        "gamma": ("gamma", "viscosity", "gamma_visc", "viscosity_gamma"),
+        "g": ("g", "gravity_acceleration", "gravity_acc", "gravity"),
+        "dt": ("dt", "time_step", "timestep"),
+    }
+    out: dict[str, Any] = {"defaults": [], "keys": {}}
+    for q, names in wanted.items():
+        found = None
+        for sname, d in sources:
+            hit = _find_number(d, names)
+            if hit:
+                found = (f"{sname}.{hit[0]}", hit[1], hit[0])
+                break
+        if found is None:
+            if q in _TABLE1:
+                out[q] = _TABLE1[q]
+                out["defaults"].append(q)
+            else:
+                out[q] = None
+            continue
+        key, val, name = found
+        if q == "phi":
+            deg = name.endswith("_deg") or (not name.endswith("_rad") and val > math.pi / 2)
+            val = math.radians(val) if deg else val
+        out[q] = val
+        out["keys"][q] = key
+    return out
+
+
+# ----------------------------------------------------------------------------- report sections
+@dataclass
+class Section:
+    """One report section: title, paper figures, markdown lines, PNGs, numbers."""
+
+    key: str
+    title: str
+    paper: str
+    lines: list[str] = field(default_factory=list)
+    figures: list[Path] = field(default_factory=list)
+    numbers: dict[str, Any] = field(default_factory=dict)
+    skipped: str | None = None
+
+    def skip(self, why: str) -> Section:
+        """Mark the section skipped (reason goes into the report)."""
+        self.skipped = why
+        log.info("analysis section %s skipped: %s", self.key, why)
+        return self
+
+
+@dataclass
+class RunData:
+    """Everything read from a run directory."""
+
+    run_dir: Path
+    summary: dict[str, Any]
+    ts: dict[str, np.ndarray] | None
+    trig: dict[str, np.ndarray] | None
+    snapshot_list: list[tuple[float, Path]]
+    n_particles: int
+    const: dict[str, Any]
+    windows: Windows
+    _cache: dict[int, aio.Snapshot] = field(default_factory=dict)
+
+    def snapshot(self, i: int) -> aio.Snapshot:
+        """The i-th snapshot (read once)."""
+        i = i % len(self.snapshot_list)
+        if i not in self._cache:
+            self._cache[i] = aio.read_snapshot(*self.snapshot_list[i])
+        return self._cache[i]
+
+
+def load_run(run_dir: str | Path) -> RunData:
+    """Read every file of a run directory that the analysis uses."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ValueError(f"run_dir={str(run_dir)!r} is not a directory")
+    summary = aio.read_summary(run_dir)
+    ts = aio.read_timeseries(run_dir)
+    trig = aio.read_triggers(run_dir)
+    snaps = aio.list_snapshots(run_dir)
+    n = summary.get("n_particles")
+    if not isinstance(n, int) or n <= 0:
+        n = 0
+        if snaps:
+            try:
+                n = len(aio.read_snapshot(*snaps[0]).points)
+            except Exception as exc:  # noqa: BLE001 - corrupt snapshot: report, go on
+                log.warning("cannot read %s: %s", snaps[0][1], exc)
+        if n == 0 and trig is not None:
+            n = int(trig["trigger_time"].size)
+    tt = trig["trigger_time"] if trig is not None else None
+    w = triggering_windows(ts, tt, n)
+    return RunData(run_dir, summary, ts, trig, snaps, int(n), dem_constants(summary), w)
+
+
+def _fmt(x: Any, spec: str = ".4g") -> str:
+    if x is None:
+        return "n/a"
+    try:
+        xf = float(x)
+    except (TypeError, ValueError):
+        return str(x)
+    return "nan" if math.isnan(xf) else format(xf, spec)
+
+
+def _ml_lines(ml: fits.PowerLawML | None, err: str | None, unit: str = "") -> list[str]:
+    if ml is None:
+        return [f"- maximum likelihood: not fitted ({err})"]
+    if math.isnan(ml.p_value):
+        pv = "not computed (discrete data: the bootstrap here is for continuous tails)"
+        boot = ""
+    else:
+        pv, boot = _fmt(ml.p_value, ".3f"), f" ({ml.n_boot} synthetic sets, xmin fixed)"
+    verdict = (
+        "a power law is not rejected (p >= 0.1)"
+        if ml.p_value >= 0.1
+        else "a power law is rejected (p < 0.1)"
+        if not math.isnan(ml.p_value)
+        else "no bootstrap verdict"
+    )
+    return [
+        f"- maximum likelihood (powerlaw, Clauset et al.): alpha = {_fmt(ml.alpha, '.3f')} "
+        f"+- {_fmt(ml.alpha_err, '.3f')}, xmin = {_fmt(ml.xmin)}{unit}, tail n = {ml.n_tail} "
+        f"of {ml.n}",
+        f"- KS distance D = {_fmt(ml.ks, '.4f')}; bootstrap goodness-of-fit p = {pv} "
+        f"{boot}: {verdict}",
+        f"- log-likelihood ratio vs exponential R = {_fmt(ml.lr_exponential, '.3f')} "
+        f"(p = {_fmt(ml.p_exponential, '.3g')}); vs lognormal R = {_fmt(ml.lr_lognormal, '.3f')} "
+        f"(p = {_fmt(ml.p_lognormal, '.3g')}) — R > 0 favours the power law, p < 0.1 makes "
+        "the sign significant",
+    ]
+
+
+def _lsq_lines(lsq: fits.PowerLawLSQ | None, ccdf: fits.PowerLawLSQ | None, err: str | None):
+    if lsq is None and ccdf is None:
+        return [f"- least squares: not fitted ({err})"]
+    out = []
+    if lsq is not None:
+        out.append(
+            f"- least squares on the log-binned histogram (the paper's method): alpha = "
+            f"{_fmt(lsq.alpha, '.3f')} +- {_fmt(lsq.alpha_err, '.3f')}, R^2 = {_fmt(lsq.r2, '.4f')}"
+        )
+    if ccdf is not None:
+        out.append(
+            f"- least squares on the CCDF: alpha = {_fmt(ccdf.alpha, '.3f')} +- "
+            f"{_fmt(ccdf.alpha_err, '.3f')}, R^2 = {_fmt(ccdf.r2, '.4f')}"
+        )
+    return out
+
+
+def _interpret_pl(ml: fits.PowerLawML | None, lsq: fits.PowerLawLSQ | None) -> str:
+    if ml is None and lsq is None:
+        return "no fit possible."
+    if ml is None:
+        return (
+            f"only the least-squares line is available (R^2 = {_fmt(lsq.r2, '.3f')}); "
+            "R^2 alone does not establish a power law."
+        )
+    pl_better_exp = ml.lr_exponential > 0 and ml.p_exponential < 0.1
+    exp_better = ml.lr_exponential < 0 and ml.p_exponential < 0.1
+    gof_ok = math.isnan(ml.p_value) or ml.p_value >= 0.1
+    if exp_better:
+        return (
+            "an exponential describes the tail significantly better: no evidence for a power law."
+        )
+    if gof_ok and pl_better_exp:
+        return (
+            f"consistent with a power-law tail (alpha ~ {ml.alpha:.2f} above xmin = "
+            f"{ml.xmin:.3g}), significantly better than an exponential."
+        )
+    if gof_ok:
+        return (
+            "a power law is not rejected, but the data cannot distinguish it from an "
+            "exponential/lognormal tail."
+        )
+    return (
+        "the power law is rejected by the KS bootstrap: the straight log-log line is only "
+        "approximate."
+    )
+
+
+def _fit_distribution(x: np.ndarray, discrete_unit: float | None = None):
+    """LSQ (pdf, ccdf) + ML fits of one positive sample; errors become messages."""
+    lsq = ccdf = ml = None
+    err_lsq = err_ml = None
+    try:
+        lsq = fits.fit_power_law_lsq(x)
+    except ValueError as exc:
+        err_lsq = str(exc)
+    try:
+        ccdf = fits.fit_power_law_ccdf(x)
+    except ValueError as exc:
+        err_lsq = err_lsq or str(exc)
+    try:
+        if discrete_unit:
+            ml = fits.fit_power_law_ml(np.round(x / discrete_unit), discrete=True, n_boot=0)
+        else:
+            ml = fits.fit_power_law_ml(x, n_boot=N_BOOT)
+    except ValueError as exc:
+        err_ml = str(exc)
+    return lsq, ccdf, ml, err_lsq, err_ml
+
+
+# --- Figs. 7, 13 -------------------------------------------------------------------------------
+def section_configurations(run: RunData, out: Path) -> Section:
+    """Configurations at rest / mobile at several times (Figs. 7, 13); final one in real frame."""
+    from . import figures
+
+    s = Section("configurations", "Configurations at rest (red) / mobile (green)", "Figs. 7, 13")
+    n = len(run.snapshot_list)
+    if n == 0:
+        return s.skip("no snapshots (particles.pvd / snapshots/*.vtu missing)")
+    idx = sorted(set(np.linspace(0, n - 1, min(n, 4)).round().astype(int).tolist()))
+    snaps = []
+    for i in idx:
+        sn = run.snapshot(i)
+        mob = sn.get("mobile")
+        mob = np.zeros(len(sn.points), bool) if mob is None else np.asarray(mob).ravel() > 0
+        snaps.append((sn.time, sn.points, mob))
+    s.figures.append(figures.configurations(snaps, out / "configurations.png"))
+    t, p, mob = snaps[-1]
+    s.figures.append(
+        figures.world_frame(p, mob, run.const["phi"], out / "final_configuration.png", t)
+    )
+    s.lines.append(
+        "Side view (x along the slope, z normal to it) and top view (x, y) of the snapshots at "
+        + ", ".join(f"t = {_fmt(tt)} ({int(m.sum())} of {m.size} mobile)" for tt, _, m in snaps)
+        + "; the final configuration is also drawn in the real frame (slope rotated by phi = "
+        + f"{math.degrees(run.const['phi']):.1f} deg)."
+    )
+    s.numbers["snapshots"] = [
+        {"time": tt, "n_mobile": int(m.sum()), "n": int(m.size)} for tt, _, m in snaps
+    ]
+    return s
+
+
+# --- Figs. 8, 15 -------------------------------------------------------------------------------
+def section_trigger_intervals(run: RunData, out: Path) -> Section:
+    """Distribution of the intervals between successive trigger events (Figs. 8, 15)."""
+    from . import figures
+
+    s = Section("trigger_intervals", "Intervals between successive trigger events", "Figs. 8, 15")
+    if run.trig is None:
+        return s.skip("triggers.csv missing")
+    tt = run.trig["trigger_time"]
+    ntrig = int(np.sum(np.isfinite(tt) & (tt >= 0)))
+    d = trigger_intervals(tt)
+    s.numbers.update(n_triggered=ntrig, n_intervals=int(d.size))
+    if d.size < fits.MIN_SAMPLES:
+        return s.skip(
+            f"{ntrig} triggered particles give {d.size} positive intervals; need at least "
+            f"{fits.MIN_SAMPLES} to fit a distribution"
+        )
+    unit = fits.lattice_unit(d, run.const.get("dt"))
+    lsq, ccdf, ml, e1, e2 = _fit_distribution(d, unit)
+    scale = unit or 1.0
+    s.figures.append(
+        figures.power_law_distribution(
+            d,
+            lsq,
+            ml,
+            out / "trigger_intervals.png",
+            "interval between triggers [model units]",
+            "intervals between successive triggers",
+            ml_scale=scale,
+        )
+    )
+    s.lines.append(
+        f"{ntrig} particles triggered; the sorted trigger times give {d.size} positive intervals "
+        f"(simultaneous triggers are one event), from {_fmt(d.min())} to {_fmt(d.max())}."
+    )
+    if unit:
+        s.lines.append(
+            f"The intervals are multiples of {_fmt(unit)} (the recording step), so the ML fit "
+            "treats them as discrete (units of that step; xmin below in those units)."
+        )
+    s.lines += _lsq_lines(lsq, ccdf, e1) + _ml_lines(ml, e2, " steps" if unit else "")
+    s.lines.append(f"- interpretation: {_interpret_pl(ml, lsq)}")
+    s.numbers.update(
+        lsq=lsq and lsq.summary(),
+        ccdf=ccdf and ccdf.summary(),
+        ml=ml and ml.summary(),
+        lattice_unit=unit,
+    )
+    return s
+
+
+# --- Figs. 9, 16 and 10, 17 --------------------------------------------------------------------
+def _increments(run: RunData) -> tuple[np.ndarray, np.ndarray] | None:
+    if run.ts is None or run.ts["time"].size < 3:
+        return None
+    t, e = run.ts["time"], run.ts["mean_ke"]
+    ok = np.isfinite(t) & np.isfinite(e)
+    t, e = t[ok], e[ok]
+    if t.size < 3:
+        return None
+    return t[1:], np.diff(e)
+
+
+def section_kinetic_energy(run: RunData, out: Path) -> Section:
+    """Mean kinetic energy and its increments vs time (Figs. 9, 16)."""
+    from . import figures
+
+    s = Section("kinetic_energy", "Mean kinetic energy and its increments", "Figs. 9, 16")
+    inc = _increments(run)
+    if inc is None:
+        return s.skip("timeseries.csv missing or shorter than 3 rows")
+    t, e = run.ts["time"], run.ts["mean_ke"]
+    w = run.windows
+    marks = {"first trigger": w.t_first, "10 % mobile": w.t_10, "end of triggering": w.t_end}
+    s.figures.append(
+        figures.kinetic_energy(t, e, inc[0], inc[1], out / "kinetic_energy.png", marks)
+    )
+    i_max = int(np.nanargmax(e))
+    s.lines.append(
+        f"{t.size} rows from t = {_fmt(t[0])} to {_fmt(t[-1])}; the mean kinetic energy peaks at "
+        f"{_fmt(e[i_max])} at t = {_fmt(t[i_max])} and ends at {_fmt(e[-1])}. Increments are "
+        "differences of successive rows (blue, rescaled for display as in the paper)."
+    )
+    s.lines.append(
+        f"- first trigger t = {_fmt(w.t_first)}, 10 % mobile at t = {_fmt(w.t_10)}, end of "
+        f"triggering t = {_fmt(w.t_end)} (last trigger {_fmt(w.t_last)}, 95 % mobile "
+        f"{_fmt(w.t_95)})"
+    )
+    s.numbers.update(peak_ke=float(e[i_max]), t_peak=float(t[i_max]), final_ke=float(e[-1]))
+    return s
+
+
+def section_increments(run: RunData, out: Path) -> Section:
+    """Gaussian -> power-law transition of the kinetic-energy increments (Figs. 10, 17)."""
+    from . import figures
+
+    s = Section("ke_increments", "Kinetic-energy increments: Gaussian -> power law", "Figs. 10, 17")
+    inc = _increments(run)
+    w = run.windows
+    if inc is None:
+        return s.skip("timeseries.csv missing or shorter than 3 rows")
+    if w.t_first is None:
+        return s.skip("no particle ever triggered: no triggering phase to analyse")
+    ti, de = inc
+    after = ti > w.t_first
+    t_early = w.t_10 if w.t_10 is not None else w.t_end
+    early_mask = after & (ti <= (t_early if t_early is not None else -np.inf))
+    rule = f"first trigger < t <= 10 % mobile (t = {_fmt(w.t_10)})"
+    if early_mask.sum() < MIN_EARLY_INCREMENTS:
+        idx = np.nonzero(after)[0][:MIN_EARLY_INCREMENTS]
+        early_mask = np.zeros_like(after)
+        early_mask[idx] = True
+        rule = f"the first {idx.size} increments after the first trigger (10 % window too short)"
+    t_end = w.t_end if w.t_end is not None else ti[-1]
+    if t_end <= w.t_first:  # everything triggered at once: use the whole run
+        t_end = ti[-1]
+    late_mask = (ti > w.t_first) & (ti <= t_end)
+    early = de[early_mask]
+    late = np.abs(de[late_mask])
+    gauss = g_err = None
+    try:
+        gauss = fits.fit_gaussian(early)
+    except ValueError as exc:
+        g_err = str(exc)
+    lsq, ccdf, ml, e1, e2 = _fit_distribution(late)
+    late_label = f"first trigger < t <= {_fmt(t_end)}"
+    s.figures.append(
+        figures.increments_transition(
+            early if gauss else None,
+            gauss,
+            late,
+            lsq,
+            ml,
+            out / "ke_increments.png",
+            "early window",
+            late_label,
+        )
+    )
+    s.lines.append(f"Early window (initial phase of triggering): {rule}; {early.size} increments.")
+    if gauss is not None:
+        s.lines.append(
+            f"- Gaussian least squares on the histogram: mu = {_fmt(gauss.mu)}, sigma = "
+            f"{_fmt(gauss.sigma)}, R^2 = {_fmt(gauss.r2, '.4f')} (sample mean {_fmt(gauss.mu_ml)}, "
+            f"sd {_fmt(gauss.sigma_ml)}); D'Agostino-Pearson normality test p = "
+            f"{_fmt(gauss.normal_p, '.3g')} (p < 0.05 rejects a Gaussian)"
+        )
+    else:
+        s.lines.append(f"- Gaussian fit skipped: {g_err}")
+    npos = int(np.sum(de[late_mask] > 0))
+    s.lines.append(
+        f"Up to the end of triggering ({late_label}): {int(late_mask.sum())} increments, "
+        f"{npos} positive; the power law is fitted to the nonzero magnitudes |dE|."
+    )
+    s.lines += _lsq_lines(lsq, ccdf, e1) + _ml_lines(ml, e2)
+    if gauss is None:
+        gtxt = "no Gaussian fit"
+    elif gauss.r2 > 0.9 and not gauss.normal_p < 0.05:
+        gtxt = f"early increments are compatible with a Gaussian (R^2 = {gauss.r2:.3f})"
+    elif gauss.r2 > 0.9:
+        gtxt = (
+            f"the Gaussian curve fits the early histogram (R^2 = {gauss.r2:.3f}) but the "
+            "normality test rejects a Gaussian"
+        )
+    else:
+        gtxt = f"early increments are not Gaussian (R^2 = {gauss.r2:.3f})"
+    s.lines.append(f"- interpretation: {gtxt}; later magnitudes: {_interpret_pl(ml, lsq)}")
+    s.numbers.update(
+        early_rule=rule,
+        n_early=int(early.size),
+        n_late=int(late_mask.sum()),
+        t_end=t_end,
+        gauss=gauss and gauss.summary(),
+        lsq=lsq and lsq.summary(),
+        ccdf=ccdf and ccdf.summary(),
+        ml=ml and ml.summary(),
+    )
+    return s
+
+
+# --- Figs. 11, 18 ------------------------------------------------------------------------------
+def _mean_mass(run: RunData) -> tuple[float | None, str]:
+    if run.trig is not None:
+        m = run.trig["mass"]
+        m = m[np.isfinite(m) & (m > 0)]
+        if m.size:
+            return float(m.mean()), f"mean dry mass of the {m.size} triggered particles"
+    if run.snapshot_list:
+        m = run.snapshot(-1).get("mass")
+        if m is not None and np.size(m):
+            return float(np.mean(m)), "mean dry mass of all particles (last snapshot)"
+    return None, "no masses in triggers.csv or snapshots"
+
+
+def section_mean_velocity(run: RunData, out: Path) -> Section:
+    """Mean velocity along the slope vs the effective model of eq. 19 (Figs. 11, 18)."""
+    from . import figures
+
+    s = Section("mean_velocity", "Mean velocity along the slope vs eq. 19", "Figs. 11, 18")
+    if run.ts is None or run.ts["time"].size < 3:
+        return s.skip("timeseries.csv missing or shorter than 3 rows")
+    w = run.windows
+    if w.t_failure is None:
+        return s.skip("no particle ever triggered: no failure instant")
+    t, vx, mu = run.ts["time"], run.ts["mean_vx"], run.ts["mean_mu_D"]
+    i0 = int(np.searchsorted(t, w.t_failure))
+    i0 = min(i0, t.size - 1)
+    if t.size - i0 < 3:
+        return s.skip(
+            f"fewer than 3 timeseries rows after the failure instant t0 = {_fmt(w.t_failure)}"
+        )
+    m, m_rule = _mean_mass(run)
+    mu_after = mu[i0:]
+    mu_after = mu_after[np.isfinite(mu_after)]
+    if m is None:
+        return s.skip(m_rule)
+    if mu_after.size == 0:
+        return s.skip("mean_mu_D is NaN after the failure instant (no mobile particle data)")
+    mu_m = float(mu_after.mean())
+    c = run.const
+    v0 = float(vx[i0])
+    tm = t[i0:] - t[i0]
+    try:
+        v_model = effective_velocity(tm, v0, m, mu_m, c["phi"], c["gamma"], c["g"])
+        v_inf = effective_terminal_velocity(m, mu_m, c["phi"], c["gamma"], c["g"])
+    except ValueError as exc:
+        return s.skip(f"eq. 19 not evaluable: {exc}")
+    label = (
+        f"eq. 19: <m> = {m:.3g}, <mu_D> = {mu_m:.3g}, gamma = {c['gamma']:.3g}, "
+        f"phi = {math.degrees(c['phi']):.0f} deg"
+    )
+    s.figures.append(
+        figures.mean_velocity(
+            t, vx, t[i0:], v_model, out / "mean_velocity.png", label, float(t[i0])
+        )
+    )
+    sim = vx[i0:]
+    ok = np.isfinite(sim)
+    rms = float(np.sqrt(np.mean((sim[ok] - v_model[ok]) ** 2))) if ok.any() else float("nan")
+    scale = float(np.nanmax(np.abs(sim))) if ok.any() else float("nan")
+    s.lines += [
+        f"Failure instant t0 = {_fmt(t[i0])} ({w.failure_rule}); v0 = mean v_x there = {_fmt(v0)}.",
+        f"- <m> = {_fmt(m)} ({m_rule}); <mu_D> = {_fmt(mu_m)} (time mean of mean_mu_D over "
+        f"t >= t0); phi = {math.degrees(c['phi']):.2f} deg, gamma = {_fmt(c['gamma'])}, "
+        f"g = {_fmt(c['g'])}"
+        + (f" (Table 1 defaults for {c['defaults']})" if c["defaults"] else ""),
+        f"- model time constant <m>/gamma = {_fmt(m / c['gamma'])}, terminal velocity "
+        f"{_fmt(v_inf)}; simulation at the end {_fmt(sim[-1])}, model {_fmt(v_model[-1])}",
+        f"- RMS difference simulation - model over t >= t0: {_fmt(rms)} "
+        f"({_fmt(100 * rms / scale if scale else float('nan'), '.1f')} % of max |v_x|)",
+        "- interpretation: eq. 19 neglects internal forces and the particles still at rest "
+        "(the simulated mean is over all particles), so agreement is expected in trend and order "
+        "of magnitude, not in detail.",
+    ]
+    s.numbers.update(
+        t0=float(t[i0]),
+        v0=v0,
+        mean_mass=m,
+        mean_mu_D=mu_m,
+        v_inf=v_inf,
+        rms=rms,
+        final_sim=float(sim[-1]),
+        final_model=float(v_model[-1]),
+        constants={k: c[k] for k in ("phi", "gamma", "g")},
+        defaults=c["defaults"],
+    )
+    return s
+
+
+# --- velocity components -----------------------------------------------------------------------
+def section_velocity_components(run: RunData, out: Path) -> Section:
+    """Distributions of v_x, v_y, v_z of mobile particles, early and late snapshot (Sec. 3.1)."""
+    from . import figures
+
+    s = Section("velocity_components", "Velocity component distributions", "Sec. 3.1 (not shown)")
+    if not run.snapshot_list:
+        return s.skip("no snapshots")
+    chosen = []
+    for i in range(len(run.snapshot_list)):
+        sn = run.snapshot(i)
+        mob = sn.get("mobile")
+        if mob is not None and np.sum(np.asarray(mob) > 0) >= fits.MIN_SAMPLES:
+            chosen.append(i)
+            break
+    last = len(run.snapshot_list) - 1
+    if not chosen:
+        return s.skip(f"no snapshot has {fits.MIN_SAMPLES} or more mobile particles")
+    if last != chosen[0]:
+        chosen.append(last)
+    panels = []
+    rows = []
+    for i in chosen:
+        sn = run.snapshot(i)
+        v = sn.get("velocity")
+        mob = np.asarray(sn.get("mobile")).ravel() > 0
+        if v is None:
+            return s.skip("snapshots carry no velocity")
+        v = np.asarray(v, dtype=float).reshape(len(sn.points), -1)[mob]
+        row = f"t = {sn.time:.4g}"
+        for k, comp in enumerate(("v_x", "v_y", "v_z")):
+            try:
+                g = fits.fit_gaussian(v[:, k])
+            except ValueError:
+                g = None
+            panels.append((row, comp, v[:, k], g))
+            rows.append((row, comp, int(mob.sum()), g))
+        if i == last:
+            try:
+                ml = fits.fit_power_law_ml(np.abs(v[:, 2]), n_boot=N_BOOT)
+            except ValueError as exc:
+                ml, err = None, str(exc)
+            else:
+                err = None
+            s.numbers["late_vz_ml"] = ml and ml.summary()
+            late_vz = (ml, err)
+    s.figures.append(figures.velocity_components(panels, out / "velocity_components.png"))
+    s.lines.append(
+        "Velocities of the mobile particles only (resting particles have v = 0 exactly), "
+        "Gaussian least-squares fits on the histogram:"
+    )
+    s.lines.append("")
+    s.lines.append("| snapshot | component | n | mu | sigma | R^2 | normality p |")
+    s.lines.append("|---|---|---|---|---|---|---|")
+    for row, comp, n, g in rows:
+        if g is None:
+            s.lines.append(f"| {row} | {comp} | {n} | - | - | too few / degenerate | - |")
+        else:
+            s.lines.append(
+                f"| {row} | {comp} | {n} | {_fmt(g.mu)} | {_fmt(g.sigma)} | "
+                f"{_fmt(g.r2, '.4f')} | {_fmt(g.normal_p, '.3g')} |"
+            )
+    s.lines.append("")
+    if len(chosen) > 1:
+        s.lines.append("Power law on |v_z| at the late snapshot (the paper's v_z transition):")
+        s.lines += _ml_lines(*late_vz)
+        s.lines.append(f"- interpretation: {_interpret_pl(late_vz[0], None)}")
+    else:
+        s.lines.append("Only one snapshot with mobile particles: no early/late comparison.")
+    s.numbers["gauss"] = [
+        {"snapshot": r, "component": c, "n": n, **(g.summary() if g else {})} for r, c, n, g in rows
+    ]
+    return s
+
+
+# --- Fig. 14 -----------------------------------------------------------------------------------
+def section_segregation(run: RunData, out: Path) -> Section:
+    """Large particles per horizontal layer of the final configuration (Fig. 14, Simulation 2)."""
+    from . import figures
+
+    s = Section("segregation", "Segregation of large particles", "Fig. 14")
+    if not run.snapshot_list:
+        return s.skip("no snapshots")
+    sn = run.snapshot(-1)
+    r = sn.get("radius")
+    if r is None:
+        return s.skip("snapshots carry no radius")
+    r = np.asarray(r, dtype=float).ravel()
+    if np.ptp(r) <= 1e-9 * max(float(np.max(np.abs(r))), 1.0):
+        return s.skip("all radii equal (Simulation 1 type run): no segregation statistic")
+    edges, n_large, n_all = count_large_by_layer(sn.points[:, 2], r)
+    large = (r >= LARGE_RADIUS[0]) & (r <= LARGE_RADIUS[1])
+    fit = err = None
+    try:
+        fit = fits.fit_power_law_xy(np.arange(1, N_LAYERS + 1), n_large)
+    except ValueError as exc:
+        err = str(exc)
+    s.figures.append(
+        figures.segregation(sn.points, large, edges, n_large, fit, out / "segregation.png")
+    )
+    s.lines.append(
+        f"Final snapshot t = {_fmt(sn.time)}: {int(large.sum())} large particles (radius in "
+        f"[{LARGE_RADIUS[0]}, {LARGE_RADIUS[1]}]) of {r.size}; {N_LAYERS} equal-thickness layers "
+        f"in z from {_fmt(edges[0])} to {_fmt(edges[-1])}, layer 1 at the bottom."
+    )
+    s.lines.append("")
+    s.lines.append("| layer | z range | large | all | large fraction |")
+    s.lines.append("|---|---|---|---|---|")
+    for k in range(N_LAYERS):
+        frac = n_large[k] / n_all[k] if n_all[k] else float("nan")
+        s.lines.append(
+            f"| {k + 1} | {_fmt(edges[k], '.3g')} - {_fmt(edges[k + 1], '.3g')} | "
+            f"{n_large[k]} | {n_all[k]} | {_fmt(frac, '.3f')} |"
+        )
+    s.lines.append("")
+    if fit is not None:
+        s.lines.append(
+            f"- least-squares power law N_large(k) ~ k^b: b = {fit.slope:.3f} +- "
+            f"{fit.slope_err:.3f}, R^2 = {fit.r2:.4f} (from {fit.x.size} layers; with 3-4 points "
+            "R^2 says little and no ML / goodness-of-fit test is meaningful)"
+        )
+        trend = "decreases" if fit.slope < 0 else "increases"
+        what = "segregation to the bottom" if fit.slope < 0 else "no downward segregation"
+        s.lines.append(f"- interpretation: the number of large particles {trend} upwards ({what}).")
+    else:
+        s.lines.append(f"- power-law fit skipped: {err}")
+    s.numbers.update(edges=edges.tolist(), n_large=n_large.tolist(), n_all=n_all.tolist())
+    if fit is not None:
+        s.numbers.update(slope=fit.slope, slope_err=fit.slope_err, r2=fit.r2)
+    else:
+        s.numbers.update(slope=None, slope_err=None, r2=None)
+    return s
+
+
+SECTIONS: tuple[Callable[[RunData, Path], Section], ...] = (
+    section_configurations,
+    section_trigger_intervals,
+    section_kinetic_energy,
+    section_increments,
+    section_mean_velocity,
+    section_velocity_components,
+    section_segregation,
+)
+
+
+def _header(run: RunData) -> list[str]:
+    sm = run.summary
+    w = run.windows
+    c = run.const
+    lines = [
+        f"# Analysis of run `{run.run_dir}`",
+        "",
+        f"- status: {sm.get('status', 'n/a')}"
+        + (f" — {sm['message']}" if sm.get("message") else ""),
+        f"- particles: {run.n_particles}; steps: {sm.get('steps', 'n/a')}; simulated time: "
+        f"{_fmt(sm.get('time'))}; triggered fraction: {_fmt(sm.get('triggered_fraction'))}",
+        f"- first trigger t = {_fmt(w.t_first)}; 10 % mobile t = {_fmt(w.t_10)}; failure instant "
+        f"t0 = {_fmt(w.t_failure)} ({w.failure_rule or 'n/a'}); end of triggering t = "
+        f"{_fmt(w.t_end)}",
+        f"- constants: phi = {math.degrees(c['phi']):.2f} deg, gamma = {_fmt(c['gamma'])}, "
+        f"g = {_fmt(c['g'])}, dt = {_fmt(c.get('dt'))}"
+        + (
+            f" — not in summary.json, Table 1 values used for: {', '.join(c['defaults'])}"
+            if c["defaults"]
+            else ""
+        ),
+        f"- files: timeseries.csv {'yes' if run.ts is not None else 'MISSING'}, triggers.csv "
+        f"{'yes' if run.trig is not None else 'MISSING'}, snapshots: {len(run.snapshot_list)}",
+        "",
+        "Two kinds of power-law fit are reported: least squares on log-log axes with R^2 (what "
+        "the paper does; R^2 near 1 is not evidence of a power law) and maximum likelihood "
+        "(Clauset, Shalizi & Newman 2009, `powerlaw` package) with the KS distance, a bootstrap "
+        "goodness-of-fit p-value and likelihood-ratio tests against exponential and lognormal.",
+        "",
+    ]
+    return lines
+
+
+def analyze(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path]:
+    """Write the paper's statistics and figures (Figs. 7-18) of a run directory; return the paths.
+
+    ``out_dir`` defaults to ``run_dir/analysis``. Writes one PNG per available figure,
+    ``report.md`` and ``analysis.json``. A section whose data are missing, too few or degenerate is
+    skipped with the reason in report.md; an unexpected error in one section is logged and
+    reported without stopping the others.
+    """
+    run = load_run(run_dir)
+    out = Path(out_dir) if out_dir is not None else run.run_dir / "analysis"
+    out.mkdir(parents=True, exist_ok=True)
+    sections: list[Section] = []
+    for fn in SECTIONS:
+        try:
+            sections.append(fn(run, out))
+        except Exception as exc:  # noqa: BLE001 - one broken section must not lose the others
+            log.exception("analysis section %s failed", fn.__name__)
+            sec = Section(fn.__name__.removeprefix("section_"), fn.__name__, "")
+            sections.append(sec.skip(f"failed with {type(exc).__name__}: {exc}"))
+    lines = _header(run)
+    for sec in sections:
+        lines.append(f"## {sec.title} ({sec.paper})")
+        lines.append("")
+        if sec.skipped:
+            lines.append(f"**Skipped:** {sec.skipped}.")
+        for f in sec.figures:
+            lines.append(f"![{f.stem}]({f.name})")
+            lines.append("")
+        lines += sec.lines
+        lines.append("")
+    report = out / "report.md"
+    report.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    numbers = {
+        "run_dir": str(run.run_dir),
+        "windows": run.windows.as_dict(),
+        "constants": run.const,
+        "n_particles": run.n_particles,
+        "sections": {s.key: {"skipped": s.skipped, **s.numbers} for s in sections},
+    }
+    js = out / "analysis.json"
+    js.write_text(json.dumps(numbers, indent=2, default=_json_default) + "\n", encoding="utf-8")
+    paths = [f for s in sections for f in s.figures] + [report, js]
+    log.info("analysis of %s: %d files in %s", run.run_dir, len(paths), out)
+    return paths
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    return str(o)

@@ -1,0 +1,350 @@
+"""Matplotlib (Agg) figures of a run's analysis: one function per paper figure, each saves a PNG.
+
+The functions take plain arrays and fit objects from :mod:`coupling.fits`; the selection of data
+(windows, snapshots) is done by :mod:`coupling.analysis`. Quantities of the paper are
+dimensionless ("we do not express the unit of measurement"), so axes say "model units".
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .fits import GaussianFit, LineFit, PowerLawLSQ, PowerLawML, log_histogram  # noqa: E402
+
+log = logging.getLogger(__name__)
+
+REST, MOBILE = "tab:red", "tab:green"
+LARGE, SMALL = "tab:blue", "tab:green"
+TIME_LABEL = "time t [model units]"
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    log.info("wrote %s", path)
+    return path
+
+
+def _marker_size(n: int) -> float:
+    return float(np.clip(3000.0 / max(n, 1), 1.0, 30.0))
+
+
+def configurations(
+    snaps: Sequence[tuple[float, np.ndarray, np.ndarray]], path: Path, title: str = ""
+) -> Path:
+    """Configurations at rest (red) / mobile (green) at several times (Figs. 7, 13).
+
+    ``snaps`` holds (time, points (N, 3), mobile (N,) bool). Top row: side view, x along the slope
+    vs z normal to it; bottom row: top view, x vs y.
+    """
+    k = len(snaps)
+    fig, axes = plt.subplots(2, k, figsize=(4.0 * k, 6.5), squeeze=False)
+    allp = np.concatenate([p for _, p, _ in snaps])
+    xlim = (allp[:, 0].min() - 1, allp[:, 0].max() + 1)
+    for j, (t, p, mob) in enumerate(snaps):
+        s = _marker_size(len(p))
+        for row, (c, lab) in enumerate(((2, "z (normal to slope)"), (1, "y (across slope)"))):
+            ax = axes[row, j]
+            ax.scatter(p[~mob, 0], p[~mob, c], s=s, c=REST, label=f"at rest ({(~mob).sum()})")
+            ax.scatter(p[mob, 0], p[mob, c], s=s, c=MOBILE, label=f"mobile ({mob.sum()})")
+            ax.set_xlim(*xlim)
+            ax.set_xlabel("x (down slope) [model units]")
+            ax.set_ylabel(f"{lab} [model units]")
+            if row == 0:
+                ax.set_title(f"t = {t:.4g}")
+            ax.legend(loc="upper right", fontsize=7, markerscale=2)
+    fig.suptitle(title or "configurations: red at rest, green mobile")
+    return _save(fig, path)
+
+
+def world_frame(points: np.ndarray, mobile: np.ndarray, phi: float, path: Path, t: float) -> Path:
+    """Final configuration rotated into the real (horizontal, vertical) frame of a slope phi.
+
+    The right-bottom panel of Figs. 7 and 13: the plane frame (x down slope, z normal) is rotated
+    by the slope angle so the base is drawn inclined as it is in reality.
+    """
+    x, z = points[:, 0], points[:, 2]
+    X = x * np.cos(phi) + z * np.sin(phi)
+    Z = -x * np.sin(phi) + z * np.cos(phi)
+    fig, ax = plt.subplots(figsize=(7, 5))
+    xb = np.array([min(0.0, x.min()), x.max() + 2])
+    ax.plot(xb * np.cos(phi), -xb * np.sin(phi), "k-", lw=1, label="base of the slope")
+    s = _marker_size(len(x))
+    ax.scatter(X[~mobile], Z[~mobile], s=s, c=REST, label="at rest")
+    ax.scatter(X[mobile], Z[mobile], s=s, c=MOBILE, label="mobile")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("horizontal distance [model units]")
+    ax.set_ylabel("elevation [model units]")
+    ax.set_title(
+        f"configuration at t = {t:.4g} in the real frame (slope {np.degrees(phi):.1f} deg)"
+    )
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def _pl_label(
+    prefix: str, lsq: PowerLawLSQ | None, ml: PowerLawML | None, scale: float = 1.0
+) -> tuple[str, str]:
+    a = b = ""
+    if lsq is not None:
+        a = (
+            f"{prefix} least squares: alpha = {lsq.alpha:.2f} +- {lsq.alpha_err:.2f}, "
+            f"R^2 = {lsq.r2:.4f}"
+        )
+    if ml is not None:
+        b = (
+            f"{prefix} max. likelihood: alpha = {ml.alpha:.2f} +- {ml.alpha_err:.2f}, "
+            f"xmin = {ml.xmin * scale:.3g}, KS = {ml.ks:.3f}"
+        )
+    return a, b
+
+
+def power_law_distribution(
+    data: np.ndarray,
+    lsq: PowerLawLSQ | None,
+    ml: PowerLawML | None,
+    path: Path,
+    xlabel: str,
+    title: str,
+    bins: int = 20,
+    ml_scale: float = 1.0,
+) -> Path:
+    """Log-log histogram (pdf) and CCDF of ``data`` with the least-squares and ML power laws.
+
+    Figs. 8, 15 (trigger intervals) and the bottom panels of Figs. 10, 17. ``ml_scale`` converts
+    the ML fit's ``xmin`` to data units when it was fitted on lattice units.
+    """
+    x = np.asarray(data, dtype=float)
+    x = x[np.isfinite(x) & (x > 0)]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.3))
+    la, lb = _pl_label("", lsq, ml, ml_scale)
+    c, dens, counts, _ = log_histogram(x, bins=bins)
+    keep = counts > 0
+    a1.loglog(c[keep], dens[keep], "o", color="tab:blue", label=f"histogram (n = {x.size})")
+    if lsq is not None:
+        xx = np.geomspace(lsq.line.x.min(), lsq.line.x.max(), 50)
+        a1.loglog(xx, lsq.line(xx), "k-", label=la)
+    if ml is not None:
+        xmin = ml.xmin * ml_scale
+        xx = np.geomspace(xmin, x.max(), 50)
+        frac = ml.n_tail / max(x.size, 1)
+        pdf = frac * (ml.alpha - 1) / xmin * (xx / xmin) ** (-ml.alpha)
+        a1.loglog(xx, pdf, "r--", label=lb)
+    a1.set_xlabel(xlabel)
+    a1.set_ylabel("probability density")
+    a1.legend(fontsize=7)
+    xs = np.sort(x)
+    ccdf = 1.0 - np.arange(xs.size) / xs.size
+    uniq, first = np.unique(xs, return_index=True)  # one point per distinct value (ties)
+    a2.loglog(uniq, ccdf[first], ".", ms=4, color="tab:blue", label="empirical P(X >= x)")
+    if ml is not None:
+        xmin = ml.xmin * ml_scale
+        xx = np.geomspace(xmin, xs.max(), 50)
+        frac = ml.n_tail / max(x.size, 1)
+        a2.loglog(
+            xx, frac * (xx / xmin) ** (1 - ml.alpha), "r--", label=f"ML: slope {1 - ml.alpha:.2f}"
+        )
+    a2.set_xlabel(xlabel)
+    a2.set_ylabel("complementary CDF")
+    a2.legend(fontsize=7)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def kinetic_energy(
+    t: np.ndarray,
+    ke: np.ndarray,
+    t_inc: np.ndarray,
+    dke: np.ndarray,
+    path: Path,
+    marks: dict[str, float] | None = None,
+) -> Path:
+    """Mean kinetic energy (red) and its increments (blue, rescaled) vs time (Figs. 9, 16)."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    a1.plot(t, ke, "r-", lw=1.2, label="mean kinetic energy")
+    if dke.size and np.nanmax(np.abs(dke)) > 0:
+        scale = np.nanmax(np.abs(ke)) / np.nanmax(np.abs(dke))
+        a1.plot(t_inc, dke * scale, "b-", lw=0.6, label=f"increments x {scale:.3g} (display)")
+    a1.set_ylabel("mean kinetic energy per particle [model units]")
+    a1.legend(fontsize=8)
+    pos = ke > 0
+    if pos.any():
+        a2.semilogy(t[pos], ke[pos], "r-", lw=1.2, label="mean kinetic energy")
+    if dke.size:
+        p = dke > 0
+        a2.semilogy(t_inc[p], dke[p], "b.", ms=2, label="positive increments")
+    a2.set_xlabel(TIME_LABEL)
+    a2.set_ylabel("log scale [model units]")
+    for ax in (a1, a2):
+        for name, tv in (marks or {}).items():
+            if tv is not None and np.isfinite(tv):
+                ax.axvline(tv, ls=":", lw=0.8, color="gray")
+                if ax is a1:
+                    ax.text(tv, ax.get_ylim()[1], name, rotation=90, va="top", fontsize=7)
+    a2.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def increments_transition(
+    early: np.ndarray | None,
+    gauss: GaussianFit | None,
+    late: np.ndarray | None,
+    lsq: PowerLawLSQ | None,
+    ml: PowerLawML | None,
+    path: Path,
+    early_label: str,
+    late_label: str,
+    bins: int = 20,
+) -> Path:
+    """Gaussian (early window, top) -> power law (to the end of triggering), Figs. 10, 17."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 8))
+    if early is not None and gauss is not None:
+        w = np.diff(gauss.centres).mean() if gauss.centres.size > 1 else 1.0
+        a1.bar(
+            gauss.centres,
+            gauss.density,
+            width=w,
+            color="tab:blue",
+            alpha=0.6,
+            label=f"increments, {early_label} (n = {gauss.n})",
+        )
+        xx = np.linspace(gauss.centres.min() - w, gauss.centres.max() + w, 200)
+        a1.plot(
+            xx,
+            gauss.pdf(xx),
+            "k-",
+            label=f"Gaussian: mu = {gauss.mu:.3g}, sigma = {gauss.sigma:.3g}, R^2 = {gauss.r2:.4f}",
+        )
+        a1.legend(fontsize=7)
+    else:
+        a1.text(
+            0.5, 0.5, "too few increments in the early window", ha="center", transform=a1.transAxes
+        )
+    a1.set_xlabel("mean kinetic energy increment dE [model units]")
+    a1.set_ylabel("probability density")
+    if late is not None and (lsq is not None or ml is not None):
+        x = late[np.isfinite(late) & (late > 0)]
+        c, dens, counts, _ = log_histogram(x, bins=bins)
+        k = counts > 0
+        a2.loglog(c[k], dens[k], "o", color="tab:blue", label=f"|dE|, {late_label} (n = {x.size})")
+        la, lb = _pl_label("", lsq, ml)
+        if lsq is not None:
+            xx = np.geomspace(lsq.line.x.min(), lsq.line.x.max(), 50)
+            a2.loglog(xx, lsq.line(xx), "k-", label=la)
+        if ml is not None:
+            xx = np.geomspace(ml.xmin, x.max(), 50)
+            frac = ml.n_tail / max(x.size, 1)
+            a2.loglog(
+                xx, frac * (ml.alpha - 1) / ml.xmin * (xx / ml.xmin) ** (-ml.alpha), "r--", label=lb
+            )
+        a2.legend(fontsize=7)
+    else:
+        a2.text(
+            0.5, 0.5, "too few increments to fit a power law", ha="center", transform=a2.transAxes
+        )
+    a2.set_xlabel("|mean kinetic energy increment| [model units]")
+    a2.set_ylabel("probability density")
+    return _save(fig, path)
+
+
+def mean_velocity(
+    t: np.ndarray,
+    vx: np.ndarray,
+    t_model: np.ndarray,
+    v_model: np.ndarray,
+    path: Path,
+    label: str,
+    t_fail: float,
+) -> Path:
+    """Mean velocity along the slope (green) vs the effective 1D model of eq. 19 (Figs. 11, 18)."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    ax.plot(t, vx, "g-", lw=1.5, label="simulation: mean v_x over all particles")
+    ax.plot(t_model, v_model, "k--", lw=1.5, label=label)
+    ax.axvline(t_fail, ls=":", color="gray", lw=0.8, label=f"failure instant t0 = {t_fail:.4g}")
+    ax.set_xlabel(TIME_LABEL)
+    ax.set_ylabel("mean velocity along the slope [model units]")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def velocity_components(
+    panels: Sequence[tuple[str, str, np.ndarray, GaussianFit | None]], path: Path, ncols: int = 3
+) -> Path:
+    """Histograms of v_x, v_y, v_z of mobile particles with Gaussian fits, early and late times.
+
+    ``panels`` holds (row label, component name, values, fit); log y shows the tails, where a
+    Gaussian is a parabola.
+    """
+    nrows = max(1, int(np.ceil(len(panels) / ncols)))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.6 * nrows), squeeze=False)
+    for ax in axes.ravel()[len(panels) :]:
+        ax.set_visible(False)
+    for ax, (row, comp, v, g) in zip(axes.ravel(), panels, strict=False):
+        v = v[np.isfinite(v)]
+        if g is not None:
+            w = np.diff(g.centres).mean() if g.centres.size > 1 else 1.0
+            k = g.density > 0
+            ax.semilogy(g.centres[k], g.density[k], "o", ms=3, label=f"{comp} (n = {v.size})")
+            xx = np.linspace(g.centres.min() - w, g.centres.max() + w, 200)
+            ax.semilogy(
+                xx, g.pdf(xx), "k-", label=f"Gauss mu={g.mu:.2g} sd={g.sigma:.2g} R^2={g.r2:.3f}"
+            )
+            ax.set_ylim(bottom=max(g.density[k].min() / 5, 1e-12) if k.any() else None)
+            ax.legend(fontsize=6)
+        else:
+            ax.text(
+                0.5,
+                0.5,
+                f"too few mobile particles ({v.size})",
+                ha="center",
+                transform=ax.transAxes,
+            )
+        ax.set_title(f"{comp}, {row}", fontsize=9)
+        ax.set_xlabel(f"{comp} [model units]")
+        ax.set_ylabel("probability density")
+    return _save(fig, path)
+
+
+def segregation(
+    points: np.ndarray,
+    large: np.ndarray,
+    edges: np.ndarray,
+    counts: np.ndarray,
+    fit: LineFit | None,
+    path: Path,
+) -> Path:
+    """Final configuration, large (blue) / small (green), and large counts per layer (Fig. 14)."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 8))
+    s = _marker_size(len(points))
+    a1.scatter(
+        points[~large, 0], points[~large, 2], s=s, c=SMALL, label=f"small ({(~large).sum()})"
+    )
+    a1.scatter(points[large, 0], points[large, 2], s=s, c=LARGE, label=f"large ({large.sum()})")
+    for e in edges:
+        a1.axhline(e, color="gray", lw=0.6, ls=":")
+    a1.set_xlabel("x (down slope) [model units]")
+    a1.set_ylabel("z (normal to slope) [model units]")
+    a1.set_title("final configuration, layers dotted")
+    a1.legend(fontsize=8)
+    idx = np.arange(1, len(counts) + 1)
+    k = counts > 0
+    a2.loglog(idx[k], counts[k], "bs", label="large particles per layer")
+    if fit is not None:
+        xx = np.geomspace(1, len(counts), 50)
+        a2.loglog(
+            xx, fit(xx), "k-", label=f"least squares: N ~ k^{fit.slope:.2f}, R^2 = {fit.r2:.4f}"
+        )
+    a2.set_xlabel("layer index k (1 = bottom)")
+    a2.set_ylabel("number of large particles")
+    a2.legend(fontsize=8)
+    return _save(fig, path)

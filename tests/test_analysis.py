@@ -1,0 +1,309 @@
+"""Analysis of a run directory: eq. 19, windows, segregation counter, analyze() end to end.
+
+The run directories are synthetic, built here in the exact run-directory format (summary.json,
+timeseries.csv, triggers.csv, particles.pvd + meshio VTU snapshots), so these tests do not need
+a simulation.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import meshio
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from coupling import analysis
+from coupling.analysis_io import list_snapshots, read_snapshot, read_timeseries
+
+DT = 1e-3
+EVERY = 10
+
+
+def _write_csv(path: Path, header: list[str], rows: list[list[float]]) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows(rows)
+
+
+def make_run_dir(
+    root: Path,
+    n: int = 400,
+    n_trigger: int | None = None,
+    radii_vary: bool = True,
+    steps: int = 6000,
+    seed: int = 0,
+    segregate: bool = True,
+) -> Path:
+    """A run directory in the contract format with progressive triggering from t = 1."""
+    rng = np.random.default_rng(seed)
+    root.mkdir(parents=True, exist_ok=True)
+    phi, gamma, g = math.radians(60.0), 0.01, 1.0
+    n_trigger = n if n_trigger is None else n_trigger
+    # initial positions on a jittered grid in the plane frame
+    nx, ny = 20, 5
+    nz = int(math.ceil(n / (nx * ny)))
+    grid = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1)
+    pos0 = grid.reshape(-1, 3)[:n].astype(float) + 0.5 + rng.normal(0, 0.05, (n, 3))
+    if radii_vary:
+        radius = rng.uniform(0.5, 0.6666, n)
+    else:
+        radius = np.full(n, 0.5)
+    mass = 8e-3 * radius**3 / 0.125 * rng.uniform(0.8, 1.2, n)
+    # trigger times: heavy-tailed intervals, quantised to the DEM step
+    trig = np.full(n, np.inf)
+    if n_trigger:
+        gaps = (rng.pareto(1.5, n_trigger) + 1) * 2 * DT
+        tt = 1.0 + np.concatenate([[0.0], np.cumsum(gaps[1:])])
+        trig[rng.permutation(n)[:n_trigger]] = np.round(tt / DT) * DT
+    m_mean, mu_D = float(mass.mean()), 0.5
+    v_inf = m_mean * g * (math.sin(phi) - mu_D * math.cos(phi)) / gamma
+    times = np.arange(0, steps + 1, EVERY) * DT
+    rows = []
+    for k, t in enumerate(times):
+        mob = trig <= t + 1e-12
+        nm = int(mob.sum())
+        tsince = np.where(mob, t - np.where(mob, trig, 0), 0.0)
+        v = v_inf * (1 - np.exp(-gamma * tsince / m_mean))  # eq. 19 with v0 = 0 per particle
+        ke = 0.5 * mass * v**2 + mob * rng.normal(0, 1e-6, n) ** 2
+        rows.append(
+            [k * EVERY, t, ke.mean(), v.mean(), 0.0, 0.0, nm, 0.1 * t, mu_D if nm else math.nan]
+        )
+    _write_csv(
+        root / "timeseries.csv",
+        [
+            "step",
+            "time",
+            "mean_ke",
+            "mean_vx",
+            "mean_vy",
+            "mean_vz",
+            "n_mobile",
+            "mean_theta",
+            "mean_mu_D",
+        ],
+        rows,
+    )
+    trows = [[i, trig[i], *pos0[i], radius[i], mass[i]] for i in range(n) if np.isfinite(trig[i])]
+    _write_csv(
+        root / "triggers.csv",
+        ["particle", "trigger_time", "x0", "y0", "z0", "radius", "mass"],
+        trows,
+    )
+    # snapshots
+    (root / "snapshots").mkdir(exist_ok=True)
+    snap_steps = np.linspace(0, steps, 5).astype(int)
+    pvd = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="0.1">', "<Collection>"]
+    for s in snap_steps:
+        t = s * DT
+        mob = (trig <= t + 1e-12).astype(np.int32)
+        pos = pos0.copy()
+        pos[:, 0] += mob * 5 * (t - 1.0)
+        if segregate and radii_vary and s == snap_steps[-1]:
+            # large particles sink: put them low in z
+            big = radius >= 0.62
+            u = rng.uniform(0, 1, n)
+            pos[:, 2] = nz * np.where(big, u**3, u)
+        vel = np.zeros((n, 3))
+        m = mob.astype(bool)
+        vel[m] = rng.normal([0.3, 0.0, 0.0], [0.05, 0.03, 0.02], (m.sum(), 3))
+        fname = f"snapshots/particles_{s:06d}.vtu"
+        meshio.write(
+            root / fname,
+            meshio.Mesh(
+                pos,
+                [("vertex", np.arange(n).reshape(-1, 1))],
+                point_data={
+                    "mobile": mob,
+                    "velocity": vel,
+                    "theta": np.full(n, 0.1 * t),
+                    "radius": radius,
+                    "mass": mass,
+                    "trigger_time": np.where(np.isfinite(trig), trig, -1.0),
+                    "id": np.arange(n, dtype=np.int32),
+                },
+            ),
+        )
+        pvd.append(f'<DataSet timestep="{t}" group="" part="0" file="{fname}"/>')
+    pvd += ["</Collection>", "</VTKFile>"]
+    (root / "particles.pvd").write_text("\n".join(pvd) + "\n")
+    ft = float(np.min(trig)) if n_trigger else None
+    summary = {
+        "scene": {"dem": {"dt": DT}},
+        "versions": {"rainslide": "test"},
+        "first_trigger_time": ft,
+        "triggered_fraction": n_trigger / n,
+        "final_mean_velocity": [rows[-1][3], 0.0, 0.0],
+        "steps": steps,
+        "time": steps * DT,
+        "wall_time": 1.0,
+        "n_particles": n,
+        "status": "completed",
+        "message": "",
+        "dem_config": {"slope_deg": 60.0, "gamma": gamma, "g": g, "gravity": True},
+    }
+    (root / "summary.json").write_text(json.dumps(summary))
+    return root
+
+
+# ----------------------------------------------------------------------------- eq. 19
+@pytest.mark.parametrize("v0", [0.0, 0.2, 1.5])
+def test_eq19_solves_eq18(v0: float) -> None:
+    """Eq. 19 is the solution of dv/dt = g sin phi - mu g cos phi - gamma v / m (eq. 18)."""
+    m, mu, phi, gamma, g = 0.007, 0.45, math.radians(60), 0.01, 1.0
+    t = np.linspace(0, 3 * m / gamma, 40)
+    ref = solve_ivp(
+        lambda _t, v: g * math.sin(phi) - mu * g * math.cos(phi) - gamma * v / m,
+        (0, t[-1]),
+        [v0],
+        t_eval=t,
+        rtol=1e-11,
+        atol=1e-13,
+    ).y[0]
+    got = analysis.effective_velocity(t, v0, m, mu, phi, gamma, g)
+    np.testing.assert_allclose(got, ref, rtol=1e-8, atol=1e-10)
+    # the terminal velocity is the fixed point of eq. 18
+    vinf = analysis.effective_terminal_velocity(m, mu, phi, gamma, g)
+    assert g * math.sin(phi) - mu * g * math.cos(phi) - gamma * vinf / m == pytest.approx(
+        0, abs=1e-12
+    )
+
+
+def test_eq19_rejects_bad_gamma() -> None:
+    with pytest.raises(ValueError, match="gamma"):
+        analysis.effective_velocity(1.0, 0.0, 0.007, 0.4, 1.0, 0.0)
+
+
+# ----------------------------------------------------------------------------- statistics
+def test_trigger_intervals_merge_simultaneous_and_skip_inf() -> None:
+    t = np.array([3.0, 1.0, 1.0, np.inf, 2.5, -1.0, np.nan])
+    np.testing.assert_allclose(analysis.trigger_intervals(t), [1.5, 0.5])
+
+
+def test_segregation_counter_hand_built() -> None:
+    """Layers split [min z, max z] into 4 equal slabs; large = radius in [0.62, 0.6667]."""
+    z = np.array([0.0, 0.5, 0.9, 1.1, 1.2, 2.2, 2.9, 3.5, 4.0, 4.0])
+    r = np.array([0.65, 0.63, 0.55, 0.66, 0.5, 0.62, 0.61, 0.6666, 0.7, 2 / 3])
+    edges, n_large, n_all = analysis.count_large_by_layer(z, r)
+    np.testing.assert_allclose(edges, [0, 1, 2, 3, 4])
+    # layer 1: z 0, .5 (.65, .63 large), .9 small -> 2 of 3; layer 2: 1.1 (.66), 1.2 -> 1 of 2
+    # layer 3: 2.2 (.62 large, edge inclusive), 2.9 (.61 small) -> 1 of 2
+    # layer 4: 3.5 (.6666), 4.0 (0.7 too large), 4.0 (2/3) -> 2 of 3 (top edge in layer 4)
+    assert n_large.tolist() == [2, 1, 1, 2]
+    assert n_all.tolist() == [3, 2, 2, 3]
+
+
+def test_windows_follow_mobile_fraction() -> None:
+    t = np.arange(0, 10.0)
+    ts = {"time": t, "n_mobile": np.array([0, 0, 5, 10, 30, 60, 90, 96, 100, 100.0])}
+    w = analysis.triggering_windows(ts, np.array([2.0, 3.0, 8.0, np.inf]), 100)
+    assert (w.t_first, w.t_10, w.t_95, w.t_last) == (2.0, 3.0, 7.0, 8.0)
+    assert w.t_end == 7.0  # the earlier of the last trigger and 95 % mobile
+    assert w.t_failure == 5.0 and "50 %" in w.failure_rule
+
+
+def test_dem_constants_units_and_fallback() -> None:
+    c = analysis.dem_constants({"dem_config": {"slope_deg": 45.0, "gamma": 0.02, "gravity": True}})
+    assert c["phi"] == pytest.approx(math.pi / 4) and c["gamma"] == 0.02
+    assert c["g"] == 1.0 and "g" in c["defaults"]  # bool switch "gravity" is not g
+    c = analysis.dem_constants({"dem_config": {"slope": 0.5}})
+    assert c["phi"] == 0.5  # <= pi/2 without a unit suffix: radians
+
+
+# ----------------------------------------------------------------------------- end to end
+EXPECTED = {
+    "configurations.png",
+    "final_configuration.png",
+    "trigger_intervals.png",
+    "kinetic_energy.png",
+    "ke_increments.png",
+    "mean_velocity.png",
+    "velocity_components.png",
+    "segregation.png",
+    "report.md",
+    "analysis.json",
+}
+
+
+def test_analyze_synthetic_run_writes_every_figure(tmp_path: Path) -> None:
+    run = make_run_dir(tmp_path / "run")
+    assert len(list_snapshots(run)) == 5
+    assert read_timeseries(run)["time"].size == 601
+    paths = analysis.analyze(run)
+    names = {p.name for p in paths}
+    assert EXPECTED <= names
+    for p in paths:
+        assert p.parent == run / "analysis" and p.stat().st_size > 0
+        if p.suffix == ".png":
+            assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    report = (run / "analysis" / "report.md").read_text()
+    assert "Skipped" not in report
+    num = json.loads((run / "analysis" / "analysis.json").read_text())
+    sec = num["sections"]
+    # the synthetic mean velocity is eq. 19 per particle: the model must be close at the end
+    mv = sec["mean_velocity"]
+    assert abs(mv["final_sim"] - mv["final_model"]) < 0.1 * abs(mv["final_model"])
+    # intervals were drawn as Pareto(alpha = 2.5) before quantisation; the ML fit finds a tail
+    assert 1.8 < sec["trigger_intervals"]["ml"]["alpha"] < 3.5
+    # the synthetic final configuration puts large particles low: counts fall upwards
+    seg = sec["segregation"]
+    assert seg["n_large"][0] > seg["n_large"][-1] and seg["slope"] < 0
+
+
+def test_analyze_equal_radii_skips_segregation(tmp_path: Path) -> None:
+    run = make_run_dir(tmp_path / "run", n=200, radii_vary=False, steps=3000)
+    out = tmp_path / "out"
+    names = {p.name for p in analysis.analyze(run, out)}
+    assert "segregation.png" not in names and "trigger_intervals.png" in names
+    assert "all radii equal" in (out / "report.md").read_text()
+
+
+@pytest.mark.parametrize("n_trigger", [0, 1])
+def test_analyze_degenerate_runs_still_report(tmp_path: Path, n_trigger: int) -> None:
+    run = make_run_dir(tmp_path / "run", n=100, n_trigger=n_trigger, steps=200)
+    paths = analysis.analyze(run)
+    report = (run / "analysis" / "report.md").read_text()
+    assert run / "analysis" / "report.md" in paths
+    assert "failed with" not in report  # skipped cleanly, not by an exception
+    assert report.count("**Skipped:**") >= 3
+    assert "trigger_intervals.png" not in {p.name for p in paths}
+    if n_trigger == 0:
+        assert "no particle ever triggered" in report
+
+
+def test_analyze_all_at_once_and_short_series(tmp_path: Path) -> None:
+    """Every particle triggers at the same step; the time series has only 3 rows."""
+    run = make_run_dir(tmp_path / "run", n=100, steps=20)
+    import csv as _csv
+
+    tr = list(_csv.reader(open(run / "triggers.csv")))
+    for row in tr[1:]:
+        row[1] = "0.001"
+    _write_csv(run / "triggers.csv", tr[0], tr[1:])
+    paths = analysis.analyze(run)
+    report = (run / "analysis" / "report.md").read_text()
+    assert "failed with" not in report
+    assert "1 triggered" in report or "0 positive intervals" in report
+    assert (run / "analysis" / "report.md") in paths
+
+
+def test_analyze_missing_files(tmp_path: Path) -> None:
+    (tmp_path / "empty").mkdir()
+    paths = analysis.analyze(tmp_path / "empty")
+    report = paths[-2].read_text()
+    assert "MISSING" in report and "failed with" not in report
+    with pytest.raises(ValueError, match="run_dir"):
+        analysis.analyze(tmp_path / "nope")
+
+
+def test_snapshot_roundtrip(tmp_path: Path) -> None:
+    run = make_run_dir(tmp_path / "run", n=50, steps=100, radii_vary=False)
+    t, p = list_snapshots(run)[-1]
+    s = read_snapshot(t, p)
+    assert t == pytest.approx(0.1) and s.points.shape == (50, 3)
+    assert set(np.unique(s.get("mobile"))) <= {0, 1}
