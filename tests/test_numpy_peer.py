@@ -125,8 +125,8 @@ def test_dem_euler_step_matches_numpy_peer():
     pos, m = np.asarray(pos, float), np.asarray(m, float)
     v0 = 0.05 * np.random.default_rng(5).standard_normal(pos.shape)
     sim = dem.Simulation(pos, radii, m, _minimal_config(dem), integrator="euler", dt=1e-3, seed=0)
-    if hasattr(sim, "velocities") and hasattr(sim, "set_velocities"):
-        sim.set_velocities(v0)
+    if hasattr(sim, "state") and hasattr(sim, "load_state"):  # non-zero initial velocities
+        sim.load_state({**sim.state(), "velocities": v0})
     else:
         v0 = np.zeros_like(pos)
     ref = peer.NumpyPeer(pos, m, velocities=v0, dt=1e-3, skin=0.0)
@@ -135,9 +135,9 @@ def test_dem_euler_step_matches_numpy_peer():
     scale = np.abs(ref.positions - pos).max()
     assert scale > 0
     np.testing.assert_allclose(np.asarray(sim.positions), ref.positions, rtol=0,
-                               atol=1e-9 * scale + 1e-13)
+                               atol=1e-12 * scale)
     np.testing.assert_allclose(np.asarray(sim.velocities), ref.velocities, rtol=0,
-                               atol=1e-9 * np.abs(ref.velocities).max() + 1e-15)
+                               atol=1e-12 * np.abs(ref.velocities).max())
 
 
 _LMP = importlib.util.spec_from_file_location(

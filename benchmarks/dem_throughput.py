@@ -1,0 +1,504 @@
+"""Throughput of the Simulation-1 particle step: Taichi ``dem`` vs LAMMPS vs NumPy/cKDTree.
+
+The timed step is "pure force + integrate" (paper eq. 10 pair force within ``L_r = sqrt 2``,
+eq. 16, and one integration step, dt = 1e-3) on the same particles (``dem.initial.simulation1``,
+or ``numpy_peer.jittered_grid`` when ``dem`` is missing), the same number of steps, zero initial
+velocities and no gravity, base, walls, friction, viscosity, triggering or water on any engine:
+
+* ``taichi``: ``dem.Simulation(..., integrator="euler")`` (eq. 14) with every optional component
+  of ``dem.DEMConfig`` switched off (``minimal_config``), arch from ``--arch``;
+* ``lammps``: ``pair_style table`` of eq. (10) + ``fix nve`` (velocity Verlet), ``mpirun -np 2``
+  (see ``lammps_peer.py``), neighbour skin tuned over ``--lammps-skins`` (best reported);
+* ``numpy``: ``numpy_peer.NumpyPeer`` (explicit Euler, cKDTree Verlet list with skin 0.2).
+
+Every engine runs in its own fresh process (Taichi may be initialised once per process; peak RSS
+is per process); warm-up steps (Taichi JIT, LAMMPS setup, first neighbour build) are excluded.
+Prints a table and the target checks and writes ``benchmarks/results/dem_throughput.json`` and
+``.png``.
+
+    python benchmarks/dem_throughput.py --quick          # smoke run (small sizes)
+    python benchmarks/dem_throughput.py                  # N = 3e3, 3e4, 3e5
+    python benchmarks/dem_throughput.py --arch cuda      # Taichi on a GPU (peers stay on CPU)
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import json
+import logging
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from lammps_peer import lammps_available, run_lammps  # noqa: E402
+from numpy_peer import NumpyPeer, jittered_grid  # noqa: E402
+
+log = logging.getLogger("dem_throughput")
+
+GRIDS = {3000: (20, 15, 10), 30000: (50, 30, 20), 300000: (100, 60, 50)}
+# steps per size: LAMMPS (the fastest CPU engine here) takes a few seconds
+DEFAULT_STEPS = {3000: 8000, 30000: 1000, 300000: 100}
+QUICK_GRIDS = {300: (10, 6, 5), 3000: (20, 15, 10)}
+QUICK_STEPS = {300: 500, 3000: 300}
+OPTIONAL = ("gravity", "base", "walls", "triggering", "friction", "water")
+DT = 1e-3
+
+
+# ----------------------------------------------------------------------------- helpers
+def dem_api_missing() -> str | None:
+    """Why the Taichi engine cannot run (``None`` if ``dem.Simulation`` & co. are importable)."""
+    try:
+        import dem.initial  # noqa: F401
+    except Exception as exc:  # ImportError or an error inside a half-written package
+        return f"import dem failed: {exc!r}"
+    for name in ("Simulation", "DEMConfig"):
+        if not hasattr(dem, name):
+            return f"dem.{name} missing"
+    if not hasattr(dem.initial, "simulation1"):
+        return "dem.initial.simulation1 missing"
+    return None
+
+
+def minimal_config(dem, **extra):
+    """``dem.DEMConfig`` with only the eq.-(10) interaction on (optional components off)."""
+    params = inspect.signature(dem.DEMConfig).parameters
+    kw = {s: False for s in OPTIONAL if s in params}
+    if "gamma" in params:
+        kw["gamma"] = 0.0
+    if "force" in params:
+        kw["force"] = "eq10"
+    kw.update(extra)
+    return dem.DEMConfig(**kw)
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def _peak_rss_bytes() -> int:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # KiB on Linux
+
+
+def make_particles(grid: tuple[int, int, int], seed: int = 0) -> tuple[dict, str]:
+    """Particles for one size: ``dem.initial.simulation1`` if present, else the peer's grid."""
+    if dem_api_missing() is None or _has_initial():
+        import dem.initial
+
+        pos, radii, masses = dem.initial.simulation1(*grid, seed=seed)
+        src = "dem.initial.simulation1"
+    else:
+        pos, radii, masses = jittered_grid(*grid, seed=seed)
+        src = "numpy_peer.jittered_grid"
+    return {"positions": np.asarray(pos, dtype=np.float64),
+            "radii": np.asarray(radii, dtype=np.float64),
+            "masses": np.asarray(masses, dtype=np.float64)}, src
+
+
+def _has_initial() -> bool:
+    try:
+        import dem.initial
+
+        return hasattr(dem.initial, "simulation1")
+    except Exception:
+        return False
+
+
+# ----------------------------------------------------------------------------- workers
+def worker_numpy(inp: Path, steps: int, warmup: int, skin: float) -> dict:
+    """Time the NumPy peer in this (fresh) process."""
+    d = np.load(inp)
+    rss0, peak0 = _rss_bytes(), _peak_rss_bytes()
+    peer = NumpyPeer(d["positions"], d["masses"], dt=DT, skin=skin)
+    peer.step(warmup)
+    t0 = time.perf_counter()
+    peer.step(steps)
+    wall = time.perf_counter() - t0
+    n = len(d["positions"])
+    np.save(inp.with_suffix(".numpy.npy"), peer.positions)
+    return {"engine": "numpy", "n": n, "steps": steps, "wall_s": wall,
+            "steps_per_s": steps / wall, "particle_steps_per_s": n * steps / wall, "skin": skin,
+            "rebuilds": peer.rebuilds, "memory_bytes": peer.memory_bytes(),
+            "rss_delta_bytes": _rss_bytes() - rss0,
+            "peak_rss_delta_bytes": _peak_rss_bytes() - peak0}
+
+
+def worker_taichi(inp: Path, steps: int, warmup: int, arch: str, profile: bool) -> dict:
+    """Time ``dem.Simulation`` in this (fresh) process; ``profile`` adds where the time goes."""
+    os.environ["RAINSLIDE_ARCH"] = arch
+    import taichi as ti
+
+    if profile:  # benchmark-only: turn on Taichi's kernel profiler in dem.runtime's ti.init
+        _init = ti.init
+
+        def _init_profiled(*a, **k):
+            k.setdefault("kernel_profiler", True)
+            return _init(*a, **k)
+
+        ti.init = _init_profiled
+    import dem
+    import dem.runtime
+
+    dem.runtime.init(arch)
+    d = np.load(inp)
+    n = len(d["positions"])
+    cfg = minimal_config(dem)
+    rss0, peak0 = _rss_bytes(), _peak_rss_bytes()
+    t_build = time.perf_counter()
+    sim = dem.Simulation(d["positions"], d["radii"], d["masses"], cfg, integrator="euler",
+                         dt=DT, seed=0)
+    t_build = time.perf_counter() - t_build
+    t_warm = time.perf_counter()
+    sim.step(warmup)
+    ti.sync()
+    t_warm = time.perf_counter() - t_warm
+    if profile:
+        ti.profiler.clear_kernel_profiler_info()
+        import cProfile
+        import io
+        import pstats
+
+        prof = cProfile.Profile()
+        prof.enable()
+    t0 = time.perf_counter()
+    sim.step(steps)
+    ti.sync()
+    wall = time.perf_counter() - t0
+    rec = {"engine": "taichi", "arch": dem.runtime.arch(), "n": n, "steps": steps,
+           "wall_s": wall, "steps_per_s": steps / wall, "particle_steps_per_s": n * steps / wall,
+           "build_s": t_build, "warmup_s": t_warm}
+    if profile:
+        prof.disable()
+        s = io.StringIO()
+        pstats.Stats(prof, stream=s).sort_stats("cumulative").print_stats(25)
+        rec["python_profile"] = s.getvalue()
+        try:
+            rec["kernel_profile"] = [
+                {"name": r.name, "counts": r.counter, "total_ms": r.total_time,
+                 "mean_ms": r.total_time / max(r.counter, 1)}
+                for r in ti.profiler.get_kernel_profiler_total_time_records()
+            ] if hasattr(ti.profiler, "get_kernel_profiler_total_time_records") else None
+        except Exception as exc:  # profiler API differs between Taichi versions
+            rec["kernel_profile"] = f"unavailable: {exc!r}"
+        if not rec.get("kernel_profile"):
+            import contextlib
+
+            buf = io.StringIO()
+            with contextlib.redirect_stdout(buf):
+                ti.profiler.print_kernel_profiler_info("count")
+            rec["kernel_profile_text"] = buf.getvalue()
+    mem = int(sim.memory_bytes()) if hasattr(sim, "memory_bytes") else None
+    rec.update(memory_bytes=mem, memory_bytes_per_particle=None if mem is None else mem / n,
+               rss_delta_bytes=_rss_bytes() - rss0, peak_rss_delta_bytes=_peak_rss_bytes() - peak0)
+    rec["rss_delta_per_particle"] = rec["rss_delta_bytes"] / n
+    rec["peak_rss_delta_per_particle"] = rec["peak_rss_delta_bytes"] / n
+    np.save(inp.with_suffix(".taichi.npy"), np.asarray(sim.positions, dtype=np.float64))
+    return rec
+
+
+def _spawn(args: list[str], timeout: float) -> dict:
+    env = dict(os.environ)
+    env.setdefault("OMP_NUM_THREADS", "1")
+    p = subprocess.run([sys.executable, str(Path(__file__).resolve()), *args],
+                       capture_output=True, text=True, timeout=timeout, check=False, env=env)
+    last = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
+    if p.returncode != 0 or not last:
+        raise RuntimeError(f"worker {args[:2]} failed (rc={p.returncode}): "
+                           f"{(p.stderr or p.stdout)[-1500:]}")
+    return json.loads(last[-1])
+
+
+# ----------------------------------------------------------------------------- driver
+def run_size(n_nominal: int, grid: tuple[int, int, int], steps: int, args, tmp: Path) -> list:
+    parts, src = make_particles(grid, seed=args.seed)
+    n = len(parts["positions"])
+    inp = tmp / f"particles_{n}.npz"
+    np.savez(inp, **parts)
+    warm = max(10, steps // 20)
+    recs: list[dict] = []
+    common = {"n": n, "grid": list(grid), "steps": steps, "particles_from": src}
+
+    if "lammps" in args.engines:
+        if lammps_available() is None:
+            recs.append({**common, "engine": "lammps", "missing": "lmp not found"})
+        for ranks in args.lammps_ranks if lammps_available() else []:
+            best = None
+            tried = []
+            for skin in args.lammps_skins:
+                try:
+                    r = run_lammps(parts["positions"], parts["masses"], steps, warmup=warm,
+                                   dt=DT, skin=skin, ranks=ranks,
+                                   workdir=tmp / f"lmp_{n}_{ranks}_{skin}")
+                except Exception as exc:
+                    tried.append({"skin": skin, "error": repr(exc)[:500]})
+                    continue
+                np.save(tmp / f"particles_{n}.lammps_{ranks}_{skin}.npy",
+                        r.pop("positions_final"))
+                tried.append({"skin": skin, "steps_per_s": r["steps_per_s"],
+                              "comm_pct": r["breakdown_pct"].get("Comm")})
+                if best is None or r["steps_per_s"] > best["steps_per_s"]:
+                    best = r
+            if best is None:
+                recs.append({**common, "engine": "lammps", "ranks": ranks, "missing": str(tried)})
+            else:
+                best.update(common, skin_scan=tried)
+                recs.append(best)
+            _progress(recs[-1])
+
+    if "numpy" in args.engines:
+        try:
+            r = _spawn(["--worker", "numpy", "--input", str(inp), "--steps", str(steps),
+                        "--warmup", "2", "--skin", "0.2"], timeout=args.timeout)
+            r.update(common)
+        except Exception as exc:
+            r = {**common, "engine": "numpy", "missing": repr(exc)[:1500]}
+        recs.append(r)
+        _progress(r)
+
+    if "taichi" in args.engines:
+        why = dem_api_missing()
+        if why is not None:
+            r = {**common, "engine": "taichi", "missing": why}
+        else:
+            wargs = ["--worker", "taichi", "--input", str(inp), "--steps", str(steps),
+                     "--warmup", str(warm), "--arch", args.arch]
+            if args.profile:
+                wargs.append("--profile")
+            try:
+                r = _spawn(wargs, timeout=args.timeout)
+                r.update(common)
+            except Exception as exc:
+                r = {**common, "engine": "taichi", "missing": repr(exc)[:1500]}
+        recs.append(r)
+        _progress(r)
+
+    # agreement of the final positions (Euler engines should agree closely; LAMMPS is Verlet)
+    ref_path = inp.with_suffix(".numpy.npy")
+    if ref_path.exists():
+        ref = np.load(ref_path)
+        disp = np.abs(ref - parts["positions"]).max()
+        for r in recs:
+            if "missing" in r:
+                continue
+            other = (inp.with_suffix(".taichi.npy") if r["engine"] == "taichi" else
+                     tmp / f"particles_{n}.lammps_{r.get('ranks')}_{r.get('skin')}.npy"
+                     if r["engine"] == "lammps" else None)
+            if other is not None and Path(other).exists():
+                r["max_dev_vs_numpy"] = float(np.abs(np.load(other) - ref).max())
+                r["max_displacement_numpy"] = float(disp)
+    # baseline: the fastest LAMMPS configuration measured (ranks x skin)
+    lams = [r for r in recs if r["engine"] == "lammps" and "missing" not in r]
+    lam = max(lams, key=lambda r: r["steps_per_s"]) if lams else None
+    for r in recs:
+        if lam is not None and "missing" not in r:
+            r["ratio_vs_lammps"] = r["steps_per_s"] / lam["steps_per_s"]
+            r["lammps_baseline"] = r is lam
+    return recs
+
+
+def _progress(r: dict) -> None:
+    if "missing" in r:
+        log.warning("N=%s %s: missing (%s)", r["n"], r["engine"], r["missing"][:200])
+    else:
+        log.info("N=%s %s: %.1f steps/s", r["n"], r["engine"], r["steps_per_s"])
+
+
+def print_table(recs: list[dict]) -> None:
+    hdr = f"{'N':>8} {'engine':>8} {'steps/s':>11} {'particle-steps/s':>17} {'vs LAMMPS':>10}"
+    print(hdr)
+    print("-" * len(hdr))
+    for r in recs:
+        if "missing" in r:
+            print(f"{r['n']:>8} {r['engine']:>8} {'missing':>11} {'-':>17} {'-':>10}"
+                  f"   ({r['missing'][:60]})")
+            continue
+        ratio = r.get("ratio_vs_lammps")
+        extra = ""
+        if r["engine"] == "lammps":
+            extra = (f"   {r['ranks']} rank(s), skin={r['skin']}, comm "
+                     f"{r['breakdown_pct'].get('Comm', float('nan')):.0f}%"
+                     + (" [baseline]" if r.get("lammps_baseline") else ""))
+        if r["engine"] == "taichi":
+            extra = f"   arch={r.get('arch')}"
+        print(f"{r['n']:>8} {r['engine']:>8} {r['steps_per_s']:>11.1f} "
+              f"{r['particle_steps_per_s']:>17.3e} "
+              f"{'-' if ratio is None else f'{ratio:.2f}x':>10}{extra}")
+
+
+def target_checks(recs: list[dict]) -> list[dict]:
+    """The project's throughput/memory targets, evaluated on what was measured."""
+    out = []
+    by = {}
+    for r in recs:
+        if "missing" in r:
+            continue
+        key = (r["n"], r["engine"])
+        if r["engine"] != "lammps" or r.get("lammps_baseline"):
+            by[key] = r
+    ns = sorted({r["n"] for r in recs})
+    small = [n for n in ns if n == 3000]
+    large = [n for n in ns if n == 300000]
+    for n in small:
+        t, lam = by.get((n, "taichi")), by.get((n, "lammps"))
+        out.append({"check": f"N={n}: Taichi steps/s >= 2x LAMMPS", "target": 2.0,
+                    "value": None if not (t and lam) else t["steps_per_s"] / lam["steps_per_s"]})
+    for n in large:
+        t, lam = by.get((n, "taichi")), by.get((n, "lammps"))
+        out.append({"check": f"N={n}: Taichi particle-steps/s >= 1.5x LAMMPS", "target": 1.5,
+                    "value": None if not (t and lam) else
+                    t["particle_steps_per_s"] / lam["particle_steps_per_s"]})
+    for n in ns:
+        t = by.get((n, "taichi"))
+        if t is not None and t.get("memory_bytes_per_particle") is not None:
+            out.append({"check": f"N={n}: Taichi sim.memory_bytes()/N < 1024 B", "target": 1024,
+                        "value": t["memory_bytes_per_particle"], "smaller_is_better": True})
+            out.append({"check": f"N={n}: Taichi peak-RSS growth/N < 1024 B (independent)",
+                        "target": 1024, "value": t["peak_rss_delta_per_particle"],
+                        "smaller_is_better": True})
+    for c in out:
+        v = c["value"]
+        if v is None:
+            c["status"] = "NOT MEASURED"
+        elif c.get("smaller_is_better"):
+            c["status"] = "PASS" if v < c["target"] else "FAIL"
+        else:
+            c["status"] = "PASS" if v >= c["target"] else "FAIL"
+    return out
+
+
+def plot(recs: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    engines = ["taichi", "lammps", "numpy"]
+    ns = sorted({r["n"] for r in recs})
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    w = 0.27
+    for k, e in enumerate(engines):
+        vals = []
+        for n in ns:
+            cand = [r["particle_steps_per_s"] for r in recs
+                    if r["n"] == n and r["engine"] == e and "missing" not in r]
+            vals.append(max(cand) if cand else np.nan)
+        ax.bar(np.arange(len(ns)) + (k - 1) * w, vals, w, label=e)
+    ax.set_xticks(np.arange(len(ns)), [f"N={n}" for n in ns])
+    ax.set_yscale("log")
+    ax.set_ylabel("particle-steps / s")
+    ax.set_title("Simulation-1 force + integrate step (eq. 10, dt=1e-3)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+",
+                    help="nominal N (3000, 30000, 300000) or any N: grid chosen as GRIDS or cubic")
+    ap.add_argument("--steps", type=int, nargs="+",
+                    help="timed steps, one value for all sizes or one per size")
+    ap.add_argument("--arch", default="cpu", choices=["cpu", "cuda", "vulkan", "gpu"])
+    ap.add_argument("--quick", action="store_true", help="small sizes, few steps (smoke run)")
+    ap.add_argument("--engines", nargs="+", default=["lammps", "numpy", "taichi"])
+    ap.add_argument("--lammps-skins", type=float, nargs="+", default=[0.1, 0.2, 0.3])
+    ap.add_argument("--lammps-ranks", type=int, nargs="+", default=[2, 1],
+                    help="MPI rank counts to run; the fastest is the baseline")
+    ap.add_argument("--profile", action="store_true", help="Taichi: cProfile + kernel profiler")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--timeout", type=float, default=1800.0, help="per engine run, seconds")
+    ap.add_argument("--out", type=Path, default=HERE / "results")
+    ap.add_argument("--tag", default="", help="suffix for the output file names")
+    # internal: one engine in a fresh process
+    ap.add_argument("--worker", choices=["numpy", "taichi"], help=argparse.SUPPRESS)
+    ap.add_argument("--input", type=Path, help=argparse.SUPPRESS)
+    ap.add_argument("--warmup", type=int, default=10, help=argparse.SUPPRESS)
+    ap.add_argument("--skin", type=float, default=0.2, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+
+    if args.worker == "numpy":
+        print(json.dumps(worker_numpy(args.input, args.steps[0], args.warmup, args.skin)))
+        return 0
+    if args.worker == "taichi":
+        print(json.dumps(worker_taichi(args.input, args.steps[0], args.warmup, args.arch,
+                                       args.profile)))
+        return 0
+
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    grids, steps_tab = (QUICK_GRIDS, QUICK_STEPS) if args.quick else (GRIDS, DEFAULT_STEPS)
+    sizes = args.sizes or list(grids)
+    if args.quick and args.lammps_skins == [0.1, 0.2, 0.3]:
+        args.lammps_skins = [0.2]
+    if args.quick and args.lammps_ranks == [2, 1]:
+        args.lammps_ranks = [2]
+    for s in sizes:
+        if s < 2:
+            raise ValueError(f"sizes={s!r} is out of range: every size must be >= 2")
+    if args.steps and len(args.steps) not in (1, len(sizes)):
+        raise ValueError(f"steps={args.steps!r} is out of range: give 1 or {len(sizes)} values")
+    for s in args.steps or []:
+        if s < 1:
+            raise ValueError(f"steps={s!r} is out of range: must be >= 1")
+    args.out.mkdir(parents=True, exist_ok=True)
+    recs: list[dict] = []
+    with tempfile.TemporaryDirectory(prefix="dem_throughput_") as td:
+        for k, s in enumerate(sizes):
+            grid = GRIDS.get(s) or QUICK_GRIDS.get(s) or (round(s ** (1 / 3)),) * 3
+            if args.steps:
+                st = args.steps[0] if len(args.steps) == 1 else args.steps[k]
+            else:
+                st = steps_tab.get(s) or max(20, int(2.4e7 / s))
+            recs += run_size(s, tuple(grid), st, args, Path(td))
+    print()
+    print_table(recs)
+    checks = target_checks(recs)
+    print()
+    for c in checks:
+        v = "-" if c["value"] is None else f"{c['value']:.3g}"
+        print(f"[{c['status']:>12}] {c['check']}: {v} (target {c['target']})")
+    for r in recs:
+        if r["engine"] == "taichi" and "memory_bytes" in r:
+            print(f"N={r['n']} Taichi memory: sim.memory_bytes()/N = "
+                  f"{r['memory_bytes_per_particle']} B, RSS growth/N = "
+                  f"{r['rss_delta_per_particle']:.0f} B, peak-RSS growth/N = "
+                  f"{r['peak_rss_delta_per_particle']:.0f} B")
+    meta = {"host": platform.node(), "cpu_count": os.cpu_count(), "python": sys.version.split()[0],
+            "loadavg_start_end": list(os.getloadavg()), "dt": DT, "arch": args.arch,
+            "lammps_ranks": args.lammps_ranks, "lammps_skins": args.lammps_skins,
+            "physics": "eq. (10) force within L_r=sqrt(2) + one integration step; no gravity, "
+                       "base, walls, friction, viscosity, triggering, water; v0 = 0",
+            "integrators": {"taichi": "euler (eq. 14)", "numpy": "euler (eq. 14)",
+                            "lammps": "velocity Verlet (fix nve)"}}
+    name = f"dem_throughput{args.tag}"
+    for r in recs:  # large text blobs go to the JSON only
+        r.pop("positions_final", None)
+    (args.out / f"{name}.json").write_text(
+        json.dumps({"meta": meta, "results": recs, "checks": checks}, indent=1))
+    plot(recs, args.out / f"{name}.png")
+    print(f"\nwrote {args.out / (name + '.json')} and .png")
+    for r in recs:
+        if r.get("python_profile"):
+            print(f"\n--- Taichi profile N={r['n']} (cProfile of sim.step, cumulative) ---")
+            print("\n".join(r["python_profile"].splitlines()[:40]))
+            if r.get("kernel_profile"):
+                for k in sorted(r["kernel_profile"], key=lambda x: -x["total_ms"])[:12]:
+                    print(f"  kernel {k['name']:<50} calls={k['counts']:>7} "
+                          f"total={k['total_ms']:.1f} ms mean={k['mean_ms']:.4f} ms")
+            elif r.get("kernel_profile_text"):
+                print(r["kernel_profile_text"][:3000])
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
