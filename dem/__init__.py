@@ -1,0 +1,26 @@
+"""Particle mechanics of the rain-induced landslide model (paper Section 2.3, eqs. 6-19).
+
+``dem`` never imports ``hydro``: the water content arrives as a per-particle array through
+:meth:`dem.Simulation.set_water_content`.  Taichi is imported only when :class:`Simulation` is
+first used (``dem.initial``, ``dem.forces``, ``dem.effective`` are plain NumPy).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from dem import effective, forces, initial
+from dem.config import DEMConfig
+
+if TYPE_CHECKING:
+    from dem.simulation import Simulation
+
+__all__ = ["DEMConfig", "Simulation", "effective", "forces", "initial"]
+
+
+def __getattr__(name: str) -> object:
+    if name == "Simulation":
+        from dem.simulation import Simulation
+
+        return Simulation
+    raise AttributeError(f"module 'dem' has no attribute {name!r}")

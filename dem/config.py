@@ -1,0 +1,134 @@
+"""Every parameter of the particle model (paper Sections 2.3 and 3, Table 1) in one dataclass.
+
+Defaults are the paper's Table 1 (Simulation 1); values the paper leaves open carry the default
+documented in ``docs/parts/dem.md``.  Invalid values raise ``ValueError`` naming the field, the
+value and the allowed range.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+
+FORCES = ("eq10", "eq11")
+
+
+@dataclass(frozen=True)
+class DEMConfig:
+    """Constants of eqs. (6)-(16) and the stochastic variations of Section 3.
+
+    Geometry is in the frame of the inclined plane: x down-slope, y across, z normal to the
+    plane, base at z = 0.  ``container_length`` / ``container_width`` of ``None`` are inferred
+    from the initial positions by :class:`dem.Simulation` (tight box around the particles).
+    """
+
+    # Table 1
+    slope_deg: float = 60.0  # phi, slope angle (eq. 7, 13, gravity)
+    friction_angle_deg: float = 40.0  # phi', friction angle (eq. 6, 7)
+    k1: float = 0.006  # repulsive coefficient (eq. 10, 11)
+    k2: float = 0.002  # attractive coefficient (eq. 10, 11)
+    g: float = 1.0  # gravity acceleration
+    c_k0: float = 0.5  # cohesion coefficient (Section 3)
+    mu_d0: float = 0.69  # upper dynamic friction (eq. 13)
+    mu_dlow0: float = 0.4  # lower dynamic friction (eq. 13)
+    gamma: float = 0.01  # viscosity (eq. 12)
+    # pair force
+    force: str = "eq10"  # "eq10": one diameter D; "eq11": R_i + R_j
+    diameter: float = 1.0  # D of eq. (10)
+    interaction_range: float = math.sqrt(2.0)  # L_r of eq. (16); eq11 uses L_r (R_i+R_j)/D
+    # triggering and water (values the paper leaves open)
+    v_d: float = 1e-3  # velocity threshold of eq. (9)
+    k_c: float = 20.0  # cohesion decay C' = c_k exp(-k_c theta) (eq. 7)
+    k_theta: float = 5.0  # mu_D(theta) decay rate (eq. 13)
+    k_p: float = 0.1  # pore pressure normalisation (eq. 8)
+    cohesion_depth_gradient: float = 0.1  # c_k grows by this fraction per unit depth
+    cohesion_variation: float = 0.05  # c_k = c_k0 (1 + 0.05 rn1), rn1 ~ U[0, 1] (Section 3)
+    friction_variation: float = 0.1  # mu = mu0 (1 + 0.1 rgn), rgn ~ N(0, 1) (Section 3)
+    gaussian_clip: float = 4.0  # |rgn| is clipped here so mu never changes sign
+    column_spacing: float = 1.0  # (x, y) bin size for depth and rn1(x, y)
+    # container and walls
+    wall_stiffness: float = 1.0  # linear wall spring, force per unit penetration
+    base_contact_gap: float = 0.05  # a particle touches the base when z <= R + gap (eq. 13)
+    container_length: float | None = None  # L_x; up-slope wall at x = 0, open front at x = L_x
+    container_width: float | None = None  # W; side walls at y = 0 and y = W (for x <= L_x)
+    open_front: bool = True  # False closes the box with a wall at x = L_x
+    # component switches
+    gravity: bool = True
+    base: bool = True
+    walls: bool = True
+    triggering: bool = True
+    friction: bool = True
+    water: bool = True
+    # neighbour list
+    skin: float = 0.3  # Verlet skin; lists are rebuilt when a particle moved more than skin/2
+    max_neighbours: int = 48  # initial capacity per particle (grows automatically)
+
+    def __post_init__(self) -> None:
+        _check(self)
+
+    @property
+    def slope(self) -> float:
+        """Slope angle phi in radians."""
+        return math.radians(self.slope_deg)
+
+    @property
+    def friction_angle(self) -> float:
+        """Friction angle phi' in radians."""
+        return math.radians(self.friction_angle_deg)
+
+    def replace(self, **changes: object) -> DEMConfig:
+        """A copy with ``changes`` applied (validated again)."""
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain dict of every field (for scene files and checkpoints)."""
+        return asdict(self)
+
+
+def _range(name: str, value: float, lo: float, hi: float, *, lo_open: bool = False,
+           hi_open: bool = False) -> None:
+    ok = (value > lo if lo_open else value >= lo) and (value < hi if hi_open else value <= hi)
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool)) or not ok \
+            or math.isnan(value):
+        lb = "(" if lo_open else "["
+        rb = ")" if hi_open else "]"
+        raise ValueError(
+            f"DEMConfig.{name}={value!r} is outside the valid range {lb}{lo}, {hi}{rb}")
+
+
+def _check(c: DEMConfig) -> None:
+    inf = math.inf
+    _range("slope_deg", c.slope_deg, 0.0, 90.0, hi_open=True)
+    _range("friction_angle_deg", c.friction_angle_deg, 0.0, 90.0, hi_open=True)
+    for name in ("k1", "k2", "g", "c_k0", "mu_d0", "mu_dlow0", "gamma", "k_c", "k_theta", "k_p",
+                 "cohesion_depth_gradient", "wall_stiffness", "base_contact_gap"):
+        _range(name, getattr(c, name), 0.0, inf, hi_open=True)
+    _range("v_d", c.v_d, 0.0, inf, hi_open=True)
+    _range("diameter", c.diameter, 0.0, inf, lo_open=True, hi_open=True)
+    _range("interaction_range", c.interaction_range, 0.0, inf, lo_open=True, hi_open=True)
+    _range("cohesion_variation", c.cohesion_variation, 0.0, 1.0)
+    _range("friction_variation", c.friction_variation, 0.0, 0.25)
+    _range("gaussian_clip", c.gaussian_clip, 0.0, 8.0, lo_open=True)
+    _range("column_spacing", c.column_spacing, 0.0, inf, lo_open=True, hi_open=True)
+    _range("skin", c.skin, 0.0, inf, lo_open=True, hi_open=True)
+    if c.force not in FORCES:
+        raise ValueError(f"DEMConfig.force={c.force!r} is not one of {FORCES}")
+    if c.force == "eq10" and c.interaction_range < c.diameter:
+        raise ValueError(
+            f"DEMConfig.interaction_range={c.interaction_range!r} must be >= diameter="
+            f"{c.diameter!r} (range [diameter, inf)) so that the attractive branch exists")
+    if c.force == "eq11" and c.interaction_range < c.diameter:
+        raise ValueError(
+            f"DEMConfig.interaction_range={c.interaction_range!r} must be >= diameter="
+            f"{c.diameter!r} (range [diameter, inf)): eq11 uses L_r (R_i+R_j)/D")
+    for name in ("container_length", "container_width"):
+        v = getattr(c, name)
+        if v is not None:
+            _range(name, v, 0.0, inf, lo_open=True, hi_open=True)
+    if not isinstance(c.max_neighbours, int) or isinstance(c.max_neighbours, bool) \
+            or not 4 <= c.max_neighbours <= 4096:
+        raise ValueError(
+            f"DEMConfig.max_neighbours={c.max_neighbours!r} is outside the valid range [4, 4096]")
+    for f in fields(c):
+        if f.type in ("bool",) and not isinstance(getattr(c, f.name), bool):
+            raise ValueError(f"DEMConfig.{f.name}={getattr(c, f.name)!r} must be True or False")

@@ -1,0 +1,451 @@
+"""Taichi kernels of the particle model: one fused gather loop per time step.
+
+Every kernel takes its data as ndarray arguments, so all :class:`dem.Simulation` instances share
+the compiled code.  State arrays are double-buffered, shape (2, N): a step reads slot ``p`` and
+writes slot ``1 - p``; each particle sums its own neighbours' forces (gather, no atomics), so the
+result does not depend on the thread count or schedule.
+
+Per step and particle (eq. 12): F = M g_vec + sum_j F_ij (eq. 10/11 within eq. 16) + walls
++ F_d (eq. 13, on the base) - gamma v.  Triggering (eqs. 7, 9): a particle is at rest when the
+in-plane part of gravity + pair forces is below its Mohr-Coulomb threshold and |v| < v_d;
+resting particles keep x and have v = 0.
+
+Heun (eq. 15) and velocity Verlet need the forces at the new positions r(t + dt) of the
+neighbours.  Both store the acceleration a(t) of every particle, so each particle recomputes its
+neighbours' new positions r_j + v_j dt + a_j dt^2 / 2 with the same expression the neighbour
+uses for itself (bit-identical), and one gather loop per step suffices.
+"""
+
+
+import taichi as ti
+
+vec3 = ti.types.vector(3, ti.f64)
+ivec3 = ti.types.vector(3, ti.i32)
+
+# integrators / forces (template arguments)
+EULER, HEUN, VERLET = 0, 1, 2
+EQ10, EQ11 = 10, 11
+
+# layout of the params array
+P_DT = 0
+P_GX = 1  # gravity acceleration vector (x, y, z) in the plane frame
+P_GY = 2
+P_GZ = 3
+P_K1 = 4
+P_K2 = 5
+P_D = 6
+P_LR = 7  # eq10: L_r; eq11: L_r / D (scale of R_i + R_j)
+P_GAMMA = 8
+P_MUD0 = 9
+P_MUL0 = 10
+P_FVAR = 11
+P_GCOS = 12  # g cos(phi): normal load per unit mass in eq. (13)
+P_VD = 13
+P_KW = 14
+P_LX = 15
+P_W = 16
+P_GAP = 17
+P_BASE = 18
+P_WALLS = 19
+P_OPEN = 20
+P_TRIG = 21
+P_FRIC = 22
+P_HALF_SKIN2 = 23
+P_GCLIP = 24
+N_PARAMS = 25
+
+# flags array
+F_REBUILD = 0
+F_MAXCOUNT = 1
+N_FLAGS = 2
+
+# spatial hash primes (as in Teschner et al. 2003); numpy side uses the same
+H1, H2, H3 = 73856093, 19349663, 83492791
+
+arr_v = ti.types.ndarray(dtype=vec3, ndim=1)
+arr_v2 = ti.types.ndarray(dtype=vec3, ndim=2)
+arr_iv = ti.types.ndarray(dtype=ivec3, ndim=1)
+arr_f = ti.types.ndarray(dtype=ti.f64, ndim=1)
+arr_i = ti.types.ndarray(dtype=ti.i32, ndim=1)
+arr_i2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
+
+
+# --------------------------------------------------------------------------- random numbers
+@ti.func
+def fmix32(h: ti.u32) -> ti.u32:
+    """MurmurHash3 finaliser: the counter-based generator behind rgn1, rgn2 (Section 3)."""
+    h ^= h >> 16
+    h *= ti.u32(0x85EBCA6B)
+    h ^= h >> 13
+    h *= ti.u32(0xC2B2AE35)
+    h ^= h >> 16
+    return h
+
+
+@ti.func
+def uniform01(seed: ti.u32, step: ti.i64, i: ti.i32, salt: ti.u32) -> ti.f64:
+    """U(0, 1) from a hash of (seed, step, particle, salt); never 0 or 1."""
+    lo = ti.cast(step & ti.i64(0xFFFFFFFF), ti.u32)
+    hi = ti.cast((step >> 32) & ti.i64(0xFFFFFFFF), ti.u32)
+    h = fmix32(ti.cast(i, ti.u32) * ti.u32(0x9E3779B1) + salt)
+    h = fmix32(h ^ (lo * ti.u32(0x85EBCA77) + ti.u32(0x27D4EB2F)))
+    h = fmix32(h ^ (hi * ti.u32(0xC2B2AE3D) + seed))
+    h = fmix32(h ^ seed)
+    return (ti.cast(h, ti.f64) + 0.5) * (1.0 / 4294967296.0)
+
+
+@ti.func
+def gaussian_pair(seed: ti.u32, step: ti.i64, i: ti.i32, clip: ti.f64) -> ti.math.vec2:
+    """Two independent N(0, 1) numbers (Box-Muller), clipped at +-clip."""
+    u1 = uniform01(seed, step, i, ti.u32(1))
+    u2 = uniform01(seed, step, i, ti.u32(2))
+    rad = ti.sqrt(-2.0 * ti.log(u1))
+    ang = 6.283185307179586 * u2
+    return ti.math.vec2(ti.math.clamp(rad * ti.cos(ang), -clip, clip),
+                        ti.math.clamp(rad * ti.sin(ang), -clip, clip))
+
+
+# --------------------------------------------------------------------------- forces
+@ti.func
+def pair_force(d: vec3, ri: ti.f64, rj: ti.f64, prm: ti.template(), kind: ti.template()) -> vec3:
+    """F_ij on i from j, d = x_j - x_i (eq. 10 or 11), zero beyond the cutoff of eq. (16)."""
+    sigma = prm[P_D]
+    lr = prm[P_LR]
+    if ti.static(kind == EQ11):
+        sigma = ri + rj
+        lr = prm[P_LR] * sigma
+    r2 = d.dot(d)
+    f = vec3(0.0)
+    if r2 <= lr * lr:
+        r = ti.sqrt(r2)
+        c = sigma * sigma / (r2 * r)  # (r / sigma)^-2 / r
+        if r < sigma:
+            f = -prm[P_K1] * c * d
+        elif r > sigma:
+            f = prm[P_K2] * c * d
+    return f
+
+
+@ti.func
+def wall_force(x: vec3, r: ti.f64, prm: ti.template()) -> vec3:
+    """Linear springs k_w * penetration from the base z = 0, the up-slope wall x = 0, the side
+    walls y = 0 and y = W (for x <= L_x) and, for a closed front, x = L_x."""
+    f = vec3(0.0)
+    kw = prm[P_KW]
+    if prm[P_BASE] > 0.5:
+        pen = r - x[2]
+        if pen > 0.0:
+            f[2] += kw * pen
+    if prm[P_WALLS] > 0.5:
+        pen = r - x[0]
+        if pen > 0.0:
+            f[0] += kw * pen
+        if x[0] <= prm[P_LX]:
+            pen = r - x[1]
+            if pen > 0.0:
+                f[1] += kw * pen
+            pen = x[1] + r - prm[P_W]
+            if pen > 0.0:
+                f[1] -= kw * pen
+            if prm[P_OPEN] < 0.5:
+                pen = x[0] + r - prm[P_LX]
+                if pen > 0.0:
+                    f[0] -= kw * pen
+    return f
+
+
+@ti.func
+def velocity_forces(v: vec3, x: vec3, r: ti.f64, m: ti.f64, w: ti.f64, i: ti.i32,
+                    step: ti.i64, seed: ti.u32, prm: ti.template()) -> vec3:
+    """Acceleration of dynamic friction (eq. 13, base contact only) and viscosity (eq. 12).
+
+    Friction opposes the in-plane velocity; its velocity change per step is capped at the
+    in-plane speed, so it can stop a particle but never reverse it.
+    """
+    a = -prm[P_GAMMA] / m * v
+    if prm[P_FRIC] > 0.5 and prm[P_BASE] > 0.5 and x[2] <= r + prm[P_GAP]:
+        speed = ti.sqrt(v[0] * v[0] + v[1] * v[1])
+        if speed > 0.0:
+            gs = gaussian_pair(seed, step, i, prm[P_GCLIP])
+            mu_d = prm[P_MUD0] * (1.0 + prm[P_FVAR] * gs[0])
+            mu_l = prm[P_MUL0] * (1.0 + prm[P_FVAR] * gs[1])
+            mu = mu_d * w + mu_l * (1.0 - w)
+            mag = ti.min(mu * prm[P_GCOS], speed / prm[P_DT])
+            a[0] -= mag * v[0] / speed
+            a[1] -= mag * v[1] / speed
+    return a
+
+
+@ti.func
+def predict(x: vec3, v: vec3, a: vec3, dt: ti.f64) -> vec3:
+    """r(t + dt) = r + v dt + a dt^2 / 2 (eq. 15, also velocity Verlet)."""
+    return x + v * dt + 0.5 * dt * dt * a
+
+
+@ti.func
+def gather(i: ti.i32, xi: vec3, ri: ti.f64, pos: ti.template(), vel: ti.template(),
+           acc: ti.template(), p: ti.i32, radius: ti.template(), nbr: ti.template(),
+           ncount: ti.template(), prm: ti.template(), kind: ti.template(),
+           predicted: ti.template()) -> vec3:
+    """sum_j F_ij over the neighbour list, at current (Euler) or predicted (Heun, Verlet)
+    positions of the neighbours."""
+    f = vec3(0.0)
+    dt = prm[P_DT]
+    for k in range(ncount[i]):
+        j = nbr[i, k]
+        xj = pos[p, j]
+        if ti.static(predicted):
+            xj = predict(xj, vel[p, j], acc[p, j], dt)
+        f += pair_force(xj - xi, ri, radius[j], prm, kind)
+    return f
+
+
+@ti.func
+def at_rest(fshear: vec3, v: vec3, thr: ti.f64, prm: ti.template()) -> ti.i32:
+    """Eq. (9): |F_i| < F_s + C' and |v| < v_d, with F_i's in-plane (x, y) part."""
+    rest = 0
+    if prm[P_TRIG] > 0.5:
+        fs = ti.sqrt(fshear[0] * fshear[0] + fshear[1] * fshear[1])
+        if fs < thr and v.norm() < prm[P_VD]:
+            rest = 1
+    return rest
+
+
+@ti.func
+def mark_trigger(i: ti.i32, mob: ti.i32, t: ti.f64, mobile: ti.template(),
+                 trig: ti.template()):
+    mobile[i] = mob
+    if mob == 1 and trig[i] == ti.math.inf:
+        trig[i] = t
+
+
+@ti.func
+def check_skin(i: ti.i32, xnext: vec3, xref: ti.template(), flags: ti.template(),
+               prm: ti.template()):
+    d = xnext - xref[i]
+    if d.dot(d) > prm[P_HALF_SKIN2]:
+        flags[F_REBUILD] = 1
+
+
+# --------------------------------------------------------------------------- step bodies
+@ti.func
+def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
+               vel: ti.template(), acc: ti.template(), xref: ti.template(),
+               mobile: ti.template(), trig: ti.template(), radius: ti.template(),
+               mwet: ti.template(), thr: ti.template(), wth: ti.template(),
+               nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
+               flags: ti.template(), kind: ti.template()):
+    """Eq. (14): r' = r + v dt, v' = v + F(r, v) dt / M, everything at the old time."""
+    q = 1 - p
+    x = pos[p, i]
+    v = vel[p, i]
+    r = radius[i]
+    m = mwet[i]
+    dt = prm[P_DT]
+    g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
+    fp = gather(i, x, r, pos, vel, acc, p, radius, nbr, ncount, prm, kind, False)
+    fi = m * g + fp
+    mob = 1 - at_rest(fi, v, thr[i], prm)
+    mark_trigger(i, mob, ti.cast(step, ti.f64) * dt, mobile, trig)
+    if mob == 1:
+        a = (fi + wall_force(x, r, prm)) / m + velocity_forces(v, x, r, m, wth[i], i, step,
+                                                                 seed, prm)
+        xn = x + v * dt
+        pos[q, i] = xn
+        vel[q, i] = v + a * dt
+        acc[q, i] = a
+        check_skin(i, xn, xref, flags, prm)
+    else:
+        pos[q, i] = x
+        vel[q, i] = vec3(0.0)
+        acc[q, i] = vec3(0.0)
+
+
+@ti.func
+def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
+                     vel: ti.template(), acc: ti.template(), xref: ti.template(),
+                     mobile: ti.template(), trig: ti.template(), radius: ti.template(),
+                     mwet: ti.template(), thr: ti.template(), wth: ti.template(),
+                     nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
+                     flags: ti.template(), kind: ti.template(), integrator: ti.template()):
+    """Eq. (15) (Heun) or velocity Verlet from (r, v, a)(t) to (r, v, a)(t + dt).
+
+    Heun: a1 = a(r', v + a dt), v^ = v + (a + a1) dt / 2, a2 = a(r', v^),
+    v' = v + (a + a2) dt / 2 as printed.  Verlet: v_h = v + a dt / 2, r' = r + v_h dt; the
+    conservative forces at r' and viscosity by the trapezoidal rule (closed form, implicit in
+    v'), friction evaluated with v_h.  Mobility for the next step is decided at t + dt.
+    """
+    q = 1 - p
+    x = pos[p, i]
+    v = vel[p, i]
+    a = acc[p, i]
+    r = radius[i]
+    m = mwet[i]
+    w = wth[i]
+    dt = prm[P_DT]
+    s1 = step + 1
+    g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
+    xn = predict(x, v, a, dt)
+    fp = gather(i, xn, r, pos, vel, acc, p, radius, nbr, ncount, prm, kind, True)
+    fi = m * g + fp
+    apos = (fi + wall_force(xn, r, prm)) / m
+    vn = vec3(0.0)
+    if mobile[i] == 1:
+        if ti.static(integrator == HEUN):
+            a1 = apos + velocity_forces(v + a * dt, xn, r, m, w, i, s1, seed, prm)
+            vhat = v + 0.5 * dt * (a + a1)
+            a2 = apos + velocity_forces(vhat, xn, r, m, w, i, s1, seed, prm)
+            vn = v + 0.5 * dt * (a + a2)
+        else:
+            vh = v + 0.5 * dt * a
+            vfric = velocity_forces(vh, xn, r, m, w, i, s1, seed, prm) + prm[P_GAMMA] / m * vh
+            vn = (vh + 0.5 * dt * (apos + vfric)) / (1.0 + 0.5 * dt * prm[P_GAMMA] / m)
+    mob = 1 - at_rest(fi, vn, thr[i], prm)
+    mark_trigger(i, mob, ti.cast(s1, ti.f64) * dt, mobile, trig)
+    pos[q, i] = xn
+    if mob == 1:
+        an = apos + velocity_forces(vn, xn, r, m, w, i, s1, seed, prm)
+        vel[q, i] = vn
+        acc[q, i] = an
+        check_skin(i, predict(xn, vn, an, dt), xref, flags, prm)
+    else:
+        vel[q, i] = vec3(0.0)
+        acc[q, i] = vec3(0.0)
+
+
+@ti.func
+def body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
+         vel: ti.template(), acc: ti.template(), xref: ti.template(), mobile: ti.template(),
+         trig: ti.template(), radius: ti.template(), mwet: ti.template(), thr: ti.template(),
+         wth: ti.template(), nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
+         flags: ti.template(), kind: ti.template(), integrator: ti.template()):
+    if ti.static(integrator == EULER):
+        euler_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, mwet, thr, wth,
+                   nbr, ncount, prm, flags, kind)
+    else:
+        heun_verlet_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, mwet,
+                         thr, wth, nbr, ncount, prm, flags, kind, integrator)
+
+
+@ti.kernel
+def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig: arr_f,
+        radius: arr_f, mwet: arr_f, thr: arr_f, wth: arr_f, nbr: arr_i2, ncount: arr_i,
+        prm: arr_f, flags: arr_i, slot: ti.i32, step0: ti.i64, nsteps: ti.i32, seed: ti.u32,
+        kind: ti.template(), integrator: ti.template(), serial: ti.template()) -> ti.i32:
+    """Advance up to ``nsteps`` steps from buffer ``slot``; returns 2 * done + rebuild flag.
+
+    ``serial``: all steps inside this call with serial particle loops (no per-step thread
+    sync, for small N), stopping after the step that asks for a neighbour rebuild.  Otherwise
+    exactly one step with a parallel particle loop.
+    """
+    n = pos.shape[1]
+    done = 0
+    if ti.static(serial):
+        while done < nsteps and flags[F_REBUILD] == 0:
+            p = (slot + done) % 2
+            for i in range(n):
+                body(i, p, step0 + done, seed, pos, vel, acc, xref, mobile, trig, radius, mwet,
+                     thr, wth, nbr, ncount, prm, flags, kind, integrator)
+            done += 1
+    else:
+        for i in range(n):
+            body(i, slot % 2, step0, seed, pos, vel, acc, xref, mobile, trig, radius, mwet, thr,
+                 wth, nbr, ncount, prm, flags, kind, integrator)
+        done = 1
+    return 2 * done + flags[F_REBUILD]
+
+
+@ti.kernel
+def refresh(pos: arr_v2, vel: arr_v2, acc: arr_v2, mobile: arr_i, trig: arr_f, radius: arr_f,
+            mwet: arr_f, thr: arr_f, wth: arr_f, nbr: arr_i2, ncount: arr_i, prm: arr_f,
+            slot: ti.i32, step: ti.i64, seed: ti.u32, set_mobility: ti.i32,
+            kind: ti.template()):
+    """Recompute a(t) (and, if ``set_mobility``, the eq. (9) state) at the current positions:
+    the starting point of Heun/Verlet after construction or a change of theta."""
+    for i in range(pos.shape[1]):
+        x = pos[slot, i]
+        v = vel[slot, i]
+        r = radius[i]
+        m = mwet[i]
+        g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
+        fi = m * g + gather(i, x, r, pos, vel, acc, slot, radius, nbr, ncount, prm, kind, False)
+        mob = mobile[i]
+        if set_mobility == 1:
+            mob = 1 - at_rest(fi, v, thr[i], prm)
+            mark_trigger(i, mob, ti.cast(step, ti.f64) * prm[P_DT], mobile, trig)
+        if mob == 1:
+            acc[slot, i] = (fi + wall_force(x, r, prm)) / m + velocity_forces(
+                v, x, r, m, wth[i], i, step, seed, prm)
+        else:
+            acc[slot, i] = vec3(0.0)
+            vel[slot, i] = vec3(0.0)
+
+
+@ti.kernel
+def pair_sums(pos: arr_v2, radius: arr_f, nbr: arr_i2, ncount: arr_i, prm: arr_f, slot: ti.i32,
+              out: arr_v, kind: ti.template()):
+    """out_i = sum_j F_ij at the current positions (diagnostics and tests)."""
+    for i in range(pos.shape[1]):
+        out[i] = gather(i, pos[slot, i], radius[i], pos, pos, pos, slot, radius, nbr, ncount,
+                        prm, kind, False)
+
+
+# --------------------------------------------------------------------------- neighbour lists
+@ti.func
+def cell_slot(c: ivec3, mask: ti.i32) -> ti.i32:
+    h = (ti.cast(c[0], ti.u32) * ti.u32(H1)) ^ (ti.cast(c[1], ti.u32) * ti.u32(H2)) ^ (
+        ti.cast(c[2], ti.u32) * ti.u32(H3))
+    return ti.cast(h & ti.cast(mask, ti.u32), ti.i32)
+
+
+@ti.kernel
+def snapshot_cells(pos: arr_v2, slot: ti.i32, xref: arr_v, cells: arr_iv, keys: arr_i,
+                   inv_cell: ti.f64, mask: ti.i32):
+    """xref = current positions; cell (floor(x / cell)) and hash-table slot of each particle."""
+    for i in range(pos.shape[1]):
+        x = pos[slot, i]
+        xref[i] = x
+        c = ivec3(ti.floor(x[0] * inv_cell, ti.i32), ti.floor(x[1] * inv_cell, ti.i32),
+                  ti.floor(x[2] * inv_cell, ti.i32))
+        cells[i] = c
+        keys[i] = cell_slot(c, mask)
+
+
+@ti.kernel
+def cells_of(xref: arr_v, cells: arr_iv, keys: arr_i, inv_cell: ti.f64, mask: ti.i32):
+    """Cell and slot of each reference position (used when a checkpoint is loaded)."""
+    for i in range(xref.shape[0]):
+        x = xref[i]
+        c = ivec3(ti.floor(x[0] * inv_cell, ti.i32), ti.floor(x[1] * inv_cell, ti.i32),
+                  ti.floor(x[2] * inv_cell, ti.i32))
+        cells[i] = c
+        keys[i] = cell_slot(c, mask)
+
+
+@ti.kernel
+def build_lists(xref: arr_v, cells: arr_iv, order: arr_i, start: arr_i, count: arr_i,
+                nbr: arr_i2, ncount: arr_i, reach2: ti.f64, mask: ti.i32, flags: arr_i):
+    """Neighbour list of every particle: all j != i within ``sqrt(reach2)`` at xref, scanning
+    the 27 cells around i in a fixed order and each cell's particles in ascending id
+    (``order`` is a stable sort by slot), so the list is a deterministic function of xref.
+    Hash collisions are resolved by comparing the cell coordinates."""
+    cap = nbr.shape[1]
+    for i in range(xref.shape[0]):
+        xi = xref[i]
+        ci = cells[i]
+        c = 0
+        for dz, dy, dx in ti.static(ti.ndrange((-1, 2), (-1, 2), (-1, 2))):
+            cc = ci + ivec3(dx, dy, dz)
+            s = cell_slot(cc, mask)
+            for k in range(start[s], start[s] + count[s]):
+                j = order[k]
+                cj = cells[j]
+                if j != i and cj[0] == cc[0] and cj[1] == cc[1] and cj[2] == cc[2]:
+                    d = xref[j] - xi
+                    if d.dot(d) <= reach2:
+                        if c < cap:
+                            nbr[i, c] = j
+                        c += 1
+        ncount[i] = ti.min(c, cap)
+        if c > cap:
+            ti.atomic_max(flags[F_MAXCOUNT], c)

@@ -1,0 +1,108 @@
+"""Verlet neighbour lists by spatial hashing in an unbounded domain (eq. 16).
+
+Cells of side ``reach = max cutoff + skin`` are hashed into a fixed table of 2^k slots (k from N),
+so a particle that runs out far beyond the container is neither lost nor wrapped: a collision of
+two cells in one slot only adds candidates, which are told apart by their integer cell
+coordinates.  Particles are sorted by slot with a stable sort, so each list comes out in a
+deterministic order (cells in fixed order, ids ascending within a cell).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import taichi as ti
+
+from dem import kernels as K
+
+log = logging.getLogger(__name__)
+
+
+def table_bits(n: int) -> int:
+    """log2 of the hash table size: the next power of two >= 2 n (at least 2^10)."""
+    return max(10, int(np.ceil(np.log2(max(2 * n, 2)))))
+
+
+def slots_numpy(cells: np.ndarray, mask: int) -> np.ndarray:
+    """The hash-table slot of integer cells (N, 3), identical to the kernel's ``cell_slot``."""
+    c = cells.astype(np.int64).astype(np.uint32)
+    with np.errstate(over="ignore"):
+        h = (c[:, 0] * np.uint32(K.H1)) ^ (c[:, 1] * np.uint32(K.H2)) ^ (c[:, 2] * np.uint32(K.H3))
+    return (h & np.uint32(mask)).astype(np.int32)
+
+
+class NeighbourList:
+    """Per-particle neighbour lists (ids within ``reach`` at the reference positions)."""
+
+    def __init__(self, n: int, reach: float, capacity: int) -> None:
+        self.n = n
+        self.reach = float(reach)
+        self.capacity = int(capacity)
+        self.bits = table_bits(n)
+        self.mask = (1 << self.bits) - 1
+        self.cells = ti.ndarray(K.ivec3, shape=(n,))
+        self.keys = ti.ndarray(ti.i32, shape=(n,))
+        self.order = ti.ndarray(ti.i32, shape=(n,))
+        self.start = ti.ndarray(ti.i32, shape=(1 << self.bits,))
+        self.count = ti.ndarray(ti.i32, shape=(1 << self.bits,))
+        self.ncount = ti.ndarray(ti.i32, shape=(n,))
+        self.nbr = ti.ndarray(ti.i32, shape=(n, self.capacity))
+        self.builds = 0
+
+    def _sort(self) -> None:
+        keys = self.keys.to_numpy()
+        order = np.argsort(keys, kind="stable").astype(np.int32)
+        counts = np.bincount(keys, minlength=self.mask + 1).astype(np.int32)
+        starts = np.zeros_like(counts)
+        np.cumsum(counts[:-1], out=starts[1:])
+        self.order.from_numpy(order)
+        self.start.from_numpy(starts)
+        self.count.from_numpy(counts)
+
+    def build(self, pos: ti.Ndarray, slot: int, xref: ti.Ndarray, flags: ti.Ndarray,
+              from_xref: bool = False) -> None:
+        """Rebuild from the positions in buffer ``slot`` (copied to ``xref``), or from ``xref``
+        itself (``from_xref``, used by checkpoints so the list is the same as before)."""
+        inv = 1.0 / self.reach
+        if from_xref:
+            K.cells_of(xref, self.cells, self.keys, inv, self.mask)
+        else:
+            K.snapshot_cells(pos, slot, xref, self.cells, self.keys, inv, self.mask)
+        self._sort()
+        while True:
+            flags[K.F_MAXCOUNT] = 0
+            K.build_lists(xref, self.cells, self.order, self.start, self.count, self.nbr,
+                          self.ncount, self.reach**2, self.mask, flags)
+            need = int(flags[K.F_MAXCOUNT])
+            if need <= self.capacity:
+                break
+            self.capacity = int(need * 1.25) + 4
+            log.info("neighbour capacity grows to %d per particle", self.capacity)
+            self.nbr = ti.ndarray(ti.i32, shape=(self.n, self.capacity))
+        flags[K.F_REBUILD] = 0
+        self.builds += 1
+
+    def memory_bytes(self) -> int:
+        """Bytes held by the list and the hash table."""
+        n, t = self.n, 1 << self.bits
+        return n * (12 + 4 + 4 + 4) + 2 * 4 * t + 4 * n * self.capacity
+
+    def pairs(self) -> np.ndarray:
+        """All listed (i, j) with i < j, shape (P, 2), sorted (for tests)."""
+        nbr = self.nbr.to_numpy()
+        cnt = self.ncount.to_numpy()
+        ii = np.repeat(np.arange(self.n), cnt)
+        jj = np.concatenate([nbr[i, :c] for i, c in enumerate(cnt)]) if self.n else np.zeros(0)
+        keep = ii < jj
+        p = np.stack([ii[keep], jj[keep]], axis=1).astype(np.int64)
+        return p[np.lexsort((p[:, 1], p[:, 0]))]
+
+
+def brute_force_pairs(positions: np.ndarray, cut: np.ndarray | float) -> np.ndarray:
+    """All (i, j), i < j, with |x_i - x_j| <= cut (scalar or (N, N) matrix), O(N^2) reference."""
+    x = np.asarray(positions, dtype=np.float64)
+    d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(-1)
+    cut2 = np.asarray(cut, dtype=np.float64) ** 2
+    i, j = np.nonzero(np.triu(d2 <= cut2, k=1))
+    return np.stack([i, j], axis=1).astype(np.int64)

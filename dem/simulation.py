@@ -1,0 +1,351 @@
+"""The particle simulation: state, stepping, water content, checkpoints (eqs. 7-16)."""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+import taichi as ti
+
+from dem import columns, forces, runtime
+from dem import kernels as K
+from dem.config import DEMConfig
+from dem.neighbours import NeighbourList
+
+log = logging.getLogger(__name__)
+
+INTEGRATORS = {"euler": K.EULER, "heun": K.HEUN, "verlet": K.VERLET}
+SERIAL_BELOW = 6000  # particle count below which steps run serially inside one kernel call
+
+
+def _as_array(name: str, a: object, shape: tuple[int, ...], positive: bool = False) -> np.ndarray:
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.shape != shape:
+        raise ValueError(f"{name} has shape {arr.shape}, expected {shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains non-finite values (valid range: finite numbers)")
+    if positive and arr.size and arr.min() <= 0:
+        raise ValueError(f"{name} has min {arr.min()!r}, outside the valid range (0, inf)")
+    return arr.copy()
+
+
+class Simulation:
+    """Particles on the inclined plane, advanced by eq. (14) ``euler``, eq. (15) ``heun`` or a
+    velocity Verlet ``verlet``, with the triggering of eqs. (7)-(9) and forces of eqs. (10)-(13).
+
+    Water content arrives per particle through :meth:`set_water_content`; all random parameter
+    variations are counter-based hashes of ``seed``, so runs are reproducible and a checkpoint
+    (:meth:`state` / :meth:`load_state`) continues bit-identically.
+    """
+
+    def __init__(self, positions: np.ndarray, radii: np.ndarray, masses: np.ndarray,
+                 config: DEMConfig | None = None, integrator: str = "euler", dt: float = 1e-3,
+                 seed: int = 0, arch: str | None = None, *, parallel: bool | None = None
+                 ) -> None:
+        runtime.init(arch)
+        config = DEMConfig() if config is None else config
+        if not isinstance(config, DEMConfig):
+            raise ValueError(f"config={config!r} is not a DEMConfig")
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator={integrator!r} is not one of {sorted(INTEGRATORS)}")
+        if not (isinstance(dt, (int, float)) and 0 < dt < math.inf):
+            raise ValueError(f"dt={dt!r} is outside the valid range (0, inf)")
+        if not (isinstance(seed, (int, np.integer)) and 0 <= seed < 2**32):
+            raise ValueError(f"seed={seed!r} is outside the valid range [0, 2**32)")
+        x = np.asarray(positions, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != 3 or len(x) < 1:
+            raise ValueError(f"positions has shape {x.shape}, expected (N, 3) with N >= 1")
+        n = len(x)
+        x = _as_array("positions", x, (n, 3))
+        r = _as_array("radii", radii, (n,), positive=True)
+        m = _as_array("masses", masses, (n,), positive=True)
+        if config.container_length is None or config.container_width is None:
+            config = config.replace(
+                container_length=config.container_length or float((x[:, 0] + r).max()),
+                container_width=config.container_width or float((x[:, 1] + r).max()))
+        self.config = config
+        self.integrator = integrator
+        self.dt = float(dt)
+        self.seed = int(seed)
+        self.n = n
+        self._kind = K.EQ10 if config.force == "eq10" else K.EQ11
+        self._int = INTEGRATORS[integrator]
+        self._serial = (n < SERIAL_BELOW) if parallel is None else not parallel
+        self._steps = 0
+        self._slot = 0
+        self._radii = r
+        self._masses = m
+        self._theta = np.zeros(n)
+        self._rn1 = columns.column_uniform(x, config.column_spacing, self.seed)
+        self._depth = columns.depth_below_surface(x, r, config.column_spacing)
+
+        self._pos = ti.ndarray(K.vec3, shape=(2, n))
+        self._vel = ti.ndarray(K.vec3, shape=(2, n))
+        self._acc = ti.ndarray(K.vec3, shape=(2, n))
+        self._xref = ti.ndarray(K.vec3, shape=(n,))
+        self._mobile = ti.ndarray(ti.i32, shape=(n,))
+        self._trig = ti.ndarray(ti.f64, shape=(n,))
+        self._radius = ti.ndarray(ti.f64, shape=(n,))
+        self._mwet = ti.ndarray(ti.f64, shape=(n,))
+        self._thr = ti.ndarray(ti.f64, shape=(n,))
+        self._wth = ti.ndarray(ti.f64, shape=(n,))
+        self._prm = ti.ndarray(ti.f64, shape=(K.N_PARAMS,))
+        self._flags = ti.ndarray(ti.i32, shape=(K.N_FLAGS,))
+
+        self._pos.from_numpy(np.stack([x, x]))
+        zeros = np.zeros((2, n, 3))
+        self._vel.from_numpy(zeros)
+        self._acc.from_numpy(zeros)
+        self._mobile.from_numpy(np.zeros(n, dtype=np.int32))
+        self._trig.from_numpy(np.full(n, np.inf))
+        self._radius.from_numpy(r)
+        self._flags.from_numpy(np.zeros(K.N_FLAGS, dtype=np.int32))
+        self._prm.from_numpy(self._params())
+        self._nl = NeighbourList(n, self._reach(), config.max_neighbours)
+        self._update_material()
+        self._nl.build(self._pos, 0, self._xref, self._flags)
+        self._refresh(set_mobility=True)
+
+    # ------------------------------------------------------------------ setup helpers
+    def _reach(self) -> float:
+        c = self.config
+        if c.force == "eq10":
+            cut = c.interaction_range
+        else:
+            cut = c.interaction_range / c.diameter * 2.0 * float(self._radii.max())
+        return cut + c.skin
+
+    def _params(self) -> np.ndarray:
+        c = self.config
+        p = np.zeros(K.N_PARAMS)
+        gvec = forces.gravity_acceleration(c)
+        p[K.P_DT] = self.dt
+        p[K.P_GX], p[K.P_GY], p[K.P_GZ] = gvec
+        p[K.P_K1] = c.k1
+        p[K.P_K2] = c.k2
+        p[K.P_D] = c.diameter
+        p[K.P_LR] = c.interaction_range if c.force == "eq10" else c.interaction_range / c.diameter
+        p[K.P_GAMMA] = c.gamma
+        p[K.P_MUD0] = c.mu_d0
+        p[K.P_MUL0] = c.mu_dlow0
+        p[K.P_FVAR] = c.friction_variation
+        p[K.P_GCOS] = c.g * math.cos(c.slope)
+        p[K.P_VD] = c.v_d
+        p[K.P_KW] = c.wall_stiffness
+        p[K.P_LX] = c.container_length
+        p[K.P_W] = c.container_width
+        p[K.P_GAP] = c.base_contact_gap
+        p[K.P_BASE] = float(c.base)
+        p[K.P_WALLS] = float(c.walls)
+        p[K.P_OPEN] = float(c.open_front)
+        p[K.P_TRIG] = float(c.triggering)
+        p[K.P_FRIC] = float(c.friction)
+        p[K.P_HALF_SKIN2] = (0.5 * c.skin) ** 2
+        p[K.P_GCLIP] = c.gaussian_clip
+        return p
+
+    def _update_material(self) -> None:
+        """Wet mass, Mohr-Coulomb threshold and mu_D weight from theta and depth (eqs. 7-9, 13)."""
+        c = self.config
+        self._ck = forces.cohesion_coefficient(self._rn1, self._depth, c)
+        self._mwet.from_numpy(forces.wet_mass(self._masses, self._theta, c))
+        self._thr.from_numpy(forces.mohr_coulomb_threshold(
+            self._masses, self._theta, self._depth, self._ck, c))
+        self._wth.from_numpy(forces.friction_weight(self._theta, c))
+
+    def _refresh(self, set_mobility: bool) -> None:
+        K.refresh(self._pos, self._vel, self._acc, self._mobile, self._trig, self._radius,
+                  self._mwet, self._thr, self._wth, self._nl.nbr, self._nl.ncount, self._prm,
+                  self._slot, self._steps, self.seed, int(set_mobility), self._kind)
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` time steps (few kernel calls: serial multi-step kernels for small N,
+        one parallel kernel per step otherwise; the neighbour list is rebuilt as needed)."""
+        if not (isinstance(n, (int, np.integer)) and n >= 0):
+            raise ValueError(f"n={n!r} is outside the valid range [0, inf) (an integer)")
+        remaining = int(n)
+        if remaining and int(self._flags[K.F_REBUILD]):
+            self._nl.build(self._pos, self._slot, self._xref, self._flags)
+        while remaining > 0:
+            nl = self._nl
+            ret = K.run(self._pos, self._vel, self._acc, self._xref, self._mobile, self._trig,
+                        self._radius, self._mwet, self._thr, self._wth, nl.nbr, nl.ncount,
+                        self._prm, self._flags, self._slot, self._steps,
+                        remaining if self._serial else 1, self.seed, self._kind, self._int,
+                        self._serial)
+            done = ret // 2
+            self._steps += done
+            self._slot = (self._slot + done) % 2
+            remaining -= done
+            if ret % 2:
+                self._nl.build(self._pos, self._slot, self._xref, self._flags)
+
+    # ------------------------------------------------------------------ water and depth
+    def set_water_content(self, theta: np.ndarray) -> None:
+        """Per-particle gravimetric water content theta (>= 0), used by eqs. (7), (8), (13)."""
+        th = _as_array("theta", theta, (self.n,))
+        if th.size and th.min() < 0:
+            raise ValueError(f"theta has min {th.min()!r}, outside the valid range [0, inf)")
+        self._theta = th
+        self._update_material()
+        if self._int != K.EULER:
+            self._refresh(set_mobility=False)
+
+    def set_depth(self, depth: np.ndarray) -> None:
+        """Override the depth below the initial surface (pore pressure eq. 8, cohesion)."""
+        d = _as_array("depth", depth, (self.n,))
+        if d.size and d.min() < 0:
+            raise ValueError(f"depth has min {d.min()!r}, outside the valid range [0, inf)")
+        self._depth = d
+        self._update_material()
+
+    # ------------------------------------------------------------------ views
+    @property
+    def positions(self) -> np.ndarray:
+        """Centres (N, 3) in the plane's frame (copy)."""
+        return self._pos.to_numpy()[self._slot]
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """Velocities (N, 3) (copy)."""
+        return self._vel.to_numpy()[self._slot]
+
+    @property
+    def accelerations(self) -> np.ndarray:
+        """Accelerations of the last force evaluation (N, 3) (copy)."""
+        return self._acc.to_numpy()[self._slot]
+
+    @property
+    def mobile(self) -> np.ndarray:
+        """Eq. (9) state of the latest evaluation: True = in motion (copy)."""
+        return self._mobile.to_numpy().astype(bool)
+
+    @property
+    def trigger_times(self) -> np.ndarray:
+        """First time each particle became mobile, ``inf`` if never (copy)."""
+        return self._trig.to_numpy()
+
+    @property
+    def radii(self) -> np.ndarray:
+        return self._radii.copy()
+
+    @property
+    def masses(self) -> np.ndarray:
+        """Dry masses m_i (copy)."""
+        return self._masses.copy()
+
+    @property
+    def wet_masses(self) -> np.ndarray:
+        """M_i = m_i (1 + theta_i) (eq. 7)."""
+        return forces.wet_mass(self._masses, self._theta, self.config)
+
+    @property
+    def theta(self) -> np.ndarray:
+        return self._theta.copy()
+
+    @property
+    def depth(self) -> np.ndarray:
+        """Depth below the surface of the initial layer (eq. 8's z)."""
+        return self._depth.copy()
+
+    @property
+    def cohesion_coefficient(self) -> np.ndarray:
+        """c_k of each particle (Section 3, with the depth law)."""
+        return self._ck.copy()
+
+    @property
+    def threshold(self) -> np.ndarray:
+        """F_s + C' of eq. (9) for each particle."""
+        return self._thr.to_numpy()
+
+    @property
+    def time(self) -> float:
+        return self._steps * self.dt
+
+    @property
+    def steps(self) -> int:
+        return self._steps
+
+    @property
+    def neighbour_builds(self) -> int:
+        """How many times the neighbour list was built."""
+        return self._nl.builds
+
+    def kinetic_energy(self) -> float:
+        """Sum of M_i |v_i|^2 / 2 with the wet mass."""
+        v = self.velocities
+        return float(0.5 * (self.wet_masses * (v * v).sum(axis=1)).sum())
+
+    def pair_forces(self) -> np.ndarray:
+        """sum_j F_ij for every particle at the current positions (eqs. 10/11, 16)."""
+        if int(self._flags[K.F_REBUILD]):
+            self._nl.build(self._pos, self._slot, self._xref, self._flags)
+        out = ti.ndarray(K.vec3, shape=(self.n,))
+        K.pair_sums(self._pos, self._radius, self._nl.nbr, self._nl.ncount, self._prm,
+                    self._slot, out, self._kind)
+        return out.to_numpy()
+
+    def interacting_pairs(self) -> np.ndarray:
+        """(i, j), i < j, of the neighbour list that lie within the cutoff of eq. (16) now."""
+        if int(self._flags[K.F_REBUILD]):
+            self._nl.build(self._pos, self._slot, self._xref, self._flags)
+        p = self._nl.pairs()
+        x = self.positions
+        d = np.linalg.norm(x[p[:, 0]] - x[p[:, 1]], axis=1)
+        cut = forces.cutoff(self.config, self._radii[p[:, 0]], self._radii[p[:, 1]])
+        return p[d <= cut]
+
+    def memory_bytes(self) -> int:
+        """Bytes of all per-particle device arrays, neighbour list and hash table included."""
+        n = self.n
+        device = n * (3 * 2 * 24 + 24 + 4 + 8 * 5)
+        host = n * 8 * 6  # radii, masses, theta, rn1, depth, c_k
+        return device + host + self._nl.memory_bytes()
+
+    # ------------------------------------------------------------------ checkpoints
+    def state(self) -> dict[str, np.ndarray | int | float | str]:
+        """Everything needed to continue bit-identically (with the same config and arch)."""
+        return {
+            "positions": self.positions, "velocities": self.velocities,
+            "accelerations": self.accelerations, "mobile": self._mobile.to_numpy(),
+            "trigger_times": self.trigger_times, "reference_positions": self._xref.to_numpy(),
+            "radii": self.radii, "masses": self.masses, "theta": self.theta,
+            "depth": self.depth, "rn1": self._rn1.copy(), "steps": self._steps, "dt": self.dt,
+            "seed": self.seed, "integrator": self.integrator,
+            "rebuild_pending": int(self._flags[K.F_REBUILD]),
+        }
+
+    def load_state(self, state: dict[str, np.ndarray | int | float | str]) -> None:
+        """Restore a :meth:`state` of a simulation with the same particle count and config."""
+        n = self.n
+        if np.shape(state["positions"]) != (n, 3):
+            raise ValueError(f"state has {np.shape(state['positions'])[0]} particles, "
+                             f"this simulation {n}")
+        for key in ("dt", "seed", "integrator"):
+            if state[key] != getattr(self, key):
+                raise ValueError(f"state[{key!r}]={state[key]!r} differs from this simulation's "
+                                 f"{getattr(self, key)!r}")
+        self._slot = 0
+        self._steps = int(state["steps"])
+
+        def two(a: object) -> np.ndarray:
+            a = np.asarray(a, dtype=np.float64)
+            return np.stack([a, a])
+
+        self._pos.from_numpy(two(np.asarray(state["positions"], dtype=np.float64)))
+        self._vel.from_numpy(two(np.asarray(state["velocities"], dtype=np.float64)))
+        self._acc.from_numpy(two(np.asarray(state["accelerations"], dtype=np.float64)))
+        self._mobile.from_numpy(np.asarray(state["mobile"], dtype=np.int32))
+        self._trig.from_numpy(np.asarray(state["trigger_times"], dtype=np.float64))
+        self._radii = np.asarray(state["radii"], dtype=np.float64).copy()
+        self._masses = np.asarray(state["masses"], dtype=np.float64).copy()
+        self._radius.from_numpy(self._radii)
+        self._theta = np.asarray(state["theta"], dtype=np.float64).copy()
+        self._depth = np.asarray(state["depth"], dtype=np.float64).copy()
+        self._rn1 = np.asarray(state["rn1"], dtype=np.float64).copy()
+        self._update_material()
+        self._xref.from_numpy(np.asarray(state["reference_positions"], dtype=np.float64))
+        self._nl.build(self._pos, 0, self._xref, self._flags, from_xref=True)
+        self._flags[K.F_REBUILD] = int(state.get("rebuild_pending", 0))
