@@ -87,7 +87,7 @@ def _cmd_verify(args) -> int:
     from hydro import verify  # written by hydro-verify; imported only when asked for
 
     out = Path(args.out) if args.out else Path("verify")
-    paths = verify.run_study(out)
+    paths = verify.run_study(out, quick=True) if args.quick else verify.run_study(out)
     for p in paths:
         p = Path(p)
         if p.suffix in (".txt", ".md", ".csv") and p.is_file():
@@ -131,6 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("verify", help="hydrology verification study (eq. 5 vs the schemes)")
     v.add_argument("--out", default=None, help="output directory (default: ./verify)")
+    v.add_argument("--quick", action="store_true", help="coarse resolutions only")
     v.set_defaults(func=_cmd_verify)
 
     s = sub.add_parser("scenes", help="list the packaged scenes, or print one")

@@ -225,18 +225,16 @@ class Run:
         self.sim.set_water_content(self.theta_p)
 
     def _mu_d(self, mobile: np.ndarray) -> float:
-        """Mean eq. (13) friction coefficient over the mobile particles (NaN if none)."""
+        """Mean eq. (13) friction coefficient over the mobile particles (NaN if none).
+
+        mu_D(theta) with the mean mu_d0, mu_dlow0 (the Section 3 Gaussian variations have
+        zero mean).
+        """
         if not mobile.any():
             return math.nan
-        sim = self.sim
-        if hasattr(sim, "mu_D"):
-            return float(np.mean(np.asarray(sim.mu_D)[mobile]))
-        c = self.scene.dem_config
-        mu_d = getattr(c, "mu_d0", getattr(c, "mu_d", math.nan))
-        mu_low = getattr(c, "mu_dlow0", getattr(c, "mu_dlow", math.nan))
-        k_theta = getattr(c, "k_theta", math.nan)
-        e = np.exp(-k_theta * self.theta_p[mobile])
-        return float(np.mean(mu_d * e + mu_low * (1.0 - e)))
+        from dem import forces
+
+        return float(np.mean(forces.mu_dynamic(self.theta_p[mobile], self.sim.config)))
 
     def _observe(self, step: int) -> dict:
         """Copy the particle state once; checks it (raises Diverged)."""
@@ -484,9 +482,77 @@ class Run:
 
     # --------------------------------------------------------------------------------------
     def _run_first_trigger(self) -> None:
-        from .trigger import first_trigger
+        """Triggering time of the resting configuration (Figs. 19-20): particles never move.
 
-        first_trigger(self)
+        The pair forces of eqs. (10)/(11) are evaluated once on the initial state; at every
+        exchange step the hydrology is advanced, handed to the DEM, and eq. (9) is checked
+        with the DEM's own per-particle quantities: the in-plane part of
+        F_i = M_i(theta) g + sum_j F_ij against F_s + C' (``sim.threshold``, eqs. 7-8). Before
+        the first trigger every particle of a coupled run is at rest in its initial position,
+        so this reproduces the coupled run's first trigger time at the same exchange interval
+        (the trigger time is stamped as the DEM stamps it: the check's step for Euler, the
+        step after it for Heun / Verlet, which decide mobility at t + dt).
+        """
+        from dem import forces
+
+        self._build_particles()
+        o = self.res["output"]
+        E = self.res["coupling"]["exchange_interval"]
+        ncol = self.nxy[0] * self.nxy[1]
+        hyd = self._build_hydrology(ncol, self._event_times([E, o["columns_every"]]))
+        pmap = self._map(hyd)
+        ts = output.TimeSeries(self.out / "timeseries.csv") if "timeseries" in self.write \
+            else None
+        rec = self._columns_recorder(ncol, hyd.z.size)
+        output.write_summary(self.out / "summary.json", self._summary())
+        cfg = self.sim.config
+        fp = np.asarray(self.sim.pair_forces(), dtype=float)
+        gvec = forces.gravity_acceleration(cfg)
+        lag = 0 if self.res["dem"]["integrator"] == "euler" else 1
+        zero = np.zeros(3)
+        self.theta_p = np.zeros(self.n)
+        failing = np.zeros(self.n, dtype=bool)
+        tt = np.full(self.n, np.inf)
+        intervals = [E] + ([o["columns_every"]] if rec is not None else [])
+        step = 0
+        with _SigintFlag() as sig:
+            while True:
+                self.step = step
+                if rec is not None and rec.due(step):
+                    hyd.advance(step * self.dt)
+                    rec.record(step, hyd.theta)
+                if step % E == 0:
+                    self._exchange(hyd, pmap, step)
+                    failing = static_failure(self.sim.wet_masses, fp, gvec,
+                                             np.asarray(self.sim.threshold), cfg)
+                    if ts is not None:
+                        ts.add(step, step * self.dt, 0.0, zero, int(failing.sum()),
+                               float(np.mean(self.theta_p)), math.nan)
+                    self._report(step, {"n_mobile": int(failing.sum())})
+                    if failing.any():
+                        self.first_trigger_time = (step + lag) * self.dt
+                        tt[failing] = self.first_trigger_time
+                        break
+                if step >= self.total or sig.set:
+                    break
+                step = min([_next_multiple(step, e) for e in intervals] + [self.total])
+        if self.first_trigger_time is not None:
+            self.status = "completed"
+            self.message = (f"first trigger at t={self.first_trigger_time:g} (check at step "
+                            f"{self.step}): {int(failing.sum())} particle(s) fail eq. (9)")
+        elif sig.set:
+            self.status, self.message = "interrupted", f"interrupted at step {self.step}"
+        else:
+            self.status = "completed"
+            self.message = f"no particle triggers within {self.total} steps"
+        if ts is not None:
+            ts.flush()
+        if "triggers" in self.write:
+            output.write_triggers(self.out / "triggers.csv", tt, self.positions0, self.radii,
+                                  self.masses)
+        self.triggered_fraction = float(failing.mean())
+        self.final_mean_velocity = [0.0, 0.0, 0.0]
+        self._finish_columns(rec, hyd, pmap.centres)
 
     # --------------------------------------------------------------------------------------
     def _summary(self) -> dict:
@@ -510,6 +576,21 @@ class Run:
             "dem_config": dem_config,
             "mode": self.scene.mode,
         }
+
+
+def static_failure(wet_masses: np.ndarray, pair_forces: np.ndarray, gvec: np.ndarray,
+                   threshold: np.ndarray, config) -> np.ndarray:
+    """Eq. (9) for particles at rest: True where |F_i,xy| >= F_s,i + C' (or v_d <= 0).
+
+    F_i = M_i g + sum_j F_ij (eqs. 9-11); only its in-plane (x, y) part loads the
+    Mohr-Coulomb criterion of eqs. (6)-(7), as in the DEM.
+    """
+    if not config.triggering or config.v_d <= 0:
+        # without triggering (or with |v| < v_d impossible) the DEM moves every particle
+        return np.ones(wet_masses.shape, dtype=bool)
+    fx = wet_masses * gvec[0] + pair_forces[:, 0]
+    fy = wet_masses * gvec[1] + pair_forces[:, 1]
+    return ~(np.sqrt(fx * fx + fy * fy) < threshold)
 
 
 def run(scene: Scene, out_dir: Path | str, *, resume: bool = False, overwrite: bool = False,

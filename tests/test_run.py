@@ -1,0 +1,270 @@
+"""Runs: bit-exact resume, divergence stop, first-trigger mode, run-directory files."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+
+import meshio
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+import hydro
+from coupling import output
+from coupling.run import Run, run
+from coupling.scene import loads_scene
+
+TINY = """
+[scene]
+seed = 1
+[rain]
+a = 3.0
+duration = 0.2
+[hydro]
+L = 3.0
+nz = 12
+k_sigma = 0.2
+[particles]
+kind = "simulation1"
+nx = 4
+ny = 3
+nz = 3
+[dem]
+steps = 300
+{dem_extra}
+[coupling]
+exchange_interval = 10
+[output]
+timeseries_every = 10
+snapshot_interval = 100
+checkpoint_interval = 100
+columns_every = 50
+"""
+
+
+def tiny(dem_extra: str = "", **replace) -> str:
+    text = TINY.format(dem_extra=dem_extra)
+    for k, v in replace.items():
+        text = text.replace(k, v)
+    return text
+
+
+def _files_equal(a, b, name):
+    assert (a / name).read_bytes() == (b / name).read_bytes(), name
+
+
+def _checkpoint_arrays(path):
+    with np.load(path) as f:
+        return {k: f[k] for k in f.files if k != "meta"}
+
+
+def test_resume_is_bit_identical(tmp_path):
+    scene = loads_scene(tiny(), "tiny.toml")
+    straight = tmp_path / "straight"
+    s1 = run(scene, straight)
+    assert s1["status"] == "completed" and s1["steps"] == 300
+    assert s1["first_trigger_time"] is not None  # something moves: the test compares dynamics
+
+    # the same run, stopped by SIGINT (Ctrl-C) after step 150 and resumed
+    split = tmp_path / "split"
+
+    def ctrl_c(step, total, info):
+        if step == 150:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    s2 = run(scene, split, progress=ctrl_c)
+    assert s2["status"] == "interrupted" and s2["steps"] == 150
+    assert output.list_checkpoints(split)[-1].name == "step_000000150.npz"
+    s3 = run(scene, split, resume=True)
+    assert s3["status"] == "completed" and s3["steps"] == 300
+
+    a = _checkpoint_arrays(output.checkpoint_path(straight, 300))
+    b = _checkpoint_arrays(output.checkpoint_path(split, 300))
+    assert a.keys() == b.keys() and "dem/positions" in a
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    for name in ("timeseries.csv", "triggers.csv", "particles.pvd"):
+        _files_equal(straight, split, name)
+    ca, cb = np.load(straight / "columns.npz"), np.load(split / "columns.npz")
+    for k in ca.files:
+        np.testing.assert_array_equal(ca[k], cb[k], err_msg=k)
+    assert s1["first_trigger_time"] == s3["first_trigger_time"]
+    assert s1["final_mean_velocity"] == s3["final_mean_velocity"]
+
+    # a shorter run extended with --resume --steps gives the same files as well
+    short = tmp_path / "short"
+    run(scene.with_steps(100), short)
+    run(scene, short, resume=True)
+    for name in ("timeseries.csv", "triggers.csv"):
+        _files_equal(straight, short, name)
+
+
+def test_run_directory_files(tmp_path):
+    scene = loads_scene(tiny(), "tiny.toml")
+    out = tmp_path / "r"
+    run(scene.with_steps(200), out)
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("scene", "versions", "first_trigger_time", "triggered_fraction",
+                "final_mean_velocity", "steps", "time", "wall_time", "n_particles", "status",
+                "message", "dem_config"):
+        assert key in summary, key
+    assert summary["n_particles"] == 36 and summary["steps"] == 200
+    assert summary["time"] == pytest.approx(0.2)
+    assert summary["scene"]["dem"]["k1"] == 0.006 and summary["dem_config"]["k1"] == 0.006
+
+    ts = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True)
+    assert list(ts.dtype.names) == output.TIMESERIES_COLUMNS
+    np.testing.assert_array_equal(ts["step"], np.arange(0, 201, 10))
+    assert np.all(ts["n_mobile"] >= 0) and np.all(ts["n_mobile"] <= 36)
+    # mean_mu_D of eq. (13) lies between mu_dlow0 and mu_d0 whenever something moves
+    mu = ts["mean_mu_D"][ts["n_mobile"] > 0]
+    assert mu.size and np.all((mu >= 0.4 - 1e-12) & (mu <= 0.69 + 1e-12))
+    assert np.all(np.isnan(ts["mean_mu_D"][ts["n_mobile"] == 0]))
+
+    # the .pvd lists every snapshot and every snapshot is a readable VTU
+    entries = output.read_pvd(out / "particles.pvd")
+    assert [t for t, _ in entries] == pytest.approx([0.0, 0.1, 0.2])
+    assert sorted(p.name for p in (out / "snapshots").iterdir()) == \
+        [f.split("/")[-1] for _, f in entries]
+    trig = np.genfromtxt(out / "triggers.csv", delimiter=",", names=True, ndmin=1)
+    for _, f in entries:
+        m = meshio.read(out / f)
+        assert m.points.shape == (36, 3)
+        for name in ("mobile", "velocity", "theta", "radius", "mass", "trigger_time", "id"):
+            assert name in m.point_data, name
+        assert m.cells[0].type == "vertex"
+    last = meshio.read(out / entries[-1][1])
+    tt = last.point_data["trigger_time"]
+    assert set(np.flatnonzero(tt >= 0)) == set(trig["particle"].astype(int))
+
+    # columns: z, t, theta (nt, ncol, nz+1) k-scaled, xy, k; XDMF readable by meshio
+    c = np.load(out / "columns.npz")
+    assert c["theta"].shape == (5, 12, 13) and c["xy"].shape == (12, 2)
+    np.testing.assert_allclose(c["t"], [0.0, 0.05, 0.1, 0.15, 0.2])
+    assert np.all(c["theta"][0] == 0)
+    # surface node = k * a * t while it rains (boundary condition of eq. 3, scaled by eq. 8)
+    np.testing.assert_allclose(c["theta"][2, :, 0], c["k"] * 3.0 * 0.1, rtol=1e-12)
+    cwd = os.getcwd()
+    try:
+        os.chdir(out)  # meshio resolves the XDMF's binary files against the working dir
+        with meshio.xdmf.TimeSeriesReader("columns.xdmf") as r:
+            pts, _ = r.read_points_cells()
+            assert r.num_steps == 5 and pts.shape == (12 * 13, 3)
+            t2, pd, _ = r.read_data(2)
+            np.testing.assert_array_equal(pd["theta"], c["theta"][2].reshape(-1))
+    finally:
+        os.chdir(cwd)
+    assert (out / "run.log").read_text().count("completed") >= 1
+
+
+def test_divergence_stops_and_keeps_last_good_checkpoint(tmp_path):
+    # an absurd step (dt = 0.5, 500x Table 1's) explodes the first contacts after the trigger
+    text = tiny("dt = 0.5\nmax_kinetic_energy = 1.0",
+                **{"checkpoint_interval = 100": "checkpoint_interval = 10"})
+    scene = loads_scene(text, "boom.toml")
+    out = tmp_path / "boom"
+    s = run(scene, out)
+    assert s["status"] == "diverged"
+    assert "diverged at step" in s["message"]
+    step = int(s["message"].split("diverged at step ")[1].split()[0])
+    assert 0 < step <= 300 and s["steps"] == step
+    ckpts = output.list_checkpoints(out)
+    assert len(ckpts) >= 2 and all(int(p.stem.split("_")[1]) < step for p in ckpts)
+    dem_state, hyd_state, meta = output.load_checkpoint(ckpts[-1])
+    assert np.all(np.isfinite(dem_state["positions"]))
+    # the checkpoint loads into a fresh simulation
+    r = Run(scene, tmp_path / "again")
+    r._build_particles()
+    r.sim.load_state(dem_state)
+    np.testing.assert_array_equal(r.sim.positions, dem_state["positions"])
+    ts = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True, ndmin=1)
+    assert ts["step"][-1] < step
+
+
+def test_first_trigger_single_particle_by_hand(tmp_path):
+    """One particle, no neighbours: eq. (9) is solved by hand against eq. (5)."""
+    text = """
+[rain]
+a = 1.0
+duration = inf
+[hydro]
+L = 2.0
+nz = 40
+beta = 2.0
+D = 1.0
+[particles]
+nx = 1
+ny = 1
+nz = 1
+jitter = 0.0
+[dem]
+steps = 2000
+stop = "first_trigger"
+cohesion_variation = 0.0
+[coupling]
+exchange_interval = 1
+[output]
+columns_every = 0
+"""
+    scene = loads_scene(text, "one.toml")
+    out = tmp_path / "one"
+    s = run(scene, out)
+    trig = np.genfromtxt(out / "triggers.csv", delimiter=",", names=True, ndmin=1)
+    assert trig.size == 1 and s["triggered_fraction"] == 1.0
+    c = scene.dem_config
+    m, z = float(trig["mass"][0]), 0.5  # a top particle sits one radius below the surface
+    phi, phi_f = math.radians(c.slope_deg), math.radians(c.friction_angle_deg)
+    ck = c.c_k0 * (1 + c.cohesion_depth_gradient * z)
+
+    def margin(th):  # driving force - Mohr-Coulomb resistance, eqs. (7)-(9)
+        M = m * (1 + th)
+        fs = max(M * c.g * math.cos(phi) - c.k_p * th * m * c.g * z, 0.0) * math.tan(phi_f)
+        return M * c.g * math.sin(phi) - (fs + ck * math.exp(-c.k_c * th))
+
+    th_star = brentq(margin, 0.0, 5.0)
+    sol = hydro.solve(scene.problem, 2.0, method="analytic", nz=40,
+                      t_eval=np.linspace(0, 2.0, 2001))
+    t_star = brentq(lambda t: float(sol.at(z, t)) - th_star, 1e-6, 2.0)
+    assert s["first_trigger_time"] == pytest.approx(t_star, abs=3e-3)
+    assert s["first_trigger_time"] >= t_star - 3e-3
+
+
+def test_first_trigger_mode_equals_coupled_first_trigger(tmp_path):
+    coupled = run(loads_scene(tiny(), "c.toml"), tmp_path / "c")
+    ft = run(loads_scene(tiny('stop = "first_trigger"'), "f.toml"), tmp_path / "f")
+    assert ft["mode"] == "first_trigger"
+    assert ft["first_trigger_time"] == coupled["first_trigger_time"]
+    a = np.genfromtxt(tmp_path / "f" / "triggers.csv", delimiter=",", names=True, ndmin=1)
+    b = np.genfromtxt(tmp_path / "c" / "triggers.csv", delimiter=",", names=True, ndmin=1)
+    first = b["particle"][b["trigger_time"] == b["trigger_time"].min()]
+    assert sorted(a["particle"]) == sorted(first)
+
+
+def test_hydrology_only_run_matches_single_column_solve(tmp_path):
+    text = """
+[rain]
+a = 0.5
+duration = 0.3
+[hydro]
+L = 4.0
+nz = 20
+beta = 2.5
+D = 5.0
+k_sigma = 0.3
+columns = [3, 2]
+t_end = 0.6
+[output]
+columns_every = 100
+"""
+    scene = loads_scene(text, "h.toml")
+    s = run(scene, tmp_path / "h")
+    assert s["mode"] == "hydro" and s["status"] == "completed" and s["n_particles"] == 0
+    c = np.load(tmp_path / "h" / "columns.npz")
+    assert c["theta"].shape == (7, 6, 21)
+    ref = hydro.solve(scene.problem, 0.6, method="analytic", nz=20, t_eval=c["t"])
+    # every column is k times the same eq. (2) solution (eq. 8), here against eq. (5)
+    err = np.abs(c["theta"] - c["k"][None, :, None] * ref.theta[:, None, :]).max()
+    assert err < 2e-2 * c["theta"].max()
