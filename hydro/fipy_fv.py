@@ -31,6 +31,7 @@ import math
 import os
 
 import numpy as np
+from scipy.sparse.linalg import splu
 
 from .grid import Grid, Recorder, to_t
 from .problems import FractalProblem
@@ -55,7 +56,7 @@ def _import_fipy():
     return fipy
 
 
-def run(problem: FractalProblem, grid: Grid, rannacher: int = 2,
+def run(problem: FractalProblem, grid: Grid, rannacher: int = 2, cache: bool = True,
         **options) -> tuple[np.ndarray, dict]:
     """Solve eq. (2) in the transformed variables (t*, z*) with FiPy finite volumes.
 
@@ -63,15 +64,20 @@ def run(problem: FractalProblem, grid: Grid, rannacher: int = 2,
     z* = z^{beta/2}) with theta(0, t) = a t while raining, no-flux surface afterwards,
     theta(L, t) = d + d_rate t and theta(z, 0) = 0 (eq. 3 data). ``rannacher`` (int >= 0) is
     the number of steps, at the start and after the rain, done as two backward-Euler half
-    steps. Returns theta at ``grid.t_eval`` on the nodes ``grid.z`` and a stats dict.
+    steps. ``cache=True`` lets FiPy assemble the linear system once per step size and boundary
+    set and reuses it (its LU factors too); ``cache=False`` calls ``eq.solve`` every step
+    (same numbers, much slower). Returns theta at ``grid.t_eval`` on the nodes ``grid.z`` and
+    a stats dict.
     """
     if options:
         raise ValueError(f"options={sorted(options)!r} are invalid: the fipy backend accepts "
-                         "only rannacher=")
+                         "only rannacher= and cache=")
     if isinstance(rannacher, bool) or not isinstance(rannacher, (int, np.integer)) \
             or rannacher < 0:
         raise ValueError(f"rannacher={rannacher!r} is invalid: rannacher must be an "
                          "integer >= 0")
+    if not isinstance(cache, (bool, np.bool_)):
+        raise ValueError(f"cache={cache!r} is invalid: cache must be True or False")
     why = applies(problem)
     if why is not None:
         raise ValueError(f"problem={problem!r} is invalid: {why}")
@@ -93,35 +99,92 @@ def run(problem: FractalProblem, grid: Grid, rannacher: int = 2,
     top_constraint = fp.Constraint(top, where=mesh.facesLeft)
     theta.constrain(top_constraint)
     capacity = fp.CellVariable(mesh=mesh, value=inv_d, name="1/D")
-    eq = fp.TransientTerm(coeff=capacity) == fp.DiffusionTerm(coeff=1.0) + source
-    solver = fp.LinearLUSolver()
+    def equation():
+        return fp.TransientTerm(coeff=capacity) == fp.DiffusionTerm(coeff=1.0) + source
 
+    eq = equation()
+    solver = fp.LinearLUSolver()
     noise = None if problem.deterministic else problem.noise
 
-    def set_data(tstar: float, raining: bool) -> None:
+    def data(tstar: float) -> tuple[float, float, np.ndarray | float]:
+        """Surface value, bottom value and delta/D at the cell centres at time t*."""
         t = float(to_t(problem, tstar))
-        if raining:
-            top.value = problem.surface(t)
-        bottom.value = problem.bottom(t)
-        if noise is not None:
-            source.value = inv_d * noise(zc, t, problem.L)
+        src = 0.0 if noise is None else inv_d * noise(zc, t, problem.L)
+        return problem.surface(t), problem.bottom(t), src
 
-    def be(tstar_end: float, h: float, raining: bool) -> None:
-        set_data(tstar_end, raining)
+    # --- plain FiPy stepping: eq.solve on the Variables every step -------------------------
+    def be_fipy(state: np.ndarray, tstar_end: float, h: float, raining: bool) -> np.ndarray:
+        g0, g1, src = data(tstar_end)
+        if raining:
+            top.value = g0
+        bottom.value, source.value = g1, src
+        theta.value = state
         theta.updateOld()
         eq.solve(var=theta, dt=h, solver=solver)
+        return np.array(theta.value)
 
-    def midpoint(tstar0: float, h: float, raining: bool) -> None:
-        set_data(tstar0 + 0.5 * h, raining)
-        theta.updateOld()
-        eq.solve(var=theta, dt=0.5 * h, solver=solver)
-        theta.value = 2.0 * theta.value - theta.old.value
+    # --- cached stepping: FiPy's assembled system, probed once per (h, boundary set) ----------
+    systems: dict = {}
+
+    def system(h: float, raining: bool):
+        """LU of FiPy's matrix for one BE step of size h, and the affine parts of its RHS.
+
+        FiPy builds L x = b with b linear in (old cell values, surface value, bottom value,
+        cell source); both are read back with cacheMatrix/cacheRHSvector from builds with unit
+        data, so the per-step work is one triangular solve.
+        """
+        key = (round(h, 14), raining)
+        if key not in systems:
+            eq.cacheMatrix()
+            eq.cacheRHSvector()
+
+            def rhs(old: float, g0: float, g1: float, src: float) -> np.ndarray:
+                theta.value = old
+                theta.updateOld()
+                top.value, bottom.value, source.value = g0, g1, src
+                eq.sweep(var=theta, dt=h, solver=solver)
+                return np.array(eq.RHSvector, dtype=float)
+
+            c_old = rhs(1.0, 0.0, 0.0, 0.0)
+            L = eq.matrix.matrix.tocsc()
+            c_src = rhs(0.0, 0.0, 0.0, 1.0)
+            # the two boundary values act on different cells: one build gives both parts
+            both = rhs(0.0, 1.0, 1.0, 0.0)
+            c_top, c_bot = np.zeros_like(both), np.zeros_like(both)
+            c_top[0], c_bot[-1] = both[0], both[-1]
+            if np.abs(both[1:-1]).max(initial=0.0) > 0:
+                raise RuntimeError("fipy: boundary data reach beyond the boundary cells")
+            parts = (c_old, c_top, c_bot, c_src)
+            systems[key] = (splu(L), *parts)
+            log.debug("fipy: cached system h=%g raining=%s", h, raining)
+        return systems[key]
+
+    def be_cached(state: np.ndarray, tstar_end: float, h: float, raining: bool) -> np.ndarray:
+        lu, c_old, c_top, c_bot, c_src = system(h, raining)
+        g0, g1, src = data(tstar_end)
+        b = c_old * state + c_bot * g1 + c_src * src
+        if raining:
+            b += c_top * g0
+        return lu.solve(b)
+
+    be = be_cached if cache else be_fipy
+
+    def nodes(state: np.ndarray, tstar: float, raining: bool) -> np.ndarray:
+        """Face values (FiPy's faceValue on this uniform mesh): cell means inside, the
+        Dirichlet value on a constrained face, the adjacent cell on the no-flux surface."""
+        g0, g1, _ = data(tstar)
+        out = np.empty(state.size + 1)
+        out[1:-1] = 0.5 * (state[:-1] + state[1:])
+        out[0] = g0 if raining else state[0]
+        out[-1] = g1
+        return out
 
     ts = grid.tstar
     ts_rain = problem.rain_duration**problem.alpha if math.isfinite(problem.rain_duration) \
         else math.inf
     rec = Recorder(problem, grid)
-    rec.push(ts[0], np.array(theta.faceValue.value))
+    state = np.zeros(mesh.numberOfCells)
+    rec.push(ts[0], nodes(state, ts[0], True))
     raining = True
     since_restart = 0
     n_be = n_mid = 0
@@ -133,20 +196,19 @@ def run(problem: FractalProblem, grid: Grid, rannacher: int = 2,
         step_raining = t1 <= ts_rain * (1 + 1e-12)
         if raining and not step_raining:
             theta.release(top_constraint)  # surface becomes no-flux (natural FV boundary)
+            eq = equation()  # FiPy terms cache their constraint contributions per variable
             raining = False
             since_restart = 0
             log.debug("fipy: rain ended at t*=%g, surface switched to no-flux", t0)
         if since_restart < rannacher:
-            be(t0 + 0.5 * h, 0.5 * h, raining)
-            be(t1, 0.5 * h, raining)
+            state = be(be(state, t0 + 0.5 * h, 0.5 * h, raining), t1, 0.5 * h, raining)
             n_be += 2
-        else:
-            midpoint(t0, h, raining)
+        else:  # implicit midpoint = BE over h/2 with mid-step data, then extrapolate
+            state = 2.0 * be(state, t0 + 0.5 * h, 0.5 * h, raining) - state
             n_mid += 1
         since_restart += 1
-        set_data(t1, raining)  # face values report the boundary data at the step end
-        rec.push(t1, np.array(theta.faceValue.value))
+        rec.push(t1, nodes(state, t1, raining))
     stats = {"scheme": "implicit midpoint (CN type) in t*, Rannacher BE start",
              "space": "FiPy cell-centred FV, faces at grid.zstar, nodes = face values",
-             "be_half_steps": n_be, "midpoint_steps": n_mid}
+             "be_half_steps": n_be, "midpoint_steps": n_mid, "cached_systems": len(systems)}
     return rec.out, stats

@@ -102,7 +102,7 @@ def test_fig2_fig3_cases_match_analytic(alpha, beta, d, d_rate):
 def test_steady_state_is_linear_in_zstar_even_for_power_law_D():
     # a = 0, d > 0: theta -> d z*/L* for any D(z) > 0 (theta_z*z* = 0 in the steady state)
     p = FractalProblem(L=2.0, D=PowerLaw(0.5, 1.2), alpha=1.0, beta=2.5, a=0.0, d=0.7)
-    s = solve(p, 200.0, method="skfem", nz=16, dt=2.0, t_eval=[200.0])
+    s = solve(p, 200.0, method="skfem", nz=16, dt=1.0, t_eval=[200.0])
     exact = 0.7 * s.z ** 1.25 / 2.0 ** 1.25
     assert np.abs(s.theta[-1] - exact).max() < 1e-8
 

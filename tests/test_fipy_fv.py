@@ -1,0 +1,176 @@
+"""Method "fipy" (FiPy finite volumes, implicit midpoint): eq. (2) against closed forms."""
+
+import math
+
+import numpy as np
+import pytest
+
+from hydro import FractalProblem, FractionalProblem, Noise, PowerLaw, solve
+from hydro.grid import make_grid
+from hydro.solve import _backend
+
+
+def series_reference(z, t, *, L, D, alpha, a, d=0.0, d_rate=0.0, beta=2.0, modes=2000):
+    """theta(z, t) of eq. (2)-(4) for constant D while raining, with p = 1/alpha an integer.
+
+    Lift g = a t (1 - xi) + (d + d_rate t) xi, xi = z*/L*; mode n of w = theta - g obeys
+    w_n' = -lam_n w_n - 2 (a + (-1)^(n+1) d_rate) p t*^(p-1) / (n pi), w_n(0) = -2 d
+    (-1)^(n+1) / (n pi); the Duhamel integral is summed exactly by parts (p integer).
+    """
+    p = round(1 / alpha)
+    assert abs(p - 1 / alpha) < 1e-12
+    Ls = L ** (beta / 2)
+    xi = np.asarray(z, float) ** (beta / 2) / Ls
+    T = t**alpha
+    n = np.arange(1, modes + 1)
+    lam = D * (n * np.pi / Ls) ** 2
+    k = p - 1
+    integral = np.zeros_like(lam)
+    for j in range(k + 1):
+        q0 = (-1) ** j * math.factorial(k) / math.factorial(k - j) * T ** (k - j)
+        qT = (-1) ** k * math.factorial(k) if j == k else 0.0
+        integral += (q0 - np.exp(-lam * T) * qT) / lam ** (j + 1)
+    sgn = (-1.0) ** (n + 1)
+    w = -2 * d * sgn / (n * np.pi) * np.exp(-lam * T) \
+        - 2 * (a + sgn * d_rate) / (n * np.pi) * p * integral
+    return a * t * (1 - xi) + (d + d_rate * t) * xi + np.sin(np.pi * np.outer(xi, n)) @ w
+
+
+def _has_analytic() -> bool:
+    try:
+        mod = _backend("analytic")
+    except Exception:  # (another engineer's module, possibly mid-edit)
+        return False
+    return hasattr(mod, "run") and hasattr(mod, "applies")
+
+
+def _order(ns, errs):
+    return -np.polyfit(np.log(ns), np.log(errs), 1)[0]
+
+
+def test_applies_only_to_the_fractal_problem():
+    be = _backend("fipy")
+    assert be.applies(FractalProblem(L=1, D=1, alpha=1, beta=2, a=1)) is None
+    frac = FractionalProblem(L=1, D=1, alpha=1, beta=2, a=1)
+    assert "fractal" in be.applies(frac)
+    with pytest.raises(ValueError, match="problem="):
+        be.run(frac, make_grid(frac, 0.1, 4, 0.01))
+
+
+def test_invalid_options_name_the_parameter():
+    p = FractalProblem(L=1, D=1, alpha=1, beta=2, a=1)
+    with pytest.raises(ValueError, match="rannacher=-1"):
+        solve(p, 0.1, method="fipy", nz=4, dt=0.01, rannacher=-1)
+    with pytest.raises(ValueError, match="options="):
+        solve(p, 0.1, method="fipy", nz=4, dt=0.01, lumped=True)
+    with pytest.raises(ValueError, match="cache=1"):
+        solve(p, 0.1, method="fipy", nz=4, dt=0.01, cache=1)
+
+
+@pytest.mark.parametrize("alpha,beta,L,d,d_rate", [
+    (1.0, 2.0, 1.0, 0.5, 0.0),  # classical heat equation, groundwater at the bottom
+    (0.5, 2.0, 1.0, 0.0, 1.0),  # sub-diffusive, rising bottom d_rate t
+    (1.0, 2.5, 2.0, 0.3, 0.5),  # fractal Laplacian (Fig. 3 beta), both bottom terms
+])
+def test_matches_fourier_series(alpha, beta, L, d, d_rate):
+    p = FractalProblem(L=L, D=1.0, alpha=alpha, beta=beta, a=1.0, d=d, d_rate=d_rate)
+    t_eval = [0.05, 0.2]
+    errs = []
+    for nz in (10, 20):
+        s = solve(p, 0.2, method="fipy", nz=nz, dt=4e-3, t_eval=t_eval)
+        ref = np.array([series_reference(s.z, t, L=L, D=1.0, alpha=alpha, beta=beta, a=1.0,
+                                         d=d, d_rate=d_rate) for t in t_eval])
+        errs.append(np.abs(s.theta - ref).max())
+    assert errs[1] < 5e-3 * p.theta_max(0.2)
+    assert errs[0] / errs[1] > 3.0  # second order in space
+
+
+@pytest.mark.skipif(not _has_analytic(), reason="hydro.analytic not available")
+@pytest.mark.parametrize("alpha,beta,d,d_rate", [
+    (1.0, 2.0, 0.5, 0.0), (0.75, 2.0, 0.5, 0.0), (0.5, 2.0, 0.5, 0.0), (1 / 3, 2.0, 0.5, 0.0),
+    (1.0, 1.6, 0.5, 0.0), (1.0, 1.6, 0.0, 1.0), (1.0, 2.5, 0.5, 0.0), (1.0, 2.5, 0.0, 1.0),
+])
+def test_fig2_fig3_cases_match_analytic(alpha, beta, d, d_rate):
+    p = FractalProblem(L=1.0, D=1.0, alpha=alpha, beta=beta, a=1.0, d=d, d_rate=d_rate)
+    kw = dict(nz=20, dt=5e-3, t_eval=[0.05, 0.2])
+    s = solve(p, 0.2, method="fipy", **kw)
+    ref = solve(p, 0.2, method="analytic", **kw)
+    assert np.abs(s.theta - ref.theta).max() < 3e-3 * p.theta_max(0.2)
+
+
+def test_steady_state_is_linear_in_zstar_even_for_power_law_D():
+    # a = 0, d > 0: theta -> d z*/L* for any D(z) > 0 (theta_z*z* = 0 in the steady state)
+    p = FractalProblem(L=2.0, D=PowerLaw(0.5, 1.2), alpha=1.0, beta=2.5, a=0.0, d=0.7)
+    s = solve(p, 200.0, method="fipy", nz=16, dt=1.0, t_eval=[200.0])
+    exact = 0.7 * s.z ** 1.25 / 2.0 ** 1.25
+    assert np.abs(s.theta[-1] - exact).max() < 1e-8
+
+
+def test_after_the_rain_the_column_drains_to_the_bottom_value():
+    # no-flux surface + Dirichlet bottom: the only steady state is theta = d everywhere
+    p = FractalProblem(L=1.0, D=1.0, alpha=1.0, beta=2.0, a=2.0, d=0.2, rain_duration=0.1)
+    s = solve(p, 40.0, method="fipy", nz=20, dt=0.05, t_eval=[0.1, 40.0])
+    assert s.theta[0].max() > 0.19  # it did rain
+    assert np.abs(s.theta[-1] - 0.2).max() < 1e-8
+
+
+def _forced_problem(**kw):
+    base = dict(L=1.0, D=PowerLaw(1.0, 0.5), alpha=0.75, beta=2.5, a=1.0, d=0.2, d_rate=0.5,
+                noise=Noise(2.0, seed=3), rain_duration=0.1)
+    base.update(kw)
+    return FractalProblem(**base)
+
+
+def test_spatial_order_two_with_power_law_D_and_noise():
+    p = _forced_problem()
+    kw = dict(dt=5e-3, t_eval=[0.05, 0.1, 0.2])
+    ref = solve(p, 0.2, method="fipy", nz=256, **kw)
+    ns = np.array([8, 16, 32, 64])
+    errs = [np.abs(solve(p, 0.2, method="fipy", nz=int(n), **kw).theta
+                   - ref.theta[:, ::256 // n]).max() for n in ns]
+    assert 1.8 < _order(ns, errs) < 2.4
+
+
+def test_time_order_two_across_the_rain_end():
+    p = _forced_problem(alpha=0.5, beta=2.0, rain_duration=0.13)
+    kw = dict(nz=10, t_eval=[0.1, 0.2, 0.3])
+    ref = solve(p, 0.3, method="fipy", dt=0.3 / 320, **kw)
+    ns = np.array([10, 20, 40])
+    errs = [np.abs(solve(p, 0.3, method="fipy", dt=0.3 / n, **kw).theta - ref.theta).max()
+            for n in ns]
+    assert 1.7 < _order(ns, errs) < 2.6
+
+
+@pytest.mark.parametrize("D", [1e-3, 1e3])
+def test_maximum_principle_and_finite_with_huge_steps(D):
+    nz = 2
+    h = 1.0 / nz
+    dt = 100 * h * h / (2 * D)  # 100 x the explicit (FTCS) stability limit
+    p = FractalProblem(L=1.0, D=D, alpha=1.0, beta=2.0, a=1.0, d=0.5, rain_duration=3 * dt)
+    t_end = 12 * dt
+    s = solve(p, t_end, method="fipy", nz=nz, dt=dt, t_eval=np.linspace(0, t_end, 13))
+    assert np.all(np.isfinite(s.theta))
+    bound = np.array([p.theta_max(t) for t in s.t])[:, None]
+    tol = 1e-4 * p.theta_max(t_end)
+    assert s.theta.min() > -tol
+    assert (s.theta - bound).max() < tol
+
+
+def test_rannacher_start_is_what_keeps_large_steps_monotone():
+    # without the backward-Euler start the midpoint rule flips the stiff modes excited by
+    # theta(L, 0) = d against theta(z, 0) = 0 instead of damping them (amplification -> -1)
+    p = FractalProblem(L=1.0, D=1.0, alpha=1.0, beta=2.0, a=0.0, d=1.0)
+    kw = dict(nz=10, dt=0.5, t_eval=[0.5, 1.0])
+    plain = solve(p, 1.0, method="fipy", rannacher=0, **kw)
+    damped = solve(p, 1.0, method="fipy", **kw)
+    assert plain.theta.max() > 1.1  # overshoots the bottom value d = 1
+    assert damped.theta.min() > -1e-4 and damped.theta.max() < 1 + 1e-4
+
+
+def test_cached_system_reproduces_plain_fipy_solves():
+    # cache=True reuses FiPy's assembled matrix/RHS; cache=False calls eq.solve every step
+    p = _forced_problem(rain_duration=0.07)
+    kw = dict(nz=12, dt=0.01, t_eval=[0.05, 0.07, 0.1, 0.15])
+    fast = solve(p, 0.15, method="fipy", **kw)
+    plain = solve(p, 0.15, method="fipy", cache=False, **kw)
+    assert np.abs(fast.theta - plain.theta).max() < 1e-12 * np.abs(plain.theta).max()
