@@ -316,6 +316,32 @@ def power_law_gof_pvalue(
     return ks_obs, hits / max(int(n_boot), 1)
 
 
+def select_xmin(data: np.ndarray, n_candidates: int = 200, min_tail: int = 50) -> float:
+    """Clauset's xmin: the candidate minimising the KS distance of the continuous power-law fit.
+
+    Candidates are at most ``n_candidates`` sample quantiles (``powerlaw`` scans every distinct
+    value, which takes ~20 s for 10^4 samples); each keeps at least ``min_tail`` values above it
+    (or a tenth of the sample, if smaller).
+    """
+    x = np.sort(_clean_positive(data, "xmin data"))
+    keep = max(min(min_tail, x.size // 10), MIN_SAMPLES)
+    hi = x.size - keep
+    if hi <= 0:
+        return float(x[0])
+    cand = np.unique(x[np.unique(np.linspace(0, hi, min(n_candidates, hi + 1)).astype(int))])
+    best, best_d = float(x[0]), math.inf
+    for xm in cand:
+        tail = x[x >= xm]
+        s = float(np.sum(np.log(tail / xm)))
+        if s <= 0:
+            continue
+        a = 1.0 + tail.size / s
+        d = _ks_power_law(tail, xm, a)
+        if d < best_d:
+            best, best_d = float(xm), d
+    return best
+
+
 def fit_power_law_ml(
     data: np.ndarray,
     xmin: float | None = None,
@@ -325,7 +351,9 @@ def fit_power_law_ml(
 ) -> PowerLawML:
     """Maximum-likelihood power-law fit with KS distance, bootstrap p and likelihood-ratio tests.
 
-    Uses ``powerlaw.Fit`` (``xmin`` fitted by minimum KS distance unless given). The likelihood
+    Uses ``powerlaw.Fit``; ``xmin``, unless given, minimises the KS distance: ``powerlaw``'s own
+    scan for discrete data or up to 200 distinct values, :func:`select_xmin` on quantiles above
+    that (same criterion, coarser grid). The likelihood
     ratios are ``powerlaw``'s normalised log-likelihood ratios ``R`` (positive favours the power
     law) with their two-sided p-values (small p: the sign of ``R`` is significant). The bootstrap
     p-value (:func:`power_law_gof_pvalue`) is computed for continuous data only; for
@@ -334,6 +362,8 @@ def fit_power_law_ml(
     import powerlaw  # local: optional at import time of the package
 
     x = _clean_positive(data, "power-law data")
+    if xmin is None and not discrete and np.unique(x).size > 200:
+        xmin = select_xmin(x)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         with np.errstate(all="ignore"):
