@@ -362,9 +362,12 @@ def target_checks(recs: list[dict]) -> list[dict]:
         if t is not None and t.get("memory_bytes_per_particle") is not None:
             out.append({"check": f"N={n}: Taichi sim.memory_bytes()/N < 1024 B", "target": 1024,
                         "value": t["memory_bytes_per_particle"], "smaller_is_better": True})
-            out.append({"check": f"N={n}: Taichi peak-RSS growth/N < 1024 B (independent)",
-                        "target": 1024, "value": t["peak_rss_delta_per_particle"],
-                        "smaller_is_better": True})
+    marg = marginal_rss(recs)
+    if marg is not None:
+        out.append({"check": f"Taichi marginal peak-RSS per particle, N={marg['n_lo']}->"
+                             f"{marg['n_hi']} < 1024 B (independent of memory_bytes)",
+                    "target": 1024, "value": marg["bytes_per_particle"],
+                    "smaller_is_better": True})
     for c in out:
         v = c["value"]
         if v is None:
@@ -374,6 +377,22 @@ def target_checks(recs: list[dict]) -> list[dict]:
         else:
             c["status"] = "PASS" if v >= c["target"] else "FAIL"
     return out
+
+
+def marginal_rss(recs: list[dict]) -> dict | None:
+    """Peak-RSS growth per added particle between the two largest Taichi sizes measured.
+
+    The raw growth of one process also holds N-independent costs (JIT-compiled kernels, Taichi
+    runtime buffers, ~10 MB); the slope between two sizes removes them.
+    """
+    t = sorted((r for r in recs if r["engine"] == "taichi" and "missing" not in r
+                and r.get("peak_rss_delta_bytes") is not None), key=lambda r: r["n"])
+    if len(t) < 2 or t[-1]["n"] == t[-2]["n"]:
+        return None
+    lo, hi = t[-2], t[-1]
+    return {"n_lo": lo["n"], "n_hi": hi["n"],
+            "bytes_per_particle": (hi["peak_rss_delta_bytes"] - lo["peak_rss_delta_bytes"])
+            / (hi["n"] - lo["n"])}
 
 
 def plot(recs: list[dict], path: Path) -> None:

@@ -21,7 +21,9 @@ What LAMMPS runs (``write_input``):
 * an untimed warm-up ``run`` (setup, first neighbour build) then the timed ``run``; the time is
   LAMMPS's own ``Loop time`` of the timed run, which excludes setup.
 
-``mpirun -np <ranks>`` (OpenMPI 4.1 here) with ``OMP_NUM_THREADS=1``.
+``mpirun -np <ranks> --bind-to none`` (OpenMPI 4.1 here) with ``OMP_NUM_THREADS=1`` and
+``OMPI_MCA_mpi_yield_when_idle=1`` (idle ranks yield the core instead of busy-polling; on a
+shared, oversubscribed machine this is the difference between ~100 and ~1000 steps/s at N=3000).
 """
 
 from __future__ import annotations
@@ -188,7 +190,10 @@ def run_lammps(positions: np.ndarray, masses: np.ndarray, steps: int, *, warmup:
                 raise RuntimeError("no mpirun/mpiexec for a multi-rank LAMMPS run")
             cmd = [mpirun, "-np", str(ranks), "--bind-to", "none", "--oversubscribe", *cmd]
         env = dict(os.environ, OMP_NUM_THREADS="1", OMPI_ALLOW_RUN_AS_ROOT="1",
-                   OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_rmaps_base_oversubscribe="1")
+                   OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_rmaps_base_oversubscribe="1",
+                   # yield instead of busy-polling: on a shared, loaded machine the polling
+                   # ranks starve each other (measured 10x slower steps at load 7 on 2 cores)
+                   OMPI_MCA_mpi_yield_when_idle="1")
         proc = subprocess.run(cmd, cwd=workdir, env=env, capture_output=True, text=True,
                               timeout=timeout, check=False)
         logtxt = (workdir / "log.lammps").read_text() if (workdir / "log.lammps").exists() else ""
