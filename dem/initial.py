@@ -11,7 +11,7 @@ the paper quotes (~[0.0048, 0.0097]); for the positions (r = 20 % of the spacing
 coordinate moves by N(0, (0.05 s)^2), clipped at +-0.175 s.  Centres are then clipped into the
 container (z >= R, R <= x <= nx s - R, R <= y <= ny s - R).  No pair may end closer than
 ``min_fraction`` times its contact distance (D for eq. 10, R_i + R_j for eq. 11): offending
-particles get their jitter redrawn until none is left (the r^-2 repulsion explodes otherwise).
+pairs get both jitters redrawn until none is left (the r^-2 repulsion explodes otherwise).
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ def jittered(nodes: np.ndarray, radii: np.ndarray, box: tuple[float, float], spa
             pairs = pairs[d < min_fraction * sig]
         if not len(pairs):
             return pos
-        place(np.unique(pairs.max(axis=1)), pos)
+        place(np.unique(pairs.ravel()), pos)  # both members: no particle stays boxed in
     raise RuntimeError(f"could not keep pairs >= {min_fraction} x contact apart in {max_rounds} "
                        "rounds; lower jitter or min_fraction")
 

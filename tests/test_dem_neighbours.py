@@ -1,0 +1,107 @@
+"""Neighbour search (eq. 16) against brute force; determinism and bit-identical checkpoints."""
+
+import numpy as np
+import pytest
+
+import dem
+from dem import forces
+from dem.neighbours import brute_force_pairs
+
+FREE = dem.DEMConfig(gravity=False, base=False, walls=False, triggering=False, friction=False,
+                     water=False, gamma=0.0)
+
+
+def _bf(sim):
+    x = sim.positions
+    r = sim.radii
+    cut = forces.cutoff(sim.config, r[:, None], r[None, :])
+    return brute_force_pairs(x, cut)
+
+
+def _same(a, b):
+    return a.shape == b.shape and np.array_equal(a, b)
+
+
+def test_pairs_monodisperse_match_brute_force():
+    pos, radii, masses = dem.initial.simulation1(7, 6, 4, seed=2)
+    sim = dem.Simulation(pos, radii, masses, FREE)
+    assert len(sim.interacting_pairs()) > 500
+    assert _same(sim.interacting_pairs(), _bf(sim))
+
+
+def test_pairs_polydisperse_far_runout_match_brute_force():
+    """Clusters far beyond the container in every direction: hashed cells, no wrapping."""
+    pos, radii, masses = dem.initial.simulation2(5, 4, 3, seed=4)
+    n = len(pos)
+    shifts = np.array([[0, 0, 0], [1e5, 0, 0], [-3.3e4, 7e3, 0], [2.5e5, -4e4, 50.0]])
+    blocks = [pos + s for s in shifts]
+    x = np.concatenate(blocks)
+    # two clusters touching across a cell boundary at large coordinates
+    x[n:2 * n, 0] -= 0.01
+    cfg = FREE.replace(force="eq11", k1=0.003, k2=0.001)
+    sim = dem.Simulation(x, np.tile(radii, 4), np.tile(masses, 4), cfg)
+    got = sim.interacting_pairs()
+    assert _same(got, _bf(sim))
+    # each far cluster has the same internal pairs as the original one
+    per = [got[(got[:, 0] >= k * n) & (got[:, 0] < (k + 1) * n)] - k * n for k in range(4)]
+    assert all(_same(per[0], p) for p in per[1:])
+
+
+def test_pairs_after_motion_and_rebuilds():
+    """A hot gas spreading out: the lists stay complete through many rebuilds."""
+    pos, radii, masses = dem.initial.simulation1(6, 6, 5, seed=9)
+    sim = dem.Simulation(pos, radii, masses, FREE.replace(skin=0.2), dt=0.01)
+    st = sim.state()
+    st["velocities"] = np.random.default_rng(0).normal(0, 2.0, pos.shape)
+    sim.load_state(st)
+    for _ in range(3):
+        sim.step(150)
+        assert _same(sim.interacting_pairs(), _bf(sim))
+    assert sim.neighbour_builds > 5
+    assert np.abs(sim.positions).max() > 10.0
+
+
+def _active_scene(n=(5, 4, 4), seed=3, integrator="euler", parallel=None):
+    pos, radii, masses = dem.initial.simulation1(*n, seed=1)
+    cfg = dem.DEMConfig(c_k0=0.002, skin=0.1)
+    sim = dem.Simulation(pos, radii, masses, cfg, integrator=integrator, seed=seed,
+                         parallel=parallel)
+    sim.set_water_content(np.linspace(0.0, 0.3, len(pos)))
+    return sim
+
+
+def _arrays(sim):
+    return [sim.positions, sim.velocities, sim.mobile, sim.trigger_times]
+
+
+def test_same_seed_identical_other_seed_differs():
+    a, b, c = _active_scene(seed=3), _active_scene(seed=3), _active_scene(seed=4)
+    for s in (a, b, c):
+        s.step(400)
+    assert a.mobile.any() and a.neighbour_builds > 1
+    assert all(np.array_equal(x, y) for x, y in zip(_arrays(a), _arrays(b), strict=True))
+    assert not np.array_equal(a.positions, c.positions)
+
+
+def test_serial_and_parallel_paths_identical():
+    a, b = _active_scene(parallel=False), _active_scene(parallel=True)
+    a.step(120)
+    b.step(120)
+    assert all(np.array_equal(x, y) for x, y in zip(_arrays(a), _arrays(b), strict=True))
+
+
+@pytest.mark.parametrize("integrator", ["euler", "heun", "verlet"])
+def test_checkpoint_continues_bit_identically(integrator):
+    full = _active_scene(integrator=integrator)
+    full.step(500)
+    first = _active_scene(integrator=integrator)
+    first.step(230)
+    state = first.state()
+    resumed = _active_scene(integrator=integrator)
+    resumed.load_state(state)
+    resumed.step(270)
+    assert resumed.steps == full.steps and resumed.time == full.time
+    assert full.neighbour_builds > 2
+    assert all(np.array_equal(x, y) for x, y in zip(_arrays(full), _arrays(resumed),
+                                                     strict=True))
+    assert full.kinetic_energy() > 0
