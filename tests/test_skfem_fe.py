@@ -99,6 +99,21 @@ def test_fig2_fig3_cases_match_analytic(alpha, beta, d, d_rate):
     assert np.abs(s.theta - ref.theta).max() < 2e-3 * p.theta_max(0.2)
 
 
+@pytest.mark.skipif(not _has_analytic(), reason="hydro.analytic not available")
+def test_after_the_rain_matches_analytic_and_converges():
+    # no-flux surface after the rain (docs/model.md); alpha < 1, beta != 2, rising bottom
+    p = FractalProblem(L=1.0, D=1.0, alpha=0.75, beta=2.5, a=1.0, d=0.2, d_rate=0.3,
+                       rain_duration=0.13)
+    errs = []
+    for nz in (20, 40):
+        kw = dict(nz=nz, dt=0.001, t_eval=[0.13, 0.2, 0.3])
+        s = solve(p, 0.3, method="skfem", **kw)
+        ref = solve(p, 0.3, method="analytic", **kw)
+        errs.append(np.abs(s.theta - ref.theta).max())
+    assert errs[1] < 2e-3 * p.theta_max(0.3)
+    assert errs[0] / errs[1] > 3.0
+
+
 def test_steady_state_is_linear_in_zstar_even_for_power_law_D():
     # a = 0, d > 0: theta -> d z*/L* for any D(z) > 0 (theta_z*z* = 0 in the steady state)
     p = FractalProblem(L=2.0, D=PowerLaw(0.5, 1.2), alpha=1.0, beta=2.5, a=0.0, d=0.7)
