@@ -323,7 +323,7 @@ def _ml_lines(ml: fits.PowerLawML | None, err: str | None, unit: str = "") -> li
     if ml is None:
         return [f"- maximum likelihood: not fitted ({err})"]
     if math.isnan(ml.p_value):
-        pv = "not computed (discrete data: the bootstrap here is for continuous tails)"
+        pv = "not computed"
         boot = ""
     else:
         pv, boot = _fmt(ml.p_value, ".3f"), f" ({ml.n_boot} synthetic sets, xmin fixed)"
@@ -409,7 +409,7 @@ def _fit_distribution(x: np.ndarray, discrete_unit: float | None = None):
         err_lsq = err_lsq or str(exc)
     try:
         if discrete_unit:
-            ml = fits.fit_power_law_ml(np.round(x / discrete_unit), discrete=True, n_boot=0)
+            ml = fits.fit_power_law_ml(np.round(x / discrete_unit), discrete=True, n_boot=N_BOOT)
         else:
             ml = fits.fit_power_law_ml(x, n_boot=N_BOOT)
     except ValueError as exc:

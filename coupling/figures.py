@@ -312,6 +312,7 @@ def velocity_components(
         ax.set_title(f"{comp}, {row}", fontsize=9)
         ax.set_xlabel(f"{comp} [model units]")
         ax.set_ylabel("probability density")
+    fig.tight_layout()
     return _save(fig, path)
 
 

@@ -27,7 +27,7 @@ import warnings
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import optimize, special, stats
 
 log = logging.getLogger(__name__)
 
@@ -342,6 +342,90 @@ def select_xmin(data: np.ndarray, n_candidates: int = 200, min_tail: int = 50) -
     return best
 
 
+def _zeta(alpha: float, x: np.ndarray | float) -> np.ndarray:
+    return special.zeta(alpha, x)
+
+
+def discrete_power_law_mle(tail: np.ndarray, xmin: int) -> float:
+    """MLE of alpha for the discrete power law ``p(x) = x^-alpha / zeta(alpha, xmin)``, x >= xmin.
+
+    Maximises ``-alpha sum(ln x) - n ln zeta(alpha, xmin)`` on (1, 20) (Clauset et al. eq. 3.5).
+    """
+    s = float(np.sum(np.log(tail)))
+    n = tail.size
+
+    def nll(a: float) -> float:
+        return a * s + n * math.log(float(_zeta(a, xmin)))
+
+    res = optimize.minimize_scalar(nll, bounds=(1.0 + 1e-6, 20.0), method="bounded")
+    return float(res.x)
+
+
+def _ks_discrete(tail: np.ndarray, xmin: int, alpha: float) -> float:
+    """KS distance between integer data >= xmin and the discrete power law (xmin, alpha)."""
+    xs = np.sort(tail)
+    u, cnt = np.unique(xs, return_counts=True)
+    emp = np.cumsum(cnt) / xs.size  # S(u_i) = P_n(X <= u_i)
+    z0 = float(_zeta(alpha, xmin))
+    F = 1.0 - _zeta(alpha, u + 1.0) / z0  # P(X <= u_i)
+    F_before = 1.0 - _zeta(alpha, u) / z0  # P(X <= u_i - 1), where S is the previous step
+    emp_before = np.concatenate([[0.0], emp[:-1]])
+    return float(max(np.max(np.abs(emp - F)), np.max(np.abs(emp_before - F_before))))
+
+
+def sample_discrete_power_law(
+    n: int,
+    xmin: int,
+    alpha: float,
+    rng: np.random.Generator,
+    table: int = 100_000,
+    _cdf: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """Exact inverse-CDF draws of the discrete power law up to ``xmin + table``; beyond, the
+    continuous approximation ``floor((xmin - 1/2)(1 - u)^(-1/(alpha-1)) + 1/2)`` (Clauset et al.
+    App. D), whose error there is far below the sampling noise."""
+    if _cdf is None:
+        ks = np.arange(xmin, xmin + table, dtype=float)
+        cdf = 1.0 - _zeta(alpha, ks + 1.0) / float(_zeta(alpha, xmin))
+    else:
+        ks, cdf = _cdf
+    u = rng.random(n)
+    idx = np.searchsorted(cdf, u, side="left")
+    out = np.empty(n)
+    inside = idx < ks.size
+    out[inside] = ks[idx[inside]]
+    far = ~inside
+    out[far] = np.floor((xmin - 0.5) * (1.0 - u[far]) ** (-1.0 / (alpha - 1.0)) + 0.5)
+    return np.maximum(out, ks[-1] + 1, where=far, out=out)
+
+
+def discrete_power_law_gof_pvalue(
+    data: np.ndarray, xmin: int, alpha: float, n_boot: int = 200, seed: int = 0
+) -> tuple[float, float]:
+    """Bootstrap p-value of the KS distance of a discrete power-law fit (xmin fixed).
+
+    As :func:`power_law_gof_pvalue`, with synthetic tails from
+    :func:`sample_discrete_power_law` and alpha refitted by :func:`discrete_power_law_mle`.
+    """
+    x = np.asarray(data, dtype=float).ravel()
+    x = np.round(x[np.isfinite(x) & (x > 0)])
+    xmin = int(round(xmin))
+    tail = x[x >= xmin]
+    if tail.size < MIN_SAMPLES or not alpha > 1:
+        raise FitError(f"tail of {tail.size} values with alpha={alpha}: no bootstrap possible")
+    ks_obs = _ks_discrete(tail, xmin, alpha)
+    rng = np.random.default_rng(seed)
+    ks = np.arange(xmin, xmin + 100_000, dtype=float)
+    table = (ks, 1.0 - _zeta(alpha, ks + 1.0) / float(_zeta(alpha, xmin)))
+    hits = 0
+    for _ in range(int(n_boot)):
+        syn = sample_discrete_power_law(tail.size, xmin, alpha, rng, _cdf=table)
+        a_hat = discrete_power_law_mle(syn, xmin)
+        if _ks_discrete(syn, xmin, a_hat) >= ks_obs:
+            hits += 1
+    return ks_obs, hits / max(int(n_boot), 1)
+
+
 def fit_power_law_ml(
     data: np.ndarray,
     xmin: float | None = None,
@@ -353,11 +437,11 @@ def fit_power_law_ml(
 
     Uses ``powerlaw.Fit``; ``xmin``, unless given, minimises the KS distance: ``powerlaw``'s own
     scan for discrete data or up to 200 distinct values, :func:`select_xmin` on quantiles above
-    that (same criterion, coarser grid). The likelihood
-    ratios are ``powerlaw``'s normalised log-likelihood ratios ``R`` (positive favours the power
-    law) with their two-sided p-values (small p: the sign of ``R`` is significant). The bootstrap
-    p-value (:func:`power_law_gof_pvalue`) is computed for continuous data only; for
-    ``discrete=True`` it is NaN (the KS distance is still reported).
+    that (same criterion, coarser grid). The likelihood ratios are ``powerlaw``'s normalised
+    log-likelihood ratios ``R`` (positive favours the power law) with their two-sided p-values
+    (small p: the sign of ``R`` is significant). The bootstrap p-value is
+    :func:`power_law_gof_pvalue` (continuous) or :func:`discrete_power_law_gof_pvalue`
+    (``discrete=True``, integer data); ``n_boot=0`` skips it (p = NaN).
     """
     import powerlaw  # local: optional at import time of the package
 
@@ -381,8 +465,9 @@ def fit_power_law_ml(
             lr_l, p_l = _compare(fit, "lognormal")
     p_boot = float("nan")
     nb = 0
-    if not discrete and n_boot > 0:
-        _, p_boot = power_law_gof_pvalue(x, fxmin, alpha, n_boot=n_boot, seed=seed)
+    if n_boot > 0:
+        gof = discrete_power_law_gof_pvalue if discrete else power_law_gof_pvalue
+        _, p_boot = gof(x, fxmin, alpha, n_boot=n_boot, seed=seed)
         nb = int(n_boot)
     return PowerLawML(
         alpha,

@@ -62,14 +62,30 @@ def test_gof_pvalue_is_uniform_scale_for_true_model() -> None:
     assert np.mean(ps) > 0.2
 
 
+def test_discrete_sampler_matches_pmf() -> None:
+    """Draws of p(k) = k^-alpha / zeta(alpha, kmin): frequencies within 4 binomial sigmas."""
+    from scipy.special import zeta
+
+    x = fits.sample_discrete_power_law(20000, 3, 2.3, np.random.default_rng(0))
+    k = np.arange(3, 9)
+    p = k**-2.3 / zeta(2.3, 3)
+    freq = np.array([(x == kk).mean() for kk in k])
+    assert np.all(np.abs(freq - p) < 4 * np.sqrt(p * (1 - p) / x.size))
+
+
 def test_discrete_lattice_ml() -> None:
-    """Lattice data (intervals in multiples of dt) fitted as discrete in units of the step."""
-    x = np.round(_pareto(3000, 7, xmin=5.0))  # integer data with a power-law tail
-    unit = fits.lattice_unit(x * 1e-3, 1e-3)
-    assert unit == 1e-3
+    """Lattice data (intervals in multiples of dt) fitted as discrete in units of the step.
+
+    n_tail ~ 3000: sigma ~ (alpha - 1)/sqrt(n) ~ 0.025; tolerance 0.1 (4 sigma)."""
+    x = fits.sample_discrete_power_law(3000, 4, ALPHA, np.random.default_rng(7))
+    assert fits.lattice_unit(x * 1e-3, 1e-3) == 1e-3
     assert fits.lattice_unit(np.array([0.0015, 0.003]), 1e-3) is None
-    f = fits.fit_power_law_ml(x, discrete=True, n_boot=0)
-    assert f.alpha == pytest.approx(ALPHA, abs=0.2) and np.isnan(f.p_value)
+    f = fits.fit_power_law_ml(x, discrete=True, n_boot=50)
+    assert f.alpha == pytest.approx(ALPHA, abs=0.1)
+    assert f.p_value >= 0.1  # the discrete bootstrap does not reject a true discrete power law
+    g = np.random.default_rng(8).geometric(0.2, 3000).astype(float)  # discrete exponential
+    fg = fits.fit_power_law_ml(g, discrete=True, n_boot=50)
+    assert fg.lr_exponential < 0 and fg.p_exponential < 1e-3 and fg.p_value < 0.1
 
 
 @pytest.mark.parametrize(("mu", "sigma"), [(0.0, 1.0), (-3e-4, 2e-5)])
