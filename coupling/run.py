@@ -236,17 +236,22 @@ class Run:
 
         return float(np.mean(forces.mu_dynamic(self.theta_p[mobile], self.sim.config)))
 
-    def _observe(self, step: int) -> dict:
-        """Copy the particle state once; checks it (raises Diverged)."""
+    def _observe(self, step: int, positions: bool = False) -> dict:
+        """Copy the particle state once and check it (raises Diverged).
+
+        Velocities and mobility are copied at every observation; positions only when a
+        snapshot or checkpoint needs them (non-finite positions follow non-finite
+        velocities within a step, so the velocity check catches an explosion first).
+        """
         sim = self.sim
         vel = np.asarray(sim.velocities, dtype=float)
-        pos = np.asarray(sim.positions, dtype=float)
+        pos = np.asarray(sim.positions, dtype=float) if positions else None
         mobile = np.asarray(sim.mobile).astype(bool)
         ke = 0.5 * self.masses * np.einsum("ij,ij->i", vel, vel)
         mean_ke = float(ke.mean())
         bound = self.res["dem"]["max_kinetic_energy"]
         t = step * self.dt
-        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
+        if not (np.all(np.isfinite(vel)) and (pos is None or np.all(np.isfinite(pos)))):
             raise Diverged(f"diverged at step {step} (t={t:g}): non-finite particle "
                            "positions or velocities")
         if mean_ke > bound:
@@ -399,8 +404,10 @@ class Run:
             self._exchange(hyd, pmap, step)
         last = step >= self.total
         obs = None
-        if step % TS == 0 or last or (SN and step % SN == 0) or (CK and step % CK == 0):
-            obs = self._observe(step)
+        snap = "snapshots" in self.write and SN and (step % SN == 0 or last)
+        ckpt = (CK and step % CK == 0) or step == 0 or last
+        if step % TS == 0 or last or snap or ckpt:
+            obs = self._observe(step, positions=bool(snap or ckpt))
             self._report(step, obs)
         if ts is not None and (step % TS == 0 or last):
             ts.add(step, step * self.dt, obs["mean_ke"], obs["mean_v"], obs["n_mobile"],
@@ -409,10 +416,10 @@ class Run:
             if step % E != 0:
                 hyd.advance(step * self.dt)
             rec.record(step, hyd.theta)
-        if "snapshots" in self.write and ((SN and step % SN == 0) or (last and SN)):
+        if snap:
             self._snapshot(step, obs)
         self.step = step
-        if (CK and step % CK == 0) or step == 0:
+        if ckpt and not last:  # the final checkpoint is written by _final
             self._checkpoint(hyd, ts)
         self._last_obs = obs
 

@@ -1,0 +1,176 @@
+"""Coupled Simulation 1 against the DEM alone: what the coupling costs.
+
+Times, in one process and back to back:
+
+1. ``DEM dry``: the bare DEM on the scene's particles, one ``sim.step(N)`` (no water, so
+   nothing triggers: the cheapest possible loop);
+2. ``DEM + water replay``: the same DEM receiving the same water content at the same
+   exchange steps as the coupled run (``set_water_content`` + ``sim.step(E)`` timed; the
+   hydrology that produces theta is advanced with the clock stopped), so the particles
+   trigger and move as in the coupled run: the fair baseline;
+3. ``coupled``: the full ``rainslide run`` loop (hydrology columns, exchange, time series,
+   snapshots, checkpoints, columns output).
+
+The coupling overhead is (3) / (2): what the hydrology, the exchange bookkeeping and the
+outputs add to the DEM it drives.
+
+    python benchmarks/coupled_sim1.py                  # 1e5 steps (Sec. 3.1)
+    python benchmarks/coupled_sim1.py --steps 5000     # quicker
+
+Writes ``benchmarks/results/coupled_sim1.json``. Wall times on a shared machine are noisy:
+the ratio (both measured back to back in the same process) is the number to read.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def _particles(scene):
+    import dem.initial
+
+    p = dict(scene.resolved["particles"])
+    kind = p.pop("kind")
+    nx, ny, nz = p.pop("nx"), p.pop("ny"), p.pop("nz")
+    return getattr(dem.initial, kind)(nx, ny, nz, seed=scene.seed,
+                                      **{k: v for k, v in p.items() if v is not None})
+
+
+def _simulation(scene):
+    import dem
+
+    pos, radii, masses = _particles(scene)
+    d = scene.resolved["dem"]
+    sim = dem.Simulation(pos, radii, masses, scene.dem_config, integrator=d["integrator"],
+                         dt=d["dt"], seed=scene.seed)
+    return sim, pos
+
+
+def dem_alone(scene, steps: int) -> dict:
+    """The bare DEM (no water): construction and one ``sim.step(steps)`` timed."""
+    t0 = time.perf_counter()
+    sim, _ = _simulation(scene)
+    t1 = time.perf_counter()
+    sim.step(steps)
+    t2 = time.perf_counter()
+    return {"setup_s": t1 - t0, "loop_s": t2 - t1, "n_mobile_end": int(sim.mobile.sum())}
+
+
+def dem_replay(scene, steps: int) -> dict:
+    """The DEM fed the coupled run's water content; only set_water_content + step timed."""
+    from coupling.exchange import Hydrology, ParticleMap, k_field
+
+    t0 = time.perf_counter()
+    sim, pos = _simulation(scene)
+    h = scene.resolved["hydro"]
+    nx, ny = scene.ncol_xy
+    E = scene.resolved["coupling"]["exchange_interval"]
+    dt = scene.dt
+    k = k_field(nx * ny, h["k_sigma"], scene.seed)
+    hyd = Hydrology(scene.problem, k, nz=h["nz"], dt=h["dt"], noise=scene.noise,
+                    corrector=h["corrector"], times=np.arange(0, steps + 1, E) * dt)
+    pmap = ParticleMap(pos[:, :2], sim.depth, nx, ny, hyd.z)
+    t1 = time.perf_counter()
+    timed = 0.0
+    step = 0
+    while step < steps:
+        hyd.advance(step * dt)
+        theta = pmap.theta(hyd.theta)
+        n = min(E, steps - step)
+        a = time.perf_counter()
+        sim.set_water_content(theta)
+        sim.step(n)
+        timed += time.perf_counter() - a
+        step += n
+    return {"setup_s": t1 - t0, "loop_s": timed, "n_mobile_end": int(sim.mobile.sum())}
+
+
+def coupled(scene, steps: int, out: Path) -> dict:
+    """The coupled run; the loop time is measured from the step-0 event to the end."""
+    from coupling.run import run
+
+    marks: dict[str, float] = {}
+
+    def progress(step, total, info):
+        marks.setdefault("first", time.perf_counter())
+
+    t0 = time.perf_counter()
+    summary = run(scene.with_steps(steps), out, overwrite=True, progress=progress)
+    t2 = time.perf_counter()
+    last = (out / "timeseries.csv").read_text().splitlines()[-1].split(",")
+    return {"setup_s": marks["first"] - t0, "loop_s": t2 - marks["first"], "total_s": t2 - t0,
+            "n_mobile_end": int(last[6]),
+            "status": summary["status"], "first_trigger_time": summary["first_trigger_time"],
+            "triggered_fraction": summary["triggered_fraction"]}
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="simulation1")
+    ap.add_argument("--steps", type=int, default=100_000)
+    ap.add_argument("--out", default=None, help="run directory (default: a temporary one)")
+    args = ap.parse_args(argv)
+
+    import dem.runtime
+    from coupling.scene import load_scene
+
+    scene = load_scene(args.scene)
+    dem.runtime.init(scene.resolved["scene"]["arch"])
+    # warm-up: compile the step kernels once so neither timing pays for it
+    warm = scene.with_steps(20)
+    dem_alone(warm, 20)
+
+    bare = dem_alone(scene, args.steps)
+    replay = dem_replay(scene, args.steps)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(args.out) if args.out else Path(tmp) / "run"
+        cpl = coupled(scene, args.steps, out)
+    ratio = cpl["loop_s"] / replay["loop_s"]
+    n = int(np.prod([scene.resolved["particles"][k] for k in ("nx", "ny", "nz")]))
+    rows = [
+        ("DEM dry (sim.step(N))", bare, bare["loop_s"] / replay["loop_s"]),
+        ("DEM + water replay", replay, 1.0),
+        ("coupled (rainslide run)", cpl, ratio),
+    ]
+    print(f"{args.scene}: {n} particles, {args.steps} steps, exchange every "
+          f"{scene.resolved['coupling']['exchange_interval']} steps, "
+          f"time series every {scene.resolved['output']['timeseries_every']}")
+    print(f"{'':26s} {'setup [s]':>10s} {'loop [s]':>10s} {'steps/s':>10s} "
+          f"{'vs replay':>10s} {'mobile':>7s}")
+    for name, r, x in rows:
+        mob = r["n_mobile_end"]
+        print(f"{name:26s} {r['setup_s']:10.2f} {r['loop_s']:10.2f} "
+              f"{args.steps / r['loop_s']:10.0f} {x:10.3f} {mob:7d}")
+    print(f"coupling overhead: {100 * (ratio - 1):.1f} % of the DEM loop it drives; coupled "
+          f"total {cpl['total_s']:.1f} s (status {cpl['status']}, first trigger "
+          f"{cpl['first_trigger_time']}, triggered fraction {cpl['triggered_fraction']:.3f})")
+    result = {"scene": args.scene, "n_particles": n, "steps": args.steps,
+              "exchange_interval": scene.resolved["coupling"]["exchange_interval"],
+              "dem_dry": bare, "dem_replay": replay, "coupled": cpl, "overhead_ratio": ratio,
+              "machine": {"python": platform.python_version(), "cpus": _cpus()},
+              "note": "wall times on a shared machine are noisy; the ratio is measured back "
+                      "to back in one process"}
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / "coupled_sim1.json"
+    path.write_text(json.dumps(result, indent=2))
+    print(f"wrote {path}")
+    return result
+
+
+def _cpus() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,151 @@
+"""What the hydrology -> DEM exchange interval costs in accuracy and gains in speed.
+
+Runs the coupled Simulation 1 scene (its first ``--steps`` steps: the triggering phase during
+and after the rain) with ``coupling.exchange_interval`` = 1 (the reference: theta handed over
+every DEM step) and larger intervals, and compares
+
+- the first trigger time (from ``summary.json``),
+- the mobile fraction at fixed times (from ``timeseries.csv``),
+- the wall time of the run,
+
+against the interval-1 run, measured back to back in one process. Between exchanges theta is
+held (zero-order hold), so the trigger clock lags by at most one interval.
+
+    python benchmarks/exchange_interval.py                 # 3000 steps, E = 1 .. 100
+    python benchmarks/exchange_interval.py --steps 1500 --intervals 1 10 50
+
+Writes ``benchmarks/results/exchange_interval.json`` and ``exchange_interval.png``. Wall
+times on a shared machine are noisy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def one_run(scene, interval: int, steps: int, out: Path) -> dict:
+    from coupling.run import run
+    from coupling.scene import resolve
+
+    raw = copy.deepcopy(scene.extra["raw"])
+    raw.setdefault("coupling", {})["exchange_interval"] = int(interval)
+    raw["dem"]["steps"] = int(steps)
+    out_cfg = raw.setdefault("output", {})
+    out_cfg.update({"snapshot_interval": 0, "checkpoint_interval": 0, "columns_every": 0,
+                    "write": ["timeseries", "triggers"]})
+    sc = resolve(raw, source=scene.source)
+    t0 = time.perf_counter()
+    summary = run(sc, out, overwrite=True)
+    wall = time.perf_counter() - t0
+    ts = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True)
+    return {"interval": interval, "wall_s": wall, "first_trigger_time":
+            summary["first_trigger_time"], "triggered_fraction": summary["triggered_fraction"],
+            "t": ts["time"].tolist(), "mobile_fraction": (ts["n_mobile"] /
+                                                         summary["n_particles"]).tolist()}
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="simulation1")
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--intervals", type=int, nargs="+", default=[1, 5, 10, 20, 50, 100])
+    ap.add_argument("--times", type=float, nargs="+", default=None,
+                    help="times at which the mobile fraction is compared (default: 4 times)")
+    args = ap.parse_args(argv)
+
+    from coupling.scene import load_scene
+
+    scene = load_scene(args.scene)
+    intervals = sorted(set([1] + args.intervals))
+    dt = scene.dt
+    t_end = args.steps * dt
+    times = args.times or [round(t_end * f, 6) for f in (0.25, 0.5, 0.75, 1.0)]
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        one_run(scene, 10, 20, Path(tmp) / "warm")  # compile kernels before timing
+        for e in intervals:
+            runs.append(one_run(scene, e, args.steps, Path(tmp) / f"e{e}"))
+            print(f"  interval {e:4d}: {runs[-1]['wall_s']:.1f} s", flush=True)
+    ref = runs[0]
+
+    def frac_at(r, t):
+        return float(np.interp(t, r["t"], r["mobile_fraction"]))
+
+    rows = []
+    for r in runs:
+        ft, ft0 = r["first_trigger_time"], ref["first_trigger_time"]
+        rows.append({
+            "interval": r["interval"], "wall_s": r["wall_s"],
+            "speedup": ref["wall_s"] / r["wall_s"],
+            "first_trigger_time": ft,
+            "first_trigger_error": None if ft is None or ft0 is None else ft - ft0,
+            "mobile_fraction": {str(t): frac_at(r, t) for t in times},
+            "mobile_fraction_error": {str(t): frac_at(r, t) - frac_at(ref, t) for t in times},
+        })
+    print(f"{args.scene}: {args.steps} steps (t_end = {t_end:g}), reference = interval 1")
+    head = f"{'E':>5s} {'wall [s]':>9s} {'speedup':>8s} {'t_trig':>8s} {'dt_trig':>9s}"
+    head += "".join(f" {'dmob@' + format(t, 'g'):>10s}" for t in times)
+    print(head)
+    for row in rows:
+        ft = row["first_trigger_time"]
+        err = row["first_trigger_error"]
+        line = (f"{row['interval']:5d} {row['wall_s']:9.2f} {row['speedup']:8.2f} "
+                f"{'-' if ft is None else format(ft, '.4f'):>8s} "
+                f"{'-' if err is None else format(err, '+.4f'):>9s}")
+        line += "".join(f" {row['mobile_fraction_error'][str(t)]:+10.4f}" for t in times)
+        print(line)
+    result = {"scene": args.scene, "steps": args.steps, "dt": dt, "times": times,
+              "rows": rows, "series": runs,
+              "note": "wall times on a shared machine are noisy"}
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / "exchange_interval.json"
+    path.write_text(json.dumps(result, indent=1))
+    png = RESULTS / "exchange_interval.png"
+    _plot(runs, rows, times, png)
+    print(f"wrote {path} and {png}")
+    return result
+
+
+def _plot(runs, rows, times, png: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    ax = axes[0]
+    for r in runs:
+        ax.plot(r["t"], r["mobile_fraction"], label=f"E = {r['interval']}")
+    ax.set_xlabel("time")
+    ax.set_ylabel("mobile fraction")
+    ax.set_title("mobile fraction vs exchange interval E (steps)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    ax = axes[1]
+    e = [row["interval"] for row in rows]
+    err = [max(abs(v) for v in row["mobile_fraction_error"].values()) for row in rows]
+    ax.plot(e, [row["speedup"] for row in rows], "o-", label="speed-up vs E = 1")
+    ax.set_xscale("log")
+    ax.set_xlabel("exchange interval E (DEM steps)")
+    ax.set_ylabel("speed-up")
+    ax2 = ax.twinx()
+    ax2.plot(e, err, "s--", color="C3", label="max |mobile fraction error|")
+    ax2.set_ylabel("max |mobile fraction - reference|", color="C3")
+    ax.grid(alpha=0.3)
+    ax.set_title("cost and accuracy of the exchange interval")
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
