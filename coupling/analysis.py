@@ -324,9 +324,8 @@ def _ml_lines(ml: fits.PowerLawML | None, err: str | None, unit: str = "") -> li
         return [f"- maximum likelihood: not fitted ({err})"]
     if math.isnan(ml.p_value):
         pv = "not computed"
-        boot = ""
     else:
-        pv, boot = _fmt(ml.p_value, ".3f"), f" ({ml.n_boot} synthetic sets, xmin fixed)"
+        pv = f"{_fmt(ml.p_value, '.3f')} ({ml.n_boot} synthetic sets, xmin fixed)"
     verdict = (
         "a power law is not rejected (p >= 0.1)"
         if ml.p_value >= 0.1
@@ -338,8 +337,7 @@ def _ml_lines(ml: fits.PowerLawML | None, err: str | None, unit: str = "") -> li
         f"- maximum likelihood (powerlaw, Clauset et al.): alpha = {_fmt(ml.alpha, '.3f')} "
         f"+- {_fmt(ml.alpha_err, '.3f')}, xmin = {_fmt(ml.xmin)}{unit}, tail n = {ml.n_tail} "
         f"of {ml.n}",
-        f"- KS distance D = {_fmt(ml.ks, '.4f')}; bootstrap goodness-of-fit p = {pv} "
-        f"{boot}: {verdict}",
+        f"- KS distance D = {_fmt(ml.ks, '.4f')}; bootstrap goodness-of-fit p = {pv}: {verdict}",
         f"- log-likelihood ratio vs exponential R = {_fmt(ml.lr_exponential, '.3f')} "
         f"(p = {_fmt(ml.p_exponential, '.3g')}); vs lognormal R = {_fmt(ml.lr_lognormal, '.3f')} "
         f"(p = {_fmt(ml.p_lognormal, '.3g')}) — R > 0 favours the power law, p < 0.1 makes "
@@ -364,7 +362,7 @@ def _lsq_lines(lsq: fits.PowerLawLSQ | None, ccdf: fits.PowerLawLSQ | None, err:
     return out
 
 
-def _interpret_pl(ml: fits.PowerLawML | None, lsq: fits.PowerLawLSQ | None) -> str:
+def _interpret_pl(ml: fits.PowerLawML | None, lsq: fits.PowerLawLSQ | None, unit: str = "") -> str:
     if ml is None and lsq is None:
         return "no fit possible."
     if ml is None:
@@ -372,26 +370,33 @@ def _interpret_pl(ml: fits.PowerLawML | None, lsq: fits.PowerLawLSQ | None) -> s
             f"only the least-squares line is available (R^2 = {_fmt(lsq.r2, '.3f')}); "
             "R^2 alone does not establish a power law."
         )
-    pl_better_exp = ml.lr_exponential > 0 and ml.p_exponential < 0.1
-    exp_better = ml.lr_exponential < 0 and ml.p_exponential < 0.1
-    gof_ok = math.isnan(ml.p_value) or ml.p_value >= 0.1
+    sig = 0.1
+    exp_better = ml.lr_exponential < 0 and ml.p_exponential < sig
+    logn_better = ml.lr_lognormal < 0 and ml.p_lognormal < sig
+    pl_better_exp = ml.lr_exponential > 0 and ml.p_exponential < sig
+    logn_open = not (ml.lr_lognormal > 0 and ml.p_lognormal < sig)
+    gof_ok = math.isnan(ml.p_value) or ml.p_value >= sig
+    tail = f"alpha ~ {ml.alpha:.2f} above xmin = {ml.xmin:.3g}{unit}"
     if exp_better:
         return (
             "an exponential describes the tail significantly better: no evidence for a power law."
         )
-    if gof_ok and pl_better_exp:
+    if logn_better:
+        return f"a lognormal describes the tail significantly better than a power law ({tail})."
+    if not gof_ok:
         return (
-            f"consistent with a power-law tail (alpha ~ {ml.alpha:.2f} above xmin = "
-            f"{ml.xmin:.3g}), significantly better than an exponential."
+            f"the power law ({tail}) is rejected by the KS bootstrap: the straight log-log line "
+            "is only approximate."
         )
-    if gof_ok:
+    if pl_better_exp:
+        extra = " (a lognormal cannot be excluded)" if logn_open else ""
         return (
-            "a power law is not rejected, but the data cannot distinguish it from an "
-            "exponential/lognormal tail."
+            f"consistent with a power-law tail ({tail}), significantly better than an "
+            f"exponential{extra}."
         )
     return (
-        "the power law is rejected by the KS bootstrap: the straight log-log line is only "
-        "approximate."
+        f"a power law ({tail}) is not rejected, but the data cannot distinguish it from an "
+        "exponential/lognormal tail."
     )
 
 
@@ -491,7 +496,7 @@ def section_trigger_intervals(run: RunData, out: Path) -> Section:
             "treats them as discrete (units of that step; xmin below in those units)."
         )
     s.lines += _lsq_lines(lsq, ccdf, e1) + _ml_lines(ml, e2, " steps" if unit else "")
-    s.lines.append(f"- interpretation: {_interpret_pl(ml, lsq)}")
+    s.lines.append(f"- interpretation: {_interpret_pl(ml, lsq, ' steps' if unit else '')}")
     s.numbers.update(
         lsq=lsq and lsq.summary(),
         ccdf=ccdf and ccdf.summary(),
