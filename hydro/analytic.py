@@ -1,0 +1,323 @@
+"""Method "analytic": the Fourier-series solution of eq. (2) for constant D and no noise.
+
+With t* = t^alpha, z* = z^{beta/2}, xi = z*/L*, eq. (2) is the heat equation
+theta_t* = D theta_z*z* on 0 <= xi <= 1 (eq. (4) for beta = 2). While it rains
+(t <= rain_duration) the data are theta(0, t) = a t, theta(L, t) = d + d_rate t, theta(z, 0) = 0
+and the solution is (the corrected eq. (5), derivation in docs/parts/hydro-abm.md)::
+
+    theta = g + q + sum_n c_n(t) sin(n pi xi)
+    g     = a t (1 - xi) + (d + d_rate t) xi                         (lift of the boundary data)
+    q     = (p t*^(p-1) L*^2 / D) (a Q1(xi) + d_rate Q2(xi))          (quasi-steady part)
+    c_n   = b_n(0) e^{-x_n} - f_n t E_p(x_n),   x_n = lambda_n t*,  lambda_n = D (n pi / L*)^2
+    b_n(0) = 2 d (-1)^n / (n pi),  f_n = 2 (a + (-1)^{n+1} d_rate) / (n pi),  p = 1/alpha
+    E_p(x) = 1F1(1; 1 + p; -x) - p / x
+
+Subtracting the quasi-steady part q (whose sine coefficients are the 1/x leading term of
+f_n t 1F1) makes the remaining coefficients decay like n^-5 instead of n^-3, so few terms
+are needed even at small t. After the rain the surface is no-flux; the solution is expanded in
+the eigenfunctions cos((n - 1/2) pi xi) of the mixed problem, starting from the exact
+projection of the rain-phase solution at t = rain_duration.
+
+All special functions are evaluated in real arithmetic: 1F1(1; 1+p; -x) by Gauss-Jacobi
+quadrature of p int_0^1 e^{-x s} (1-s)^{p-1} ds for x <= 40 and by its (convergent to
+e^{-x} accuracy) asymptotic series for x > 40, so nothing overflows for large D t^alpha.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+from scipy.special import roots_jacobi
+
+from .grid import Grid
+from .problems import FractalProblem, FractionalProblem
+
+log = logging.getLogger(__name__)
+
+TOL = 1e-13  # relative truncation target of the series (relative to the boundary scale)
+N_MAX = 200_000  # hard cap on the number of Fourier terms per output time
+_X_ASYM = 40.0  # switch from quadrature to the asymptotic series of 1F1
+_CHUNK = 2_000_000  # elements per block of the (terms x points) matrices
+
+
+# --------------------------------------------------------------------------------------------
+# Kummer's function 1F1(1; 1 + p; -x) and E_p(x) = 1F1 - p/x
+# --------------------------------------------------------------------------------------------
+_JACOBI_CACHE: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _jacobi(p: float) -> tuple[np.ndarray, np.ndarray]:
+    if p not in _JACOBI_CACHE:
+        y, w = roots_jacobi(64, p - 1.0, 0.0)
+        _JACOBI_CACHE[p] = (0.5 * (1.0 + y), w * p * 2.0**-p)
+    return _JACOBI_CACHE[p]
+
+
+def kummer_1f1(p: float, x: np.ndarray) -> np.ndarray:
+    """1F1(1; 1 + p; -x) for x >= 0, p > 0, in real arithmetic without overflow.
+
+    This is the time kernel of the corrected eq. (5): int_0^t* e^{-lam (t*-s)} d(s^p) =
+    t * 1F1(1; 1+p; -lam t*). Uses 1F1(1; 1+p; -x) = p int_0^1 e^{-x s} (1-s)^{p-1} ds
+    (Gauss-Jacobi, 64 nodes, exact to rounding for x <= 40) and the asymptotic series
+    p sum_k (1-p)_k / x^{k+1} beyond (truncated at its smallest term, error ~ e^{-x}).
+    """
+    x = np.asarray(x, dtype=float)
+    out = np.empty_like(x)
+    small = x <= _X_ASYM
+    if np.any(small):
+        s, w = _jacobi(p)
+        out[small] = np.exp(-np.multiply.outer(x[small], s)) @ w
+    if np.any(~small):
+        out[~small] = p / x[~small] + _asym_tail(p, x[~small])
+    return out
+
+
+def _asym_tail(p: float, x: np.ndarray) -> np.ndarray:
+    """p sum_{k>=1} (1-p)_k / x^{k+1}: E_p(x) for large x (x > 40), cut at the smallest term."""
+    total = np.zeros_like(x)
+    term = p / x
+    active = np.ones(x.shape, dtype=bool)
+    for k in range(1, 80):
+        new = term * (k - p) / x  # (1-p)_k / x^{k+1}: ratio (k - p) / x
+        active &= np.abs(new) < np.abs(term)
+        if not np.any(active):
+            break
+        total = np.where(active, total + new, total)
+        term = new
+    return total
+
+
+def kummer_e(p: float, x: np.ndarray) -> np.ndarray:
+    """E_p(x) = 1F1(1; 1+p; -x) - p/x (x > 0): the coefficient left after removing q."""
+    x = np.asarray(x, dtype=float)
+    out = np.empty_like(x)
+    small = x <= _X_ASYM
+    if np.any(small):
+        out[small] = kummer_1f1(p, x[small]) - p / x[small]
+    if np.any(~small):
+        out[~small] = _asym_tail(p, x[~small])
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# series pieces
+# --------------------------------------------------------------------------------------------
+def _q_poly(xi: np.ndarray, a: float, d_rate: float) -> np.ndarray:
+    """a Q1 + d_rate Q2 with Q1'' = 1 - xi, Q2'' = xi, Q(0) = Q(1) = 0."""
+    q1 = xi**2 / 2 - xi**3 / 6 - xi / 3
+    q2 = xi**3 / 6 - xi / 6
+    return a * q1 + d_rate * q2
+
+
+def _q_poly_cos(k: np.ndarray, a: float, d_rate: float) -> np.ndarray:
+    """2 int_0^1 (a Q1 + d_rate Q2) cos(k xi) d xi for k = (n - 1/2) pi (sin k = +-1, cos k = 0)."""
+    s = np.where(np.arange(1, k.size + 1) % 2 == 1, 1.0, -1.0)
+    i1 = s / k - 1 / k**2
+    i2 = s / k - 2 * s / k**3
+    i3 = s / k - 6 * s / k**3 + 6 / k**4
+    q1 = i2 / 2 - i3 / 6 - i1 / 3
+    q2 = i3 / 6 - i1 / 6
+    return 2 * (a * q1 + d_rate * q2)
+
+
+def _series_sum(coef: np.ndarray, freq: np.ndarray, xi: np.ndarray, fn) -> np.ndarray:
+    """sum_n coef_n fn(freq_n xi) evaluated in blocks (bounded memory)."""
+    out = np.zeros(xi.shape, dtype=float)
+    step = max(1, _CHUNK // max(xi.size, 1))
+    for i in range(0, coef.size, step):
+        out += fn(np.multiply.outer(xi, freq[i:i + step])) @ coef[i:i + step]
+    return out
+
+
+def _n_terms(x1: float, amp_exp: float, amp_alg: float, p: float, tol_abs: float) -> int:
+    """Number of sine terms so that both tails are below tol_abs.
+
+    amp_exp * e^{-n^2 x1} / n (initial-data part) and, for the forced part, coefficients
+    bounded by amp_alg * p |1-p| / (n^5 x1^2) (n^-5 tail after removing q; exponential for p=1).
+    """
+    n = 16
+    if amp_exp > 0:
+        arg = math.log(max(amp_exp / tol_abs, 1.0)) / x1
+        n = max(n, math.ceil(math.sqrt(arg)) + 1)
+    if amp_alg > 0:
+        if abs(p - 1) > 1e-14:
+            n = max(n, math.ceil((4 * amp_alg * p * abs(1 - p) / (x1**2 * tol_abs)) ** 0.25) + 1)
+        else:
+            arg = math.log(max(amp_alg / tol_abs, 1.0)) / x1
+            n = max(n, math.ceil(math.sqrt(arg)) + 1)
+    return n
+
+
+def _rain_coefficients(pb: FractalProblem, t: float, n: int) -> np.ndarray:
+    """c_n(t), n = 1..n, of theta = g + q + sum c_n sin(n pi xi) during the rain (t > 0)."""
+    p = 1.0 / pb.alpha
+    ts = t**pb.alpha
+    m = np.arange(1, n + 1, dtype=float)
+    sign = np.where(m % 2 == 1, 1.0, -1.0)  # (-1)^{n+1}
+    x = pb.D * (m * math.pi / pb.L_star) ** 2 * ts
+    b0 = -2 * pb.d * sign / (m * math.pi)
+    f = 2 * (pb.a + sign * pb.d_rate) / (m * math.pi)
+    return b0 * np.exp(-x) - f * t * kummer_e(p, x)
+
+
+def _rain_profile(pb: FractalProblem, xi: np.ndarray, t: float) -> tuple[np.ndarray, int]:
+    p = 1.0 / pb.alpha
+    ts = t**pb.alpha
+    scale = max(pb.a * t, pb.d + pb.d_rate * t, 1e-300)
+    x1 = pb.D * (math.pi / pb.L_star) ** 2 * ts
+    n = _n_terms(x1, 2 * pb.d / math.pi, 2 * (pb.a + pb.d_rate) * t / math.pi, p, TOL * scale)
+    if n > N_MAX:
+        log.warning("analytic: t=%g needs %d terms, truncated at %d", t, n, N_MAX)
+        n = N_MAX
+    c = _rain_coefficients(pb, t, n)
+    k = math.pi * np.arange(1, n + 1)
+    g = pb.a * t * (1 - xi) + (pb.d + pb.d_rate * t) * xi
+    q = p * ts ** (p - 1) * pb.L_star**2 / pb.D * _q_poly(xi, pb.a, pb.d_rate)
+    return g + q + _series_sum(c, k, xi, np.sin), n
+
+
+class _AfterRain:
+    """Cosine-series solution for t > rain_duration (surface no-flux, bottom d + d_rate t)."""
+
+    def __init__(self, pb: FractalProblem):
+        self.pb = pb
+        self.p = 1.0 / pb.alpha
+        self.Tr = pb.rain_duration
+        self.tsr = self.Tr**pb.alpha
+        # rain-phase sine coefficients at T_r, to the same tolerance as the rain profile
+        scale = max(pb.a * self.Tr, pb.d + pb.d_rate * self.Tr, 1e-300)
+        self.scale = scale
+        x1 = pb.D * (math.pi / pb.L_star) ** 2 * self.tsr
+        self.nr = min(N_MAX, _n_terms(x1, 2 * pb.d / math.pi,
+                                      2 * (pb.a + pb.d_rate) * self.Tr / math.pi, self.p,
+                                      1e-3 * TOL * scale))
+        self.c_r = _rain_coefficients(pb, self.Tr, self.nr)
+        self._w0 = np.zeros(0)
+
+    def _w_initial(self, n: int) -> np.ndarray:
+        """Cosine coefficients of theta(., T_r) - (d + d_rate T_r), modes 1..n (exact)."""
+        if self._w0.size >= n:
+            return self._w0[:n]
+        pb, p, Tr = self.pb, self.p, self.Tr
+        k = (np.arange(1, n + 1) - 0.5) * math.pi
+        lift = 2 * (pb.a * Tr - pb.d - pb.d_rate * Tr) / k**2  # (g - h) = (.)(1 - xi)
+        kq = p * self.tsr ** (p - 1) * pb.L_star**2 / pb.D
+        w = lift + kq * _q_poly_cos(k, pb.a, pb.d_rate)
+        # sine modes: 2 int_0^1 sin(m pi xi) cos(k xi) = 2 m pi / (m^2 pi^2 - k^2)
+        mpi = math.pi * np.arange(1, self.nr + 1)
+        step = max(1, _CHUNK // self.nr)
+        for i in range(0, n, step):
+            kk = k[i:i + step]
+            mat = 2 * mpi[None, :] / (mpi[None, :] ** 2 - kk[:, None] ** 2)
+            w[i:i + step] += mat @ self.c_r
+        self._w0 = w
+        return w
+
+    def profile(self, xi: np.ndarray, t: float) -> tuple[np.ndarray, int]:
+        pb, p = self.pb, self.p
+        ts = t**pb.alpha
+        dts = ts - self.tsr
+        k1 = 0.5 * math.pi
+        mu1 = pb.D * (k1 / pb.L_star) ** 2
+        w_probe = self._w_initial(64)
+        kk = (np.arange(1, 65) - 0.5) * math.pi
+        amp = 2 * np.max(np.abs(w_probe) * kk**2) + 2 * pb.d_rate * t
+        tol_abs = TOL * max(self.scale, pb.d + pb.d_rate * t)
+        # tail of amp / k^2 e^{-mu_n dts} below tol_abs (and the forced part like the rain one)
+        n = 16
+        if amp > 0:
+            arg = math.log(max(amp / (tol_abs * math.pi**2), 1.0)) / (4 * mu1 * dts)
+            n = max(n, math.ceil(math.sqrt(arg)) + 1)
+        if pb.d_rate > 0:
+            n = max(n, _n_terms(mu1 * ts * 4, 0.0, 2 * pb.d_rate * t, p, tol_abs))
+        if n > N_MAX:
+            log.warning("analytic: t=%g after the rain needs %d terms, truncated at %d",
+                        t, n, N_MAX)
+            n = N_MAX
+        k = (np.arange(1, n + 1) - 0.5) * math.pi
+        mu = pb.D * (k / pb.L_star) ** 2
+        decay = np.exp(-mu * dts)
+        coef = self._w_initial(n) * decay
+        if pb.d_rate > 0:
+            e = 2 * np.where(np.arange(1, n + 1) % 2 == 1, 1.0, -1.0) / k
+            forced = t * kummer_e(p, mu * ts) - decay * self.Tr * kummer_1f1(p, mu * self.tsr)
+            coef = coef - e * pb.d_rate * forced
+        h = pb.d + pb.d_rate * t
+        r = p * ts ** (p - 1) * pb.L_star**2 / pb.D * pb.d_rate * (xi**2 - 1) / 2
+        return h + r + _series_sum(coef, k, xi, np.cos), n
+
+
+# --------------------------------------------------------------------------------------------
+# public API
+# --------------------------------------------------------------------------------------------
+def _fractal_reason(problem: FractalProblem) -> str | None:
+    if not problem.constant_D:
+        return "the Fourier solution needs a constant D (got a PowerLaw)"
+    if not problem.deterministic:
+        return "the Fourier solution needs noise=None (delta = 0)"
+    return None
+
+
+def applies(problem) -> str | None:
+    """None if eq. (5) (corrected) solves ``problem``, else the reason."""
+    if isinstance(problem, FractionalProblem):
+        if problem.beta != 2:
+            return "the fractional problem has an analytic solution here only for beta = 2"
+        try:
+            from . import analytic_fractional
+        except ImportError:
+            return "hydro.analytic_fractional (Mittag-Leffler solution) is not available"
+        return analytic_fractional.applies(problem)
+    if isinstance(problem, FractalProblem):
+        return _fractal_reason(problem)
+    return f"unsupported problem type {type(problem).__name__}"
+
+
+def theta(problem: FractalProblem, z: np.ndarray, t: float) -> np.ndarray:
+    """Exact theta(z, t) of eq. (2) (constant D, delta = 0) at physical depths z, one time t.
+
+    Corrected eq. (5) in the transformed variables (see the module docstring); at t = 0 the
+    initial condition theta = 0 is returned, with the bottom value d at z = L.
+    """
+    why = _fractal_reason(problem) if isinstance(problem, FractalProblem) else "not fractal"
+    if why is not None:
+        raise ValueError(f"problem={problem!r} is invalid for the analytic solution: {why}")
+    if not (math.isfinite(t) and t >= 0):
+        raise ValueError(f"t={t!r} is invalid: t must be a finite number >= 0")
+    z = np.asarray(z, dtype=float)
+    if np.any(z < 0) or np.any(z > problem.L * (1 + 1e-12)):
+        raise ValueError(f"z={z!r} is invalid: depths must lie in [0, L={problem.L}]")
+    return _profile(problem, np.clip(z, 0, problem.L) ** (problem.beta / 2) / problem.L_star,
+                    t, None)[0]
+
+
+def _profile(pb: FractalProblem, xi: np.ndarray, t: float, after: _AfterRain | None):
+    if t == 0:
+        out = np.zeros_like(xi)
+        out[xi >= 1] = pb.d
+        return out, 0
+    if t <= pb.rain_duration:
+        return _rain_profile(pb, xi, t)
+    if after is None:
+        after = _AfterRain(pb)
+    return after.profile(xi, t)
+
+
+def run(problem, grid: Grid, **options) -> tuple[np.ndarray, dict]:
+    """theta at grid.t_eval on the nodes grid.z (backend entry point, no options)."""
+    if options:
+        raise ValueError(f"options={sorted(options)!r} are invalid: method 'analytic' takes none")
+    if isinstance(problem, FractionalProblem):
+        from . import analytic_fractional
+
+        return analytic_fractional.run(problem, grid)
+    xi = grid.zstar / grid.zstar[-1]
+    after = _AfterRain(problem) if grid.t_eval[-1] > problem.rain_duration else None
+    out = np.empty((grid.t_eval.size, xi.size))
+    terms = []
+    for i, t in enumerate(grid.t_eval):
+        out[i], n = _profile(problem, xi, float(t), after)
+        terms.append(n)
+    return out, {"terms_max": int(max(terms)), "corrector": None}
