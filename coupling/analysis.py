@@ -941,10 +941,26 @@ def analyze(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path
         "sections": {s.key: {"skipped": s.skipped, **s.numbers} for s in sections},
     }
     js = out / "analysis.json"
-    js.write_text(json.dumps(numbers, indent=2, default=_json_default) + "\n", encoding="utf-8")
+    text = json.dumps(_finite(numbers), indent=2, default=_json_default, allow_nan=False)
+    js.write_text(text + "\n", encoding="utf-8")
     paths = [f for s in sections for f in s.figures] + [report, js]
     log.info("analysis of %s: %d files in %s", run.run_dir, len(paths), out)
     return paths
+
+
+def _finite(o: Any) -> Any:
+    """NaN / inf -> None recursively, so analysis.json is strict JSON."""
+    if isinstance(o, dict):
+        return {str(k): _finite(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_finite(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _finite(o.tolist())
+    if isinstance(o, float | np.floating):
+        return float(o) if math.isfinite(o) else None
+    if isinstance(o, np.integer):
+        return int(o)
+    return o
 
 
 def _json_default(o: Any) -> Any:
