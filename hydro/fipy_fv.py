@@ -10,7 +10,7 @@ a diffusion equation with unit flux coefficient and the "capacity" 1/D in the tr
 
 Arrangement: a FiPy ``Grid1D`` whose *faces* sit at ``grid.zstar`` (cells are the intervals
 between nodes, values live at cell centres). 1/D and delta are evaluated at the cell centres,
-which lie strictly inside (0, L), so a singular ``PowerLaw`` D is never evaluated at z = 0.
+which lie strictly inside (0, L*), so a singular ``PowerLaw`` D is never evaluated at z = 0.
 The node values returned are FiPy face values: the mean of the two neighbouring cells inside,
 the Dirichlet value on a constrained boundary face, and the adjacent cell value on the no-flux
 surface after the rain (an O(h^2) approximation there because the gradient vanishes).
@@ -99,6 +99,7 @@ def run(problem: FractalProblem, grid: Grid, rannacher: int = 2, cache: bool = T
     top_constraint = fp.Constraint(top, where=mesh.facesLeft)
     theta.constrain(top_constraint)
     capacity = fp.CellVariable(mesh=mesh, value=inv_d, name="1/D")
+
     def equation():
         return fp.TransientTerm(coeff=capacity) == fp.DiffusionTerm(coeff=1.0) + source
 
@@ -167,17 +168,26 @@ def run(problem: FractalProblem, grid: Grid, rannacher: int = 2, cache: bool = T
             b += c_top * g0
         return lu.solve(b)
 
-    be = be_cached if cache else be_fipy
-
-    def nodes(state: np.ndarray, tstar: float, raining: bool) -> np.ndarray:
-        """Face values (FiPy's faceValue on this uniform mesh): cell means inside, the
-        Dirichlet value on a constrained face, the adjacent cell on the no-flux surface."""
+    def nodes_cached(state: np.ndarray, tstar: float, raining: bool) -> np.ndarray:
+        """Face values as FiPy's faceValue gives them on this uniform mesh: cell means inside,
+        the Dirichlet value on a constrained face, the adjacent cell on the no-flux surface."""
         g0, g1, _ = data(tstar)
         out = np.empty(state.size + 1)
         out[1:-1] = 0.5 * (state[:-1] + state[1:])
         out[0] = g0 if raining else state[0]
         out[-1] = g1
         return out
+
+    def nodes_fipy(state: np.ndarray, tstar: float, raining: bool) -> np.ndarray:
+        g0, g1, _ = data(tstar)
+        if raining:
+            top.value = g0
+        bottom.value = g1
+        theta.value = state
+        return np.array(theta.faceValue.value)
+
+    be = be_cached if cache else be_fipy
+    nodes = nodes_cached if cache else nodes_fipy
 
     ts = grid.tstar
     ts_rain = problem.rain_duration**problem.alpha if math.isfinite(problem.rain_duration) \
