@@ -34,14 +34,14 @@ import numpy as np
 from scipy.sparse.linalg import splu
 
 from .grid import Grid, Recorder, to_t
-from .problems import FractalProblem
+from .problems import FractalProblem, FractionalProblem
 
 log = logging.getLogger(__name__)
 
 NAME = "fipy"
 
 
-def applies(problem) -> str | None:
+def applies(problem: FractalProblem | FractionalProblem) -> str | None:
     """None if this backend solves ``problem`` (the fractal eq. (2)), else the reason why not."""
     if not isinstance(problem, FractalProblem):
         return ("the FiPy finite-volume backend solves the fractal eq. (2) only "

@@ -33,14 +33,14 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from .grid import Grid, Recorder, to_t
-from .problems import FractalProblem
+from .problems import FractalProblem, FractionalProblem
 
 log = logging.getLogger(__name__)
 
 NAME = "skfem"
 
 
-def applies(problem) -> str | None:
+def applies(problem: FractalProblem | FractionalProblem) -> str | None:
     """None if this backend solves ``problem`` (the fractal eq. (2)), else the reason why not."""
     if not isinstance(problem, FractalProblem):
         return ("the scikit-fem backend solves the fractal eq. (2) only "
@@ -48,7 +48,8 @@ def applies(problem) -> str | None:
     return None
 
 
-def assemble(problem: FractalProblem, zstar: np.ndarray, intorder: int = 4):
+def assemble(problem: FractalProblem, zstar: np.ndarray, intorder: int = 4
+             ) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix, np.ndarray]:
     """P1 matrices of the weak form of eq. (2) divided by D, on nodes ``zstar``.
 
     Returns ``(M, K, P, z_qp)``: the 1/D-weighted mass matrix int (1/D) phi_i phi_j dz*, the

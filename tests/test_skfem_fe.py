@@ -219,6 +219,17 @@ def test_lumped_mass_keeps_the_maximum_principle_for_small_steps_too(dt_factor):
     assert (s.theta - bound).max() < 1e-4 * p.theta_max(t_end)
 
 
+
+def test_rannacher_start_is_what_keeps_large_steps_monotone():
+    # CN flips the stiff modes of theta(L, 0) = d against theta(z, 0) = 0 (amplification -> -1);
+    # the backward-Euler half steps at the start damp them
+    p = FractalProblem(L=1.0, D=1.0, alpha=1.0, beta=2.0, a=0.0, d=1.0)
+    kw = dict(nz=10, dt=0.5, t_eval=[0.5, 1.0], lumped=True)
+    plain = solve(p, 1.0, method="skfem", rannacher=0, **kw)
+    damped = solve(p, 1.0, method="skfem", **kw)
+    assert plain.theta.max() > 1.1  # overshoots the bottom value d = 1
+    assert damped.theta.min() > -1e-4 and damped.theta.max() < 1 + 1e-4
+
 @st.composite
 def _dry_problems(draw):
     """Random deterministic columns: constant or power-law D over six decades, any alpha, beta."""
