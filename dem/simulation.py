@@ -16,7 +16,6 @@ from dem.neighbours import NeighbourList
 log = logging.getLogger(__name__)
 
 INTEGRATORS = {"euler": K.EULER, "heun": K.HEUN, "verlet": K.VERLET}
-SERIAL_BELOW = 6000  # particle count below which steps run serially inside one kernel call
 
 
 def _as_array(name: str, a: object, shape: tuple[int, ...], positive: bool = False) -> np.ndarray:
@@ -71,7 +70,7 @@ class Simulation:
         self.n = n
         self._kind = K.EQ10 if config.force == "eq10" else K.EQ11
         self._int = INTEGRATORS[integrator]
-        self._serial = (n < SERIAL_BELOW) if parallel is None else not parallel
+        self._serial = (runtime.arch() == "cpu") if parallel is None else not parallel
         self._steps = 0
         self._slot = 0
         self._radii = r
