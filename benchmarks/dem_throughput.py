@@ -46,8 +46,8 @@ from numpy_peer import NumpyPeer, jittered_grid  # noqa: E402
 log = logging.getLogger("dem_throughput")
 
 GRIDS = {3000: (20, 15, 10), 30000: (50, 30, 20), 300000: (100, 60, 50)}
-# steps per size: LAMMPS (the fastest CPU engine here) takes a few seconds
-DEFAULT_STEPS = {3000: 8000, 30000: 1000, 300000: 100}
+# steps per size and timed run (best of --repeats): ~1-3 s for LAMMPS on an idle 2-core box
+DEFAULT_STEPS = {3000: 5000, 30000: 500, 300000: 50}
 QUICK_GRIDS = {300: (10, 6, 5), 3000: (20, 15, 10)}
 QUICK_STEPS = {300: 500, 3000: 300}
 OPTIONAL = ("gravity", "base", "walls", "triggering", "friction", "water")
@@ -115,25 +115,35 @@ def _has_initial() -> bool:
 
 
 # ----------------------------------------------------------------------------- workers
-def worker_numpy(inp: Path, steps: int, warmup: int, skin: float) -> dict:
-    """Time the NumPy peer in this (fresh) process."""
+def _best_of(fn, steps: int, repeats: int, sync=None) -> tuple[float, list[float]]:
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn(steps)
+        if sync is not None:
+            sync()
+        walls.append(time.perf_counter() - t0)
+    return min(walls), walls
+
+
+def worker_numpy(inp: Path, steps: int, warmup: int, skin: float, repeats: int) -> dict:
+    """Time the NumPy peer in this (fresh) process (best of ``repeats`` timed runs)."""
     d = np.load(inp)
     rss0, peak0 = _rss_bytes(), _peak_rss_bytes()
     peer = NumpyPeer(d["positions"], d["masses"], dt=DT, skin=skin)
     peer.step(warmup)
-    t0 = time.perf_counter()
-    peer.step(steps)
-    wall = time.perf_counter() - t0
+    wall, walls = _best_of(peer.step, steps, repeats)
     n = len(d["positions"])
     np.save(inp.with_suffix(".numpy.npy"), peer.positions)
-    return {"engine": "numpy", "n": n, "steps": steps, "wall_s": wall,
+    return {"engine": "numpy", "n": n, "steps": steps, "wall_s": wall, "walls_s": walls,
             "steps_per_s": steps / wall, "particle_steps_per_s": n * steps / wall, "skin": skin,
             "rebuilds": peer.rebuilds, "memory_bytes": peer.memory_bytes(),
             "rss_delta_bytes": _rss_bytes() - rss0,
             "peak_rss_delta_bytes": _peak_rss_bytes() - peak0}
 
 
-def worker_taichi(inp: Path, steps: int, warmup: int, arch: str, profile: bool) -> dict:
+def worker_taichi(inp: Path, steps: int, warmup: int, arch: str, profile: bool,
+                  repeats: int, parallel: str = "auto", skin: float | None = None) -> dict:
     """Time ``dem.Simulation`` in this (fresh) process; ``profile`` adds where the time goes."""
     os.environ["RAINSLIDE_ARCH"] = arch
     import taichi as ti
@@ -152,11 +162,12 @@ def worker_taichi(inp: Path, steps: int, warmup: int, arch: str, profile: bool) 
     dem.runtime.init(arch)
     d = np.load(inp)
     n = len(d["positions"])
-    cfg = minimal_config(dem)
+    cfg = minimal_config(dem) if skin is None else minimal_config(dem, skin=skin)
+    kw = {} if parallel == "auto" else {"parallel": parallel == "on"}
     rss0, peak0 = _rss_bytes(), _peak_rss_bytes()
     t_build = time.perf_counter()
     sim = dem.Simulation(d["positions"], d["radii"], d["masses"], cfg, integrator="euler",
-                         dt=DT, seed=0)
+                         dt=DT, seed=0, **kw)
     t_build = time.perf_counter() - t_build
     t_warm = time.perf_counter()
     sim.step(warmup)
@@ -170,13 +181,17 @@ def worker_taichi(inp: Path, steps: int, warmup: int, arch: str, profile: bool) 
 
         prof = cProfile.Profile()
         prof.enable()
-    t0 = time.perf_counter()
-    sim.step(steps)
-    ti.sync()
-    wall = time.perf_counter() - t0
+    wall, walls = _best_of(sim.step, steps, repeats, ti.sync)
     rec = {"engine": "taichi", "arch": dem.runtime.arch(), "n": n, "steps": steps,
-           "wall_s": wall, "steps_per_s": steps / wall, "particle_steps_per_s": n * steps / wall,
-           "build_s": t_build, "warmup_s": t_warm}
+           "wall_s": wall, "walls_s": walls, "steps_per_s": steps / wall,
+           "particle_steps_per_s": n * steps / wall,
+           "build_s": t_build, "warmup_s": t_warm, "skin": cfg.skin,
+           "parallel": parallel, "serial_path": bool(getattr(sim, "_serial", False)),
+           "neighbour_builds": getattr(sim, "neighbour_builds", None)}
+    try:  # mean neighbour-list length (full list: every pair appears twice)
+        rec["mean_list_length"] = float(sim._nl.ncount.to_numpy().mean())
+    except Exception:
+        rec["mean_list_length"] = None
     if profile:
         prof.disable()
         s = io.StringIO()
@@ -224,7 +239,7 @@ def run_size(n_nominal: int, grid: tuple[int, int, int], steps: int, args, tmp: 
     n = len(parts["positions"])
     inp = tmp / f"particles_{n}.npz"
     np.savez(inp, **parts)
-    warm = max(10, steps // 20)
+    warm = max(10, steps // 20)  # the same warm-up on every engine (same final step count)
     recs: list[dict] = []
     common = {"n": n, "grid": list(grid), "steps": steps, "particles_from": src}
 
@@ -237,7 +252,7 @@ def run_size(n_nominal: int, grid: tuple[int, int, int], steps: int, args, tmp: 
             for skin in args.lammps_skins:
                 try:
                     r = run_lammps(parts["positions"], parts["masses"], steps, warmup=warm,
-                                   dt=DT, skin=skin, ranks=ranks,
+                                   dt=DT, skin=skin, ranks=ranks, repeats=args.repeats,
                                    workdir=tmp / f"lmp_{n}_{ranks}_{skin}")
                 except Exception as exc:
                     tried.append({"skin": skin, "error": repr(exc)[:500]})
@@ -258,7 +273,8 @@ def run_size(n_nominal: int, grid: tuple[int, int, int], steps: int, args, tmp: 
     if "numpy" in args.engines:
         try:
             r = _spawn(["--worker", "numpy", "--input", str(inp), "--steps", str(steps),
-                        "--warmup", "2", "--skin", "0.2"], timeout=args.timeout)
+                        "--warmup", str(warm), "--skin", "0.2", "--repeats", str(args.repeats)],
+                       timeout=args.timeout)
             r.update(common)
         except Exception as exc:
             r = {**common, "engine": "numpy", "missing": repr(exc)[:1500]}
@@ -271,7 +287,10 @@ def run_size(n_nominal: int, grid: tuple[int, int, int], steps: int, args, tmp: 
             r = {**common, "engine": "taichi", "missing": why}
         else:
             wargs = ["--worker", "taichi", "--input", str(inp), "--steps", str(steps),
-                     "--warmup", str(warm), "--arch", args.arch]
+                     "--warmup", str(warm), "--arch", args.arch, "--repeats", str(args.repeats),
+                     "--taichi-parallel", args.taichi_parallel]
+            if args.taichi_skin is not None:
+                wargs += ["--taichi-skin", str(args.taichi_skin)]
             if args.profile:
                 wargs.append("--profile")
             try:
@@ -329,7 +348,8 @@ def print_table(recs: list[dict]) -> None:
                      f"{r['breakdown_pct'].get('Comm', float('nan')):.0f}%"
                      + (" [baseline]" if r.get("lammps_baseline") else ""))
         if r["engine"] == "taichi":
-            extra = f"   arch={r.get('arch')}"
+            extra = (f"   arch={r.get('arch')}, skin={r.get('skin')}, "
+                     f"{'serial' if r.get('serial_path') else 'parallel'} path")
         print(f"{r['n']:>8} {r['engine']:>8} {r['steps_per_s']:>11.1f} "
               f"{r['particle_steps_per_s']:>17.3e} "
               f"{'-' if ratio is None else f'{ratio:.2f}x':>10}{extra}")
@@ -435,6 +455,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lammps-ranks", type=int, nargs="+", default=[2, 1],
                     help="MPI rank counts to run; the fastest is the baseline")
     ap.add_argument("--profile", action="store_true", help="Taichi: cProfile + kernel profiler")
+    ap.add_argument("--taichi-parallel", choices=["auto", "on", "off"], default="auto",
+                    help="dem.Simulation(parallel=...): auto = dem's own choice by N")
+    ap.add_argument("--taichi-skin", type=float, help="DEMConfig.skin (default: dem's default)")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="timed runs per engine and size after the warm-up; the fastest counts")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--timeout", type=float, default=1800.0, help="per engine run, seconds")
     ap.add_argument("--out", type=Path, default=HERE / "results")
@@ -447,11 +472,13 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     if args.worker == "numpy":
-        print(json.dumps(worker_numpy(args.input, args.steps[0], args.warmup, args.skin)))
+        print(json.dumps(worker_numpy(args.input, args.steps[0], args.warmup, args.skin,
+                                      args.repeats)))
         return 0
     if args.worker == "taichi":
         print(json.dumps(worker_taichi(args.input, args.steps[0], args.warmup, args.arch,
-                                       args.profile)))
+                                       args.profile, args.repeats, args.taichi_parallel,
+                                       args.taichi_skin)))
         return 0
 
     logging.basicConfig(level=logging.INFO, format="%(message)s")
@@ -466,6 +493,8 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"sizes={s!r} is out of range: every size must be >= 2")
     if args.steps and len(args.steps) not in (1, len(sizes)):
         raise ValueError(f"steps={args.steps!r} is out of range: give 1 or {len(sizes)} values")
+    if args.repeats < 1:
+        raise ValueError(f"repeats={args.repeats!r} is out of range: must be >= 1")
     for s in args.steps or []:
         if s < 1:
             raise ValueError(f"steps={s!r} is out of range: must be >= 1")

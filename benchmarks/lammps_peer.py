@@ -118,7 +118,7 @@ def write_data(path: Path, positions: np.ndarray, masses: np.ndarray,
 
 
 def write_input(path: Path, *, steps: int, warmup: int, dt: float, skin: float, table_n: int,
-                cutoff: float = CUTOFF, dump_final: bool = True) -> None:
+                cutoff: float = CUTOFF, dump_final: bool = True, repeats: int = 1) -> None:
     """Write the LAMMPS input script described in the module docstring."""
     txt = f"""# rainslide dem_throughput: eq. (10) pair table + fix nve, no other physics
 units lj
@@ -136,35 +136,44 @@ fix 1 all nve
 thermo_style custom step pe ke
 thermo 0
 run {warmup}
-run {steps}
-"""
+""" + f"run {steps}\n" * repeats
     if dump_final:
         txt += ("write_dump all custom final.dump id x y z modify sort id "
                 "format float %.17g\n")
     path.write_text(txt)
 
 
-def parse_log(text: str) -> dict:
-    """Loop time, steps, atoms, memory and the timing breakdown of the last ``run`` in a log."""
+def parse_log(text: str, skip_first: bool = True) -> dict:
+    """Loop time, steps, atoms, memory and timing breakdown of the fastest timed ``run`` of a log.
+
+    The first ``run`` (warm-up) is skipped when ``skip_first``; all timed loop times are kept in
+    ``loop_times_s``.
+    """
+    starts = [m.start() for m in _LOOP.finditer(text)]
     loops = _LOOP.findall(text)
     if not loops:
         raise RuntimeError("no 'Loop time' line in the LAMMPS log")
-    t, procs, steps, atoms = loops[-1]
-    rec = {"loop_time_s": float(t), "procs": int(procs), "steps": int(steps), "n": int(atoms)}
+    k0 = 1 if skip_first and len(loops) > 1 else 0
+    times = [float(x[0]) for x in loops[k0:]]
+    k = k0 + int(np.argmin(times))
+    t, procs, steps, atoms = loops[k]
+    rec = {"loop_time_s": float(t), "loop_times_s": times, "procs": int(procs),
+           "steps": int(steps), "n": int(atoms)}
     mems = _MEM.findall(text)
     if mems:
         rec["mem_mbytes_per_rank_max"] = float(mems[-1][2])
-    tail = text[text.rfind("Loop time"):]
-    rec["breakdown_pct"] = {k: float(v) for k, v in _BREAK.findall(tail)}
+    end = starts[k + 1] if k + 1 < len(starts) else len(text)
+    rec["breakdown_pct"] = {a: float(v) for a, v in _BREAK.findall(text[starts[k]:end])}
     return rec
 
 
 def run_lammps(positions: np.ndarray, masses: np.ndarray, steps: int, *, warmup: int = 10,
                dt: float = 1e-3, skin: float = 0.2, ranks: int = 2, table_n: int = 20000,
-               workdir: Path | None = None, timeout: float = 900.0) -> dict:
+               workdir: Path | None = None, timeout: float = 900.0, repeats: int = 1) -> dict:
     """Run the LAMMPS peer on ``ranks`` MPI ranks and return its timing record.
 
-    Adds ``positions_final`` (sorted by atom id) read from the final dump.
+    ``warmup`` untimed steps, then ``repeats`` timed runs of ``steps``; the fastest counts.
+    Adds ``positions_final`` (after ``warmup + repeats * steps``, sorted by atom id).
     """
     exe = lammps_available()
     if exe is None:
@@ -182,7 +191,7 @@ def run_lammps(positions: np.ndarray, masses: np.ndarray, steps: int, *, warmup:
         write_table(workdir / "table.eq10", table_n, r_lo)
         write_data(workdir / "data.eq10", positions, masses)
         write_input(workdir / "in.eq10", steps=steps, warmup=warmup, dt=dt, skin=skin,
-                    table_n=table_n)
+                    table_n=table_n, repeats=repeats)
         cmd = [exe, "-in", "in.eq10", "-log", "log.lammps", "-screen", "none", "-nocite"]
         mpirun = shutil.which("mpirun") or shutil.which("mpiexec")
         if ranks > 1:
