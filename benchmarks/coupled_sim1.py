@@ -78,7 +78,7 @@ def dem_replay(scene, steps: int) -> dict:
     k = k_field(nx * ny, h["k_sigma"], scene.seed)
     hyd = Hydrology(scene.problem, k, nz=h["nz"], dt=h["dt"], noise=scene.noise,
                     corrector=h["corrector"], times=np.arange(0, steps + 1, E) * dt)
-    pmap = ParticleMap(pos[:, :2], sim.depth, nx, ny, hyd.z)
+    pmap = ParticleMap(pos[:, :2], sim.depth, nx, ny, hyd.z, hyd.power)
     t1 = time.perf_counter()
     timed = 0.0
     step = 0

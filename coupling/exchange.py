@@ -59,11 +59,14 @@ def k_field(ncol: int, k_sigma: float, seed: int) -> np.ndarray:
     return np.maximum(0.0, 1.0 + k_sigma * rng.standard_normal(int(ncol)))
 
 
-def depth_weights(z: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Linear interpolation in depth on the column nodes ``z`` (nz+1,): ``(j, w)`` per depth.
+def depth_weights(z: np.ndarray, depth: np.ndarray,
+                  power: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Linear interpolation weights on the column nodes ``z`` (nz+1,): ``(j, w)`` per depth.
 
-    theta(depth) = (1 - w) theta[j] + w theta[j + 1]. Depths outside [0, L] are clamped to
-    the surface / bottom value (a grain above the initial surface reads the surface, one
+    theta(depth) = (1 - w) theta[j] + w theta[j + 1], linear in ``z**power``: ``power`` =
+    beta/2 interpolates in the transformed depth z* of eq. (2), where the nodes are uniform
+    (as ``ColumnBatch.at_depth`` does); 1 interpolates in z. Depths outside [0, L] are clamped
+    to the surface / bottom value (a grain above the initial surface reads the surface, one
     below the column the bottom condition).
     """
     z = np.asarray(z, dtype=float)
@@ -72,9 +75,12 @@ def depth_weights(z: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndar
         raise ValueError("z is invalid: z must be an increasing 1D array of >= 2 nodes")
     if not np.all(np.isfinite(depth)):
         raise ValueError("depth is invalid: depth must be finite")
-    d = np.clip(depth, z[0], z[-1])
-    j = np.clip(np.searchsorted(z, d, side="right") - 1, 0, z.size - 2)
-    w = (d - z[j]) / (z[j + 1] - z[j])
+    if not (math.isfinite(power) and power > 0):
+        raise ValueError(f"power={power!r} is invalid: power must be a finite number > 0")
+    s = np.power(z, power)
+    d = np.power(np.clip(depth, z[0], z[-1]), power)
+    j = np.clip(np.searchsorted(s, d, side="right") - 1, 0, z.size - 2)
+    w = np.clip((d - s[j]) / (s[j + 1] - s[j]), 0.0, 1.0)
     return j.astype(np.int64), w
 
 
@@ -91,14 +97,19 @@ def particle_theta(theta_cols: np.ndarray, col: np.ndarray, j: np.ndarray,
 class ParticleMap:
     """The fixed particle -> (column, depth) map of a run (see the module docstring)."""
 
-    def __init__(self, xy0: np.ndarray, depth0: np.ndarray, nx: int, ny: int, z: np.ndarray):
+    def __init__(self, xy0: np.ndarray, depth0: np.ndarray, nx: int, ny: int, z: np.ndarray,
+                 power: float = 1.0):
         self.col, self.centres = column_index(xy0, nx, ny)
         self.depth = np.asarray(depth0, dtype=float).copy()
-        self.j, self.w = depth_weights(z, self.depth)
+        self.j, self.w = depth_weights(z, self.depth, power)
 
     def theta(self, theta_cols: np.ndarray) -> np.ndarray:
-        """Per-particle theta from the k-scaled column profiles (ncol, nz+1)."""
-        return particle_theta(theta_cols, self.col, self.j, self.w)
+        """Per-particle theta from the k-scaled column profiles (ncol, nz+1), >= 0.
+
+        Round-off undershoots of the implicit scheme just ahead of the wetting front (a water
+        content of -1e-9) are clipped to 0: the DEM accepts theta >= 0 only.
+        """
+        return np.maximum(particle_theta(theta_cols, self.col, self.j, self.w), 0.0)
 
 
 class Hydrology:
@@ -116,6 +127,8 @@ class Hydrology:
         self.k = np.asarray(k, dtype=float)
         self.ncol = self.k.size
         self.fractional = isinstance(problem, hydro.FractionalProblem)
+        # interpolation variable of the particle map: z* = z^(beta/2) for eq. (2), z for (1)
+        self.power = 1.0 if self.fractional else problem.beta / 2
         if self.fractional:
             if times is None or len(times) == 0:
                 raise ValueError("times=None is invalid: a fractional scene needs the "

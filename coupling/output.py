@@ -255,6 +255,7 @@ def write_columns_xdmf(path: Path, z: np.ndarray, t: np.ndarray, theta: np.ndarr
 
 # ------------------------------------------------------------------------------------------
 _CKPT = re.compile(r"^step_(\d{9})\.npz$")
+_NONE = "@none"  # suffix of a key whose value was None
 
 
 def _flatten(prefix: str, d: dict, out: dict) -> None:
@@ -262,8 +263,14 @@ def _flatten(prefix: str, d: dict, out: dict) -> None:
         key = f"{prefix}/{k}"
         if isinstance(v, dict):
             _flatten(key, v, out)
+        elif v is None:
+            out[key + _NONE] = np.zeros(0)
         else:
-            out[key] = np.asarray(v)
+            a = np.asarray(v)
+            if a.dtype == object:
+                raise ValueError(f"state[{key!r}] of type {type(v).__name__} is invalid: a "
+                                 "checkpoint holds numbers, strings and arrays of them")
+            out[key] = a
 
 
 def _unflatten(flat: dict, prefix: str) -> dict:
@@ -275,7 +282,11 @@ def _unflatten(flat: dict, prefix: str) -> dict:
         d = out
         for p in parts[1:-1]:
             d = d.setdefault(p, {})
-        d[parts[-1]] = v.item() if v.ndim == 0 and v.dtype.kind in "biufUS" else v
+        name = parts[-1]
+        if name.endswith(_NONE):
+            d[name[:-len(_NONE)]] = None
+        else:
+            d[name] = v.item() if v.ndim == 0 and v.dtype.kind in "biufUS" else v
     return out
 
 

@@ -217,7 +217,8 @@ class Run:
 
     def _map(self, hyd: Hydrology) -> ParticleMap:
         depth0 = np.asarray(self.sim.depth, dtype=float)
-        return ParticleMap(self.positions0[:, :2], depth0, self.nxy[0], self.nxy[1], hyd.z)
+        return ParticleMap(self.positions0[:, :2], depth0, self.nxy[0], self.nxy[1], hyd.z,
+                           hyd.power)
 
     def _exchange(self, hyd: Hydrology, pmap: ParticleMap, step: int) -> None:
         hyd.advance(step * self.dt)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import hydro
 from coupling.exchange import ParticleMap, column_index, depth_weights, k_field, particle_theta
 
 
@@ -41,6 +42,25 @@ def test_particle_theta_hand_computed_columns():
     j, w = depth_weights(z, depth)
     np.testing.assert_array_equal(particle_theta(theta_cols, pmap.col, j, w),
                                   pmap.theta(theta_cols))
+
+
+def test_map_agrees_with_columnbatch_at_depth():
+    """The gather (linear in z* = z^(beta/2)) equals hydro's own ColumnBatch.at_depth."""
+    from coupling.exchange import Hydrology
+
+    prob = hydro.FractalProblem(L=3.0, D=5.0, alpha=0.8, beta=2.5, a=1.0)
+    k = k_field(6, 0.3, seed=2)
+    hyd = Hydrology(prob, k, nz=15, dt=1e-3)
+    hyd.advance(0.05)
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(0, 3, (40, 2))
+    depth = rng.uniform(0, 3.5, 40)
+    pmap = ParticleMap(xy, depth, 3, 2, hyd.z, hyd.power)
+    ref = hyd._batch.at_depth(depth, pmap.col)
+    np.testing.assert_allclose(pmap.theta(hyd.theta), np.maximum(ref, 0), rtol=1e-12,
+                               atol=1e-15)
+    # every depth above the dry bottom (theta(L) = d = 0) is wet at t = 0.05 with D = 5
+    assert np.all(pmap.theta(hyd.theta)[depth < 2.9] > 0)
 
 
 def test_k_field_is_eq8_gaussian_clipped_and_reproducible():
