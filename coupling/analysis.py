@@ -189,6 +189,13 @@ def _find_number(d: dict, names: tuple[str, ...]) -> tuple[str, float] | None:
     return None
 
 
+def _exchange_interval(summary: dict[str, Any]) -> int | None:
+    scene = summary.get("scene") if isinstance(summary.get("scene"), dict) else {}
+    cpl = scene.get("coupling") if isinstance(scene.get("coupling"), dict) else {}
+    v = cpl.get("exchange_interval")
+    return int(v) if isinstance(v, int | float) and not isinstance(v, bool) and v > 0 else None
+
+
 def dem_constants(summary: dict[str, Any]) -> dict[str, Any]:
     """Slope angle phi (radians), viscosity gamma, gravity g and dt from summary.json.
 
@@ -423,6 +430,31 @@ def _fit_distribution(x: np.ndarray, discrete_unit: float | None = None):
 
 
 # --- Figs. 7, 13 -------------------------------------------------------------------------------
+def _pick_snapshots(run: RunData, k: int) -> list[int]:
+    """Up to ``k`` snapshot indices: first, last, the one nearest the failure instant (if it lies
+    inside the triggering phase, so the figure shows particles at rest and mobile together), then
+    evenly spaced ones."""
+    n = len(run.snapshot_list)
+    if n <= k:
+        return list(range(n))
+    chosen = {0, n - 1}
+    times = np.array([t for t, _ in run.snapshot_list], dtype=float)
+    w = run.windows
+    if w.t_failure is not None and np.isfinite(times).all():
+        during = np.nonzero(times > (w.t_first or 0.0))[0]
+        if during.size:
+            chosen.add(int(during[np.argmin(np.abs(times[during] - w.t_failure))]))
+    for i in np.linspace(0, n - 1, k).round().astype(int):
+        if len(chosen) >= k:
+            break
+        chosen.add(int(i))
+    j = 1
+    while len(chosen) < k and j < n:
+        chosen.add(j)
+        j += 1
+    return sorted(chosen)
+
+
 def section_configurations(run: RunData, out: Path) -> Section:
     """Configurations at rest / mobile at several times (Figs. 7, 13); final one in real frame."""
     from . import figures
@@ -431,7 +463,7 @@ def section_configurations(run: RunData, out: Path) -> Section:
     n = len(run.snapshot_list)
     if n == 0:
         return s.skip("no snapshots (particles.pvd / snapshots/*.vtu missing)")
-    idx = sorted(set(np.linspace(0, n - 1, min(n, 4)).round().astype(int).tolist()))
+    idx = _pick_snapshots(run, 4)
     snaps = []
     for i in idx:
         sn = run.snapshot(i)
@@ -495,6 +527,23 @@ def section_trigger_intervals(run: RunData, out: Path) -> Section:
             f"The intervals are multiples of {_fmt(unit)} (the recording step), so the ML fit "
             "treats them as discrete (units of that step; xmin below in those units)."
         )
+        k = np.round(d / unit).astype(np.int64)
+        vals, cnt = np.unique(k, return_counts=True)
+        top = int(np.argmax(cnt))
+        share = cnt[top] / k.size
+        s.numbers.update(mode_steps=int(vals[top]), mode_share=float(share))
+        if share > 0.2:
+            ex = _exchange_interval(run.summary)
+            why = (
+                f"; the coupling exchange interval is {ex} steps: water-driven triggers can only "
+                "happen when theta is updated, so the intervals pile up at that value"
+                if ex is not None and int(vals[top]) % ex == 0
+                else ""
+            )
+            s.lines.append(
+                f"**Note:** {100 * share:.0f} % of the intervals are exactly {int(vals[top])} "
+                f"steps{why}. Such a spike is no power law; it distorts every fit below."
+            )
     s.lines += _lsq_lines(lsq, ccdf, e1) + _ml_lines(ml, e2, " steps" if unit else "")
     s.lines.append(f"- interpretation: {_interpret_pl(ml, lsq, ' steps' if unit else '')}")
     s.numbers.update(

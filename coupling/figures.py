@@ -51,6 +51,10 @@ def configurations(
     fig, axes = plt.subplots(2, k, figsize=(4.0 * k, 6.5), squeeze=False)
     allp = np.concatenate([p for _, p, _ in snaps])
     xlim = (allp[:, 0].min() - 1, allp[:, 0].max() + 1)
+    lims = {
+        2: (allp[:, 2].min() - 0.5, allp[:, 2].max() + 0.5),
+        1: (allp[:, 1].min() - 0.5, allp[:, 1].max() + 0.5),
+    }
     for j, (t, p, mob) in enumerate(snaps):
         s = _marker_size(len(p))
         for row, (c, lab) in enumerate(((2, "z (normal to slope)"), (1, "y (across slope)"))):
@@ -58,6 +62,7 @@ def configurations(
             ax.scatter(p[~mob, 0], p[~mob, c], s=s, c=REST, label=f"at rest ({(~mob).sum()})")
             ax.scatter(p[mob, 0], p[mob, c], s=s, c=MOBILE, label=f"mobile ({mob.sum()})")
             ax.set_xlim(*xlim)
+            ax.set_ylim(*lims[c])
             ax.set_xlabel("x (down slope) [model units]")
             ax.set_ylabel(f"{lab} [model units]")
             if row == 0:

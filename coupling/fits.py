@@ -316,15 +316,20 @@ def power_law_gof_pvalue(
     return ks_obs, hits / max(int(n_boot), 1)
 
 
+def _min_tail(n: int, cap: int = 50) -> int:
+    """Fewest values a fitted tail keeps: a fifth of the sample, at least 10, at most ``cap``."""
+    return int(min(max(n // 5, MIN_SAMPLES), cap, n))
+
+
 def select_xmin(data: np.ndarray, n_candidates: int = 200, min_tail: int = 50) -> float:
     """Clauset's xmin: the candidate minimising the KS distance of the continuous power-law fit.
 
     Candidates are at most ``n_candidates`` sample quantiles (``powerlaw`` scans every distinct
-    value, which takes ~20 s for 10^4 samples); each keeps at least ``min_tail`` values above it
-    (or a tenth of the sample, if smaller).
+    value, which takes ~20 s for 10^4 samples); each keeps at least ``min(min_tail, n/5)``
+    values (and at least 10) above it.
     """
     x = np.sort(_clean_positive(data, "xmin data"))
-    keep = max(min(min_tail, x.size // 10), MIN_SAMPLES)
+    keep = _min_tail(x.size, min_tail)
     hi = x.size - keep
     if hi <= 0:
         return float(x[0])
@@ -437,21 +442,28 @@ def fit_power_law_ml(
 
     Uses ``powerlaw.Fit``; ``xmin``, unless given, minimises the KS distance: ``powerlaw``'s own
     scan for discrete data or up to 200 distinct values, :func:`select_xmin` on quantiles above
-    that (same criterion, coarser grid). The likelihood ratios are ``powerlaw``'s normalised
-    log-likelihood ratios ``R`` (positive favours the power law) with their two-sided p-values
-    (small p: the sign of ``R`` is significant). The bootstrap p-value is
+    that (same criterion, coarser grid); either way the tail keeps at least min(50, n/5) values
+    (and 10), so a handful of extreme points cannot make the fit. The likelihood ratios are
+    ``powerlaw``'s normalised log-likelihood ratios ``R`` (positive favours the power law) with
+    their two-sided p-values (small p: the sign of ``R`` is significant). The bootstrap p-value is
     :func:`power_law_gof_pvalue` (continuous) or :func:`discrete_power_law_gof_pvalue`
     (``discrete=True``, integer data); ``n_boot=0`` skips it (p = NaN).
     """
     import powerlaw  # local: optional at import time of the package
 
     x = _clean_positive(data, "power-law data")
+    xmin_arg: float | tuple[float, float] | None = xmin
     if xmin is None and not discrete and np.unique(x).size > 200:
-        xmin = select_xmin(x)
+        xmin_arg = select_xmin(x)
+    elif xmin is None:
+        # keep a tail worth fitting: powerlaw alone may pick an xmin with 5 values above it
+        xs = np.sort(x)
+        keep = _min_tail(xs.size)
+        xmin_arg = (float(xs[0]), float(xs[xs.size - keep]))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         with np.errstate(all="ignore"):
-            fit = powerlaw.Fit(x, xmin=xmin, discrete=discrete, verbose=0)
+            fit = powerlaw.Fit(x, xmin=xmin_arg, discrete=discrete, verbose=0)
             pl = fit.power_law
             alpha = float(pl.alpha)
             sigma = float(pl.sigma)
