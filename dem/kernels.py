@@ -56,8 +56,7 @@ N_PARAMS = 25
 
 # flags array
 F_REBUILD = 0
-F_MAXCOUNT = 1
-N_FLAGS = 2
+N_FLAGS = 1
 
 # spatial hash primes (as in Teschner et al. 2003); numpy side uses the same
 H1, H2, H3 = 73856093, 19349663, 83492791
@@ -359,9 +358,11 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
 def refresh(pos: arr_v2, vel: arr_v2, acc: arr_v2, mobile: arr_i, trig: arr_f, radius: arr_f,
             mwet: arr_f, thr: arr_f, wth: arr_f, nbr: arr_i2, ncount: arr_i, prm: arr_f,
             slot: ti.i32, step: ti.i64, seed: ti.u32, set_mobility: ti.i32,
-            kind: ti.template()):
+            kind: ti.template(), serial: ti.template()):
     """Recompute a(t) (and, if ``set_mobility``, the eq. (9) state) at the current positions:
     the starting point of Heun/Verlet after construction or a change of theta."""
+    if ti.static(serial):
+        ti.loop_config(serialize=True)
     for i in range(pos.shape[1]):
         x = pos[slot, i]
         v = vel[slot, i]
@@ -383,8 +384,10 @@ def refresh(pos: arr_v2, vel: arr_v2, acc: arr_v2, mobile: arr_i, trig: arr_f, r
 
 @ti.kernel
 def pair_sums(pos: arr_v2, radius: arr_f, nbr: arr_i2, ncount: arr_i, prm: arr_f, slot: ti.i32,
-              out: arr_v, kind: ti.template()):
+              out: arr_v, kind: ti.template(), serial: ti.template()):
     """out_i = sum_j F_ij at the current positions (diagnostics and tests)."""
+    if ti.static(serial):
+        ti.loop_config(serialize=True)
     for i in range(pos.shape[1]):
         out[i] = gather(i, pos[slot, i], radius[i], pos, pos, pos, slot, radius, nbr, ncount,
                         prm, kind, False)
@@ -399,38 +402,52 @@ def cell_slot(c: ivec3, mask: ti.i32) -> ti.i32:
 
 
 @ti.kernel
-def snapshot_cells(pos: arr_v2, slot: ti.i32, xref: arr_v, cells: arr_iv, keys: arr_i,
-                   inv_cell: ti.f64, mask: ti.i32):
-    """xref = current positions; cell (floor(x / cell)) and hash-table slot of each particle."""
-    for i in range(pos.shape[1]):
-        x = pos[slot, i]
-        xref[i] = x
-        c = ivec3(ti.floor(x[0] * inv_cell, ti.i32), ti.floor(x[1] * inv_cell, ti.i32),
-                  ti.floor(x[2] * inv_cell, ti.i32))
-        cells[i] = c
-        keys[i] = cell_slot(c, mask)
+def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: arr_iv,
+            keys: arr_i, order: arr_i, start: arr_i, count: arr_i, nbr: arr_i2, ncount: arr_i,
+            inv_cell: ti.f64, reach2: ti.f64, mask: ti.i32, serial: ti.template()) -> ti.i32:
+    """Rebuild every neighbour list in one call; returns the largest list length needed.
 
-
-@ti.kernel
-def cells_of(xref: arr_v, cells: arr_iv, keys: arr_i, inv_cell: ti.f64, mask: ti.i32):
-    """Cell and slot of each reference position (used when a checkpoint is loaded)."""
-    for i in range(xref.shape[0]):
+    1. xref = current positions (unless ``from_xref``: checkpoints rebuild the same list);
+       cell = floor(x / reach), slot = hash(cell) & mask.
+    2. Counting sort of the particle ids by slot, stable (ids ascending within a slot).
+    3. Each particle scans the 27 cells around its own in a fixed order and keeps every
+       j != i within sqrt(reach2) of it at xref; hash collisions are told apart by the
+       integer cell coordinates.  The list is a deterministic function of xref.
+    Steps 1 and 3 are parallel unless ``serial``; the sort is always serial.
+    """
+    n = xref.shape[0]
+    nslots = start.shape[0]
+    if ti.static(serial):
+        ti.loop_config(serialize=True)
+    for i in range(n):
         x = xref[i]
+        if from_xref == 0:
+            x = pos[slot, i]
+            xref[i] = x
         c = ivec3(ti.floor(x[0] * inv_cell, ti.i32), ti.floor(x[1] * inv_cell, ti.i32),
                   ti.floor(x[2] * inv_cell, ti.i32))
         cells[i] = c
         keys[i] = cell_slot(c, mask)
-
-
-@ti.kernel
-def build_lists(xref: arr_v, cells: arr_iv, order: arr_i, start: arr_i, count: arr_i,
-                nbr: arr_i2, ncount: arr_i, reach2: ti.f64, mask: ti.i32, flags: arr_i):
-    """Neighbour list of every particle: all j != i within ``sqrt(reach2)`` at xref, scanning
-    the 27 cells around i in a fixed order and each cell's particles in ascending id
-    (``order`` is a stable sort by slot), so the list is a deterministic function of xref.
-    Hash collisions are resolved by comparing the cell coordinates."""
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        for s in range(nslots):
+            count[s] = 0
+        for i in range(n):
+            count[keys[i]] += 1
+        acc = 0
+        for s in range(nslots):
+            start[s] = acc
+            acc += count[s]
+            count[s] = 0
+        for i in range(n):
+            k = keys[i]
+            order[start[k] + count[k]] = i
+            count[k] += 1
     cap = nbr.shape[1]
-    for i in range(xref.shape[0]):
+    need = 0
+    if ti.static(serial):
+        ti.loop_config(serialize=True)
+    for i in range(n):
         xi = xref[i]
         ci = cells[i]
         c = 0
@@ -447,5 +464,5 @@ def build_lists(xref: arr_v, cells: arr_iv, order: arr_i, start: arr_i, count: a
                             nbr[i, c] = j
                         c += 1
         ncount[i] = ti.min(c, cap)
-        if c > cap:
-            ti.atomic_max(flags[F_MAXCOUNT], c)
+        ti.atomic_max(need, c)
+    return need

@@ -3,8 +3,9 @@
 Cells of side ``reach = max cutoff + skin`` are hashed into a fixed table of 2^k slots (k from N),
 so a particle that runs out far beyond the container is neither lost nor wrapped: a collision of
 two cells in one slot only adds candidates, which are told apart by their integer cell
-coordinates.  Particles are sorted by slot with a stable sort, so each list comes out in a
-deterministic order (cells in fixed order, ids ascending within a cell).
+coordinates.  Particles are sorted by slot with a stable counting sort inside the rebuild kernel,
+so each list comes out in a deterministic order (cells in fixed order, ids ascending within a
+cell).
 """
 
 from __future__ import annotations
@@ -24,21 +25,14 @@ def table_bits(n: int) -> int:
     return max(10, int(np.ceil(np.log2(max(2 * n, 2)))))
 
 
-def slots_numpy(cells: np.ndarray, mask: int) -> np.ndarray:
-    """The hash-table slot of integer cells (N, 3), identical to the kernel's ``cell_slot``."""
-    c = cells.astype(np.int64).astype(np.uint32)
-    with np.errstate(over="ignore"):
-        h = (c[:, 0] * np.uint32(K.H1)) ^ (c[:, 1] * np.uint32(K.H2)) ^ (c[:, 2] * np.uint32(K.H3))
-    return (h & np.uint32(mask)).astype(np.int32)
-
-
 class NeighbourList:
     """Per-particle neighbour lists (ids within ``reach`` at the reference positions)."""
 
-    def __init__(self, n: int, reach: float, capacity: int) -> None:
+    def __init__(self, n: int, reach: float, capacity: int, serial: bool = True) -> None:
         self.n = n
         self.reach = float(reach)
         self.capacity = int(capacity)
+        self.serial = bool(serial)
         self.bits = table_bits(n)
         self.mask = (1 << self.bits) - 1
         self.cells = ti.ndarray(K.ivec3, shape=(n,))
@@ -50,31 +44,15 @@ class NeighbourList:
         self.nbr = ti.ndarray(ti.i32, shape=(n, self.capacity))
         self.builds = 0
 
-    def _sort(self) -> None:
-        keys = self.keys.to_numpy()
-        order = np.argsort(keys, kind="stable").astype(np.int32)
-        counts = np.bincount(keys, minlength=self.mask + 1).astype(np.int32)
-        starts = np.zeros_like(counts)
-        np.cumsum(counts[:-1], out=starts[1:])
-        self.order.from_numpy(order)
-        self.start.from_numpy(starts)
-        self.count.from_numpy(counts)
-
     def build(self, pos: ti.Ndarray, slot: int, xref: ti.Ndarray, flags: ti.Ndarray,
               from_xref: bool = False) -> None:
         """Rebuild from the positions in buffer ``slot`` (copied to ``xref``), or from ``xref``
-        itself (``from_xref``, used by checkpoints so the list is the same as before)."""
-        inv = 1.0 / self.reach
-        if from_xref:
-            K.cells_of(xref, self.cells, self.keys, inv, self.mask)
-        else:
-            K.snapshot_cells(pos, slot, xref, self.cells, self.keys, inv, self.mask)
-        self._sort()
+        itself (``from_xref``, used by checkpoints so the list is the same as before).  One
+        kernel call; a second one only when the capacity per particle has to grow."""
         while True:
-            flags[K.F_MAXCOUNT] = 0
-            K.build_lists(xref, self.cells, self.order, self.start, self.count, self.nbr,
-                          self.ncount, self.reach**2, self.mask, flags)
-            need = int(flags[K.F_MAXCOUNT])
+            need = K.rebuild(pos, slot, int(from_xref), xref, self.cells, self.keys, self.order,
+                             self.start, self.count, self.nbr, self.ncount, 1.0 / self.reach,
+                             self.reach**2, self.mask, self.serial)
             if need <= self.capacity:
                 break
             self.capacity = int(need * 1.25) + 4

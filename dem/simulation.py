@@ -101,7 +101,7 @@ class Simulation:
         self._radius.from_numpy(r)
         self._flags.from_numpy(np.zeros(K.N_FLAGS, dtype=np.int32))
         self._prm.from_numpy(self._params())
-        self._nl = NeighbourList(n, self._reach(), config.max_neighbours)
+        self._nl = NeighbourList(n, self._reach(), config.max_neighbours, serial=self._serial)
         self._update_material()
         self._nl.build(self._pos, 0, self._xref, self._flags)
         self._refresh(set_mobility=True)
@@ -156,7 +156,7 @@ class Simulation:
     def _refresh(self, set_mobility: bool) -> None:
         K.refresh(self._pos, self._vel, self._acc, self._mobile, self._trig, self._radius,
                   self._mwet, self._thr, self._wth, self._nl.nbr, self._nl.ncount, self._prm,
-                  self._slot, self._steps, self.seed, int(set_mobility), self._kind)
+                  self._slot, self._steps, self.seed, int(set_mobility), self._kind, self._serial)
 
     # ------------------------------------------------------------------ stepping
     def step(self, n: int = 1) -> None:
@@ -283,7 +283,7 @@ class Simulation:
             self._nl.build(self._pos, self._slot, self._xref, self._flags)
         out = ti.ndarray(K.vec3, shape=(self.n,))
         K.pair_sums(self._pos, self._radius, self._nl.nbr, self._nl.ncount, self._prm,
-                    self._slot, out, self._kind)
+                    self._slot, out, self._kind, self._serial)
         return out.to_numpy()
 
     def interacting_pairs(self) -> np.ndarray:
