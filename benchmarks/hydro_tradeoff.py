@@ -3,8 +3,8 @@
 Part 1 (Pareto): one Fig. 2 case of eq. (2) with an analytic solution (eq. (5), corrected:
 beta = 2, alpha = 1/2, constant D, theta(0, t) = a t, bottom d_rate t) solved by every backend
 variant at several resolutions (dt proportional to dz*; the explicit abm correctors use
-dt = 0.4 dz*^2 / D, inside their stability limit); max-norm error against the series vs wall
-time (best of ``--repeat``), one line per backend/variant.
+dt* = 0.35 dz*^2 / D, inside their stability limits 0.5 (pece) and 0.4 (iterate)); max-norm
+error against the series vs wall time (best of ``--repeat``), one line per backend/variant.
 
 Part 2 (exchange interval): the cost of one coupling exchange interval (100 steps of
 dt = 1e-3, nz = 50) for 10^3 and 10^4 columns advanced together by
@@ -36,7 +36,7 @@ from hydro.verify import available_methods, max_error
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
-# the Pareto problem (constants of the verification study, docs/parts/hydro-verify.md)
+# the Pareto problem: a Fig. 2-like case (alpha = 1/2) with a bottom that moves
 PROBLEM = hydro.FractalProblem(L=1.0, D=0.05, alpha=0.5, beta=2.0, a=0.04, d_rate=0.01)
 T_END = 10.0
 T_EVAL = np.array([1.0, 2.5, 5.0, 10.0])
@@ -74,9 +74,16 @@ def pareto(levels, repeat: int) -> list[dict]:
     p = PROBLEM
     rows = []
     for label, method, opts, explicit in _variants(p):
+        try:  # warm-up: imports and first-call caches are not part of the timing
+            hydro.solve(p, T_END, method=method, nz=levels[0], dt=T_END / 4, t_eval=[T_END],
+                        **opts)
+        except ValueError:
+            pass
         for nz in levels:
+            if explicit and nz > 160:  # dt* ~ h*^2: 10^5 steps, minutes, and no new information
+                continue
             h = p.L_star / nz
-            dt = 0.4 * h**2 / float(p.D) if explicit else 2.0 / nz
+            dt = 0.35 * h**2 / float(p.D) if explicit else 2.0 / nz
             # in t* = t^alpha the step is T^alpha / n; the explicit limit is on dt*
             if explicit:
                 n = int(np.ceil(T_END**p.alpha / dt))
@@ -98,35 +105,36 @@ def exchange(ncols, steps: int, subset: int, repeat: int) -> list[dict]:
     """One exchange interval (``steps`` steps) for batched columns vs looped single solves."""
     from hydro.columns import ColumnBatch
 
-    dt, nz = 1e-3, 50
+    dt, nz = 1e-3, 50  # dt is the step in t* = t^alpha (ColumnBatch's convention)
     p = hydro.FractalProblem(L=1.0, D=0.05, alpha=0.75, beta=2.2, a=0.5, d_rate=0.01)
+    t_int = (steps * dt) ** (1 / p.alpha)  # physical length of the interval: `steps` steps
     noises = {"no noise": None, "noise": hydro.Noise(amplitude=0.1, seed=1)}
     rows = []
     for nname, noise in noises.items():
-        # the peer: single-column solves of the same interval, scaled per column
-        pn = p if noise is None else hydro.FractalProblem(**{**_fields(p), "noise": noise})
-
-        def loop(pn=pn, noise=noise):
+        # the peer: single-column solves of the same interval (same steps), scaled per column
+        def loop(noise=noise):
             for i in range(subset):
-                q = pn if noise is None else hydro.FractalProblem(
+                q = p if noise is None else hydro.FractalProblem(
                     **{**_fields(p), "noise": noise.for_column(i)})
-                hydro.solve(q, steps * dt, method="abm", nz=nz, dt=dt, t_eval=[steps * dt])
+                hydro.solve(q, t_int, method="abm", nz=nz, dt=t_int / steps, t_eval=[t_int])
 
+        loop()  # warm-up (imports, caches)
         wall_loop, _ = _timed(loop, repeat)
         per_col = wall_loop / subset
         for ncol in ncols:
             def batch(ncol=ncol, noise=noise):
                 b = ColumnBatch(p, ncol, nz=nz, dt=dt, noise=noise)
                 t0 = time.perf_counter()
-                b.advance(steps * dt)
-                return time.perf_counter() - t0
+                b.advance(t_int)
+                wall = time.perf_counter() - t0
+                assert b.steps == steps, (b.steps, steps)
+                return wall
 
-            walls = [batch() for _ in range(repeat)]
-            wall = min(walls)
+            wall = min(batch() for _ in range(repeat))
             rows.append({"noise": nname, "ncol": ncol, "steps": steps, "nz": nz, "dt": dt,
-                         "batch_s": wall, "loop_s_scaled": per_col * ncol,
-                         "loop_subset": subset, "speedup": per_col * ncol / wall,
-                         "load": os.getloadavg()[0]})
+                         "batch_s": wall, "batch_per_col_step_us": 1e6 * wall / ncol / steps,
+                         "loop_s_scaled": per_col * ncol, "loop_subset": subset,
+                         "speedup": per_col * ncol / wall, "load": os.getloadavg()[0]})
     return rows
 
 
@@ -184,10 +192,12 @@ def main(argv=None) -> int:
     if ex:
         print(f"\nExchange interval: {steps} steps, nz=50, dt=1e-3; peer = looped hydro.solve "
               "on a subset, scaled per column")
-        print(f"{'noise':<10}{'ncol':>7}{'batch [s]':>11}{'loop [s]':>11}{'speedup':>9}")
+        print(f"{'noise':<10}{'ncol':>7}{'batch [s]':>11}{'us/col/step':>13}{'loop [s]':>11}"
+              f"{'speedup':>9}")
         for r in ex:
-            print(f"{r['noise']:<10}{r['ncol']:>7}{r['batch_s']:>11.3f}"
-                  f"{r['loop_s_scaled']:>11.3f}{r['speedup']:>9.1f}")
+            print(f"{r['noise']:<10}{r['ncol']:>7}{r['batch_s']:>11.4f}"
+                  f"{r['batch_per_col_step_us']:>13.3f}{r['loop_s_scaled']:>11.3f}"
+                  f"{r['speedup']:>9.1f}")
     RESULTS.mkdir(parents=True, exist_ok=True)
     out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
            "quick": args.quick, "repeat": repeat, "pareto": rows, "exchange": ex,

@@ -138,11 +138,19 @@ def fig3_problems() -> dict[str, FractalProblem]:
     }
 
 
-def study_cases() -> dict[str, FractalProblem]:
-    """All cases of the study: Fig. 2 (by alpha) then Fig. 3."""
+def study_cases() -> dict[str, FractalProblem | FractionalProblem]:
+    """All cases of the study: Fig. 2 (by alpha), Fig. 3, and one fractional eq. (1) case."""
     cases = {f"fig2 alpha={a:.3g}": fig2_problem(a) for a in FIG2_ALPHAS}
     cases.update({f"fig3 {k}": p for k, p in fig3_problems().items()})
+    # the fractional eq. (1) (Caputo in time) against its Mittag-Leffler solution (table only)
+    cases["eq1 fractional alpha=0.75 beta=2"] = FractionalProblem(L=L, D=D, alpha=0.75,
+                                                                  beta=2.0, a=A)
     return cases
+
+
+def _l_star(problem) -> float:
+    """Column length in the variable the grid is uniform in (z* for eq. (2), z for eq. (1))."""
+    return problem.L_star if isinstance(problem, FractalProblem) else problem.L
 
 
 @dataclass
@@ -224,7 +232,7 @@ def _study(cases: dict[str, FractalProblem], nz_levels, progress: bool):
                                 wall_time=float(s.stats.get("wall_time", math.nan)),
                                 steps=int(s.stats.get("steps", 0))))
                 errs.append(err)
-                hs.append(p.L_star / nz)
+                hs.append(_l_star(p) / nz)
             if len(errs) >= 2 and min(errs) > 0:
                 rows[-1].order = fit_order(hs, errs)
     return rows, sols, analytic

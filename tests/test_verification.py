@@ -98,21 +98,107 @@ def test_backends_match_fourier_series(variant):
     assert np.max(np.abs(ref.theta)) > 30 * K_AGREE * h_star(p, nz) ** 2
 
 
-def test_caputo_abm_matches_mittag_leffler():
-    """Fractional eq. (1) with beta = 2: caputo-abm vs the Mittag-Leffler expansion."""
-    p = hydro.FractionalProblem(L=L, D=D, alpha=0.75, beta=2.0, a=A, d_rate=1.0)
-    if "caputo-abm" not in available_methods(p) or "analytic" not in available_methods(p):
-        pytest.skip("caputo-abm or its analytic reference is not installed yet")
+def fractional(**kw) -> hydro.FractionalProblem:
+    base = dict(L=L, D=D, alpha=0.75, beta=2.0, a=A, d_rate=1.0)
+    base.update(kw)
+    return hydro.FractionalProblem(**base)
+
+
+def _need(method, problem):
+    if method not in available_methods(problem):
+        pytest.skip(f"{method} is not installed yet")
+
+
+@pytest.mark.parametrize("alpha", [0.75, 0.5])
+def test_caputo_abm_matches_mittag_leffler(alpha):
+    """Fractional eq. (1) with beta = 2: caputo-abm (L1 rule, order 2 - alpha) vs the
+    Mittag-Leffler expansion: error <= K_AGREE h*^2 at nz = 20, n = 160, and it falls with dt."""
+    p = fractional(alpha=alpha)
+    _need("caputo-abm", p)
+    _need("analytic", p)
     nz = 20
     t_eval = np.array([T / 4, T / 2, T])
     ref = analytic(p, T, nz, t_eval)
-    errs = []
-    for n in (20, 40, 80):
-        s = hydro.solve(p, T, method="caputo-abm", nz=nz, dt=T / n, t_eval=t_eval)
-        errs.append(max_error(s, ref))
-    # the space error at nz = 20 is ~ h^2/4; the time error must shrink with dt
+    errs = [max_error(hydro.solve(p, T, method="caputo-abm", nz=nz, dt=T / n,
+                                  t_eval=t_eval), ref) for n in (20, 160)]
     assert errs[-1] <= K_AGREE * h_star(p, nz) ** 2
     assert errs[-1] < errs[0]
+
+
+def test_caputo_abm_alpha1_is_the_heat_equation():
+    """alpha = 1, beta = 2: the Caputo/Riesz problem is the classical heat equation, so
+    caputo-abm (backward Euler there) must match the fractal series eq. (5) with alpha = 1, to
+    K_AGREE h*^2 + its first-order time error (measured 9e-4 at n = 160; bound 2 dt)."""
+    p = fractional(alpha=1.0)
+    _need("caputo-abm", p)
+    nz, n = 20, 160
+    t_eval = np.array([T / 4, T / 2, T])
+    s = hydro.solve(p, T, method="caputo-abm", nz=nz, dt=T / n, t_eval=t_eval)
+    heat = fractal(alpha=1.0, d_rate=1.0)
+    err = max_error(s, analytic(heat, T, nz, t_eval))
+    assert err <= K_AGREE * h_star(p, nz) ** 2 + 2 * T / n
+
+
+@pytest.mark.parametrize("beta", [1.2, 1.5, 1.8])
+def test_caputo_abm_space_order_riesz(beta):
+    """beta < 2, no analytic solution, caputo-abm is the only backend: successive differences at
+    nz = 10..80 shrink at the rate ~ beta/2, the boundary regularity of the fractional Dirichlet
+    problem (theta ~ dist^{beta/2} at the walls), not the scheme's interior order 2. Measured
+    0.51, 0.69, 0.88 for beta = 1.2, 1.5, 1.8."""
+    p = fractional(beta=beta)
+    _need("caputo-abm", p)
+    t_eval = np.array([T / 4, T / 2, T])
+    sols = {nz: hydro.solve(p, T, method="caputo-abm", nz=nz, dt=T / 400, t_eval=t_eval)
+            for nz in (10, 20, 40, 80)}
+    diffs = [max_error(sols[nz], sols[2 * nz]) for nz in (10, 20, 40)]
+    order = fit_order([1 / 10, 1 / 20, 1 / 40], diffs)
+    assert beta / 2 - 0.2 <= order <= beta / 2 + 0.25, f"order {order:.2f}, diffs {diffs}"
+
+
+def test_caputo_abm_riesz_tends_to_laplacian():
+    """beta -> 2: the Riesz derivative tends to d^2/dz^2 linearly in 2 - beta; the gap to the
+    beta = 2 solution shrinks tenfold from beta = 1.9 to 1.99 (measured ratio 0.099)."""
+    p2 = fractional()
+    _need("caputo-abm", p2)
+    t_eval = np.array([T / 4, T / 2, T])
+    kw = dict(method="caputo-abm", nz=40, dt=T / 100, t_eval=t_eval)
+    ref = hydro.solve(p2, T, **kw)
+    gap = [max_error(hydro.solve(fractional(beta=b), T, **kw), ref) for b in (1.9, 1.99)]
+    assert gap[0] > 0.01  # the fractional case really differs
+    assert 0.07 <= gap[1] / gap[0] <= 0.13
+
+
+@pytest.mark.parametrize("alpha, lo, hi", [(1.0, 0.9, 1.15), (0.75, 1.05, 1.4)])
+def test_caputo_abm_time_order(alpha, lo, hi):
+    """L1 rule: order 1 at alpha = 1 (backward Euler), 2 - alpha for alpha < 1 away from t = 0
+    (measured 1.22 at alpha = 0.75 for t in [T/4, T]); nz = 20, n = 20..160 vs n = 1280."""
+    p = fractional(alpha=alpha, beta=1.5)
+    _need("caputo-abm", p)
+    t_eval = np.array([T / 4, T / 2, T])
+    ref = hydro.solve(p, T, method="caputo-abm", nz=20, dt=T / 1280, t_eval=t_eval)
+    ns = (20, 40, 80, 160)
+    errs = [max_error(hydro.solve(p, T, method="caputo-abm", nz=20, dt=T / n, t_eval=t_eval),
+                      ref) for n in ns]
+    order = fit_order([T / n for n in ns], errs)
+    assert lo <= order <= hi, f"time order {order:.2f}, errors {errs}"
+
+
+FRACTIONAL_EXTREMES = [
+    ("alpha=0.1", dict(alpha=0.1), 20, {"alpha", "dt"}),
+    ("beta=1.1", dict(beta=1.1), 20, {"beta", "dt"}),
+    ("D=1e-3", dict(D=1e-3), 20, {"D", "dt"}),
+    ("D=1e3", dict(D=1e3, d=0.5), 20, {"D", "dt"}),
+    ("nz=2", dict(), 2, {"nz"}),
+    ("rain stops", dict(rain_duration=T / 2, d=0.2), 20, {"dt", "rain_duration"}),
+]
+
+
+@pytest.mark.parametrize("extreme", FRACTIONAL_EXTREMES, ids=[e[0] for e in FRACTIONAL_EXTREMES])
+def test_caputo_abm_extremes(extreme):
+    _, kw, nz, names = extreme
+    p = fractional(**kw)
+    _need("caputo-abm", p)
+    _bounded_or_refused("caputo-abm", {}, p, T, nz, T / 20, names)
 
 
 # --------------------------------------------------------------------------------------------
@@ -292,16 +378,39 @@ def test_extreme_nz_1e4(variant):
     assert err < 2e-3
 
 
+def _explicit_dt(problem, nz: int, r: float, t_end: float) -> float:
+    """Physical dt giving r = D dt*/h*^2 (steps are uniform in t* = t^alpha)."""
+    n = math.ceil(t_end**problem.alpha / (r * h_star(problem, nz) ** 2 / D))
+    return t_end / n
+
+
+@pytest.mark.parametrize("alpha", [1.0, 0.5])
 @pytest.mark.parametrize("corrector", ["pece", "iterate"])
-def test_explicit_corrector_beyond_limit(corrector):
-    """abm corrector="pece"/"iterate" with D dt*/h*^2 = 100 (50x the explicit limit 1/2):
-    refuses naming dt (or corrector), or stays bounded."""
+def test_explicit_correctors_match_series(corrector, alpha):
+    """abm corrector="pece"/"iterate" inside the explicit limit (r = D dt*/h*^2 = 0.3 < 1/2):
+    same accuracy as the implicit schemes, max error vs eq. (5) <= K_AGREE h*^2 at nz = 20."""
+    p = fractal(alpha=alpha, d_rate=1.0)
+    if "abm" not in available_methods(p):
+        pytest.skip("abm not installed yet")
+    nz = 20
+    t_eval = np.array([T / 4, T / 2, T])
+    s = hydro.solve(p, T, method="abm", nz=nz, dt=_explicit_dt(p, nz, 0.3, T), t_eval=t_eval,
+                    corrector=corrector)
+    assert max_error(s, analytic(p, T, nz, t_eval)) <= K_AGREE * h_star(p, nz) ** 2
+
+
+@pytest.mark.parametrize("r", [0.45, 1.0, 100.0])
+@pytest.mark.parametrize("corrector", ["pece", "iterate"])
+def test_explicit_corrector_near_and_beyond_limit(corrector, r):
+    """abm explicit correctors at r = D dt*/h*^2 = 0.45 (just inside pece's limit 1/2, beyond
+    iterate's 0.4, where its fixed point would need > ITER_MAX sweeps), 1 and 100: a bounded
+    answer or a ValueError naming dt (or corrector) -- never a blow-up or another exception."""
     p = fractal(d_rate=1.0)
     if "abm" not in available_methods(p):
         pytest.skip("abm not installed yet")
     nz = 20
-    dt = 100 * h_star(p, nz) ** 2 / D
-    _bounded_or_refused("abm", {"corrector": corrector}, p, T, nz, dt, {"dt", "corrector"})
+    _bounded_or_refused("abm", {"corrector": corrector}, p, T, nz, _explicit_dt(p, nz, r, T),
+                        {"dt", "corrector"})
 
 
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
