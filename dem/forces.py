@@ -39,6 +39,7 @@ def pair_force_magnitude(r: np.ndarray, config: DEMConfig, ri: np.ndarray | floa
     lr = cutoff(config, ri, rj)
     s2 = (sigma / r) ** 2
     f = np.where(r < sigma, config.k1 * s2, np.where(r > sigma, -config.k2 * s2, 0.0))
+    # (the kernel compares r^2 with sigma^2; identical except for r within rounding of sigma)
     return np.where(r <= lr, f, 0.0)
 
 

@@ -106,23 +106,25 @@ def gaussian_pair(seed: ti.u32, step: ti.i64, i: ti.i32, clip: ti.f64) -> ti.mat
 
 # --------------------------------------------------------------------------- forces
 @ti.func
-def pair_force(d: vec3, ri: ti.f64, rj: ti.f64, prm: ti.template(), kind: ti.template()) -> vec3:
-    """F_ij on i from j, d = x_j - x_i (eq. 10 or 11), zero beyond the cutoff of eq. (16)."""
-    sigma = prm[P_D]
-    lr = prm[P_LR]
+def pair_force(d: vec3, ri: ti.f64, rj: ti.f64, sig0: ti.f64, lr0: ti.f64, k1: ti.f64,
+               k2: ti.f64, kind: ti.template()) -> vec3:
+    """F_ij on i from j, d = x_j - x_i (eq. 10 with sigma = D = ``sig0``, or eq. 11 with
+    sigma = R_i + R_j), zero beyond the cutoff of eq. (16) (``lr0``, scaled by sigma / D for
+    eq. 11): -k1 (r/sigma)^-2 d/r inside contact, +k2 (r/sigma)^-2 d/r outside, 0 at r = sigma.
+
+    Branch-free (selects instead of ifs): the branches are unpredictable and cost 1.5x.
+    """
+    sigma = sig0
+    lr = lr0
     if ti.static(kind == EQ11):
         sigma = ri + rj
-        lr = prm[P_LR] * sigma
+        lr = lr0 * sigma
     r2 = d.dot(d)
-    f = vec3(0.0)
-    if r2 <= lr * lr:
-        r = ti.sqrt(r2)
-        c = sigma * sigma / (r2 * r)  # (r / sigma)^-2 / r
-        if r < sigma:
-            f = -prm[P_K1] * c * d
-        elif r > sigma:
-            f = prm[P_K2] * c * d
-    return f
+    s2 = sigma * sigma
+    c = s2 / (r2 * ti.sqrt(r2))  # (r / sigma)^-2 / r
+    coef = ti.select(r2 < s2, -k1, ti.select(r2 > s2, k2, 0.0))
+    coef = ti.select(r2 <= lr * lr, coef, 0.0)
+    return coef * c * d
 
 
 @ti.func
@@ -190,12 +192,19 @@ def gather(i: ti.i32, xi: vec3, ri: ti.f64, pos: ti.template(), vel: ti.template
     positions of the neighbours."""
     f = vec3(0.0)
     dt = prm[P_DT]
+    sig0 = prm[P_D]
+    lr0 = prm[P_LR]
+    k1 = prm[P_K1]
+    k2 = prm[P_K2]
     for k in range(ncount[i]):
         j = nbr[i, k]
         xj = pos[p, j]
         if ti.static(predicted):
             xj = predict(xj, vel[p, j], acc[p, j], dt)
-        f += pair_force(xj - xi, ri, radius[j], prm, kind)
+        rj = ri
+        if ti.static(kind == EQ11):
+            rj = radius[j]
+        f += pair_force(xj - xi, ri, rj, sig0, lr0, k1, k2, kind)
     return f
 
 
