@@ -60,7 +60,7 @@ class DEMConfig:
     friction: bool = True
     water: bool = True
     # neighbour list
-    skin: float = 0.3  # Verlet skin; lists are rebuilt when a particle moved more than skin/2
+    skin: float = 0.2  # Verlet skin; lists are rebuilt when a particle moved more than skin/2
     max_neighbours: int = 48  # initial capacity per particle (grows automatically)
 
     def __post_init__(self) -> None:
