@@ -123,6 +123,35 @@ def count_large_by_layer(
     return edges, n_large, n_all
 
 
+def segregation_test(n_large: np.ndarray, n_all: np.ndarray) -> tuple[float, str]:
+    """Is the large fraction layer-dependent? Chi-square test of homogeneity (Fig. 14 check).
+
+    Counts of large particles fall upwards whenever the mass thins upwards; segregation means the
+    *fraction* of large particles changes with height. Returns (p, one-line verdict); p is NaN
+    when fewer than two layers are populated or no layer holds both kinds.
+    """
+    from scipy.stats import chi2_contingency
+
+    n_large = np.asarray(n_large, dtype=float)
+    n_all = np.asarray(n_all, dtype=float)
+    keep = n_all > 0
+    table = np.vstack([n_large[keep], n_all[keep] - n_large[keep]])
+    if keep.sum() < 2 or np.any(table.sum(axis=1) == 0):
+        return float("nan"), "too few populated layers for a test of segregation."
+    p = float(chi2_contingency(table)[1])
+    frac = table[0] / n_all[keep]
+    if p < 0.05:
+        where = "low (bottom layers)" if frac[0] > frac[-1] else "high (top layers)"
+        return (
+            p,
+            f"the large fraction depends on height: large particles are over-represented {where}.",
+        )
+    return p, (
+        "the large fraction is the same in every layer within noise: falling counts reflect the "
+        "mass thinning upwards, not segregation."
+    )
+
+
 def first_time_fraction(
     time: np.ndarray, n_mobile: np.ndarray, n_particles: int, fraction: float
 ) -> float | None:
@@ -894,10 +923,16 @@ def section_segregation(run: RunData, out: Path) -> Section:
             "R^2 says little and no ML / goodness-of-fit test is meaningful)"
         )
         trend = "decreases" if fit.slope < 0 else "increases"
-        what = "segregation to the bottom" if fit.slope < 0 else "no downward segregation"
-        s.lines.append(f"- interpretation: the number of large particles {trend} upwards ({what}).")
+        s.lines.append(f"- the number of large particles {trend} upwards")
     else:
         s.lines.append(f"- power-law fit skipped: {err}")
+    p_hom, verdict = segregation_test(n_large, n_all)
+    s.lines.append(
+        f"- chi-square test that the large fraction is the same in every layer: p = "
+        f"{_fmt(p_hom, '.3g')}"
+    )
+    s.lines.append(f"- interpretation: {verdict}")
+    s.numbers["p_homogeneous"] = p_hom
     s.numbers.update(edges=edges.tolist(), n_large=n_large.tolist(), n_all=n_all.tolist())
     if fit is not None:
         s.numbers.update(slope=fit.slope, slope_err=fit.slope_err, r2=fit.r2)

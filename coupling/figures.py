@@ -15,6 +15,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .fits import GaussianFit, LineFit, PowerLawLSQ, PowerLawML, log_histogram  # noqa: E402
@@ -121,7 +122,7 @@ def power_law_distribution(
     path: Path,
     xlabel: str,
     title: str,
-    bins: int = 20,
+    bins: int | None = None,
     ml_scale: float = 1.0,
 ) -> Path:
     """Log-log histogram (pdf) and CCDF of ``data`` with the least-squares and ML power laws.
@@ -209,7 +210,7 @@ def increments_transition(
     path: Path,
     early_label: str,
     late_label: str,
-    bins: int = 20,
+    bins: int | None = None,
 ) -> Path:
     """Gaussian (early window, top) -> power law (to the end of triggering), Figs. 10, 17."""
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 8))
@@ -350,6 +351,8 @@ def segregation(
         a2.loglog(
             xx, fit(xx), "k-", label=f"least squares: N ~ k^{fit.slope:.2f}, R^2 = {fit.r2:.4f}"
         )
+    a2.set_xticks(idx, [str(i) for i in idx])
+    a2.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
     a2.set_xlabel("layer index k (1 = bottom)")
     a2.set_ylabel("number of large particles")
     a2.legend(fontsize=8)

@@ -105,14 +105,21 @@ class PowerLawLSQ:
         return {k: v for k, v in asdict(self).items() if k != "line"}
 
 
+def default_log_bins(n: int) -> int:
+    """Number of log bins: sqrt(n) clipped to [6, 20] (20 bins for n >= 400; a small sample in
+    20 bins leaves most bins below the 5-count floor of :func:`fit_power_law_lsq`)."""
+    return int(np.clip(round(math.sqrt(max(n, 1))), 6, 20))
+
+
 def log_histogram(
-    data: np.ndarray, bins: int = 20, xmin: float | None = None
+    data: np.ndarray, bins: int | None = None, xmin: float | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Log-spaced histogram: (geometric bin centres, density, counts, edges).
 
-    The density is normalised by the number of samples >= ``xmin`` and the bin width, so it
-    estimates the pdf of the tail; for a pure power law the mean density of a bin equals the pdf at
-    a point a fixed factor above its lower edge, so log density vs log geometric centre has exactly
+    ``bins`` defaults to :func:`default_log_bins`. The density is normalised by the number of
+    samples >= ``xmin`` and the bin width, so it estimates the pdf of the tail; for a pure power
+    law the mean density of a bin equals the pdf at a point a fixed factor above its lower edge,
+    so log density vs log geometric centre has exactly
     the slope ``-alpha`` (no binning bias, only Poisson noise).
     """
     x = _clean_positive(data, "histogram data")
@@ -121,6 +128,8 @@ def log_histogram(
     hi = float(x.max())
     if hi <= lo:
         raise FitError("histogram data span zero range")
+    if bins is None:
+        bins = default_log_bins(x.size)
     edges = np.geomspace(lo, hi * (1 + 1e-12), int(bins) + 1)
     counts, _ = np.histogram(x, bins=edges)
     density = counts / (x.size * np.diff(edges))
@@ -129,7 +138,7 @@ def log_histogram(
 
 
 def fit_power_law_lsq(
-    data: np.ndarray, bins: int = 20, xmin: float | None = None, min_count: int = 5
+    data: np.ndarray, bins: int | None = None, xmin: float | None = None, min_count: int = 5
 ) -> PowerLawLSQ:
     """Fit ``p(x) ~ x^-alpha`` by least squares on the log-binned histogram (Figs. 8, 10, 15, 17).
 
@@ -139,7 +148,7 @@ def fit_power_law_lsq(
     far-tail bins (1-2 counts) biases the slope shallow (measured: alpha 2.38 instead of 2.5 for
     5000 Pareto samples with min_count=1, 2.48 with min_count=5).
     """
-    if bins < 3:
+    if bins is not None and bins < 3:
         raise ValueError(f"bins={bins} must be >= 3")
     centres, density, counts, _ = log_histogram(data, bins=bins, xmin=xmin)
     keep = counts >= max(int(min_count), 1)

@@ -198,6 +198,16 @@ def test_segregation_counter_hand_built() -> None:
     assert n_all.tolist() == [3, 2, 2, 3]
 
 
+def test_segregation_test_separates_fraction_from_population() -> None:
+    """Counts falling upwards with a constant large fraction are not segregation; a fraction
+    falling from 0.6 to 0.1 over 200 particles per layer is (binomial sd ~ 0.035)."""
+    p, verdict = analysis.segregation_test(np.array([60, 30, 15, 8]), np.array([200, 100, 50, 27]))
+    assert p > 0.05 and "not segregation" in verdict
+    p, verdict = analysis.segregation_test(np.array([120, 70, 40, 20]), np.full(4, 200))
+    assert p < 1e-6 and "over-represented low" in verdict
+    assert np.isnan(analysis.segregation_test(np.array([3, 0]), np.array([3, 0]))[0])
+
+
 def test_windows_follow_mobile_fraction() -> None:
     t = np.arange(0, 10.0)
     ts = {"time": t, "n_mobile": np.array([0, 0, 5, 10, 30, 60, 90, 96, 100, 100.0])}
@@ -253,6 +263,7 @@ def test_analyze_synthetic_run_writes_every_figure(tmp_path: Path) -> None:
     # the synthetic final configuration puts large particles low: counts fall upwards
     seg = sec["segregation"]
     assert seg["n_large"][0] > seg["n_large"][-1] and seg["slope"] < 0
+    assert seg["p_homogeneous"] < 1e-3
 
 
 def test_analyze_equal_radii_skips_segregation(tmp_path: Path) -> None:
