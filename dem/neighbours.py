@@ -20,6 +20,9 @@ from dem import kernels as K
 log = logging.getLogger(__name__)
 
 
+PARALLEL_SCAN_FROM = 20000  # particle count from which the rebuild's scan runs in parallel
+
+
 def table_bits(n: int) -> int:
     """log2 of the hash table size: the next power of two >= 2 n (at least 2^10)."""
     return max(10, int(np.ceil(np.log2(max(2 * n, 2)))))
@@ -32,7 +35,8 @@ class NeighbourList:
         self.n = n
         self.reach = float(reach)
         self.capacity = int(capacity)
-        self.serial = bool(serial)
+        # serial loops avoid thread sync for small N; the list scan of large N pays to share
+        self.serial = bool(serial) and n < PARALLEL_SCAN_FROM
         self.bits = table_bits(n)
         self.mask = (1 << self.bits) - 1
         self.cells = ti.ndarray(K.ivec3, shape=(n,))
