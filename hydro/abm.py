@@ -12,8 +12,8 @@ theta_t* = D(z) theta_z*z* + delta(z, t):
   (trapezoidal) corrector. ``corrector=`` picks how the corrector is used:
 
   - ``"pece"``: applied once (explicit; stable for r = max D dt*/dz*^2 <= 1/2),
-  - ``"iterate"``: fixed-point iteration to a tolerance (explicit iterations; converges for
-    r < 1/2),
+  - ``"iterate"``: fixed-point iteration to a tolerance (explicit sweeps; converges for
+    r < 1/2, accepted up to r = 0.4),
   - ``"solve"`` (default): the corrector's tridiagonal system solved directly (LAPACK
     gttrf/gttrs), i.e. the converged AM2 corrector; unconditionally stable. Rannacher
     start-up: the first two steps after t = 0 and after the end of the rain (where the data
@@ -40,10 +40,11 @@ from .problems import FractalProblem, Noise
 log = logging.getLogger(__name__)
 
 CORRECTORS = ("pece", "iterate", "solve")
-# Largest r = max_j D_j dt* / dz*^2 that stays bounded (measured, docs/parts/hydro-abm.md):
-# both explicit variants are limited by the z in [-2, 0] real stability interval (pece) or the
-# contraction of the fixed point (iterate), i.e. r <= 1/2 for the 4 D / dz*^2 spectral bound.
-STABILITY_LIMIT = {"pece": 0.5, "iterate": 0.5}
+# Largest r = max_j D_j dt* / dz*^2 accepted (measured, docs/parts/hydro-abm.md): pece is
+# bounded up to r = 0.5/cos^2(pi/(2 nz)) (real stability interval z in [-2, 0] of PECE
+# AB2-AM2); the fixed-point iteration contracts by 2 r cos^2(.) per sweep, so it converges for
+# r < 1/2 but needs > ITER_MAX sweeps beyond r ~ 0.43; 0.4 keeps it under ~140 sweeps.
+STABILITY_LIMIT = {"pece": 0.5, "iterate": 0.4}
 RANNACHER_STEPS = 2  # steps replaced by two backward-Euler half steps each
 ITER_TOL = 1e-13  # relative tolerance of the "iterate" corrector
 ITER_MAX = 200

@@ -301,8 +301,20 @@ def _profile(pb: FractalProblem, xi: np.ndarray, t: float, after: _AfterRain | N
     if t <= pb.rain_duration:
         return _rain_profile(pb, xi, t)
     if after is None:
-        after = _AfterRain(pb)
+        after = _after_rain(pb)
     return after.profile(xi, t)
+
+
+_AFTER_CACHE: dict[FractalProblem, _AfterRain] = {}
+
+
+def _after_rain(pb: FractalProblem) -> _AfterRain:
+    """The (cached) after-rain expansion of ``pb``: its projection is the expensive part."""
+    if pb not in _AFTER_CACHE:
+        if len(_AFTER_CACHE) > 8:
+            _AFTER_CACHE.clear()
+        _AFTER_CACHE[pb] = _AfterRain(pb)
+    return _AFTER_CACHE[pb]
 
 
 def run(problem, grid: Grid, **options) -> tuple[np.ndarray, dict]:
@@ -314,7 +326,7 @@ def run(problem, grid: Grid, **options) -> tuple[np.ndarray, dict]:
 
         return analytic_fractional.run(problem, grid)
     xi = grid.zstar / grid.zstar[-1]
-    after = _AfterRain(problem) if grid.t_eval[-1] > problem.rain_duration else None
+    after = _after_rain(problem) if grid.t_eval[-1] > problem.rain_duration else None
     out = np.empty((grid.t_eval.size, xi.size))
     terms = []
     for i, t in enumerate(grid.t_eval):

@@ -1,0 +1,202 @@
+"""The "analytic" backend (corrected eq. (5)) against independent facts.
+
+References used: the method-of-lines heat equation integrated by scipy's Radau (alpha = 1,
+beta = 2), the half-space closed forms 4 t i^2 erfc and Gamma(p+1) (4 t*)^p i^{2p} erfc
+(valid up to exponentially small terms while the column is many diffusion lengths deep),
+the steady state d z*/L*, the PDE itself (finite-difference residual of the series) and
+quadrature of Kummer's integral.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import quad, solve_ivp
+from scipy.sparse import diags
+from scipy.special import erfc, hyp1f1
+
+import hydro
+from hydro import analytic
+from hydro.analytic import kummer_1f1, kummer_e, theta
+
+
+def _pb(**kw):
+    base = dict(L=1.0, D=1.0, alpha=1.0, beta=2.0, a=1.0)
+    base.update(kw)
+    return hydro.FractalProblem(**base)
+
+
+@pytest.mark.parametrize("p", [1.0, 4 / 3, 2.0, 3.0, 1.25, 10.0])
+def test_kummer_matches_quadrature_and_scipy(p):
+    x = np.array([1e-3, 0.5, 5.0, 30.0, 39.9, 40.1, 60.0, 200.0, 1e4])
+    ref = np.array([quad(lambda s, xx=xx: p * math.exp(-xx * s) * (1 - s) ** (p - 1), 0, 1,
+                         epsabs=0, epsrel=1e-13, limit=200, points=[min(1.0, 10 / xx)])[0]
+                    for xx in x])
+    got = kummer_1f1(p, x)
+    assert np.max(np.abs(got / ref - 1)) < 2e-13
+    assert np.max(np.abs(got / hyp1f1(1, 1 + p, -x) - 1)) < 2e-13
+    # E_p = 1F1 - p/x, checked where the subtraction loses nothing
+    xl = x[x >= 40]
+    assert np.allclose(kummer_e(p, xl) * xl**2, (ref[x >= 40] - p / xl) * xl**2,
+                       rtol=1e-9, atol=1e-12)
+
+
+def test_no_overflow_for_large_lambda_t():
+    pb = _pb(D=1e3, alpha=0.5, beta=2.0, a=2.0, d=0.5, d_rate=1.0, L=3.0)
+    z = np.linspace(0, 3.0, 31)
+    for t in (1e3, 1e6):
+        th = theta(pb, z, t)
+        assert np.all(np.isfinite(th))
+        # long after the start the profile is the linear lift plus a small quasi-steady bend
+        lift = pb.a * t * (1 - z / 3) + (pb.d + pb.d_rate * t) * z / 3
+        assert np.all(th <= pb.theta_max(t) * (1 + 1e-12))
+        assert np.max(np.abs(th - lift)) < 1e-2 * pb.theta_max(t)
+
+
+@pytest.mark.parametrize("alpha", [1.0, 0.75, 0.5, 1 / 3, 0.1])
+@pytest.mark.parametrize("beta", [2.0, 1.6, 2.5])
+def test_boundary_values_and_pde_residual(alpha, beta):
+    pb = _pb(L=1.7, D=0.5, alpha=alpha, beta=beta, d=0.3, d_rate=0.2)
+    z = np.linspace(0, pb.L, 9)
+    Ls = pb.L_star
+    for t in (0.05, 0.6, 4.0):
+        th = theta(pb, z, t)
+        assert abs(th[0] - pb.a * t) < 1e-13 * pb.theta_max(t)
+        assert abs(th[-1] - pb.bottom(t)) < 1e-13 * pb.theta_max(t)
+        # residual of theta_t* - D theta_z*z* by central differences in (z*, t*)
+        zs = np.array([0.2, 0.4, 0.6, 0.8]) * Ls
+        ts = t**alpha
+        h, k = 1e-3 * Ls, 1e-4 * ts
+
+        def f(zz, tt):
+            return theta(pb, np.clip(zz, 0, Ls) ** (2 / beta), tt ** (1 / alpha))
+
+        dth = (f(zs, ts + k) - f(zs, ts - k)) / (2 * k)
+        lap = (f(zs + h, ts) - 2 * f(zs, ts) + f(zs - h, ts)) / h**2
+        # FD truncation ~ h^2 theta'''' and k^2 theta_ttt: far below 1e-4 of the rate a p t*^{p-1}
+        rate = pb.a * t / ts / alpha
+        assert np.max(np.abs(dth - pb.D * lap)) < 1e-4 * rate
+
+
+def _mol_heat(pb, nz, t_end):
+    """Independent reference: central-difference method of lines, Radau, rtol 1e-11."""
+    z = np.linspace(0, pb.L, nz + 1)
+    h = z[1] - z[0]
+
+    def rhs(t, u):
+        full = np.concatenate([[pb.a * t], u, [pb.bottom(t)]])
+        return pb.D * (full[:-2] - 2 * full[1:-1] + full[2:]) / h**2
+
+    n = nz - 1
+    jac = pb.D / h**2 * diags([np.ones(n - 1), -2 * np.ones(n), np.ones(n - 1)], [-1, 0, 1])
+    sol = solve_ivp(rhs, (0, t_end), np.zeros(n), method="Radau", rtol=1e-11, atol=1e-13,
+                    jac=jac.tocsc())
+    return z, np.concatenate([[pb.a * t_end], sol.y[:, -1], [pb.bottom(t_end)]])
+
+
+@pytest.mark.parametrize("d, d_rate", [(0.0, 0.0), (0.4, 0.0), (0.0, 0.7)])
+def test_heat_equation_vs_method_of_lines(d, d_rate):
+    pb = _pb(D=0.8, d=d, d_rate=d_rate)
+    t_end = 0.3
+    # Richardson extrapolation of the O(h^2) reference on nz = 40, 80 (error ~h^4 ~ 1e-7)
+    z1, u1 = _mol_heat(pb, 40, t_end)
+    z2, u2 = _mol_heat(pb, 80, t_end)
+    ref = (4 * u2[::2] - u1) / 3
+    got = theta(pb, z1, t_end)
+    assert np.max(np.abs(got - ref)) < 2e-6
+    # and the unextrapolated fine reference is off by its own O(h^2) error, not less
+    assert np.max(np.abs(got - u2[::2])) > 10 * np.max(np.abs(got - ref))
+
+
+def test_steady_state_linear_profile():
+    pb = _pb(L=2.0, D=0.7, a=0.0, d=0.9, beta=2.5, alpha=0.5)
+    z = np.linspace(0, 2.0, 21)
+    t = (30 * pb.L_star**2 / pb.D) ** (1 / pb.alpha)  # D t*/L*^2 = 30: e^{-pi^2 30} ~ 0
+    xi = z ** (pb.beta / 2) / pb.L_star
+    assert np.max(np.abs(theta(pb, z, t) - pb.d * xi)) < 1e-12
+
+
+def _ierfc(order: int, x: np.ndarray) -> np.ndarray:
+    """Repeated integrals i^n erfc by the recurrence n i^n = -x i^{n-1} + i^{n-2}/2."""
+    prev, cur = 2 / math.sqrt(math.pi) * np.exp(-x**2), erfc(x)
+    for n in range(1, order + 1):
+        prev, cur = cur, (-x * cur + 0.5 * prev) / n
+    return cur
+
+
+@pytest.mark.parametrize("alpha, t", [(1.0, 1e-4), (1.0, 1e-7), (0.5, 1e-6), (0.5, 1e-5)])
+def test_small_time_half_space_limit(alpha, t):
+    # a column >= 12 diffusion lengths deep: surface and bottom layers do not interact
+    pb = _pb(D=0.5, alpha=alpha, d=0.3)
+    p = 1 / alpha
+    ts = t**alpha
+    z = np.linspace(0, 1, 401)
+    eta = z / (2 * math.sqrt(pb.D * ts))
+    surf = pb.a * math.gamma(p + 1) * (4 * ts) ** p * _ierfc(int(2 * p), eta)
+    bottom = pb.d * erfc((1 - z) / (2 * math.sqrt(pb.D * ts)))
+    got = theta(pb, z, t)
+    assert np.max(np.abs(got - surf - bottom)) < 1e-9 * max(pb.d, pb.a * t)
+
+
+def test_initial_condition_exact_at_t0():
+    pb = _pb(d=0.5)
+    z = np.linspace(0, 1, 11)
+    th0 = theta(pb, z, 0.0)
+    assert np.all(th0[:-1] == 0) and th0[-1] == pb.d
+    # and the limit t -> 0+ approaches it away from the bottom corner
+    assert np.max(np.abs(theta(pb, z[1:-1], 1e-9))) < 1e-12
+
+
+def test_after_rain_no_flux_surface_and_continuity():
+    Tr = 0.4
+    pb = _pb(L=1.5, D=0.6, alpha=0.75, beta=2.5, d=0.2, d_rate=0.3, rain_duration=Tr)
+    z = np.linspace(0, 1.5, 13)
+    # continuity across the switch: the surface layer adjusts on sqrt(D dt*) scales, so the
+    # jump over dt* shrinks like sqrt(dt*) (100x smaller dt* -> ~10x smaller change)
+    before = theta(pb, z, Tr)
+    jump = [np.max(np.abs(theta(pb, z, Tr * (1 + eps)) - before)) for eps in (1e-4, 1e-6)]
+    assert jump[1] < jump[0] / 5 and jump[1] < 1e-3
+    Ls = pb.L_star
+    for t in (0.5, 1.0, 3.0):
+        ts = t**pb.alpha
+        h = 1e-3 * Ls
+
+        def f(zz, tt=ts):
+            return theta(pb, np.clip(zz, 0, Ls) ** (2 / pb.beta), tt ** (1 / pb.alpha))
+
+        grad0 = (-3 * f(np.array([0.0])) + 4 * f(np.array([h])) - f(np.array([2 * h]))) / (2 * h)
+        assert abs(grad0[0]) < 1e-5  # one-sided O(h^2) difference of a zero slope
+        assert abs(f(np.array([Ls]))[0] - pb.bottom(t)) < 1e-12
+        zs = np.array([0.0, 0.3, 0.6]) * Ls + 2 * h
+        k = 1e-4 * ts
+        dth = (f(zs, ts + k) - f(zs, ts - k)) / (2 * k)
+        lap = (f(zs + h) - 2 * f(zs) + f(zs - h)) / h**2
+        assert np.max(np.abs(dth - pb.D * lap)) < 1e-4 * max(1.0, np.max(np.abs(dth)))
+
+
+def test_after_rain_relaxes_to_bottom_value():
+    pb = _pb(L=1.0, D=1.0, d=0.25, rain_duration=0.3)
+    z = np.linspace(0, 1, 11)
+    assert np.max(np.abs(theta(pb, z, 40.0) - pb.d)) < 1e-12
+
+
+def test_applies_and_invalid_input():
+    assert analytic.applies(_pb()) is None
+    assert "PowerLaw" in analytic.applies(_pb(D=hydro.PowerLaw(1.0, 0.5)))
+    assert "noise" in analytic.applies(_pb(noise=hydro.Noise(0.1)))
+    frac = hydro.FractionalProblem(L=1.0, D=1.0, alpha=0.5, beta=1.5, a=1.0)
+    assert "beta = 2" in analytic.applies(frac)
+    with pytest.raises(ValueError, match="^t="):
+        theta(_pb(), np.array([0.5]), -1.0)
+    with pytest.raises(ValueError, match="^z="):
+        theta(_pb(), np.array([2.0]), 1.0)
+    with pytest.raises(ValueError, match="^problem="):
+        theta(_pb(D=hydro.PowerLaw(1.0, 0.5)), np.array([0.5]), 1.0)
+
+
+def test_backend_through_solve():
+    pb = _pb(L=2.0, beta=1.6, alpha=0.5, d=0.1, rain_duration=0.5)
+    sol = hydro.solve(pb, 1.0, method="analytic", nz=20, t_eval=[0.0, 0.25, 0.5, 1.0])
+    assert sol.theta.shape == (4, 21)
+    for i, t in enumerate(sol.t):
+        assert np.allclose(sol.theta[i], theta(pb, sol.z, t), rtol=1e-13, atol=1e-15)
