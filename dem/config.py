@@ -66,6 +66,18 @@ class DEMConfig:
     def __post_init__(self) -> None:
         _check(self)
 
+    @classmethod
+    def table1(cls, **changes: object) -> DEMConfig:
+        """Simulation 1 (Table 1): eq. (10), k1 = 0.006, k2 = 0.002 (the defaults)."""
+        return cls(**changes)  # type: ignore[arg-type]
+
+    @classmethod
+    def table2(cls, **changes: object) -> DEMConfig:
+        """Simulation 2 (Table 2): eq. (11), k1 = 0.003, k2 = 0.001, otherwise as Table 1."""
+        kw: dict[str, object] = {"force": "eq11", "k1": 0.003, "k2": 0.001}
+        kw.update(changes)
+        return cls(**kw)  # type: ignore[arg-type]
+
     @property
     def slope(self) -> float:
         """Slope angle phi in radians."""

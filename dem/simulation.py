@@ -36,6 +36,10 @@ class Simulation:
     Water content arrives per particle through :meth:`set_water_content`; all random parameter
     variations are counter-based hashes of ``seed``, so runs are reproducible and a checkpoint
     (:meth:`state` / :meth:`load_state`) continues bit-identically.
+
+    ``parallel``: ``None`` picks the serial multi-step path on CPU and the one-parallel-kernel-
+    per-step path elsewhere (GPU); both give identical arrays.  ``arch`` is passed to
+    :func:`dem.runtime.init` (the first caller decides).
     """
 
     def __init__(self, positions: np.ndarray, radii: np.ndarray, masses: np.ndarray,

@@ -79,6 +79,8 @@ def test_config_defaults_are_table1():
     assert (c.slope_deg, c.friction_angle_deg, c.k1, c.k2, c.g) == (60, 40, 0.006, 0.002, 1)
     assert (c.c_k0, c.mu_d0, c.mu_dlow0, c.gamma) == (0.5, 0.69, 0.4, 0.01)
     assert c.interaction_range == pytest.approx(np.sqrt(2)) and c.diameter == 1.0
+    t2 = dem.DEMConfig.table2()
+    assert (t2.force, t2.k1, t2.k2, t2.c_k0, t2.mu_d0) == ("eq11", 0.003, 0.001, 0.5, 0.69)
 
 
 @pytest.mark.parametrize("call, name", [
