@@ -117,14 +117,24 @@ class _FastHistory:
         self.s, self.w, self.err = soe_kernel(alpha, delta, max(float(t_end), 2 * delta), tol)
         self.Z = np.zeros((self.s.size, n_nodes))
         self._Y = self.Z
+        self._factors: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def _for_step(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if h not in self._factors:
+            decay = np.exp(-self.s * h)
+            self._factors[h] = (decay[:, None], _phi(self.s * h)[:, None], self.w * decay)
+        return self._factors[h]
 
     def term(self, h_next: float) -> np.ndarray:
         """sum_j (u_{j+1}-u_j)/h_j int_{t_j}^{t_{j+1}} (t_{n+1}-s)^{-alpha} ds over j <= n-1."""
-        self._Y = np.exp(-self.s * h_next)[:, None] * self.Z
-        return self.w @ self._Y
+        decay, _, wdecay = self._for_step(h_next)
+        self._Y = decay * self.Z
+        return wdecay @ self.Z
 
     def push(self, du: np.ndarray, h_next: float) -> None:
-        self.Z = self._Y + _phi(self.s * h_next)[:, None] * du[None, :]
+        _, phi, _ = self._for_step(h_next)
+        self._Y += phi * du[None, :]
+        self.Z = self._Y
 
     @property
     def size(self) -> int:
@@ -198,30 +208,38 @@ def run(problem: FractionalProblem, grid: Grid, history: str = "fast", tol: floa
     u[-1] = problem.bottom(0.0)
     rec = Recorder(problem, grid)
     rec.push(t[0], u)
-    lus: dict[tuple[bool, float], tuple[float, tuple]] = {}
+    # distinct step sizes (uniform steps up to rounding, plus the two around the rain end):
+    # each gets one step value, one factorised (here: inverted) matrix per surface condition
+    rel = np.round(steps / steps.max(), 10)
+    uniq, which = np.unique(rel, return_inverse=True)
+    h_of = [float(np.mean(steps[which == i])) for i in range(uniq.size)]
+    ops: dict[tuple[bool, int], tuple[float, np.ndarray]] = {}
     eye_d, eye_r = np.eye(nz - 1), np.eye(nz)
+    rain_end = problem.rain_duration
+    surf_a, bot_d, bot_r = float(problem.a), float(problem.d), float(problem.d_rate)
     for n in range(1, t.size):
-        hn = float(steps[n - 1])
+        ik = int(which[n - 1])
+        hn = h_of[ik]
         tn = float(t[n])
-        rain = problem.raining(tn)
-        key = (rain, float(f"{hn:.9e}"))
-        if key not in lus:
-            k = key[1] ** -alpha * inv_g2
+        rain = tn <= rain_end
+        key = (rain, ik)
+        if key not in ops:
+            k = hn**-alpha * inv_g2
             M = k * (eye_d if rain else eye_r) - D * (A_d if rain else A_r)
-            lus[key] = (k, lu_factor(M))
-        k, lu = lus[key]
+            ops[key] = (k, lu_solve(lu_factor(M), eye_d if rain else eye_r))
+        k, Minv = ops[key]
         rhs = k * u[:nz]
         if hist is not None:
             rhs -= inv_g1 * hist.term(hn)
         if _source is not None:
             rhs += np.asarray(_source(z[:nz], tn), dtype=float)
         u_old = u.copy()
-        u[-1] = problem.bottom(tn)
+        u[-1] = bot_d + bot_r * tn
         if rain:
-            u[0] = problem.surface(tn)
-            u[1:nz] = lu_solve(lu, rhs[1:] + D * (c0 * u[0] + cL * u[-1]))
+            u[0] = surf_a * tn
+            u[1:nz] = Minv @ (rhs[1:] + D * (c0 * u[0] + cL * u[-1]))
         else:
-            u[:nz] = lu_solve(lu, rhs + D * cL_r * u[-1])
+            u[:nz] = Minv @ (rhs + D * cL_r * u[-1])
         if hist is not None:
             hist.push(u[:nz] - u_old[:nz], hn)
         rec.push(tn, u)
@@ -229,7 +247,7 @@ def run(problem: FractionalProblem, grid: Grid, history: str = "fast", tol: floa
         "history": history if memory else "none (alpha = 1)",
         "history_modes": int(hist.s.size) if isinstance(hist, _FastHistory) else 0,
         "history_size": hist.size if hist is not None else 0,
-        "factorizations": len(lus),
+        "factorizations": len(ops),
         "soe_error": float(hist.err) if isinstance(hist, _FastHistory) else 0.0,
     }
     log.debug("caputo-abm: %d steps, %s", t.size - 1, stats)
