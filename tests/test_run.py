@@ -269,3 +269,33 @@ columns_every = 100
     # every column is k times the same eq. (2) solution (eq. 8), here against eq. (5)
     err = np.abs(c["theta"] - c["k"][None, :, None] * ref.theta[:, None, :]).max()
     assert err < 2e-2 * c["theta"].max()
+
+
+def test_fractional_scene_scales_one_caputo_column(tmp_path):
+    """Eq. (1) has no batch stepper: every column is k times one caputo-abm solve (eq. 8)."""
+    text = """
+[rain]
+a = 1.0
+duration = 0.5
+[hydro]
+equation = "fractional"
+alpha = 0.8
+beta = 1.8
+D = 1.0
+L = 3.0
+nz = 16
+dt = 0.01
+t_end = 1.0
+k_sigma = 0.2
+columns = [2, 2]
+[output]
+columns_every = 10
+"""
+    scene = loads_scene(text, "frac.toml")
+    s = run(scene, tmp_path / "f")
+    assert s["status"] == "completed"
+    c = np.load(tmp_path / "f" / "columns.npz")
+    ref = hydro.solve(scene.problem, 1.0, method="caputo-abm", nz=16, dt=0.01, t_eval=c["t"])
+    np.testing.assert_allclose(c["theta"], c["k"][None, :, None] * ref.theta[:, None, :],
+                               rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(c["theta"][5, :, 0], c["k"] * 0.5, rtol=1e-12)  # a t at t=0.5

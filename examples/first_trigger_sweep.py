@@ -1,0 +1,117 @@
+"""Triggering time vs the fractal orders alpha and beta for four slope angles (Figs. 19-20).
+
+Uses the first-trigger mode of a scene (``dem.stop = "first_trigger"``): the hydrology is
+advanced and the Mohr-Coulomb check of eq. (9) is evaluated on the resting configuration,
+particles never move, so each point costs a fraction of a second. As in Sec. 3.3 every
+stochastic variation is removed (no jitter, equal masses, no cohesion / friction / k
+variations).
+
+    python examples/first_trigger_sweep.py [--scene simulation1] [--out sweep]
+
+Writes ``OUT/first_trigger_sweep.json`` and ``OUT/first_trigger_sweep.png`` and prints the
+table (trigger time per alpha / beta and slope angle).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from coupling.run import run
+from coupling.scene import load_scene, resolve
+
+SLOPES = (40.0, 50.0, 60.0, 70.0)
+ALPHAS = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5)
+BETAS = (2.0, 2.25, 2.5, 2.75, 3.0)
+
+
+def deterministic(raw: dict, grid: tuple[int, int, int]) -> dict:
+    """The scene without its stochastic variations (Sec. 3.3), on a smaller grid."""
+    raw = copy.deepcopy(raw)
+    p = raw["particles"]
+    p["nx"], p["ny"], p["nz"] = grid
+    p["jitter"] = 0.0
+    if p.get("kind", "simulation1") == "simulation1":
+        p["mass_range"] = 0.0
+    else:
+        p["r_max"] = p.get("r_min", 0.5)
+    d = raw["dem"]
+    d.update(stop="first_trigger", cohesion_variation=0.0, friction_variation=0.0, steps=20000)
+    raw["hydro"].update(k_sigma=0.0, noise=0.0)
+    raw["output"] = {"write": ["timeseries"], "columns_every": 0, "snapshot_interval": 0,
+                     "checkpoint_interval": 0}
+    return raw
+
+
+def trigger_time(raw: dict, tmp: Path, **changes) -> float | None:
+    r = copy.deepcopy(raw)
+    for dotted, v in changes.items():
+        sec, key = dotted.split("__")
+        r[sec][key] = v
+    s = run(resolve(r, source="sweep.toml"), tmp / "run", overwrite=True)
+    return s["first_trigger_time"]
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="simulation1")
+    ap.add_argument("--out", default="sweep")
+    ap.add_argument("--grid", type=int, nargs=3, default=[10, 5, 10])
+    args = ap.parse_args(argv)
+    raw = deterministic(load_scene(args.scene).extra["raw"], tuple(args.grid))
+    res: dict = {"alpha": {}, "beta": {}}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for slope in SLOPES:
+            res["alpha"][slope] = [trigger_time(raw, tmp, hydro__alpha=a, hydro__beta=2.0,
+                                                dem__slope_deg=slope) for a in ALPHAS]
+            res["beta"][slope] = [trigger_time(raw, tmp, hydro__alpha=1.0, hydro__beta=b,
+                                               dem__slope_deg=slope) for b in BETAS]
+    for name, xs in (("alpha", ALPHAS), ("beta", BETAS)):
+        print(f"first trigger time vs {name} ({'beta = 2' if name == 'alpha' else 'alpha = 1'})")
+        print(f"{name:>7s}" + "".join(f" {f'slope {s:g}':>10s}" for s in SLOPES))
+        for i, x in enumerate(xs):
+            cells = [res[name][s][i] for s in SLOPES]
+            print(f"{x:7.3g}" + "".join(f" {'never' if c is None else format(c, '.4f'):>10s}"
+                                         for c in cells))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "first_trigger_sweep.json").write_text(json.dumps(
+        {"slopes": SLOPES, "alphas": ALPHAS, "betas": BETAS,
+         "alpha": {str(k): v for k, v in res["alpha"].items()},
+         "beta": {str(k): v for k, v in res["beta"].items()}}, indent=1))
+    _plot(res, out / "first_trigger_sweep.png")
+    print(f"wrote {out / 'first_trigger_sweep.json'} and {out / 'first_trigger_sweep.png'}")
+    return res
+
+
+def _plot(res: dict, png: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, name, xs in ((axes[0], "alpha", ALPHAS), (axes[1], "beta", BETAS)):
+        for s in SLOPES:
+            y = np.array([np.nan if v is None else v for v in res[name][s]], dtype=float)
+            ax.plot(xs, y, "D-", label=f"slope {s:g} deg")
+        ax.set_xlabel(f"fractal order {name}")
+        ax.set_ylabel("triggering time")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0].set_title("Fig. 19: vs time order alpha (beta = 2)")
+    axes[1].set_title("Fig. 20: vs space order beta (alpha = 1)")
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
