@@ -413,6 +413,11 @@ def _interpret_pl(ml: fits.PowerLawML | None, lsq: fits.PowerLawLSQ | None, unit
     logn_open = not (ml.lr_lognormal > 0 and ml.p_lognormal < sig)
     gof_ok = math.isnan(ml.p_value) or ml.p_value >= sig
     tail = f"alpha ~ {ml.alpha:.2f} above xmin = {ml.xmin:.3g}{unit}"
+    if ml.alpha >= 0.95 * fits.ALPHA_MAX:
+        return (
+            f"the ML exponent runs to the edge of its range ({ml.alpha:.1f}): the tail above "
+            f"xmin = {ml.xmin:.3g}{unit} is cut off, not a power law."
+        )
     if exp_better:
         return (
             "an exponential describes the tail significantly better: no evidence for a power law."
@@ -695,6 +700,12 @@ def section_increments(run: RunData, out: Path) -> Section:
         gtxt = (
             f"the Gaussian curve fits the early histogram (R^2 = {gauss.r2:.3f}) but the "
             "normality test rejects a Gaussian"
+        )
+    elif gauss.normal_p >= 0.05:
+        gtxt = (
+            f"the histogram of {gauss.n} early increments is not bell-shaped (R^2 = "
+            f"{gauss.r2:.3f}), though the normality test cannot reject a Gaussian "
+            f"(p = {gauss.normal_p:.2g}): too few data to tell"
         )
     else:
         gtxt = f"early increments are not Gaussian (R^2 = {gauss.r2:.3f})"

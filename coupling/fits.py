@@ -33,6 +33,8 @@ log = logging.getLogger(__name__)
 
 #: fewest samples any distribution fit accepts
 MIN_SAMPLES = 10
+#: upper end of the exponent range of the ML fits (powerlaw's own default stops at 3)
+ALPHA_MAX = 20.0
 
 
 class FitError(ValueError):
@@ -371,7 +373,7 @@ def discrete_power_law_mle(tail: np.ndarray, xmin: int) -> float:
     def nll(a: float) -> float:
         return a * s + n * math.log(float(_zeta(a, xmin)))
 
-    res = optimize.minimize_scalar(nll, bounds=(1.0 + 1e-6, 20.0), method="bounded")
+    res = optimize.minimize_scalar(nll, bounds=(1.0 + 1e-6, ALPHA_MAX), method="bounded")
     return float(res.x)
 
 
@@ -472,7 +474,15 @@ def fit_power_law_ml(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         with np.errstate(all="ignore"):
-            fit = powerlaw.Fit(x, xmin=xmin_arg, discrete=discrete, verbose=0)
+            # powerlaw 2.0's default alpha range is [0, 3]: steeper tails are silently clipped
+            # to alpha = 3, so the range is widened explicitly
+            fit = powerlaw.Fit(
+                x,
+                xmin=xmin_arg,
+                discrete=discrete,
+                verbose=0,
+                parameter_ranges={"alpha": [1.0, ALPHA_MAX]},
+            )
             pl = fit.power_law
             alpha = float(pl.alpha)
             sigma = float(pl.sigma)

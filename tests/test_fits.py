@@ -44,6 +44,19 @@ def test_ml_recovers_exponent_and_does_not_reject(seed: int) -> None:
     assert not (f.lr_exponential < 0 and f.p_exponential < 0.1)
 
 
+@pytest.mark.parametrize("discrete", [False, True])
+def test_ml_steep_tail_not_clipped(discrete: bool) -> None:
+    """alpha = 4.5 is found (powerlaw 2.0 alone clips every exponent to 3)."""
+    rng = np.random.default_rng(4)
+    if discrete:
+        x = fits.sample_discrete_power_law(3000, 5, 4.5, rng)
+    else:
+        x = 1.0 + rng.pareto(3.5, 3000)
+    f = fits.fit_power_law_ml(x, xmin=5 if discrete else 1.0, discrete=discrete, n_boot=0)
+    assert f.alpha == pytest.approx(4.5, abs=4 * f.alpha_err)
+    assert f.alpha_err == pytest.approx(3.5 / np.sqrt(3000), rel=0.1)
+
+
 def test_ml_distinguishes_exponential_sample() -> None:
     """An exponential tail is preferred over a power law by the likelihood ratio, and rejected."""
     x = 1.0 + np.random.default_rng(5).exponential(1.0, 3000)
@@ -84,7 +97,9 @@ def test_discrete_lattice_ml() -> None:
     assert f.alpha == pytest.approx(ALPHA, abs=0.1)
     assert f.p_value >= 0.1  # the discrete bootstrap does not reject a true discrete power law
     g = np.random.default_rng(8).geometric(0.2, 3000).astype(float)  # discrete exponential
-    fg = fits.fit_power_law_ml(g, discrete=True, n_boot=50)
+    # xmin fixed at the start of the support: with xmin free, the KS scan retreats into the far
+    # tail (~150 values), where a steep power law and an exponential are indistinguishable
+    fg = fits.fit_power_law_ml(g, xmin=1, discrete=True, n_boot=50)
     assert fg.lr_exponential < 0 and fg.p_exponential < 1e-3 and fg.p_value < 0.1
 
 
