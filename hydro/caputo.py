@@ -210,8 +210,7 @@ def run(problem: FractionalProblem, grid: Grid, history: str = "fast", tol: floa
     rec.push(t[0], u)
     # distinct step sizes (uniform steps up to rounding, plus the two around the rain end):
     # each gets one step value, one factorised (here: inverted) matrix per surface condition
-    rel = np.round(steps / steps.max(), 10)
-    uniq, which = np.unique(rel, return_inverse=True)
+    uniq, which = np.unique(np.round(np.log(steps), 9), return_inverse=True)
     h_of = [float(np.mean(steps[which == i])) for i in range(uniq.size)]
     ops: dict[tuple[bool, int], tuple[float, np.ndarray]] = {}
     eye_d, eye_r = np.eye(nz - 1), np.eye(nz)

@@ -200,7 +200,7 @@ def test_after_rain_no_flux_against_classical_series():
 @pytest.mark.parametrize("beta", [1.5, 2.0])
 def test_fast_history_matches_direct(beta):
     pb = FractionalProblem(L=1.0, D=2.0, alpha=0.4, beta=beta, a=1.0, d=0.2, d_rate=0.3,
-                           rain_duration=0.37)
+                           rain_duration=0.3712)  # not a step node: unequal steps
     grid = make_grid(pb, 1.0, 30, 2.5e-3)
     fast, sf = caputo.run(pb, grid, history="fast")
     direct, sd = caputo.run(pb, grid, history="direct")
