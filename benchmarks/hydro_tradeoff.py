@@ -13,7 +13,11 @@ dt = 1e-3, nz = 50) for 10^3 and 10^4 columns advanced together by
 
 Writes ``benchmarks/results/hydro_tradeoff.json`` and ``hydro_tradeoff.png``; prints tables.
 The machine may be shared with other jobs: wall times are noisy (the script reports the best
-of the repeats, and each JSON record carries the load average at the time).
+of the repeats, and each JSON record carries the load average at the time). On an overloaded
+machine a multi-threaded BLAS makes the noisy batch superlinear in the column count (measured:
+9.9 s for 3000 columns against 0.53 s for 1000 at load 7 on 2 cores); run with
+``OPENBLAS_NUM_THREADS=1`` for per-column-linear numbers (then 0.37 s, 1.0 s, 2.9 s for
+10^3, 3x10^3, 10^4 columns). The thread settings are recorded in the JSON.
 
     python benchmarks/hydro_tradeoff.py            # full run (a few minutes)
     python benchmarks/hydro_tradeoff.py --quick    # smoke run (seconds)
@@ -199,7 +203,10 @@ def main(argv=None) -> int:
                   f"{r['batch_per_col_step_us']:>13.3f}{r['loop_s_scaled']:>11.3f}"
                   f"{r['speedup']:>9.1f}")
     RESULTS.mkdir(parents=True, exist_ok=True)
-    out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
+    threads = {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                               "MKL_NUM_THREADS")}
+    out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+                       "blas_threads_env": threads},
            "quick": args.quick, "repeat": repeat, "pareto": rows, "exchange": ex,
            "note": "wall times measured on a shared machine: noisy"}
     js = RESULTS / ("hydro_tradeoff_quick.json" if args.quick else "hydro_tradeoff.json")

@@ -37,11 +37,11 @@ log = logging.getLogger(__name__)
 
 # --- the study's constants (docs/parts/hydro-verify.md, "Constants") ------------------------
 #: column depth L, diffusivity D, rain rate a (theta(0, t) = a t), end time: theta(0, T) = 0.4,
-#: a porosity-like value, and the diffusion length sqrt(D T^alpha) <= 0.45 L, so the profiles
+#: a porosity-like value, and the diffusion length sqrt(D T^alpha) <= 0.35 L, so the profiles
 #: rise from the surface and the sub-diffusive ones (T^alpha < T for T > 1) lag behind, as in
 #: the paper's Fig. 2 ("theta is minor than the classical one").
-L = 1.0
-D = 0.02
+L = 2.0
+D = 0.05
 A = 0.04
 T_END = 10.0
 #: the times at which profiles are drawn and errors measured (the first one avoids t = 0)
@@ -49,10 +49,10 @@ TIMES = (1.0, 2.5, 5.0, 10.0)
 FIG2_ALPHAS = (1.0, 0.75, 0.5, 1.0 / 3.0)
 #: stochastic forcing of Fig. 3 (the paper gives no form, hydro.problems.Noise) and D0 z^-gamma
 NOISE = Noise(amplitude=0.02, seed=7, modes=8, frequency=0.5)
-POWER_LAW = PowerLaw(D0=0.02, gamma=0.5)
+POWER_LAW = PowerLaw(D0=0.05, gamma=0.5)
 #: resolutions: nz cells, and dt = DT_PER_CELL / nz (dt proportional to dz*, so a scheme of
 #: order p in both space and time shows slope p)
-NZ_LEVELS = (10, 20, 40, 80)
+NZ_LEVELS = (10, 20, 40, 80, 160)
 DT_PER_CELL = 1.0
 #: the resolution whose markers are drawn over the analytic lines
 PLOT_NZ = 20
@@ -341,7 +341,7 @@ def run_study(out_dir: str | os.PathLike, quick: bool = False, progress: bool = 
               "(markers)", PLOT_NZ),
         _plot(cases, sols, analytic, names3, out / "fig3.png",
               f"Fig. 3: alpha=1, D={D} (or {POWER_LAW}), noise amplitude {NOISE.amplitude}",
-              max(nz_levels)),
+              2 * PLOT_NZ),
     ]
     table = format_table(rows, agreement)
     md = out / "verify.md"

@@ -432,3 +432,25 @@ def test_fit_order_recovers_a_known_slope():
     assert math.isclose(fit_order(h, 3 * h**1.7), 1.7, rel_tol=1e-12)
     with pytest.raises(ValueError, match="err="):
         fit_order(h, np.array([1.0, 0.0, 1.0]))
+
+
+def test_run_study_quick(tmp_path):
+    """``rainslide verify`` (quick): writes both figures and the table; every backend that has
+    the analytic reference shows second order (slope >= 1.8, nz = 10..40, dt ~ h*) on every
+    Fig. 2 / Fig. 3 case, and at least the registry's numerical backends appear."""
+    import json
+
+    from hydro.verify import run_study
+
+    paths = run_study(tmp_path, quick=True, progress=False)
+    names = {p.name for p in paths}
+    assert names == {"fig2.png", "fig3.png", "verify.md", "verify.json"}
+    assert all(p.stat().st_size > 0 for p in paths)
+    rows = json.loads((tmp_path / "verify.json").read_text())["rows"]
+    ordered = [r for r in rows if r["order"] is not None and r["reference"] == "analytic"]
+    fractal_backends = set(numerical_methods(_FRACTAL))
+    assert fractal_backends <= {r["backend"] for r in ordered}
+    for r in ordered:
+        if r["backend"] in fractal_backends:
+            assert r["order"] >= 1.8, r
+    assert "| case | backend |" in (tmp_path / "verify.md").read_text()
