@@ -539,6 +539,8 @@ def section_trigger_intervals(run: RunData, out: Path) -> Section:
             f"{fits.MIN_SAMPLES} to fit a distribution"
         )
     unit = fits.lattice_unit(d, run.const.get("dt"))
+    if unit:  # snap float noise (0.001 vs 0.0010000000000001) onto the lattice
+        d = np.round(d / unit) * unit
     lsq, ccdf, ml, e1, e2 = _fit_distribution(d, unit)
     scale = unit or 1.0
     s.figures.append(
