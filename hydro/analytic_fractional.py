@@ -97,7 +97,7 @@ def theta(problem: FractionalProblem, z: np.ndarray, t: float, modes: int | None
 
 def run(problem: FractionalProblem, grid: Grid, modes: int | None = None,
         ) -> tuple[np.ndarray, dict]:
-    """theta at grid.t_eval on grid.z, shape (nt, nz+1); all t_eval must be <= rain_duration."""
+    """Eq. (1) (first, beta = 2) at grid.t_eval on grid.z, (nt, nz+1); needs t_eval <= rain end."""
     if np.any(grid.t_eval > problem.rain_duration):
         raise ValueError(f"t_eval up to {grid.t_eval[-1]!r} is invalid: the Mittag-Leffler "
                          f"expansion holds only while it rains (t <= rain_duration = "

@@ -15,7 +15,7 @@ with the boundary data of Sec. 2.1 (hydro.problems.FractionalProblem). Discretis
 
   (Oldham-Spanier / Lin-Xu 2007; order 2 - alpha for solutions smooth in t, backward Euler at
   alpha = 1). The newest interval is kept exact; each step solves one linear system with the
-  fixed matrix ``h_n^{-alpha}/Gamma(2-alpha) I - D A`` (LU factored once per distinct step),
+  fixed matrix ``h_n^{-alpha}/Gamma(2-alpha) I - D A`` (inverted once per distinct step),
   so the scheme is unconditionally stable. Its coefficients make u_n a positive combination
   of past values and boundary data through an M-matrix: the discrete maximum principle
   0 <= theta <= max boundary value holds for every dt, nz, D (tested at the extremes).
@@ -59,7 +59,7 @@ def applies(problem) -> str | None:
 
 def soe_kernel(alpha: float, delta: float, T: float, tol: float = 1e-10,
                ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Sum of exponentials for the L1 kernel: tau^{-alpha} ~ sum_l w_l exp(-s_l tau) on [delta, T].
+    """SOE of the Caputo (eq. (1)) L1 kernel: tau^{-alpha} ~ sum_l w_l exp(-s_l tau) on [delta, T].
 
     From tau^{-alpha} = 1/Gamma(alpha) int_0^inf exp(-tau s) s^{alpha-1} ds: Gauss-Jacobi
     (weight s^{alpha-1}) on [0, 1/T] and Gauss-Legendre panels of unit width in x = ln s on
@@ -178,8 +178,8 @@ def run(problem: FractionalProblem, grid: Grid, history: str = "fast", tol: floa
     ``history``: "fast" (sum-of-exponentials memory, O(1) per step, relative kernel error
     ``tol``) or "direct" (exact O(N^2) memory, for checking). ``_source(z, t)`` adds a source
     term to the right-hand side (tests only: manufactured solutions). Stats: number of
-    exponential modes, stored history floats (independent of the step count for "fast"),
-    LU factorisations, measured SOE kernel error.
+    exponential modes, stored history floats (modes x nz for "fast": grows like log(t_end/dt),
+    not with the step count; steps x nz for "direct"), distinct step matrices, SOE error.
     """
     why = applies(problem)
     if why is not None:
@@ -190,6 +190,9 @@ def run(problem: FractionalProblem, grid: Grid, history: str = "fast", tol: floa
         raise ValueError(f"tol={tol!r} is invalid: tol must be in [1e-14, 1e-4]")
     alpha, beta, D = float(problem.alpha), float(problem.beta), float(problem.D)
     nz, h = grid.nz, grid.dzstar
+    if history == "direct" and (grid.tstar.size - 1) * nz > 5e7:
+        raise ValueError(f"history='direct' is invalid for {grid.tstar.size - 1} steps x {nz} "
+                         "nodes: it stores every step (limit 5e7 numbers); use history='fast'")
     z, t = grid.z, grid.tstar
     steps = np.diff(t)
     A_d, c0, cL = riesz_dirichlet(nz, h, beta)

@@ -39,7 +39,7 @@ def _check(beta: float, nz: int, h: float) -> None:
 
 
 def centred_weights(beta: float, n: int) -> np.ndarray:
-    """g_0..g_n of the fractional centred difference (Celik & Duman 2012, eq. (9)).
+    """g_0..g_n of the centred difference for the Riesz derivative of eq. (1) (Celik-Duman eq. 9).
 
     Computed by g_0 = Gamma(beta+1)/Gamma(beta/2+1)^2, g_{k+1} = (1 - (beta+1)/(beta/2+k+1)) g_k.
     """
@@ -58,7 +58,7 @@ def centred_weights(beta: float, n: int) -> np.ndarray:
 
 
 def tail_sums(g: np.ndarray) -> np.ndarray:
-    """T(m) = sum_{k >= m} g_k for m = 0..len(g), in closed form from sum_k g_k = 0.
+    """Tail sums T(m) = sum_{k >= m} g_k, m = 0..len(g), of the eq. (1) Riesz stencil (closed form).
 
     T(0) = g_0/2, T(m) = -g_0/2 - sum_{k=1}^{m-1} g_k for m >= 1 (all < 0 for m >= 1).
     """
@@ -111,7 +111,7 @@ def riesz_reflecting(nz: int, h: float, beta: float) -> tuple[np.ndarray, np.nda
 
 
 def riesz_derivative(u: np.ndarray, h: float, beta: float) -> np.ndarray:
-    """Apply the Dirichlet (constant-extension) operator to nodal values u[0..nz]: interior values.
+    """Riesz derivative of eq. (1) of nodal values u[0..nz] (constant extension): interior values.
 
     Convenience for tests and diagnostics; returns shape (nz-1,).
     """
