@@ -156,21 +156,31 @@ def wall_force(x: vec3, r: ti.f64, prm: ti.template()) -> vec3:
 
 
 @ti.func
-def velocity_forces(v: vec3, x: vec3, r: ti.f64, m: ti.f64, w: ti.f64, i: ti.i32,
-                    step: ti.i64, seed: ti.u32, prm: ti.template()) -> vec3:
-    """Acceleration of dynamic friction (eq. 13, base contact only) and viscosity (eq. 12).
+def friction_coefficient(x: vec3, r: ti.f64, w: ti.f64, i: ti.i32, step: ti.i64, seed: ti.u32,
+                         prm: ti.template()) -> ti.f64:
+    """mu_D of eq. (13) for a particle touching the base (z <= R + gap), else 0, with
+    mu_d = mu_d0 (1 + 0.1 rgn1), mu_dlow = mu_dlow0 (1 + 0.1 rgn2) drawn for (step, particle)
+    and w = exp(-k_theta theta)."""
+    mu = 0.0
+    if prm[P_FRIC] > 0.5 and prm[P_BASE] > 0.5 and x[2] <= r + prm[P_GAP]:
+        gs = gaussian_pair(seed, step, i, prm[P_GCLIP])
+        mu_d = prm[P_MUD0] * (1.0 + prm[P_FVAR] * gs[0])
+        mu_l = prm[P_MUL0] * (1.0 + prm[P_FVAR] * gs[1])
+        mu = mu_d * w + mu_l * (1.0 - w)
+    return mu
+
+
+@ti.func
+def velocity_forces(v: vec3, mu: ti.f64, m: ti.f64, prm: ti.template()) -> vec3:
+    """Acceleration of dynamic friction (eq. 13, coefficient ``mu``) and viscosity (eq. 12).
 
     Friction opposes the in-plane velocity; its velocity change per step is capped at the
     in-plane speed, so it can stop a particle but never reverse it.
     """
     a = -prm[P_GAMMA] / m * v
-    if prm[P_FRIC] > 0.5 and prm[P_BASE] > 0.5 and x[2] <= r + prm[P_GAP]:
+    if mu > 0.0:
         speed = ti.sqrt(v[0] * v[0] + v[1] * v[1])
         if speed > 0.0:
-            gs = gaussian_pair(seed, step, i, prm[P_GCLIP])
-            mu_d = prm[P_MUD0] * (1.0 + prm[P_FVAR] * gs[0])
-            mu_l = prm[P_MUL0] * (1.0 + prm[P_FVAR] * gs[1])
-            mu = mu_d * w + mu_l * (1.0 - w)
             mag = ti.min(mu * prm[P_GCOS], speed / prm[P_DT])
             a[0] -= mag * v[0] / speed
             a[1] -= mag * v[1] / speed
@@ -256,8 +266,8 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.templat
     mob = 1 - at_rest(fi, v, thr[i], prm)
     mark_trigger(i, mob, ti.cast(step, ti.f64) * dt, mobile, trig)
     if mob == 1:
-        a = (fi + wall_force(x, r, prm)) / m + velocity_forces(v, x, r, m, wth[i], i, step,
-                                                                 seed, prm)
+        mu = friction_coefficient(x, r, wth[i], i, step, seed, prm)
+        a = (fi + wall_force(x, r, prm)) / m + velocity_forces(v, mu, m, prm)
         xn = x + v * dt
         pos[q, i] = xn
         vel[q, i] = v + a * dt
@@ -275,7 +285,8 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
                      mobile: ti.template(), trig: ti.template(), radius: ti.template(),
                      mwet: ti.template(), thr: ti.template(), wth: ti.template(),
                      nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
-                     flags: ti.template(), kind: ti.template(), integrator: ti.template()):
+                     flags: ti.template(), kind: ti.template(), integrator: ti.template(),
+                     prepredicted: ti.template()):
     """Eq. (15) (Heun) or velocity Verlet from (r, v, a)(t) to (r, v, a)(t + dt).
 
     Heun: a1 = a(r', v + a dt), v^ = v + (a + a1) dt / 2, a2 = a(r', v^),
@@ -294,25 +305,30 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
     s1 = step + 1
     g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
     xn = predict(x, v, a, dt)
-    fp = gather(i, xn, r, pos, vel, acc, p, radius, nbr, ncount, prm, kind, True)
+    fp = vec3(0.0)
+    if ti.static(prepredicted):  # buffer q already holds every r' (serial path)
+        fp = gather(i, xn, r, pos, vel, acc, q, radius, nbr, ncount, prm, kind, False)
+    else:
+        fp = gather(i, xn, r, pos, vel, acc, p, radius, nbr, ncount, prm, kind, True)
     fi = m * g + fp
     apos = (fi + wall_force(xn, r, prm)) / m
     vn = vec3(0.0)
+    mu = friction_coefficient(xn, r, w, i, s1, seed, prm)
     if mobile[i] == 1:
         if ti.static(integrator == HEUN):
-            a1 = apos + velocity_forces(v + a * dt, xn, r, m, w, i, s1, seed, prm)
+            a1 = apos + velocity_forces(v + a * dt, mu, m, prm)
             vhat = v + 0.5 * dt * (a + a1)
-            a2 = apos + velocity_forces(vhat, xn, r, m, w, i, s1, seed, prm)
+            a2 = apos + velocity_forces(vhat, mu, m, prm)
             vn = v + 0.5 * dt * (a + a2)
         else:
             vh = v + 0.5 * dt * a
-            vfric = velocity_forces(vh, xn, r, m, w, i, s1, seed, prm) + prm[P_GAMMA] / m * vh
+            vfric = velocity_forces(vh, mu, m, prm) + prm[P_GAMMA] / m * vh
             vn = (vh + 0.5 * dt * (apos + vfric)) / (1.0 + 0.5 * dt * prm[P_GAMMA] / m)
     mob = 1 - at_rest(fi, vn, thr[i], prm)
     mark_trigger(i, mob, ti.cast(s1, ti.f64) * dt, mobile, trig)
     pos[q, i] = xn
     if mob == 1:
-        an = apos + velocity_forces(vn, xn, r, m, w, i, s1, seed, prm)
+        an = apos + velocity_forces(vn, mu, m, prm)
         vel[q, i] = vn
         acc[q, i] = an
         check_skin(i, predict(xn, vn, an, dt), xref, flags, prm)
@@ -326,13 +342,14 @@ def body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
          vel: ti.template(), acc: ti.template(), xref: ti.template(), mobile: ti.template(),
          trig: ti.template(), radius: ti.template(), mwet: ti.template(), thr: ti.template(),
          wth: ti.template(), nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
-         flags: ti.template(), kind: ti.template(), integrator: ti.template()):
+         flags: ti.template(), kind: ti.template(), integrator: ti.template(),
+         prepredicted: ti.template()):
     if ti.static(integrator == EULER):
         euler_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, mwet, thr, wth,
                    nbr, ncount, prm, flags, kind)
     else:
         heun_verlet_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, mwet,
-                         thr, wth, nbr, ncount, prm, flags, kind, integrator)
+                         thr, wth, nbr, ncount, prm, flags, kind, integrator, prepredicted)
 
 
 @ti.kernel
@@ -342,23 +359,27 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
         kind: ti.template(), integrator: ti.template(), serial: ti.template()) -> ti.i32:
     """Advance up to ``nsteps`` steps from buffer ``slot``; returns 2 * done + rebuild flag.
 
-    ``serial``: all steps inside this call with serial particle loops (no per-step thread
-    sync, for small N), stopping after the step that asks for a neighbour rebuild.  Otherwise
-    exactly one step with a parallel particle loop.
+    ``serial``: all steps inside this call with serial particle loops (no per-step launch or
+    thread sync), stopping after the step that asks for a neighbour rebuild; Heun/Verlet first
+    write every predicted position r' into the new buffer.  Otherwise exactly one step with one
+    parallel particle loop that predicts the neighbours' r' on the fly.  Same bits either way.
     """
     n = pos.shape[1]
     done = 0
     if ti.static(serial):
         while done < nsteps and flags[F_REBUILD] == 0:
             p = (slot + done) % 2
+            if ti.static(integrator != EULER):
+                for i in range(n):  # r' of every particle once, instead of per neighbour
+                    pos[1 - p, i] = predict(pos[p, i], vel[p, i], acc[p, i], prm[P_DT])
             for i in range(n):
                 body(i, p, step0 + done, seed, pos, vel, acc, xref, mobile, trig, radius, mwet,
-                     thr, wth, nbr, ncount, prm, flags, kind, integrator)
+                     thr, wth, nbr, ncount, prm, flags, kind, integrator, True)
             done += 1
     else:
         for i in range(n):
             body(i, slot % 2, step0, seed, pos, vel, acc, xref, mobile, trig, radius, mwet, thr,
-                 wth, nbr, ncount, prm, flags, kind, integrator)
+                 wth, nbr, ncount, prm, flags, kind, integrator, False)
         done = 1
     return 2 * done + flags[F_REBUILD]
 
@@ -384,8 +405,8 @@ def refresh(pos: arr_v2, vel: arr_v2, acc: arr_v2, mobile: arr_i, trig: arr_f, r
             mob = 1 - at_rest(fi, v, thr[i], prm)
             mark_trigger(i, mob, ti.cast(step, ti.f64) * prm[P_DT], mobile, trig)
         if mob == 1:
-            acc[slot, i] = (fi + wall_force(x, r, prm)) / m + velocity_forces(
-                v, x, r, m, wth[i], i, step, seed, prm)
+            mu = friction_coefficient(x, r, wth[i], i, step, seed, prm)
+            acc[slot, i] = (fi + wall_force(x, r, prm)) / m + velocity_forces(v, mu, m, prm)
         else:
             acc[slot, i] = vec3(0.0)
             vel[slot, i] = vec3(0.0)
