@@ -48,6 +48,7 @@ STABILITY_LIMIT = {"pece": 0.5, "iterate": 0.4}
 RANNACHER_STEPS = 2  # steps replaced by two backward-Euler half steps each
 ITER_TOL = 1e-13  # relative tolerance of the "iterate" corrector
 ITER_MAX = 200
+_THOMAS_MIN_COLUMNS = 8  # from this many columns the vectorised Thomas sweep beats gttrs
 
 
 class NoiseBank:
@@ -62,13 +63,18 @@ class NoiseBank:
         self.sin = np.sin(np.pi * np.multiply.outer(np.asarray(z, float) / L, k))  # (nz+1, K)
         coeffs = [n.coefficients() for n in noises]
         scale = np.array([n.amplitude * math.sqrt(2.0 / n.modes) for n in noises])
-        self.c = np.stack([c for c, _, _ in coeffs]) * scale[:, None]  # (ncol, K)
-        self.f = np.stack([f for _, f, _ in coeffs])
-        self.phi = np.stack([ph for _, _, ph in coeffs])
+        # (K, ncol) so that sin @ amp is a contiguous (nz+1, K) x (K, ncol) product
+        self.c = np.ascontiguousarray((np.stack([c for c, _, _ in coeffs]) * scale[:, None]).T)
+        self.f = np.ascontiguousarray(np.stack([f for _, f, _ in coeffs]).T)
+        self.phi = np.ascontiguousarray(np.stack([ph for _, _, ph in coeffs]).T)
 
     def __call__(self, t: float) -> np.ndarray:
-        amp = self.c * np.cos(2 * np.pi * self.f * t + self.phi)  # (ncol, K)
-        return self.sin @ amp.T
+        amp = self.c * np.cos(2 * np.pi * self.f * t + self.phi)  # (K, ncol)
+        # K is small (modes): K outer-product updates avoid BLAS threading overhead
+        out = self.sin[:, :1] * amp[0]
+        for k in range(1, amp.shape[0]):
+            out += self.sin[:, k:k + 1] * amp[k]
+        return out
 
 
 def stability_ratio(problem: FractalProblem, zstar: np.ndarray, z: np.ndarray,
@@ -119,6 +125,7 @@ class Core:
     def reset(self) -> None:
         self.theta = np.zeros((self.n, self.ncol))
         self.theta[-1] = self.pb.bottom(0.0)
+        self._src_cache: tuple[float, np.ndarray] | None = None
         self.tstar = 0.0
         self.f_prev: np.ndarray | None = None
         self.dt_prev = 0.0
@@ -152,7 +159,11 @@ class Core:
     def _source(self, tstar: float) -> np.ndarray | float:
         if self.noise is None:
             return 0.0
-        return self.noise(self._time(tstar))
+        cache = self._src_cache
+        if cache is None or cache[0] != tstar:
+            cache = (tstar, self.noise(self._time(tstar)))
+            self._src_cache = cache
+        return cache[1]
 
     def _apply(self, theta: np.ndarray, raining: bool) -> np.ndarray:
         """A theta: central differences, zero rows for the Dirichlet nodes."""
@@ -179,7 +190,12 @@ class Core:
             theta[0] = self.pb.surface(t)
 
     def _factor(self, c: float, raining: bool):
-        """LU of (I - c A) with identity rows on the Dirichlet nodes (cached per c, phase)."""
+        """Factors of (I - c A), identity rows on the Dirichlet nodes (cached per c and phase).
+
+        The matrix is strictly diagonally dominant (diagonal 1 + 2 c D_j/h^2 against 2 c D_j/h^2
+        off it), so elimination without pivoting is stable: one column uses LAPACK gttrf/gttrs,
+        many columns a vectorised Thomas sweep (rows of the (nz+1, ncol) block at a time).
+        """
         key = (c, raining)
         lu = self._lu.get(key)
         if lu is None:
@@ -194,18 +210,36 @@ class Core:
             if not raining:
                 d[0] = 1 + 2 * c * k[0]
                 du[0] = -2 * c * k[0]
-            lu = dgttrf(dl, d, du)[:5]
+            if self.ncol < _THOMAS_MIN_COLUMNS:
+                lu = ("lapack", dgttrf(dl, d, du)[:5])
+            else:
+                piv = np.empty(n)
+                mult = np.zeros(n)
+                piv[0] = d[0]
+                for i in range(1, n):
+                    mult[i] = dl[i - 1] / piv[i - 1]
+                    piv[i] = d[i] - mult[i] * du[i - 1]
+                lu = ("thomas", (mult, piv, np.append(du, 0.0)))
             if len(self._lu) > 16:
                 self._lu.clear()
             self._lu[key] = lu
         return lu
 
     def _implicit(self, b: np.ndarray, c: float, raining: bool) -> np.ndarray:
-        dl, d, du, du2, ipiv = self._factor(c, raining)
-        x, info = dgttrs(dl, d, du, du2, ipiv, b)
-        if info != 0:
-            raise FloatingPointError(f"tridiagonal solve failed (info={info})")
-        return x
+        kind, f = self._factor(c, raining)
+        if kind == "lapack":
+            x, info = dgttrs(*f, b)
+            if info != 0:
+                raise FloatingPointError(f"tridiagonal solve failed (info={info})")
+            return x
+        mult, piv, up = f
+        y = np.array(b, dtype=float, copy=True)
+        for i in range(1, self.n):
+            y[i] -= mult[i] * y[i - 1]
+        y[-1] /= piv[-1]
+        for i in range(self.n - 2, -1, -1):
+            y[i] = (y[i] - up[i] * y[i + 1]) / piv[i]
+        return y
 
     # --- one step ----------------------------------------------------------------------------
     def raining_step(self, t0s: float) -> bool:

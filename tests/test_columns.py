@@ -29,9 +29,10 @@ def test_batch_without_noise_equals_single_column(corrector, dt):
 def test_batch_with_noise_equals_each_own_single_column():
     noise = hydro.Noise(0.5, seed=3)
     pb = _pb()
-    batch = ColumnBatch(pb, 4, nz=16, dt=1e-2, noise=noise)
+    # 10 columns: the multi-column Thomas sweep (the single solves use LAPACK gttrs)
+    batch = ColumnBatch(pb, 10, nz=16, dt=1e-2, noise=noise)
     batch.advance(1.0)
-    for i in range(4):
+    for i in (0, 3, 9):
         pbi = _pb(noise=noise.for_column(i))
         s = hydro.solve(pbi, 1.0, method="abm", nz=16, dt=1e-2, t_eval=[1.0])
         assert np.allclose(batch.theta[i], s.theta[-1], rtol=1e-13, atol=1e-15)
