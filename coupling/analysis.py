@@ -123,7 +123,12 @@ def count_large_by_layer(
     return edges, n_large, n_all
 
 
-def segregation_test(n_large: np.ndarray, n_all: np.ndarray) -> tuple[float, str]:
+def segregation_test(
+    n_large: np.ndarray,
+    n_all: np.ndarray,
+    low: str = "low (bottom layers)",
+    high: str = "high (top layers)",
+) -> tuple[float, str]:
     """Is the large fraction layer-dependent? Chi-square test of homogeneity (Fig. 14 check).
 
     Counts of large particles fall upwards whenever the mass thins upwards; segregation means the
@@ -141,14 +146,14 @@ def segregation_test(n_large: np.ndarray, n_all: np.ndarray) -> tuple[float, str
     p = float(chi2_contingency(table)[1])
     frac = table[0] / n_all[keep]
     if p < 0.05:
-        where = "low (bottom layers)" if frac[0] > frac[-1] else "high (top layers)"
+        where = low if frac[0] > frac[-1] else high
         return (
             p,
-            f"the large fraction depends on height: large particles are over-represented {where}.",
+            f"the large fraction is not uniform: large particles are over-represented {where}.",
         )
     return p, (
-        "the large fraction is the same in every layer within noise: falling counts reflect the "
-        "mass thinning upwards, not segregation."
+        "the large fraction is the same in every slab within noise: changing counts reflect how "
+        "many particles each slab holds, not segregation."
     )
 
 
@@ -904,7 +909,18 @@ def section_segregation(run: RunData, out: Path) -> Section:
     r = np.asarray(r, dtype=float).ravel()
     if np.ptp(r) <= 1e-9 * max(float(np.max(np.abs(r))), 1.0):
         return s.skip("all radii equal (Simulation 1 type run): no segregation statistic")
-    edges, n_large, n_all = count_large_by_layer(sn.points[:, 2], r)
+    tt = sn.get("trigger_time")
+    sel = np.ones(r.size, bool)
+    who = f"all {r.size} particles (no trigger_time in the snapshot)"
+    if tt is not None:
+        moved = np.asarray(tt, dtype=float).ravel() >= 0
+        if moved.sum() >= fits.MIN_SAMPLES:
+            sel = moved
+            who = f"the landslide: the {int(moved.sum())} of {r.size} particles that ever moved"
+        else:
+            who = f"all {r.size} particles (fewer than {fits.MIN_SAMPLES} ever moved)"
+    pts, rs = sn.points[sel], r[sel]
+    edges, n_large, n_all = count_large_by_layer(pts[:, 2], rs)
     large = (r >= LARGE_RADIUS[0]) & (r <= LARGE_RADIUS[1])
     fit = err = None
     try:
@@ -912,11 +928,11 @@ def section_segregation(run: RunData, out: Path) -> Section:
     except ValueError as exc:
         err = str(exc)
     s.figures.append(
-        figures.segregation(sn.points, large, edges, n_large, fit, out / "segregation.png")
+        figures.segregation(sn.points, large, edges, n_large, fit, out / "segregation.png", sel)
     )
     s.lines.append(
-        f"Final snapshot t = {_fmt(sn.time)}: {int(large.sum())} large particles (radius in "
-        f"[{LARGE_RADIUS[0]}, {LARGE_RADIUS[1]}]) of {r.size}; {N_LAYERS} equal-thickness layers "
+        f"Final snapshot t = {_fmt(sn.time)}, {who}: {int(large[sel].sum())} large (radius in "
+        f"[{LARGE_RADIUS[0]}, {LARGE_RADIUS[1]}]); {N_LAYERS} equal-thickness layers "
         f"in z from {_fmt(edges[0])} to {_fmt(edges[-1])}, layer 1 at the bottom."
     )
     s.lines.append("")
@@ -944,8 +960,18 @@ def section_segregation(run: RunData, out: Path) -> Section:
         f"- chi-square test that the large fraction is the same in every layer: p = "
         f"{_fmt(p_hom, '.3g')}"
     )
-    s.lines.append(f"- interpretation: {verdict}")
+    s.lines.append(f"- interpretation (height): {verdict}")
     s.numbers["p_homogeneous"] = p_hom
+    # the paper also sees large particles "to the front": the same test along the slope
+    xe, xl, xa = count_large_by_layer(pts[:, 0], rs)
+    p_x, verdict_x = segregation_test(xl, xa, low="at the rear", high="at the front")
+    s.lines.append(
+        "- along the slope (4 equal-length slabs in x, rear to front): large "
+        + ", ".join(f"{a}/{b}" for a, b in zip(xl.tolist(), xa.tolist(), strict=True))
+        + f"; chi-square p = {_fmt(p_x, '.3g')}"
+    )
+    s.lines.append(f"- interpretation (front): {verdict_x}")
+    s.numbers.update(x_edges=xe.tolist(), x_large=xl.tolist(), x_all=xa.tolist(), p_x=p_x)
     s.numbers.update(edges=edges.tolist(), n_large=n_large.tolist(), n_all=n_all.tolist())
     if fit is not None:
         s.numbers.update(slope=fit.slope, slope_err=fit.slope_err, r2=fit.r2)

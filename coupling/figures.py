@@ -329,14 +329,18 @@ def segregation(
     counts: np.ndarray,
     fit: LineFit | None,
     path: Path,
+    selected: np.ndarray | None = None,
 ) -> Path:
     """Final configuration, large (blue) / small (green), and large counts per layer (Fig. 14)."""
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 8))
     s = _marker_size(len(points))
-    a1.scatter(
-        points[~large, 0], points[~large, 2], s=s, c=SMALL, label=f"small ({(~large).sum()})"
-    )
-    a1.scatter(points[large, 0], points[large, 2], s=s, c=LARGE, label=f"large ({large.sum()})")
+    sel = np.ones(len(points), bool) if selected is None else np.asarray(selected, bool)
+    if (~sel).any():
+        lab = f"never moved ({(~sel).sum()}, not counted)"
+        a1.scatter(points[~sel, 0], points[~sel, 2], s=s, c="lightgray", label=lab)
+    sm, lg = sel & ~large, sel & large
+    a1.scatter(points[sm, 0], points[sm, 2], s=s, c=SMALL, label=f"small ({sm.sum()})")
+    a1.scatter(points[lg, 0], points[lg, 2], s=s, c=LARGE, label=f"large ({lg.sum()})")
     for e in edges:
         a1.axhline(e, color="gray", lw=0.6, ls=":")
     a1.set_xlabel("x (down slope) [model units]")
