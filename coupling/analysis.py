@@ -928,7 +928,9 @@ def section_segregation(run: RunData, out: Path) -> Section:
     except ValueError as exc:
         err = str(exc)
     s.figures.append(
-        figures.segregation(sn.points, large, edges, n_large, fit, out / "segregation.png", sel)
+        figures.segregation(
+            sn.points, large, edges, n_large, fit, out / "segregation.png", sel, n_all
+        )
     )
     s.lines.append(
         f"Final snapshot t = {_fmt(sn.time)}, {who}: {int(large[sel].sum())} large (radius in "

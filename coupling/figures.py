@@ -330,6 +330,7 @@ def segregation(
     fit: LineFit | None,
     path: Path,
     selected: np.ndarray | None = None,
+    totals: np.ndarray | None = None,
 ) -> Path:
     """Final configuration, large (blue) / small (green), and large counts per layer (Fig. 14)."""
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 8))
@@ -359,5 +360,13 @@ def segregation(
     a2.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
     a2.set_xlabel("layer index k (1 = bottom)")
     a2.set_ylabel("number of large particles")
-    a2.legend(fontsize=8)
+    a2.legend(fontsize=8, loc="upper left")
+    if totals is not None:
+        tot = np.asarray(totals, dtype=float)
+        frac = np.divide(counts, tot, out=np.full(tot.shape, np.nan), where=tot > 0)
+        a3 = a2.twinx()
+        a3.plot(idx, frac, "o--", color="tab:orange", label="large fraction of the layer")
+        a3.set_ylabel("large fraction", color="tab:orange")
+        a3.set_ylim(0, max(1.2 * np.nanmax(frac), 0.05) if np.isfinite(frac).any() else 1)
+        a3.legend(fontsize=8, loc="center right")
     return _save(fig, path)
