@@ -244,18 +244,22 @@ class Core:
     # --- one step ----------------------------------------------------------------------------
     def raining_step(self, t0s: float) -> bool:
         """The step starting at t0* belongs to the rain (the rain end is always a node)."""
-        return t0s < self.ts_rain * (1 - 1e-13)
+        return t0s < self.ts_rain * (1 - 1e-10)
 
-    def check_stability(self, dtstar: float) -> None:
-        """Refuse an explicit corrector beyond its measured stability limit (ValueError)."""
+    def check_stability(self, dtstar: float, dt: float | None = None) -> None:
+        """Refuse an explicit corrector beyond its measured stability limit (ValueError).
+
+        ``dtstar`` is the largest step in t*; ``dt`` the user's step to name in the message.
+        """
         if self.corrector == "solve":
             return
         r = float(np.max(self.coef) * dtstar)
         lim = STABILITY_LIMIT[self.corrector]
         if r > lim:
             dmax = lim / float(np.max(self.coef))
+            name = f"dt={dt:.6g} (dt*={dtstar:.6g})" if dt is not None else f"dt*={dtstar:.6g}"
             raise ValueError(
-                f"dt*={dtstar:.6g} is invalid for corrector={self.corrector!r}: "
+                f"{name} is invalid for corrector={self.corrector!r}: "
                 f"r = max D dt*/dz*^2 = {r:.4g} exceeds the stability limit {lim} "
                 f"(dt* <= {dmax:.4g} at this nz); use corrector='solve' (unconditionally stable)")
 
@@ -339,7 +343,9 @@ def run(problem: FractalProblem, grid: Grid, corrector: str = "solve") -> tuple[
     noises = None if problem.deterministic else [problem.noise]
     core = Core(problem, grid.zstar, grid.z, corrector, noises)
     steps = np.diff(grid.tstar)
-    core.check_stability(float(np.max(steps)))
+    # the user's dt: make_grid takes n = ceil(t_end/dt) steps (one more if the rain end is added)
+    n_uniform = steps.size - (1 if grid.t[-1] > problem.rain_duration else 0)
+    core.check_stability(float(np.max(steps)), float(grid.t[-1]) / max(n_uniform, 1))
     rec = Recorder(problem, grid)
     rec.push(0.0, core.theta[:, 0])
     for t1s in grid.tstar[1:]:

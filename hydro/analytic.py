@@ -318,13 +318,18 @@ def _after_rain(pb: FractalProblem) -> _AfterRain:
 
 
 def run(problem, grid: Grid, **options) -> tuple[np.ndarray, dict]:
-    """theta at grid.t_eval on the nodes grid.z (backend entry point, no options)."""
-    if options:
-        raise ValueError(f"options={sorted(options)!r} are invalid: method 'analytic' takes none")
-    if isinstance(problem, FractionalProblem):
-        from . import analytic_fractional
+    """theta at grid.t_eval on the nodes grid.z (backend entry point).
 
-        return analytic_fractional.run(problem, grid)
+    FractionalProblem with beta = 2 is dispatched to ``hydro.analytic_fractional.run`` (its
+    options pass through); FractalProblem takes no options.
+    """
+    if isinstance(problem, FractionalProblem):
+        from . import analytic_fractional  # the Mittag-Leffler expansion (beta = 2)
+
+        return analytic_fractional.run(problem, grid, **options)
+    if options:
+        raise ValueError(f"options={sorted(options)!r} are invalid: method 'analytic' takes "
+                         "none for FractalProblem")
     xi = grid.zstar / grid.zstar[-1]
     after = _after_rain(problem) if grid.t_eval[-1] > problem.rain_duration else None
     out = np.empty((grid.t_eval.size, xi.size))

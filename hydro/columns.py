@@ -61,7 +61,7 @@ class ColumnBatch:
         z[-1] = problem.L
         self._z = z
         self._core = Core(problem, zstar, z, corrector, noises)
-        self._core.check_stability(self.dt)
+        self._core.check_stability(self.dt, self.dt)
         self._time = 0.0
         self._steps = 0
 

@@ -108,7 +108,7 @@ def test_measured_stability_limits(corrector, limit):
 @pytest.mark.parametrize("corrector", ["pece", "iterate"])
 def test_explicit_beyond_limit_refused(corrector):
     pb = _pb(L=1.0, D=1.0)
-    with pytest.raises(ValueError, match=r"dt\*=.*stability limit.*corrector='solve'"):
+    with pytest.raises(ValueError, match=r"^dt=0.001 .*stability limit.*corrector='solve'"):
         hydro.solve(pb, 1.0, method="abm", nz=50, dt=1e-3, corrector=corrector)
     with pytest.raises(ValueError, match="^corrector="):
         hydro.solve(pb, 1.0, method="abm", nz=50, dt=1e-3, corrector="rk4")

@@ -200,3 +200,15 @@ def test_backend_through_solve():
     assert sol.theta.shape == (4, 21)
     for i, t in enumerate(sol.t):
         assert np.allclose(sol.theta[i], theta(pb, sol.z, t), rtol=1e-13, atol=1e-15)
+
+
+def test_fractional_beta2_dispatches_to_mittag_leffler():
+    frac = hydro.FractionalProblem(L=1.0, D=1.0, alpha=0.5, beta=2.0, a=1.0)
+    pytest.importorskip("hydro.analytic_fractional")
+    from hydro import analytic_fractional
+
+    assert analytic.applies(frac) == analytic_fractional.applies(frac)
+    if analytic.applies(frac) is None:
+        sol = hydro.solve(frac, 0.5, method="analytic", nz=10, t_eval=[0.25, 0.5])
+        g = hydro.grid.make_grid(frac, 0.5, 10, 1e-3, [0.25, 0.5])
+        assert np.array_equal(sol.theta, analytic_fractional.run(frac, g)[0])

@@ -106,7 +106,7 @@ def test_invalid_arguments():
         ColumnBatch(pb, 3, k=np.ones(2))
     with pytest.raises(ValueError, match="^dt="):
         ColumnBatch(pb, 3, dt=-1.0)
-    with pytest.raises(ValueError, match=r"dt\*=.*corrector='solve'"):
+    with pytest.raises(ValueError, match=r"^dt=1 .*corrector='solve'"):
         ColumnBatch(pb, 3, nz=50, dt=1.0, corrector="pece")
     batch = ColumnBatch(pb, 3)
     with pytest.raises(ValueError, match="^column="):
