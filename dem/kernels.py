@@ -11,9 +11,11 @@ in-plane part of gravity + pair forces is below its Mohr-Coulomb threshold and |
 resting particles keep x and have v = 0.
 
 Heun (eq. 15) and velocity Verlet need the forces at the new positions r(t + dt) of the
-neighbours.  Both store the acceleration a(t) of every particle, so each particle recomputes its
-neighbours' new positions r_j + v_j dt + a_j dt^2 / 2 with the same expression the neighbour
-uses for itself (bit-identical), and one gather loop per step suffices.
+neighbours.  Both store the acceleration a(t) of every particle; a first pass writes every
+r' = r + v dt + a dt^2 / 2 into the new buffer and the gather reads it from there.
+
+Two paths, same bits: serial (CPU default) runs many steps in one kernel call with serial
+loops; parallel (GPU default) runs one step per call with parallel loops.
 """
 
 
@@ -285,8 +287,7 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
                      mobile: ti.template(), trig: ti.template(), radius: ti.template(),
                      mwet: ti.template(), thr: ti.template(), wth: ti.template(),
                      nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
-                     flags: ti.template(), kind: ti.template(), integrator: ti.template(),
-                     prepredicted: ti.template()):
+                     flags: ti.template(), kind: ti.template(), integrator: ti.template()):
     """Eq. (15) (Heun) or velocity Verlet from (r, v, a)(t) to (r, v, a)(t + dt).
 
     Heun: a1 = a(r', v + a dt), v^ = v + (a + a1) dt / 2, a2 = a(r', v^),
@@ -295,7 +296,6 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
     v'), friction evaluated with v_h.  Mobility for the next step is decided at t + dt.
     """
     q = 1 - p
-    x = pos[p, i]
     v = vel[p, i]
     a = acc[p, i]
     r = radius[i]
@@ -304,12 +304,8 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
     dt = prm[P_DT]
     s1 = step + 1
     g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
-    xn = predict(x, v, a, dt)
-    fp = vec3(0.0)
-    if ti.static(prepredicted):  # buffer q already holds every r' (serial path)
-        fp = gather(i, xn, r, pos, vel, acc, q, radius, nbr, ncount, prm, kind, False)
-    else:
-        fp = gather(i, xn, r, pos, vel, acc, p, radius, nbr, ncount, prm, kind, True)
+    xn = pos[q, i]  # r' = r + v dt + a dt^2 / 2, written for every particle by the caller
+    fp = gather(i, xn, r, pos, vel, acc, q, radius, nbr, ncount, prm, kind, False)
     fi = m * g + fp
     apos = (fi + wall_force(xn, r, prm)) / m
     vn = vec3(0.0)
@@ -326,7 +322,6 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
             vn = (vh + 0.5 * dt * (apos + vfric)) / (1.0 + 0.5 * dt * prm[P_GAMMA] / m)
     mob = 1 - at_rest(fi, vn, thr[i], prm)
     mark_trigger(i, mob, ti.cast(s1, ti.f64) * dt, mobile, trig)
-    pos[q, i] = xn
     if mob == 1:
         an = apos + velocity_forces(vn, mu, m, prm)
         vel[q, i] = vn
@@ -342,14 +337,13 @@ def body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
          vel: ti.template(), acc: ti.template(), xref: ti.template(), mobile: ti.template(),
          trig: ti.template(), radius: ti.template(), mwet: ti.template(), thr: ti.template(),
          wth: ti.template(), nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
-         flags: ti.template(), kind: ti.template(), integrator: ti.template(),
-         prepredicted: ti.template()):
+         flags: ti.template(), kind: ti.template(), integrator: ti.template()):
     if ti.static(integrator == EULER):
         euler_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, mwet, thr, wth,
                    nbr, ncount, prm, flags, kind)
     else:
         heun_verlet_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, mwet,
-                         thr, wth, nbr, ncount, prm, flags, kind, integrator, prepredicted)
+                         thr, wth, nbr, ncount, prm, flags, kind, integrator)
 
 
 @ti.kernel
@@ -360,9 +354,11 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
     """Advance up to ``nsteps`` steps from buffer ``slot``; returns 2 * done + rebuild flag.
 
     ``serial``: all steps inside this call with serial particle loops (no per-step launch or
-    thread sync), stopping after the step that asks for a neighbour rebuild; Heun/Verlet first
-    write every predicted position r' into the new buffer.  Otherwise exactly one step with one
-    parallel particle loop that predicts the neighbours' r' on the fly.  Same bits either way.
+    thread sync), stopping after the step that asks for a neighbour rebuild.  Otherwise exactly
+    one step with one parallel particle loop (two for Heun/Verlet).  Heun/Verlet first write
+    every predicted position r' into the new buffer; everybody reads r' from there, so F_ij =
+    -F_ji exactly even where the compiler contracts multiply-adds (Taichi's fast math).  Same
+    bits on both paths.
     """
     n = pos.shape[1]
     done = 0
@@ -374,12 +370,16 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
                     pos[1 - p, i] = predict(pos[p, i], vel[p, i], acc[p, i], prm[P_DT])
             for i in range(n):
                 body(i, p, step0 + done, seed, pos, vel, acc, xref, mobile, trig, radius, mwet,
-                     thr, wth, nbr, ncount, prm, flags, kind, integrator, True)
+                     thr, wth, nbr, ncount, prm, flags, kind, integrator)
             done += 1
     else:
+        if ti.static(integrator != EULER):
+            for i in range(n):
+                p = slot % 2
+                pos[1 - p, i] = predict(pos[p, i], vel[p, i], acc[p, i], prm[P_DT])
         for i in range(n):
             body(i, slot % 2, step0, seed, pos, vel, acc, xref, mobile, trig, radius, mwet, thr,
-                 wth, nbr, ncount, prm, flags, kind, integrator, False)
+                 wth, nbr, ncount, prm, flags, kind, integrator)
         done = 1
     return 2 * done + flags[F_REBUILD]
 

@@ -83,8 +83,10 @@ def test_same_seed_identical_other_seed_differs():
     assert not np.array_equal(a.positions, c.positions)
 
 
-def test_serial_and_parallel_paths_identical():
-    a, b = _active_scene(parallel=False), _active_scene(parallel=True)
+@pytest.mark.parametrize("integrator", ["euler", "heun"])
+def test_serial_and_parallel_paths_identical(integrator):
+    a = _active_scene(integrator=integrator, parallel=False)
+    b = _active_scene(integrator=integrator, parallel=True)
     a.step(120)
     b.step(120)
     assert all(np.array_equal(x, y) for x, y in zip(_arrays(a), _arrays(b), strict=True))

@@ -80,10 +80,11 @@ def test_verlet_energy_does_not_drift_euler_does(oscillations):
     assert drift_e > 20 * drift_v and drift_e > 0.05
 
 
-def test_internal_forces_conserve_momentum():
+@pytest.mark.parametrize("integrator", ["euler", "heun"])
+def test_internal_forces_conserve_momentum(integrator):
     pos, radii, masses = dem.initial.simulation2(6, 5, 4, seed=5)
     cfg = FREE.replace(force="eq11", k1=0.003, k2=0.001)
-    sim = dem.Simulation(pos, radii, masses, cfg, integrator="euler", dt=1e-3)
+    sim = dem.Simulation(pos, radii, masses, cfg, integrator=integrator, dt=1e-3)
     f = sim.pair_forces()
     assert np.abs(f).sum() > 0
     assert np.abs(f.sum(axis=0)).max() < 1e-14 * np.abs(f).sum()
