@@ -235,71 +235,99 @@ def _spawn(args: list[str], timeout: float) -> dict:
 
 # ----------------------------------------------------------------------------- driver
 def run_size(n_nominal: int, grid: tuple[int, int, int], steps: int, args, tmp: Path) -> list:
+    """All engines at one size, interleaved over ``args.rounds`` rounds (best round counts).
+
+    Interleaving makes every engine sample the same (shared-machine) load conditions, instead of
+    one engine running in a quiet minute and the next in a busy one.
+    """
     parts, src = make_particles(grid, seed=args.seed)
     n = len(parts["positions"])
     inp = tmp / f"particles_{n}.npz"
     np.savez(inp, **parts)
     warm = max(10, steps // 20)  # the same warm-up on every engine (same final step count)
-    recs: list[dict] = []
     common = {"n": n, "grid": list(grid), "steps": steps, "particles_from": src}
+    have_lmp = lammps_available() is not None
+    why_dem = dem_api_missing() if "taichi" in args.engines else None
 
-    if "lammps" in args.engines:
-        if lammps_available() is None:
-            recs.append({**common, "engine": "lammps", "missing": "lmp not found"})
-        for ranks in args.lammps_ranks if lammps_available() else []:
-            best = None
-            tried = []
+    def lammps(ranks: int, skin: float) -> dict:
+        r = run_lammps(parts["positions"], parts["masses"], steps, warmup=warm, dt=DT,
+                       skin=skin, ranks=ranks, repeats=args.repeats,
+                       workdir=tmp / f"lmp_{n}_{ranks}_{skin}")
+        np.save(tmp / f"particles_{n}.lammps_{ranks}_{skin}.npy", r.pop("positions_final"))
+        return r
+
+    def numpy_run() -> dict:
+        return _spawn(["--worker", "numpy", "--input", str(inp), "--steps", str(steps),
+                       "--warmup", str(warm), "--skin", "0.2", "--repeats", str(args.repeats)],
+                      timeout=args.timeout)
+
+    def taichi_run() -> dict:
+        wargs = ["--worker", "taichi", "--input", str(inp), "--steps", str(steps),
+                 "--warmup", str(warm), "--arch", args.arch, "--repeats", str(args.repeats),
+                 "--taichi-parallel", args.taichi_parallel]
+        if args.taichi_skin is not None:
+            wargs += ["--taichi-skin", str(args.taichi_skin)]
+        if args.profile:
+            wargs.append("--profile")
+        return _spawn(wargs, timeout=args.timeout)
+
+    jobs: list[tuple[tuple, object]] = []  # (key, callable)
+    if "lammps" in args.engines and have_lmp:
+        for ranks in args.lammps_ranks:
             for skin in args.lammps_skins:
-                try:
-                    r = run_lammps(parts["positions"], parts["masses"], steps, warmup=warm,
-                                   dt=DT, skin=skin, ranks=ranks, repeats=args.repeats,
-                                   workdir=tmp / f"lmp_{n}_{ranks}_{skin}")
-                except Exception as exc:
-                    tried.append({"skin": skin, "error": repr(exc)[:500]})
-                    continue
-                np.save(tmp / f"particles_{n}.lammps_{ranks}_{skin}.npy",
-                        r.pop("positions_final"))
-                tried.append({"skin": skin, "steps_per_s": r["steps_per_s"],
-                              "comm_pct": r["breakdown_pct"].get("Comm")})
-                if best is None or r["steps_per_s"] > best["steps_per_s"]:
-                    best = r
-            if best is None:
-                recs.append({**common, "engine": "lammps", "ranks": ranks, "missing": str(tried)})
-            else:
-                best.update(common, skin_scan=tried)
-                recs.append(best)
-            _progress(recs[-1])
-
+                jobs.append((("lammps", ranks, skin), lambda a=ranks, b=skin: lammps(a, b)))
     if "numpy" in args.engines:
-        try:
-            r = _spawn(["--worker", "numpy", "--input", str(inp), "--steps", str(steps),
-                        "--warmup", str(warm), "--skin", "0.2", "--repeats", str(args.repeats)],
-                       timeout=args.timeout)
-            r.update(common)
-        except Exception as exc:
-            r = {**common, "engine": "numpy", "missing": repr(exc)[:1500]}
-        recs.append(r)
-        _progress(r)
+        jobs.append((("numpy",), numpy_run))
+    if "taichi" in args.engines and why_dem is None:
+        jobs.append((("taichi",), taichi_run))
 
-    if "taichi" in args.engines:
-        why = dem_api_missing()
-        if why is not None:
-            r = {**common, "engine": "taichi", "missing": why}
-        else:
-            wargs = ["--worker", "taichi", "--input", str(inp), "--steps", str(steps),
-                     "--warmup", str(warm), "--arch", args.arch, "--repeats", str(args.repeats),
-                     "--taichi-parallel", args.taichi_parallel]
-            if args.taichi_skin is not None:
-                wargs += ["--taichi-skin", str(args.taichi_skin)]
-            if args.profile:
-                wargs.append("--profile")
+    best: dict[tuple, dict] = {}
+    rates: dict[tuple, list] = {k: [] for k, _ in jobs}
+    errors: dict[tuple, str] = {}
+    for rnd in range(args.rounds):
+        for key, fn in jobs:
             try:
-                r = _spawn(wargs, timeout=args.timeout)
-                r.update(common)
+                r = fn()
             except Exception as exc:
-                r = {**common, "engine": "taichi", "missing": repr(exc)[:1500]}
-        recs.append(r)
-        _progress(r)
+                errors[key] = repr(exc)[:1500]
+                rates[key].append(None)
+                log.warning("N=%s %s round %d failed: %s", n, key, rnd, errors[key][:200])
+                continue
+            r["loadavg_after"] = os.getloadavg()[0]
+            rates[key].append(r["steps_per_s"])
+            log.info("N=%s %s round %d: %.1f steps/s (load %.1f)", n, "/".join(map(str, key)),
+                     rnd, r["steps_per_s"], r["loadavg_after"])
+            if key not in best or r["steps_per_s"] > best[key]["steps_per_s"]:
+                best[key] = r
+
+    recs: list[dict] = []
+    if "lammps" in args.engines:
+        if not have_lmp:
+            recs.append({**common, "engine": "lammps", "missing": "lmp not found"})
+        for ranks in args.lammps_ranks if have_lmp else []:
+            keys = [k for k in best if k[0] == "lammps" and k[1] == ranks]
+            if not keys:
+                recs.append({**common, "engine": "lammps", "ranks": ranks,
+                             "missing": str({k: errors.get(k) for k, _ in jobs
+                                             if k[:2] == ("lammps", ranks)})[:1500]})
+                continue
+            k = max(keys, key=lambda k: best[k]["steps_per_s"])
+            r = {**best[k], **common}
+            r["skin_scan"] = [{"skin": kk[2], "best_steps_per_s": best[kk]["steps_per_s"],
+                               "rounds_steps_per_s": rates[kk],
+                               "comm_pct": best[kk]["breakdown_pct"].get("Comm")}
+                              for kk in sorted(keys, key=lambda x: x[2])]
+            recs.append(r)
+    for eng in ("numpy", "taichi"):
+        if eng not in args.engines:
+            continue
+        key = (eng,)
+        if key in best:
+            recs.append({**best[key], **common, "rounds_steps_per_s": rates[key]})
+        else:
+            recs.append({**common, "engine": eng,
+                         "missing": why_dem if eng == "taichi" and why_dem else
+                         errors.get(key, "not run")})
 
     # agreement of the final positions (Euler engines should agree closely; LAMMPS is Verlet)
     ref_path = inp.with_suffix(".numpy.npy")
@@ -323,13 +351,6 @@ def run_size(n_nominal: int, grid: tuple[int, int, int], steps: int, args, tmp: 
             r["ratio_vs_lammps"] = r["steps_per_s"] / lam["steps_per_s"]
             r["lammps_baseline"] = r is lam
     return recs
-
-
-def _progress(r: dict) -> None:
-    if "missing" in r:
-        log.warning("N=%s %s: missing (%s)", r["n"], r["engine"], r["missing"][:200])
-    else:
-        log.info("N=%s %s: %.1f steps/s", r["n"], r["engine"], r["steps_per_s"])
 
 
 def print_table(recs: list[dict]) -> None:
@@ -384,8 +405,10 @@ def target_checks(recs: list[dict]) -> list[dict]:
                         "value": t["memory_bytes_per_particle"], "smaller_is_better": True})
     marg = marginal_rss(recs)
     if marg is not None:
-        out.append({"check": f"Taichi marginal peak-RSS per particle, N={marg['n_lo']}->"
-                             f"{marg['n_hi']} < 1024 B (independent of memory_bytes)",
+        out.append({"check": f"Taichi marginal RSS per particle, N={marg['n_lo']}->"
+                             f"{marg['n_hi']} < 1024 B (independent of memory_bytes; "
+                             f"RSS {marg['rss_bytes_per_particle']:.0f}, peak "
+                             f"{marg['peak_rss_bytes_per_particle']:.0f})",
                     "target": 1024, "value": marg["bytes_per_particle"],
                     "smaller_is_better": True})
     for c in out:
@@ -400,19 +423,23 @@ def target_checks(recs: list[dict]) -> list[dict]:
 
 
 def marginal_rss(recs: list[dict]) -> dict | None:
-    """Peak-RSS growth per added particle between the two largest Taichi sizes measured.
+    """RSS growth per added particle between the two largest Taichi sizes measured.
 
     The raw growth of one process also holds N-independent costs (JIT-compiled kernels, Taichi
-    runtime buffers, ~10 MB); the slope between two sizes removes them.
+    runtime buffers, ~10 MB); the slope between two sizes removes them. Both the current-RSS and
+    the peak-RSS growth are used; the larger slope is reported (the conservative one: the peak
+    can sit before the simulation was built, which makes its growth an underestimate).
     """
     t = sorted((r for r in recs if r["engine"] == "taichi" and "missing" not in r
                 and r.get("peak_rss_delta_bytes") is not None), key=lambda r: r["n"])
     if len(t) < 2 or t[-1]["n"] == t[-2]["n"]:
         return None
     lo, hi = t[-2], t[-1]
-    return {"n_lo": lo["n"], "n_hi": hi["n"],
-            "bytes_per_particle": (hi["peak_rss_delta_bytes"] - lo["peak_rss_delta_bytes"])
-            / (hi["n"] - lo["n"])}
+    dn = hi["n"] - lo["n"]
+    peak = (hi["peak_rss_delta_bytes"] - lo["peak_rss_delta_bytes"]) / dn
+    cur = (hi["rss_delta_bytes"] - lo["rss_delta_bytes"]) / dn
+    return {"n_lo": lo["n"], "n_hi": hi["n"], "peak_rss_bytes_per_particle": peak,
+            "rss_bytes_per_particle": cur, "bytes_per_particle": max(peak, cur)}
 
 
 def plot(recs: list[dict], path: Path) -> None:
@@ -442,6 +469,14 @@ def plot(recs: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def _git(*a: str) -> str:
+    try:
+        return subprocess.run(["git", *a], cwd=HERE, capture_output=True, text=True,
+                              timeout=30, check=False).stdout.strip()
+    except Exception:
+        return ""
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+",
@@ -458,8 +493,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--taichi-parallel", choices=["auto", "on", "off"], default="auto",
                     help="dem.Simulation(parallel=...): auto = dem's own choice by N")
     ap.add_argument("--taichi-skin", type=float, help="DEMConfig.skin (default: dem's default)")
-    ap.add_argument("--repeats", type=int, default=3,
-                    help="timed runs per engine and size after the warm-up; the fastest counts")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="rounds over all engines (interleaved, fresh processes); best counts")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="timed runs inside each engine process after its warm-up")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--timeout", type=float, default=1800.0, help="per engine run, seconds")
     ap.add_argument("--out", type=Path, default=HERE / "results")
@@ -493,8 +530,9 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"sizes={s!r} is out of range: every size must be >= 2")
     if args.steps and len(args.steps) not in (1, len(sizes)):
         raise ValueError(f"steps={args.steps!r} is out of range: give 1 or {len(sizes)} values")
-    if args.repeats < 1:
-        raise ValueError(f"repeats={args.repeats!r} is out of range: must be >= 1")
+    for name in ("repeats", "rounds"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"{name}={getattr(args, name)!r} is out of range: must be >= 1")
     for s in args.steps or []:
         if s < 1:
             raise ValueError(f"steps={s!r} is out of range: must be >= 1")
@@ -521,7 +559,9 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r['memory_bytes_per_particle']} B, RSS growth/N = "
                   f"{r['rss_delta_per_particle']:.0f} B, peak-RSS growth/N = "
                   f"{r['peak_rss_delta_per_particle']:.0f} B")
-    meta = {"host": platform.node(), "cpu_count": os.cpu_count(), "python": sys.version.split()[0],
+    meta = {"git_head": _git("rev-parse", "HEAD"),
+            "dem_dirty": bool(_git("status", "--porcelain", "--", "dem")),
+            "host": platform.node(), "cpu_count": os.cpu_count(), "python": sys.version.split()[0],
             "loadavg_start_end": list(os.getloadavg()), "dt": DT, "arch": args.arch,
             "lammps_ranks": args.lammps_ranks, "lammps_skins": args.lammps_skins,
             "physics": "eq. (10) force within L_r=sqrt(2) + one integration step; no gravity, "
