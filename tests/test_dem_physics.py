@@ -49,10 +49,10 @@ def _trajectory(sim, n_samples, every):
 
 @pytest.fixture(scope="module")
 def oscillations():
-    """Six quadrature periods of a bound pair started at rest inside contact."""
+    """Twelve quadrature periods of a bound pair started at rest inside contact."""
     r0 = 0.95
     period, e0 = _quadrature_period(FREE, r0, M)
-    n = int(6 * period / 0.02)
+    n = int(12 * period / 0.02)
     out = {}
     for integ in ("verlet", "euler"):
         out[integ] = _trajectory(_two(FREE, integ, 1e-3, r0), n, 20)
