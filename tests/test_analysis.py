@@ -318,3 +318,58 @@ def test_snapshot_roundtrip(tmp_path: Path) -> None:
     s = read_snapshot(t, p)
     assert t == pytest.approx(0.1) and s.points.shape == (50, 3)
     assert set(np.unique(s.get("mobile"))) <= {0, 1}
+
+
+def test_contract_with_coupling_output_writers(tmp_path: Path) -> None:
+    """A run directory written by coupling.output's own writers is read and analysed.
+
+    Guards the run-directory contract from both sides: if the writers change what they write,
+    this fails here rather than on a real run.
+    """
+    output = pytest.importorskip("coupling.output")
+    needed = ("TimeSeries", "write_triggers", "write_vtu", "snapshot_point_data", "write_pvd",
+              "write_summary")  # fmt: skip
+    missing = [n for n in needed if not hasattr(output, n)]
+    if missing:
+        pytest.skip(f"coupling.output lacks {missing}")
+    rng = np.random.default_rng(3)
+    n = 120
+    pos0 = rng.uniform(0, 5, (n, 3))
+    radii = rng.uniform(0.5, 0.6666, n)
+    masses = 8e-3 * radii**3 / 0.125
+    trig = np.where(rng.random(n) < 0.8, np.round(rng.uniform(1, 2, n), 3), np.inf)
+    ts = output.TimeSeries(tmp_path / "timeseries.csv")
+    for k in range(301):
+        t = k * 10 * DT
+        nm = int(np.sum(trig <= t))
+        ts.add(10 * k, t, 1e-4 * nm / n + 1e-7 * rng.random(), (0.3 * nm / n, 0.0, 0.0), nm,
+               0.1, 0.5 if nm else math.nan)  # fmt: skip
+    ts.flush()
+    output.write_triggers(tmp_path / "triggers.csv", trig, pos0, radii, masses)
+    (tmp_path / "snapshots").mkdir()
+    entries = []
+    for step in (0, 1500, 3000):
+        t = step * DT
+        mob = trig <= t
+        vel = np.where(mob[:, None], rng.normal(0.3, 0.05, (n, 3)), 0.0)
+        data = output.snapshot_point_data(vel, mob, np.full(n, 0.1), radii, masses, trig)
+        name = f"snapshots/particles_{step:06d}.vtu"
+        output.write_vtu(tmp_path / name, pos0 + mob[:, None] * [t, 0, 0], data)
+        entries.append((t, name))
+    output.write_pvd(tmp_path / "particles.pvd", entries)
+    output.write_summary(tmp_path / "summary.json", {
+        "scene": {"dem": {"dt": DT}, "coupling": {"exchange_interval": 10}},
+        "first_trigger_time": float(np.min(trig)), "n_particles": n, "status": "completed",
+        "message": "", "steps": 3000, "time": 3.0, "triggered_fraction": 0.8,
+        "dem_config": {"slope_deg": 60.0, "gamma": 0.01, "g": 1.0},
+    })  # fmt: skip
+    paths = analysis.analyze(tmp_path)
+    report = (tmp_path / "analysis" / "report.md").read_text()
+    assert "failed with" not in report and "MISSING" not in report
+    assert {"configurations.png", "mean_velocity.png", "segregation.png"} <= {p.name for p in paths}
+    num = json.loads((tmp_path / "analysis" / "analysis.json").read_text())
+    assert num["n_particles"] == n
+    assert num["windows"]["t_first"] == pytest.approx(float(np.min(trig)))
+    assert num["sections"]["segregation"]["n_all"] == [
+        int(v) for v in analysis.count_large_by_layer(pos0[trig <= 3.0, 2], radii[trig <= 3.0])[2]
+    ]
