@@ -116,14 +116,19 @@ def _has_initial() -> bool:
 
 # ----------------------------------------------------------------------------- workers
 def _best_of(fn, steps: int, repeats: int, sync=None) -> tuple[float, list[float]]:
-    walls = []
+    """Best wall time of ``repeats`` runs of ``fn(steps)``; also sets ``_best_of.cpu`` (the
+    process CPU time, all threads, of that run: robust to time-sharing on a loaded machine)."""
+    walls, cpus = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         fn(steps)
         if sync is not None:
             sync()
         walls.append(time.perf_counter() - t0)
-    return min(walls), walls
+        cpus.append(time.process_time() - c0)
+    k = int(np.argmin(walls))
+    _best_of.cpu = cpus[k]
+    return walls[k], walls
 
 
 def worker_numpy(inp: Path, steps: int, warmup: int, skin: float, repeats: int) -> dict:
@@ -136,6 +141,7 @@ def worker_numpy(inp: Path, steps: int, warmup: int, skin: float, repeats: int) 
     n = len(d["positions"])
     np.save(inp.with_suffix(".numpy.npy"), peer.positions)
     return {"engine": "numpy", "n": n, "steps": steps, "wall_s": wall, "walls_s": walls,
+            "cpu_s": _best_of.cpu, "steps_per_cpu_s": steps / _best_of.cpu,
             "steps_per_s": steps / wall, "particle_steps_per_s": n * steps / wall, "skin": skin,
             "rebuilds": peer.rebuilds, "memory_bytes": peer.memory_bytes(),
             "rss_delta_bytes": _rss_bytes() - rss0,
@@ -184,6 +190,7 @@ def worker_taichi(inp: Path, steps: int, warmup: int, arch: str, profile: bool,
     wall, walls = _best_of(sim.step, steps, repeats, ti.sync)
     rec = {"engine": "taichi", "arch": dem.runtime.arch(), "n": n, "steps": steps,
            "wall_s": wall, "walls_s": walls, "steps_per_s": steps / wall,
+           "cpu_s": _best_of.cpu, "steps_per_cpu_s": steps / _best_of.cpu,
            "particle_steps_per_s": n * steps / wall,
            "build_s": t_build, "warmup_s": t_warm, "skin": cfg.skin,
            "parallel": parallel, "serial_path": bool(getattr(sim, "_serial", False)),
@@ -354,15 +361,17 @@ def run_size(n_nominal: int, grid: tuple[int, int, int], steps: int, args, tmp: 
 
 
 def print_table(recs: list[dict]) -> None:
-    hdr = f"{'N':>8} {'engine':>8} {'steps/s':>11} {'particle-steps/s':>17} {'vs LAMMPS':>10}"
+    hdr = (f"{'N':>8} {'engine':>8} {'steps/s':>11} {'particle-steps/s':>17} {'vs LAMMPS':>10}"
+           f" {'p-steps/CPU-s':>14}")
     print(hdr)
     print("-" * len(hdr))
     for r in recs:
         if "missing" in r:
-            print(f"{r['n']:>8} {r['engine']:>8} {'missing':>11} {'-':>17} {'-':>10}"
+            print(f"{r['n']:>8} {r['engine']:>8} {'missing':>11} {'-':>17} {'-':>10} {'-':>14}"
                   f"   ({r['missing'][:60]})")
             continue
         ratio = r.get("ratio_vs_lammps")
+        pcpu = r["n"] * r["steps_per_cpu_s"] if r.get("steps_per_cpu_s") else float("nan")
         extra = ""
         if r["engine"] == "lammps":
             extra = (f"   {r['ranks']} rank(s), skin={r['skin']}, comm "
@@ -373,7 +382,9 @@ def print_table(recs: list[dict]) -> None:
                      f"{'serial' if r.get('serial_path') else 'parallel'} path")
         print(f"{r['n']:>8} {r['engine']:>8} {r['steps_per_s']:>11.1f} "
               f"{r['particle_steps_per_s']:>17.3e} "
-              f"{'-' if ratio is None else f'{ratio:.2f}x':>10}{extra}")
+              f"{'-' if ratio is None else f'{ratio:.2f}x':>10} "
+              f"{pcpu:>14.3e}"
+              f"{extra}")
 
 
 def target_checks(recs: list[dict]) -> list[dict]:

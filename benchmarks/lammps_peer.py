@@ -56,6 +56,7 @@ from numpy_peer import (  # noqa: E402
 log = logging.getLogger(__name__)
 
 _LOOP = re.compile(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms")
+_CPU = re.compile(r"([0-9.]+)% CPU use with (\d+) MPI tasks")
 _MEM = re.compile(r"Per MPI rank memory allocation \(min/avg/max\) = ([0-9.]+) \| ([0-9.]+) \| "
                   r"([0-9.]+) Mbytes")
 _BREAK = re.compile(r"^(Pair|Neigh|Comm|Output|Modify|Other)\s*\|[^|]*\|[^|]*\|[^|]*\|[^|]*\|"
@@ -163,7 +164,12 @@ def parse_log(text: str, skip_first: bool = True) -> dict:
     if mems:
         rec["mem_mbytes_per_rank_max"] = float(mems[-1][2])
     end = starts[k + 1] if k + 1 < len(starts) else len(text)
-    rec["breakdown_pct"] = {a: float(v) for a, v in _BREAK.findall(text[starts[k]:end])}
+    chunk = text[starts[k]:end]
+    rec["breakdown_pct"] = {a: float(v) for a, v in _BREAK.findall(chunk)}
+    cpu = _CPU.search(chunk)
+    if cpu:  # LAMMPS: mean over ranks of CPU time / loop wall time
+        rec["cpu_pct"] = float(cpu.group(1))
+        rec["cpu_s"] = rec["loop_time_s"] * rec["cpu_pct"] / 100.0 * int(cpu.group(2))
     return rec
 
 
@@ -214,6 +220,8 @@ def run_lammps(positions: np.ndarray, masses: np.ndarray, steps: int, *, warmup:
         rec.update(engine="lammps", skin=skin, ranks=ranks, table_n=table_n, table_r_lo=r_lo,
                    wall_s=rec["loop_time_s"], steps_per_s=rec["steps"] / rec["loop_time_s"],
                    particle_steps_per_s=n * rec["steps"] / rec["loop_time_s"])
+        if rec.get("cpu_s"):
+            rec["steps_per_cpu_s"] = rec["steps"] / rec["cpu_s"]
         dump = workdir / "final.dump"
         if dump.exists():
             rec["positions_final"] = _read_dump(dump)
