@@ -573,7 +573,8 @@ def section_trigger_intervals(run: RunData, out: Path) -> Section:
         top = int(np.argmax(cnt))
         share = cnt[top] / k.size
         s.numbers.update(mode_steps=int(vals[top]), mode_share=float(share))
-        if share > 0.2:
+        # a decreasing distribution has its mode at the smallest value; a spike elsewhere is not
+        if share > 0.2 and top > 0:
             ex = _exchange_interval(run.summary)
             why = (
                 f"; the coupling exchange interval is {ex} steps: water-driven triggers can only "
