@@ -29,6 +29,7 @@ import logging
 import math
 
 import numpy as np
+from scipy.fft import dct, dst
 from scipy.special import roots_jacobi
 
 from .grid import Grid
@@ -131,6 +132,39 @@ def _series_sum(coef: np.ndarray, freq: np.ndarray, xi: np.ndarray, fn) -> np.nd
     return out
 
 
+def _sine_sum_uniform(coef: np.ndarray, nz: int) -> np.ndarray:
+    """sum_n coef_n sin(n pi j / nz), j = 0..nz, by aliasing onto a DST-I (exact identity).
+
+    sin(n pi j/nz) repeats with period 2 nz in n and flips sign under n -> 2 nz - n, so the
+    coefficients fold onto r = 1..nz-1 and one DST-I of length nz-1 sums them all.
+    """
+    n = np.arange(1, coef.size + 1)
+    r = n % (2 * nz)
+    sign = np.where(r > nz, -1.0, 1.0)
+    r = np.where(r > nz, 2 * nz - r, r)
+    folded = np.zeros(nz + 1)
+    np.add.at(folded, r, sign * coef)
+    out = np.zeros(nz + 1)
+    if nz >= 2:
+        out[1:-1] = 0.5 * dst(folded[1:nz], type=1)
+    return out
+
+
+def _cos_sum_uniform(coef: np.ndarray, nz: int) -> np.ndarray:
+    """sum_n coef_n cos((n - 1/2) pi j / nz), j = 0..nz, by aliasing onto a DCT-II.
+
+    With m = n - 1 the argument is pi j (2m + 1)/(2 nz): period 2 nz in m, symmetric under
+    m -> 2 nz - 1 - m, so the coefficients fold onto m = 0..nz-1; the node j = nz is 0.
+    """
+    m = np.arange(coef.size) % (2 * nz)
+    m = np.where(m >= nz, 2 * nz - 1 - m, m)
+    folded = np.zeros(nz)
+    np.add.at(folded, m, coef)
+    out = np.zeros(nz + 1)
+    out[:-1] = 0.5 * dct(folded, type=2)
+    return out
+
+
 def _n_terms(x1: float, amp_exp: float, amp_alg: float, p: float, tol_abs: float) -> int:
     """Number of sine terms so that both tails are below tol_abs.
 
@@ -162,7 +196,8 @@ def _rain_coefficients(pb: FractalProblem, t: float, n: int) -> np.ndarray:
     return b0 * np.exp(-x) - f * t * kummer_e(p, x)
 
 
-def _rain_profile(pb: FractalProblem, xi: np.ndarray, t: float) -> tuple[np.ndarray, int]:
+def _rain_profile(pb: FractalProblem, xi: np.ndarray, t: float,
+                  uniform: int | None = None) -> tuple[np.ndarray, int]:
     p = 1.0 / pb.alpha
     ts = t**pb.alpha
     scale = max(pb.a * t, pb.d + pb.d_rate * t, 1e-300)
@@ -175,6 +210,8 @@ def _rain_profile(pb: FractalProblem, xi: np.ndarray, t: float) -> tuple[np.ndar
     k = math.pi * np.arange(1, n + 1)
     g = pb.a * t * (1 - xi) + (pb.d + pb.d_rate * t) * xi
     q = p * ts ** (p - 1) * pb.L_star**2 / pb.D * _q_poly(xi, pb.a, pb.d_rate)
+    if uniform is not None:
+        return g + q + _sine_sum_uniform(c, uniform), n
     return g + q + _series_sum(c, k, xi, np.sin), n
 
 
@@ -215,7 +252,8 @@ class _AfterRain:
         self._w0 = w
         return w
 
-    def profile(self, xi: np.ndarray, t: float) -> tuple[np.ndarray, int]:
+    def profile(self, xi: np.ndarray, t: float,
+                uniform: int | None = None) -> tuple[np.ndarray, int]:
         pb, p = self.pb, self.p
         ts = t**pb.alpha
         dts = ts - self.tsr
@@ -246,6 +284,8 @@ class _AfterRain:
             coef = coef - e * pb.d_rate * forced
         h = pb.d + pb.d_rate * t
         r = p * ts ** (p - 1) * pb.L_star**2 / pb.D * pb.d_rate * (xi**2 - 1) / 2
+        if uniform is not None:
+            return h + r + _cos_sum_uniform(coef, uniform), n
         return h + r + _series_sum(coef, k, xi, np.cos), n
 
 
@@ -293,16 +333,18 @@ def theta(problem: FractalProblem, z: np.ndarray, t: float) -> np.ndarray:
                     t, None)[0]
 
 
-def _profile(pb: FractalProblem, xi: np.ndarray, t: float, after: _AfterRain | None):
+def _profile(pb: FractalProblem, xi: np.ndarray, t: float, after: _AfterRain | None,
+             uniform: int | None = None):
+    """theta at xi (uniform = nz when xi = j/nz, j = 0..nz: sums by FFT instead of a matrix)."""
     if t == 0:
         out = np.zeros_like(xi)
         out[xi >= 1] = pb.d
         return out, 0
     if t <= pb.rain_duration:
-        return _rain_profile(pb, xi, t)
+        return _rain_profile(pb, xi, t, uniform)
     if after is None:
         after = _after_rain(pb)
-    return after.profile(xi, t)
+    return after.profile(xi, t, uniform)
 
 
 _AFTER_CACHE: dict[FractalProblem, _AfterRain] = {}
@@ -331,10 +373,13 @@ def run(problem, grid: Grid, **options) -> tuple[np.ndarray, dict]:
         raise ValueError(f"options={sorted(options)!r} are invalid: method 'analytic' takes "
                          "none for FractalProblem")
     xi = grid.zstar / grid.zstar[-1]
+    # the shared grid is uniform in z*: xi_j = j/nz, where the series are FFT sums
+    uniform = grid.nz if np.allclose(xi, np.arange(grid.nz + 1) / grid.nz, rtol=0,
+                                     atol=1e-14) else None
     after = _after_rain(problem) if grid.t_eval[-1] > problem.rain_duration else None
     out = np.empty((grid.t_eval.size, xi.size))
     terms = []
     for i, t in enumerate(grid.t_eval):
-        out[i], n = _profile(problem, xi, float(t), after)
+        out[i], n = _profile(problem, xi, float(t), after, uniform)
         terms.append(n)
     return out, {"terms_max": int(max(terms)), "corrector": None}

@@ -194,12 +194,16 @@ def test_applies_and_invalid_input():
         theta(_pb(D=hydro.PowerLaw(1.0, 0.5)), np.array([0.5]), 1.0)
 
 
-def test_backend_through_solve():
-    pb = _pb(L=2.0, beta=1.6, alpha=0.5, d=0.1, rain_duration=0.5)
-    sol = hydro.solve(pb, 1.0, method="analytic", nz=20, t_eval=[0.0, 0.25, 0.5, 1.0])
-    assert sol.theta.shape == (4, 21)
+@pytest.mark.parametrize("nz", [2, 7, 20])
+def test_backend_through_solve(nz):
+    # the backend sums the series on the uniform z* nodes by aliasing onto DST-I / DCT-II;
+    # early times need far more terms than 2 nz, so the folding is exercised
+    pb = _pb(L=2.0, beta=1.6, alpha=0.5, d=0.1, d_rate=0.3, rain_duration=0.5)
+    te = [0.0, 1e-4, 0.25, 0.5, 0.5 + 1e-5, 1.0]
+    sol = hydro.solve(pb, 1.0, method="analytic", nz=nz, t_eval=te)
+    assert sol.theta.shape == (6, nz + 1) and sol.stats["terms_max"] > 2 * nz
     for i, t in enumerate(sol.t):
-        assert np.allclose(sol.theta[i], theta(pb, sol.z, t), rtol=1e-13, atol=1e-15)
+        assert np.allclose(sol.theta[i], theta(pb, sol.z, t), rtol=1e-12, atol=1e-14)
 
 
 def test_fractional_beta2_dispatches_to_mittag_leffler():
