@@ -56,6 +56,8 @@ P_HALF_SKIN2 = 23
 P_GCLIP = 24
 N_PARAMS = 25
 
+# mat array: per particle (wet mass M, Mohr-Coulomb threshold F_s + C', mu_D weight w)
+
 # flags array
 F_REBUILD = 0
 N_FLAGS = 1
@@ -252,7 +254,7 @@ def check_skin(i: ti.i32, xnext: vec3, xref: ti.template(), flags: ti.template()
 def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
                vel: ti.template(), acc: ti.template(), xref: ti.template(),
                mobile: ti.template(), trig: ti.template(), radius: ti.template(),
-               mwet: ti.template(), thr: ti.template(), wth: ti.template(),
+               mat: ti.template(),
                nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
                flags: ti.template(), kind: ti.template()):
     """Eq. (14): r' = r + v dt, v' = v + F(r, v) dt / M, everything at the old time."""
@@ -260,15 +262,15 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.templat
     x = pos[p, i]
     v = vel[p, i]
     r = radius[i]
-    m = mwet[i]
+    m = mat[i][0]
     dt = prm[P_DT]
     g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
     fp = gather(i, x, r, pos, vel, acc, p, radius, nbr, ncount, prm, kind, False)
     fi = m * g + fp
-    mob = 1 - at_rest(fi, v, thr[i], prm)
+    mob = 1 - at_rest(fi, v, mat[i][1], prm)
     mark_trigger(i, mob, ti.cast(step, ti.f64) * dt, mobile, trig)
     if mob == 1:
-        mu = friction_coefficient(x, r, wth[i], i, step, seed, prm)
+        mu = friction_coefficient(x, r, mat[i][2], i, step, seed, prm)
         a = (fi + wall_force(x, r, prm)) / m + velocity_forces(v, mu, m, prm)
         xn = x + v * dt
         pos[q, i] = xn
@@ -285,7 +287,7 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.templat
 def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
                      vel: ti.template(), acc: ti.template(), xref: ti.template(),
                      mobile: ti.template(), trig: ti.template(), radius: ti.template(),
-                     mwet: ti.template(), thr: ti.template(), wth: ti.template(),
+                     mat: ti.template(),
                      nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
                      flags: ti.template(), kind: ti.template(), integrator: ti.template()):
     """Eq. (15) (Heun) or velocity Verlet from (r, v, a)(t) to (r, v, a)(t + dt).
@@ -299,8 +301,8 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
     v = vel[p, i]
     a = acc[p, i]
     r = radius[i]
-    m = mwet[i]
-    w = wth[i]
+    m = mat[i][0]
+    w = mat[i][2]
     dt = prm[P_DT]
     s1 = step + 1
     g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
@@ -320,7 +322,7 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
             vh = v + 0.5 * dt * a
             vfric = velocity_forces(vh, mu, m, prm) + prm[P_GAMMA] / m * vh
             vn = (vh + 0.5 * dt * (apos + vfric)) / (1.0 + 0.5 * dt * prm[P_GAMMA] / m)
-    mob = 1 - at_rest(fi, vn, thr[i], prm)
+    mob = 1 - at_rest(fi, vn, mat[i][1], prm)
     mark_trigger(i, mob, ti.cast(s1, ti.f64) * dt, mobile, trig)
     if mob == 1:
         an = apos + velocity_forces(vn, mu, m, prm)
@@ -335,20 +337,20 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
 @ti.func
 def body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
          vel: ti.template(), acc: ti.template(), xref: ti.template(), mobile: ti.template(),
-         trig: ti.template(), radius: ti.template(), mwet: ti.template(), thr: ti.template(),
-         wth: ti.template(), nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
+         trig: ti.template(), radius: ti.template(), mat: ti.template(), nbr: ti.template(),
+         ncount: ti.template(), prm: ti.template(),
          flags: ti.template(), kind: ti.template(), integrator: ti.template()):
     if ti.static(integrator == EULER):
-        euler_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, mwet, thr, wth,
+        euler_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, mat,
                    nbr, ncount, prm, flags, kind)
     else:
-        heun_verlet_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, mwet,
-                         thr, wth, nbr, ncount, prm, flags, kind, integrator)
+        heun_verlet_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, mat,
+                         nbr, ncount, prm, flags, kind, integrator)
 
 
 @ti.kernel
 def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig: arr_f,
-        radius: arr_f, mwet: arr_f, thr: arr_f, wth: arr_f, nbr: arr_i2, ncount: arr_i,
+        radius: arr_f, mat: arr_v, nbr: arr_i2, ncount: arr_i,
         prm: arr_f, flags: arr_i, slot: ti.i32, step0: ti.i64, nsteps: ti.i32, seed: ti.u32,
         kind: ti.template(), integrator: ti.template(), serial: ti.template()) -> ti.i32:
     """Advance up to ``nsteps`` steps from buffer ``slot``; returns 2 * done + rebuild flag.
@@ -369,8 +371,8 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
                 for i in range(n):  # r' of every particle once, instead of per neighbour
                     pos[1 - p, i] = predict(pos[p, i], vel[p, i], acc[p, i], prm[P_DT])
             for i in range(n):
-                body(i, p, step0 + done, seed, pos, vel, acc, xref, mobile, trig, radius, mwet,
-                     thr, wth, nbr, ncount, prm, flags, kind, integrator)
+                body(i, p, step0 + done, seed, pos, vel, acc, xref, mobile, trig, radius, mat,
+                     nbr, ncount, prm, flags, kind, integrator)
             done += 1
     else:
         if ti.static(integrator != EULER):
@@ -378,15 +380,15 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
                 p = slot % 2
                 pos[1 - p, i] = predict(pos[p, i], vel[p, i], acc[p, i], prm[P_DT])
         for i in range(n):
-            body(i, slot % 2, step0, seed, pos, vel, acc, xref, mobile, trig, radius, mwet, thr,
-                 wth, nbr, ncount, prm, flags, kind, integrator)
+            body(i, slot % 2, step0, seed, pos, vel, acc, xref, mobile, trig, radius, mat, nbr,
+                 ncount, prm, flags, kind, integrator)
         done = 1
     return 2 * done + flags[F_REBUILD]
 
 
 @ti.kernel
 def refresh(pos: arr_v2, vel: arr_v2, acc: arr_v2, mobile: arr_i, trig: arr_f, radius: arr_f,
-            mwet: arr_f, thr: arr_f, wth: arr_f, nbr: arr_i2, ncount: arr_i, prm: arr_f,
+            mat: arr_v, nbr: arr_i2, ncount: arr_i, prm: arr_f,
             slot: ti.i32, step: ti.i64, seed: ti.u32, set_mobility: ti.i32,
             kind: ti.template(), serial: ti.template()):
     """Recompute a(t) (and, if ``set_mobility``, the eq. (9) state) at the current positions:
@@ -397,15 +399,15 @@ def refresh(pos: arr_v2, vel: arr_v2, acc: arr_v2, mobile: arr_i, trig: arr_f, r
         x = pos[slot, i]
         v = vel[slot, i]
         r = radius[i]
-        m = mwet[i]
+        m = mat[i][0]
         g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
         fi = m * g + gather(i, x, r, pos, vel, acc, slot, radius, nbr, ncount, prm, kind, False)
         mob = mobile[i]
         if set_mobility == 1:
-            mob = 1 - at_rest(fi, v, thr[i], prm)
+            mob = 1 - at_rest(fi, v, mat[i][1], prm)
             mark_trigger(i, mob, ti.cast(step, ti.f64) * prm[P_DT], mobile, trig)
         if mob == 1:
-            mu = friction_coefficient(x, r, wth[i], i, step, seed, prm)
+            mu = friction_coefficient(x, r, mat[i][2], i, step, seed, prm)
             acc[slot, i] = (fi + wall_force(x, r, prm)) / m + velocity_forces(v, mu, m, prm)
         else:
             acc[slot, i] = vec3(0.0)
@@ -434,7 +436,8 @@ def cell_slot(c: ivec3, mask: ti.i32) -> ti.i32:
 @ti.kernel
 def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: arr_iv,
             keys: arr_i, order: arr_i, start: arr_i, count: arr_i, nbr: arr_i2, ncount: arr_i,
-            inv_cell: ti.f64, reach2: ti.f64, mask: ti.i32, serial: ti.template()) -> ti.i32:
+            inv_cell: ti.f64, reach2: ti.f64, mask: ti.i32, flags: arr_i,
+            serial: ti.template()) -> ti.i32:
     """Rebuild every neighbour list in one call; returns the largest list length needed.
 
     1. xref = current positions (unless ``from_xref``: checkpoints rebuild the same list);
@@ -460,6 +463,7 @@ def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: ar
         keys[i] = cell_slot(c, mask)
     ti.loop_config(serialize=True)
     for _ in range(1):
+        flags[F_REBUILD] = 0
         for s in range(nslots):
             count[s] = 0
         for i in range(n):

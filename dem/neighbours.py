@@ -56,13 +56,12 @@ class NeighbourList:
         while True:
             need = K.rebuild(pos, slot, int(from_xref), xref, self.cells, self.keys, self.order,
                              self.start, self.count, self.nbr, self.ncount, 1.0 / self.reach,
-                             self.reach**2, self.mask, self.serial)
+                             self.reach**2, self.mask, flags, self.serial)
             if need <= self.capacity:
                 break
             self.capacity = int(need * 1.25) + 4
             log.info("neighbour capacity grows to %d per particle", self.capacity)
             self.nbr = ti.ndarray(ti.i32, shape=(self.n, self.capacity))
-        flags[K.F_REBUILD] = 0
         self.builds += 1
 
     def memory_bytes(self) -> int:

@@ -77,6 +77,7 @@ class Simulation:
         self._serial = (runtime.arch() == "cpu") if parallel is None else not parallel
         self._steps = 0
         self._slot = 0
+        self._pending = False  # a neighbour rebuild is due before the next step
         self._radii = r
         self._masses = m
         self._theta = np.zeros(n)
@@ -90,9 +91,7 @@ class Simulation:
         self._mobile = ti.ndarray(ti.i32, shape=(n,))
         self._trig = ti.ndarray(ti.f64, shape=(n,))
         self._radius = ti.ndarray(ti.f64, shape=(n,))
-        self._mwet = ti.ndarray(ti.f64, shape=(n,))
-        self._thr = ti.ndarray(ti.f64, shape=(n,))
-        self._wth = ti.ndarray(ti.f64, shape=(n,))
+        self._mat = ti.ndarray(K.vec3, shape=(n,))  # (M, F_s + C', exp(-k_theta theta))
         self._prm = ti.ndarray(ti.f64, shape=(K.N_PARAMS,))
         self._flags = ti.ndarray(ti.i32, shape=(K.N_FLAGS,))
 
@@ -152,14 +151,14 @@ class Simulation:
         """Wet mass, Mohr-Coulomb threshold and mu_D weight from theta and depth (eqs. 7-9, 13)."""
         c = self.config
         self._ck = forces.cohesion_coefficient(self._rn1, self._depth, c)
-        self._mwet.from_numpy(forces.wet_mass(self._masses, self._theta, c))
-        self._thr.from_numpy(forces.mohr_coulomb_threshold(
-            self._masses, self._theta, self._depth, self._ck, c))
-        self._wth.from_numpy(forces.friction_weight(self._theta, c))
+        self._thr = forces.mohr_coulomb_threshold(self._masses, self._theta, self._depth,
+                                                  self._ck, c)
+        self._mat.from_numpy(np.stack([forces.wet_mass(self._masses, self._theta, c), self._thr,
+                                       forces.friction_weight(self._theta, c)], axis=1))
 
     def _refresh(self, set_mobility: bool) -> None:
         K.refresh(self._pos, self._vel, self._acc, self._mobile, self._trig, self._radius,
-                  self._mwet, self._thr, self._wth, self._nl.nbr, self._nl.ncount, self._prm,
+                  self._mat, self._nl.nbr, self._nl.ncount, self._prm,
                   self._slot, self._steps, self.seed, int(set_mobility), self._kind, self._serial)
 
     # ------------------------------------------------------------------ stepping
@@ -169,12 +168,13 @@ class Simulation:
         if not (isinstance(n, (int, np.integer)) and n >= 0):
             raise ValueError(f"n={n!r} is outside the valid range [0, inf) (an integer)")
         remaining = int(n)
-        if remaining and int(self._flags[K.F_REBUILD]):
+        if remaining and self._pending:  # only after loading a state taken mid-rebuild
             self._nl.build(self._pos, self._slot, self._xref, self._flags)
+            self._pending = False
         while remaining > 0:
             nl = self._nl
             ret = K.run(self._pos, self._vel, self._acc, self._xref, self._mobile, self._trig,
-                        self._radius, self._mwet, self._thr, self._wth, nl.nbr, nl.ncount,
+                        self._radius, self._mat, nl.nbr, nl.ncount,
                         self._prm, self._flags, self._slot, self._steps,
                         remaining if self._serial else 1, self.seed, self._kind, self._int,
                         self._serial)
@@ -261,7 +261,7 @@ class Simulation:
     @property
     def threshold(self) -> np.ndarray:
         """F_s + C' of eq. (9) for each particle."""
-        return self._thr.to_numpy()
+        return self._thr.copy()
 
     @property
     def time(self) -> float:
@@ -283,8 +283,6 @@ class Simulation:
 
     def pair_forces(self) -> np.ndarray:
         """sum_j F_ij for every particle at the current positions (eqs. 10/11, 16)."""
-        if int(self._flags[K.F_REBUILD]):
-            self._nl.build(self._pos, self._slot, self._xref, self._flags)
         out = ti.ndarray(K.vec3, shape=(self.n,))
         K.pair_sums(self._pos, self._radius, self._nl.nbr, self._nl.ncount, self._prm,
                     self._slot, out, self._kind, self._serial)
@@ -292,8 +290,6 @@ class Simulation:
 
     def interacting_pairs(self) -> np.ndarray:
         """(i, j), i < j, of the neighbour list that lie within the cutoff of eq. (16) now."""
-        if int(self._flags[K.F_REBUILD]):
-            self._nl.build(self._pos, self._slot, self._xref, self._flags)
         p = self._nl.pairs()
         x = self.positions
         d = np.linalg.norm(x[p[:, 0]] - x[p[:, 1]], axis=1)
@@ -317,7 +313,7 @@ class Simulation:
             "radii": self.radii, "masses": self.masses, "theta": self.theta,
             "depth": self.depth, "rn1": self._rn1.copy(), "steps": self._steps, "dt": self.dt,
             "seed": self.seed, "integrator": self.integrator,
-            "rebuild_pending": int(self._flags[K.F_REBUILD]),
+            "rebuild_pending": int(self._pending),
         }
 
     def load_state(self, state: dict[str, np.ndarray | int | float | str]) -> None:
@@ -351,4 +347,4 @@ class Simulation:
         self._update_material()
         self._xref.from_numpy(np.asarray(state["reference_positions"], dtype=np.float64))
         self._nl.build(self._pos, 0, self._xref, self._flags, from_xref=True)
-        self._flags[K.F_REBUILD] = int(state.get("rebuild_pending", 0))
+        self._pending = bool(state.get("rebuild_pending", 0))
