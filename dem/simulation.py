@@ -78,6 +78,7 @@ class Simulation:
         self._steps = 0
         self._slot = 0
         self._pending = False  # a neighbour rebuild is due before the next step
+        self._cache: dict[str, np.ndarray] = {}
         self._radii = r
         self._masses = m
         self._theta = np.zeros(n)
@@ -157,6 +158,7 @@ class Simulation:
                                        forces.friction_weight(self._theta, c)], axis=1))
 
     def _refresh(self, set_mobility: bool) -> None:
+        self._cache.clear()
         K.refresh(self._pos, self._vel, self._acc, self._mobile, self._trig, self._radius,
                   self._mat, self._nl.nbr, self._nl.ncount, self._prm,
                   self._slot, self._steps, self.seed, int(set_mobility), self._kind, self._serial)
@@ -168,6 +170,7 @@ class Simulation:
         if not (isinstance(n, (int, np.integer)) and n >= 0):
             raise ValueError(f"n={n!r} is outside the valid range [0, inf) (an integer)")
         remaining = int(n)
+        self._cache.clear()
         if remaining and self._pending:  # only after loading a state taken mid-rebuild
             self._nl.build(self._pos, self._slot, self._xref, self._flags)
             self._pending = False
@@ -205,30 +208,37 @@ class Simulation:
         self._update_material()
 
     # ------------------------------------------------------------------ views
+    def _read(self, name: str) -> np.ndarray:
+        """Device array -> numpy, cached until the state changes (each read is a kernel)."""
+        if name not in self._cache:
+            arr = getattr(self, "_" + name).to_numpy()
+            self._cache[name] = arr[self._slot] if arr.ndim == 3 else arr
+        return self._cache[name].copy()
+
     @property
     def positions(self) -> np.ndarray:
         """Centres (N, 3) in the plane's frame (copy)."""
-        return self._pos.to_numpy()[self._slot]
+        return self._read("pos")
 
     @property
     def velocities(self) -> np.ndarray:
         """Velocities (N, 3) (copy)."""
-        return self._vel.to_numpy()[self._slot]
+        return self._read("vel")
 
     @property
     def accelerations(self) -> np.ndarray:
         """Accelerations of the last force evaluation (N, 3) (copy)."""
-        return self._acc.to_numpy()[self._slot]
+        return self._read("acc")
 
     @property
     def mobile(self) -> np.ndarray:
         """Eq. (9) state of the latest evaluation: True = in motion (copy)."""
-        return self._mobile.to_numpy().astype(bool)
+        return self._read("mobile").astype(bool)
 
     @property
     def trigger_times(self) -> np.ndarray:
         """First time each particle became mobile, ``inf`` if never (copy)."""
-        return self._trig.to_numpy()
+        return self._read("trig")
 
     @property
     def radii(self) -> np.ndarray:
@@ -326,6 +336,7 @@ class Simulation:
             if state[key] != getattr(self, key):
                 raise ValueError(f"state[{key!r}]={state[key]!r} differs from this simulation's "
                                  f"{getattr(self, key)!r}")
+        self._cache.clear()
         self._slot = 0
         self._steps = int(state["steps"])
 
