@@ -17,8 +17,9 @@ outputs add to the DEM it drives.
     python benchmarks/coupled_sim1.py                  # 1e5 steps (Sec. 3.1)
     python benchmarks/coupled_sim1.py --steps 5000     # quicker
 
-Writes ``benchmarks/results/coupled_sim1.json``. Wall times on a shared machine are noisy:
-the ratio (both measured back to back in the same process) is the number to read.
+Writes ``benchmarks/results/coupled_sim1.json``. Wall times on a shared machine are noisy;
+the process CPU times (``time.process_time``; the DEM runs serially below 6000 particles)
+are not, and their ratio is the number to read.
 """
 
 from __future__ import annotations
@@ -60,9 +61,11 @@ def dem_alone(scene, steps: int) -> dict:
     t0 = time.perf_counter()
     sim, _ = _simulation(scene)
     t1 = time.perf_counter()
+    c1 = time.process_time()
     sim.step(steps)
     t2 = time.perf_counter()
-    return {"setup_s": t1 - t0, "loop_s": t2 - t1, "n_mobile_end": int(sim.mobile.sum())}
+    return {"setup_s": t1 - t0, "loop_s": t2 - t1, "cpu_s": time.process_time() - c1,
+            "n_mobile_end": int(sim.mobile.sum())}
 
 
 def dem_replay(scene, steps: int) -> dict:
@@ -80,18 +83,20 @@ def dem_replay(scene, steps: int) -> dict:
                     corrector=h["corrector"], times=np.arange(0, steps + 1, E) * dt)
     pmap = ParticleMap(pos[:, :2], sim.depth, nx, ny, hyd.z, hyd.power)
     t1 = time.perf_counter()
-    timed = 0.0
+    timed = cpu = 0.0
     step = 0
     while step < steps:
         hyd.advance(step * dt)
         theta = pmap.theta(hyd.theta)
         n = min(E, steps - step)
-        a = time.perf_counter()
+        a, ac = time.perf_counter(), time.process_time()
         sim.set_water_content(theta)
         sim.step(n)
         timed += time.perf_counter() - a
+        cpu += time.process_time() - ac
         step += n
-    return {"setup_s": t1 - t0, "loop_s": timed, "n_mobile_end": int(sim.mobile.sum())}
+    return {"setup_s": t1 - t0, "loop_s": timed, "cpu_s": cpu,
+            "n_mobile_end": int(sim.mobile.sum())}
 
 
 def coupled(scene, steps: int, out: Path) -> dict:
@@ -102,13 +107,15 @@ def coupled(scene, steps: int, out: Path) -> dict:
 
     def progress(step, total, info):
         marks.setdefault("first", time.perf_counter())
+        marks.setdefault("cpu", time.process_time())
 
     t0 = time.perf_counter()
     summary = run(scene.with_steps(steps), out, overwrite=True, progress=progress)
     t2 = time.perf_counter()
+    cpu = time.process_time() - marks["cpu"]
     last = (out / "timeseries.csv").read_text().splitlines()[-1].split(",")
     return {"setup_s": marks["first"] - t0, "loop_s": t2 - marks["first"], "total_s": t2 - t0,
-            "n_mobile_end": int(last[6]),
+            "cpu_s": cpu, "n_mobile_end": int(last[6]),
             "status": summary["status"], "first_trigger_time": summary["first_trigger_time"],
             "triggered_fraction": summary["triggered_fraction"]}
 
@@ -135,27 +142,27 @@ def main(argv=None) -> dict:
         out = Path(args.out) if args.out else Path(tmp) / "run"
         cpl = coupled(scene, args.steps, out)
     ratio = cpl["loop_s"] / replay["loop_s"]
+    cpu_ratio = cpl["cpu_s"] / replay["cpu_s"]
     n = int(np.prod([scene.resolved["particles"][k] for k in ("nx", "ny", "nz")]))
-    rows = [
-        ("DEM dry (sim.step(N))", bare, bare["loop_s"] / replay["loop_s"]),
-        ("DEM + water replay", replay, 1.0),
-        ("coupled (rainslide run)", cpl, ratio),
-    ]
+    rows = [("DEM dry (sim.step(N))", bare), ("DEM + water replay", replay),
+            ("coupled (rainslide run)", cpl)]
     print(f"{args.scene}: {n} particles, {args.steps} steps, exchange every "
           f"{scene.resolved['coupling']['exchange_interval']} steps, "
           f"time series every {scene.resolved['output']['timeseries_every']}")
-    print(f"{'':26s} {'setup [s]':>10s} {'loop [s]':>10s} {'steps/s':>10s} "
-          f"{'vs replay':>10s} {'mobile':>7s}")
-    for name, r, x in rows:
-        mob = r["n_mobile_end"]
-        print(f"{name:26s} {r['setup_s']:10.2f} {r['loop_s']:10.2f} "
-              f"{args.steps / r['loop_s']:10.0f} {x:10.3f} {mob:7d}")
-    print(f"coupling overhead: {100 * (ratio - 1):.1f} % of the DEM loop it drives; coupled "
-          f"total {cpl['total_s']:.1f} s (status {cpl['status']}, first trigger "
-          f"{cpl['first_trigger_time']}, triggered fraction {cpl['triggered_fraction']:.3f})")
+    print(f"{'':26s} {'setup [s]':>10s} {'wall [s]':>9s} {'cpu [s]':>8s} {'steps/s':>8s} "
+          f"{'wall/rep':>9s} {'cpu/rep':>8s} {'mobile':>7s}")
+    for name, r in rows:
+        print(f"{name:26s} {r['setup_s']:10.2f} {r['loop_s']:9.2f} {r['cpu_s']:8.2f} "
+              f"{args.steps / r['loop_s']:8.0f} {r['loop_s'] / replay['loop_s']:9.3f} "
+              f"{r['cpu_s'] / replay['cpu_s']:8.3f} {r['n_mobile_end']:7d}")
+    print(f"coupling overhead: {100 * (cpu_ratio - 1):.1f} % CPU time ({100 * (ratio - 1):.1f} % "
+          f"wall) of the DEM loop it drives; coupled total {cpl['total_s']:.1f} s wall "
+          f"(status {cpl['status']}, first trigger {cpl['first_trigger_time']}, triggered "
+          f"fraction {cpl['triggered_fraction']:.3f})")
     result = {"scene": args.scene, "n_particles": n, "steps": args.steps,
               "exchange_interval": scene.resolved["coupling"]["exchange_interval"],
               "dem_dry": bare, "dem_replay": replay, "coupled": cpl, "overhead_ratio": ratio,
+              "overhead_ratio_cpu": cpu_ratio,
               "machine": {"python": platform.python_version(), "cpus": _cpus()},
               "note": "wall times on a shared machine are noisy; the ratio is measured back "
                       "to back in one process"}
