@@ -317,15 +317,44 @@ EXTREMES = [
      {"D", "gamma", "dt"}),
     ("nz=2", dict(d_rate=1.0), T, 2, T / 20, {"nz"}),
     ("rain stops", dict(rain_duration=T / 2, d=0.2), T, 20, T / 20, {"dt", "rain_duration"}),
+    # hypothesis-found worst case of the after-rain overshoot (see AFTER_RAIN_TOL): 3.2 %
+    ("rain stops off-grid, r=6", dict(L=2.0, D=10**2.5, alpha=0.5, a=0.0, d=1.0,
+                                      rain_duration=0.40625), 0.45703125, 2, 0.45703125 / 35,
+     {"dt", "rain_duration"}),
 ]
 
 
+# After the rain the surface switches from Dirichlet to no-flux. Crank-Nicolson (every scheme
+# here but caputo-abm) is A- but not L-stable and monotone only for r = D dt*/h*^2 <= 1; with
+# r >> 1 the modes excited by the switch outlive the two Rannacher (backward-Euler) steps and
+# overshoot the bounds: measured <= 0.4 % of theta_max when the rain ends on a step node,
+# <= 1.5 % when it does not (random search, 4000 problems), 3.2 % in the worst case hypothesis
+# found (r = 6, the rain end inserted 3e-5 dt* after a step node: the sliver step spends one
+# of the two Rannacher steps). All vanish with dt/10. Allowed after the rain: 5 %.
+AFTER_RAIN_TOL = 0.05
+
+
+def _noise_bound(problem) -> float:
+    """sup |delta| of the problem's noise (0 without): amplitude sqrt(2/K) sum |c_k|."""
+    if problem.deterministic:
+        return 0.0
+    c, _, _ = problem.noise.coefficients()
+    return problem.noise.amplitude * math.sqrt(2.0 / problem.noise.modes) * np.abs(c).sum()
+
+
 def _bounded(sol, problem, t_end):
+    """Finite, and inside the comparison-principle bounds of theta_t* = D theta_z*z* + delta:
+    -M t*_end <= theta <= theta_max(t_end) + M t*_end with M = sup |delta| (M = 0: the maximum
+    principle 0 <= theta <= theta_max)."""
     th = sol.theta
     assert np.all(np.isfinite(th))
-    hi = problem.theta_max(t_end)
+    t_star = t_end ** problem.alpha if isinstance(problem, hydro.FractalProblem) else t_end
+    margin = _noise_bound(problem) * t_star
+    hi = problem.theta_max(t_end) + margin
     tol = 1e-6 * max(hi, 1.0)
-    assert th.min() >= -tol, f"min theta {th.min():.3g} < 0"
+    if problem.rain_duration < t_end:
+        tol = AFTER_RAIN_TOL * max(hi, 1e-300)
+    assert th.min() >= -margin - tol, f"min theta {th.min():.3g} < {-margin:.3g}"
     assert th.max() <= hi + tol, f"max theta {th.max():.3g} > {hi:.3g}"
 
 
@@ -413,14 +442,21 @@ def test_explicit_corrector_near_and_beyond_limit(corrector, r):
                         {"dt", "corrector"})
 
 
-@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(alpha=st.floats(0.1, 1.0), beta=st.floats(1.1, 3.0), logD=st.floats(-3, 3),
-       a=st.floats(0, 2), d=st.floats(0, 1), d_rate=st.floats(0, 1), Lc=st.floats(0.2, 3),
-       nz=st.integers(2, 40), n=st.integers(1, 40), t_end=st.floats(0.05, 3))
-def test_fuzz_abm_bounded(alpha, beta, logD, a, d, d_rate, Lc, nz, n, t_end):
-    """abm (default corrector) on random valid problems: finite, 0 <= theta <= theta_max."""
-    p = hydro.FractalProblem(L=Lc, D=10.0**logD, alpha=alpha, beta=beta, a=a, d=d,
-                             d_rate=d_rate)
+       gamma=st.one_of(st.none(), st.floats(0, 1.9)), a=st.floats(0, 2), d=st.floats(0, 1),
+       d_rate=st.floats(0, 1), Lc=st.floats(0.2, 3), nz=st.integers(2, 40),
+       n=st.integers(1, 40), t_end=st.floats(0.05, 3),
+       rain=st.one_of(st.just(math.inf), st.floats(0.01, 3)),
+       noise=st.one_of(st.none(), st.tuples(st.floats(0, 2), st.integers(0, 2**16))))
+def test_fuzz_abm_bounded(alpha, beta, logD, gamma, a, d, d_rate, Lc, nz, n, t_end, rain,
+                          noise):
+    """abm (default corrector) on random valid problems (constant or power-law D, rain that
+    may stop, optional noise): finite and within the comparison-principle bounds."""
+    D_ = 10.0**logD if gamma is None else hydro.PowerLaw(D0=10.0**logD, gamma=gamma)
+    nz_ = None if noise is None else hydro.Noise(amplitude=noise[0], seed=noise[1])
+    p = hydro.FractalProblem(L=Lc, D=D_, alpha=alpha, beta=beta, a=a, d=d, d_rate=d_rate,
+                             rain_duration=rain, noise=nz_)
     if "abm" not in available_methods(p):
         pytest.skip("abm not installed yet")
     _bounded_or_refused("abm", {}, p, t_end, nz, t_end / n, {"dt"})
