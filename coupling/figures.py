@@ -25,12 +25,13 @@ log = logging.getLogger(__name__)
 REST, MOBILE = "tab:red", "tab:green"
 LARGE, SMALL = "tab:blue", "tab:green"
 TIME_LABEL = "time t [model units]"
+DPI = 110  # resolution of every PNG
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    fig.savefig(path, dpi=DPI, bbox_inches="tight")
     plt.close(fig)
     log.info("wrote %s", path)
     return path

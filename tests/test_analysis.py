@@ -24,6 +24,16 @@ DT = 1e-3
 EVERY = 10
 
 
+@pytest.fixture(autouse=True)
+def _cheap_outputs(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Low-resolution PNGs and a short bootstrap: these tests check files and numbers that do
+    not depend on either (the bootstrap itself is tested in test_fits.py)."""
+    from coupling import figures
+
+    monkeypatch.setattr(figures, "DPI", 40)
+    monkeypatch.setattr(analysis, "N_BOOT", 40)
+
+
 def _write_csv(path: Path, header: list[str], rows: list[list[float]]) -> None:
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
