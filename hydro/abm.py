@@ -48,6 +48,7 @@ STABILITY_LIMIT = {"pece": 0.5, "iterate": 0.4}
 RANNACHER_STEPS = 2  # steps replaced by two backward-Euler half steps each
 ITER_TOL = 1e-13  # relative tolerance of the "iterate" corrector
 ITER_MAX = 200
+AB2_MAX_RATIO = 2.0  # largest step ratio dt_n/dt_{n-1} for which AB2 is used as predictor
 _THOMAS_MIN_COLUMNS = 8  # from this many columns the vectorised Thomas sweep beats gttrs
 
 
@@ -285,10 +286,12 @@ class Core:
                 self.theta = self._implicit(b, 0.5 * dt, raining)
         else:
             f0 = self.rhs(self.theta, t0s, raining)
-            if self.f_prev is None or self.startup > 0:
+            w = dt / self.dt_prev if self.dt_prev > 0 else math.inf
+            if self.f_prev is None or self.startup > 0 or w > AB2_MAX_RATIO:
+                # no usable history (start, surface switch, or a step after a much shorter
+                # one, where AB2 would extrapolate f by a factor w/2): Euler predictor (Heun)
                 pred = self.theta + dt * f0
             else:
-                w = dt / self.dt_prev
                 pred = self.theta + dt * ((1 + 0.5 * w) * f0 - 0.5 * w * self.f_prev)
             self._dirichlet(pred, t1s, raining)
             new = self.theta + 0.5 * dt * (f0 + self.rhs(pred, t1s, raining))

@@ -1,5 +1,7 @@
 """ColumnBatch: many columns stepped together equal the single-column "abm" solves."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -111,3 +113,25 @@ def test_invalid_arguments():
     batch = ColumnBatch(pb, 3)
     with pytest.raises(ValueError, match="^column="):
         batch.at_depth(np.array([0.5]), np.array([3]))
+
+
+@pytest.mark.parametrize("corrector, nz, dts", [("pece", 20, [2e-3, 1e-3, 5e-4]),
+                                                ("solve", 40, [5e-3, 2.5e-3, 1.25e-3])])
+def test_irregular_exchange_times_keep_second_order(corrector, nz, dts):
+    # exchange times off the step lattice force shortened steps and, after them, step ratios
+    # >> 1 (variable-step AB2, Heun restart beyond ratio 2): the profiles at every exchange
+    # time still converge like dt^2 (self-convergence at fixed nz, so space error cancels)
+    pb = _pb(d=0.0, rain_duration=np.inf, D=0.05)
+    times = [0.0731, 0.2017, 0.4433, 0.61, 0.8999]
+    runs = []
+    for dt in dts:
+        batch = ColumnBatch(pb, 1, nz=nz, dt=dt, corrector=corrector)
+        out = []
+        for t in times:
+            batch.advance(t)
+            out.append(batch.theta[0].copy())
+        runs.append(np.array(out))
+    diffs = [np.max(np.abs(a - b)) for a, b in zip(runs[:-1], runs[1:], strict=True)]
+    order = math.log2(diffs[0] / diffs[1])
+    # measured: pece 2.02, solve 2.18 (its Rannacher start-up steps are pre-asymptotic)
+    assert 1.8 < order < 2.4, diffs
