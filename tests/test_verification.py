@@ -198,7 +198,7 @@ def test_caputo_abm_extremes(extreme):
     _, kw, nz, names = extreme
     p = fractional(**kw)
     _need("caputo-abm", p)
-    _bounded_or_refused("caputo-abm", {}, p, T, nz, T / 20, names)
+    _bounded_or_refused("caputo-abm", {}, p, T, nz, T / 20, names, after_rain_tol=0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -342,7 +342,7 @@ def _noise_bound(problem) -> float:
     return problem.noise.amplitude * math.sqrt(2.0 / problem.noise.modes) * np.abs(c).sum()
 
 
-def _bounded(sol, problem, t_end):
+def _bounded(sol, problem, t_end, after_rain_tol=AFTER_RAIN_TOL):
     """Finite, and inside the comparison-principle bounds of theta_t* = D theta_z*z* + delta:
     -M t*_end <= theta <= theta_max(t_end) + M t*_end with M = sup |delta| (M = 0: the maximum
     principle 0 <= theta <= theta_max)."""
@@ -352,13 +352,14 @@ def _bounded(sol, problem, t_end):
     margin = _noise_bound(problem) * t_star
     hi = problem.theta_max(t_end) + margin
     tol = 1e-6 * max(hi, 1.0)
-    if problem.rain_duration < t_end:
-        tol = AFTER_RAIN_TOL * max(hi, 1e-300)
+    if problem.rain_duration < t_end and after_rain_tol > 0:
+        tol = after_rain_tol * max(hi, 1e-300)
     assert th.min() >= -margin - tol, f"min theta {th.min():.3g} < {-margin:.3g}"
     assert th.max() <= hi + tol, f"max theta {th.max():.3g} > {hi:.3g}"
 
 
-def _bounded_or_refused(method, opts, problem, t_end, nz, dt, names):
+def _bounded_or_refused(method, opts, problem, t_end, nz, dt, names,
+                        after_rain_tol=AFTER_RAIN_TOL):
     try:
         s = hydro.solve(problem, t_end, method=method, nz=nz, dt=dt,
                         t_eval=np.linspace(0, t_end, 6), **opts)
@@ -366,7 +367,7 @@ def _bounded_or_refused(method, opts, problem, t_end, nz, dt, names):
         named = str(err).split("=", 1)[0].rstrip("*")  # "dt*=" names the step in t*
         assert named in names, f"refusal names {named!r}, expected one of {names}: {err}"
         return None
-    _bounded(s, problem, t_end)
+    _bounded(s, problem, t_end, after_rain_tol)
     return s
 
 
@@ -460,6 +461,21 @@ def test_fuzz_abm_bounded(alpha, beta, logD, gamma, a, d, d_rate, Lc, nz, n, t_e
     if "abm" not in available_methods(p):
         pytest.skip("abm not installed yet")
     _bounded_or_refused("abm", {}, p, t_end, nz, t_end / n, {"dt"})
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(alpha=st.floats(0.1, 1.0), beta=st.floats(1.05, 2.0), logD=st.floats(-3, 3),
+       a=st.floats(0, 2), d=st.floats(0, 1), d_rate=st.floats(0, 1), Lc=st.floats(0.2, 3),
+       nz=st.integers(2, 30), n=st.integers(1, 30), t_end=st.floats(0.05, 3),
+       rain=st.one_of(st.just(math.inf), st.floats(0.01, 3)))
+def test_fuzz_caputo_abm_bounded(alpha, beta, logD, a, d, d_rate, Lc, nz, n, t_end, rain):
+    """caputo-abm (implicit L1, an M-matrix scheme) on random valid fractional problems:
+    finite and 0 <= theta <= theta_max (its discrete maximum principle holds for every dt)."""
+    p = hydro.FractionalProblem(L=Lc, D=10.0**logD, alpha=alpha, beta=beta, a=a, d=d,
+                                d_rate=d_rate, rain_duration=rain)
+    if "caputo-abm" not in available_methods(p):
+        pytest.skip("caputo-abm not installed yet")
+    _bounded_or_refused("caputo-abm", {}, p, t_end, nz, t_end / n, {"dt"}, after_rain_tol=0)
 
 
 def test_fit_order_recovers_a_known_slope():
