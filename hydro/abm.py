@@ -78,13 +78,6 @@ class NoiseBank:
         return out
 
 
-def stability_ratio(problem: FractalProblem, zstar: np.ndarray, z: np.ndarray,
-                    dtstar: float) -> float:
-    """r = max_j D(z_j) dt* / dz*^2 over the nodes the scheme uses (eq. (2) in t*, z*)."""
-    h = float(zstar[1] - zstar[0])
-    return float(np.max(node_diffusivity(problem, zstar, z)) * dtstar / h**2)
-
-
 def node_diffusivity(problem: FractalProblem, zstar: np.ndarray, z: np.ndarray) -> np.ndarray:
     """D at the nodes (eq. (2)); node 0 gets D at the first half-cell midpoint z*(h/2)."""
     h = float(zstar[1] - zstar[0])
@@ -176,7 +169,7 @@ class Core:
         return out
 
     def rhs(self, theta: np.ndarray, tstar: float, raining: bool) -> np.ndarray:
-        """f(t*, theta) = A theta + delta on the unknown rows (0 on Dirichlet rows)."""
+        """f(t*, theta) = A theta + delta, eq. (2) semi-discretised (0 on Dirichlet rows)."""
         f = self._apply(theta, raining)
         src = self._source(tstar)
         if not np.isscalar(src):

@@ -91,7 +91,7 @@ def _asym_tail(p: float, x: np.ndarray) -> np.ndarray:
 
 
 def kummer_e(p: float, x: np.ndarray) -> np.ndarray:
-    """E_p(x) = 1F1(1; 1+p; -x) - p/x (x > 0): the coefficient left after removing q."""
+    """E_p(x) = 1F1(1; 1+p; -x) - p/x (x > 0): the corrected eq. (5)'s kernel after removing q."""
     x = np.asarray(x, dtype=float)
     out = np.empty_like(x)
     small = x <= _X_ASYM
@@ -360,7 +360,7 @@ def _after_rain(pb: FractalProblem) -> _AfterRain:
 
 
 def run(problem, grid: Grid, **options) -> tuple[np.ndarray, dict]:
-    """theta at grid.t_eval on the nodes grid.z (backend entry point).
+    """theta of eq. (2) (corrected eq. (5)) at grid.t_eval on the nodes grid.z.
 
     FractionalProblem with beta = 2 is dispatched to ``hydro.analytic_fractional.run`` (its
     options pass through); FractalProblem takes no options.
@@ -382,4 +382,4 @@ def run(problem, grid: Grid, **options) -> tuple[np.ndarray, dict]:
     for i, t in enumerate(grid.t_eval):
         out[i], n = _profile(problem, xi, float(t), after, uniform)
         terms.append(n)
-    return out, {"terms_max": int(max(terms)), "corrector": None}
+    return out, {"terms_max": int(max(terms))}
