@@ -24,7 +24,7 @@ import json
 import logging
 import math
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -167,7 +167,6 @@ class Row:
     wall_time: float = math.nan
     steps: int = 0
     note: str = ""
-    extra: dict = field(default_factory=dict)
 
 
 def _solve(problem, method, nz, dt, t_eval, options):
@@ -196,9 +195,13 @@ def _study(cases: dict[str, FractalProblem], nz_levels, progress: bool):
                 jobs.append((cname, p, label, method, opts, nz))
     rows: list[Row] = []
     sols: dict[tuple[str, str, int], Solution] = {}
+    warm = {}
+    for _c, p, label, method, opts, _nz in jobs:  # imports and first-call caches: not timed
+        if label not in warm:
+            warm[label] = solve(p, 1.0, method=method, nz=4, dt=0.5, t_eval=[1.0], **opts)
     bar = tqdm(jobs, desc="verify", unit="run", disable=not progress)
     for cname, p, label, method, opts, nz in bar:
-        bar.set_postfix_str(f"{cname} {label} nz={nz}")
+        bar.set_postfix_str(f"{cname} {label} nz={nz}", refresh=False)
         dt = DT_PER_CELL / nz
         try:
             sols[(cname, label, nz)] = _solve(p, method, nz, dt, t_eval, opts)
