@@ -26,6 +26,9 @@ class ColumnBatch:
     ``dt`` is the nominal step in t* = t^alpha (the physical step for alpha = 1; equal to the
     step of ``hydro.solve(..., method="abm")`` when t_end = 1): steps land on the multiples of
     ``dt`` in t*, on the end of the rain and on every time passed to :meth:`advance`.
+    Column i is forced by ``noise.for_column(i)``; with ``noise=None`` the problem's own noise
+    (if any) is spawned per column the same way. Without noise a single column is integrated
+    and scaled by k.
     """
 
     def __init__(self, problem: FractalProblem, ncol: int, nz: int = 50, dt: float = 1e-3,
