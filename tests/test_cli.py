@@ -89,6 +89,14 @@ def test_bad_scene_is_a_usage_error(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
 
 
+def test_run_a_packaged_scene_by_name(tmp_path):
+    out = tmp_path / "sim1"
+    assert main(["run", "simulation1", "--out", str(out), "--steps", "20", "-q"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["n_particles"] == 3000 and s["steps"] == 20
+    assert s["scene"]["scene"]["name"] == "simulation1"
+
+
 def test_packaged_scene_names(capsys):
     assert main(["scenes"]) == 0
     names = capsys.readouterr().out.split()

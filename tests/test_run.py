@@ -233,9 +233,12 @@ columns_every = 0
     assert s["first_trigger_time"] >= t_star - 3e-3
 
 
-def test_first_trigger_mode_equals_coupled_first_trigger(tmp_path):
-    coupled = run(loads_scene(tiny(), "c.toml"), tmp_path / "c")
-    ft = run(loads_scene(tiny('stop = "first_trigger"'), "f.toml"), tmp_path / "f")
+@pytest.mark.parametrize("kind", ["simulation1", "simulation2"])  # eq10 + Euler, eq11 + Heun
+def test_first_trigger_mode_equals_coupled_first_trigger(tmp_path, kind):
+    k = {'kind = "simulation1"': f'kind = "{kind}"'}
+    coupled = run(loads_scene(tiny(**k), "c.toml"), tmp_path / "c")
+    ft = run(loads_scene(tiny('stop = "first_trigger"', **k), "f.toml"), tmp_path / "f")
+    assert coupled["first_trigger_time"] is not None
     assert ft["mode"] == "first_trigger"
     assert ft["first_trigger_time"] == coupled["first_trigger_time"]
     a = np.genfromtxt(tmp_path / "f" / "triggers.csv", delimiter=",", names=True, ndmin=1)
