@@ -28,6 +28,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .problems import FractalProblem, FractionalProblem, Noise, PowerLaw
 from .result import Solution
@@ -109,7 +110,7 @@ def max_error(sol: Solution, ref: Solution, t_min: float = 0.0) -> float:
     return float(np.max(np.abs(th - th_ref)))
 
 
-def fit_order(h, err) -> float:
+def fit_order(h: ArrayLike, err: ArrayLike) -> float:
     """Observed order: least-squares slope of log(err) against log(h) (h = step or cell size)."""
     h = np.asarray(h, dtype=float)
     err = np.asarray(err, dtype=float)
@@ -183,7 +184,8 @@ def _variants(problem) -> list[tuple[str, str, dict]]:
     return out
 
 
-def _study(cases: dict[str, FractalProblem], nz_levels, progress: bool):
+def _study(cases: dict[str, FractalProblem | FractionalProblem], nz_levels: tuple[int, ...],
+           progress: bool):
     """Run every (case, backend, nz); return rows and the solutions kept for the plots."""
     from tqdm import tqdm
 

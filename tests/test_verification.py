@@ -11,8 +11,8 @@
 
 Tolerances are stated as multiples of h*^2 (h* = L*/nz, the cell in the transformed depth) for
 the second-order schemes: the measured constant of the leading error term on these problems
-is 0.05-0.4 (docs/parts/hydro-verify.md), so ``K_AGREE * h*^2`` with K_AGREE = 1 leaves a
-margin of ~3 while a first-order slip (error ~ h*) would exceed it by an order of magnitude.
+is <= 0.45 (docs/parts/hydro-verify.md), so ``K_AGREE * h*^2`` with K_AGREE = 1 leaves a
+margin >= 2 while a first-order slip (error ~ h*) would exceed it by an order of magnitude.
 """
 
 from __future__ import annotations
@@ -62,6 +62,9 @@ IDS = [v[0] for v in IMPLICIT]
 
 
 def h_star(problem, nz: int) -> float:
+    """Cell size in the variable the grid is uniform in: z* = z^{beta/2} (eq. 2) or z (eq. 1)."""
+    if isinstance(problem, hydro.FractionalProblem):
+        return problem.L / nz
     return problem.L ** (problem.beta / 2) / nz
 
 
