@@ -71,6 +71,7 @@ arr_iv = ti.types.ndarray(dtype=ivec3, ndim=1)
 arr_f = ti.types.ndarray(dtype=ti.f64, ndim=1)
 arr_i = ti.types.ndarray(dtype=ti.i32, ndim=1)
 arr_i2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
+arr_l2 = ti.types.ndarray(dtype=ti.i64, ndim=2)
 
 
 # --------------------------------------------------------------------------- random numbers
@@ -249,12 +250,43 @@ def check_skin(i: ti.i32, xnext: vec3, xref: ti.template(), flags: ti.template()
         flags[F_REBUILD] = 1
 
 
+@ti.func
+def cached_pair_sum(i: ti.i32, xi: vec3, ri: ti.f64, level: ti.i64, src: ti.i32,
+                    pos: ti.template(), vel: ti.template(), acc: ti.template(),
+                    radius: ti.template(), nbr: ti.template(), ncount: ti.template(),
+                    fcache: ti.template(), ctime: ti.template(), prm: ti.template(),
+                    kind: ti.template()) -> vec3:
+    """sum_j F_ij at the positions of ``level`` (read from buffer ``src``), reusing the value
+    stored at level ctime[i, 0] when neither i nor any neighbour has moved since
+    (ctime[j, 1] = level at which j's position last changed).
+
+    The reuse never changes a bit: with unchanged positions and the same list the gather
+    would repeat the same operations (a rebuild invalidates every cache).  So the decision
+    may even race on the parallel path.  It makes resting regions of a slope cheap.
+    """
+    tc = ctime[i, 0]
+    ok = tc >= 0 and ctime[i, 1] <= tc
+    if ok:
+        for k in range(ncount[i]):
+            if ctime[nbr[i, k], 1] > tc:
+                ok = False
+                break
+    f = vec3(0.0)
+    if ok:
+        f = fcache[i]
+    else:
+        f = gather(i, xi, ri, pos, vel, acc, src, radius, nbr, ncount, prm, kind, False)
+        fcache[i] = f
+        ctime[i, 0] = level
+    return f
+
+
 # --------------------------------------------------------------------------- step bodies
 @ti.func
 def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
                vel: ti.template(), acc: ti.template(), xref: ti.template(),
                mobile: ti.template(), trig: ti.template(), radius: ti.template(),
-               mat: ti.template(),
+               mat: ti.template(), fcache: ti.template(), ctime: ti.template(),
                nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
                flags: ti.template(), kind: ti.template()):
     """Eq. (14): r' = r + v dt, v' = v + F(r, v) dt / M, everything at the old time."""
@@ -265,7 +297,8 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.templat
     m = mat[i][0]
     dt = prm[P_DT]
     g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
-    fp = gather(i, x, r, pos, vel, acc, p, radius, nbr, ncount, prm, kind, False)
+    fp = cached_pair_sum(i, x, r, step, p, pos, vel, acc, radius, nbr, ncount, fcache, ctime,
+                         prm, kind)
     fi = m * g + fp
     mob = 1 - at_rest(fi, v, mat[i][1], prm)
     mark_trigger(i, mob, ti.cast(step, ti.f64) * dt, mobile, trig)
@@ -274,6 +307,7 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.templat
         a = (fi + wall_force(x, r, prm)) / m + velocity_forces(v, mu, m, prm)
         xn = x + v * dt
         pos[q, i] = xn
+        ctime[i, 1] = step + 1
         vel[q, i] = v + a * dt
         acc[q, i] = a
         check_skin(i, xn, xref, flags, prm)
@@ -287,7 +321,7 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.templat
 def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
                      vel: ti.template(), acc: ti.template(), xref: ti.template(),
                      mobile: ti.template(), trig: ti.template(), radius: ti.template(),
-                     mat: ti.template(),
+                     mat: ti.template(), fcache: ti.template(), ctime: ti.template(),
                      nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
                      flags: ti.template(), kind: ti.template(), integrator: ti.template()):
     """Eq. (15) (Heun) or velocity Verlet from (r, v, a)(t) to (r, v, a)(t + dt).
@@ -307,7 +341,8 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
     s1 = step + 1
     g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
     xn = pos[q, i]  # r' = r + v dt + a dt^2 / 2, written for every particle by the caller
-    fp = gather(i, xn, r, pos, vel, acc, q, radius, nbr, ncount, prm, kind, False)
+    fp = cached_pair_sum(i, xn, r, s1, q, pos, vel, acc, radius, nbr, ncount, fcache, ctime,
+                         prm, kind)
     fi = m * g + fp
     apos = (fi + wall_force(xn, r, prm)) / m
     vn = vec3(0.0)
@@ -337,20 +372,32 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
 @ti.func
 def body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
          vel: ti.template(), acc: ti.template(), xref: ti.template(), mobile: ti.template(),
-         trig: ti.template(), radius: ti.template(), mat: ti.template(), nbr: ti.template(),
+         trig: ti.template(), radius: ti.template(), mat: ti.template(),
+         fcache: ti.template(), ctime: ti.template(), nbr: ti.template(),
          ncount: ti.template(), prm: ti.template(),
          flags: ti.template(), kind: ti.template(), integrator: ti.template()):
     if ti.static(integrator == EULER):
-        euler_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, mat,
-                   nbr, ncount, prm, flags, kind)
+        euler_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, mat, fcache,
+                   ctime, nbr, ncount, prm, flags, kind)
     else:
         heun_verlet_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, mat,
-                         nbr, ncount, prm, flags, kind, integrator)
+                         fcache, ctime, nbr, ncount, prm, flags, kind, integrator)
+
+
+@ti.func
+def prepare(i: ti.i32, p: ti.i32, step: ti.i64, pos: ti.template(), vel: ti.template(),
+            acc: ti.template(), mobile: ti.template(), ctime: ti.template(),
+            prm: ti.template()):
+    """Heun/Verlet first pass: r' = r + v dt + a dt^2 / 2 into the new buffer; a mobile
+    particle's position changes at level step + 1."""
+    pos[1 - p, i] = predict(pos[p, i], vel[p, i], acc[p, i], prm[P_DT])
+    if mobile[i] == 1:
+        ctime[i, 1] = step + 1
 
 
 @ti.kernel
 def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig: arr_f,
-        radius: arr_f, mat: arr_v, nbr: arr_i2, ncount: arr_i,
+        radius: arr_f, mat: arr_v, fcache: arr_v, ctime: arr_l2, nbr: arr_i2, ncount: arr_i,
         prm: arr_f, flags: arr_i, slot: ti.i32, step0: ti.i64, nsteps: ti.i32, seed: ti.u32,
         kind: ti.template(), integrator: ti.template(), serial: ti.template()) -> ti.i32:
     """Advance up to ``nsteps`` steps from buffer ``slot``; returns 2 * done + rebuild flag.
@@ -369,19 +416,18 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
             p = (slot + done) % 2
             if ti.static(integrator != EULER):
                 for i in range(n):  # r' of every particle once, instead of per neighbour
-                    pos[1 - p, i] = predict(pos[p, i], vel[p, i], acc[p, i], prm[P_DT])
+                    prepare(i, p, step0 + done, pos, vel, acc, mobile, ctime, prm)
             for i in range(n):
                 body(i, p, step0 + done, seed, pos, vel, acc, xref, mobile, trig, radius, mat,
-                     nbr, ncount, prm, flags, kind, integrator)
+                     fcache, ctime, nbr, ncount, prm, flags, kind, integrator)
             done += 1
     else:
         if ti.static(integrator != EULER):
             for i in range(n):
-                p = slot % 2
-                pos[1 - p, i] = predict(pos[p, i], vel[p, i], acc[p, i], prm[P_DT])
+                prepare(i, slot % 2, step0, pos, vel, acc, mobile, ctime, prm)
         for i in range(n):
-            body(i, slot % 2, step0, seed, pos, vel, acc, xref, mobile, trig, radius, mat, nbr,
-                 ncount, prm, flags, kind, integrator)
+            body(i, slot % 2, step0, seed, pos, vel, acc, xref, mobile, trig, radius, mat,
+                 fcache, ctime, nbr, ncount, prm, flags, kind, integrator)
         done = 1
     return 2 * done + flags[F_REBUILD]
 
@@ -436,7 +482,7 @@ def cell_slot(c: ivec3, mask: ti.i32) -> ti.i32:
 @ti.kernel
 def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: arr_iv,
             keys: arr_i, order: arr_i, start: arr_i, count: arr_i, nbr: arr_i2, ncount: arr_i,
-            inv_cell: ti.f64, reach2: ti.f64, mask: ti.i32, flags: arr_i,
+            inv_cell: ti.f64, reach2: ti.f64, mask: ti.i32, flags: arr_i, ctime: arr_l2,
             serial: ti.template()) -> ti.i32:
     """Rebuild every neighbour list in one call; returns the largest list length needed.
 
@@ -461,6 +507,7 @@ def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: ar
                   ti.floor(x[2] * inv_cell, ti.i32))
         cells[i] = c
         keys[i] = cell_slot(c, mask)
+        ctime[i, 0] = -1  # cached pair sums belong to the old list
     ti.loop_config(serialize=True)
     for _ in range(1):
         flags[F_REBUILD] = 0

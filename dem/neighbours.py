@@ -49,14 +49,14 @@ class NeighbourList:
         self.builds = 0
 
     def build(self, pos: ti.Ndarray, slot: int, xref: ti.Ndarray, flags: ti.Ndarray,
-              from_xref: bool = False) -> None:
+              ctime: ti.Ndarray, from_xref: bool = False) -> None:
         """Rebuild from the positions in buffer ``slot`` (copied to ``xref``), or from ``xref``
         itself (``from_xref``, used by checkpoints so the list is the same as before).  One
         kernel call; a second one only when the capacity per particle has to grow."""
         while True:
             need = K.rebuild(pos, slot, int(from_xref), xref, self.cells, self.keys, self.order,
                              self.start, self.count, self.nbr, self.ncount, 1.0 / self.reach,
-                             self.reach**2, self.mask, flags, self.serial)
+                             self.reach**2, self.mask, flags, ctime, self.serial)
             if need <= self.capacity:
                 break
             self.capacity = int(need * 1.25) + 4

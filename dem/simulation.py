@@ -95,6 +95,9 @@ class Simulation:
         self._mat = ti.ndarray(K.vec3, shape=(n,))  # (M, F_s + C', exp(-k_theta theta))
         self._prm = ti.ndarray(ti.f64, shape=(K.N_PARAMS,))
         self._flags = ti.ndarray(ti.i32, shape=(K.N_FLAGS,))
+        # cached pair-force sums: value, (level computed, level the particle last moved)
+        self._fcache = ti.ndarray(K.vec3, shape=(n,))
+        self._ctime = ti.ndarray(ti.i64, shape=(n, 2))
 
         self._pos.from_numpy(np.stack([x, x]))
         zeros = np.zeros((2, n, 3))
@@ -104,10 +107,12 @@ class Simulation:
         self._trig.from_numpy(np.full(n, np.inf))
         self._radius.from_numpy(r)
         self._flags.from_numpy(np.zeros(K.N_FLAGS, dtype=np.int32))
+        self._fcache.from_numpy(np.zeros((n, 3)))
+        self._ctime.from_numpy(np.full((n, 2), -1, dtype=np.int64))
         self._prm.from_numpy(self._params())
         self._nl = NeighbourList(n, self._reach(), config.max_neighbours, serial=self._serial)
         self._update_material()
-        self._nl.build(self._pos, 0, self._xref, self._flags)
+        self._nl.build(self._pos, 0, self._xref, self._flags, self._ctime)
         self._refresh(set_mobility=True)
 
     # ------------------------------------------------------------------ setup helpers
@@ -172,12 +177,12 @@ class Simulation:
         remaining = int(n)
         self._cache.clear()
         if remaining and self._pending:  # only after loading a state taken mid-rebuild
-            self._nl.build(self._pos, self._slot, self._xref, self._flags)
+            self._nl.build(self._pos, self._slot, self._xref, self._flags, self._ctime)
             self._pending = False
         while remaining > 0:
             nl = self._nl
             ret = K.run(self._pos, self._vel, self._acc, self._xref, self._mobile, self._trig,
-                        self._radius, self._mat, nl.nbr, nl.ncount,
+                        self._radius, self._mat, self._fcache, self._ctime, nl.nbr, nl.ncount,
                         self._prm, self._flags, self._slot, self._steps,
                         remaining if self._serial else 1, self.seed, self._kind, self._int,
                         self._serial)
@@ -186,7 +191,7 @@ class Simulation:
             self._slot = (self._slot + done) % 2
             remaining -= done
             if ret % 2:
-                self._nl.build(self._pos, self._slot, self._xref, self._flags)
+                self._nl.build(self._pos, self._slot, self._xref, self._flags, self._ctime)
 
     # ------------------------------------------------------------------ water and depth
     def set_water_content(self, theta: np.ndarray) -> None:
@@ -309,7 +314,7 @@ class Simulation:
     def memory_bytes(self) -> int:
         """Bytes of all per-particle device arrays, neighbour list and hash table included."""
         n = self.n
-        device = n * (3 * 2 * 24 + 24 + 4 + 8 * 5)
+        device = n * (3 * 2 * 24 + 24 + 4 + 8 * 2 + 24 + 24 + 16)
         host = n * 8 * 6  # radii, masses, theta, rn1, depth, c_k
         return device + host + self._nl.memory_bytes()
 
@@ -357,5 +362,5 @@ class Simulation:
         self._rn1 = np.asarray(state["rn1"], dtype=np.float64).copy()
         self._update_material()
         self._xref.from_numpy(np.asarray(state["reference_positions"], dtype=np.float64))
-        self._nl.build(self._pos, 0, self._xref, self._flags, from_xref=True)
+        self._nl.build(self._pos, 0, self._xref, self._flags, self._ctime, from_xref=True)
         self._pending = bool(state.get("rebuild_pending", 0))
