@@ -7,6 +7,7 @@ stochastic variation is removed (no jitter, equal masses, no cohesion / friction
 variations).
 
     python examples/first_trigger_sweep.py [--scene simulation1] [--out sweep]
+        [--a 0.1] [--D 1] [--rain inf] [--grid 10 5 10]
 
 Writes ``OUT/first_trigger_sweep.json`` and ``OUT/first_trigger_sweep.png`` and prints the
 table (trigger time per alpha / beta and slope angle).
@@ -41,7 +42,8 @@ def deterministic(raw: dict, grid: tuple[int, int, int]) -> dict:
     else:
         p["r_max"] = p.get("r_min", 0.5)
     d = raw["dem"]
-    d.update(stop="first_trigger", cohesion_variation=0.0, friction_variation=0.0, steps=20000)
+    d.update(stop="first_trigger", cohesion_variation=0.0, friction_variation=0.0,
+             steps=100000)
     raw["hydro"].update(k_sigma=0.0, noise=0.0)
     raw["output"] = {"write": ["timeseries"], "columns_every": 0, "snapshot_interval": 0,
                      "checkpoint_interval": 0}
@@ -62,8 +64,17 @@ def main(argv=None) -> dict:
     ap.add_argument("--scene", default="simulation1")
     ap.add_argument("--out", default="sweep")
     ap.add_argument("--grid", type=int, nargs=3, default=[10, 5, 10])
+    # With the Simulation 1 hydrology (a = 1, D = 100) the first failure is a surface particle
+    # at t ~ 0.2, where theta ~ a t whatever alpha and beta: the sweep uses a slow rain on a
+    # slowly diffusing soil, so the first trigger waits for the infiltration (t > 1).
+    ap.add_argument("--a", type=float, default=0.1, help="rain rate a (default 0.1)")
+    ap.add_argument("--D", type=float, default=1.0, help="diffusivity D (default 1)")
+    ap.add_argument("--rain", type=float, default=float("inf"),
+                    help="rain duration (default inf: it rains until the trigger)")
     args = ap.parse_args(argv)
     raw = deterministic(load_scene(args.scene).extra["raw"], tuple(args.grid))
+    raw["rain"].update(a=args.a, duration=args.rain)
+    raw["hydro"]["D"] = args.D
     res: dict = {"alpha": {}, "beta": {}}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
