@@ -565,10 +565,12 @@ class Run:
     # --------------------------------------------------------------------------------------
     def _summary(self) -> dict:
         dem_config = None
-        if self.scene.dem_config is not None:
+        cfg = self.sim.config if self.sim is not None else self.scene.dem_config
+        if cfg is not None:
             import dataclasses
 
-            dem_config = output._json_safe(dataclasses.asdict(self.scene.dem_config))
+            # the simulation's config: container size inferred from the particles included
+            dem_config = output._json_safe(dataclasses.asdict(cfg))
         return {
             "scene": self.res,
             "versions": output.versions(),
