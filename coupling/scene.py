@@ -377,6 +377,7 @@ def resolve(raw: dict, source: str = "") -> Scene:
         init_keys = {k: Key(_kind_of_default(v), _plain(v)) for k, v in
                      _initial_params(kind).items()}
         res["particles"] = _section(raw, "particles", init_keys)
+        _check_initial(kind, res["particles"], res["scene"]["seed"])
         dem_fields = _dem_config_fields()
         dem_keys = {k: Key(_kind_of_default(v), _plain(v)) for k, v in dem_fields.items()
                     if k not in SCHEMA["dem"]}
@@ -402,6 +403,18 @@ def resolve(raw: dict, source: str = "") -> Scene:
                 res["rain"]["duration"]) else 1.0
     _build_hydro(scene)
     return scene
+
+
+def _check_initial(kind: str, p: dict, seed: int) -> None:
+    """Let dem.initial validate the [particles] values now (on a 2 x 2 x 2 grid, cheap)."""
+    import dem.initial
+
+    kwargs = {k: v for k, v in p.items() if k not in ("kind", "nx", "ny", "nz")
+              and v is not None}
+    try:
+        getattr(dem.initial, kind)(2, 2, 2, seed=seed, **kwargs)
+    except (ValueError, TypeError) as err:
+        raise _prefix_error("particles", err) from err
 
 
 def _build_dem_config(d: dict, dem_fields: dict):

@@ -102,6 +102,8 @@ def test_dem_keys_validated_against_demconfig():
         loads_scene(base + "walls = 1\n")
     with pytest.raises(SceneError, match=r"^dem\.stop"):
         loads_scene(base + "stop = 'later'\n")
+    with pytest.raises(SceneError, match=r"^particles\.jitter=0\.9"):
+        loads_scene(base.replace("nz = 3", "nz = 3\njitter = 0.9"))
     with pytest.raises(SceneError, match=r"^particles\.jiter"):
         loads_scene(base.replace("nz = 3", "nz = 3\njiter = 0.1"))
     ft = loads_scene(base + "stop = 'first_trigger'\n")
