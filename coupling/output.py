@@ -70,18 +70,19 @@ class TimeSeries:
                 f.writelines(self._rows)
             self._rows.clear()
 
-    def truncate_after(self, step: int, every: int) -> None:
+    def truncate_after(self, step: int, every: int, final: int | None = None) -> None:
         """Keep the rows a run that never stopped would have up to ``step``.
 
         Rows after ``step`` (what a resume from ``step`` rewrites) and the extra final row of
-        a run that ended off the ``every`` grid are dropped.
+        a run that ended off the ``every`` grid are dropped, unless that row is at ``final``
+        (the last step of the run being resumed).
         """
         self._rows.clear()
         lines = self.path.read_text().splitlines(keepends=True)
 
         def keep_row(ln: str) -> bool:
             s = int(ln.split(",", 1)[0])
-            return s <= step and s % every == 0
+            return s <= step and (s % every == 0 or s == final)
 
         keep = [lines[0]] + [ln for ln in lines[1:] if ln.strip() and keep_row(ln)]
         _atomic_write_text(self.path, "".join(keep))

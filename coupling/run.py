@@ -319,14 +319,15 @@ class Run:
         self.wall_before = float(meta["wall_time"])
         self.first_trigger_time = meta.get("first_trigger_time")
         sn = self.res["output"]["snapshot_interval"]
-        self.snapshots = [s for s in meta["snapshots"] if s <= self.step and sn and s % sn == 0]
+        self.snapshots = [s for s in meta["snapshots"]
+                          if s <= self.step and sn and (s % sn == 0 or s == self.total)]
         if self.sim is not None and dem_state is not None:
             self.sim.load_state(dem_state)
             self.theta_p = np.asarray(meta["arrays"]["theta_p"], dtype=float)
             self.sim.set_water_content(self.theta_p)
         hyd.load_state(hyd_state)
         if ts is not None:
-            ts.truncate_after(self.step, self.res["output"]["timeseries_every"])
+            ts.truncate_after(self.step, self.res["output"]["timeseries_every"], self.total)
         self._prune_snapshots()
         log.info("resumed from %s (step %d)", path.name, self.step)
 

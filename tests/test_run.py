@@ -302,3 +302,17 @@ columns_every = 10
     np.testing.assert_allclose(c["theta"], c["k"][None, :, None] * ref.theta[:, None, :],
                                rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(c["theta"][5, :, 0], c["k"] * 0.5, rtol=1e-12)  # a t at t=0.5
+
+
+def test_resuming_a_finished_run_changes_nothing(tmp_path):
+    # 95 steps: the final time-series row and snapshot are off their 10 / 100 step grids
+    scene = loads_scene(tiny(), "tiny.toml").with_steps(95)
+    out = tmp_path / "r"
+    run(scene, out)
+    before = {n: (out / n).read_bytes() for n in ("timeseries.csv", "triggers.csv",
+                                                  "particles.pvd")}
+    assert before["timeseries.csv"].decode().splitlines()[-1].startswith("95,")
+    s = run(scene, out, resume=True)
+    assert s["status"] == "completed" and s["steps"] == 95
+    for n, b in before.items():
+        assert (out / n).read_bytes() == b, n
