@@ -124,7 +124,7 @@ def pair_force(d: vec3, ri: ti.f64, rj: ti.f64, sig0: ti.f64, lr0: ti.f64, k1: t
     if ti.static(kind == EQ11):
         sigma = ri + rj
         lr = lr0 * sigma
-    r2 = d.dot(d)
+    r2 = ti.max(d.dot(d), 1e-200)  # coincident centres give 0, not NaN
     s2 = sigma * sigma
     c = s2 / (r2 * ti.sqrt(r2))  # (r / sigma)^-2 / r
     coef = ti.select(r2 < s2, -k1, ti.select(r2 > s2, k2, 0.0))
