@@ -48,8 +48,9 @@ def test_state_round_trip_is_bit_identical():
         times = [0.13, 0.4, 0.55, 0.61, 0.9]
 
         def make(dt=dt, corrector=corrector):
-            return ColumnBatch(_pb(), 5, nz=12, dt=dt, noise=noise, corrector=corrector,
-                               k=np.linspace(0.5, 1.5, 5))
+            # 9 columns: the Thomas sweep path for "solve"
+            return ColumnBatch(_pb(), 9, nz=12, dt=dt, noise=noise, corrector=corrector,
+                               k=np.linspace(0.5, 1.5, 9))
 
         a = make()
         a.advance(times[0])
