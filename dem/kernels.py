@@ -524,7 +524,7 @@ def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: ar
             k = keys[i]
             order[start[k] + count[k]] = i
             count[k] += 1
-    cap = nbr.shape[1]
+    cap = nbr.shape[1] - 1  # the last column is scratch for the branch-free append
     need = 0
     if ti.static(serial):
         ti.loop_config(serialize=True)
@@ -538,12 +538,11 @@ def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: ar
             for k in range(start[s], start[s] + count[s]):
                 j = order[k]
                 cj = cells[j]
-                if j != i and cj[0] == cc[0] and cj[1] == cc[1] and cj[2] == cc[2]:
-                    d = xref[j] - xi
-                    if d.dot(d) <= reach2:
-                        if c < cap:
-                            nbr[i, c] = j
-                        c += 1
+                d = xref[j] - xi
+                ok = (j != i) & (cj[0] == cc[0]) & (cj[1] == cc[1]) & (cj[2] == cc[2]) & (
+                    d.dot(d) <= reach2)
+                nbr[i, ti.min(c, cap)] = j  # written always, kept only if ok (branch-free)
+                c += ti.select(ok != 0, 1, 0)
         ncount[i] = ti.min(c, cap)
         ti.atomic_max(need, c)
     return need

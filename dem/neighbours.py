@@ -45,7 +45,7 @@ class NeighbourList:
         self.start = ti.ndarray(ti.i32, shape=(1 << self.bits,))
         self.count = ti.ndarray(ti.i32, shape=(1 << self.bits,))
         self.ncount = ti.ndarray(ti.i32, shape=(n,))
-        self.nbr = ti.ndarray(ti.i32, shape=(n, self.capacity))
+        self.nbr = ti.ndarray(ti.i32, shape=(n, self.capacity + 1))  # + scratch column
         self.builds = 0
 
     def build(self, pos: ti.Ndarray, slot: int, xref: ti.Ndarray, flags: ti.Ndarray,
@@ -61,13 +61,13 @@ class NeighbourList:
                 break
             self.capacity = int(need * 1.25) + 4
             log.info("neighbour capacity grows to %d per particle", self.capacity)
-            self.nbr = ti.ndarray(ti.i32, shape=(self.n, self.capacity))
+            self.nbr = ti.ndarray(ti.i32, shape=(self.n, self.capacity + 1))
         self.builds += 1
 
     def memory_bytes(self) -> int:
         """Bytes held by the list and the hash table."""
         n, t = self.n, 1 << self.bits
-        return n * (12 + 4 + 4 + 4) + 2 * 4 * t + 4 * n * self.capacity
+        return n * (12 + 4 + 4 + 4) + 2 * 4 * t + 4 * n * (self.capacity + 1)
 
     def pairs(self) -> np.ndarray:
         """All listed (i, j) with i < j, shape (P, 2), sorted (for tests)."""
