@@ -436,6 +436,9 @@ class Run:
         self.first_trigger_time = float(tt[fin].min()) if fin.any() else None
         self.triggered_fraction = float(fin.mean())
         obs = getattr(self, "_last_obs", None)
+        if obs is None:  # e.g. a resume of a finished run: no event ran in this process
+            with contextlib.suppress(Diverged):
+                obs = self._observe(self.step)
         self.final_mean_velocity = (None if obs is None else
                                     [float(x) for x in obs["mean_v"]])
 

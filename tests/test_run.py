@@ -312,7 +312,10 @@ def test_resuming_a_finished_run_changes_nothing(tmp_path):
     before = {n: (out / n).read_bytes() for n in ("timeseries.csv", "triggers.csv",
                                                   "particles.pvd")}
     assert before["timeseries.csv"].decode().splitlines()[-1].startswith("95,")
+    first = json.loads((out / "summary.json").read_text())
     s = run(scene, out, resume=True)
     assert s["status"] == "completed" and s["steps"] == 95
+    for key in ("first_trigger_time", "triggered_fraction", "final_mean_velocity"):
+        assert s[key] == first[key], key
     for n, b in before.items():
         assert (out / n).read_bytes() == b, n
