@@ -107,3 +107,15 @@ def test_checkpoint_continues_bit_identically(integrator):
     assert all(np.array_equal(x, y) for x, y in zip(_arrays(full), _arrays(resumed),
                                                      strict=True))
     assert full.kinetic_energy() > 0
+
+
+def test_parallel_list_scan_matches_brute_force(monkeypatch):
+    """The rebuild's scan runs in parallel for large N; force that path on a small set."""
+    import dem.neighbours as nb
+
+    monkeypatch.setattr(nb, "PARALLEL_SCAN_FROM", 0)
+    pos, radii, masses = dem.initial.simulation2(6, 5, 4, seed=8)
+    cfg = FREE.replace(force="eq11", k1=0.003, k2=0.001)
+    sim = dem.Simulation(pos, radii, masses, cfg)
+    assert not sim._nl.serial
+    assert _same(sim.interacting_pairs(), _bf(sim))
