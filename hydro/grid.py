@@ -4,8 +4,11 @@ Space: ``nz`` cells, ``nz + 1`` nodes uniform in the transformed depth z* = z^{b
 (fractal) or in z (fractional, where z* = z). Time: steps uniform in t* = t^alpha with
 ``n = ceil(t_end / dt)`` steps (so ``dt`` is the physical step for alpha = 1 and sets the step
 count otherwise), with the end of the rain inserted as a node so the surface switch is exact.
-Outputs at ``t_eval`` are linear interpolations in t* between the two bracketing steps,
-which is second order in the step like the schemes themselves.
+Outputs at ``t_eval`` are linear interpolations in physical t between the two bracketing
+steps: second order in the step like the schemes themselves, exact for the boundary data (which
+are linear in t), and a convex combination of two admissible states, so an output never leaves
+the maximum-principle bound (interpolating in t* would overshoot it for alpha < 1, where a*t is
+convex in t*).
 """
 
 from __future__ import annotations
@@ -90,28 +93,30 @@ class Recorder:
     """Collects theta at ``grid.t_eval`` while a backend steps through ``grid.tstar``.
 
     Call :meth:`push` with every step node in order (the initial state included); outputs
-    falling inside (previous node, this node] are linearly interpolated in t*.
+    falling inside (previous node, this node] are linearly interpolated in physical t.
     """
 
     def __init__(self, problem, grid: Grid, shape_tail: tuple[int, ...] | None = None):
-        self.targets = to_tstar(problem, grid.t_eval)
+        self._problem = problem
+        self.targets = np.asarray(grid.t_eval, dtype=float)
         tail = shape_tail if shape_tail is not None else (grid.nz + 1,)
         self.out = np.full((self.targets.size, *tail), np.nan)
         self._next = 0
         self._prev: tuple[float, np.ndarray] | None = None
 
     def push(self, tstar: float, theta: np.ndarray) -> None:
+        t = float(to_t(self._problem, tstar))
         k = self._next
-        while k < self.targets.size and self.targets[k] <= tstar * (1 + 1e-13) + 1e-300:
-            if self._prev is None or tstar == self._prev[0]:
+        while k < self.targets.size and self.targets[k] <= t * (1 + 1e-13) + 1e-300:
+            if self._prev is None or t == self._prev[0]:
                 self.out[k] = theta
             else:
                 t0, th0 = self._prev
-                w = (self.targets[k] - t0) / (tstar - t0)
+                w = (self.targets[k] - t0) / (t - t0)
                 self.out[k] = (1 - w) * th0 + w * theta
             k += 1
         self._next = k
-        self._prev = (tstar, np.array(theta, copy=True))
+        self._prev = (t, np.array(theta, copy=True))
 
     @property
     def done(self) -> bool:

@@ -58,13 +58,16 @@ def test_grid_is_uniform_in_transformed_variables_and_hits_rain_end():
     assert math.isclose(g.tstar[-1], 1.0)
 
 
-def test_recorder_interpolates_linearly_in_tstar():
-    p = hydro.FractalProblem(L=1.0, D=1.0, alpha=1.0, beta=2.0, a=1.0)
-    g = make_grid(p, 1.0, 2, 0.5, t_eval=[0.0, 0.25, 1.0])
+def test_recorder_interpolates_linearly_in_t_and_keeps_the_bound():
+    # alpha = 0.1: the surface value a*t is strongly convex in t*; interpolating outputs in
+    # physical t reproduces it exactly, so an output between steps never exceeds a*t.
+    p = hydro.FractalProblem(L=1.0, D=1.0, alpha=0.1, beta=2.0, a=1.0)
+    g = make_grid(p, 1.0, 2, 0.5, t_eval=[0.0, 0.1, 0.3, 1.0])
     rec = Recorder(p, g)
-    for ts in g.tstar:  # a field linear in t is reproduced exactly
-        rec.push(ts, np.full(3, 2.0 * ts))
-    assert np.allclose(rec.out[:, 0], [0.0, 0.5, 2.0])
+    for ts, t in zip(g.tstar, g.t, strict=True):
+        rec.push(ts, np.full(3, p.surface(t)))
+    assert np.allclose(rec.out[:, 0], [0.0, 0.1, 0.3, 1.0])
+    assert np.all(rec.out[:, 0] <= [p.theta_max(t) for t in g.t_eval])
 
 
 def test_noise_is_reproducible_and_vanishes_on_boundaries():
