@@ -341,6 +341,10 @@ class Simulation:
             if state[key] != getattr(self, key):
                 raise ValueError(f"state[{key!r}]={state[key]!r} differs from this simulation's "
                                  f"{getattr(self, key)!r}")
+        radii = np.asarray(state["radii"], dtype=np.float64)
+        if radii.shape != (n,) or radii.max() > self._radii.max():
+            raise ValueError(f"state radii (max {radii.max()!r}) exceed this simulation's "
+                             f"(max {self._radii.max()!r}): the neighbour reach would be wrong")
         self._cache.clear()
         self._slot = 0
         self._steps = int(state["steps"])
