@@ -546,3 +546,12 @@ def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: ar
         ncount[i] = ti.min(c, cap)
         ti.atomic_max(need, c)
     return need
+
+
+@ti.kernel
+def sample_gaussians(seed: ti.u32, step: ti.i64, clip: ti.f64, out: arr_f):
+    """out[2i], out[2i+1] = the (rgn1, rgn2) pair of particle i at ``step`` (diagnostics)."""
+    for i in range(out.shape[0] // 2):
+        g = gaussian_pair(seed, step, i, clip)
+        out[2 * i] = g[0]
+        out[2 * i + 1] = g[1]

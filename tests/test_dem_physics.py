@@ -200,3 +200,26 @@ def test_mohr_coulomb_threshold(factor, moves):
     else:
         assert moved == 0.0 and np.isinf(sim.trigger_times[0])
         assert np.all(sim.velocities == 0)
+
+
+def test_friction_variation_is_standard_normal_per_step_and_particle():
+    """rgn1, rgn2 of Section 3: N(0, 1), independent, fresh per step, fixed by the seed."""
+    import taichi as ti
+    from scipy import stats
+
+    from dem import kernels, runtime
+
+    runtime.init()
+
+    def draw(seed, step, n=40000):
+        out = ti.ndarray(ti.f64, shape=(2 * n,))
+        kernels.sample_gaussians(seed, step, 8.0, out)
+        return out.to_numpy().reshape(n, 2)
+
+    a = draw(1, 10)
+    assert abs(a.mean()) < 0.01 and abs(a.std() - 1) < 0.01
+    assert abs(np.corrcoef(a[:, 0], a[:, 1])[0, 1]) < 0.02
+    assert stats.kstest(a.ravel(), "norm").pvalue > 1e-3
+    b = draw(1, 11)
+    assert abs(np.corrcoef(a[:, 0], b[:, 0])[0, 1]) < 0.02
+    assert np.array_equal(a, draw(1, 10)) and not np.array_equal(a, draw(2, 10))
