@@ -199,27 +199,21 @@ def predict(x: vec3, v: vec3, a: vec3, dt: ti.f64) -> vec3:
 
 
 @ti.func
-def gather(i: ti.i32, xi: vec3, ri: ti.f64, pos: ti.template(), vel: ti.template(),
-           acc: ti.template(), p: ti.i32, radius: ti.template(), nbr: ti.template(),
-           ncount: ti.template(), prm: ti.template(), kind: ti.template(),
-           predicted: ti.template()) -> vec3:
-    """sum_j F_ij over the neighbour list, at current (Euler) or predicted (Heun, Verlet)
-    positions of the neighbours."""
+def gather(i: ti.i32, xi: vec3, ri: ti.f64, pos: ti.template(), p: ti.i32,
+           radius: ti.template(), nbr: ti.template(), ncount: ti.template(),
+           prm: ti.template(), kind: ti.template()) -> vec3:
+    """sum_j F_ij over the neighbour list of i, neighbours read from buffer ``p``."""
     f = vec3(0.0)
-    dt = prm[P_DT]
     sig0 = prm[P_D]
     lr0 = prm[P_LR]
     k1 = prm[P_K1]
     k2 = prm[P_K2]
     for k in range(ncount[i]):
         j = nbr[i, k]
-        xj = pos[p, j]
-        if ti.static(predicted):
-            xj = predict(xj, vel[p, j], acc[p, j], dt)
         rj = ri
         if ti.static(kind == EQ11):
             rj = radius[j]
-        f += pair_force(xj - xi, ri, rj, sig0, lr0, k1, k2, kind)
+        f += pair_force(pos[p, j] - xi, ri, rj, sig0, lr0, k1, k2, kind)
     return f
 
 
@@ -252,10 +246,9 @@ def check_skin(i: ti.i32, xnext: vec3, xref: ti.template(), flags: ti.template()
 
 @ti.func
 def cached_pair_sum(i: ti.i32, xi: vec3, ri: ti.f64, level: ti.i64, src: ti.i32,
-                    pos: ti.template(), vel: ti.template(), acc: ti.template(),
-                    radius: ti.template(), nbr: ti.template(), ncount: ti.template(),
-                    fcache: ti.template(), ctime: ti.template(), prm: ti.template(),
-                    kind: ti.template()) -> vec3:
+                    pos: ti.template(), radius: ti.template(), nbr: ti.template(),
+                    ncount: ti.template(), fcache: ti.template(), ctime: ti.template(),
+                    prm: ti.template(), kind: ti.template()) -> vec3:
     """sum_j F_ij at the positions of ``level`` (read from buffer ``src``), reusing the value
     stored at level ctime[i, 0] when neither i nor any neighbour has moved since
     (ctime[j, 1] = level at which j's position last changed).
@@ -275,7 +268,7 @@ def cached_pair_sum(i: ti.i32, xi: vec3, ri: ti.f64, level: ti.i64, src: ti.i32,
     if ok:
         f = fcache[i]
     else:
-        f = gather(i, xi, ri, pos, vel, acc, src, radius, nbr, ncount, prm, kind, False)
+        f = gather(i, xi, ri, pos, src, radius, nbr, ncount, prm, kind)
         fcache[i] = f
         ctime[i, 0] = level
     return f
@@ -297,8 +290,7 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.templat
     m = mat[i][0]
     dt = prm[P_DT]
     g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
-    fp = cached_pair_sum(i, x, r, step, p, pos, vel, acc, radius, nbr, ncount, fcache, ctime,
-                         prm, kind)
+    fp = cached_pair_sum(i, x, r, step, p, pos, radius, nbr, ncount, fcache, ctime, prm, kind)
     fi = m * g + fp
     mob = 1 - at_rest(fi, v, mat[i][1], prm)
     mark_trigger(i, mob, ti.cast(step, ti.f64) * dt, mobile, trig)
@@ -341,8 +333,7 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
     s1 = step + 1
     g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
     xn = pos[q, i]  # r' = r + v dt + a dt^2 / 2, written for every particle by the caller
-    fp = cached_pair_sum(i, xn, r, s1, q, pos, vel, acc, radius, nbr, ncount, fcache, ctime,
-                         prm, kind)
+    fp = cached_pair_sum(i, xn, r, s1, q, pos, radius, nbr, ncount, fcache, ctime, prm, kind)
     fi = m * g + fp
     apos = (fi + wall_force(xn, r, prm)) / m
     vn = vec3(0.0)
@@ -447,7 +438,7 @@ def refresh(pos: arr_v2, vel: arr_v2, acc: arr_v2, mobile: arr_i, trig: arr_f, r
         r = radius[i]
         m = mat[i][0]
         g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
-        fi = m * g + gather(i, x, r, pos, vel, acc, slot, radius, nbr, ncount, prm, kind, False)
+        fi = m * g + gather(i, x, r, pos, slot, radius, nbr, ncount, prm, kind)
         mob = mobile[i]
         if set_mobility == 1:
             mob = 1 - at_rest(fi, v, mat[i][1], prm)
@@ -467,8 +458,7 @@ def pair_sums(pos: arr_v2, radius: arr_f, nbr: arr_i2, ncount: arr_i, prm: arr_f
     if ti.static(serial):
         ti.loop_config(serialize=True)
     for i in range(pos.shape[1]):
-        out[i] = gather(i, pos[slot, i], radius[i], pos, pos, pos, slot, radius, nbr, ncount,
-                        prm, kind, False)
+        out[i] = gather(i, pos[slot, i], radius[i], pos, slot, radius, nbr, ncount, prm, kind)
 
 
 # --------------------------------------------------------------------------- neighbour lists
