@@ -454,6 +454,7 @@ def marginal_rss(recs: list[dict]) -> dict | None:
 
 
 def plot(recs: list[dict], path: Path) -> None:
+    """Bars of particle-steps per wall second (left) and per CPU second (right) per engine."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -461,20 +462,27 @@ def plot(recs: list[dict], path: Path) -> None:
 
     engines = ["taichi", "lammps", "numpy"]
     ns = sorted({r["n"] for r in recs})
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     w = 0.27
-    for k, e in enumerate(engines):
-        vals = []
-        for n in ns:
-            cand = [r["particle_steps_per_s"] for r in recs
-                    if r["n"] == n and r["engine"] == e and "missing" not in r]
-            vals.append(max(cand) if cand else np.nan)
-        ax.bar(np.arange(len(ns)) + (k - 1) * w, vals, w, label=e)
-    ax.set_xticks(np.arange(len(ns)), [f"N={n}" for n in ns])
-    ax.set_yscale("log")
-    ax.set_ylabel("particle-steps / s")
-    ax.set_title("Simulation-1 force + integrate step (eq. 10, dt=1e-3)")
-    ax.legend()
+    for ax, key, label in ((axes[0], "particle_steps_per_s", "particle-steps / wall s"),
+                           (axes[1], "steps_per_cpu_s", "particle-steps / CPU s (all cores)")):
+        for k, e in enumerate(engines):
+            vals = []
+            for n in ns:
+                cand = [r for r in recs if r["n"] == n and r["engine"] == e and "missing" not in r]
+                if e == "lammps":
+                    cand = [r for r in cand if r.get("lammps_baseline")] or cand
+                v = [r.get(key) for r in cand if r.get(key)]
+                if key == "steps_per_cpu_s":
+                    v = [x * n for x in v]
+                vals.append(max(v) if v else np.nan)
+            ax.bar(np.arange(len(ns)) + (k - 1) * w, vals, w, label=e)
+        ax.set_xticks(np.arange(len(ns)), [f"N={n}" for n in ns])
+        ax.set_yscale("log")
+        ax.set_ylabel(label)
+        ax.legend(fontsize=8, framealpha=0.6)
+    axes[0].set_title("eq. (10) force + integrate, dt=1e-3 (LAMMPS: baseline config)")
+    axes[1].set_title("per CPU second (load-robust, per-core efficiency)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -548,6 +556,7 @@ def main(argv: list[str] | None = None) -> int:
         if s < 1:
             raise ValueError(f"steps={s!r} is out of range: must be >= 1")
     args.out.mkdir(parents=True, exist_ok=True)
+    head0 = (_git("rev-parse", "HEAD"), bool(_git("status", "--porcelain", "--", "dem")))
     recs: list[dict] = []
     with tempfile.TemporaryDirectory(prefix="dem_throughput_") as td:
         for k, s in enumerate(sizes):
@@ -570,7 +579,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r['memory_bytes_per_particle']} B, RSS growth/N = "
                   f"{r['rss_delta_per_particle']:.0f} B, peak-RSS growth/N = "
                   f"{r['peak_rss_delta_per_particle']:.0f} B")
-    meta = {"git_head": _git("rev-parse", "HEAD"),
+    meta = {"git_head_start": head0[0], "dem_dirty_start": head0[1],
+            "git_head": _git("rev-parse", "HEAD"),
             "dem_dirty": bool(_git("status", "--porcelain", "--", "dem")),
             "host": platform.node(), "cpu_count": os.cpu_count(), "python": sys.version.split()[0],
             "loadavg_start_end": list(os.getloadavg()), "dt": DT, "arch": args.arch,
