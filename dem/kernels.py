@@ -54,7 +54,8 @@ P_TRIG = 21
 P_FRIC = 22
 P_HALF_SKIN2 = 23
 P_GCLIP = 24
-N_PARAMS = 25
+P_REUSE = 25  # 1: reuse unchanged pair-force sums (bit-neutral), 0: always recompute
+N_PARAMS = 26
 
 # mat array: per particle (wet mass M, Mohr-Coulomb threshold F_s + C', mu_D weight w)
 
@@ -258,7 +259,7 @@ def cached_pair_sum(i: ti.i32, xi: vec3, ri: ti.f64, level: ti.i64, src: ti.i32,
     may even race on the parallel path.  It makes resting regions of a slope cheap.
     """
     tc = ctime[i, 0]
-    ok = tc >= 0 and ctime[i, 1] <= tc
+    ok = prm[P_REUSE] > 0.5 and tc >= 0 and ctime[i, 1] <= tc
     if ok:
         for k in range(ncount[i]):
             if ctime[nbr[i, k], 1] > tc:

@@ -39,13 +39,14 @@ class Simulation:
 
     ``parallel``: ``None`` picks the serial multi-step path on CPU and the one-parallel-kernel-
     per-step path elsewhere (GPU); both give identical arrays.  ``arch`` is passed to
-    :func:`dem.runtime.init` (the first caller decides).
+    :func:`dem.runtime.init` (the first caller decides).  ``reuse_pair_sums=False`` recomputes
+    every pair-force sum every step (a diagnostic: the reuse is bit-neutral).
     """
 
     def __init__(self, positions: np.ndarray, radii: np.ndarray, masses: np.ndarray,
                  config: DEMConfig | None = None, integrator: str = "euler", dt: float = 1e-3,
-                 seed: int = 0, arch: str | None = None, *, parallel: bool | None = None
-                 ) -> None:
+                 seed: int = 0, arch: str | None = None, *, parallel: bool | None = None,
+                 reuse_pair_sums: bool = True) -> None:
         runtime.init(arch)
         config = DEMConfig() if config is None else config
         if not isinstance(config, DEMConfig):
@@ -75,6 +76,7 @@ class Simulation:
         self._kind = K.EQ10 if config.force == "eq10" else K.EQ11
         self._int = INTEGRATORS[integrator]
         self._serial = (runtime.arch() == "cpu") if parallel is None else not parallel
+        self._reuse = bool(reuse_pair_sums)
         self._steps = 0
         self._slot = 0
         self._pending = False  # a neighbour rebuild is due before the next step
@@ -151,6 +153,7 @@ class Simulation:
         p[K.P_FRIC] = float(c.friction)
         p[K.P_HALF_SKIN2] = (0.5 * c.skin) ** 2
         p[K.P_GCLIP] = c.gaussian_clip
+        p[K.P_REUSE] = float(self._reuse)
         return p
 
     def _update_material(self) -> None:

@@ -61,11 +61,12 @@ def test_pairs_after_motion_and_rebuilds():
     assert np.abs(sim.positions).max() > 10.0
 
 
-def _active_scene(n=(5, 4, 4), seed=3, integrator="euler", parallel=None):
+def _active_scene(n=(5, 4, 4), seed=3, integrator="euler", parallel=None, reuse=True,
+                  c_k0=0.002):
     pos, radii, masses = dem.initial.simulation1(*n, seed=1)
-    cfg = dem.DEMConfig(c_k0=0.002, skin=0.1)
+    cfg = dem.DEMConfig(c_k0=c_k0, skin=0.1)
     sim = dem.Simulation(pos, radii, masses, cfg, integrator=integrator, seed=seed,
-                         parallel=parallel)
+                         parallel=parallel, reuse_pair_sums=reuse)
     sim.set_water_content(np.linspace(0.0, 0.3, len(pos)))
     return sim
 
@@ -119,3 +120,18 @@ def test_parallel_list_scan_matches_brute_force(monkeypatch):
     sim = dem.Simulation(pos, radii, masses, cfg)
     assert not sim._nl.serial
     assert _same(sim.interacting_pairs(), _bf(sim))
+
+
+@pytest.mark.parametrize("integrator", ["euler", "heun"])
+def test_pair_sum_reuse_is_bit_neutral(integrator):
+    """Resting particles reuse their pair-force sum while no neighbour moved; a triggering
+    scene (part at rest, part moving, rebuilds) must not change by a single bit."""
+    a = _active_scene(n=(8, 5, 4), integrator=integrator, reuse=True, c_k0=1.0)
+    b = _active_scene(n=(8, 5, 4), integrator=integrator, reuse=False, c_k0=1.0)
+    for s in (a, b):
+        s.step(300)
+        s.set_water_content(np.linspace(0.0, 0.3, s.n)[::-1].copy())
+        s.step(300)
+    m = a.mobile
+    assert m.any() and not m.all() and a.neighbour_builds > 2
+    assert all(np.array_equal(x, y) for x, y in zip(_arrays(a), _arrays(b), strict=True))
