@@ -188,7 +188,12 @@ def worker_taichi(inp: Path, steps: int, warmup: int, arch: str, profile: bool,
         prof = cProfile.Profile()
         prof.enable()
     wall, walls = _best_of(sim.step, steps, repeats, ti.sync)
-    rec = {"engine": "taichi", "arch": dem.runtime.arch(), "n": n, "steps": steps,
+    try:  # the arch Taichi really runs on (it falls back to CPU when CUDA is missing)
+        real_arch = str(ti.lang.impl.current_cfg().arch).split(".")[-1]
+    except Exception:
+        real_arch = None
+    rec = {"engine": "taichi", "arch": dem.runtime.arch(), "taichi_arch": real_arch, "n": n,
+           "steps": steps,
            "wall_s": wall, "walls_s": walls, "steps_per_s": steps / wall,
            "cpu_s": _best_of.cpu, "steps_per_cpu_s": steps / _best_of.cpu,
            "particle_steps_per_s": n * steps / wall,
@@ -378,7 +383,7 @@ def print_table(recs: list[dict]) -> None:
                      f"{r['breakdown_pct'].get('Comm', float('nan')):.0f}%"
                      + (" [baseline]" if r.get("lammps_baseline") else ""))
         if r["engine"] == "taichi":
-            extra = (f"   arch={r.get('arch')}, skin={r.get('skin')}, "
+            extra = (f"   arch={r.get('arch')} ({r.get('taichi_arch')}), skin={r.get('skin')}, "
                      f"{'serial' if r.get('serial_path') else 'parallel'} path")
         print(f"{r['n']:>8} {r['engine']:>8} {r['steps_per_s']:>11.1f} "
               f"{r['particle_steps_per_s']:>17.3e} "
