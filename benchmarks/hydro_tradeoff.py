@@ -57,8 +57,8 @@ def _variants(problem) -> list[tuple[str, str, dict, bool]]:
                     ("abm iterate", "abm", {"corrector": "iterate"}, True),
                     ("abm pece", "abm", {"corrector": "pece"}, True)]
         elif m == "skfem":
-            out += [("skfem", "skfem", {}, False), ("skfem lumped", "skfem", {"lumped": True},
-                                                    False)]
+            out += [("skfem", "skfem", {}, False),
+                    ("skfem consistent", "skfem", {"lumped": False}, False)]
         else:
             out.append((m, m, {}, False))
     return out

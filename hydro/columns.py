@@ -25,7 +25,8 @@ class ColumnBatch:
 
     ``dt`` is the nominal step in t* = t^alpha (the physical step for alpha = 1; equal to the
     step of ``hydro.solve(..., method="abm")`` when t_end = 1): steps land on the multiples of
-    ``dt`` in t*, on the end of the rain and on every time passed to :meth:`advance`.
+    ``dt`` in t* (the one nearest to the end of the rain moved onto it, as in
+    :func:`hydro.grid.make_grid`) and on every time passed to :meth:`advance`.
     Column i is forced by ``noise.for_column(i)``; with ``noise=None`` the problem's own noise
     (if any) is spawned per column the same way. Without noise a single column is integrated
     and scaled by k.
@@ -104,10 +105,16 @@ class ColumnBatch:
         target = float(t) ** self.problem.alpha
         dts = self.dt
         eps = _EPS_STEP * dts
+        # As in hydro.grid.make_grid, the lattice node nearest to the end of the rain is moved
+        # onto it (no sliver step); a rain end within dt*/2 of t* = 0 is inserted instead.
+        j_rain = round(core.ts_rain / dts) if math.isfinite(core.ts_rain) else 0
         while core.tstar < target:
             now = core.tstar
-            nxt = (math.floor(now / dts + _EPS_STEP) + 1) * dts
-            if core.raining_step(now) and core.ts_rain < nxt - eps:
+            k_next = math.floor(now / dts + _EPS_STEP) + 1
+            if j_rain >= 1 and k_next == j_rain and now >= core.ts_rain - eps:
+                k_next += 1  # that node now sits on the rain end, already passed
+            nxt = k_next * dts
+            if core.raining_step(now) and (core.ts_rain < nxt - eps or k_next == j_rain):
                 nxt = core.ts_rain
             if nxt >= target - eps:
                 nxt = target

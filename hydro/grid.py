@@ -3,7 +3,8 @@
 Space: ``nz`` cells, ``nz + 1`` nodes uniform in the transformed depth z* = z^{beta/2}
 (fractal) or in z (fractional, where z* = z). Time: steps uniform in t* = t^alpha with
 ``n = ceil(t_end / dt)`` steps (so ``dt`` is the physical step for alpha = 1 and sets the step
-count otherwise), with the end of the rain inserted as a node so the surface switch is exact.
+count otherwise), with the nearest node moved onto the end of the rain so the surface switch
+is exact.
 Outputs at ``t_eval`` are linear interpolations in physical t between the two bracketing
 steps: second order in the step like the schemes themselves, exact for the boundary data (which
 are linear in t), and a convex combination of two admissible states, so an output never leaves
@@ -73,8 +74,15 @@ def make_grid(problem: FractalProblem | FractionalProblem, t_end: float, nz: int
     ts_end = t_end**p
     tstar = np.linspace(0.0, ts_end, n + 1)
     if problem.rain_duration < t_end:
+        # Move the nearest interior node onto the end of the rain (two neighbouring steps of
+        # 0.5..1.5 dt*) rather than inserting a sliver step: a sliver spends a damping
+        # (Rannacher) step of the implicit schemes on nothing, and then the switch of the
+        # surface to no-flux overshoots the maximum principle (3.2 % measured).
         ts_rain = problem.rain_duration**p
-        if np.min(np.abs(tstar - ts_rain)) > 1e-12 * ts_end:
+        j = int(np.argmin(np.abs(tstar - ts_rain)))
+        if 0 < j < n:
+            tstar[j] = ts_rain
+        elif abs(tstar[j] - ts_rain) > 1e-12 * ts_end:
             tstar = np.sort(np.append(tstar, ts_rain))
     zs_end = problem.L ** _space_power(problem)
     zstar = np.linspace(0.0, zs_end, nz + 1)

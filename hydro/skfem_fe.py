@@ -13,8 +13,11 @@ boundary term vanishes, which is the natural no-flux condition d theta/dz* = 0.
 
 Space: P1 on a ``MeshLine`` whose nodes are ``grid.zstar`` (the returned node values are the
 nodal values). 1/D and delta are evaluated at Gauss points, which lie strictly inside the
-elements, so a singular ``PowerLaw`` D is never evaluated at z = 0. ``lumped=True`` replaces
-M by its row sums (still second order on the uniform mesh; monotone for backward Euler).
+elements, so a singular ``PowerLaw`` D is never evaluated at z = 0. By default (``lumped=True``)
+M is replaced by its row sums: still second order on the uniform mesh, and bounded (it respects
+the maximum principle at every extreme of the verification study). ``lumped=False`` keeps the
+consistent Galerkin mass matrix, which undershoots below 0 next to an under-resolved front
+(measured -0.039 at D = 1e-3, nz = 20; -0.0073 at nz = 10 next to the bottom jump d).
 
 Time: Crank-Nicolson in t*, (M + h/2 K) theta^{n+1} = (M - h/2 K) theta^n + h/2 (F^n + F^{n+1}),
 with a Rannacher start: the first ``rannacher`` steps after t = 0 and after the end of the rain
@@ -110,7 +113,7 @@ class _Stepper:
         return self._cache[key]
 
 
-def run(problem: FractalProblem, grid: Grid, rannacher: int = 2, lumped: bool = False,
+def run(problem: FractalProblem, grid: Grid, rannacher: int = 2, lumped: bool = True,
         **options) -> tuple[np.ndarray, dict]:
     """Solve eq. (2) in (t*, z*) with P1 finite elements and Crank-Nicolson (Rannacher start).
 
@@ -118,8 +121,8 @@ def run(problem: FractalProblem, grid: Grid, rannacher: int = 2, lumped: bool = 
     t* = t^alpha, z* = z^{beta/2}) with theta(0, t) = a t while raining, no-flux surface
     afterwards, theta(L, t) = d + d_rate t, theta(z, 0) = 0 (eq. 3 data). ``rannacher``
     (int >= 0): steps done as two backward-Euler half steps at the start and after the rain;
-    ``lumped``: use the row-sum lumped mass matrix. Returns theta at ``grid.t_eval`` on the nodes
-    ``grid.z`` and a stats dict.
+    ``lumped``: row-sum lumped mass matrix (default, bounded) or the consistent one. Returns
+    theta at ``grid.t_eval`` on the nodes ``grid.z`` and a stats dict.
     """
     if options:
         raise ValueError(f"options={sorted(options)!r} are invalid: the skfem backend accepts "

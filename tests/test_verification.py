@@ -374,13 +374,13 @@ def _bounded_or_refused(method, opts, problem, t_end, nz, dt, names,
     return s
 
 
-_ALL = variants(_FRACTAL) + ([("skfem-lumped", "skfem", {"lumped": True})]
+_ALL = variants(_FRACTAL) + ([("skfem-consistent", "skfem", {"lumped": False})]
                               if "skfem" in numerical_methods(_FRACTAL) else [])
-# Consistent-mass P1 elements do not satisfy a discrete maximum principle when the front is
-# thinner than a cell (sqrt(D t) < h): measured undershoots -0.039 (D = 1e-3, nz = 20) and
-# -0.011 (nz = 2). The lumped mass (skfem-lumped above) is bounded on every extreme. strict:
-# if the default backend changes to a bounded scheme these turn into failures to be removed.
-_KNOWN_UNBOUNDED = {("skfem", "D=1e-3"), ("skfem", "nz=2")}
+# Consistent-mass P1 elements (skfem lumped=False; the default is lumped) do not satisfy a
+# discrete maximum principle when the front is thinner than a cell (sqrt(D t) < h): measured
+# undershoots -0.039 (D = 1e-3, nz = 20) and -0.011 (nz = 2). strict: documented limitation of
+# that option; if it becomes bounded these turn into failures to be removed.
+_KNOWN_UNBOUNDED = {("skfem-consistent", "D=1e-3"), ("skfem-consistent", "nz=2")}
 
 
 @pytest.mark.parametrize("extreme", EXTREMES, ids=[e[0] for e in EXTREMES])
@@ -393,7 +393,7 @@ def test_extremes(variant, extreme, request):
     if (vid, eid) in _KNOWN_UNBOUNDED:
         request.applymarker(pytest.mark.xfail(
             strict=True, reason="consistent-mass P1 FE: no discrete maximum principle for an "
-            "under-resolved front (use lumped=True)"))
+            "under-resolved front (the default lumped mass is bounded)"))
     p = fractal(**kw)
     _bounded_or_refused(method, opts, p, t_end, nz, dt, names)
 
