@@ -159,6 +159,20 @@ def test_run_directory_files(tmp_path):
         os.chdir(cwd)
     assert (out / "run.log").read_text().count("completed") >= 1
 
+    # end to end, eq. (8): the theta each particle carries in the step-100 snapshot is its
+    # initial column's profile (columns.npz frame at step 100) at its initial depth
+    from coupling.exchange import column_index, depth_weights
+    from dem.columns import depth_below_surface
+
+    first = meshio.read(out / entries[0][1])
+    pos0, radii = first.points, first.point_data["radius"]
+    col, _ = column_index(pos0[:, :2], 4, 3)
+    j, w = depth_weights(c["z"], depth_below_surface(pos0, radii, 1.0))
+    frame = c["theta"][2]  # t = 0.1
+    expected = (1 - w) * frame[col, j] + w * frame[col, j + 1]
+    np.testing.assert_allclose(meshio.read(out / entries[1][1]).point_data["theta"],
+                               np.maximum(expected, 0), rtol=1e-12, atol=1e-15)
+
 
 def test_divergence_stops_and_keeps_last_good_checkpoint(tmp_path):
     # an absurd step (dt = 0.5, 500x Table 1's) explodes the first contacts after the trigger
