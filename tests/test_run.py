@@ -243,8 +243,9 @@ columns_every = 0
     sol = hydro.solve(scene.problem, 2.0, method="analytic", nz=40,
                       t_eval=np.linspace(0, 2.0, 2001))
     t_star = brentq(lambda t: float(sol.at(z, t)) - th_star, 1e-6, 2.0)
-    assert s["first_trigger_time"] == pytest.approx(t_star, abs=3e-3)
-    assert s["first_trigger_time"] >= t_star - 3e-3
+    # the check runs every step (dt = 1e-3): the first step at or after t*, up to the
+    # hydrology's discretisation error (~1e-4 in theta, ~1e-4 in time at dtheta/dt ~ a = 1)
+    assert t_star - 3e-4 <= s["first_trigger_time"] <= t_star + 1e-3 + 3e-4
 
 
 @pytest.mark.parametrize("kind", ["simulation1", "simulation2"])  # eq10 + Euler, eq11 + Heun
