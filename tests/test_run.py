@@ -334,3 +334,22 @@ def test_resuming_a_finished_run_changes_nothing(tmp_path):
         assert s[key] == first[key], key
     for n, b in before.items():
         assert (out / n).read_bytes() == b, n
+
+
+def test_non_finite_state_is_a_divergence_naming_the_step(tmp_path):
+    from types import SimpleNamespace
+
+    from coupling.run import Diverged
+
+    r = Run(loads_scene(tiny(), "tiny.toml"), tmp_path / "nan")
+    r.masses = np.full(2, 0.007)
+    vel = np.array([[0.0, 0.0, 0.0], [np.nan, 0.0, 0.0]])
+    r.sim = SimpleNamespace(velocities=vel, positions=np.zeros((2, 3)),
+                            mobile=np.array([0, 1]))
+    with pytest.raises(Diverged, match="diverged at step 42 .*non-finite"):
+        r._observe(42)
+    r.sim.velocities = np.zeros((2, 3))
+    r.sim.positions = np.array([[0.0, 0.0, np.inf], [0.0, 0.0, 0.0]])
+    r._observe(43)  # positions are only checked when they are copied (snapshot/checkpoint)
+    with pytest.raises(Diverged, match="diverged at step 44 .*non-finite"):
+        r._observe(44, positions=True)
