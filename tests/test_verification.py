@@ -321,6 +321,7 @@ EXTREMES = [
     ("nz=2", dict(d_rate=1.0), T, 2, T / 20, {"nz"}),
     ("rain stops", dict(rain_duration=T / 2, d=0.2), T, 20, T / 20, {"dt", "rain_duration"}),
     # hypothesis-found worst case of the after-rain overshoot (see AFTER_RAIN_TOL): 3.2 %
+    # before the rain end was snapped onto a step node
     ("rain stops off-grid, r=6", dict(L=2.0, D=10**2.5, alpha=0.5, a=0.0, d=1.0,
                                       rain_duration=0.40625), 0.45703125, 2, 0.45703125 / 35,
      {"dt", "rain_duration"}),
@@ -330,11 +331,13 @@ EXTREMES = [
 # After the rain the surface switches from Dirichlet to no-flux. Crank-Nicolson (every scheme
 # here but caputo-abm) is A- but not L-stable and monotone only for r = D dt*/h*^2 <= 1; with
 # r >> 1 the modes excited by the switch outlive the two Rannacher (backward-Euler) steps and
-# overshoot the bounds: measured <= 0.4 % of theta_max when the rain ends on a step node,
-# <= 1.5 % when it does not (random search, 4000 problems), 3.2 % in the worst case hypothesis
-# found (r = 6, the rain end inserted 3e-5 dt* after a step node: the sliver step spends one
-# of the two Rannacher steps). All vanish with dt/10. Allowed after the rain: 5 %.
-AFTER_RAIN_TOL = 0.05
+# overshoot the bounds. Measured before the grid snapped the nearest step onto the rain end:
+# <= 1.5 % (random search, 4000 problems), 3.2 % in the worst case hypothesis found (r = 6,
+# a sliver step 3e-5 dt* long spent one of the two Rannacher steps). After snapping: <= 0.6 %
+# in a random search of 300 problems (D in 1e-1..1e3, alpha in {1, 3/4, 1/2}, nz 2..30,
+# 5..60 steps), 1e-4 with rannacher=4 and 8e-8 with 8 (fipy/skfem option), at the price of
+# first-order start-up error at coarse steps. Allowed after the rain: 1 %.
+AFTER_RAIN_TOL = 0.01
 
 
 def _noise_bound(problem) -> float:
