@@ -220,10 +220,54 @@ class Run:
         return ParticleMap(self.positions0[:, :2], depth0, self.nxy[0], self.nxy[1], hyd.z,
                            hyd.power)
 
+    def _node_every(self) -> list[int]:
+        """Intervals of the hydrology nodes: every exchange and every columns frame."""
+        ce = self.res["output"]["columns_every"]
+        cols = "columns" in self.write and ce > 0
+        return [self.res["coupling"]["exchange_interval"]] + ([ce] if cols else [])
+
+    def _next_node(self, step: int) -> int:
+        """The hydrology node after ``step`` (not capped at the run's end: a run extended with
+        ``--steps`` then continues with the same interpolation as an uninterrupted one)."""
+        return min(_next_multiple(step, e) for e in self._node_every())
+
+    def _is_node(self, step: int) -> bool:
+        return any(step % e == 0 for e in self._node_every())
+
+    def _node_times(self) -> np.ndarray:
+        """Every time the hydrology is advanced to, the look-ahead past the end included."""
+        steps = {0, self.total}
+        for e in self._node_every():
+            steps.update(range(0, self.total + 1, e))
+        steps.add(self._next_node(self.total))
+        return np.array(sorted(steps), dtype=float) * self.dt
+
+    def _hyd_at(self, hyd: Hydrology, step: int) -> None:
+        """Advance the hydrology to ``step``; it must not be ahead of it already."""
+        t = step * self.dt
+        if hyd.time > t * (1 + 1e-12) + 1e-12:
+            raise RuntimeError(f"hydrology at t={hyd.time!r} is ahead of step {step}")
+        hyd.advance(t)
+
     def _exchange(self, hyd: Hydrology, pmap: ParticleMap, step: int) -> None:
-        hyd.advance(step * self.dt)
+        """Hand the DEM theta(t_k) and the rate towards theta(t_{k+1}) (eq. 8 per particle).
+
+        The hydrology does not depend on the particles, so at the node t_k the columns are
+        advanced to the next node t_{k+1} at once; the DEM interpolates theta linearly in time
+        per step inside its step kernel. The next exchange starts from the same theta(t_{k+1})
+        (the columns are already there), so theta(t) is continuous and piecewise linear.
+        """
+        self._hyd_at(hyd, step)
         self.theta_p = pmap.theta(hyd.theta)
-        self.sim.set_water_content(self.theta_p)
+        nxt = self._next_node(step)
+        hyd.advance(nxt * self.dt)
+        theta_next = pmap.theta(hyd.theta)
+        rate = (theta_next - self.theta_p) / ((nxt - step) * self.dt)
+        self.sim.set_water_content(self.theta_p, rate)
+
+    def _theta_now(self) -> np.ndarray:
+        """Per-particle theta the DEM uses at its current step (interpolated)."""
+        return np.asarray(self.sim.theta, dtype=float)
 
     def _mu_d(self, mobile: np.ndarray) -> float:
         """Mean eq. (13) friction coefficient over the mobile particles (NaN if none).
@@ -235,7 +279,7 @@ class Run:
             return math.nan
         from dem import forces
 
-        return float(np.mean(forces.mu_dynamic(self.theta_p[mobile], self.sim.config)))
+        return float(np.mean(forces.mu_dynamic(self._theta_now()[mobile], self.sim.config)))
 
     def _observe(self, step: int, positions: bool = False) -> dict:
         """Copy the particle state once and check it (raises Diverged).
@@ -264,7 +308,8 @@ class Run:
     def _snapshot(self, step: int, obs: dict) -> None:
         name = output.snapshot_name(step)
         (self.out / "snapshots").mkdir(exist_ok=True)
-        data = output.snapshot_point_data(obs["vel"], obs["mobile"], self.theta_p, self.radii,
+        data = output.snapshot_point_data(obs["vel"], obs["mobile"], self._theta_now(),
+                                          self.radii,
                                           self.masses, np.asarray(self.sim.trigger_times))
         output.write_vtu(self.out / "snapshots" / name, obs["pos"], data)
         if step not in self.snapshots:
@@ -322,9 +367,9 @@ class Run:
         self.snapshots = [s for s in meta["snapshots"]
                           if s <= self.step and sn and (s % sn == 0 or s == self.total)]
         if self.sim is not None and dem_state is not None:
+            # the DEM state holds theta(t_k), its rate and t_k; the hydrology is at t_{k+1}
             self.sim.load_state(dem_state)
             self.theta_p = np.asarray(meta["arrays"]["theta_p"], dtype=float)
-            self.sim.set_water_content(self.theta_p)
         hyd.load_state(hyd_state)
         if ts is not None:
             ts.truncate_after(self.step, self.res["output"]["timeseries_every"], self.total)
@@ -352,8 +397,7 @@ class Run:
         E = self.res["coupling"]["exchange_interval"]
         TS, SN, CK = o["timeseries_every"], o["snapshot_interval"], o["checkpoint_interval"]
         ncol = self.nxy[0] * self.nxy[1]
-        times = self._event_times([E, o["columns_every"]])
-        hyd = self._build_hydrology(ncol, times)
+        hyd = self._build_hydrology(ncol, self._node_times())
         pmap = self._map(hyd)
         self.column_xy = pmap.centres
         ts = output.TimeSeries(self.out / "timeseries.csv") if "timeseries" in self.write \
@@ -364,8 +408,6 @@ class Run:
         fresh = not self.resume
         if self.resume:
             self._restore(hyd, ts)
-        else:
-            self._exchange(hyd, pmap, 0)
         step = self.step
         intervals = [E, TS, CK] + [x for x in (SN, o["columns_every"]) if x > 0]
         with _SigintFlag() as sig:
@@ -402,7 +444,10 @@ class Run:
                 self._finalise_sim_summary()
 
     def _events(self, step, hyd, pmap, ts, rec, E, TS, SN, CK, fresh) -> None:
-        if step % E == 0:
+        if self._is_node(step):  # columns frame at the node, before the look-ahead
+            self._hyd_at(hyd, step)
+            if rec is not None and rec.due(step):
+                rec.record(step, hyd.theta)
             self._exchange(hyd, pmap, step)
         last = step >= self.total
         obs = None
@@ -413,11 +458,7 @@ class Run:
             self._report(step, obs)
         if ts is not None and (step % TS == 0 or last):
             ts.add(step, step * self.dt, obs["mean_ke"], obs["mean_v"], obs["n_mobile"],
-                   float(np.mean(self.theta_p)), self._mu_d(obs["mobile"]))
-        if rec is not None and rec.due(step):
-            if step % E != 0:
-                hyd.advance(step * self.dt)
-            rec.record(step, hyd.theta)
+                   float(np.mean(self._theta_now())), self._mu_d(obs["mobile"]))
         if snap:
             self._snapshot(step, obs)
         self.step = step
@@ -494,64 +535,59 @@ class Run:
 
     # --------------------------------------------------------------------------------------
     def _run_first_trigger(self) -> None:
-        """Triggering time of the resting configuration (Figs. 19-20): particles never move.
+        """Triggering time of the resting configuration (Figs. 19-20): stops at the first
+        trigger.
 
-        The pair forces of eqs. (10)/(11) are evaluated once on the initial state; at every
-        exchange step the hydrology is advanced, handed to the DEM, and eq. (9) is checked
-        with the DEM's own per-particle quantities: the in-plane part of
-        F_i = M_i(theta) g + sum_j F_ij against F_s + C' (``sim.threshold``, eqs. 7-8). Before
-        the first trigger every particle of a coupled run is at rest in its initial position,
-        so this reproduces the coupled run's first trigger time at the same exchange interval
-        (the trigger time is stamped as the DEM stamps it: the check's step for Euler, the
-        step after it for Heun / Verlet, which decide mobility at t + dt).
+        The DEM runs exactly as in the coupled run (same exchanges, theta interpolated in time
+        per step, eq. (9) checked every step by the step kernel against F_s + C' of eqs. 7-8)
+        until the exchange interval in which the first particle triggers; before that every
+        particle rests at its initial position, so the steps are cheap (resting particles
+        reuse their pair-force sums) and the first trigger time and set are the coupled run's
+        by construction (the DEM stamps the check's step for Euler, the step after it for
+        Heun / Verlet, which decide mobility at t + dt). No outputs beyond the time series
+        (one row per exchange), triggers and columns are written.
         """
-        from dem import forces
-
         self._build_particles()
-        o = self.res["output"]
-        E = self.res["coupling"]["exchange_interval"]
         ncol = self.nxy[0] * self.nxy[1]
-        hyd = self._build_hydrology(ncol, self._event_times([E, o["columns_every"]]))
+        hyd = self._build_hydrology(ncol, self._node_times())
         pmap = self._map(hyd)
         ts = output.TimeSeries(self.out / "timeseries.csv") if "timeseries" in self.write \
             else None
         rec = self._columns_recorder(ncol, hyd.z.size)
         output.write_summary(self.out / "summary.json", self._summary())
-        cfg = self.sim.config
-        fp = np.asarray(self.sim.pair_forces(), dtype=float)
-        gvec = forces.gravity_acceleration(cfg)
-        lag = 0 if self.res["dem"]["integrator"] == "euler" else 1
         zero = np.zeros(3)
         self.theta_p = np.zeros(self.n)
         failing = np.zeros(self.n, dtype=bool)
         tt = np.full(self.n, np.inf)
-        intervals = [E] + ([o["columns_every"]] if rec is not None else [])
         step = 0
         with _SigintFlag() as sig:
             while True:
                 self.step = step
-                if rec is not None and rec.due(step):
-                    hyd.advance(step * self.dt)
-                    rec.record(step, hyd.theta)
-                if step % E == 0:
+                if self._is_node(step):
+                    self._hyd_at(hyd, step)
+                    if rec is not None and rec.due(step):
+                        rec.record(step, hyd.theta)
                     self._exchange(hyd, pmap, step)
-                    failing = static_failure(self.sim.wet_masses, fp, gvec,
-                                             np.asarray(self.sim.threshold), cfg)
-                    if ts is not None:
-                        ts.add(step, step * self.dt, 0.0, zero, int(failing.sum()),
-                               float(np.mean(self.theta_p)), math.nan)
-                    self._report(step, {"n_mobile": int(failing.sum())})
-                    if failing.any():
-                        self.first_trigger_time = (step + lag) * self.dt
-                        tt[failing] = self.first_trigger_time
-                        break
-                if step >= self.total or sig.set:
+                tt = np.asarray(self.sim.trigger_times, dtype=float)
+                fin = np.isfinite(tt)
+                if fin.any():
+                    self.first_trigger_time = float(tt[fin].min())
+                    failing = tt == self.first_trigger_time
+                if ts is not None:
+                    ts.add(step, step * self.dt, 0.0, zero, int(failing.sum()),
+                           float(np.mean(self._theta_now())), math.nan)
+                self._report(step, {"n_mobile": int(failing.sum())})
+                if failing.any() or step >= self.total or sig.set:
                     break
-                step = min([_next_multiple(step, e) for e in intervals] + [self.total])
+                nxt = min(self._next_node(step), self.total)
+                self.sim.step(nxt - step)
+                step = nxt
+        tt = np.where(failing, tt, np.inf)
         if self.first_trigger_time is not None:
             self.status = "completed"
-            self.message = (f"first trigger at t={self.first_trigger_time:g} (check at step "
-                            f"{self.step}): {int(failing.sum())} particle(s) fail eq. (9)")
+            self.message = (f"first trigger at t={self.first_trigger_time:g} (found in the "
+                            f"interval ending at step {self.step}): {int(failing.sum())} "
+                            "particle(s) fail eq. (9)")
         elif sig.set:
             self.status, self.message = "interrupted", f"interrupted at step {self.step}"
         else:

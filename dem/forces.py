@@ -128,3 +128,15 @@ def gravity_acceleration(config: DEMConfig) -> np.ndarray:
     if not config.gravity:
         return np.zeros(3)
     return config.g * np.array([np.sin(config.slope), 0.0, -np.cos(config.slope)])
+
+
+def interpolated_theta(theta: np.ndarray, rate: np.ndarray | float, elapsed: float,
+                       config: DEMConfig | None = None) -> np.ndarray:
+    """theta_i(t) = max(theta_i + rate_i (t - t_set), 0), ``elapsed = t - t_set``: the water
+    content of eqs. (7), (8), (13) between two exchanges, linear in time (0 if ``water`` is off).
+    """
+    th = np.maximum(np.asarray(theta, dtype=np.float64)
+                    + np.asarray(rate, dtype=np.float64) * float(elapsed), 0.0)
+    if config is not None and not config.water:
+        return np.zeros_like(th)
+    return th

@@ -22,6 +22,7 @@ loops; parallel (GPU default) runs one step per call with parallel loops.
 import taichi as ti
 
 vec3 = ti.types.vector(3, ti.f64)
+vec2 = ti.types.vector(2, ti.f64)
 ivec3 = ti.types.vector(3, ti.i32)
 
 # integrators / forces (template arguments)
@@ -55,9 +56,17 @@ P_FRIC = 22
 P_HALF_SKIN2 = 23
 P_GCLIP = 24
 P_REUSE = 25  # 1: reuse unchanged pair-force sums (bit-neutral), 0: always recompute
-N_PARAMS = 26
+P_WATER = 26  # 1: theta enters eqs. (7), (8), (13); 0: dry (M = m, p = 0, C' = c_k, w = 1)
+P_G = 27  # g
+P_COS = 28  # cos(phi)
+P_TANF = 29  # tan(phi')
+P_KP = 30  # k_p of eq. (8)
+P_KC = 31  # k_c of C' = c_k exp(-k_c theta)
+P_KTH = 32  # k_theta of eq. (13)
+N_PARAMS = 33
 
-# mat array: per particle (wet mass M, Mohr-Coulomb threshold F_s + C', mu_D weight w)
+# water array: per particle (theta_i at step ``wstep``, d theta_i / dt), theta linear in time
+# const array: per particle (dry mass m, depth below the initial surface z, cohesion c_k)
 
 # flags array
 F_REBUILD = 0
@@ -69,6 +78,7 @@ H1, H2, H3 = 73856093, 19349663, 83492791
 arr_v = ti.types.ndarray(dtype=vec3, ndim=1)
 arr_v2 = ti.types.ndarray(dtype=vec3, ndim=2)
 arr_iv = ti.types.ndarray(dtype=ivec3, ndim=1)
+arr_w = ti.types.ndarray(dtype=vec2, ndim=1)
 arr_f = ti.types.ndarray(dtype=ti.f64, ndim=1)
 arr_i = ti.types.ndarray(dtype=ti.i32, ndim=1)
 arr_i2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
@@ -161,14 +171,45 @@ def wall_force(x: vec3, r: ti.f64, prm: ti.template()) -> vec3:
     return f
 
 
+
 @ti.func
-def friction_coefficient(x: vec3, r: ti.f64, w: ti.f64, i: ti.i32, step: ti.i64, seed: ti.u32,
-                         prm: ti.template()) -> ti.f64:
+def theta_at(i: ti.i32, step: ti.i64, wstep: ti.i64, water: ti.template(),
+             prm: ti.template()) -> ti.f64:
+    """theta_i(t) = max(theta_i + rate_i (t - t_set), 0) at t = step dt, t_set = wstep dt
+    (0 without water): the water content interpolated in time within an exchange interval."""
+    th = 0.0
+    if prm[P_WATER] > 0.5:
+        wi = water[i]
+        th = ti.max(wi[0] + wi[1] * (ti.cast(step - wstep, ti.f64) * prm[P_DT]), 0.0)
+    return th
+
+
+@ti.func
+def wet_mass(i: ti.i32, th: ti.f64, const: ti.template()) -> ti.f64:
+    """M_i = m_i (1 + theta_i) (eq. 7)."""
+    return const[i][0] * (1.0 + th)
+
+
+@ti.func
+def mc_threshold(i: ti.i32, th: ti.f64, m_wet: ti.f64, const: ti.template(),
+                 prm: ti.template()) -> ti.f64:
+    """F_s + C' of eqs. (7)-(9): F_s = max(M g cos(phi) - p, 0) tan(phi'), pore pressure
+    p = k_p theta m g z (eq. 8), C' = c_k exp(-k_c theta) (as ``dem.forces``)."""
+    ci = const[i]
+    p = prm[P_KP] * th * ci[0] * prm[P_G] * ci[1]
+    fs = ti.max(m_wet * prm[P_G] * prm[P_COS] - p, 0.0) * prm[P_TANF]
+    return fs + ci[2] * ti.exp(-prm[P_KC] * th)
+
+
+@ti.func
+def friction_coefficient(x: vec3, r: ti.f64, th: ti.f64, i: ti.i32, step: ti.i64,
+                         seed: ti.u32, prm: ti.template()) -> ti.f64:
     """mu_D of eq. (13) for a particle touching the base (z <= R + gap), else 0, with
     mu_d = mu_d0 (1 + 0.1 rgn1), mu_dlow = mu_dlow0 (1 + 0.1 rgn2) drawn for (step, particle)
     and w = exp(-k_theta theta)."""
     mu = 0.0
     if prm[P_FRIC] > 0.5 and prm[P_BASE] > 0.5 and x[2] <= r + prm[P_GAP]:
+        w = ti.exp(-prm[P_KTH] * th)
         gs = gaussian_pair(seed, step, i, prm[P_GCLIP])
         mu_d = prm[P_MUD0] * (1.0 + prm[P_FVAR] * gs[0])
         mu_l = prm[P_MUL0] * (1.0 + prm[P_FVAR] * gs[1])
@@ -219,12 +260,14 @@ def gather(i: ti.i32, xi: vec3, ri: ti.f64, pos: ti.template(), p: ti.i32,
 
 
 @ti.func
-def at_rest(fshear: vec3, v: vec3, thr: ti.f64, prm: ti.template()) -> ti.i32:
-    """Eq. (9): |F_i| < F_s + C' and |v| < v_d, with F_i's in-plane (x, y) part."""
+def at_rest(fshear: vec3, v: vec3, i: ti.i32, th: ti.f64, m_wet: ti.f64, const: ti.template(),
+            prm: ti.template()) -> ti.i32:
+    """Eq. (9): |F_i| < F_s + C' and |v| < v_d, with F_i's in-plane (x, y) part; the
+    threshold (eqs. 7, 8) is evaluated only for a particle slower than v_d."""
     rest = 0
-    if prm[P_TRIG] > 0.5:
+    if prm[P_TRIG] > 0.5 and v.norm() < prm[P_VD]:
         fs = ti.sqrt(fshear[0] * fshear[0] + fshear[1] * fshear[1])
-        if fs < thr and v.norm() < prm[P_VD]:
+        if fs < mc_threshold(i, th, m_wet, const, prm):
             rest = 1
     return rest
 
@@ -280,7 +323,8 @@ def cached_pair_sum(i: ti.i32, xi: vec3, ri: ti.f64, level: ti.i64, src: ti.i32,
 def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
                vel: ti.template(), acc: ti.template(), xref: ti.template(),
                mobile: ti.template(), trig: ti.template(), radius: ti.template(),
-               mat: ti.template(), fcache: ti.template(), ctime: ti.template(),
+               water: ti.template(), const: ti.template(),
+               wstep: ti.i64, fcache: ti.template(), ctime: ti.template(),
                nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
                flags: ti.template(), kind: ti.template()):
     """Eq. (14): r' = r + v dt, v' = v + F(r, v) dt / M, everything at the old time."""
@@ -288,15 +332,16 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.templat
     x = pos[p, i]
     v = vel[p, i]
     r = radius[i]
-    m = mat[i][0]
+    th = theta_at(i, step, wstep, water, prm)
+    m = wet_mass(i, th, const)
     dt = prm[P_DT]
     g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
     fp = cached_pair_sum(i, x, r, step, p, pos, radius, nbr, ncount, fcache, ctime, prm, kind)
     fi = m * g + fp
-    mob = 1 - at_rest(fi, v, mat[i][1], prm)
+    mob = 1 - at_rest(fi, v, i, th, m, const, prm)
     mark_trigger(i, mob, ti.cast(step, ti.f64) * dt, mobile, trig)
     if mob == 1:
-        mu = friction_coefficient(x, r, mat[i][2], i, step, seed, prm)
+        mu = friction_coefficient(x, r, th, i, step, seed, prm)
         a = (fi + wall_force(x, r, prm)) / m + velocity_forces(v, mu, m, prm)
         xn = x + v * dt
         pos[q, i] = xn
@@ -314,7 +359,8 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.templat
 def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
                      vel: ti.template(), acc: ti.template(), xref: ti.template(),
                      mobile: ti.template(), trig: ti.template(), radius: ti.template(),
-                     mat: ti.template(), fcache: ti.template(), ctime: ti.template(),
+                     water: ti.template(), const: ti.template(),
+               wstep: ti.i64, fcache: ti.template(), ctime: ti.template(),
                      nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
                      flags: ti.template(), kind: ti.template(), integrator: ti.template()):
     """Eq. (15) (Heun) or velocity Verlet from (r, v, a)(t) to (r, v, a)(t + dt).
@@ -328,17 +374,17 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
     v = vel[p, i]
     a = acc[p, i]
     r = radius[i]
-    m = mat[i][0]
-    w = mat[i][2]
     dt = prm[P_DT]
     s1 = step + 1
+    th = theta_at(i, s1, wstep, water, prm)  # the forces are evaluated at t + dt
+    m = wet_mass(i, th, const)
     g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
     xn = pos[q, i]  # r' = r + v dt + a dt^2 / 2, written for every particle by the caller
     fp = cached_pair_sum(i, xn, r, s1, q, pos, radius, nbr, ncount, fcache, ctime, prm, kind)
     fi = m * g + fp
     apos = (fi + wall_force(xn, r, prm)) / m
     vn = vec3(0.0)
-    mu = friction_coefficient(xn, r, w, i, s1, seed, prm)
+    mu = friction_coefficient(xn, r, th, i, s1, seed, prm)
     if mobile[i] == 1:
         if ti.static(integrator == HEUN):
             a1 = apos + velocity_forces(v + a * dt, mu, m, prm)
@@ -349,7 +395,7 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
             vh = v + 0.5 * dt * a
             vfric = velocity_forces(vh, mu, m, prm) + prm[P_GAMMA] / m * vh
             vn = (vh + 0.5 * dt * (apos + vfric)) / (1.0 + 0.5 * dt * prm[P_GAMMA] / m)
-    mob = 1 - at_rest(fi, vn, mat[i][1], prm)
+    mob = 1 - at_rest(fi, vn, i, th, m, const, prm)
     mark_trigger(i, mob, ti.cast(s1, ti.f64) * dt, mobile, trig)
     if mob == 1:
         an = apos + velocity_forces(vn, mu, m, prm)
@@ -364,16 +410,16 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
 @ti.func
 def body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
          vel: ti.template(), acc: ti.template(), xref: ti.template(), mobile: ti.template(),
-         trig: ti.template(), radius: ti.template(), mat: ti.template(),
-         fcache: ti.template(), ctime: ti.template(), nbr: ti.template(),
-         ncount: ti.template(), prm: ti.template(),
+         trig: ti.template(), radius: ti.template(), water: ti.template(),
+         const: ti.template(), wstep: ti.i64, fcache: ti.template(), ctime: ti.template(),
+         nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
          flags: ti.template(), kind: ti.template(), integrator: ti.template()):
     if ti.static(integrator == EULER):
-        euler_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, mat, fcache,
-                   ctime, nbr, ncount, prm, flags, kind)
+        euler_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, water, const,
+                   wstep, fcache, ctime, nbr, ncount, prm, flags, kind)
     else:
-        heun_verlet_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, mat,
-                         fcache, ctime, nbr, ncount, prm, flags, kind, integrator)
+        heun_verlet_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, water,
+                         const, wstep, fcache, ctime, nbr, ncount, prm, flags, kind, integrator)
 
 
 @ti.func
@@ -389,8 +435,9 @@ def prepare(i: ti.i32, p: ti.i32, step: ti.i64, pos: ti.template(), vel: ti.temp
 
 @ti.kernel
 def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig: arr_f,
-        radius: arr_f, mat: arr_v, fcache: arr_v, ctime: arr_l2, nbr: arr_i2, ncount: arr_i,
-        prm: arr_f, flags: arr_i, slot: ti.i32, step0: ti.i64, nsteps: ti.i32, seed: ti.u32,
+        radius: arr_f, water: arr_w, const: arr_v, wstep: ti.i64, fcache: arr_v, ctime: arr_l2,
+        nbr: arr_i2, ncount: arr_i, prm: arr_f, flags: arr_i, slot: ti.i32, step0: ti.i64,
+        nsteps: ti.i32, seed: ti.u32,
         kind: ti.template(), integrator: ti.template(), serial: ti.template()) -> ti.i32:
     """Advance up to ``nsteps`` steps from buffer ``slot``; returns 2 * done + rebuild flag.
 
@@ -410,23 +457,23 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
                 for i in range(n):  # r' of every particle once, instead of per neighbour
                     prepare(i, p, step0 + done, pos, vel, acc, mobile, ctime, prm)
             for i in range(n):
-                body(i, p, step0 + done, seed, pos, vel, acc, xref, mobile, trig, radius, mat,
-                     fcache, ctime, nbr, ncount, prm, flags, kind, integrator)
+                body(i, p, step0 + done, seed, pos, vel, acc, xref, mobile, trig, radius, water,
+                     const, wstep, fcache, ctime, nbr, ncount, prm, flags, kind, integrator)
             done += 1
     else:
         if ti.static(integrator != EULER):
             for i in range(n):
                 prepare(i, slot % 2, step0, pos, vel, acc, mobile, ctime, prm)
         for i in range(n):
-            body(i, slot % 2, step0, seed, pos, vel, acc, xref, mobile, trig, radius, mat,
-                 fcache, ctime, nbr, ncount, prm, flags, kind, integrator)
+            body(i, slot % 2, step0, seed, pos, vel, acc, xref, mobile, trig, radius, water,
+                 const, wstep, fcache, ctime, nbr, ncount, prm, flags, kind, integrator)
         done = 1
     return 2 * done + flags[F_REBUILD]
 
 
 @ti.kernel
 def refresh(pos: arr_v2, vel: arr_v2, acc: arr_v2, mobile: arr_i, trig: arr_f, radius: arr_f,
-            mat: arr_v, nbr: arr_i2, ncount: arr_i, prm: arr_f,
+            water: arr_w, const: arr_v, wstep: ti.i64, nbr: arr_i2, ncount: arr_i, prm: arr_f,
             slot: ti.i32, step: ti.i64, seed: ti.u32, set_mobility: ti.i32,
             kind: ti.template(), serial: ti.template()):
     """Recompute a(t) (and, if ``set_mobility``, the eq. (9) state) at the current positions:
@@ -437,15 +484,16 @@ def refresh(pos: arr_v2, vel: arr_v2, acc: arr_v2, mobile: arr_i, trig: arr_f, r
         x = pos[slot, i]
         v = vel[slot, i]
         r = radius[i]
-        m = mat[i][0]
+        th = theta_at(i, step, wstep, water, prm)
+        m = wet_mass(i, th, const)
         g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
         fi = m * g + gather(i, x, r, pos, slot, radius, nbr, ncount, prm, kind)
         mob = mobile[i]
         if set_mobility == 1:
-            mob = 1 - at_rest(fi, v, mat[i][1], prm)
+            mob = 1 - at_rest(fi, v, i, th, m, const, prm)
             mark_trigger(i, mob, ti.cast(step, ti.f64) * prm[P_DT], mobile, trig)
         if mob == 1:
-            mu = friction_coefficient(x, r, mat[i][2], i, step, seed, prm)
+            mu = friction_coefficient(x, r, th, i, step, seed, prm)
             acc[slot, i] = (fi + wall_force(x, r, prm)) / m + velocity_forces(v, mu, m, prm)
         else:
             acc[slot, i] = vec3(0.0)
@@ -537,6 +585,17 @@ def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: ar
         ncount[i] = ti.min(c, cap)
         ti.atomic_max(need, c)
     return need
+
+
+@ti.kernel
+def material(water: arr_w, const: arr_v, prm: arr_f, step: ti.i64, wstep: ti.i64,
+             out: arr_v):
+    """out_i = (M_i, F_s + C', exp(-k_theta theta_i)) at ``step`` as the step kernels compute
+    them (eqs. 7, 8, 13; diagnostics and tests)."""
+    for i in range(out.shape[0]):
+        th = theta_at(i, step, wstep, water, prm)
+        m = wet_mass(i, th, const)
+        out[i] = vec3(m, mc_threshold(i, th, m, const, prm), ti.exp(-prm[P_KTH] * th))
 
 
 @ti.kernel

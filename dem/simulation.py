@@ -83,7 +83,9 @@ class Simulation:
         self._cache: dict[str, np.ndarray] = {}
         self._radii = r
         self._masses = m
-        self._theta = np.zeros(n)
+        self._theta = np.zeros(n)  # theta set at step self._wstep
+        self._rate = np.zeros(n)  # d theta / dt after it
+        self._wstep = 0
         self._rn1 = columns.column_uniform(x, config.column_spacing, self.seed)
         self._depth = columns.depth_below_surface(x, r, config.column_spacing)
 
@@ -94,7 +96,8 @@ class Simulation:
         self._mobile = ti.ndarray(ti.i32, shape=(n,))
         self._trig = ti.ndarray(ti.f64, shape=(n,))
         self._radius = ti.ndarray(ti.f64, shape=(n,))
-        self._mat = ti.ndarray(K.vec3, shape=(n,))  # (M, F_s + C', exp(-k_theta theta))
+        self._water = ti.ndarray(K.vec2, shape=(n,))  # (theta at step wstep, d theta / dt)
+        self._const = ti.ndarray(K.vec3, shape=(n,))  # (dry mass m, depth z, cohesion c_k)
         self._prm = ti.ndarray(ti.f64, shape=(K.N_PARAMS,))
         self._flags = ti.ndarray(ti.i32, shape=(K.N_FLAGS,))
         # cached pair-force sums: value, (level computed, level the particle last moved)
@@ -154,22 +157,31 @@ class Simulation:
         p[K.P_HALF_SKIN2] = (0.5 * c.skin) ** 2
         p[K.P_GCLIP] = c.gaussian_clip
         p[K.P_REUSE] = float(self._reuse)
+        p[K.P_WATER] = float(c.water)
+        p[K.P_G] = c.g
+        p[K.P_COS] = math.cos(c.slope)
+        p[K.P_TANF] = math.tan(c.friction_angle)
+        p[K.P_KP] = c.k_p
+        p[K.P_KC] = c.k_c
+        p[K.P_KTH] = c.k_theta
         return p
 
     def _update_material(self) -> None:
-        """Wet mass, Mohr-Coulomb threshold and mu_D weight from theta and depth (eqs. 7-9, 13)."""
-        c = self.config
-        self._ck = forces.cohesion_coefficient(self._rn1, self._depth, c)
-        self._thr = forces.mohr_coulomb_threshold(self._masses, self._theta, self._depth,
-                                                  self._ck, c)
-        self._mat.from_numpy(np.stack([forces.wet_mass(self._masses, self._theta, c), self._thr,
-                                       forces.friction_weight(self._theta, c)], axis=1))
+        """Upload the per-particle constants of eqs. (7), (8): dry mass, depth, c_k; the step
+        kernels compute wet mass, Mohr-Coulomb threshold and mu_D weight from them and theta."""
+        self._ck = forces.cohesion_coefficient(self._rn1, self._depth, self.config)
+        self._const.from_numpy(np.stack([self._masses, self._depth, self._ck], axis=1))
+        self._upload_water()
+
+    def _upload_water(self) -> None:
+        self._water.from_numpy(np.stack([self._theta, self._rate], axis=1))
 
     def _refresh(self, set_mobility: bool) -> None:
         self._cache.clear()
         K.refresh(self._pos, self._vel, self._acc, self._mobile, self._trig, self._radius,
-                  self._mat, self._nl.nbr, self._nl.ncount, self._prm,
-                  self._slot, self._steps, self.seed, int(set_mobility), self._kind, self._serial)
+                  self._water, self._const, self._wstep, self._nl.nbr, self._nl.ncount,
+                  self._prm, self._slot, self._steps, self.seed, int(set_mobility), self._kind,
+                  self._serial)
 
     # ------------------------------------------------------------------ stepping
     def step(self, n: int = 1) -> None:
@@ -185,8 +197,9 @@ class Simulation:
         while remaining > 0:
             nl = self._nl
             ret = K.run(self._pos, self._vel, self._acc, self._xref, self._mobile, self._trig,
-                        self._radius, self._mat, self._fcache, self._ctime, nl.nbr, nl.ncount,
-                        self._prm, self._flags, self._slot, self._steps,
+                        self._radius, self._water, self._const, self._wstep, self._fcache,
+                        self._ctime, nl.nbr, nl.ncount, self._prm, self._flags, self._slot,
+                        self._steps,
                         remaining if self._serial else 1, self.seed, self._kind, self._int,
                         self._serial)
             done = ret // 2
@@ -197,14 +210,27 @@ class Simulation:
                 self._nl.build(self._pos, self._slot, self._xref, self._flags, self._ctime)
 
     # ------------------------------------------------------------------ water and depth
-    def set_water_content(self, theta: np.ndarray) -> None:
-        """Per-particle gravimetric water content theta (>= 0), used by eqs. (7), (8), (13)."""
+    def set_water_content(self, theta: np.ndarray, rate: np.ndarray | None = None) -> None:
+        """Per-particle gravimetric water content theta (>= 0) of eqs. (7), (8), (13), from now
+        on linear in time: theta_i(t) = max(theta_i + rate_i (t - t_set), 0), t_set = now.
+
+        ``rate=None`` holds theta constant (zero-order hold) and, for Heun / Verlet, recomputes
+        the stored acceleration a(t) with the new wet mass. A ``rate`` (d theta / dt per
+        particle, any sign) continues a piecewise linear theta(t): the caller hands a theta
+        equal (to round-off) to the previous interpolation's value now, so a(t) stays valid
+        and no force evaluation is spent. Wet mass, threshold F_s + C' and mu_D are evaluated
+        per particle and step inside the step kernel; this call only uploads the two arrays.
+        """
         th = _as_array("theta", theta, (self.n,))
         if th.size and th.min() < 0:
             raise ValueError(f"theta has min {th.min()!r}, outside the valid range [0, inf)")
+        rt = np.zeros(self.n) if rate is None else _as_array("rate", rate, (self.n,))
         self._theta = th
-        self._update_material()
-        if self._int != K.EULER:
+        self._rate = rt
+        self._wstep = self._steps
+        self._upload_water()
+        self._cache.clear()
+        if rate is None and self._int != K.EULER:
             self._refresh(set_mobility=False)
 
     def set_depth(self, depth: np.ndarray) -> None:
@@ -259,12 +285,27 @@ class Simulation:
 
     @property
     def wet_masses(self) -> np.ndarray:
-        """M_i = m_i (1 + theta_i) (eq. 7)."""
-        return forces.wet_mass(self._masses, self._theta, self.config)
+        """M_i = m_i (1 + theta_i) (eq. 7) at the current time."""
+        return forces.wet_mass(self._masses, self.theta, self.config)
 
     @property
     def theta(self) -> np.ndarray:
-        return self._theta.copy()
+        """Water content at the current time, theta_i + rate_i (t - t_set) clipped at 0."""
+        return forces.interpolated_theta(self._theta, self._rate,
+                                         (self._steps - self._wstep) * self.dt)
+
+    @property
+    def theta_rate(self) -> np.ndarray:
+        """d theta_i / dt of the latest :meth:`set_water_content` (zeros for a hold)."""
+        return self._rate.copy()
+
+    def material(self, step: int | None = None) -> np.ndarray:
+        """(M_i, F_s + C', exp(-k_theta theta_i)) per particle at ``step`` (default: now), as
+        the step kernels evaluate them (eqs. 7, 8, 13), shape (N, 3)."""
+        s = self._steps if step is None else int(step)
+        out = ti.ndarray(K.vec3, shape=(self.n,))
+        K.material(self._water, self._const, self._prm, s, self._wstep, out)
+        return out.to_numpy()
 
     @property
     def depth(self) -> np.ndarray:
@@ -278,8 +319,9 @@ class Simulation:
 
     @property
     def threshold(self) -> np.ndarray:
-        """F_s + C' of eq. (9) for each particle."""
-        return self._thr.copy()
+        """F_s + C' of eq. (9) for each particle at the current time (NumPy, eqs. 7, 8)."""
+        return forces.mohr_coulomb_threshold(self._masses, self.theta, self._depth, self._ck,
+                                             self.config)
 
     @property
     def time(self) -> float:
@@ -317,8 +359,8 @@ class Simulation:
     def memory_bytes(self) -> int:
         """Bytes of all per-particle device arrays, neighbour list and hash table included."""
         n = self.n
-        device = n * (3 * 2 * 24 + 24 + 4 + 8 * 2 + 24 + 24 + 16)
-        host = n * 8 * 6  # radii, masses, theta, rn1, depth, c_k
+        device = n * (3 * 2 * 24 + 24 + 4 + 8 * 2 + 16 + 24 + 24 + 16)
+        host = n * 8 * 7  # radii, masses, theta, rate, rn1, depth, c_k
         return device + host + self._nl.memory_bytes()
 
     # ------------------------------------------------------------------ checkpoints
@@ -328,7 +370,8 @@ class Simulation:
             "positions": self.positions, "velocities": self.velocities,
             "accelerations": self.accelerations, "mobile": self._mobile.to_numpy(),
             "trigger_times": self.trigger_times, "reference_positions": self._xref.to_numpy(),
-            "radii": self.radii, "masses": self.masses, "theta": self.theta,
+            "radii": self.radii, "masses": self.masses, "theta": self._theta.copy(),
+            "theta_rate": self._rate.copy(), "theta_step": self._wstep,
             "depth": self.depth, "rn1": self._rn1.copy(), "steps": self._steps, "dt": self.dt,
             "seed": self.seed, "integrator": self.integrator,
             "rebuild_pending": int(self._pending),
@@ -365,6 +408,9 @@ class Simulation:
         self._masses = np.asarray(state["masses"], dtype=np.float64).copy()
         self._radius.from_numpy(self._radii)
         self._theta = np.asarray(state["theta"], dtype=np.float64).copy()
+        # states written before theta(t) was interpolated hold theta constant
+        self._rate = np.asarray(state.get("theta_rate", np.zeros(n)), dtype=np.float64).copy()
+        self._wstep = int(state.get("theta_step", self._steps))
         self._depth = np.asarray(state["depth"], dtype=np.float64).copy()
         self._rn1 = np.asarray(state["rn1"], dtype=np.float64).copy()
         self._update_material()

@@ -175,10 +175,11 @@ def test_run_directory_files(tmp_path):
 
 
 def test_divergence_stops_and_keeps_last_good_checkpoint(tmp_path):
-    # an absurd step (dt = 0.5, 500x Table 1's) explodes the first contacts after the trigger
+    # an absurd step (dt = 0.5, 500x Table 1's) explodes the first contacts after the trigger;
+    # a slow rain (theta = a t, interpolated per step) delays the trigger past two checkpoints
     text = tiny("dt = 0.5\nmax_kinetic_energy = 1.0",
                 **{"checkpoint_interval = 100": "checkpoint_interval = 10",
-                   "duration = 0.2": "duration = inf"})
+                   "duration = 0.2": "duration = inf", "a = 3.0": "a = 0.03"})
     scene = loads_scene(text, "boom.toml")
     out = tmp_path / "boom"
     s = run(scene, out)
