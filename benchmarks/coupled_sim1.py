@@ -5,8 +5,9 @@ Times, in one process and back to back:
 1. ``DEM dry``: the bare DEM on the scene's particles, one ``sim.step(N)`` (no water, so
    nothing triggers: the cheapest possible loop);
 2. ``DEM + water replay``: the same DEM receiving the same water content at the same
-   exchange steps as the coupled run (``set_water_content`` + ``sim.step(E)`` timed; the
-   hydrology that produces theta is advanced with the clock stopped), so the particles
+   exchange steps as the coupled run (theta(t_k) and the rate towards theta(t_{k+1}), which
+   the step kernel interpolates; ``set_water_content`` + ``sim.step(E)`` timed, the
+   hydrology that produces theta advanced with the clock stopped), so the particles
    trigger and move as in the coupled run: the fair baseline;
 3. ``coupled``: the full ``rainslide run`` loop (hydrology columns, exchange, time series,
    snapshots, checkpoints, columns output).
@@ -80,20 +81,24 @@ def dem_replay(scene, steps: int) -> dict:
     dt = scene.dt
     k = k_field(nx * ny, h["k_sigma"], scene.seed)
     hyd = Hydrology(scene.problem, k, nz=h["nz"], dt=h["dt"], noise=scene.noise,
-                    corrector=h["corrector"], times=np.arange(0, steps + 1, E) * dt)
+                    corrector=h["corrector"], times=np.arange(0, steps + E + 1, E) * dt)
     pmap = ParticleMap(pos[:, :2], sim.depth, nx, ny, hyd.z, hyd.power)
     t1 = time.perf_counter()
     timed = cpu = 0.0
     step = 0
+    hyd.advance(0.0)
+    theta = pmap.theta(hyd.theta)
     while step < steps:
-        hyd.advance(step * dt)
-        theta = pmap.theta(hyd.theta)
+        hyd.advance((step + E) * dt)  # the look-ahead of coupling.run: one node ahead
+        theta_next = pmap.theta(hyd.theta)
+        rate = (theta_next - theta) / (E * dt)
         n = min(E, steps - step)
         a, ac = time.perf_counter(), time.process_time()
-        sim.set_water_content(theta)
+        sim.set_water_content(theta, rate, until=E)
         sim.step(n)
         timed += time.perf_counter() - a
         cpu += time.process_time() - ac
+        theta = theta_next
         step += n
     return {"setup_s": t1 - t0, "loop_s": timed, "cpu_s": cpu,
             "n_mobile_end": int(sim.mobile.sum())}

@@ -6,10 +6,16 @@ every DEM step) and larger intervals, and compares
 
 - the first trigger time (from ``summary.json``),
 - the mobile fraction at fixed times (from ``timeseries.csv``),
+- the fraction of the intervals between successive trigger events (sorted distinct trigger
+  times, positive differences, as ``coupling.analysis`` takes them for Figs. 8, 15) that are
+  exact multiples of the exchange interval E (``mult_E``; E = 1 has every interval a
+  multiple, so it is left out there): a lattice artifact when theta changes only at exchange
+  steps; ``ref`` is the same fraction among the E = 1 run's intervals (no lattice),
 - the wall time of the run,
 
-against the interval-1 run, measured back to back in one process. Between exchanges theta is
-held (zero-order hold), so the trigger clock lags by at most one interval.
+against the interval-1 run, measured back to back in one process. Between exchanges the DEM
+interpolates theta linearly in time per step (``sim.set_water_content(theta, rate)``), so
+triggers are not tied to exchange steps.
 
     python benchmarks/exchange_interval.py                 # 3000 steps, E = 1 .. 100
     python benchmarks/exchange_interval.py --steps 1500 --intervals 1 10 50
@@ -47,10 +53,25 @@ def one_run(scene, interval: int, steps: int, out: Path) -> dict:
     summary = run(sc, out, overwrite=True)
     wall = time.perf_counter() - t0
     ts = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True)
-    return {"interval": interval, "wall_s": wall, "first_trigger_time":
+    return {"interval": interval, "wall_s": wall, **multiples(out, interval, sc.dt),
+            "first_trigger_time":
             summary["first_trigger_time"], "triggered_fraction": summary["triggered_fraction"],
             "t": ts["time"].tolist(), "mobile_fraction": (ts["n_mobile"] /
                                                          summary["n_particles"]).tolist()}
+
+
+def multiples(out: Path, interval: int, dt: float) -> dict:
+    """Trigger intervals (in steps) of a run and the fraction that are multiples of E."""
+    trig = np.genfromtxt(out / "triggers.csv", delimiter=",", names=True, ndmin=1)
+    tt = np.asarray(trig["trigger_time"], dtype=float)
+    steps = np.unique(np.rint(tt[np.isfinite(tt)] / dt).astype(np.int64))
+    gaps = np.diff(steps)
+    gaps = gaps[gaps > 0]
+    frac = float(np.mean(gaps % interval == 0)) if gaps.size and interval > 1 else None
+    return {"n_trigger_intervals": int(gaps.size), "multiple_of_E_fraction": frac,
+            "trigger_intervals": gaps.tolist(),
+            "interval_equal_E_fraction": float(np.mean(gaps == interval)) if gaps.size
+            else None}
 
 
 def main(argv=None) -> dict:
@@ -87,12 +108,18 @@ def main(argv=None) -> dict:
             "interval": r["interval"], "wall_s": r["wall_s"],
             "speedup": ref["wall_s"] / r["wall_s"],
             "first_trigger_time": ft,
+            "n_trigger_intervals": r["n_trigger_intervals"],
+            "multiple_of_E_fraction": r["multiple_of_E_fraction"],
+            "interval_equal_E_fraction": r["interval_equal_E_fraction"],
+            # the same statistic in the E = 1 reference: what it is without any lattice
+            "reference_multiple_of_E_fraction": _mult(ref["trigger_intervals"], r["interval"]),
             "first_trigger_error": None if ft is None or ft0 is None else ft - ft0,
             "mobile_fraction": {str(t): frac_at(r, t) for t in times},
             "mobile_fraction_error": {str(t): frac_at(r, t) - frac_at(ref, t) for t in times},
         })
     print(f"{args.scene}: {args.steps} steps (t_end = {t_end:g}), reference = interval 1")
-    head = f"{'E':>5s} {'wall [s]':>9s} {'speedup':>8s} {'t_trig':>8s} {'dt_trig':>9s}"
+    head = (f"{'E':>5s} {'wall [s]':>9s} {'speedup':>8s} {'t_trig':>8s} {'dt_trig':>9s} "
+            f"{'n_gaps':>7s} {'mult_E':>7s} {'ref':>6s} {'=E':>6s}")
     head += "".join(f" {'dmob@' + format(t, 'g'):>10s}" for t in times)
     print(head)
     for row in rows:
@@ -100,7 +127,10 @@ def main(argv=None) -> dict:
         err = row["first_trigger_error"]
         line = (f"{row['interval']:5d} {row['wall_s']:9.2f} {row['speedup']:8.2f} "
                 f"{'-' if ft is None else format(ft, '.4f'):>8s} "
-                f"{'-' if err is None else format(err, '+.4f'):>9s}")
+                f"{'-' if err is None else format(err, '+.4f'):>9s} "
+                f"{row['n_trigger_intervals']:7d} {_pct(row['multiple_of_E_fraction']):>7s} "
+                f"{_pct(row['reference_multiple_of_E_fraction']):>6s} "
+                f"{_pct(row['interval_equal_E_fraction'] if row['interval'] > 1 else None):>6s}")
         line += "".join(f" {row['mobile_fraction_error'][str(t)]:+10.4f}" for t in times)
         print(line)
     result = {"scene": args.scene, "steps": args.steps, "dt": dt, "times": times,
@@ -113,6 +143,15 @@ def main(argv=None) -> dict:
     _plot(runs, rows, times, png)
     print(f"wrote {path} and {png}")
     return result
+
+
+def _mult(gaps: list[int], interval: int) -> float | None:
+    g = np.asarray(gaps)
+    return float(np.mean(g % interval == 0)) if g.size and interval > 1 else None
+
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.1f}%"
 
 
 def _plot(runs, rows, times, png: Path) -> None:

@@ -263,7 +263,7 @@ class Run:
         hyd.advance(nxt * self.dt)
         theta_next = pmap.theta(hyd.theta)
         rate = (theta_next - self.theta_p) / ((nxt - step) * self.dt)
-        self.sim.set_water_content(self.theta_p, rate)
+        self.sim.set_water_content(self.theta_p, rate, until=nxt - step)
 
     def _theta_now(self) -> np.ndarray:
         """Per-particle theta the DEM uses at its current step (interpolated)."""

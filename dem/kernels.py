@@ -22,7 +22,7 @@ loops; parallel (GPU default) runs one step per call with parallel loops.
 import taichi as ti
 
 vec3 = ti.types.vector(3, ti.f64)
-vec2 = ti.types.vector(2, ti.f64)
+vec4 = ti.types.vector(4, ti.f64)
 ivec3 = ti.types.vector(3, ti.i32)
 
 # integrators / forces (template arguments)
@@ -65,7 +65,9 @@ P_KC = 31  # k_c of C' = c_k exp(-k_c theta)
 P_KTH = 32  # k_theta of eq. (13)
 N_PARAMS = 33
 
-# water array: per particle (theta_i at step ``wstep``, d theta_i / dt), theta linear in time
+# water array: per particle (theta_i at step ``wstep``, d theta_i / dt, lb, s_lb): theta is
+# linear in time; lb <= F_s + C' at every step <= s_lb (a host-side bound that lets resting
+# particles skip the exp of C'; lb = -1, s_lb = -1 when there is none)
 # const array: per particle (dry mass m, depth below the initial surface z, cohesion c_k)
 
 # flags array
@@ -78,7 +80,7 @@ H1, H2, H3 = 73856093, 19349663, 83492791
 arr_v = ti.types.ndarray(dtype=vec3, ndim=1)
 arr_v2 = ti.types.ndarray(dtype=vec3, ndim=2)
 arr_iv = ti.types.ndarray(dtype=ivec3, ndim=1)
-arr_w = ti.types.ndarray(dtype=vec2, ndim=1)
+arr_w = ti.types.ndarray(dtype=vec4, ndim=1)
 arr_f = ti.types.ndarray(dtype=ti.f64, ndim=1)
 arr_i = ti.types.ndarray(dtype=ti.i32, ndim=1)
 arr_i2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
@@ -191,14 +193,26 @@ def wet_mass(i: ti.i32, th: ti.f64, const: ti.template()) -> ti.f64:
 
 
 @ti.func
-def mc_threshold(i: ti.i32, th: ti.f64, m_wet: ti.f64, const: ti.template(),
-                 prm: ti.template()) -> ti.f64:
-    """F_s + C' of eqs. (7)-(9): F_s = max(M g cos(phi) - p, 0) tan(phi'), pore pressure
-    p = k_p theta m g z (eq. 8), C' = c_k exp(-k_c theta) (as ``dem.forces``)."""
+def friction_resistance(i: ti.i32, th: ti.f64, m_wet: ti.f64, const: ti.template(),
+                        prm: ti.template()) -> ti.f64:
+    """F_s = max(M g cos(phi) - p, 0) tan(phi') with the pore pressure p = k_p theta m g z
+    (eqs. 7, 8; as ``dem.forces``)."""
     ci = const[i]
     p = prm[P_KP] * th * ci[0] * prm[P_G] * ci[1]
-    fs = ti.max(m_wet * prm[P_G] * prm[P_COS] - p, 0.0) * prm[P_TANF]
-    return fs + ci[2] * ti.exp(-prm[P_KC] * th)
+    return ti.max(m_wet * prm[P_G] * prm[P_COS] - p, 0.0) * prm[P_TANF]
+
+
+@ti.func
+def cohesion(i: ti.i32, th: ti.f64, const: ti.template(), prm: ti.template()) -> ti.f64:
+    """C' = c_k exp(-k_c theta) (below eq. 7)."""
+    return const[i][2] * ti.exp(-prm[P_KC] * th)
+
+
+@ti.func
+def mc_threshold(i: ti.i32, th: ti.f64, m_wet: ti.f64, const: ti.template(),
+                 prm: ti.template()) -> ti.f64:
+    """F_s + C' of eqs. (7)-(9)."""
+    return friction_resistance(i, th, m_wet, const, prm) + cohesion(i, th, const, prm)
 
 
 @ti.func
@@ -261,13 +275,20 @@ def gather(i: ti.i32, xi: vec3, ri: ti.f64, pos: ti.template(), p: ti.i32,
 
 @ti.func
 def at_rest(fshear: vec3, v: vec3, i: ti.i32, th: ti.f64, m_wet: ti.f64, const: ti.template(),
-            prm: ti.template()) -> ti.i32:
-    """Eq. (9): |F_i| < F_s + C' and |v| < v_d, with F_i's in-plane (x, y) part; the
-    threshold (eqs. 7, 8) is evaluated only for a particle slower than v_d."""
+            water: ti.template(), step: ti.i64, prm: ti.template()) -> ti.i32:
+    """Eq. (9): |F_i| < F_s + C' and |v| < v_d, with F_i's in-plane (x, y) part, at ``step``.
+
+    The threshold (eqs. 7, 8) is evaluated only for a particle slower than v_d, and not at all
+    while the demand is below the host's lower bound of it (``water[i][2]``, valid up to step
+    ``water[i][3]``): the decision is the same, only the exp of C' is saved.
+    """
     rest = 0
     if prm[P_TRIG] > 0.5 and v.norm() < prm[P_VD]:
         fs = ti.sqrt(fshear[0] * fshear[0] + fshear[1] * fshear[1])
-        if fs < mc_threshold(i, th, m_wet, const, prm):
+        wi = water[i]
+        if ti.cast(step, ti.f64) <= wi[3] and fs < wi[2]:
+            rest = 1
+        elif fs < mc_threshold(i, th, m_wet, const, prm):
             rest = 1
     return rest
 
@@ -338,7 +359,7 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.templat
     g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
     fp = cached_pair_sum(i, x, r, step, p, pos, radius, nbr, ncount, fcache, ctime, prm, kind)
     fi = m * g + fp
-    mob = 1 - at_rest(fi, v, i, th, m, const, prm)
+    mob = 1 - at_rest(fi, v, i, th, m, const, water, step, prm)
     mark_trigger(i, mob, ti.cast(step, ti.f64) * dt, mobile, trig)
     if mob == 1:
         mu = friction_coefficient(x, r, th, i, step, seed, prm)
@@ -395,7 +416,7 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
             vh = v + 0.5 * dt * a
             vfric = velocity_forces(vh, mu, m, prm) + prm[P_GAMMA] / m * vh
             vn = (vh + 0.5 * dt * (apos + vfric)) / (1.0 + 0.5 * dt * prm[P_GAMMA] / m)
-    mob = 1 - at_rest(fi, vn, i, th, m, const, prm)
+    mob = 1 - at_rest(fi, vn, i, th, m, const, water, s1, prm)
     mark_trigger(i, mob, ti.cast(s1, ti.f64) * dt, mobile, trig)
     if mob == 1:
         an = apos + velocity_forces(vn, mu, m, prm)
@@ -490,7 +511,7 @@ def refresh(pos: arr_v2, vel: arr_v2, acc: arr_v2, mobile: arr_i, trig: arr_f, r
         fi = m * g + gather(i, x, r, pos, slot, radius, nbr, ncount, prm, kind)
         mob = mobile[i]
         if set_mobility == 1:
-            mob = 1 - at_rest(fi, v, i, th, m, const, prm)
+            mob = 1 - at_rest(fi, v, i, th, m, const, water, step, prm)
             mark_trigger(i, mob, ti.cast(step, ti.f64) * prm[P_DT], mobile, trig)
         if mob == 1:
             mu = friction_coefficient(x, r, th, i, step, seed, prm)

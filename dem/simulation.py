@@ -86,6 +86,7 @@ class Simulation:
         self._theta = np.zeros(n)  # theta set at step self._wstep
         self._rate = np.zeros(n)  # d theta / dt after it
         self._wstep = 0
+        self._until: int | None = None  # steps after wstep the threshold bound covers
         self._rn1 = columns.column_uniform(x, config.column_spacing, self.seed)
         self._depth = columns.depth_below_surface(x, r, config.column_spacing)
 
@@ -96,7 +97,8 @@ class Simulation:
         self._mobile = ti.ndarray(ti.i32, shape=(n,))
         self._trig = ti.ndarray(ti.f64, shape=(n,))
         self._radius = ti.ndarray(ti.f64, shape=(n,))
-        self._water = ti.ndarray(K.vec2, shape=(n,))  # (theta at step wstep, d theta / dt)
+        # (theta at step wstep, d theta / dt, lower bound of F_s + C', last step of the bound)
+        self._water = ti.ndarray(K.vec4, shape=(n,))
         self._const = ti.ndarray(K.vec3, shape=(n,))  # (dry mass m, depth z, cohesion c_k)
         self._prm = ti.ndarray(ti.f64, shape=(K.N_PARAMS,))
         self._flags = ti.ndarray(ti.i32, shape=(K.N_FLAGS,))
@@ -169,12 +171,41 @@ class Simulation:
     def _update_material(self) -> None:
         """Upload the per-particle constants of eqs. (7), (8): dry mass, depth, c_k; the step
         kernels compute wet mass, Mohr-Coulomb threshold and mu_D weight from them and theta."""
-        self._ck = forces.cohesion_coefficient(self._rn1, self._depth, self.config)
+        c = self.config
+        self._ck = forces.cohesion_coefficient(self._rn1, self._depth, c)
+        w = 1.0 if c.water else 0.0  # dry: theta enters nothing
+        a = self._masses * c.g * math.cos(c.slope)
+        self._bound_consts = (a, w * (a - c.k_p * self._masses * c.g * self._depth),
+                              self._masses * c.g, self._masses * c.g * (1.0 + c.k_p * self._depth),
+                              math.tan(c.friction_angle), w * c.k_c)
         self._const.from_numpy(np.stack([self._masses, self._depth, self._ck], axis=1))
         self._upload_water()
 
+    def _threshold_bound(self) -> tuple[np.ndarray, np.ndarray]:
+        """A lower bound of F_s + C' over steps wstep .. wstep + until (eqs. 7, 8).
+
+        theta(t) is linear (clipped at 0, so monotone) over the interval: it lies between its
+        end values; F_s is linear in theta (clipped at 0), so its minimum is at an end; C' is
+        smallest at the largest theta. A relative 1e-9 and an absolute 1e-12 x (M g + p + c_k)
+        margin cover the kernel's round-off, so ``demand < bound`` implies
+        ``demand < F_s + C'`` as the kernel evaluates it: the bound changes no decision.
+        """
+        n = self.n
+        if self._until is None:
+            return np.full(n, -1.0), np.full(n, -1.0)
+        a, b, mg, mgk, tanf, kc = self._bound_consts
+        lo = self._theta  # >= 0
+        hi = np.maximum(lo + self._rate * (self._until * self.dt), 0.0)
+        lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+        # F_s = max(a + b theta, 0) tan(phi'), a = m g cos(phi), b = a - k_p m g z
+        f_s = np.maximum(a + b * np.where(b >= 0, lo, hi), 0.0) * tanf
+        bound = f_s + self._ck * np.exp(-kc * hi)
+        margin = 1e-12 * (self._ck + mg + mgk * hi)
+        return bound * (1.0 - 1e-9) - margin, np.full(n, float(self._wstep + self._until))
+
     def _upload_water(self) -> None:
-        self._water.from_numpy(np.stack([self._theta, self._rate], axis=1))
+        bound, last = self._threshold_bound()
+        self._water.from_numpy(np.stack([self._theta, self._rate, bound, last], axis=1))
 
     def _refresh(self, set_mobility: bool) -> None:
         self._cache.clear()
@@ -210,7 +241,8 @@ class Simulation:
                 self._nl.build(self._pos, self._slot, self._xref, self._flags, self._ctime)
 
     # ------------------------------------------------------------------ water and depth
-    def set_water_content(self, theta: np.ndarray, rate: np.ndarray | None = None) -> None:
+    def set_water_content(self, theta: np.ndarray, rate: np.ndarray | None = None, *,
+                          until: int | None = None) -> None:
         """Per-particle gravimetric water content theta (>= 0) of eqs. (7), (8), (13), from now
         on linear in time: theta_i(t) = max(theta_i + rate_i (t - t_set), 0), t_set = now.
 
@@ -219,12 +251,21 @@ class Simulation:
         particle, any sign) continues a piecewise linear theta(t): the caller hands a theta
         equal (to round-off) to the previous interpolation's value now, so a(t) stays valid
         and no force evaluation is spent. Wet mass, threshold F_s + C' and mu_D are evaluated
-        per particle and step inside the step kernel; this call only uploads the two arrays.
+        per particle and step inside the step kernel; this call only uploads arrays.
+
+        ``until`` (steps, optional) is a pure performance hint: the caller expects to call
+        again within that many steps. A lower bound of F_s + C' over them is computed here,
+        and a resting particle whose demand is below it skips the exp of C' per step. The
+        results are bit-identical with or without it.
         """
         th = _as_array("theta", theta, (self.n,))
         if th.size and th.min() < 0:
             raise ValueError(f"theta has min {th.min()!r}, outside the valid range [0, inf)")
         rt = np.zeros(self.n) if rate is None else _as_array("rate", rate, (self.n,))
+        if until is not None and not (isinstance(until, (int, np.integer))
+                                      and not isinstance(until, bool) and until >= 0):
+            raise ValueError(f"until={until!r} is outside the valid range [0, inf) (an integer)")
+        self._until = None if until is None else int(until)
         self._theta = th
         self._rate = rt
         self._wstep = self._steps
@@ -372,6 +413,7 @@ class Simulation:
             "trigger_times": self.trigger_times, "reference_positions": self._xref.to_numpy(),
             "radii": self.radii, "masses": self.masses, "theta": self._theta.copy(),
             "theta_rate": self._rate.copy(), "theta_step": self._wstep,
+            "theta_until": -1 if self._until is None else self._until,
             "depth": self.depth, "rn1": self._rn1.copy(), "steps": self._steps, "dt": self.dt,
             "seed": self.seed, "integrator": self.integrator,
             "rebuild_pending": int(self._pending),
@@ -411,6 +453,8 @@ class Simulation:
         # states written before theta(t) was interpolated hold theta constant
         self._rate = np.asarray(state.get("theta_rate", np.zeros(n)), dtype=np.float64).copy()
         self._wstep = int(state.get("theta_step", self._steps))
+        until = int(state.get("theta_until", -1))
+        self._until = None if until < 0 else until
         self._depth = np.asarray(state["depth"], dtype=np.float64).copy()
         self._rn1 = np.asarray(state["rn1"], dtype=np.float64).copy()
         self._update_material()

@@ -180,3 +180,45 @@ def test_rate_is_validated():
         sim.set_water_content(np.array([0.1]), np.array([np.nan]))
     with pytest.raises(ValueError, match="rate"):
         sim.set_water_content(np.array([0.1]), np.zeros(2))
+
+
+@pytest.mark.parametrize("integrator", ["euler", "heun"])
+def test_threshold_bound_hint_changes_no_bit(integrator):
+    """``until`` only lets resting particles skip the exp of C' while their demand is below a
+    host-side lower bound of F_s + C': a partly triggering slope, theta rising (and for some
+    particles falling to the clip at 0) in intervals of 10 steps, gives identical bits with
+    and without it, also when the calls come later than promised (bound expired)."""
+    pos, radii, masses = _slope()
+    n = len(pos)
+    rng = np.random.default_rng(4)
+    theta0 = rng.uniform(0.0, 0.3, n)
+    rates = [rng.normal(0.5, 1.0, n) for _ in range(30)]
+    states = []
+    for until in (None, 10, 4, 0):
+        sim = dem.Simulation(pos, radii, masses, integrator=integrator, seed=5)
+        th = theta0.copy()
+        for rate in rates:
+            sim.set_water_content(th, rate, until=until)
+            sim.step(10)
+            th = np.maximum(th + rate * 10 * sim.dt, 0.0)
+        states.append(sim.state())
+    tt = states[0]["trigger_times"]
+    assert 0 < np.isfinite(tt).sum() < n
+    for other in states[1:]:
+        for key in ("positions", "velocities", "accelerations", "trigger_times", "mobile"):
+            np.testing.assert_array_equal(other[key], states[0][key], err_msg=key)
+
+
+def test_threshold_bound_is_below_the_threshold():
+    pos, radii, masses, rng = _scattered(300, 11)
+    cfg = dem.DEMConfig(k_p=1.5)
+    sim = dem.Simulation(pos, radii, masses, cfg)
+    sim.set_depth(rng.uniform(0.0, 10.0, sim.n))
+    sim.set_water_content(rng.uniform(0.0, 1.0, sim.n), rng.normal(0.0, 3.0, sim.n), until=50)
+    bound, last = sim._threshold_bound()
+    assert np.all(last == 50)
+    for step in range(0, 51, 5):
+        assert np.all(bound <= sim.material(step)[:, 1])
+    # tight: within 10 % of the smallest threshold over the interval for most particles
+    thr_min = np.min([sim.material(s)[:, 1] for s in range(51)], axis=0)
+    assert np.median(bound / thr_min) > 0.9
