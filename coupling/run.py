@@ -1,8 +1,10 @@
 """Run a scene into a run directory: coupled, first-trigger or hydrology-only.
 
 The coupled loop advances the particles between *events* that fall on fixed step multiples:
-exchange (every ``coupling.exchange_interval`` steps: hydrology advanced to the exchange time,
-eq. (8) gathered per particle, ``sim.set_water_content``), a time-series row
+exchange (every ``coupling.exchange_interval`` steps and at every column frame: eq. (8)
+gathered per particle at this node t_k, the hydrology advanced to the next node t_{k+1} at once
+(it does not depend on the particles), ``sim.set_water_content(theta(t_k), rate)`` with the
+rate towards theta(t_{k+1}), which the DEM interpolates per step), a time-series row
 (``output.timeseries_every``), a column frame (``output.columns_every``), a snapshot
 (``output.snapshot_interval``) and a checkpoint (``output.checkpoint_interval``). Particle
 arrays are copied to NumPy only at those events.

@@ -354,3 +354,47 @@ def test_non_finite_state_is_a_divergence_naming_the_step(tmp_path):
     r._observe(43)  # positions are only checked when they are copied (snapshot/checkpoint)
     with pytest.raises(Diverged, match="diverged at step 44 .*non-finite"):
         r._observe(44, positions=True)
+
+
+def test_resume_mid_exchange_interval_is_bit_identical(tmp_path):
+    """theta(t) is interpolated between exchange nodes with the hydrology one node ahead: a
+    Ctrl-C checkpoint between two nodes (step 145, exchanges every 20) and a run extended
+    with --steps from a length that is not a multiple of the interval (110) both continue
+    bit-identically."""
+    text = tiny(**{"exchange_interval = 10": "exchange_interval = 20",
+                   "timeseries_every = 10": "timeseries_every = 5"})
+    scene = loads_scene(text, "mid.toml")
+    straight = tmp_path / "straight"
+    s1 = run(scene, straight)
+    assert s1["first_trigger_time"] is not None
+
+    def ctrl_c(step, total, info):
+        if step == 145:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    split = tmp_path / "split"
+    assert run(scene, split, progress=ctrl_c)["steps"] == 145
+    run(scene, split, resume=True)
+    short = tmp_path / "short"
+    run(scene.with_steps(110), short)
+    run(scene, short, resume=True)
+    a = _checkpoint_arrays(output.checkpoint_path(straight, 300))
+    for other in (split, short):
+        b = _checkpoint_arrays(output.checkpoint_path(other, 300))
+        assert a.keys() == b.keys()
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+        for name in ("timeseries.csv", "triggers.csv"):
+            _files_equal(straight, other, name)
+
+
+def test_trigger_clock_independent_of_exchange_interval(tmp_path):
+    """With theta interpolated per step, the first trigger is found at (within one step of)
+    the step of the every-step exchange, not at the next exchange step (up to 10 late)."""
+    times = {}
+    for e in (1, 10):
+        text = tiny(**{"exchange_interval = 10": f"exchange_interval = {e}",
+                       "columns_every = 50": "columns_every = 0"})
+        times[e] = run(loads_scene(text, "e.toml"), tmp_path / f"e{e}")["first_trigger_time"]
+    assert times[1] is not None
+    assert abs(times[10] - times[1]) <= 1e-3 + 1e-12
