@@ -182,7 +182,8 @@ class Simulation:
         self._upload_water()
 
     def _threshold_bound(self) -> tuple[np.ndarray, np.ndarray]:
-        """A lower bound of F_s + C' over steps wstep .. wstep + until (eqs. 7, 8).
+        """A lower bound of F_s + C' over steps wstep .. wstep + until (eqs. 7, 8), for ever
+        where the rate is 0 (theta held), and none (last step -1) otherwise.
 
         theta(t) is linear (clipped at 0, so monotone) over the interval: it lies between its
         end values; F_s is linear in theta (clipped at 0), so its minimum is at an end; C' is
@@ -190,18 +191,19 @@ class Simulation:
         margin cover the kernel's round-off, so ``demand < bound`` implies
         ``demand < F_s + C'`` as the kernel evaluates it: the bound changes no decision.
         """
-        n = self.n
-        if self._until is None:
-            return np.full(n, -1.0), np.full(n, -1.0)
         a, b, mg, mgk, tanf, kc = self._bound_consts
+        held = self._rate == 0.0  # constant theta: the bound holds for ever
+        horizon = 0 if self._until is None else self._until
         lo = self._theta  # >= 0
-        hi = np.maximum(lo + self._rate * (self._until * self.dt), 0.0)
+        hi = np.maximum(lo + self._rate * (horizon * self.dt), 0.0)
         lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
         # F_s = max(a + b theta, 0) tan(phi'), a = m g cos(phi), b = a - k_p m g z
         f_s = np.maximum(a + b * np.where(b >= 0, lo, hi), 0.0) * tanf
         bound = f_s + self._ck * np.exp(-kc * hi)
         margin = 1e-12 * (self._ck + mg + mgk * hi)
-        return bound * (1.0 - 1e-9) - margin, np.full(n, float(self._wstep + self._until))
+        last = np.where(held, np.inf, -1.0 if self._until is None
+                        else float(self._wstep + self._until))
+        return bound * (1.0 - 1e-9) - margin, last
 
     def _upload_water(self) -> None:
         bound, last = self._threshold_bound()

@@ -214,11 +214,19 @@ def test_threshold_bound_is_below_the_threshold():
     cfg = dem.DEMConfig(k_p=1.5)
     sim = dem.Simulation(pos, radii, masses, cfg)
     sim.set_depth(rng.uniform(0.0, 10.0, sim.n))
-    sim.set_water_content(rng.uniform(0.0, 1.0, sim.n), rng.normal(0.0, 3.0, sim.n), until=50)
+    theta = rng.uniform(0.0, 1.0, sim.n)
+    rate = rng.normal(0.0, 3.0, sim.n)
+    rate[::3] = 0.0  # held particles: their bound holds for ever
+    sim.set_water_content(theta, rate, until=50)
     bound, last = sim._threshold_bound()
-    assert np.all(last == 50)
-    for step in range(0, 51, 5):
-        assert np.all(bound <= sim.material(step)[:, 1])
+    assert np.all(last[::3] == np.inf) and np.all(np.delete(last, np.s_[::3]) == 50)
+    for step in list(range(0, 51, 5)) + [10**6]:
+        ok = last >= step
+        assert np.all(bound[ok] <= sim.material(step)[ok, 1])
     # tight: within 10 % of the smallest threshold over the interval for most particles
     thr_min = np.min([sim.material(s)[:, 1] for s in range(51)], axis=0)
     assert np.median(bound / thr_min) > 0.9
+    # without until only the held particles have a bound
+    sim.set_water_content(theta, rate)
+    _, last = sim._threshold_bound()
+    assert np.all(last[::3] == np.inf) and np.all(np.delete(last, np.s_[::3]) == -1)
