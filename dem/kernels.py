@@ -405,8 +405,10 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
     fi = m * g + fp
     apos = (fi + wall_force(xn, r, prm)) / m
     vn = vec3(0.0)
-    mu = friction_coefficient(xn, r, th, i, s1, seed, prm)
-    if mobile[i] == 1:
+    mu = 0.0
+    was_mobile = mobile[i]
+    if was_mobile == 1:  # (mu_D is drawn only for a particle that moves: resting ones skip it)
+        mu = friction_coefficient(xn, r, th, i, s1, seed, prm)
         if ti.static(integrator == HEUN):
             a1 = apos + velocity_forces(v + a * dt, mu, m, prm)
             vhat = v + 0.5 * dt * (a + a1)
@@ -419,6 +421,8 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
     mob = 1 - at_rest(fi, vn, i, th, m, const, water, s1, prm)
     mark_trigger(i, mob, ti.cast(s1, ti.f64) * dt, mobile, trig)
     if mob == 1:
+        if was_mobile == 0:
+            mu = friction_coefficient(xn, r, th, i, s1, seed, prm)
         an = apos + velocity_forces(vn, mu, m, prm)
         vel[q, i] = vn
         acc[q, i] = an
