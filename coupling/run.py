@@ -260,16 +260,26 @@ class Run:
         (the columns are already there), so theta(t) is continuous and piecewise linear.
         """
         self._hyd_at(hyd, step)
-        self.theta_p = pmap.theta(hyd.theta)
+        ahead = getattr(self, "_ahead", None)  # theta(t_k) gathered by the last look-ahead
+        if ahead is not None and ahead[0] == step and ahead[1] is hyd:
+            self.theta_p = ahead[2]
+        else:  # (same function of the same columns: the same bits)
+            self.theta_p = pmap.theta(hyd.theta)
         nxt = self._next_node(step)
         hyd.advance(nxt * self.dt)
         theta_next = pmap.theta(hyd.theta)
+        self._ahead = (nxt, hyd, theta_next)
+        self._theta_cache = None
         rate = (theta_next - self.theta_p) / ((nxt - step) * self.dt)
         self.sim.set_water_content(self.theta_p, rate, until=nxt - step)
 
     def _theta_now(self) -> np.ndarray:
-        """Per-particle theta the DEM uses at its current step (interpolated)."""
-        return np.asarray(self.sim.theta, dtype=float)
+        """Per-particle theta the DEM uses at its current step (interpolated), cached per
+        step."""
+        cached = getattr(self, "_theta_cache", None)
+        if cached is None or cached[0] != self.sim.steps:
+            self._theta_cache = (self.sim.steps, np.asarray(self.sim.theta, dtype=float))
+        return self._theta_cache[1]
 
     def _mu_d(self, mobile: np.ndarray) -> float:
         """Mean eq. (13) friction coefficient over the mobile particles (NaN if none).

@@ -206,8 +206,13 @@ class Simulation:
         return bound * (1.0 - 1e-9) - margin, last
 
     def _upload_water(self) -> None:
-        bound, last = self._threshold_bound()
-        self._water.from_numpy(np.stack([self._theta, self._rate, bound, last], axis=1))
+        buf = getattr(self, "_water_buf", None)
+        if buf is None:
+            buf = self._water_buf = np.empty((self.n, 4))
+        buf[:, 0] = self._theta
+        buf[:, 1] = self._rate
+        buf[:, 2], buf[:, 3] = self._threshold_bound()
+        self._water.from_numpy(buf)
 
     def _refresh(self, set_mobility: bool) -> None:
         self._cache.clear()
