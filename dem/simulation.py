@@ -18,6 +18,24 @@ log = logging.getLogger(__name__)
 INTEGRATORS = {"euler": K.EULER, "heun": K.HEUN, "verlet": K.VERLET}
 
 
+class _HostArray(np.ndarray):
+    """A NumPy array standing in for a ``ti.ndarray`` on the CPU backend (same methods).
+
+    Taichi passes a C-contiguous NumPy array to a kernel's ndarray parameter zero-copy on CPU,
+    so state uploads and reads are plain memory copies instead of a copy kernel launch each
+    (~0.3-0.5 ms per transfer inside the coupled loop, measured; the kernels are the same).
+    """
+
+    def from_numpy(self, a: np.ndarray) -> None:
+        self[...] = a
+
+    def to_numpy(self) -> np.ndarray:
+        return np.asarray(self).copy()
+
+
+_NP_DTYPES = {ti.f64: np.float64, ti.i32: np.int32, ti.i64: np.int64}
+
+
 def _as_array(name: str, a: object, shape: tuple[int, ...], positive: bool = False) -> np.ndarray:
     arr = np.asarray(a, dtype=np.float64)
     if arr.shape != shape:
@@ -90,21 +108,22 @@ class Simulation:
         self._rn1 = columns.column_uniform(x, config.column_spacing, self.seed)
         self._depth = columns.depth_below_surface(x, r, config.column_spacing)
 
-        self._pos = ti.ndarray(K.vec3, shape=(2, n))
-        self._vel = ti.ndarray(K.vec3, shape=(2, n))
-        self._acc = ti.ndarray(K.vec3, shape=(2, n))
-        self._xref = ti.ndarray(K.vec3, shape=(n,))
-        self._mobile = ti.ndarray(ti.i32, shape=(n,))
-        self._trig = ti.ndarray(ti.f64, shape=(n,))
-        self._radius = ti.ndarray(ti.f64, shape=(n,))
+        arr = self._array
+        self._pos = arr(K.vec3, (2, n))
+        self._vel = arr(K.vec3, (2, n))
+        self._acc = arr(K.vec3, (2, n))
+        self._xref = arr(K.vec3, (n,))
+        self._mobile = arr(ti.i32, (n,))
+        self._trig = arr(ti.f64, (n,))
+        self._radius = arr(ti.f64, (n,))
         # (theta at step wstep, d theta / dt, lower bound of F_s + C', last step of the bound)
-        self._water = ti.ndarray(K.vec4, shape=(n,))
-        self._const = ti.ndarray(K.vec3, shape=(n,))  # (dry mass m, depth z, cohesion c_k)
-        self._prm = ti.ndarray(ti.f64, shape=(K.N_PARAMS,))
-        self._flags = ti.ndarray(ti.i32, shape=(K.N_FLAGS,))
+        self._water = arr(K.vec4, (n,))
+        self._const = arr(K.vec3, (n,))  # (dry mass m, depth z, cohesion c_k)
+        self._prm = arr(ti.f64, (K.N_PARAMS,))
+        self._flags = arr(ti.i32, (K.N_FLAGS,))
         # cached pair-force sums: value, (level computed, level the particle last moved)
-        self._fcache = ti.ndarray(K.vec3, shape=(n,))
-        self._ctime = ti.ndarray(ti.i64, shape=(n, 2))
+        self._fcache = arr(K.vec3, (n,))
+        self._ctime = arr(ti.i64, (n, 2))
 
         self._pos.from_numpy(np.stack([x, x]))
         zeros = np.zeros((2, n, 3))
@@ -123,6 +142,16 @@ class Simulation:
         self._refresh(set_mobility=True)
 
     # ------------------------------------------------------------------ setup helpers
+    @staticmethod
+    def _array(dtype: object, shape: tuple[int, ...]):
+        """A kernel array: NumPy-backed on CPU (zero-copy transfers), ``ti.ndarray`` else."""
+        if runtime.arch() != "cpu":
+            return ti.ndarray(dtype, shape=shape)
+        comps = {id(K.vec3): (3,), id(K.vec4): (4,)}.get(id(dtype))
+        if comps is None:
+            return np.zeros(shape, dtype=_NP_DTYPES[dtype]).view(_HostArray)
+        return np.zeros(shape + comps, dtype=np.float64).view(_HostArray)
+
     def _reach(self) -> float:
         c = self.config
         if c.force == "eq10":
@@ -293,8 +322,13 @@ class Simulation:
     def _read(self, name: str) -> np.ndarray:
         """Device array -> numpy, cached until the state changes (each read is a kernel)."""
         if name not in self._cache:
-            arr = getattr(self, "_" + name).to_numpy()
-            self._cache[name] = arr[self._slot] if arr.ndim == 3 else arr
+            src = getattr(self, "_" + name)
+            if isinstance(src, _HostArray):  # copy only the current slot
+                arr = np.asarray(src[self._slot] if src.ndim == 3 else src).copy()
+            else:
+                arr = src.to_numpy()
+                arr = arr[self._slot] if arr.ndim == 3 else arr
+            self._cache[name] = arr
         return self._cache[name].copy()
 
     @property
