@@ -55,6 +55,10 @@ class Simulation:
     variations are counter-based hashes of ``seed``, so runs are reproducible and a checkpoint
     (:meth:`state` / :meth:`load_state`) continues bit-identically.
 
+    Wet mass, Mohr-Coulomb threshold and mu_D are evaluated per particle and step inside the
+    step kernels from theta(t), linear in time between two :meth:`set_water_content` calls.
+    On the CPU backend the kernel arrays are NumPy arrays (passed to Taichi zero-copy).
+
     ``parallel``: ``None`` picks the serial multi-step path on CPU and the one-parallel-kernel-
     per-step path elsewhere (GPU); both give identical arrays.  ``arch`` is passed to
     :func:`dem.runtime.init` (the first caller decides).  ``reuse_pair_sums=False`` recomputes
