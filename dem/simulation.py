@@ -63,13 +63,19 @@ class Simulation:
     per-step path elsewhere (GPU); both give identical arrays.  ``arch`` is passed to
     :func:`dem.runtime.init` (the first caller decides).  ``reuse_pair_sums=False`` recomputes
     every pair-force sum every step (a diagnostic: the reuse is bit-neutral).
+    ``host_arrays``: ``None`` = NumPy-backed kernel arrays on CPU, ``ti.ndarray`` elsewhere;
+    ``False`` forces ``ti.ndarray`` on CPU too (the GPU code path; same bits).
     """
 
     def __init__(self, positions: np.ndarray, radii: np.ndarray, masses: np.ndarray,
                  config: DEMConfig | None = None, integrator: str = "euler", dt: float = 1e-3,
                  seed: int = 0, arch: str | None = None, *, parallel: bool | None = None,
-                 reuse_pair_sums: bool = True) -> None:
+                 reuse_pair_sums: bool = True, host_arrays: bool | None = None) -> None:
         runtime.init(arch)
+        self._host = (runtime.arch() == "cpu") if host_arrays is None else bool(host_arrays)
+        if self._host and runtime.arch() != "cpu":
+            raise ValueError(f"host_arrays=True is invalid on arch={runtime.arch()!r} "
+                             "(valid: the cpu backend only)")
         config = DEMConfig() if config is None else config
         if not isinstance(config, DEMConfig):
             raise ValueError(f"config={config!r} is not a DEMConfig")
@@ -146,10 +152,9 @@ class Simulation:
         self._refresh(set_mobility=True)
 
     # ------------------------------------------------------------------ setup helpers
-    @staticmethod
-    def _array(dtype: object, shape: tuple[int, ...]):
+    def _array(self, dtype: object, shape: tuple[int, ...]):
         """A kernel array: NumPy-backed on CPU (zero-copy transfers), ``ti.ndarray`` else."""
-        if runtime.arch() != "cpu":
+        if not self._host:
             return ti.ndarray(dtype, shape=shape)
         comps = {id(K.vec3): (3,), id(K.vec4): (4,)}.get(id(dtype))
         if comps is None:

@@ -230,3 +230,32 @@ def test_threshold_bound_is_below_the_threshold():
     sim.set_water_content(theta, rate)
     _, last = sim._threshold_bound()
     assert np.all(last[::3] == np.inf) and np.all(np.delete(last, np.s_[::3]) == -1)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "heun"])
+def test_numpy_backed_arrays_equal_taichi_ndarrays(integrator):
+    """On CPU the kernel arrays are NumPy arrays passed zero-copy; ``host_arrays=False`` runs
+    the ``ti.ndarray`` code path of the other backends: identical bits, checkpoints included."""
+    pos, radii, masses = _slope()
+    n = len(pos)
+    rng = np.random.default_rng(8)
+    theta, rate = rng.uniform(0.1, 0.3, n), rng.uniform(0.0, 1.0, n)
+    out = []
+    for host in (True, False):
+        sim = dem.Simulation(pos, radii, masses, integrator=integrator, seed=3,
+                             host_arrays=host)
+        sim.set_water_content(theta, rate, until=100)
+        sim.step(150)
+        st = sim.state()
+        sim.step(50)
+        again = dem.Simulation(pos, radii, masses, integrator=integrator, seed=3,
+                               host_arrays=not host)
+        again.load_state(st)
+        again.step(50)
+        out.append((sim.state(), again.state()))
+    assert np.isfinite(out[0][0]["trigger_times"]).sum() > 0
+    ref = out[0][0]
+    for st in (out[0][1], out[1][0], out[1][1]):
+        for key in ("positions", "velocities", "accelerations", "trigger_times", "mobile",
+                    "reference_positions"):
+            np.testing.assert_array_equal(st[key], ref[key], err_msg=key)
