@@ -293,9 +293,10 @@ class Simulation:
 
         ``rate=None`` holds theta constant (zero-order hold) and, for Heun / Verlet, recomputes
         the stored acceleration a(t) with the new wet mass. A ``rate`` (d theta / dt per
-        particle, any sign) continues a piecewise linear theta(t): the caller hands a theta
-        equal (to round-off) to the previous interpolation's value now, so a(t) stays valid
-        and no force evaluation is spent. Wet mass, threshold F_s + C' and mu_D are evaluated
+        particle, any sign) continues a piecewise linear theta(t): when the handed theta equals
+        the previous interpolation's value now (to 1e-9, round-off of the caller's
+        interpolation), a(t) stays valid and no force evaluation is spent; a jump recomputes
+        it as the hold does. Wet mass, threshold F_s + C' and mu_D are evaluated
         per particle and step inside the step kernel; this call only uploads arrays.
 
         ``until`` (steps, optional) is a pure performance hint: the caller expects to call
@@ -311,12 +312,17 @@ class Simulation:
                                       and not isinstance(until, bool) and until >= 0):
             raise ValueError(f"until={until!r} is outside the valid range [0, inf) (an integer)")
         self._until = None if until is None else int(until)
+        jump = rate is None
+        if not jump and self._int != K.EULER:  # continuous theta(t) keeps a(t) valid
+            now = self.theta
+            jump = bool(th.size) and float(np.max(np.abs(th - now))) > 1e-9 * (
+                1.0 + float(np.max(th)))
         self._theta = th
         self._rate = rt
         self._wstep = self._steps
         self._upload_water()
         self._cache.clear()
-        if rate is None and self._int != K.EULER:
+        if jump and self._int != K.EULER:
             self._refresh(set_mobility=False)
 
     def set_depth(self, depth: np.ndarray) -> None:

@@ -259,3 +259,25 @@ def test_numpy_backed_arrays_equal_taichi_ndarrays(integrator):
         for key in ("positions", "velocities", "accelerations", "trigger_times", "mobile",
                     "reference_positions"):
             np.testing.assert_array_equal(st[key], ref[key], err_msg=key)
+
+
+@pytest.mark.parametrize("integrator", ["heun", "verlet"])
+def test_theta_jump_with_rate_recomputes_acceleration(integrator):
+    """Heun / Verlet store a(t) with the wet mass: a theta that jumps (here from the dry
+    start, every particle mobile) recomputes it with a rate too, exactly as the hold does;
+    a continuous theta(t) keeps it (no force evaluation)."""
+    pos, radii, masses = _slope()
+    n = len(pos)
+    cfg = dem.DEMConfig(triggering=False)
+    theta = np.linspace(0.2, 0.6, n)
+    a = dem.Simulation(pos, radii, masses, cfg, integrator=integrator)
+    b = dem.Simulation(pos, radii, masses, cfg, integrator=integrator)
+    a.set_water_content(theta, np.full(n, 0.5))
+    b.set_water_content(theta)
+    np.testing.assert_array_equal(a.accelerations, b.accelerations)
+    m_dry = dem.Simulation(pos, radii, masses, cfg, integrator=integrator).accelerations
+    assert not np.array_equal(a.accelerations, m_dry)  # the wet mass entered a(t)
+    a.step(10)
+    before = a.accelerations
+    a.set_water_content(np.maximum(theta + 0.5 * 10 * a.dt, 0.0), np.full(n, 0.5))
+    np.testing.assert_array_equal(a.accelerations, before)  # continuous: a(t) kept
