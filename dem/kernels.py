@@ -8,7 +8,11 @@ result does not depend on the thread count or schedule.
 Per step and particle (eq. 12): F = M g_vec + sum_j F_ij (eq. 10/11 within eq. 16) + walls
 + F_d (eq. 13, on the base) - gamma v.  Triggering (eqs. 7, 9): a particle is at rest when the
 in-plane part of gravity + pair forces is below its Mohr-Coulomb threshold and |v| < v_d;
-resting particles keep x and have v = 0.
+resting particles keep x and have v = 0.  The water content is linear in time between two
+uploads (theta_i + rate_i (t - t_set), clipped at 0) and the material (wet mass M, threshold
+F_s + C' with pore pressure and cohesion, mu_D weight; eqs. 7, 8, 13) is evaluated from it per
+particle and step, lazily: the threshold only for a particle slower than v_d whose demand is
+not below the host's lower bound, the mu_D weight only on the base.
 
 Heun (eq. 15) and velocity Verlet need the forces at the new positions r(t + dt) of the
 neighbours.  Both store the acceleration a(t) of every particle; a first pass writes every
