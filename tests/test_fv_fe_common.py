@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hydro import FractalProblem, FractionalProblem, PowerLaw, solve
 from hydro.grid import make_grid
@@ -130,3 +132,33 @@ def test_after_the_rain_the_column_drains_to_the_bottom_value(method):
     s = solve(p, 40.0, method=method, nz=20, dt=0.05, t_eval=[0.1, 40.0])
     assert s.theta[0].max() > 0.19  # it did rain
     assert np.abs(s.theta[-1] - 0.2).max() < 1e-8
+
+
+@st.composite
+def _dry_problems(draw):
+    """Random deterministic columns: constant or power-law D over six decades, any alpha, beta."""
+    if draw(st.booleans()):
+        D = PowerLaw(10 ** draw(st.floats(-2, 2)), draw(st.floats(0, 1.9)))
+    else:
+        D = 10 ** draw(st.floats(-3, 3))
+    p = FractalProblem(L=10 ** draw(st.floats(-1, 1)), D=D, alpha=draw(st.floats(0.2, 1)),
+                       beta=draw(st.floats(0.3, 3)), a=draw(st.floats(0, 2)),
+                       d=draw(st.floats(0, 1)), d_rate=draw(st.sampled_from([0.0, 0.7])),
+                       rain_duration=draw(st.floats(0.1, 2)))
+    return p, draw(st.integers(2, 24)), draw(st.integers(2, 30))
+
+
+@pytest.mark.parametrize("method", BACKENDS)
+@settings(max_examples=12, deadline=None, derandomize=True)
+@given(_dry_problems())
+def test_maximum_principle_at_the_steps_for_random_columns(method, case):
+    # at the step nodes (no output interpolation) 0 <= theta <= max boundary value so far;
+    # skfem with its default lumped mass (the consistent one is not bounded)
+    p, nz, n = case
+    t_end = 2.0
+    steps = make_grid(p, t_end, nz, t_end / n).t
+    s = solve(p, t_end, method=method, nz=nz, dt=t_end / n, t_eval=np.minimum(steps, t_end))
+    bound = np.array([p.theta_max(t) for t in s.t])[:, None]
+    tol = 1e-4 * p.theta_max(t_end)
+    assert s.theta.min() >= -tol
+    assert (s.theta - bound).max() <= tol

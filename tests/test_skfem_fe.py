@@ -2,14 +2,8 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from hydro import FractalProblem, Noise, PowerLaw, solve
-from hydro.grid import make_grid
-
-METHOD = "skfem"
-OPTIONS = {"lumped": True}  # the consistent mass undershoots for small steps
 
 
 def _order(ns, errs):
@@ -118,31 +112,3 @@ def test_rannacher_start_is_what_keeps_large_steps_monotone():
     damped = solve(p, 1.0, method="skfem", **kw)
     assert plain.theta.max() > 1.1  # overshoots the bottom value d = 1
     assert damped.theta.min() > -1e-4 and damped.theta.max() < 1 + 1e-4
-
-@st.composite
-def _dry_problems(draw):
-    """Random deterministic columns: constant or power-law D over six decades, any alpha, beta."""
-    if draw(st.booleans()):
-        D = PowerLaw(10 ** draw(st.floats(-2, 2)), draw(st.floats(0, 1.9)))
-    else:
-        D = 10 ** draw(st.floats(-3, 3))
-    p = FractalProblem(L=10 ** draw(st.floats(-1, 1)), D=D, alpha=draw(st.floats(0.2, 1)),
-                       beta=draw(st.floats(0.3, 3)), a=draw(st.floats(0, 2)),
-                       d=draw(st.floats(0, 1)), d_rate=draw(st.sampled_from([0.0, 0.7])),
-                       rain_duration=draw(st.floats(0.1, 2)))
-    return p, draw(st.integers(2, 24)), draw(st.integers(2, 30))
-
-
-@settings(max_examples=12, deadline=None, derandomize=True)
-@given(_dry_problems())
-def test_maximum_principle_at_the_steps_for_random_columns(case):
-    # at the step nodes (no output interpolation) 0 <= theta <= max boundary value so far
-    p, nz, n = case
-    t_end = 2.0
-    steps = make_grid(p, t_end, nz, t_end / n).t
-    s = solve(p, t_end, method=METHOD, nz=nz, dt=t_end / n, t_eval=np.minimum(steps, t_end),
-              **OPTIONS)
-    bound = np.array([p.theta_max(t) for t in s.t])[:, None]
-    tol = 1e-4 * p.theta_max(t_end)
-    assert s.theta.min() >= -tol
-    assert (s.theta - bound).max() <= tol
