@@ -343,6 +343,117 @@ def cached_pair_sum(i: ti.i32, xi: vec3, ri: ti.f64, level: ti.i64, src: ti.i32,
     return f
 
 
+@ti.func
+def half_pair_pass(level: ti.i64, src: ti.i32, pos: ti.template(), radius: ti.template(),
+                   nbr: ti.template(), ncount: ti.template(), fcache: ti.template(),
+                   ctime: ti.template(), dirty: ti.template(), prm: ti.template(),
+                   kind: ti.template()):
+    """Serial half-list pass: fcache[i] = sum_j F_ij at the positions of ``level`` (buffer
+    ``src``) for every particle whose stored sum is stale; each listed pair (i < j) is evaluated
+    once and applied as +F to i and -F to j, so F_ij = -F_ji by construction.
+
+    Staleness is the rule of :func:`cached_pair_sum` (i or a neighbour moved after the sum's
+    level ctime[i, 0]), found by one pass over the half list; a fresh sum is computed in the
+    same order whether or not the others are reused, so the reuse stays bit-neutral.  Serial
+    loops only (the scatter to j would race in parallel).
+    """
+    n = pos.shape[1]
+    reuse = prm[P_REUSE] > 0.5
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        clean = 0
+        for i in range(n):
+            tc = ctime[i, 0]
+            d = 1
+            if reuse and tc >= 0 and ctime[i, 1] <= tc:
+                d = 0
+                clean += 1
+            dirty[i] = d
+        if clean > 0:  # a stored sum is stale when a neighbour moved after it
+            for i in range(n):
+                tci = ctime[i, 0]
+                mi = ctime[i, 1]
+                di = dirty[i]
+                for k in range(ncount[i]):
+                    j = nbr[i, k]
+                    if di == 0 and ctime[j, 1] > tci:
+                        di = 1
+                    if dirty[j] == 0 and mi > ctime[j, 0]:
+                        dirty[j] = 1
+                dirty[i] = di
+        for i in range(n):
+            if dirty[i] == 1:
+                fcache[i] = vec3(0.0)
+        sig0 = prm[P_D]
+        lr0 = prm[P_LR]
+        k1 = prm[P_K1]
+        k2 = prm[P_K2]
+        for i in range(n):
+            di = dirty[i]
+            xi = pos[src, i]
+            ri = radius[i]
+            fi = vec3(0.0)
+            for k in range(ncount[i]):
+                j = nbr[i, k]
+                dj = dirty[j]
+                if di == 1 or dj == 1:
+                    rj = ri
+                    if ti.static(kind == EQ11):
+                        rj = radius[j]
+                    f = pair_force(pos[src, j] - xi, ri, rj, sig0, lr0, k1, k2, kind)
+                    fi += f
+                    if dj == 1:
+                        fcache[j] -= f
+            if di == 1:
+                fcache[i] += fi
+                ctime[i, 0] = level
+
+
+@ti.func
+def half_pair_sums(src: ti.i32, pos: ti.template(), radius: ti.template(), nbr: ti.template(),
+                   ncount: ti.template(), out: ti.template(), prm: ti.template(),
+                   kind: ti.template()):
+    """out_i = sum_j F_ij over a half list (serial; the order of :func:`half_pair_pass`)."""
+    n = pos.shape[1]
+    sig0 = prm[P_D]
+    lr0 = prm[P_LR]
+    k1 = prm[P_K1]
+    k2 = prm[P_K2]
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        for i in range(n):
+            out[i] = vec3(0.0)
+        for i in range(n):
+            xi = pos[src, i]
+            ri = radius[i]
+            fi = vec3(0.0)
+            for k in range(ncount[i]):
+                j = nbr[i, k]
+                rj = ri
+                if ti.static(kind == EQ11):
+                    rj = radius[j]
+                f = pair_force(pos[src, j] - xi, ri, rj, sig0, lr0, k1, k2, kind)
+                fi += f
+                out[j] -= f
+            out[i] += fi
+
+
+@ti.func
+def pair_sum(i: ti.i32, xi: vec3, ri: ti.f64, level: ti.i64, src: ti.i32,
+             pos: ti.template(), radius: ti.template(), nbr: ti.template(),
+             ncount: ti.template(), fcache: ti.template(), ctime: ti.template(),
+             prm: ti.template(), kind: ti.template(), half: ti.template()) -> vec3:
+    """sum_j F_ij of particle i: from the half-list pass (``half``) or gathered over the full
+    list with reuse (:func:`cached_pair_sum`)."""
+    f = vec3(0.0)
+    if ti.static(half):
+        f = fcache[i]
+    else:
+        f = cached_pair_sum(i, xi, ri, level, src, pos, radius, nbr, ncount, fcache, ctime,
+                            prm, kind)
+    return f
+
+
 # --------------------------------------------------------------------------- step bodies
 @ti.func
 def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
@@ -351,7 +462,7 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.templat
                water: ti.template(), const: ti.template(),
                wstep: ti.i64, fcache: ti.template(), ctime: ti.template(),
                nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
-               flags: ti.template(), kind: ti.template()):
+               flags: ti.template(), kind: ti.template(), half: ti.template()):
     """Eq. (14): r' = r + v dt, v' = v + F(r, v) dt / M, everything at the old time."""
     q = 1 - p
     x = pos[p, i]
@@ -361,7 +472,7 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.templat
     m = wet_mass(i, th, const)
     dt = prm[P_DT]
     g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
-    fp = cached_pair_sum(i, x, r, step, p, pos, radius, nbr, ncount, fcache, ctime, prm, kind)
+    fp = pair_sum(i, x, r, step, p, pos, radius, nbr, ncount, fcache, ctime, prm, kind, half)
     fi = m * g + fp
     mob = 1 - at_rest(fi, v, i, th, m, const, water, step, prm)
     mark_trigger(i, mob, ti.cast(step, ti.f64) * dt, mobile, trig)
@@ -387,7 +498,8 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
                      water: ti.template(), const: ti.template(),
                wstep: ti.i64, fcache: ti.template(), ctime: ti.template(),
                      nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
-                     flags: ti.template(), kind: ti.template(), integrator: ti.template()):
+                     flags: ti.template(), kind: ti.template(), integrator: ti.template(),
+                     half: ti.template()):
     """Eq. (15) (Heun) or velocity Verlet from (r, v, a)(t) to (r, v, a)(t + dt).
 
     Heun: a1 = a(r', v + a dt), v^ = v + (a + a1) dt / 2, a2 = a(r', v^),
@@ -405,7 +517,7 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
     m = wet_mass(i, th, const)
     g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
     xn = pos[q, i]  # r' = r + v dt + a dt^2 / 2, written for every particle by the caller
-    fp = cached_pair_sum(i, xn, r, s1, q, pos, radius, nbr, ncount, fcache, ctime, prm, kind)
+    fp = pair_sum(i, xn, r, s1, q, pos, radius, nbr, ncount, fcache, ctime, prm, kind, half)
     fi = m * g + fp
     apos = (fi + wall_force(xn, r, prm)) / m
     vn = vec3(0.0)
@@ -442,13 +554,15 @@ def body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
          trig: ti.template(), radius: ti.template(), water: ti.template(),
          const: ti.template(), wstep: ti.i64, fcache: ti.template(), ctime: ti.template(),
          nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
-         flags: ti.template(), kind: ti.template(), integrator: ti.template()):
+         flags: ti.template(), kind: ti.template(), integrator: ti.template(),
+         half: ti.template()):
     if ti.static(integrator == EULER):
         euler_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, water, const,
-                   wstep, fcache, ctime, nbr, ncount, prm, flags, kind)
+                   wstep, fcache, ctime, nbr, ncount, prm, flags, kind, half)
     else:
         heun_verlet_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, water,
-                         const, wstep, fcache, ctime, nbr, ncount, prm, flags, kind, integrator)
+                         const, wstep, fcache, ctime, nbr, ncount, prm, flags, kind, integrator,
+                         half)
 
 
 @ti.func
@@ -465,13 +579,15 @@ def prepare(i: ti.i32, p: ti.i32, step: ti.i64, pos: ti.template(), vel: ti.temp
 @ti.kernel
 def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig: arr_f,
         radius: arr_f, water: arr_w, const: arr_v, wstep: ti.i64, fcache: arr_v, ctime: arr_l2,
-        nbr: arr_i2, ncount: arr_i, prm: arr_f, flags: arr_i, slot: ti.i32, step0: ti.i64,
-        nsteps: ti.i32, seed: ti.u32,
-        kind: ti.template(), integrator: ti.template(), serial: ti.template()) -> ti.i32:
+        nbr: arr_i2, ncount: arr_i, dirty: arr_i, prm: arr_f, flags: arr_i, slot: ti.i32,
+        step0: ti.i64, nsteps: ti.i32, seed: ti.u32, kind: ti.template(),
+        integrator: ti.template(), serial: ti.template(), half: ti.template()) -> ti.i32:
     """Advance up to ``nsteps`` steps from buffer ``slot``; returns 2 * done + rebuild flag.
 
     ``serial``: all steps inside this call with serial particle loops (no per-step launch or
-    thread sync), stopping after the step that asks for a neighbour rebuild.  Otherwise exactly
+    thread sync), stopping after the step that asks for a neighbour rebuild; with ``half`` (a
+    half neighbour list, serial only) each step first evaluates every pair once
+    (:func:`half_pair_pass`), then integrates per particle.  Otherwise exactly
     one step with one parallel particle loop (two for Heun/Verlet).  Heun/Verlet first write
     every predicted position r' into the new buffer; everybody reads r' from there, so F_ij =
     -F_ji exactly even where the compiler contracts multiply-adds (Taichi's fast math).  Same
@@ -485,17 +601,26 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
             if ti.static(integrator != EULER):
                 for i in range(n):  # r' of every particle once, instead of per neighbour
                     prepare(i, p, step0 + done, pos, vel, acc, mobile, ctime, prm)
+            if ti.static(half):
+                if ti.static(integrator == EULER):
+                    half_pair_pass(step0 + done, p, pos, radius, nbr, ncount, fcache, ctime,
+                                   dirty, prm, kind)
+                else:
+                    half_pair_pass(step0 + done + 1, 1 - p, pos, radius, nbr, ncount, fcache,
+                                   ctime, dirty, prm, kind)
             for i in range(n):
                 body(i, p, step0 + done, seed, pos, vel, acc, xref, mobile, trig, radius, water,
-                     const, wstep, fcache, ctime, nbr, ncount, prm, flags, kind, integrator)
+                     const, wstep, fcache, ctime, nbr, ncount, prm, flags, kind, integrator,
+                     half)
             done += 1
     else:
+        ti.static_assert(not half, "a half list needs the serial path")
         if ti.static(integrator != EULER):
             for i in range(n):
                 prepare(i, slot % 2, step0, pos, vel, acc, mobile, ctime, prm)
         for i in range(n):
             body(i, slot % 2, step0, seed, pos, vel, acc, xref, mobile, trig, radius, water,
-                 const, wstep, fcache, ctime, nbr, ncount, prm, flags, kind, integrator)
+                 const, wstep, fcache, ctime, nbr, ncount, prm, flags, kind, integrator, half)
         done = 1
     return 2 * done + flags[F_REBUILD]
 
@@ -503,10 +628,13 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
 @ti.kernel
 def refresh(pos: arr_v2, vel: arr_v2, acc: arr_v2, mobile: arr_i, trig: arr_f, radius: arr_f,
             water: arr_w, const: arr_v, wstep: ti.i64, nbr: arr_i2, ncount: arr_i, prm: arr_f,
-            slot: ti.i32, step: ti.i64, seed: ti.u32, set_mobility: ti.i32,
-            kind: ti.template(), serial: ti.template()):
+            slot: ti.i32, step: ti.i64, seed: ti.u32, set_mobility: ti.i32, fsum: arr_v,
+            kind: ti.template(), serial: ti.template(), half: ti.template()):
     """Recompute a(t) (and, if ``set_mobility``, the eq. (9) state) at the current positions:
-    the starting point of Heun/Verlet after construction or a change of theta."""
+    the starting point of Heun/Verlet after construction or a change of theta.  ``fsum`` is
+    scratch for the pair sums of a half list."""
+    if ti.static(half):
+        half_pair_sums(slot, pos, radius, nbr, ncount, fsum, prm, kind)
     if ti.static(serial):
         ti.loop_config(serialize=True)
     for i in range(pos.shape[1]):
@@ -516,7 +644,12 @@ def refresh(pos: arr_v2, vel: arr_v2, acc: arr_v2, mobile: arr_i, trig: arr_f, r
         th = theta_at(i, step, wstep, water, prm)
         m = wet_mass(i, th, const)
         g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
-        fi = m * g + gather(i, x, r, pos, slot, radius, nbr, ncount, prm, kind)
+        fp = vec3(0.0)
+        if ti.static(half):
+            fp = fsum[i]
+        else:
+            fp = gather(i, x, r, pos, slot, radius, nbr, ncount, prm, kind)
+        fi = m * g + fp
         mob = mobile[i]
         if set_mobility == 1:
             mob = 1 - at_rest(fi, v, i, th, m, const, water, step, prm)
@@ -531,12 +664,16 @@ def refresh(pos: arr_v2, vel: arr_v2, acc: arr_v2, mobile: arr_i, trig: arr_f, r
 
 @ti.kernel
 def pair_sums(pos: arr_v2, radius: arr_f, nbr: arr_i2, ncount: arr_i, prm: arr_f, slot: ti.i32,
-              out: arr_v, kind: ti.template(), serial: ti.template()):
+              out: arr_v, kind: ti.template(), serial: ti.template(), half: ti.template()):
     """out_i = sum_j F_ij at the current positions (diagnostics and tests)."""
-    if ti.static(serial):
-        ti.loop_config(serialize=True)
-    for i in range(pos.shape[1]):
-        out[i] = gather(i, pos[slot, i], radius[i], pos, slot, radius, nbr, ncount, prm, kind)
+    if ti.static(half):
+        half_pair_sums(slot, pos, radius, nbr, ncount, out, prm, kind)
+    else:
+        if ti.static(serial):
+            ti.loop_config(serialize=True)
+        for i in range(pos.shape[1]):
+            out[i] = gather(i, pos[slot, i], radius[i], pos, slot, radius, nbr, ncount, prm,
+                            kind)
 
 
 # --------------------------------------------------------------------------- neighbour lists
@@ -551,7 +688,7 @@ def cell_slot(c: ivec3, mask: ti.i32) -> ti.i32:
 def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: arr_iv,
             keys: arr_i, order: arr_i, start: arr_i, count: arr_i, nbr: arr_i2, ncount: arr_i,
             inv_cell: ti.f64, reach2: ti.f64, mask: ti.i32, flags: arr_i, ctime: arr_l2,
-            serial: ti.template()) -> ti.i32:
+            half: ti.i32, serial: ti.template()) -> ti.i32:
     """Rebuild every neighbour list in one call; returns the largest list length needed.
 
     1. xref = current positions (unless ``from_xref``: checkpoints rebuild the same list);
@@ -559,7 +696,8 @@ def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: ar
     2. Counting sort of the particle ids by slot, stable (ids ascending within a slot).
     3. Each particle scans the 27 cells around its own in a fixed order and keeps every
        j != i within sqrt(reach2) of it at xref; hash collisions are told apart by the
-       integer cell coordinates.  The list is a deterministic function of xref.
+       integer cell coordinates (``half``: only j > i, each pair once).  The list is a
+       deterministic function of xref.
     Steps 1 and 3 are parallel unless ``serial``; the sort is always serial.
     """
     n = xref.shape[0]
@@ -607,8 +745,8 @@ def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: ar
                 j = order[k]
                 cj = cells[j]
                 d = xref[j] - xi
-                ok = (j != i) & (cj[0] == cc[0]) & (cj[1] == cc[1]) & (cj[2] == cc[2]) & (
-                    d.dot(d) <= reach2)
+                ok = (j != i) & ((half == 0) | (j > i)) & (cj[0] == cc[0]) & (
+                    cj[1] == cc[1]) & (cj[2] == cc[2]) & (d.dot(d) <= reach2)
                 nbr[i, ti.min(c, cap)] = j  # written always, kept only if ok (branch-free)
                 c += ti.select(ok != 0, 1, 0)
         ncount[i] = ti.min(c, cap)

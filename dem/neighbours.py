@@ -29,10 +29,13 @@ def table_bits(n: int) -> int:
 
 
 class NeighbourList:
-    """Per-particle neighbour lists (ids within ``reach`` at the reference positions)."""
+    """Per-particle neighbour lists (ids within ``reach`` at the reference positions): full
+    (every j != i) or, with ``half``, only the j > i (each pair once, for the serial path)."""
 
-    def __init__(self, n: int, reach: float, capacity: int, serial: bool = True) -> None:
+    def __init__(self, n: int, reach: float, capacity: int, serial: bool = True,
+                 half: bool = False) -> None:
         self.n = n
+        self.half = bool(half)  # each pair once (j > i) instead of in both lists
         self.reach = float(reach)
         self.capacity = int(capacity)
         # serial loops avoid thread sync for small N; the list scan of large N pays to share
@@ -56,7 +59,8 @@ class NeighbourList:
         while True:
             need = K.rebuild(pos, slot, int(from_xref), xref, self.cells, self.keys, self.order,
                              self.start, self.count, self.nbr, self.ncount, 1.0 / self.reach,
-                             self.reach**2, self.mask, flags, ctime, self.serial)
+                             self.reach**2, self.mask, flags, ctime, int(self.half),
+                             self.serial)
             if need <= self.capacity:
                 break
             self.capacity = int(need * 1.25) + 4

@@ -17,6 +17,11 @@ log = logging.getLogger(__name__)
 
 INTEGRATORS = {"euler": K.EULER, "heun": K.HEUN, "verlet": K.VERLET}
 
+# On CPU the serial multi-step path wins below this particle count and one parallel loop per
+# step (all cores; ~0.2 ms launch + thread sync per step) above it (measured crossover between
+# 12 000 and 30 000 particles on 2 cores, docs/parts/dem.md); both give the same bits.
+PARALLEL_FROM = 20000
+
 
 class _HostArray(np.ndarray):
     """A NumPy array standing in for a ``ti.ndarray`` on the CPU backend (same methods).
@@ -59,10 +64,14 @@ class Simulation:
     step kernels from theta(t), linear in time between two :meth:`set_water_content` calls.
     On the CPU backend the kernel arrays are NumPy arrays (passed to Taichi zero-copy).
 
-    ``parallel``: ``None`` picks the serial multi-step path on CPU and the one-parallel-kernel-
-    per-step path elsewhere (GPU); both give identical arrays.  ``arch`` is passed to
-    :func:`dem.runtime.init` (the first caller decides).  ``reuse_pair_sums=False`` recomputes
-    every pair-force sum every step (a diagnostic: the reuse is bit-neutral).
+    ``parallel``: ``None`` picks the serial multi-step path on CPU below ``PARALLEL_FROM``
+    particles and the one-parallel-kernel-per-step path otherwise (large N, GPU); both give
+    identical arrays.  ``half_list=True`` (serial path only) lists each pair once and applies
+    +F / -F to both members (F_ij = -F_ji by construction); it agrees with the full list to
+    round-off (another summation order) and is off by default because on the measured CPU
+    its scatter costs more than the halved pair work saves (docs/parts/dem.md).  ``arch`` is
+    passed to :func:`dem.runtime.init` (the first caller decides).  ``reuse_pair_sums=False``
+    recomputes every pair-force sum every step (a diagnostic: the reuse is bit-neutral).
     ``host_arrays``: ``None`` = NumPy-backed kernel arrays on CPU, ``ti.ndarray`` elsewhere;
     ``False`` forces ``ti.ndarray`` on CPU too (the GPU code path; same bits).
     """
@@ -70,7 +79,8 @@ class Simulation:
     def __init__(self, positions: np.ndarray, radii: np.ndarray, masses: np.ndarray,
                  config: DEMConfig | None = None, integrator: str = "euler", dt: float = 1e-3,
                  seed: int = 0, arch: str | None = None, *, parallel: bool | None = None,
-                 reuse_pair_sums: bool = True, host_arrays: bool | None = None) -> None:
+                 reuse_pair_sums: bool = True, host_arrays: bool | None = None,
+                 half_list: bool | None = None) -> None:
         runtime.init(arch)
         self._host = (runtime.arch() == "cpu") if host_arrays is None else bool(host_arrays)
         if self._host and runtime.arch() != "cpu":
@@ -103,7 +113,14 @@ class Simulation:
         self.n = n
         self._kind = K.EQ10 if config.force == "eq10" else K.EQ11
         self._int = INTEGRATORS[integrator]
-        self._serial = (runtime.arch() == "cpu") if parallel is None else not parallel
+        if parallel is None:
+            self._serial = runtime.arch() == "cpu" and n < PARALLEL_FROM
+        else:
+            self._serial = not parallel
+        self._half = False if half_list is None else bool(half_list)
+        if self._half and not self._serial:
+            raise ValueError("half_list=True is invalid with the parallel path "
+                             "(valid: parallel=False or None on CPU)")
         self._reuse = bool(reuse_pair_sums)
         self._steps = 0
         self._slot = 0
@@ -134,6 +151,8 @@ class Simulation:
         # cached pair-force sums: value, (level computed, level the particle last moved)
         self._fcache = arr(K.vec3, (n,))
         self._ctime = arr(ti.i64, (n, 2))
+        self._dirty = arr(ti.i32, (n,))  # half list: the pair sum is recomputed this step
+        self._fsum = arr(K.vec3, (n,))  # half list: scratch pair sums (refresh)
 
         self._pos.from_numpy(np.stack([x, x]))
         zeros = np.zeros((2, n, 3))
@@ -146,7 +165,8 @@ class Simulation:
         self._fcache.from_numpy(np.zeros((n, 3)))
         self._ctime.from_numpy(np.full((n, 2), -1, dtype=np.int64))
         self._prm.from_numpy(self._params())
-        self._nl = NeighbourList(n, self._reach(), config.max_neighbours, serial=self._serial)
+        cap = config.max_neighbours // 2 + 4 if self._half else config.max_neighbours
+        self._nl = NeighbourList(n, self._reach(), cap, serial=self._serial, half=self._half)
         self._update_material()
         self._nl.build(self._pos, 0, self._xref, self._flags, self._ctime)
         self._refresh(set_mobility=True)
@@ -256,8 +276,8 @@ class Simulation:
         self._cache.clear()
         K.refresh(self._pos, self._vel, self._acc, self._mobile, self._trig, self._radius,
                   self._water, self._const, self._wstep, self._nl.nbr, self._nl.ncount,
-                  self._prm, self._slot, self._steps, self.seed, int(set_mobility), self._kind,
-                  self._serial)
+                  self._prm, self._slot, self._steps, self.seed, int(set_mobility), self._fsum,
+                  self._kind, self._serial, self._half)
 
     # ------------------------------------------------------------------ stepping
     def step(self, n: int = 1) -> None:
@@ -274,10 +294,9 @@ class Simulation:
             nl = self._nl
             ret = K.run(self._pos, self._vel, self._acc, self._xref, self._mobile, self._trig,
                         self._radius, self._water, self._const, self._wstep, self._fcache,
-                        self._ctime, nl.nbr, nl.ncount, self._prm, self._flags, self._slot,
-                        self._steps,
-                        remaining if self._serial else 1, self.seed, self._kind, self._int,
-                        self._serial)
+                        self._ctime, nl.nbr, nl.ncount, self._dirty, self._prm, self._flags,
+                        self._slot, self._steps, remaining if self._serial else 1, self.seed,
+                        self._kind, self._int, self._serial, self._half)
             done = ret // 2
             self._steps += done
             self._slot = (self._slot + done) % 2
@@ -442,7 +461,7 @@ class Simulation:
         """sum_j F_ij for every particle at the current positions (eqs. 10/11, 16)."""
         out = ti.ndarray(K.vec3, shape=(self.n,))
         K.pair_sums(self._pos, self._radius, self._nl.nbr, self._nl.ncount, self._prm,
-                    self._slot, out, self._kind, self._serial)
+                    self._slot, out, self._kind, self._serial, self._half)
         return out.to_numpy()
 
     def interacting_pairs(self) -> np.ndarray:
@@ -456,7 +475,7 @@ class Simulation:
     def memory_bytes(self) -> int:
         """Bytes of all per-particle device arrays, neighbour list and hash table included."""
         n = self.n
-        device = n * (3 * 2 * 24 + 24 + 4 + 8 * 2 + 16 + 24 + 24 + 16)
+        device = n * (3 * 2 * 24 + 24 + 4 + 8 * 2 + 16 + 24 + 24 + 16 + 4 + 24)
         host = n * 8 * 7  # radii, masses, theta, rate, rn1, depth, c_k
         return device + host + self._nl.memory_bytes()
 
