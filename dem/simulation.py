@@ -151,8 +151,9 @@ class Simulation:
         # cached pair-force sums: value, (level computed, level the particle last moved)
         self._fcache = arr(K.vec3, (n,))
         self._ctime = arr(ti.i64, (n, 2))
-        self._dirty = arr(ti.i32, (n,))  # half list: the pair sum is recomputed this step
-        self._fsum = arr(K.vec3, (n,))  # half list: scratch pair sums (refresh)
+        nh = n if self._half else 1  # only the half list uses these two
+        self._dirty = arr(ti.i32, (nh,))  # half list: the pair sum is recomputed this step
+        self._fsum = arr(K.vec3, (nh,))  # half list: scratch pair sums (refresh)
 
         self._pos.from_numpy(np.stack([x, x]))
         zeros = np.zeros((2, n, 3))
@@ -475,7 +476,7 @@ class Simulation:
     def memory_bytes(self) -> int:
         """Bytes of all per-particle device arrays, neighbour list and hash table included."""
         n = self.n
-        device = n * (3 * 2 * 24 + 24 + 4 + 8 * 2 + 16 + 24 + 24 + 16 + 4 + 24)
+        device = n * (3 * 2 * 24 + 24 + 4 + 8 * 2 + 16 + 24 + 24 + 16 + (28 if self._half else 0))
         host = n * 8 * 7  # radii, masses, theta, rate, rn1, depth, c_k
         return device + host + self._nl.memory_bytes()
 
