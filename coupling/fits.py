@@ -466,6 +466,8 @@ def fit_power_law_ml(
     xmin_arg: float | tuple[float, float] | None = xmin
     if xmin is None and not discrete and np.unique(x).size > 200:
         xmin_arg = select_xmin(x)
+    elif xmin is None and discrete:
+        xmin_arg = _select_discrete_xmin(x, powerlaw)
     elif xmin is None:
         # keep a tail worth fitting: powerlaw alone may pick an xmin with 5 values above it
         xs = np.sort(x)
@@ -515,6 +517,33 @@ def fit_power_law_ml(
         p_l,
         bool(discrete),
     )
+
+
+def _select_discrete_xmin(x: np.ndarray, powerlaw) -> float:
+    """Clauset's xmin for integer data: the distinct value minimising the KS distance of the
+    discrete fit, among those leaving at least ``_min_tail`` values in the tail.
+
+    ``powerlaw`` 2.0 fails on a discrete fit given an xmin *range* when the data have few
+    distinct values ("No data points in defined range of the distribution": seen on the trigger
+    intervals of Simulation 1, 17 distinct step counts, 700 of 861 equal to one step), so the
+    scan is done here, one fixed-xmin fit per candidate.
+    """
+    xs = np.sort(x)
+    hi = xs[xs.size - _min_tail(xs.size)]
+    best, best_d = None, np.inf
+    for u in np.unique(xs[xs <= hi]):
+        try:
+            f = powerlaw.Fit(x, xmin=float(u), discrete=True, verbose=0,
+                             parameter_ranges={"alpha": [1.0, ALPHA_MAX]})
+            d = float(f.power_law.D)
+        except Exception as exc:  # noqa: BLE001 - powerlaw raises many kinds on bad tails
+            log.debug("discrete xmin=%g skipped: %s", u, exc)
+            continue
+        if np.isfinite(d) and d < best_d:
+            best, best_d = float(u), d
+    if best is None:
+        raise FitError("no xmin candidate gives a discrete power-law fit")
+    return best
 
 
 def _compare(fit, other: str) -> tuple[float, float]:

@@ -143,3 +143,13 @@ def test_degenerate_data_raise_fiterror(bad: list[float]) -> None:
 def test_bad_bins_named() -> None:
     with pytest.raises(ValueError, match="bins=2"):
         fits.fit_power_law_lsq(_pareto(100, 0), bins=2)
+
+
+def test_discrete_ml_fit_with_few_distinct_values():
+    # most intervals one recording step (as in Simulation 1's trigger intervals): powerlaw's own
+    # discrete xmin scan fails there; the fit must still recover the exponent
+    alpha = 2.8
+    x = fits.sample_discrete_power_law(900, 1, alpha, np.random.default_rng(3))
+    assert np.unique(x).size < 40 and np.mean(x == 1) > 0.6
+    f = fits.fit_power_law_ml(x, discrete=True, n_boot=0)
+    assert abs(f.alpha - alpha) < 4 * f.alpha_err + 0.05
