@@ -6,7 +6,7 @@ what is shown, the numbers, both kinds of fit, an interpretation) and ``analysis
 numbers). Each section is computed independently; a section whose data are missing or too few is
 skipped with a note in the report, never an exception.
 
-Definitions (see docs/parts/analysis.md for the reasons):
+Definitions (see docs/model.md, "Analysis of a run" for the reasons):
 
 * first trigger ``t_first``: earliest ``trigger_time`` in triggers.csv;
 * early window (initial phase of triggering): ``t_first < t <= t_10``, ``t_10`` the first time

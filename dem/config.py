@@ -1,7 +1,7 @@
 """Every parameter of the particle model (paper Sections 2.3 and 3, Table 1) in one dataclass.
 
 Defaults are the paper's Table 1 (Simulation 1); values the paper leaves open carry the default
-documented in ``docs/parts/dem.md``.  Invalid values raise ``ValueError`` naming the field, the
+documented in docs/model.md (dem).  Invalid values raise ``ValueError`` naming the field, the
 value and the allowed range.
 """
 

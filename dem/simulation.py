@@ -19,7 +19,7 @@ INTEGRATORS = {"euler": K.EULER, "heun": K.HEUN, "verlet": K.VERLET}
 
 # On CPU the serial multi-step path wins below this particle count and one parallel loop per
 # step (all cores; ~0.2 ms launch + thread sync per step) above it (measured crossover between
-# 12 000 and 30 000 particles on 2 cores, docs/parts/dem.md); both give the same bits.
+# 12 000 and 30 000 particles on 2 cores, docs/model.md (dem)); both give the same bits.
 PARALLEL_FROM = 20000
 
 
@@ -69,7 +69,7 @@ class Simulation:
     identical arrays.  ``half_list=True`` (serial path only) lists each pair once and applies
     +F / -F to both members (F_ij = -F_ji by construction); it agrees with the full list to
     round-off (another summation order) and is off by default because on the measured CPU
-    its scatter costs more than the halved pair work saves (docs/parts/dem.md).  ``arch`` is
+    its scatter costs more than the halved pair work saves (docs/model.md (dem)).  ``arch`` is
     passed to :func:`dem.runtime.init` (the first caller decides).  ``reuse_pair_sums=False``
     recomputes every pair-force sum every step (a diagnostic: the reuse is bit-neutral).
     ``host_arrays``: ``None`` = NumPy-backed kernel arrays on CPU, ``ti.ndarray`` elsewhere;

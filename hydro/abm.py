@@ -40,7 +40,7 @@ from .problems import FractalProblem, Noise
 log = logging.getLogger(__name__)
 
 CORRECTORS = ("pece", "iterate", "solve")
-# Largest r = max_j D_j dt* / dz*^2 accepted (measured, docs/parts/hydro-abm.md): pece is
+# Largest r = max_j D_j dt* / dz*^2 accepted (measured, docs/model.md (ABM)): pece is
 # bounded up to r = 0.5/cos^2(pi/(2 nz)) (real stability interval z in [-2, 0] of PECE
 # AB2-AM2); the fixed-point iteration contracts by 2 r cos^2(.) per sweep, so it converges for
 # r < 1/2 but needs > ITER_MAX sweeps beyond r ~ 0.43; 0.4 keeps it under ~140 sweeps.

@@ -3,7 +3,7 @@
 With t* = t^alpha, z* = z^{beta/2}, xi = z*/L*, eq. (2) is the heat equation
 theta_t* = D theta_z*z* on 0 <= xi <= 1 (eq. (4) for beta = 2). While it rains
 (t <= rain_duration) the data are theta(0, t) = a t, theta(L, t) = d + d_rate t, theta(z, 0) = 0
-and the solution is (the corrected eq. (5), derivation in docs/parts/hydro-abm.md)::
+and the solution is (the corrected eq. (5), derivation in docs/model.md (ABM))::
 
     theta = g + q + sum_n c_n(t) sin(n pi xi)
     g     = a t (1 - xi) + (d + d_rate t) xi                         (lift of the boundary data)

@@ -2,7 +2,7 @@
 
     D^alpha_t theta = D theta_zz,  theta(0,t) = a t,  theta(L,t) = d + d_rate t,  theta(z,0) = 0.
 
-Derivation (docs/parts/hydro-caputo.md): lift g = a t (1 - z/L) + (d + d_rate t) z/L, which is
+Derivation (docs/model.md (fractional)): lift g = a t (1 - z/L) + (d + d_rate t) z/L, which is
 linear in z; u = theta - g vanishes at z = 0, L and solves D^alpha u = D u_zz - D^alpha g with
 u(z,0) = -d z/L. Since D^alpha t = t^{1-alpha}/Gamma(2-alpha) (and D^alpha of a constant is 0),
 expanding u = sum_n b_n(t) sin(n pi z/L) gives, with lambda_n = D (n pi/L)^2,

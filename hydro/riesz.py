@@ -10,8 +10,8 @@ fractional centred difference (Ortigueira 2006; Celik & Duman, J. Comput. Phys. 
 has symbol |2 sin(k h / 2)|^beta; g_0 > 0, g_k = g_{-k} < 0 for k != 0, sum_k g_k = 0, and for
 beta = 2 it is exactly the classical [1, -2, 1] / h^2 (g_k = 0 for |k| >= 2).
 
-On the column 0 <= z <= L the full-line sum needs u outside [0, L]. Choice (docs/parts/
-hydro-caputo.md): the *constant extension by the boundary values*, u(z) = u(0) for z < 0 and
+On the column 0 <= z <= L the full-line sum needs u outside [0, L]. Choice (docs/model.md,
+fractional): the *constant extension by the boundary values*, u(z) = u(0) for z < 0 and
 u(z) = u(L) for z > L (a reservoir at the boundary value on each side). Then a uniform state
 has zero derivative, beta = 2 gives the classical Dirichlet second difference, and the
 infinite tails are summed in closed form with the tail sums T(m) = sum_{k >= m} g_k =

@@ -36,7 +36,7 @@ from .solve import METHODS, solve
 
 log = logging.getLogger(__name__)
 
-# --- the study's constants (docs/parts/hydro-verify.md, "Constants") ------------------------
+# --- the study's constants (docs/model.md (verification)) ------------------------
 #: column depth L, diffusivity D, rain rate a (theta(0, t) = a t), end time: theta(0, T) = 0.4,
 #: a porosity-like value, and the diffusion length sqrt(D T^alpha) <= 0.35 L, so the profiles
 #: rise from the surface and the sub-diffusive ones (T^alpha < T for T > 1) lag behind, as in

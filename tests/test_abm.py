@@ -97,7 +97,7 @@ def _grows(corrector, nz, r, steps=300):
 
 @pytest.mark.parametrize("corrector, limit", [("pece", 0.5), ("iterate", 0.5)])
 def test_measured_stability_limits(corrector, limit):
-    # theory (docs/parts/hydro-abm.md): bounded for r cos^2(pi/2nz) <= limit, unbounded beyond
+    # theory (docs/model.md (ABM)): bounded for r cos^2(pi/2nz) <= limit, unbounded beyond
     nz = 40
     edge = limit / math.cos(math.pi / (2 * nz)) ** 2
     assert not _grows(corrector, nz, 0.97 * edge if corrector == "pece" else 0.38)

@@ -11,7 +11,7 @@
 
 Tolerances are stated as multiples of h*^2 (h* = L*/nz, the cell in the transformed depth) for
 the second-order schemes: the measured constant of the leading error term on these problems
-is <= 0.45 (docs/parts/hydro-verify.md), so ``K_AGREE * h*^2`` with K_AGREE = 1 leaves a
+is <= 0.45 (docs/model.md (verification)), so ``K_AGREE * h*^2`` with K_AGREE = 1 leaves a
 margin >= 2 while a first-order slip (error ~ h*) would exceed it by an order of magnitude.
 """
 
