@@ -7,7 +7,12 @@ first used (``dem.initial``, ``dem.forces``, ``dem.effective`` are plain NumPy).
 
 from __future__ import annotations
 
+import os
 from typing import TYPE_CHECKING
+
+# Library code logs instead of printing: keep Taichi's import banner off stdout (dem.runtime
+# logs the version and the arch instead). An explicit setting by the user wins.
+os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
 
 from dem import effective, forces, initial
 from dem.config import DEMConfig

@@ -7,6 +7,8 @@ architecture raise instead of silently re-initialising (which would drop every f
 
 from __future__ import annotations
 
+import contextlib
+import io
 import logging
 import os
 
@@ -37,9 +39,14 @@ def init(arch: str | None = None, *, threads: int | None = None) -> str:
     kwargs = {"default_fp": ti.f64, "default_ip": ti.i32, "random_seed": 0, "log_level": ti.WARN}
     if threads is not None:
         kwargs["cpu_max_num_threads"] = int(threads)
-    ti.init(arch=getattr(ti, _ARCHES[requested]), **kwargs)
+    banner = io.StringIO()
+    with contextlib.redirect_stdout(banner):  # ti.init prints "[Taichi] Starting on arch=..."
+        ti.init(arch=getattr(ti, _ARCHES[requested]), **kwargs)
     _state["arch"] = requested
-    log.info("taichi initialised on %s", requested)
+    started = banner.getvalue().strip()
+    log.info("taichi %s initialised (%s requested): %s", ti.__version__, requested, started)
+    if requested != "cpu" and "arch=x64" in started:
+        log.warning("arch=%r is not available here: Taichi fell back to the CPU", requested)
     return requested
 
 
