@@ -260,7 +260,7 @@ def predict(x: vec3, v: vec3, a: vec3, dt: ti.f64) -> vec3:
 
 @ti.func
 def gather(i: ti.i32, xi: vec3, ri: ti.f64, pos: ti.template(), p: ti.i32,
-           radius: ti.template(), nbr: ti.template(), ncount: ti.template(),
+           radius: ti.template(), nbr: ti.template(), noff: ti.template(),
            prm: ti.template(), kind: ti.template()) -> vec3:
     """sum_j F_ij over the neighbour list of i, neighbours read from buffer ``p``."""
     f = vec3(0.0)
@@ -268,8 +268,8 @@ def gather(i: ti.i32, xi: vec3, ri: ti.f64, pos: ti.template(), p: ti.i32,
     lr0 = prm[P_LR]
     k1 = prm[P_K1]
     k2 = prm[P_K2]
-    for k in range(ncount[i]):
-        j = nbr[i, k]
+    for k in range(noff[i], noff[i + 1]):
+        j = nbr[k]
         rj = ri
         if ti.static(kind == EQ11):
             rj = radius[j]
@@ -316,7 +316,7 @@ def check_skin(i: ti.i32, xnext: vec3, xref: ti.template(), flags: ti.template()
 @ti.func
 def cached_pair_sum(i: ti.i32, xi: vec3, ri: ti.f64, level: ti.i64, src: ti.i32,
                     pos: ti.template(), radius: ti.template(), nbr: ti.template(),
-                    ncount: ti.template(), fcache: ti.template(), ctime: ti.template(),
+                    noff: ti.template(), fcache: ti.template(), ctime: ti.template(),
                     prm: ti.template(), kind: ti.template()) -> vec3:
     """sum_j F_ij at the positions of ``level`` (read from buffer ``src``), reusing the value
     stored at level ctime[i, 0] when neither i nor any neighbour has moved since
@@ -329,15 +329,15 @@ def cached_pair_sum(i: ti.i32, xi: vec3, ri: ti.f64, level: ti.i64, src: ti.i32,
     tc = ctime[i, 0]
     ok = prm[P_REUSE] > 0.5 and tc >= 0 and ctime[i, 1] <= tc
     if ok:
-        for k in range(ncount[i]):
-            if ctime[nbr[i, k], 1] > tc:
+        for k in range(noff[i], noff[i + 1]):
+            if ctime[nbr[k], 1] > tc:
                 ok = False
                 break
     f = vec3(0.0)
     if ok:
         f = fcache[i]
     else:
-        f = gather(i, xi, ri, pos, src, radius, nbr, ncount, prm, kind)
+        f = gather(i, xi, ri, pos, src, radius, nbr, noff, prm, kind)
         fcache[i] = f
         ctime[i, 0] = level
     return f
@@ -345,7 +345,7 @@ def cached_pair_sum(i: ti.i32, xi: vec3, ri: ti.f64, level: ti.i64, src: ti.i32,
 
 @ti.func
 def half_pair_pass(level: ti.i64, src: ti.i32, pos: ti.template(), radius: ti.template(),
-                   nbr: ti.template(), ncount: ti.template(), fcache: ti.template(),
+                   nbr: ti.template(), noff: ti.template(), fcache: ti.template(),
                    ctime: ti.template(), dirty: ti.template(), prm: ti.template(),
                    kind: ti.template()):
     """Serial half-list pass: fcache[i] = sum_j F_ij at the positions of ``level`` (buffer
@@ -374,8 +374,8 @@ def half_pair_pass(level: ti.i64, src: ti.i32, pos: ti.template(), radius: ti.te
                 tci = ctime[i, 0]
                 mi = ctime[i, 1]
                 di = dirty[i]
-                for k in range(ncount[i]):
-                    j = nbr[i, k]
+                for k in range(noff[i], noff[i + 1]):
+                    j = nbr[k]
                     if di == 0 and ctime[j, 1] > tci:
                         di = 1
                     if dirty[j] == 0 and mi > ctime[j, 0]:
@@ -393,8 +393,8 @@ def half_pair_pass(level: ti.i64, src: ti.i32, pos: ti.template(), radius: ti.te
             xi = pos[src, i]
             ri = radius[i]
             fi = vec3(0.0)
-            for k in range(ncount[i]):
-                j = nbr[i, k]
+            for k in range(noff[i], noff[i + 1]):
+                j = nbr[k]
                 dj = dirty[j]
                 if di == 1 or dj == 1:
                     rj = ri
@@ -411,7 +411,7 @@ def half_pair_pass(level: ti.i64, src: ti.i32, pos: ti.template(), radius: ti.te
 
 @ti.func
 def half_pair_sums(src: ti.i32, pos: ti.template(), radius: ti.template(), nbr: ti.template(),
-                   ncount: ti.template(), out: ti.template(), prm: ti.template(),
+                   noff: ti.template(), out: ti.template(), prm: ti.template(),
                    kind: ti.template()):
     """out_i = sum_j F_ij over a half list (serial; the order of :func:`half_pair_pass`)."""
     n = pos.shape[1]
@@ -427,8 +427,8 @@ def half_pair_sums(src: ti.i32, pos: ti.template(), radius: ti.template(), nbr: 
             xi = pos[src, i]
             ri = radius[i]
             fi = vec3(0.0)
-            for k in range(ncount[i]):
-                j = nbr[i, k]
+            for k in range(noff[i], noff[i + 1]):
+                j = nbr[k]
                 rj = ri
                 if ti.static(kind == EQ11):
                     rj = radius[j]
@@ -441,7 +441,7 @@ def half_pair_sums(src: ti.i32, pos: ti.template(), radius: ti.template(), nbr: 
 @ti.func
 def pair_sum(i: ti.i32, xi: vec3, ri: ti.f64, level: ti.i64, src: ti.i32,
              pos: ti.template(), radius: ti.template(), nbr: ti.template(),
-             ncount: ti.template(), fcache: ti.template(), ctime: ti.template(),
+             noff: ti.template(), fcache: ti.template(), ctime: ti.template(),
              prm: ti.template(), kind: ti.template(), half: ti.template()) -> vec3:
     """sum_j F_ij of particle i: from the half-list pass (``half``) or gathered over the full
     list with reuse (:func:`cached_pair_sum`)."""
@@ -449,7 +449,7 @@ def pair_sum(i: ti.i32, xi: vec3, ri: ti.f64, level: ti.i64, src: ti.i32,
     if ti.static(half):
         f = fcache[i]
     else:
-        f = cached_pair_sum(i, xi, ri, level, src, pos, radius, nbr, ncount, fcache, ctime,
+        f = cached_pair_sum(i, xi, ri, level, src, pos, radius, nbr, noff, fcache, ctime,
                             prm, kind)
     return f
 
@@ -461,7 +461,7 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.templat
                mobile: ti.template(), trig: ti.template(), radius: ti.template(),
                water: ti.template(), const: ti.template(),
                wstep: ti.i64, fcache: ti.template(), ctime: ti.template(),
-               nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
+               nbr: ti.template(), noff: ti.template(), prm: ti.template(),
                flags: ti.template(), kind: ti.template(), half: ti.template()):
     """Eq. (14): r' = r + v dt, v' = v + F(r, v) dt / M, everything at the old time."""
     q = 1 - p
@@ -472,7 +472,7 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.templat
     m = wet_mass(i, th, const)
     dt = prm[P_DT]
     g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
-    fp = pair_sum(i, x, r, step, p, pos, radius, nbr, ncount, fcache, ctime, prm, kind, half)
+    fp = pair_sum(i, x, r, step, p, pos, radius, nbr, noff, fcache, ctime, prm, kind, half)
     fi = m * g + fp
     mob = 1 - at_rest(fi, v, i, th, m, const, water, step, prm)
     mark_trigger(i, mob, ti.cast(step, ti.f64) * dt, mobile, trig)
@@ -497,7 +497,7 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
                      mobile: ti.template(), trig: ti.template(), radius: ti.template(),
                      water: ti.template(), const: ti.template(),
                wstep: ti.i64, fcache: ti.template(), ctime: ti.template(),
-                     nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
+                     nbr: ti.template(), noff: ti.template(), prm: ti.template(),
                      flags: ti.template(), kind: ti.template(), integrator: ti.template(),
                      half: ti.template()):
     """Eq. (15) (Heun) or velocity Verlet from (r, v, a)(t) to (r, v, a)(t + dt).
@@ -517,7 +517,7 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
     m = wet_mass(i, th, const)
     g = vec3(prm[P_GX], prm[P_GY], prm[P_GZ])
     xn = pos[q, i]  # r' = r + v dt + a dt^2 / 2, written for every particle by the caller
-    fp = pair_sum(i, xn, r, s1, q, pos, radius, nbr, ncount, fcache, ctime, prm, kind, half)
+    fp = pair_sum(i, xn, r, s1, q, pos, radius, nbr, noff, fcache, ctime, prm, kind, half)
     fi = m * g + fp
     apos = (fi + wall_force(xn, r, prm)) / m
     vn = vec3(0.0)
@@ -553,15 +553,15 @@ def body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.template(),
          vel: ti.template(), acc: ti.template(), xref: ti.template(), mobile: ti.template(),
          trig: ti.template(), radius: ti.template(), water: ti.template(),
          const: ti.template(), wstep: ti.i64, fcache: ti.template(), ctime: ti.template(),
-         nbr: ti.template(), ncount: ti.template(), prm: ti.template(),
+         nbr: ti.template(), noff: ti.template(), prm: ti.template(),
          flags: ti.template(), kind: ti.template(), integrator: ti.template(),
          half: ti.template()):
     if ti.static(integrator == EULER):
         euler_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, water, const,
-                   wstep, fcache, ctime, nbr, ncount, prm, flags, kind, half)
+                   wstep, fcache, ctime, nbr, noff, prm, flags, kind, half)
     else:
         heun_verlet_body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, water,
-                         const, wstep, fcache, ctime, nbr, ncount, prm, flags, kind, integrator,
+                         const, wstep, fcache, ctime, nbr, noff, prm, flags, kind, integrator,
                          half)
 
 
@@ -579,7 +579,7 @@ def prepare(i: ti.i32, p: ti.i32, step: ti.i64, pos: ti.template(), vel: ti.temp
 @ti.kernel
 def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig: arr_f,
         radius: arr_f, water: arr_w, const: arr_v, wstep: ti.i64, fcache: arr_v, ctime: arr_l2,
-        nbr: arr_i2, ncount: arr_i, dirty: arr_i, prm: arr_f, flags: arr_i, slot: ti.i32,
+        nbr: arr_i, noff: arr_i, dirty: arr_i, prm: arr_f, flags: arr_i, slot: ti.i32,
         step0: ti.i64, nsteps: ti.i32, seed: ti.u32, kind: ti.template(),
         integrator: ti.template(), serial: ti.template(), half: ti.template()) -> ti.i32:
     """Advance up to ``nsteps`` steps from buffer ``slot``; returns 2 * done + rebuild flag.
@@ -603,14 +603,14 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
                     prepare(i, p, step0 + done, pos, vel, acc, mobile, ctime, prm)
             if ti.static(half):
                 if ti.static(integrator == EULER):
-                    half_pair_pass(step0 + done, p, pos, radius, nbr, ncount, fcache, ctime,
+                    half_pair_pass(step0 + done, p, pos, radius, nbr, noff, fcache, ctime,
                                    dirty, prm, kind)
                 else:
-                    half_pair_pass(step0 + done + 1, 1 - p, pos, radius, nbr, ncount, fcache,
+                    half_pair_pass(step0 + done + 1, 1 - p, pos, radius, nbr, noff, fcache,
                                    ctime, dirty, prm, kind)
             for i in range(n):
                 body(i, p, step0 + done, seed, pos, vel, acc, xref, mobile, trig, radius, water,
-                     const, wstep, fcache, ctime, nbr, ncount, prm, flags, kind, integrator,
+                     const, wstep, fcache, ctime, nbr, noff, prm, flags, kind, integrator,
                      half)
             done += 1
     else:
@@ -620,21 +620,21 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
                 prepare(i, slot % 2, step0, pos, vel, acc, mobile, ctime, prm)
         for i in range(n):
             body(i, slot % 2, step0, seed, pos, vel, acc, xref, mobile, trig, radius, water,
-                 const, wstep, fcache, ctime, nbr, ncount, prm, flags, kind, integrator, half)
+                 const, wstep, fcache, ctime, nbr, noff, prm, flags, kind, integrator, half)
         done = 1
     return 2 * done + flags[F_REBUILD]
 
 
 @ti.kernel
 def refresh(pos: arr_v2, vel: arr_v2, acc: arr_v2, mobile: arr_i, trig: arr_f, radius: arr_f,
-            water: arr_w, const: arr_v, wstep: ti.i64, nbr: arr_i2, ncount: arr_i, prm: arr_f,
+            water: arr_w, const: arr_v, wstep: ti.i64, nbr: arr_i, noff: arr_i, prm: arr_f,
             slot: ti.i32, step: ti.i64, seed: ti.u32, set_mobility: ti.i32, fsum: arr_v,
             kind: ti.template(), serial: ti.template(), half: ti.template()):
     """Recompute a(t) (and, if ``set_mobility``, the eq. (9) state) at the current positions:
     the starting point of Heun/Verlet after construction or a change of theta.  ``fsum`` is
     scratch for the pair sums of a half list."""
     if ti.static(half):
-        half_pair_sums(slot, pos, radius, nbr, ncount, fsum, prm, kind)
+        half_pair_sums(slot, pos, radius, nbr, noff, fsum, prm, kind)
     if ti.static(serial):
         ti.loop_config(serialize=True)
     for i in range(pos.shape[1]):
@@ -648,7 +648,7 @@ def refresh(pos: arr_v2, vel: arr_v2, acc: arr_v2, mobile: arr_i, trig: arr_f, r
         if ti.static(half):
             fp = fsum[i]
         else:
-            fp = gather(i, x, r, pos, slot, radius, nbr, ncount, prm, kind)
+            fp = gather(i, x, r, pos, slot, radius, nbr, noff, prm, kind)
         fi = m * g + fp
         mob = mobile[i]
         if set_mobility == 1:
@@ -663,16 +663,16 @@ def refresh(pos: arr_v2, vel: arr_v2, acc: arr_v2, mobile: arr_i, trig: arr_f, r
 
 
 @ti.kernel
-def pair_sums(pos: arr_v2, radius: arr_f, nbr: arr_i2, ncount: arr_i, prm: arr_f, slot: ti.i32,
+def pair_sums(pos: arr_v2, radius: arr_f, nbr: arr_i, noff: arr_i, prm: arr_f, slot: ti.i32,
               out: arr_v, kind: ti.template(), serial: ti.template(), half: ti.template()):
     """out_i = sum_j F_ij at the current positions (diagnostics and tests)."""
     if ti.static(half):
-        half_pair_sums(slot, pos, radius, nbr, ncount, out, prm, kind)
+        half_pair_sums(slot, pos, radius, nbr, noff, out, prm, kind)
     else:
         if ti.static(serial):
             ti.loop_config(serialize=True)
         for i in range(pos.shape[1]):
-            out[i] = gather(i, pos[slot, i], radius[i], pos, slot, radius, nbr, ncount, prm,
+            out[i] = gather(i, pos[slot, i], radius[i], pos, slot, radius, nbr, noff, prm,
                             kind)
 
 
@@ -772,3 +772,30 @@ def sample_gaussians(seed: ti.u32, step: ti.i64, clip: ti.f64, out: arr_f):
         g = gaussian_pair(seed, step, i, clip)
         out[2 * i] = g[0]
         out[2 * i + 1] = g[1]
+
+
+@ti.kernel
+def csr_offsets(ncount: arr_i, noff: arr_i) -> ti.i32:
+    """noff = exclusive prefix sum of the list lengths (noff[n] = total); returns the total.
+    Serial: one pass of n additions, a fixed order."""
+    n = ncount.shape[0]
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        acc = 0
+        for i in range(n):
+            noff[i] = acc
+            acc += ncount[i]
+        noff[n] = acc
+    return noff[n]
+
+
+@ti.kernel
+def csr_fill(rows: arr_i2, noff: arr_i, flat: arr_i, serial: ti.template()):
+    """Copy each particle's row of the rebuild into the flat CSR array at noff[i] (same order
+    within each list, so every gather sums in the same order as over the rows)."""
+    if ti.static(serial):
+        ti.loop_config(serialize=True)
+    for i in range(noff.shape[0] - 1):
+        o = noff[i]
+        for k in range(noff[i + 1] - o):
+            flat[o + k] = rows[i, k]

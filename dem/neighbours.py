@@ -48,7 +48,11 @@ class NeighbourList:
         self.start = ti.ndarray(ti.i32, shape=(1 << self.bits,))
         self.count = ti.ndarray(ti.i32, shape=(1 << self.bits,))
         self.ncount = ti.ndarray(ti.i32, shape=(n,))
-        self.nbr = ti.ndarray(ti.i32, shape=(n, self.capacity + 1))  # + scratch column
+        # the rebuild writes fixed-width rows (+ scratch column), then they are packed into
+        # CSR: nbr = all lists back to back, noff[i]:noff[i + 1] = the list of i
+        self.rows = ti.ndarray(ti.i32, shape=(n, self.capacity + 1))
+        self.noff = ti.ndarray(ti.i32, shape=(n + 1,))
+        self.nbr = ti.ndarray(ti.i32, shape=(16,))
         self.builds = 0
 
     def build(self, pos: ti.Ndarray, slot: int, xref: ti.Ndarray, flags: ti.Ndarray,
@@ -61,34 +65,37 @@ class NeighbourList:
         at N = 3e5, nothing measurable at 3000)."""
         while True:
             need = K.rebuild(pos, slot, int(from_xref), xref, self.cells, self.keys, self.order,
-                             self.start, self.count, self.nbr, self.ncount, 1.0 / self.reach,
+                             self.start, self.count, self.rows, self.ncount, 1.0 / self.reach,
                              self.reach**2, self.mask, flags, ctime, int(self.half),
                              self.serial)
             if need <= self.capacity:
                 break
             self.capacity = int(need * 1.25) + 4
             log.info("neighbour capacity grows to %d per particle", self.capacity)
-            self.nbr = ti.ndarray(ti.i32, shape=(self.n, self.capacity + 1))
+            self.rows = ti.ndarray(ti.i32, shape=(self.n, self.capacity + 1))
+        total = K.csr_offsets(self.ncount, self.noff)
+        if total > self.nbr.shape[0]:
+            self.nbr = ti.ndarray(ti.i32, shape=(int(total * 1.1) + 16,))
+        K.csr_fill(self.rows, self.noff, self.nbr, self.serial)
         fit = int(need * 1.25) + 4
-        if self.capacity > fit + 4:  # compact rows: less memory traffic per step
-            rows = np.ascontiguousarray(self.nbr.to_numpy()[:, :fit + 1])
+        if self.capacity > fit + 4:  # smaller scratch rows for the next rebuild
             self.capacity = fit
-            self.nbr = ti.ndarray(ti.i32, shape=(self.n, self.capacity + 1))
-            self.nbr.from_numpy(rows)
+            self.rows = ti.ndarray(ti.i32, shape=(self.n, self.capacity + 1))
             log.debug("neighbour capacity shrinks to %d per particle", self.capacity)
         self.builds += 1
 
     def memory_bytes(self) -> int:
         """Bytes held by the list and the hash table."""
         n, t = self.n, 1 << self.bits
-        return n * (12 + 4 + 4 + 4) + 2 * 4 * t + 4 * n * (self.capacity + 1)
+        return (n * (12 + 4 + 4 + 4) + 2 * 4 * t + 4 * n * (self.capacity + 1)
+                + 4 * (n + 1) + 4 * self.nbr.shape[0])
 
     def pairs(self) -> np.ndarray:
         """All listed (i, j) with i < j, shape (P, 2), sorted (for tests)."""
-        nbr = self.nbr.to_numpy()
-        cnt = self.ncount.to_numpy()
+        off = self.noff.to_numpy()
+        cnt = np.diff(off)
         ii = np.repeat(np.arange(self.n), cnt)
-        jj = np.concatenate([nbr[i, :c] for i, c in enumerate(cnt)]) if self.n else np.zeros(0)
+        jj = self.nbr.to_numpy()[:off[-1]]
         keep = ii < jj
         p = np.stack([ii[keep], jj[keep]], axis=1).astype(np.int64)
         return p[np.lexsort((p[:, 1], p[:, 0]))]

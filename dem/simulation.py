@@ -276,7 +276,7 @@ class Simulation:
     def _refresh(self, set_mobility: bool) -> None:
         self._cache.clear()
         K.refresh(self._pos, self._vel, self._acc, self._mobile, self._trig, self._radius,
-                  self._water, self._const, self._wstep, self._nl.nbr, self._nl.ncount,
+                  self._water, self._const, self._wstep, self._nl.nbr, self._nl.noff,
                   self._prm, self._slot, self._steps, self.seed, int(set_mobility), self._fsum,
                   self._kind, self._serial, self._half)
 
@@ -295,7 +295,7 @@ class Simulation:
             nl = self._nl
             ret = K.run(self._pos, self._vel, self._acc, self._xref, self._mobile, self._trig,
                         self._radius, self._water, self._const, self._wstep, self._fcache,
-                        self._ctime, nl.nbr, nl.ncount, self._dirty, self._prm, self._flags,
+                        self._ctime, nl.nbr, nl.noff, self._dirty, self._prm, self._flags,
                         self._slot, self._steps, remaining if self._serial else 1, self.seed,
                         self._kind, self._int, self._serial, self._half)
             done = ret // 2
@@ -461,7 +461,7 @@ class Simulation:
     def pair_forces(self) -> np.ndarray:
         """sum_j F_ij for every particle at the current positions (eqs. 10/11, 16)."""
         out = ti.ndarray(K.vec3, shape=(self.n,))
-        K.pair_sums(self._pos, self._radius, self._nl.nbr, self._nl.ncount, self._prm,
+        K.pair_sums(self._pos, self._radius, self._nl.nbr, self._nl.noff, self._prm,
                     self._slot, out, self._kind, self._serial, self._half)
         return out.to_numpy()
 

@@ -27,10 +27,11 @@ def test_half_list_pairs_match_brute_force_and_hold_each_pair_once():
     sim = dem.Simulation(pos, radii, masses, cfg, half_list=True)
     got = sim.interacting_pairs()
     assert len(got) > 200 and np.array_equal(got, _bf(sim))
-    nbr, cnt = sim._nl.nbr.to_numpy(), sim._nl.ncount.to_numpy()
+    nbr, off = sim._nl.nbr.to_numpy(), sim._nl.noff.to_numpy()
+    cnt = np.diff(off)
     full = dem.Simulation(pos, radii, masses, cfg, half_list=False)
     assert cnt.sum() * 2 == full._nl.ncount.to_numpy().sum()  # every pair once
-    assert all((nbr[i, :c] > i).all() for i, c in enumerate(cnt))
+    assert all((nbr[off[i]:off[i + 1]] > i).all() for i in range(len(cnt)))
 
 
 @pytest.mark.parametrize("force", ["eq10", "eq11"])
