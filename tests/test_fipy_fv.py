@@ -2,12 +2,9 @@
 
 import numpy as np
 import pytest
+from _fvfe import forced_problem
 
-from hydro import FractalProblem, Noise, PowerLaw, solve
-
-
-def _order(ns, errs):
-    return -np.polyfit(np.log(ns), np.log(errs), 1)[0]
+from hydro import FractalProblem, solve
 
 
 def test_invalid_options_name_the_parameter():
@@ -18,33 +15,6 @@ def test_invalid_options_name_the_parameter():
         solve(p, 0.1, method="fipy", nz=4, dt=0.01, lumped=True)
     with pytest.raises(ValueError, match="cache=1"):
         solve(p, 0.1, method="fipy", nz=4, dt=0.01, cache=1)
-
-
-def _forced_problem(**kw):
-    base = dict(L=1.0, D=PowerLaw(1.0, 0.5), alpha=0.75, beta=2.5, a=1.0, d=0.2, d_rate=0.5,
-                noise=Noise(2.0, seed=3), rain_duration=0.1)
-    base.update(kw)
-    return FractalProblem(**base)
-
-
-def test_spatial_order_two_with_power_law_D_and_noise():
-    p = _forced_problem()
-    kw = dict(dt=5e-3, t_eval=[0.05, 0.1, 0.2])
-    ref = solve(p, 0.2, method="fipy", nz=256, **kw)
-    ns = np.array([8, 16, 32, 64])
-    errs = [np.abs(solve(p, 0.2, method="fipy", nz=int(n), **kw).theta
-                   - ref.theta[:, ::256 // n]).max() for n in ns]
-    assert 1.8 < _order(ns, errs) < 2.4
-
-
-def test_time_order_two_across_the_rain_end():
-    p = _forced_problem(alpha=0.5, beta=2.0, rain_duration=0.13)
-    kw = dict(nz=10, t_eval=[0.1, 0.2, 0.3])
-    ref = solve(p, 0.3, method="fipy", dt=0.3 / 320, **kw)
-    ns = np.array([10, 20, 40])
-    errs = [np.abs(solve(p, 0.3, method="fipy", dt=0.3 / n, **kw).theta - ref.theta).max()
-            for n in ns]
-    assert 1.7 < _order(ns, errs) < 2.6
 
 
 @pytest.mark.parametrize("D", [1e-3, 1e3])
@@ -75,7 +45,7 @@ def test_rannacher_start_is_what_keeps_large_steps_monotone():
 
 def test_cached_system_reproduces_plain_fipy_solves():
     # cache=True reuses FiPy's assembled matrix/RHS; cache=False calls eq.solve every step
-    p = _forced_problem(rain_duration=0.07)
+    p = forced_problem(rain_duration=0.07)
     kw = dict(nz=12, dt=0.01, t_eval=[0.05, 0.07, 0.1, 0.15])
     fast = solve(p, 0.15, method="fipy", **kw)
     plain = solve(p, 0.15, method="fipy", cache=False, **kw)

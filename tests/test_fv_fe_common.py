@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 import pytest
+from _fvfe import forced_problem, order
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -19,9 +20,12 @@ from hydro.solve import _backend
 # per backend: variants (options), then (nz pair, dt, tolerance) of each study
 SETTINGS = {
     "fipy": dict(variants=[{}], series=((10, 20), 4e-3, 5e-3), fig=(20, 5e-3, 3e-3),
-                 after=((10, 20), 2e-3, 2e-3)),
+                 after=((10, 20), 2e-3, 2e-3),
+                 # (dt, upper band) / (nz, reference steps, step counts, upper band)
+                 space=(5e-3, 2.4), time=(10, 320, (10, 20, 40), 2.6)),
     "skfem": dict(variants=[{"lumped": False}, {"lumped": True}], series=((20, 40), 2e-3, 3e-3),
-                  fig=(40, 2e-3, 2e-3), after=((20, 40), 1e-3, 2e-3)),
+                  fig=(40, 2e-3, 2e-3), after=((20, 40), 1e-3, 2e-3),
+                  space=(2e-3, 2.3), time=(20, 1280, (10, 20, 40, 80), 2.5)),
 }
 BACKENDS = list(SETTINGS)
 
@@ -162,3 +166,28 @@ def test_maximum_principle_at_the_steps_for_random_columns(method, case):
     tol = 1e-4 * p.theta_max(t_end)
     assert s.theta.min() >= -tol
     assert (s.theta - bound).max() <= tol
+
+
+@pytest.mark.parametrize("method", BACKENDS)
+def test_spatial_order_two_with_power_law_D_and_noise(method):
+    p = forced_problem()
+    dt, hi = SETTINGS[method]["space"]
+    for opts in SETTINGS[method]["variants"]:
+        kw = dict(dt=dt, t_eval=[0.05, 0.1, 0.2], **opts)
+        ref = solve(p, 0.2, method=method, nz=256, **kw)
+        ns = np.array([8, 16, 32, 64])
+        errs = [np.abs(solve(p, 0.2, method=method, nz=int(n), **kw).theta
+                       - ref.theta[:, ::256 // n]).max() for n in ns]
+        assert 1.8 < order(ns, errs) < hi, opts
+
+
+@pytest.mark.parametrize("method", BACKENDS)
+def test_time_order_two_across_the_rain_end(method):
+    p = forced_problem(alpha=0.5, beta=2.0, rain_duration=0.13)
+    nz, nref, steps, hi = SETTINGS[method]["time"]
+    kw = dict(nz=nz, t_eval=[0.1, 0.2, 0.3])
+    ref = solve(p, 0.3, method=method, dt=0.3 / nref, **kw)
+    ns = np.array(steps)
+    errs = [np.abs(solve(p, 0.3, method=method, dt=0.3 / n, **kw).theta - ref.theta).max()
+            for n in ns]
+    assert 1.7 < order(ns, errs) < hi

@@ -2,12 +2,9 @@
 
 import numpy as np
 import pytest
+from _fvfe import forced_problem
 
-from hydro import FractalProblem, Noise, PowerLaw, solve
-
-
-def _order(ns, errs):
-    return -np.polyfit(np.log(ns), np.log(errs), 1)[0]
+from hydro import FractalProblem, PowerLaw, solve
 
 
 def test_invalid_options_name_the_parameter():
@@ -16,34 +13,6 @@ def test_invalid_options_name_the_parameter():
         solve(p, 0.1, method="skfem", nz=4, dt=0.01, rannacher=-1)
     with pytest.raises(ValueError, match="lumped='yes'"):
         solve(p, 0.1, method="skfem", nz=4, dt=0.01, lumped="yes")
-
-
-def _forced_problem(**kw):
-    base = dict(L=1.0, D=PowerLaw(1.0, 0.5), alpha=0.75, beta=2.5, a=1.0, d=0.2, d_rate=0.5,
-                noise=Noise(2.0, seed=3), rain_duration=0.1)
-    base.update(kw)
-    return FractalProblem(**base)
-
-
-@pytest.mark.parametrize("lumped", [False, True])
-def test_spatial_order_two_with_power_law_D_and_noise(lumped):
-    p = _forced_problem()
-    kw = dict(dt=2e-3, t_eval=[0.05, 0.1, 0.2], lumped=lumped)
-    ref = solve(p, 0.2, method="skfem", nz=256, **kw)
-    ns = np.array([8, 16, 32, 64])
-    errs = [np.abs(solve(p, 0.2, method="skfem", nz=int(n), **kw).theta
-                   - ref.theta[:, ::256 // n]).max() for n in ns]
-    assert 1.8 < _order(ns, errs) < 2.3
-
-
-def test_time_order_two_across_the_rain_end():
-    p = _forced_problem(alpha=0.5, beta=2.0, rain_duration=0.13)
-    kw = dict(nz=20, t_eval=[0.1, 0.2, 0.3])
-    ref = solve(p, 0.3, method="skfem", dt=0.3 / 1280, **kw)
-    ns = np.array([10, 20, 40, 80])
-    errs = [np.abs(solve(p, 0.3, method="skfem", dt=0.3 / n, **kw).theta - ref.theta).max()
-            for n in ns]
-    assert 1.7 < _order(ns, errs) < 2.5
 
 
 def test_identical_to_fipy_for_constant_D():
@@ -60,7 +29,7 @@ def test_identical_to_fipy_for_constant_D():
 
 def test_agrees_with_fipy_for_power_law_D_and_noise():
     # no closed form here: the two independent discretisations must converge to each other
-    p = _forced_problem(D=PowerLaw(2.0, 1.5))
+    p = forced_problem(D=PowerLaw(2.0, 1.5))
     kw = dict(dt=4e-3, t_eval=[0.05, 0.1, 0.2])
     diffs = []
     for nz in (16, 32):
