@@ -149,7 +149,7 @@ def worker_numpy(inp: Path, steps: int, warmup: int, skin: float, repeats: int) 
 
 
 def worker_taichi(inp: Path, steps: int, warmup: int, arch: str, profile: bool,
-                  repeats: int, parallel: str = "auto", skin: float | None = None) -> dict:
+                  repeats: int, path: str = "auto", skin: float | None = None) -> dict:
     """Time ``dem.Simulation`` in this (fresh) process; ``profile`` adds where the time goes."""
     os.environ["RAINSLIDE_ARCH"] = arch
     import taichi as ti
@@ -169,7 +169,7 @@ def worker_taichi(inp: Path, steps: int, warmup: int, arch: str, profile: bool,
     d = np.load(inp)
     n = len(d["positions"])
     cfg = minimal_config(dem) if skin is None else minimal_config(dem, skin=skin)
-    kw = {} if parallel == "auto" else {"parallel": parallel == "on"}
+    kw = {} if path == "auto" else {"path": path}
     rss0, peak0 = _rss_bytes(), _peak_rss_bytes()
     t_build = time.perf_counter()
     sim = dem.Simulation(d["positions"], d["radii"], d["masses"], cfg, integrator="euler",
@@ -198,7 +198,7 @@ def worker_taichi(inp: Path, steps: int, warmup: int, arch: str, profile: bool,
            "cpu_s": _best_of.cpu, "steps_per_cpu_s": steps / _best_of.cpu,
            "particle_steps_per_s": n * steps / wall,
            "build_s": t_build, "warmup_s": t_warm, "skin": cfg.skin,
-           "parallel": parallel, "serial_path": bool(getattr(sim, "_serial", False)),
+           "path": getattr(sim, "path", path),
            "neighbour_builds": getattr(sim, "neighbour_builds", None)}
     try:  # mean neighbour-list length (full list: every pair appears twice)
         rec["mean_list_length"] = float(sim._nl.ncount.to_numpy().mean())
@@ -276,7 +276,7 @@ def run_size(n_nominal: int, grid: tuple[int, int, int], steps: int, args, tmp: 
     def taichi_run() -> dict:
         wargs = ["--worker", "taichi", "--input", str(inp), "--steps", str(steps),
                  "--warmup", str(warm), "--arch", args.arch, "--repeats", str(args.repeats),
-                 "--taichi-parallel", args.taichi_parallel]
+                 "--taichi-path", args.taichi_path]
         if args.taichi_skin is not None:
             wargs += ["--taichi-skin", str(args.taichi_skin)]
         if args.profile:
@@ -384,7 +384,7 @@ def print_table(recs: list[dict]) -> None:
                      + (" [baseline]" if r.get("lammps_baseline") else ""))
         if r["engine"] == "taichi":
             extra = (f"   arch={r.get('arch')} ({r.get('taichi_arch')}), skin={r.get('skin')}, "
-                     f"{'serial' if r.get('serial_path') else 'parallel'} path")
+                     f"{r.get('path', '?')} path")
         print(f"{r['n']:>8} {r['engine']:>8} {r['steps_per_s']:>11.1f} "
               f"{r['particle_steps_per_s']:>17.3e} "
               f"{'-' if ratio is None else f'{ratio:.2f}x':>10} "
@@ -514,8 +514,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lammps-ranks", type=int, nargs="+", default=[2, 1],
                     help="MPI rank counts to run; the fastest is the baseline")
     ap.add_argument("--profile", action="store_true", help="Taichi: cProfile + kernel profiler")
-    ap.add_argument("--taichi-parallel", choices=["auto", "on", "off"], default="auto",
-                    help="dem.Simulation(parallel=...): auto = dem's own choice by N")
+    ap.add_argument("--taichi-path", choices=["auto", "serial", "threads", "parallel"],
+                    default="auto", help="dem.Simulation(path=...): auto = dem's own choice")
     ap.add_argument("--taichi-skin", type=float, help="DEMConfig.skin (default: dem's default)")
     ap.add_argument("--rounds", type=int, default=3,
                     help="rounds over all engines (interleaved, fresh processes); best counts")
@@ -538,7 +538,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.worker == "taichi":
         print(json.dumps(worker_taichi(args.input, args.steps[0], args.warmup, args.arch,
-                                       args.profile, args.repeats, args.taichi_parallel,
+                                       args.profile, args.repeats, args.taichi_path,
                                        args.taichi_skin)))
         return 0
 

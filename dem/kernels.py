@@ -18,8 +18,14 @@ Heun (eq. 15) and velocity Verlet need the forces at the new positions r(t + dt)
 neighbours.  Both store the acceleration a(t) of every particle; a first pass writes every
 r' = r + v dt + a dt^2 / 2 into the new buffer and the gather reads it from there.
 
-Two paths, same bits: serial (CPU default) runs many steps in one kernel call with serial
-loops; parallel (GPU default) runs one step per call with parallel loops.
+Three paths: serial runs many steps in one kernel call with serial loops; threads (CPU default
+from 1000 particles) runs many steps in one call on every worker thread, which share each step's
+particles in chunks and wait for each other between steps (a ticket counter, :func:`run`);
+parallel (GPU default) runs one step per call with parallel loops.  Each particle gathers its own
+forces on every path, so each path is deterministic, and the threads path gives the same bits
+for any thread count and chunking.  Across paths the results agree to round-off only: each path
+is compiled on its own and LLVM's fast-math contractions and vectorised reductions may differ
+(measured: Simulation 1's serial and threads runs part at the 16th digit after 460 steps).
 """
 
 
@@ -74,9 +80,24 @@ N_PARAMS = 33
 # particles skip the exp of C'; lb = -1, s_lb = -1 when there is none)
 # const array: per particle (dry mass m, depth below the initial surface z, cohesion c_k)
 
-# flags array
+# flags array (i64): flags[F_REBUILD] = the first step whose new positions left the skin
+# (the list must be rebuilt after it), NO_REBUILD while none has
 F_REBUILD = 0
 N_FLAGS = 1
+NO_REBUILD = 2**62
+
+# step paths (template argument of run)
+SERIAL, THREADS, PARALLEL = 0, 1, 2
+
+# tickets array (i64) of the threads path: next ticket, finished chunks, chunks per phase,
+# entries (loop iterations that start a worker: enough for Taichi to hand one to every thread),
+# stop (1 once a worker found a rebuild due: every worker then leaves)
+T_NEXT = 0
+T_DONE = 1
+T_CHUNKS = 2
+T_ENTRIES = 3
+T_STOP = 4
+N_TICKETS = 5
 
 # spatial hash primes (as in Teschner et al. 2003); numpy side uses the same
 H1, H2, H3 = 73856093, 19349663, 83492791
@@ -88,6 +109,7 @@ arr_w = ti.types.ndarray(dtype=vec4, ndim=1)
 arr_f = ti.types.ndarray(dtype=ti.f64, ndim=1)
 arr_i = ti.types.ndarray(dtype=ti.i32, ndim=1)
 arr_i2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
+arr_l = ti.types.ndarray(dtype=ti.i64, ndim=1)
 arr_l2 = ti.types.ndarray(dtype=ti.i64, ndim=2)
 
 
@@ -306,11 +328,13 @@ def mark_trigger(i: ti.i32, mob: ti.i32, t: ti.f64, mobile: ti.template(),
 
 
 @ti.func
-def check_skin(i: ti.i32, xnext: vec3, xref: ti.template(), flags: ti.template(),
-               prm: ti.template()):
+def check_skin(i: ti.i32, xnext: vec3, step: ti.i64, xref: ti.template(),
+               flags: ti.template(), prm: ti.template()):
+    """Record ``step`` as asking for a rebuild if x_i(t + dt) left half the skin (the earliest
+    such step wins, so the record is the same whatever the thread schedule)."""
     d = xnext - xref[i]
     if d.dot(d) > prm[P_HALF_SKIN2]:
-        flags[F_REBUILD] = 1
+        ti.atomic_min(flags[F_REBUILD], step)
 
 
 @ti.func
@@ -484,7 +508,7 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.templat
         ctime[i, 1] = step + 1
         vel[q, i] = v + a * dt
         acc[q, i] = a
-        check_skin(i, xn, xref, flags, prm)
+        check_skin(i, xn, step, xref, flags, prm)
     else:
         pos[q, i] = x
         vel[q, i] = vec3(0.0)
@@ -542,7 +566,7 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, pos: ti.t
         an = apos + velocity_forces(vn, mu, m, prm)
         vel[q, i] = vn
         acc[q, i] = an
-        check_skin(i, predict(xn, vn, an, dt), xref, flags, prm)
+        check_skin(i, predict(xn, vn, an, dt), step, xref, flags, prm)
     else:
         vel[q, i] = vec3(0.0)
         acc[q, i] = vec3(0.0)
@@ -576,27 +600,62 @@ def prepare(i: ti.i32, p: ti.i32, step: ti.i64, pos: ti.template(), vel: ti.temp
         ctime[i, 1] = step + 1
 
 
+@ti.func
+def phase_chunk(i0: ti.i32, i1: ti.i32, ph: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32,
+                pos: ti.template(), vel: ti.template(), acc: ti.template(), xref: ti.template(),
+                mobile: ti.template(), trig: ti.template(), radius: ti.template(),
+                water: ti.template(), const: ti.template(), wstep: ti.i64,
+                fcache: ti.template(), ctime: ti.template(), nbr: ti.template(),
+                noff: ti.template(), prm: ti.template(), flags: ti.template(),
+                kind: ti.template(), integrator: ti.template()):
+    """Particles i0 <= i < i1 of one phase of a step: Euler has one phase (the body),
+    Heun/Verlet two (phase 0 writes r', phase 1 the body)."""
+    for i in range(i0, i1):
+        if ti.static(integrator != EULER):
+            if ph == 0:
+                prepare(i, p, step, pos, vel, acc, mobile, ctime, prm)
+            else:
+                body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, water, const,
+                     wstep, fcache, ctime, nbr, noff, prm, flags, kind, integrator, False)
+        else:
+            body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, water, const,
+                 wstep, fcache, ctime, nbr, noff, prm, flags, kind, integrator, False)
+
+
 @ti.kernel
 def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig: arr_f,
         radius: arr_f, water: arr_w, const: arr_v, wstep: ti.i64, fcache: arr_v, ctime: arr_l2,
-        nbr: arr_i, noff: arr_i, dirty: arr_i, prm: arr_f, flags: arr_i, slot: ti.i32,
-        step0: ti.i64, nsteps: ti.i32, seed: ti.u32, kind: ti.template(),
-        integrator: ti.template(), serial: ti.template(), half: ti.template()) -> ti.i32:
+        nbr: arr_i, noff: arr_i, dirty: arr_i, prm: arr_f, flags: arr_l, tickets: arr_l,
+        slot: ti.i32, step0: ti.i64, nsteps: ti.i32, seed: ti.u32, kind: ti.template(),
+        integrator: ti.template(), path: ti.template(), half: ti.template()) -> ti.i32:
     """Advance up to ``nsteps`` steps from buffer ``slot``; returns 2 * done + rebuild flag.
 
-    ``serial``: all steps inside this call with serial particle loops (no per-step launch or
-    thread sync), stopping after the step that asks for a neighbour rebuild; with ``half`` (a
-    half neighbour list, serial only) each step first evaluates every pair once
-    (:func:`half_pair_pass`), then integrates per particle.  Otherwise exactly
-    one step with one parallel particle loop (two for Heun/Verlet).  Heun/Verlet first write
-    every predicted position r' into the new buffer; everybody reads r' from there, so F_ij =
-    -F_ji exactly even where the compiler contracts multiply-adds (Taichi's fast math).  Same
-    bits on both paths.
+    Every path stops after the first step that asks for a neighbour rebuild.
+
+    * SERIAL: all steps inside this call with serial particle loops (no per-step launch or
+      thread sync); with ``half`` (a half neighbour list, serial only) each step first
+      evaluates every pair once (:func:`half_pair_pass`), then integrates per particle.
+    * THREADS: all steps inside this call, shared by the worker threads without a launch per
+      step.  Each step (phase) is cut into ``tickets[T_CHUNKS]`` chunks of particles; ticket t
+      is chunk t mod C of phase t div C.  A worker takes the next ticket (an atomic counter),
+      waits until every chunk of the phase before has finished (a second counter), does the
+      chunk, counts it finished and takes the next ticket.  A worker holds at most one
+      unfinished ticket and waits only for lower ones, which are being worked on, so this
+      cannot deadlock, whatever the number of threads (one thread does every ticket in
+      order).  The first worker to find a rebuild due before its step raises ``T_STOP``;
+      only tickets of that step or later are unfinished then, and every worker leaves.  Each
+      particle still gathers its own forces, so the arrays are those of SERIAL.  The counters
+      and ``T_STOP`` must be 0 on entry.
+    * PARALLEL: exactly one step with one parallel particle loop (two for Heun/Verlet).
+
+    Heun/Verlet first write every predicted position r' into the new buffer; everybody reads r'
+    from there, so F_ij = -F_ji exactly even where the compiler contracts multiply-adds
+    (Taichi's fast math).  Paths agree to round-off (module docstring).
     """
     n = pos.shape[1]
     done = 0
-    if ti.static(serial):
-        while done < nsteps and flags[F_REBUILD] == 0:
+    if ti.static(path == SERIAL):
+        while done < nsteps and flags[F_REBUILD] == ti.i64(NO_REBUILD):
             p = (slot + done) % 2
             if ti.static(integrator != EULER):
                 for i in range(n):  # r' of every particle once, instead of per neighbour
@@ -613,6 +672,38 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
                      const, wstep, fcache, ctime, nbr, noff, prm, flags, kind, integrator,
                      half)
             done += 1
+    elif ti.static(path == THREADS):
+        ti.static_assert(not half, "a half list needs the serial path")
+        nph = 1 if ti.static(integrator == EULER) else 2
+        nch = tickets[T_CHUNKS]
+        total = ti.cast(nsteps, ti.i64) * nph * nch
+        for _ in range(ti.cast(tickets[T_ENTRIES], ti.i32)):  # a worker per thread
+            t = total
+            if tickets[T_NEXT] < total and tickets[T_STOP] == 0:  # (plain reads: only save
+                t = ti.atomic_add(tickets[T_NEXT], 1)  # the atomic once all are taken)
+            while t < total:
+                g = t // nch  # phase index since step0
+                c = t - g * nch
+                while ti.atomic_add(tickets[T_DONE], 0) < g * nch and ti.atomic_add(
+                        tickets[T_STOP], 0) == 0:
+                    pass  # the phase before is still running elsewhere
+                s = g // nph
+                ph = g - s * nph
+                if ph == 0 and s > 0 and ti.atomic_add(flags[F_REBUILD], 0) < step0 + s:
+                    ti.atomic_or(tickets[T_STOP], 1)  # a rebuild is due: nobody starts step s
+                if ti.atomic_add(tickets[T_STOP], 0) != 0:
+                    break
+                i0 = ti.cast(n * c // nch, ti.i32)
+                i1 = ti.cast(n * (c + 1) // nch, ti.i32)
+                phase_chunk(i0, i1, ti.cast(ph, ti.i32), ti.cast((slot + s) % 2, ti.i32),
+                            step0 + s, seed, pos, vel, acc, xref, mobile, trig, radius, water,
+                            const, wstep, fcache, ctime, nbr, noff, prm, flags, kind,
+                            integrator)
+                ti.atomic_add(tickets[T_DONE], 1)
+                t = ti.atomic_add(tickets[T_NEXT], 1)
+        done = nsteps
+        if flags[F_REBUILD] < step0 + nsteps:
+            done = ti.cast(flags[F_REBUILD] - step0, ti.i32) + 1
     else:
         ti.static_assert(not half, "a half list needs the serial path")
         if ti.static(integrator != EULER):
@@ -622,7 +713,7 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
             body(i, slot % 2, step0, seed, pos, vel, acc, xref, mobile, trig, radius, water,
                  const, wstep, fcache, ctime, nbr, noff, prm, flags, kind, integrator, half)
         done = 1
-    return 2 * done + flags[F_REBUILD]
+    return 2 * done + ti.select(flags[F_REBUILD] != ti.i64(NO_REBUILD), 1, 0)
 
 
 @ti.kernel
@@ -687,7 +778,7 @@ def cell_slot(c: ivec3, mask: ti.i32) -> ti.i32:
 @ti.kernel
 def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: arr_iv,
             keys: arr_i, order: arr_i, start: arr_i, count: arr_i, nbr: arr_i2, ncount: arr_i,
-            inv_cell: ti.f64, reach2: ti.f64, mask: ti.i32, flags: arr_i, ctime: arr_l2,
+            inv_cell: ti.f64, reach2: ti.f64, mask: ti.i32, flags: arr_l, ctime: arr_l2,
             half: ti.i32, serial: ti.template()) -> ti.i32:
     """Rebuild every neighbour list in one call; returns the largest list length needed.
 
@@ -716,7 +807,7 @@ def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: ar
         ctime[i, 0] = -1  # cached pair sums belong to the old list
     ti.loop_config(serialize=True)
     for _ in range(1):
-        flags[F_REBUILD] = 0
+        flags[F_REBUILD] = ti.i64(NO_REBUILD)
         for s in range(nslots):
             count[s] = 0
         for i in range(n):

@@ -53,3 +53,11 @@ def init(arch: str | None = None, *, threads: int | None = None) -> str:
 def arch() -> str | None:
     """The architecture Taichi was initialised with, or ``None`` before :func:`init`."""
     return _state["arch"]
+
+
+def threads() -> int:
+    """Worker threads of Taichi's CPU thread pool (``threads`` of :func:`init`, else all cores);
+    1 off the CPU."""
+    if _state["arch"] != "cpu":
+        return 1
+    return int(ti.lang.impl.current_cfg().cpu_max_num_threads)

@@ -17,10 +17,13 @@ log = logging.getLogger(__name__)
 
 INTEGRATORS = {"euler": K.EULER, "heun": K.HEUN, "verlet": K.VERLET}
 
-# On CPU the serial multi-step path wins below this particle count and one parallel loop per
-# step (all cores; ~0.2 ms launch + thread sync per step) above it (measured crossover between
-# 12 000 and 30 000 particles on 2 cores, docs/model.md (dem)); both give the same bits.
+PATHS = {"serial": K.SERIAL, "threads": K.THREADS, "parallel": K.PARALLEL}
+# From this particle count on the auxiliary kernels (refresh, pair sums, neighbour scan) use
+# parallel loops on the CPU paths too (their ~75 us launch then pays, docs/model.md (dem)).
 PARALLEL_FROM = 20000
+# Below this particle count the CPU default is the serial path: the threads path costs a
+# thread-pool wake-up (~75 us) per call and a few us of waiting per step.
+THREADS_FROM = 1000
 
 
 class _HostArray(np.ndarray):
@@ -64,9 +67,15 @@ class Simulation:
     step kernels from theta(t), linear in time between two :meth:`set_water_content` calls.
     On the CPU backend the kernel arrays are NumPy arrays (passed to Taichi zero-copy).
 
-    ``parallel``: ``None`` picks the serial multi-step path on CPU below ``PARALLEL_FROM``
-    particles and the one-parallel-kernel-per-step path otherwise (large N, GPU); both give
-    identical arrays.  ``half_list=True`` (serial path only) lists each pair once and applies
+    ``path``: how a call of :meth:`step` runs its steps: ``"serial"`` (many steps per kernel
+    call, one thread), ``"threads"`` (many steps per kernel call shared by every CPU thread,
+    which wait for each other between steps; no launch per step) or ``"parallel"`` (one kernel
+    call with parallel loops per step, the GPU way).  ``None`` picks ``"parallel"`` off the
+    CPU, ``"threads"`` on the CPU from ``THREADS_FROM`` particles (whatever the core count, so
+    a scene gives the same bits on any CPU machine), ``"serial"`` below.  Each path is
+    deterministic; the threads path gives the same bits for every thread count; the paths
+    agree with each other to round-off (:mod:`dem.kernels`).  ``half_list=True``
+    (serial path only) lists each pair once and applies
     +F / -F to both members (F_ij = -F_ji by construction); it agrees with the full list to
     round-off (another summation order) and is off by default because on the measured CPU
     its scatter costs more than the halved pair work saves (docs/model.md (dem)).  ``arch`` is
@@ -78,7 +87,7 @@ class Simulation:
 
     def __init__(self, positions: np.ndarray, radii: np.ndarray, masses: np.ndarray,
                  config: DEMConfig | None = None, integrator: str = "euler", dt: float = 1e-3,
-                 seed: int = 0, arch: str | None = None, *, parallel: bool | None = None,
+                 seed: int = 0, arch: str | None = None, *, path: str | None = None,
                  reuse_pair_sums: bool = True, host_arrays: bool | None = None,
                  half_list: bool | None = None) -> None:
         runtime.init(arch)
@@ -113,14 +122,23 @@ class Simulation:
         self.n = n
         self._kind = K.EQ10 if config.force == "eq10" else K.EQ11
         self._int = INTEGRATORS[integrator]
-        if parallel is None:
-            self._serial = runtime.arch() == "cpu" and n < PARALLEL_FROM
-        else:
-            self._serial = not parallel
         self._half = False if half_list is None else bool(half_list)
-        if self._half and not self._serial:
-            raise ValueError("half_list=True is invalid with the parallel path "
-                             "(valid: parallel=False or None on CPU)")
+        if path is None:
+            if runtime.arch() != "cpu":
+                path = "parallel"
+            elif self._half or n < THREADS_FROM:
+                path = "serial"
+            else:
+                path = "threads"
+        if path not in PATHS:
+            raise ValueError(f"path={path!r} is not one of {sorted(PATHS)}")
+        if self._half and path != "serial":
+            raise ValueError(f"half_list=True is invalid with path={path!r} "
+                             "(valid: path='serial' or None)")
+        self.path = path
+        self._path = PATHS[path]
+        # the one-off kernels (refresh, pair sums, list scan) loop serially for small N on CPU
+        self._serial = path == "serial" or (path == "threads" and n < PARALLEL_FROM)
         self._reuse = bool(reuse_pair_sums)
         self._steps = 0
         self._slot = 0
@@ -147,7 +165,11 @@ class Simulation:
         self._water = arr(K.vec4, (n,))
         self._const = arr(K.vec3, (n,))  # (dry mass m, depth z, cohesion c_k)
         self._prm = arr(ti.f64, (K.N_PARAMS,))
-        self._flags = arr(ti.i32, (K.N_FLAGS,))
+        self._flags = arr(ti.i64, (K.N_FLAGS,))
+        self._tickets = arr(ti.i64, (K.N_TICKETS,))
+        threads = runtime.threads()
+        self._ticket_init = np.array(  # chunks per phase: one per thread, more for large N
+            [0, 0, threads * min(max(n // 20000, 1), 8), 1024 * threads, 0], dtype=np.int64)
         # cached pair-force sums: value, (level computed, level the particle last moved)
         self._fcache = arr(K.vec3, (n,))
         self._ctime = arr(ti.i64, (n, 2))
@@ -162,7 +184,7 @@ class Simulation:
         self._mobile.from_numpy(np.zeros(n, dtype=np.int32))
         self._trig.from_numpy(np.full(n, np.inf))
         self._radius.from_numpy(r)
-        self._flags.from_numpy(np.zeros(K.N_FLAGS, dtype=np.int32))
+        self._flags.from_numpy(np.full(K.N_FLAGS, K.NO_REBUILD, dtype=np.int64))
         self._fcache.from_numpy(np.zeros((n, 3)))
         self._ctime.from_numpy(np.full((n, 2), -1, dtype=np.int64))
         self._prm.from_numpy(self._params())
@@ -282,8 +304,8 @@ class Simulation:
 
     # ------------------------------------------------------------------ stepping
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` time steps (few kernel calls: serial multi-step kernels for small N,
-        one parallel kernel per step otherwise; the neighbour list is rebuilt as needed)."""
+        """Advance ``n`` time steps (few kernel calls: one per neighbour rebuild on the serial
+        and threads paths, one per step on the parallel path; the list is rebuilt as needed)."""
         if not (isinstance(n, (int, np.integer)) and n >= 0):
             raise ValueError(f"n={n!r} is outside the valid range [0, inf) (an integer)")
         remaining = int(n)
@@ -291,13 +313,16 @@ class Simulation:
         if remaining and self._pending:  # only after loading a state taken mid-rebuild
             self._nl.build(self._pos, self._slot, self._xref, self._flags, self._ctime)
             self._pending = False
+        many = self._path != K.PARALLEL
         while remaining > 0:
             nl = self._nl
+            if self._path == K.THREADS:
+                self._tickets.from_numpy(self._ticket_init)
             ret = K.run(self._pos, self._vel, self._acc, self._xref, self._mobile, self._trig,
                         self._radius, self._water, self._const, self._wstep, self._fcache,
                         self._ctime, nl.nbr, nl.noff, self._dirty, self._prm, self._flags,
-                        self._slot, self._steps, remaining if self._serial else 1, self.seed,
-                        self._kind, self._int, self._serial, self._half)
+                        self._tickets, self._slot, self._steps, remaining if many else 1,
+                        self.seed, self._kind, self._int, self._path, self._half)
             done = ret // 2
             self._steps += done
             self._slot = (self._slot + done) % 2

@@ -53,11 +53,11 @@ def test_half_list_forces_equal_full_list_to_round_off(force):
 
 
 def _scene(integrator="euler", half=True, reuse=True, c_k0=0.002, seed=3, n=(5, 4, 4),
-           parallel=None):
+           path=None):
     pos, radii, masses = dem.initial.simulation1(*n, seed=1)
     sim = dem.Simulation(pos, radii, masses, dem.DEMConfig(c_k0=c_k0, skin=0.1),
                          integrator=integrator, seed=seed, half_list=half, reuse_pair_sums=reuse,
-                         parallel=parallel)
+                         path=path)
     sim.set_water_content(np.linspace(0.0, 0.3, len(pos)))
     return sim
 
@@ -105,20 +105,25 @@ def test_half_list_checkpoint_continues_bit_identically(integrator):
                                                      strict=True))
 
 
-def test_half_list_needs_serial_path():
+@pytest.mark.parametrize("path", ["threads", "parallel"])
+def test_half_list_needs_serial_path(path):
     pos, radii, masses = dem.initial.simulation1(3, 3, 2, seed=1)
     with pytest.raises(ValueError, match="half_list"):
-        dem.Simulation(pos, radii, masses, FREE, parallel=True, half_list=True)
+        dem.Simulation(pos, radii, masses, FREE, path=path, half_list=True)
 
 
-def test_large_n_picks_parallel_path_with_same_bits(monkeypatch):
-    """From PARALLEL_FROM particles on, the CPU default is the parallel path; same arrays."""
+def test_large_n_picks_threads_path_with_same_bits(monkeypatch):
+    """From THREADS_FROM particles on (and PARALLEL_FROM for the one-off kernels), the CPU
+    default is the threads path; same arrays as the threads path run with one worker."""
     monkeypatch.setattr(dsim, "PARALLEL_FROM", 50)
+    monkeypatch.setattr(dsim, "THREADS_FROM", 50)
     auto = _scene(half=None)
     assert auto.n >= 50 and not auto._serial
-    serial = _scene(half=None, parallel=False)
-    for s in (auto, serial):
+    assert auto.path == "threads"
+    one = _scene(half=None, path="threads")
+    one._ticket_init[2:4] = (1, 1)  # one chunk per step, one worker
+    for s in (auto, one):
         s.step(400)
     assert auto.neighbour_builds > 1 and auto.mobile.any()
-    assert all(np.array_equal(x, y) for x, y in zip(_arrays(auto), _arrays(serial),
+    assert all(np.array_equal(x, y) for x, y in zip(_arrays(auto), _arrays(one),
                                                      strict=True))

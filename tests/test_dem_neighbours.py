@@ -61,12 +61,12 @@ def test_pairs_after_motion_and_rebuilds():
     assert np.abs(sim.positions).max() > 10.0
 
 
-def _active_scene(n=(5, 4, 4), seed=3, integrator="euler", parallel=None, reuse=True,
+def _active_scene(n=(5, 4, 4), seed=3, integrator="euler", path=None, reuse=True,
                   c_k0=0.002):
     pos, radii, masses = dem.initial.simulation1(*n, seed=1)
     cfg = dem.DEMConfig(c_k0=c_k0, skin=0.1)
     sim = dem.Simulation(pos, radii, masses, cfg, integrator=integrator, seed=seed,
-                         parallel=parallel, reuse_pair_sums=reuse)
+                         path=path, reuse_pair_sums=reuse)
     sim.set_water_content(np.linspace(0.0, 0.3, len(pos)))
     return sim
 
@@ -84,13 +84,46 @@ def test_same_seed_identical_other_seed_differs():
     assert not np.array_equal(a.positions, c.positions)
 
 
+@pytest.mark.parametrize("integrator", ["euler", "heun", "verlet"])
+def test_serial_threads_and_parallel_paths_agree(integrator):
+    """A partly triggering scene with rebuilds: the three paths (compiled separately, so equal
+    only to round-off in general) give the same motion, rebuilds and trigger decisions."""
+    a = _active_scene(integrator=integrator, path="serial")
+    b = _active_scene(integrator=integrator, path="parallel")
+    c = _active_scene(integrator=integrator, path="threads")
+    for s in (a, b, c):
+        s.step(120)
+        s.step(1)
+        s.step(179)
+    assert a.neighbour_builds > 1 and a.mobile.any() and not a.mobile.all()
+    moved = np.abs(a.positions - _active_scene().positions).max()
+    assert moved > 1e-3
+    for other in (b, c):
+        assert other.neighbour_builds == a.neighbour_builds
+        assert np.array_equal(other.mobile, a.mobile)
+        assert np.abs(other.positions - a.positions).max() <= 1e-12 * moved
+        assert np.abs(other.velocities - a.velocities).max() <= 1e-9 * moved
+
+
 @pytest.mark.parametrize("integrator", ["euler", "heun"])
-def test_serial_and_parallel_paths_identical(integrator):
-    a = _active_scene(integrator=integrator, parallel=False)
-    b = _active_scene(integrator=integrator, parallel=True)
-    a.step(120)
-    b.step(120)
+@pytest.mark.parametrize("entries,chunks", [(1, 3), (2048, 7), (4, 64)])
+def test_threads_path_any_worker_count_and_chunking(integrator, entries, chunks):
+    """The ticket scheme gives the same bits with one worker (every ticket in order, no
+    deadlock), with more workers than threads and with more chunks than particles per chunk:
+    the arrays do not depend on the thread count or schedule."""
+    a = _active_scene(integrator=integrator, path="threads")
+    b = _active_scene(integrator=integrator, path="threads")
+    b._ticket_init[2:4] = (chunks, entries)
+    for s in (a, b):
+        s.step(300)
+    assert a.neighbour_builds > 1
     assert all(np.array_equal(x, y) for x, y in zip(_arrays(a), _arrays(b), strict=True))
+
+
+def test_unknown_path_is_refused():
+    pos, radii, masses = dem.initial.simulation1(3, 3, 2, seed=1)
+    with pytest.raises(ValueError, match="path='fast'"):
+        dem.Simulation(pos, radii, masses, path="fast")
 
 
 @pytest.mark.parametrize("integrator", ["euler", "heun", "verlet"])
