@@ -99,8 +99,13 @@ T_ENTRIES = 3
 T_STOP = 4
 N_TICKETS = 5
 
-# spatial hash primes (as in Teschner et al. 2003); numpy side uses the same
-H1, H2, H3 = 73856093, 19349663, 83492791
+# spatial hash: cells of side reach / CELLS; slot = (c_x + H2 c_y + H3 c_z) mod 2^bits (primes
+# of Teschner et al. 2003 for y and z).  x enters unmultiplied, so the ROW cells c_x - CELLS ..
+# c_x + CELLS of a row are consecutive slots and their particles one contiguous run of the
+# slot-sorted order.
+CELLS = 1
+ROW = 2 * CELLS + 1
+H2, H3 = 19349663, 83492791
 
 arr_v = ti.types.ndarray(dtype=vec3, ndim=1)
 arr_v2 = ti.types.ndarray(dtype=vec3, ndim=2)
@@ -770,22 +775,42 @@ def pair_sums(pos: arr_v2, radius: arr_f, nbr: arr_i, noff: arr_i, prm: arr_f, s
 # --------------------------------------------------------------------------- neighbour lists
 @ti.func
 def cell_slot(c: ivec3, mask: ti.i32) -> ti.i32:
-    h = (ti.cast(c[0], ti.u32) * ti.u32(H1)) ^ (ti.cast(c[1], ti.u32) * ti.u32(H2)) ^ (
-        ti.cast(c[2], ti.u32) * ti.u32(H3))
+    h = ti.cast(c[0], ti.u32) + ti.cast(c[1], ti.u32) * ti.u32(H2) + ti.cast(
+        c[2], ti.u32) * ti.u32(H3)
     return ti.cast(h & ti.cast(mask, ti.u32), ti.i32)
+
+
+@ti.func
+def scan_run(i: ti.i32, xi: vec3, k0: ti.i32, k1: ti.i32, cc: ivec3, c: ti.i32, cap: ti.i32,
+             half: ti.i32, reach2: ti.f64, order: ti.template(), cells: ti.template(),
+             xref: ti.template(), nbr: ti.template()) -> ti.i32:
+    """Append to row i every j of order[k0:k1] in the cells (cc_x .. cc_x + ROW - 1, cc_y,
+    cc_z) within sqrt(reach2) of xi (j != i; j > i only for a half list); returns the new
+    length.  Other cells sharing these slots are told apart by their integer coordinates."""
+    for k in range(k0, k1):
+        j = order[k]
+        cj = cells[j]
+        d = xref[j] - xi
+        ox = cj[0] - cc[0]
+        ok = (j != i) & ((half == 0) | (j > i)) & (ox >= 0) & (ox < ROW) & (
+            cj[1] == cc[1]) & (cj[2] == cc[2]) & (d.dot(d) <= reach2)
+        nbr[i, ti.min(c, cap)] = j  # written always, kept only if ok (branch-free)
+        c += ti.select(ok != 0, 1, 0)
+    return c
 
 
 @ti.kernel
 def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: arr_iv,
             keys: arr_i, order: arr_i, start: arr_i, count: arr_i, nbr: arr_i2, ncount: arr_i,
-            inv_cell: ti.f64, reach2: ti.f64, mask: ti.i32, flags: arr_l, ctime: arr_l2,
+            cell: ti.f64, reach2: ti.f64, mask: ti.i32, flags: arr_l, ctime: arr_l2,
             half: ti.i32, serial: ti.template()) -> ti.i32:
     """Rebuild every neighbour list in one call; returns the largest list length needed.
 
     1. xref = current positions (unless ``from_xref``: checkpoints rebuild the same list);
        cell = floor(x / reach), slot = hash(cell) & mask.
     2. Counting sort of the particle ids by slot, stable (ids ascending within a slot).
-    3. Each particle scans the 27 cells around its own in a fixed order and keeps every
+    3. Each particle scans the 27 cells around its own in a fixed order, as 9 rows of three
+       x-adjacent cells (consecutive slots: one run of the sorted order each), and keeps every
        j != i within sqrt(reach2) of it at xref; hash collisions are told apart by the
        integer cell coordinates (``half``: only j > i, each pair once).  The list is a
        deterministic function of xref.
@@ -800,8 +825,8 @@ def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: ar
         if from_xref == 0:
             x = pos[slot, i]
             xref[i] = x
-        c = ivec3(ti.floor(x[0] * inv_cell, ti.i32), ti.floor(x[1] * inv_cell, ti.i32),
-                  ti.floor(x[2] * inv_cell, ti.i32))
+        c = ivec3(ti.floor(x[0] / cell, ti.i32), ti.floor(x[1] / cell, ti.i32),
+                  ti.floor(x[2] / cell, ti.i32))
         cells[i] = c
         keys[i] = cell_slot(c, mask)
         ctime[i, 0] = -1  # cached pair sums belong to the old list
@@ -829,17 +854,17 @@ def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: ar
         xi = xref[i]
         ci = cells[i]
         c = 0
-        for dz, dy, dx in ti.static(ti.ndrange((-1, 2), (-1, 2), (-1, 2))):
-            cc = ci + ivec3(dx, dy, dz)
-            s = cell_slot(cc, mask)
-            for k in range(start[s], start[s] + count[s]):
-                j = order[k]
-                cj = cells[j]
-                d = xref[j] - xi
-                ok = (j != i) & ((half == 0) | (j > i)) & (cj[0] == cc[0]) & (
-                    cj[1] == cc[1]) & (cj[2] == cc[2]) & (d.dot(d) <= reach2)
-                nbr[i, ti.min(c, cap)] = j  # written always, kept only if ok (branch-free)
-                c += ti.select(ok != 0, 1, 0)
+        for dz, dy in ti.static(ti.ndrange((-CELLS, CELLS + 1), (-CELLS, CELLS + 1))):
+            cc = ci + ivec3(-CELLS, dy, dz)  # the row of ROW x-adjacent cells at (dy, dz)
+            s0 = cell_slot(cc, mask)
+            if s0 + ROW - 1 <= mask:  # one contiguous run of particles for the row
+                c = scan_run(i, xi, start[s0], start[s0 + ROW - 1] + count[s0 + ROW - 1], cc,
+                             c, cap, half, reach2, order, cells, xref, nbr)
+            else:  # the row wraps around the end of the table: a run per cell
+                for dx in ti.static(range(ROW)):
+                    s = (s0 + dx) & mask
+                    c = scan_run(i, xi, start[s], start[s] + count[s], cc, c, cap, half,
+                                 reach2, order, cells, xref, nbr)
         ncount[i] = ti.min(c, cap)
         ti.atomic_max(need, c)
     return need

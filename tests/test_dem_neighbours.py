@@ -47,6 +47,27 @@ def test_pairs_polydisperse_far_runout_match_brute_force():
     assert all(_same(per[0], p) for p in per[1:])
 
 
+def test_pairs_in_rows_wrapping_around_the_hash_table_match_brute_force():
+    """A cluster placed where the slots of a row of cells run past the end of the table (the
+    row is then scanned cell by cell instead of as one run) and across negative cells."""
+    from dem import kernels as K
+    from dem.neighbours import table_bits
+
+    pos, radii, masses = dem.initial.simulation1(6, 5, 4, seed=5)
+    n = len(pos)
+    mask = (1 << table_bits(2 * n)) - 1
+    cell = (FREE.interaction_range + FREE.skin) / K.CELLS
+    # slot(c) = (c_x + H2 c_y + H3 c_z) mod 2^bits: at c = (mask, 0, 0) the row c_x - 1 ..
+    # c_x + 1 occupies the slots mask - 1, mask, 0
+    wrap = pos - pos.mean(axis=0) + np.array([(mask + 0.5) * cell, 0.0, 0.0])
+    neg = pos - pos.mean(axis=0) - np.array([3.0 * cell, 5.0 * cell, 2.0 * cell])
+    x = np.concatenate([wrap, neg])
+    sim = dem.Simulation(x, np.tile(radii, 2), np.tile(masses, 2), FREE)
+    got = sim.interacting_pairs()
+    assert len(got) > 200
+    assert _same(got, _bf(sim))
+
+
 def test_pairs_after_motion_and_rebuilds():
     """A hot gas spreading out: the lists stay complete through many rebuilds."""
     pos, radii, masses = dem.initial.simulation1(6, 6, 5, seed=9)
