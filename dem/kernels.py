@@ -19,7 +19,7 @@ neighbours.  Both store the acceleration a(t) of every particle; a first pass wr
 r' = r + v dt + a dt^2 / 2 into the new buffer and the gather reads it from there.
 
 Three paths: serial runs many steps in one kernel call with serial loops; threads (CPU default
-from 1000 particles) runs many steps in one call on every worker thread, which share each step's
+from 1500 particles) runs many steps in one call on every worker thread, which share each step's
 particles in chunks and wait for each other between steps (a ticket counter, :func:`run`);
 parallel (GPU default) runs one step per call with parallel loops.  Each particle gathers its own
 forces on every path, so each path is deterministic, and the threads path gives the same bits

@@ -23,7 +23,7 @@ PATHS = {"serial": K.SERIAL, "threads": K.THREADS, "parallel": K.PARALLEL}
 PARALLEL_FROM = 20000
 # Below this particle count the CPU default is the serial path: the threads path costs a
 # thread-pool wake-up (~75 us) per call and a few us of waiting per step.
-THREADS_FROM = 1000
+THREADS_FROM = 1500
 
 
 class _HostArray(np.ndarray):
