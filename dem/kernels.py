@@ -356,14 +356,15 @@ def cached_pair_sum(i: ti.i32, xi: vec3, ri: ti.f64, level: ti.i64, src: ti.i32,
     may even race on the parallel path.  It makes resting regions of a slope cheap.
     """
     tc = ctime[i, 0]
-    ok = prm[P_REUSE] > 0.5 and tc >= 0 and ctime[i, 1] <= tc
-    if ok:
+    ok = 0
+    if prm[P_REUSE] > 0.5 and tc >= 0 and ctime[i, 1] <= tc:
+        ok = 1
         for k in range(noff[i], noff[i + 1]):
             if ctime[nbr[k], 1] > tc:
-                ok = False
+                ok = 0
                 break
     f = vec3(0.0)
-    if ok:
+    if ok == 1:
         f = fcache[i]
     else:
         f = gather(i, xi, ri, pos, src, radius, nbr, noff, prm, kind)
