@@ -24,11 +24,19 @@ def init(arch: str | None = None, *, threads: int | None = None) -> str:
     """Initialise Taichi once (default arch ``cpu``, default float f64) and return the arch name.
 
     ``arch`` comes from the scene; the environment variable ``RAINSLIDE_ARCH`` overrides it.
-    ``threads`` pins the CPU thread count (results are deterministic for a fixed count).
+    ``threads`` (else ``RAINSLIDE_THREADS``, else every core) is the size of Taichi's CPU thread
+    pool. It changes speed only, never a result: set it to 1 when several runs share a small
+    machine (the threads path's workers wait for each other by spinning, which wastes a
+    time-shared core).
     """
     requested = os.environ.get("RAINSLIDE_ARCH") or arch or "cpu"
     if requested not in _ARCHES:
         raise ValueError(f"arch={requested!r} is not one of {sorted(_ARCHES)}")
+    if threads is None and os.environ.get("RAINSLIDE_THREADS"):
+        env = os.environ["RAINSLIDE_THREADS"]
+        if not env.isdigit() or int(env) < 1:
+            raise ValueError(f"RAINSLIDE_THREADS={env!r} is not a positive integer")
+        threads = int(env)
     if _state["arch"] is not None:
         if requested != _state["arch"] and arch is not None:
             raise RuntimeError(

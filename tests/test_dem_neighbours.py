@@ -141,6 +141,31 @@ def test_threads_path_any_worker_count_and_chunking(integrator, entries, chunks)
     assert all(np.array_equal(x, y) for x, y in zip(_arrays(a), _arrays(b), strict=True))
 
 
+def test_threads_path_same_bits_with_one_pool_thread(tmp_path):
+    """A real one-thread Taichi pool (RAINSLIDE_THREADS=1, a fresh process) gives the bits of
+    this process's pool on the threads path."""
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import numpy as np, dem.runtime\n"
+        "from tests.test_dem_neighbours import _active_scene\n"
+        "assert dem.runtime.init() == 'cpu'\n"
+        "assert dem.runtime.threads() == 1, dem.runtime.threads()\n"
+        "s = _active_scene(integrator='heun', path='threads')\n"
+        "s.step(250)\n"
+        f"np.save({str(tmp_path / 'x.npy')!r}, s.positions)\n"
+    )
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, RAINSLIDE_THREADS="1", PYTHONPATH=root)
+    subprocess.run([sys.executable, "-c", script], check=True, cwd=root, env=env, timeout=300)
+    here = _active_scene(integrator="heun", path="threads")
+    here.step(250)
+    assert here.neighbour_builds > 1
+    assert np.array_equal(np.load(tmp_path / "x.npy"), here.positions)
+
+
 def test_unknown_path_is_refused():
     pos, radii, masses = dem.initial.simulation1(3, 3, 2, seed=1)
     with pytest.raises(ValueError, match="path='fast'"):
