@@ -18,9 +18,11 @@ outputs add to the DEM it drives.
     python benchmarks/coupled_sim1.py                  # 1e5 steps (Sec. 3.1)
     python benchmarks/coupled_sim1.py --steps 5000     # quicker
 
-Writes ``benchmarks/results/coupled_sim1.json``. Wall times on a shared machine are noisy;
-the process CPU times (``time.process_time``; the DEM runs serially below 6000 particles)
-are not, and their ratio is the number to read.
+Writes ``benchmarks/results/coupled_sim1.json``. Wall times on a shared machine are noisy.
+Since the DEM's threads path (the CPU default from 1500 particles) the process CPU times
+(``time.process_time``) count both threads, including the time they spend waiting for each
+other, so their ratio is no longer the cleaner number: read the wall ratio, or run with
+``RAINSLIDE_THREADS=1`` for a one-thread DEM whose CPU ratio means what it did.
 """
 
 from __future__ import annotations
