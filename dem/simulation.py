@@ -132,6 +132,9 @@ class Simulation:
                 path = "threads"
         if path not in PATHS:
             raise ValueError(f"path={path!r} is not one of {sorted(PATHS)}")
+        if path == "threads" and runtime.arch() != "cpu":  # spin-waits need CPU threads
+            raise ValueError(f"path='threads' is invalid on arch={runtime.arch()!r} "
+                             "(valid: 'parallel' or 'serial')")
         if self._half and path != "serial":
             raise ValueError(f"half_list=True is invalid with path={path!r} "
                              "(valid: path='serial' or None)")
