@@ -6,7 +6,8 @@ or ``numpy_peer.jittered_grid`` when ``dem`` is missing), the same number of ste
 velocities and no gravity, base, walls, friction, viscosity, triggering or water on any engine:
 
 * ``taichi``: ``dem.Simulation(..., integrator="euler")`` (eq. 14) with every optional component
-  of ``dem.DEMConfig`` switched off (``minimal_config``), arch from ``--arch``;
+  of ``dem.DEMConfig`` switched off (``minimal_config``), arch from ``--arch``, neighbour skin
+  tuned over ``--taichi-skins`` (best reported, the same rule as for LAMMPS);
 * ``lammps``: ``pair_style table`` of eq. (10) + ``fix nve`` (velocity Verlet), ``mpirun -np 2``
   (see ``lammps_peer.py``), neighbour skin tuned over ``--lammps-skins`` (best reported);
 * ``numpy``: ``numpy_peer.NumpyPeer`` (explicit Euler, cKDTree Verlet list with skin 0.2).
@@ -273,12 +274,10 @@ def run_size(n_nominal: int, grid: tuple[int, int, int], steps: int, args, tmp: 
                        "--warmup", str(warm), "--skin", "0.2", "--repeats", str(args.repeats)],
                       timeout=args.timeout)
 
-    def taichi_run() -> dict:
+    def taichi_run(skin: float) -> dict:
         wargs = ["--worker", "taichi", "--input", str(inp), "--steps", str(steps),
                  "--warmup", str(warm), "--arch", args.arch, "--repeats", str(args.repeats),
-                 "--taichi-path", args.taichi_path]
-        if args.taichi_skin is not None:
-            wargs += ["--taichi-skin", str(args.taichi_skin)]
+                 "--taichi-path", args.taichi_path, "--taichi-skins", str(skin)]
         if args.profile:
             wargs.append("--profile")
         return _spawn(wargs, timeout=args.timeout)
@@ -291,7 +290,8 @@ def run_size(n_nominal: int, grid: tuple[int, int, int], steps: int, args, tmp: 
     if "numpy" in args.engines:
         jobs.append((("numpy",), numpy_run))
     if "taichi" in args.engines and why_dem is None:
-        jobs.append((("taichi",), taichi_run))
+        for skin in args.taichi_skins:
+            jobs.append((("taichi", skin), lambda b=skin: taichi_run(b)))
 
     best: dict[tuple, dict] = {}
     rates: dict[tuple, list] = {k: [] for k, _ in jobs}
@@ -333,13 +333,19 @@ def run_size(n_nominal: int, grid: tuple[int, int, int], steps: int, args, tmp: 
     for eng in ("numpy", "taichi"):
         if eng not in args.engines:
             continue
-        key = (eng,)
-        if key in best:
-            recs.append({**best[key], **common, "rounds_steps_per_s": rates[key]})
+        keys = [k for k in best if k[0] == eng]
+        if keys:  # taichi: the best skin, as for LAMMPS (the same rule for both engines)
+            k = max(keys, key=lambda k: best[k]["steps_per_s"])
+            r = {**best[k], **common, "rounds_steps_per_s": rates[k]}
+            if eng == "taichi":
+                r["skin_scan"] = [{"skin": kk[1], "best_steps_per_s": best[kk]["steps_per_s"],
+                                   "rounds_steps_per_s": rates[kk]}
+                                  for kk in sorted(keys, key=lambda x: x[1])]
+            recs.append(r)
         else:
             recs.append({**common, "engine": eng,
                          "missing": why_dem if eng == "taichi" and why_dem else
-                         errors.get(key, "not run")})
+                         str({k: errors.get(k, "not run") for k, _ in jobs if k[0] == eng})})
 
     # agreement of the final positions (Euler engines should agree closely; LAMMPS is Verlet)
     ref_path = inp.with_suffix(".numpy.npy")
@@ -516,7 +522,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profile", action="store_true", help="Taichi: cProfile + kernel profiler")
     ap.add_argument("--taichi-path", choices=["auto", "serial", "threads", "parallel"],
                     default="auto", help="dem.Simulation(path=...): auto = dem's own choice")
-    ap.add_argument("--taichi-skin", type=float, help="DEMConfig.skin (default: dem's default)")
+    ap.add_argument("--taichi-skins", type=float, nargs="+", default=[0.1, 0.2, 0.3],
+                    help="DEMConfig.skin values to run (the best counts, as for LAMMPS)")
     ap.add_argument("--rounds", type=int, default=3,
                     help="rounds over all engines (interleaved, fresh processes); best counts")
     ap.add_argument("--repeats", type=int, default=1,
@@ -539,7 +546,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.worker == "taichi":
         print(json.dumps(worker_taichi(args.input, args.steps[0], args.warmup, args.arch,
                                        args.profile, args.repeats, args.taichi_path,
-                                       args.taichi_skin)))
+                                       args.taichi_skins[0])))
         return 0
 
     logging.basicConfig(level=logging.INFO, format="%(message)s")
@@ -547,6 +554,8 @@ def main(argv: list[str] | None = None) -> int:
     sizes = args.sizes or list(grids)
     if args.quick and args.lammps_skins == [0.1, 0.2, 0.3]:
         args.lammps_skins = [0.2]
+    if args.quick and args.taichi_skins == [0.1, 0.2, 0.3]:
+        args.taichi_skins = [0.2]
     if args.quick and args.lammps_ranks == [2, 1]:
         args.lammps_ranks = [2]
     for s in sizes:
