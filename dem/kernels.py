@@ -616,13 +616,12 @@ def phase_chunk(i0: ti.i32, i1: ti.i32, ph: ti.i32, p: ti.i32, step: ti.i64, see
                 kind: ti.template(), integrator: ti.template()):
     """Particles i0 <= i < i1 of one phase of a step: Euler has one phase (the body),
     Heun/Verlet two (phase 0 writes r', phase 1 the body)."""
+    first = 0  # the r' phase (Heun/Verlet only)
+    if ti.static(integrator != EULER):
+        first = ti.select(ph == 0, 1, 0)
     for i in range(i0, i1):
-        if ti.static(integrator != EULER):
-            if ph == 0:
-                prepare(i, p, step, pos, vel, acc, mobile, ctime, prm)
-            else:
-                body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, water, const,
-                     wstep, fcache, ctime, nbr, noff, prm, flags, kind, integrator, False)
+        if first == 1:
+            prepare(i, p, step, pos, vel, acc, mobile, ctime, prm)
         else:
             body(i, p, step, seed, pos, vel, acc, xref, mobile, trig, radius, water, const,
                  wstep, fcache, ctime, nbr, noff, prm, flags, kind, integrator, False)
