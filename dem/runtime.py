@@ -24,10 +24,10 @@ def init(arch: str | None = None, *, threads: int | None = None) -> str:
     """Initialise Taichi once (default arch ``cpu``, default float f64) and return the arch name.
 
     ``arch`` comes from the scene; the environment variable ``RAINSLIDE_ARCH`` overrides it.
-    ``threads`` (else ``RAINSLIDE_THREADS``, else every core) is the size of Taichi's CPU thread
-    pool. It changes speed only, never a result: set it to 1 when several runs share a small
-    machine (the threads path's workers wait for each other by spinning, which wastes a
-    time-shared core).
+    ``threads`` (else ``RAINSLIDE_THREADS``, else :func:`usable_cores`) is the size of Taichi's
+    CPU thread pool. It changes speed only, never a result: set it to 1 when several runs share
+    a small machine (the threads path's workers wait for each other by spinning, which wastes
+    a time-shared core).
     """
     requested = os.environ.get("RAINSLIDE_ARCH") or arch or "cpu"
     if requested not in _ARCHES:
@@ -45,8 +45,8 @@ def init(arch: str | None = None, *, threads: int | None = None) -> str:
             )
         return _state["arch"]  # type: ignore[return-value]
     kwargs = {"default_fp": ti.f64, "default_ip": ti.i32, "random_seed": 0, "log_level": ti.WARN}
-    if threads is not None:
-        kwargs["cpu_max_num_threads"] = int(threads)
+    # Taichi's default is every core of the machine, even those this process may not use
+    kwargs["cpu_max_num_threads"] = int(threads) if threads is not None else usable_cores()
     banner = io.StringIO()
     with contextlib.redirect_stdout(banner):  # ti.init prints "[Taichi] Starting on arch=..."
         ti.init(arch=getattr(ti, _ARCHES[requested]), **kwargs)
@@ -56,6 +56,39 @@ def init(arch: str | None = None, *, threads: int | None = None) -> str:
     if requested != "cpu" and "arch=x64" in started:
         log.warning("arch=%r is not available here: Taichi fell back to the CPU", requested)
     return requested
+
+
+def cpu_quota(cpu_max: str) -> float | None:
+    """Cores granted by a cgroup v2 ``cpu.max`` line ("quota period", or "max period")."""
+    parts = cpu_max.split()
+    if len(parts) != 2 or parts[0] == "max":
+        return None
+    return float(parts[0]) / float(parts[1])
+
+
+def usable_cores() -> int:
+    """Cores this process may run on: its CPU affinity, capped by a cgroup CPU quota (v2
+    ``cpu.max`` or v1 ``cfs_quota_us``/``cfs_period_us``), rounded down, at least 1.
+
+    More pool threads than usable cores would make the threads path's workers spin on shared
+    cores (measured: pinned to one core with a 2-thread pool, 317 instead of 4684 steps/s).
+    """
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    quota = None
+    try:
+        with open("/sys/fs/cgroup/cpu.max") as f:
+            quota = cpu_quota(f.read())
+    except OSError:
+        try:
+            with open("/sys/fs/cgroup/cpu/cpu.cfs_quota_us") as f:
+                q = float(f.read())
+            with open("/sys/fs/cgroup/cpu/cpu.cfs_period_us") as f:
+                quota = q / float(f.read()) if q > 0 else None
+        except (OSError, ValueError):
+            quota = None
+    if quota is not None:
+        n = min(n or 1, int(quota))
+    return max(int(n or 1), 1)
 
 
 def arch() -> str | None:
