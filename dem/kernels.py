@@ -99,12 +99,11 @@ T_ENTRIES = 3
 T_STOP = 4
 N_TICKETS = 5
 
-# spatial hash: cells of side reach / CELLS; slot = (c_x + H2 c_y + H3 c_z) mod 2^bits (primes
-# of Teschner et al. 2003 for y and z).  x enters unmultiplied, so the ROW cells c_x - CELLS ..
-# c_x + CELLS of a row are consecutive slots and their particles one contiguous run of the
+# spatial hash: cells of side reach; slot = (c_x + H2 c_y + H3 c_z) mod 2^bits (primes of
+# Teschner et al. 2003 for y and z).  x enters unmultiplied, so the ROW = 3 cells c_x - 1 ..
+# c_x + 1 of a row are consecutive slots and their particles one contiguous run of the
 # slot-sorted order.
-CELLS = 1
-ROW = 2 * CELLS + 1
+ROW = 3
 H2, H3 = 19349663, 83492791
 
 arr_v = ti.types.ndarray(dtype=vec3, ndim=1)
@@ -854,8 +853,8 @@ def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: ar
         xi = xref[i]
         ci = cells[i]
         c = 0
-        for dz, dy in ti.static(ti.ndrange((-CELLS, CELLS + 1), (-CELLS, CELLS + 1))):
-            cc = ci + ivec3(-CELLS, dy, dz)  # the row of ROW x-adjacent cells at (dy, dz)
+        for dz, dy in ti.static(ti.ndrange((-1, 2), (-1, 2))):
+            cc = ci + ivec3(-1, dy, dz)  # the row of ROW x-adjacent cells at (dy, dz)
             s0 = cell_slot(cc, mask)
             if s0 + ROW - 1 <= mask:  # one contiguous run of particles for the row
                 c = scan_run(i, xi, start[s0], start[s0 + ROW - 1] + count[s0 + ROW - 1], cc,

@@ -65,7 +65,7 @@ class NeighbourList:
         unchanged; the step reads only the used entries (~10 % faster at N = 3e5)."""
         while True:
             need = K.rebuild(pos, slot, int(from_xref), xref, self.cells, self.keys, self.order,
-                             self.start, self.count, self.rows, self.ncount, self.reach / K.CELLS,
+                             self.start, self.count, self.rows, self.ncount, self.reach,
                              self.reach**2, self.mask, flags, ctime, int(self.half),
                              self.serial)
             if need <= self.capacity:

@@ -97,8 +97,7 @@ def arch() -> str | None:
 
 
 def threads() -> int:
-    """Worker threads of Taichi's CPU thread pool (``threads`` of :func:`init`, else all cores);
-    1 off the CPU."""
+    """Worker threads of Taichi's CPU thread pool (as :func:`init` sized it); 1 off the CPU."""
     if _state["arch"] != "cpu":
         return 1
     return int(ti.lang.impl.current_cfg().cpu_max_num_threads)

@@ -50,13 +50,12 @@ def test_pairs_polydisperse_far_runout_match_brute_force():
 def test_pairs_in_rows_wrapping_around_the_hash_table_match_brute_force():
     """A cluster placed where the slots of a row of cells run past the end of the table (the
     row is then scanned cell by cell instead of as one run) and across negative cells."""
-    from dem import kernels as K
     from dem.neighbours import table_bits
 
     pos, radii, masses = dem.initial.simulation1(6, 5, 4, seed=5)
     n = len(pos)
     mask = (1 << table_bits(2 * n)) - 1
-    cell = (FREE.interaction_range + FREE.skin) / K.CELLS
+    cell = FREE.interaction_range + FREE.skin  # the cell side: the list's reach
     # slot(c) = (c_x + H2 c_y + H3 c_z) mod 2^bits: at c = (mask, 0, 0) the row c_x - 1 ..
     # c_x + 1 occupies the slots mask - 1, mask, 0
     wrap = pos - pos.mean(axis=0) + np.array([(mask + 0.5) * cell, 0.0, 0.0])
