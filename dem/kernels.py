@@ -167,7 +167,7 @@ def pair_force(d: vec3, ri: ti.f64, rj: ti.f64, sig0: ti.f64, lr0: ti.f64, k1: t
     if ti.static(kind == EQ11):
         sigma = ri + rj
         lr = lr0 * sigma
-    r2 = ti.max(d.dot(d), 1e-200)  # coincident centres give 0, not NaN
+    r2 = ti.max(d.dot(d), 1e-100)  # coincident centres (and i itself) give 0, not NaN
     s2 = sigma * sigma
     c = s2 / (r2 * ti.sqrt(r2))  # (r / sigma)^-2 / r
     coef = ti.select(r2 < s2, -k1, ti.select(r2 > s2, k2, 0.0))
@@ -890,27 +890,31 @@ def sample_gaussians(seed: ti.u32, step: ti.i64, clip: ti.f64, out: arr_f):
 
 
 @ti.kernel
-def csr_offsets(ncount: arr_i, noff: arr_i) -> ti.i32:
-    """noff = exclusive prefix sum of the list lengths (noff[n] = total); returns the total.
-    Serial: one pass of n additions, a fixed order."""
+def csr_offsets(ncount: arr_i, noff: arr_i, pad: ti.i32) -> ti.i32:
+    """noff = exclusive prefix sum of the list lengths, each rounded up to a multiple of
+    ``pad`` (noff[n] = total); returns the total.  Serial: one pass of n additions."""
     n = ncount.shape[0]
     ti.loop_config(serialize=True)
     for _ in range(1):
         acc = 0
         for i in range(n):
             noff[i] = acc
-            acc += ncount[i]
+            acc += (ncount[i] + pad - 1) // pad * pad
         noff[n] = acc
     return noff[n]
 
 
 @ti.kernel
-def csr_fill(rows: arr_i2, noff: arr_i, flat: arr_i, serial: ti.template()):
+def csr_fill(rows: arr_i2, ncount: arr_i, noff: arr_i, flat: arr_i, serial: ti.template()):
     """Copy each particle's row of the rebuild into the flat CSR array at noff[i] (same order
-    within each list, so every gather sums in the same order as over the rows)."""
+    within each list, so every gather sums in the same order as over the rows) and fill the
+    padding up to noff[i + 1] with i itself: F_ii = 0 exactly (:func:`pair_force`)."""
     if ti.static(serial):
         ti.loop_config(serialize=True)
     for i in range(noff.shape[0] - 1):
         o = noff[i]
-        for k in range(noff[i + 1] - o):
+        c = ncount[i]
+        for k in range(c):
             flat[o + k] = rows[i, k]
+        for k in range(o + c, noff[i + 1]):
+            flat[k] = i

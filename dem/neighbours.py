@@ -30,12 +30,21 @@ def table_bits(n: int) -> int:
 
 class NeighbourList:
     """Per-particle neighbour lists (ids within ``reach`` at the reference positions): full
-    (every j != i) or, with ``half``, only the j > i (each pair once, for the serial path)."""
+    (every j != i) or, with ``half``, only the j > i (each pair once, for the serial path).
+
+    Each list is padded with i itself to a multiple of ``pad`` entries (F_ii = 0 exactly):
+    LLVM vectorises the gather 8 entries at a time and does the rest one by one, so with
+    ``pad=8`` on the CPU every entry takes the vector path (step 153 -> 136 us serial, 82 -> 76
+    us on 2 threads at N = 3000, 11.8 -> 15.0 entries per particle).
+    """
 
     def __init__(self, n: int, reach: float, capacity: int, serial: bool = True,
-                 half: bool = False) -> None:
+                 half: bool = False, pad: int = 1) -> None:
         self.n = n
         self.half = bool(half)  # each pair once (j > i) instead of in both lists
+        if half and pad != 1:
+            raise ValueError("a half list is not padded (its pass scatters to j)")
+        self.pad = int(pad)
         self.reach = float(reach)
         self.capacity = int(capacity)
         # serial loops avoid thread sync for small N; the list scan of large N pays to share
@@ -73,10 +82,10 @@ class NeighbourList:
             self.capacity = int(need * 1.25) + 4
             log.info("neighbour capacity grows to %d per particle", self.capacity)
             self.rows = ti.ndarray(ti.i32, shape=(self.n, self.capacity + 1))
-        total = K.csr_offsets(self.ncount, self.noff)
+        total = K.csr_offsets(self.ncount, self.noff, self.pad)
         if total > self.nbr.shape[0]:
             self.nbr = ti.ndarray(ti.i32, shape=(int(total * 1.1) + 16,))
-        K.csr_fill(self.rows, self.noff, self.nbr, self.serial)
+        K.csr_fill(self.rows, self.ncount, self.noff, self.nbr, self.serial)
         fit = int(need * 1.25) + 4
         if self.capacity > fit + 4:  # smaller scratch rows for the next rebuild
             self.capacity = fit

@@ -193,7 +193,9 @@ class Simulation:
         self._prm.from_numpy(self._params())
         cap = config.max_neighbours // 2 + 4 if self._half else config.max_neighbours
         # the list scan runs in parallel on the threads path (rebuild 1.25 -> 0.9 ms at N = 3000)
-        self._nl = NeighbourList(n, self._reach(), cap, serial=path == "serial", half=self._half)
+        pad = 8 if runtime.arch() == "cpu" and not self._half else 1  # (NeighbourList)
+        self._nl = NeighbourList(n, self._reach(), cap, serial=path == "serial", half=self._half,
+                                 pad=pad)
         self._update_material()
         self._nl.build(self._pos, 0, self._xref, self._flags, self._ctime)
         self._refresh(set_mobility=True)

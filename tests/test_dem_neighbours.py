@@ -213,3 +213,31 @@ def test_pair_sum_reuse_is_bit_neutral(integrator):
     m = a.mobile
     assert m.any() and not m.all() and a.neighbour_builds > 2
     assert all(np.array_equal(x, y) for x, y in zip(_arrays(a), _arrays(b), strict=True))
+
+
+@pytest.mark.parametrize("force", ["eq10", "eq11"])
+def test_padded_lists_hold_i_itself_and_add_no_force(force):
+    """On the CPU each full list is padded with i to a multiple of 8 entries (the vectorised
+    gather); the padding is no pair and adds no force, also with radii of 10^4 (sigma^2 / r^3
+    at the clamped r^2 = 1e-100 of i itself stays finite, 0 times it is 0)."""
+    scale = 1.0 if force == "eq10" else 2e4
+    cfg = FREE.replace(force=force, diameter=scale, interaction_range=1.4 * scale)
+    if force == "eq10":
+        pos, radii, masses = dem.initial.simulation1(6, 5, 4, seed=5)
+    else:
+        pos, radii, masses = dem.initial.simulation2(6, 5, 4, seed=5)
+        pos, radii = pos * scale, radii * scale
+    sim = dem.Simulation(pos, radii, masses, cfg)
+    off = sim._nl.noff.to_numpy()
+    nbr = sim._nl.nbr.to_numpy()
+    cnt = sim._nl.ncount.to_numpy()
+    assert np.all(np.diff(off) % 8 == 0) and np.all(np.diff(off) - cnt < 8)
+    assert (np.diff(off) > cnt).mean() > 0.5  # most lists are padded
+    for i in range(sim.n):
+        row = nbr[off[i]:off[i + 1]]
+        assert np.all(row[cnt[i]:] == i) and np.all(row[:cnt[i]] != i)
+    assert _same(sim.interacting_pairs(), _bf(sim))
+    f = sim.pair_forces()
+    assert np.all(np.isfinite(f))
+    ref = forces.pair_forces_bruteforce(sim.positions, sim.radii, cfg)
+    np.testing.assert_allclose(f, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
