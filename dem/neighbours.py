@@ -21,6 +21,10 @@ log = logging.getLogger(__name__)
 
 
 PARALLEL_SCAN_FROM = 20000  # particle count from which the rebuild's scan runs in parallel
+# lists padded to a multiple of 8 (the vectorised gather, :class:`NeighbourList`) below this
+# many particles on the CPU; measured: +5-13 % steps/s at N = 3e3 and 3e4, even at 1e5, -5 %
+# at 3e5 (the padding's extra gathers then come from beyond the L2 cache)
+PAD_BELOW = 100_000
 
 
 def table_bits(n: int) -> int:
@@ -34,8 +38,9 @@ class NeighbourList:
 
     Each list is padded with i itself to a multiple of ``pad`` entries (F_ii = 0 exactly):
     LLVM vectorises the gather 8 entries at a time and does the rest one by one, so with
-    ``pad=8`` on the CPU every entry takes the vector path (step 153 -> 136 us serial, 82 -> 76
-    us on 2 threads at N = 3000, 11.8 -> 15.0 entries per particle).
+    ``pad=8`` (the CPU default below ``PAD_BELOW`` particles) every entry takes the vector path
+    (step 153 -> 136 us serial, 82 -> 76 us on 2 threads at N = 3000, 11.8 -> 15.0 entries per
+    particle).
     """
 
     def __init__(self, n: int, reach: float, capacity: int, serial: bool = True,

@@ -11,7 +11,7 @@ import taichi as ti
 from dem import columns, forces, runtime
 from dem import kernels as K
 from dem.config import DEMConfig
-from dem.neighbours import NeighbourList
+from dem.neighbours import PAD_BELOW, NeighbourList
 
 log = logging.getLogger(__name__)
 
@@ -193,7 +193,7 @@ class Simulation:
         self._prm.from_numpy(self._params())
         cap = config.max_neighbours // 2 + 4 if self._half else config.max_neighbours
         # the list scan runs in parallel on the threads path (rebuild 1.25 -> 0.9 ms at N = 3000)
-        pad = 8 if runtime.arch() == "cpu" and not self._half else 1  # (NeighbourList)
+        pad = 8 if runtime.arch() == "cpu" and not self._half and n < PAD_BELOW else 1
         self._nl = NeighbourList(n, self._reach(), cap, serial=path == "serial", half=self._half,
                                  pad=pad)
         self._update_material()
