@@ -47,8 +47,6 @@ class NeighbourList:
                  half: bool = False, pad: int = 1) -> None:
         self.n = n
         self.half = bool(half)  # each pair once (j > i) instead of in both lists
-        if half and pad != 1:
-            raise ValueError("a half list is not padded (its pass scatters to j)")
         self.pad = int(pad)
         self.reach = float(reach)
         self.capacity = int(capacity)
