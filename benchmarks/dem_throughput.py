@@ -7,7 +7,9 @@ velocities and no gravity, base, walls, friction, viscosity, triggering or water
 
 * ``taichi``: ``dem.Simulation(..., integrator="euler")`` (eq. 14) with every optional component
   of ``dem.DEMConfig`` switched off (``minimal_config``), arch from ``--arch``, neighbour skin
-  tuned over ``--taichi-skins`` (best reported, the same rule as for LAMMPS);
+  tuned over ``--taichi-skins`` (best reported, the same rule as for LAMMPS), on dem's own
+  thread pool and on each of ``--taichi-threads`` (``RAINSLIDE_THREADS``; default 1 on the
+  serial path, the per-core figure beside LAMMPS's 1 rank; the targets use dem's own pool);
 * ``lammps``: ``pair_style table`` of eq. (10) + ``fix nve`` (velocity Verlet), ``mpirun -np 2``
   (see ``lammps_peer.py``), neighbour skin tuned over ``--lammps-skins`` (best reported);
 * ``numpy``: ``numpy_peer.NumpyPeer`` (explicit Euler, cKDTree Verlet list with skin 0.2).
@@ -200,6 +202,7 @@ def worker_taichi(inp: Path, steps: int, warmup: int, arch: str, profile: bool,
            "particle_steps_per_s": n * steps / wall,
            "build_s": t_build, "warmup_s": t_warm, "skin": cfg.skin,
            "path": getattr(sim, "path", path),
+           "threads": dem.runtime.threads() if hasattr(dem.runtime, "threads") else None,
            "neighbour_builds": getattr(sim, "neighbour_builds", None)}
     try:  # mean neighbour-list length (full list: every pair appears twice)
         rec["mean_list_length"] = float(sim._nl.ncount.to_numpy().mean())
@@ -234,9 +237,11 @@ def worker_taichi(inp: Path, steps: int, warmup: int, arch: str, profile: bool,
     return rec
 
 
-def _spawn(args: list[str], timeout: float) -> dict:
+def _spawn(args: list[str], timeout: float, threads: int = 0) -> dict:
     env = dict(os.environ)
     env.setdefault("OMP_NUM_THREADS", "1")
+    if threads:  # Taichi's pool size in the worker (0: dem's own choice)
+        env["RAINSLIDE_THREADS"] = str(threads)
     p = subprocess.run([sys.executable, str(Path(__file__).resolve()), *args],
                        capture_output=True, text=True, timeout=timeout, check=False, env=env)
     last = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
@@ -274,13 +279,15 @@ def run_size(n_nominal: int, grid: tuple[int, int, int], steps: int, args, tmp: 
                        "--warmup", str(warm), "--skin", "0.2", "--repeats", str(args.repeats)],
                       timeout=args.timeout)
 
-    def taichi_run(skin: float) -> dict:
+    def taichi_run(skin: float, threads: int) -> dict:
+        # one thread: the serial path, a core's fastest (unless --taichi-path says otherwise)
+        tpath = "serial" if threads == 1 and args.taichi_path == "auto" else args.taichi_path
         wargs = ["--worker", "taichi", "--input", str(inp), "--steps", str(steps),
                  "--warmup", str(warm), "--arch", args.arch, "--repeats", str(args.repeats),
-                 "--taichi-path", args.taichi_path, "--taichi-skins", str(skin)]
+                 "--taichi-path", tpath, "--taichi-skins", str(skin)]
         if args.profile:
             wargs.append("--profile")
-        return _spawn(wargs, timeout=args.timeout)
+        return _spawn(wargs, timeout=args.timeout, threads=threads)
 
     jobs: list[tuple[tuple, object]] = []  # (key, callable)
     if "lammps" in args.engines and have_lmp:
@@ -290,8 +297,10 @@ def run_size(n_nominal: int, grid: tuple[int, int, int], steps: int, args, tmp: 
     if "numpy" in args.engines:
         jobs.append((("numpy",), numpy_run))
     if "taichi" in args.engines and why_dem is None:
-        for skin in args.taichi_skins:
-            jobs.append((("taichi", skin), lambda b=skin: taichi_run(b)))
+        for threads in [0] + [t for t in args.taichi_threads if t > 0]:
+            for skin in args.taichi_skins:
+                jobs.append((("taichi", skin, threads),
+                             lambda b=skin, t=threads: taichi_run(b, t)))
 
     best: dict[tuple, dict] = {}
     rates: dict[tuple, list] = {k: [] for k, _ in jobs}
@@ -330,18 +339,23 @@ def run_size(n_nominal: int, grid: tuple[int, int, int], steps: int, args, tmp: 
                                "comm_pct": best[kk]["breakdown_pct"].get("Comm")}
                               for kk in sorted(keys, key=lambda x: x[2])]
             recs.append(r)
-    for eng in ("numpy", "taichi"):
+    groups = [("numpy", None)] + [("taichi", t) for t in
+                                  [0] + [t for t in args.taichi_threads if t > 0]]
+    for eng, threads in groups:
         if eng not in args.engines:
             continue
-        keys = [k for k in best if k[0] == eng]
+        keys = [k for k in best if k[0] == eng and (threads is None or k[2] == threads)]
         if keys:  # taichi: the best skin, as for LAMMPS (the same rule for both engines)
             k = max(keys, key=lambda k: best[k]["steps_per_s"])
             r = {**best[k], **common, "rounds_steps_per_s": rates[k]}
             if eng == "taichi":
+                r["pool"] = "dem default" if threads == 0 else f"RAINSLIDE_THREADS={threads}"
                 r["skin_scan"] = [{"skin": kk[1], "best_steps_per_s": best[kk]["steps_per_s"],
                                    "rounds_steps_per_s": rates[kk]}
                                   for kk in sorted(keys, key=lambda x: x[1])]
             recs.append(r)
+        elif threads:
+            continue  # (the default pool's record says why Taichi is missing)
         else:
             recs.append({**common, "engine": eng,
                          "missing": why_dem if eng == "taichi" and why_dem else
@@ -390,12 +404,17 @@ def print_table(recs: list[dict]) -> None:
                      + (" [baseline]" if r.get("lammps_baseline") else ""))
         if r["engine"] == "taichi":
             extra = (f"   arch={r.get('arch')} ({r.get('taichi_arch')}), skin={r.get('skin')}, "
-                     f"{r.get('path', '?')} path")
+                     f"{r.get('path', '?')} path, {r.get('threads', '?')} thread(s)")
         print(f"{r['n']:>8} {r['engine']:>8} {r['steps_per_s']:>11.1f} "
               f"{r['particle_steps_per_s']:>17.3e} "
               f"{'-' if ratio is None else f'{ratio:.2f}x':>10} "
               f"{pcpu:>14.3e}"
               f"{extra}")
+
+
+def default_pool(r: dict) -> bool:
+    """A record of dem as users get it (not one of the ``--taichi-threads`` extra runs)."""
+    return r.get("pool", "dem default") == "dem default"
 
 
 def target_checks(recs: list[dict]) -> list[dict]:
@@ -406,6 +425,8 @@ def target_checks(recs: list[dict]) -> list[dict]:
         if "missing" in r:
             continue
         key = (r["n"], r["engine"])
+        if r["engine"] == "taichi" and not default_pool(r):
+            continue  # the targets compare dem as users get it
         if r["engine"] != "lammps" or r.get("lammps_baseline"):
             by[key] = r
     ns = sorted({r["n"] for r in recs})
@@ -415,6 +436,15 @@ def target_checks(recs: list[dict]) -> list[dict]:
         t, lam = by.get((n, "taichi")), by.get((n, "lammps"))
         out.append({"check": f"N={n}: Taichi steps/s >= 2x LAMMPS", "target": 2.0,
                     "value": None if not (t and lam) else t["steps_per_s"] / lam["steps_per_s"]})
+    for n in small + large:  # per core, for information: 1 thread against 1 rank
+        t1 = [r for r in recs if r["engine"] == "taichi" and r["n"] == n and "missing" not in r
+              and r.get("threads") == 1 and not default_pool(r)]
+        l1 = [r for r in recs if r["engine"] == "lammps" and r["n"] == n and "missing" not in r
+              and r.get("ranks") == 1]
+        if t1 and l1:
+            out.append({"check": f"N={n}: per core, Taichi 1 thread / LAMMPS 1 rank steps/s "
+                                 "(information, no target)", "target": None,
+                        "value": t1[0]["steps_per_s"] / l1[0]["steps_per_s"]})
     for n in large:
         t, lam = by.get((n, "taichi")), by.get((n, "lammps"))
         out.append({"check": f"N={n}: Taichi particle-steps/s >= 1.5x LAMMPS", "target": 1.5,
@@ -435,7 +465,9 @@ def target_checks(recs: list[dict]) -> list[dict]:
                     "smaller_is_better": True})
     for c in out:
         v = c["value"]
-        if v is None:
+        if c["target"] is None:
+            c["status"] = "INFO"
+        elif v is None:
             c["status"] = "NOT MEASURED"
         elif c.get("smaller_is_better"):
             c["status"] = "PASS" if v < c["target"] else "FAIL"
@@ -453,7 +485,8 @@ def marginal_rss(recs: list[dict]) -> dict | None:
     can sit before the simulation was built, which makes its growth an underestimate).
     """
     t = sorted((r for r in recs if r["engine"] == "taichi" and "missing" not in r
-                and r.get("peak_rss_delta_bytes") is not None), key=lambda r: r["n"])
+                and default_pool(r) and r.get("peak_rss_delta_bytes") is not None),
+               key=lambda r: r["n"])
     if len(t) < 2 or t[-1]["n"] == t[-2]["n"]:
         return None
     lo, hi = t[-2], t[-1]
@@ -480,7 +513,8 @@ def plot(recs: list[dict], path: Path) -> None:
         for k, e in enumerate(engines):
             vals = []
             for n in ns:
-                cand = [r for r in recs if r["n"] == n and r["engine"] == e and "missing" not in r]
+                cand = [r for r in recs if r["n"] == n and r["engine"] == e and "missing" not in r
+                        and default_pool(r)]
                 if e == "lammps":
                     cand = [r for r in cand if r.get("lammps_baseline")] or cand
                 v = [r.get(key) for r in cand if r.get(key)]
@@ -524,6 +558,9 @@ def main(argv: list[str] | None = None) -> int:
                     default="auto", help="dem.Simulation(path=...): auto = dem's own choice")
     ap.add_argument("--taichi-skins", type=float, nargs="+", default=[0.1, 0.2, 0.3],
                     help="DEMConfig.skin values to run (the best counts, as for LAMMPS)")
+    ap.add_argument("--taichi-threads", type=int, nargs="*", default=[1],
+                    help="extra Taichi runs with RAINSLIDE_THREADS=T (besides dem's own pool); "
+                         "1 gives the per-core figure; none: --taichi-threads")
     ap.add_argument("--rounds", type=int, default=3,
                     help="rounds over all engines (interleaved, fresh processes); best counts")
     ap.add_argument("--repeats", type=int, default=1,
@@ -586,9 +623,10 @@ def main(argv: list[str] | None = None) -> int:
     print()
     for c in checks:
         v = "-" if c["value"] is None else f"{c['value']:.3g}"
-        print(f"[{c['status']:>12}] {c['check']}: {v} (target {c['target']})")
+        tgt = "" if c["target"] is None else f" (target {c['target']})"
+        print(f"[{c['status']:>12}] {c['check']}: {v}{tgt}")
     for r in recs:
-        if r["engine"] == "taichi" and "memory_bytes" in r:
+        if r["engine"] == "taichi" and "memory_bytes" in r and default_pool(r):
             print(f"N={r['n']} Taichi memory: sim.memory_bytes()/N = "
                   f"{r['memory_bytes_per_particle']} B, RSS growth/N = "
                   f"{r['rss_delta_per_particle']:.0f} B, peak-RSS growth/N = "
