@@ -798,6 +798,95 @@ def scan_run(i: ti.i32, xi: vec3, k0: ti.i32, k1: ti.i32, cc: ivec3, c: ti.i32, 
     return c
 
 
+@ti.func
+def rebuild_cell(i: ti.i32, x: vec3, cell: ti.f64, mask: ti.i32, xref: ti.template(),
+                 cells: ti.template(), keys: ti.template(), ctime: ti.template()):
+    """Step 1 of a rebuild for particle i at position x: xref, integer cell, hash slot; its
+    cached pair sum belongs to the old list."""
+    xref[i] = x
+    c = ivec3(ti.floor(x[0] / cell, ti.i32), ti.floor(x[1] / cell, ti.i32),
+              ti.floor(x[2] / cell, ti.i32))
+    cells[i] = c
+    keys[i] = cell_slot(c, mask)
+    ctime[i, 0] = -1
+
+
+@ti.func
+def rebuild_sort(keys: ti.template(), order: ti.template(), start: ti.template(),
+                 count: ti.template(), flags: ti.template()):
+    """Step 2 (serial): stable counting sort of the particle ids by slot (ids ascending within
+    a slot); no rebuild is due any more."""
+    n = keys.shape[0]
+    nslots = start.shape[0]
+    flags[F_REBUILD] = ti.i64(NO_REBUILD)
+    for s in range(nslots):
+        count[s] = 0
+    for i in range(n):
+        count[keys[i]] += 1
+    acc = 0
+    for s in range(nslots):
+        start[s] = acc
+        acc += count[s]
+        count[s] = 0
+    for i in range(n):
+        k = keys[i]
+        order[start[k] + count[k]] = i
+        count[k] += 1
+
+
+@ti.func
+def rebuild_scan(i: ti.i32, mask: ti.i32, half: ti.i32, reach2: ti.f64, xref: ti.template(),
+                 cells: ti.template(), order: ti.template(), start: ti.template(),
+                 count: ti.template(), rows: ti.template(), ncount: ti.template()) -> ti.i32:
+    """Step 3 for particle i: scan the 27 cells around its own in a fixed order, as 9 rows of
+    three x-adjacent cells (consecutive slots: one run of the sorted order each), keep every
+    j != i within sqrt(reach2) at xref (``half``: only j > i) in row i; returns the length
+    needed (ncount[i] is capped at the rows' capacity)."""
+    cap = rows.shape[1] - 1  # the last column is scratch for the branch-free append
+    xi = xref[i]
+    ci = cells[i]
+    c = 0
+    for dz, dy in ti.static(ti.ndrange((-1, 2), (-1, 2))):
+        cc = ci + ivec3(-1, dy, dz)  # the row of ROW x-adjacent cells at (dy, dz)
+        s0 = cell_slot(cc, mask)
+        if s0 + ROW - 1 <= mask:  # one contiguous run of particles for the row
+            c = scan_run(i, xi, start[s0], start[s0 + ROW - 1] + count[s0 + ROW - 1], cc,
+                         c, cap, half, reach2, order, cells, xref, rows)
+        else:  # the row wraps around the end of the table: a run per cell
+            for dx in ti.static(range(ROW)):
+                s = (s0 + dx) & mask
+                c = scan_run(i, xi, start[s], start[s] + count[s], cc, c, cap, half,
+                             reach2, order, cells, xref, rows)
+    ncount[i] = ti.min(c, cap)
+    return c
+
+
+@ti.func
+def pack_offsets(ncount: ti.template(), noff: ti.template(), pad: ti.i32) -> ti.i32:
+    """noff = exclusive prefix sum of the list lengths, each rounded up to a multiple of
+    ``pad`` (serial); returns the total."""
+    n = ncount.shape[0]
+    acc = 0
+    for i in range(n):
+        noff[i] = acc
+        acc += (ncount[i] + pad - 1) // pad * pad
+    noff[n] = acc
+    return acc
+
+
+@ti.func
+def pack_row(i: ti.i32, rows: ti.template(), ncount: ti.template(), noff: ti.template(),
+             flat: ti.template()):
+    """Row i at flat[noff[i]:], same order, padded up to noff[i + 1] with i itself
+    (F_ii = 0 exactly, :func:`pair_force`)."""
+    o = noff[i]
+    c = ncount[i]
+    for k in range(c):
+        flat[o + k] = rows[i, k]
+    for k in range(o + c, noff[i + 1]):
+        flat[k] = i
+
+
 @ti.kernel
 def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: arr_iv,
             keys: arr_i, order: arr_i, start: arr_i, count: arr_i, nbr: arr_i2, ncount: arr_i,
@@ -806,65 +895,30 @@ def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: ar
     """Rebuild every neighbour list in one call; returns the largest list length needed.
 
     1. xref = current positions (unless ``from_xref``: checkpoints rebuild the same list);
-       cell = floor(x / reach), slot = hash(cell) & mask.
-    2. Counting sort of the particle ids by slot, stable (ids ascending within a slot).
-    3. Each particle scans the 27 cells around its own in a fixed order, as 9 rows of three
-       x-adjacent cells (consecutive slots: one run of the sorted order each), and keeps every
-       j != i within sqrt(reach2) of it at xref; hash collisions are told apart by the
-       integer cell coordinates (``half``: only j > i, each pair once).  The list is a
-       deterministic function of xref.
-    Steps 1 and 3 are parallel unless ``serial``; the sort is always serial.
+       cell = floor(x / reach), slot = hash(cell) & mask (:func:`rebuild_cell`).
+    2. Counting sort of the particle ids by slot, stable (:func:`rebuild_sort`).
+    3. Each particle scans its 27 cells as 9 rows (:func:`rebuild_scan`); hash collisions are
+       told apart by the integer cell coordinates.  The list is a deterministic function of
+       xref.
+    Steps 1 and 3 are parallel unless ``serial``; the sort is always serial.  The threads path
+    of :func:`run` does the same steps inside its own call.
     """
     n = xref.shape[0]
-    nslots = start.shape[0]
     if ti.static(serial):
         ti.loop_config(serialize=True)
     for i in range(n):
         x = xref[i]
         if from_xref == 0:
             x = pos[slot, i]
-            xref[i] = x
-        c = ivec3(ti.floor(x[0] / cell, ti.i32), ti.floor(x[1] / cell, ti.i32),
-                  ti.floor(x[2] / cell, ti.i32))
-        cells[i] = c
-        keys[i] = cell_slot(c, mask)
-        ctime[i, 0] = -1  # cached pair sums belong to the old list
+        rebuild_cell(i, x, cell, mask, xref, cells, keys, ctime)
     ti.loop_config(serialize=True)
     for _ in range(1):
-        flags[F_REBUILD] = ti.i64(NO_REBUILD)
-        for s in range(nslots):
-            count[s] = 0
-        for i in range(n):
-            count[keys[i]] += 1
-        acc = 0
-        for s in range(nslots):
-            start[s] = acc
-            acc += count[s]
-            count[s] = 0
-        for i in range(n):
-            k = keys[i]
-            order[start[k] + count[k]] = i
-            count[k] += 1
-    cap = nbr.shape[1] - 1  # the last column is scratch for the branch-free append
+        rebuild_sort(keys, order, start, count, flags)
     need = 0
     if ti.static(serial):
         ti.loop_config(serialize=True)
     for i in range(n):
-        xi = xref[i]
-        ci = cells[i]
-        c = 0
-        for dz, dy in ti.static(ti.ndrange((-1, 2), (-1, 2))):
-            cc = ci + ivec3(-1, dy, dz)  # the row of ROW x-adjacent cells at (dy, dz)
-            s0 = cell_slot(cc, mask)
-            if s0 + ROW - 1 <= mask:  # one contiguous run of particles for the row
-                c = scan_run(i, xi, start[s0], start[s0 + ROW - 1] + count[s0 + ROW - 1], cc,
-                             c, cap, half, reach2, order, cells, xref, nbr)
-            else:  # the row wraps around the end of the table: a run per cell
-                for dx in ti.static(range(ROW)):
-                    s = (s0 + dx) & mask
-                    c = scan_run(i, xi, start[s], start[s] + count[s], cc, c, cap, half,
-                                 reach2, order, cells, xref, nbr)
-        ncount[i] = ti.min(c, cap)
+        c = rebuild_scan(i, mask, half, reach2, xref, cells, order, start, count, nbr, ncount)
         ti.atomic_max(need, c)
     return need
 
@@ -891,30 +945,20 @@ def sample_gaussians(seed: ti.u32, step: ti.i64, clip: ti.f64, out: arr_f):
 
 @ti.kernel
 def csr_offsets(ncount: arr_i, noff: arr_i, pad: ti.i32) -> ti.i32:
-    """noff = exclusive prefix sum of the list lengths, each rounded up to a multiple of
-    ``pad`` (noff[n] = total); returns the total.  Serial: one pass of n additions."""
-    n = ncount.shape[0]
+    """noff = exclusive prefix sum of the padded list lengths (:func:`pack_offsets`); returns
+    the total.  Serial: one pass of n additions."""
+    total = 0
     ti.loop_config(serialize=True)
     for _ in range(1):
-        acc = 0
-        for i in range(n):
-            noff[i] = acc
-            acc += (ncount[i] + pad - 1) // pad * pad
-        noff[n] = acc
-    return noff[n]
+        total = pack_offsets(ncount, noff, pad)
+    return total
 
 
 @ti.kernel
 def csr_fill(rows: arr_i2, ncount: arr_i, noff: arr_i, flat: arr_i, serial: ti.template()):
-    """Copy each particle's row of the rebuild into the flat CSR array at noff[i] (same order
-    within each list, so every gather sums in the same order as over the rows) and fill the
-    padding up to noff[i + 1] with i itself: F_ii = 0 exactly (:func:`pair_force`)."""
+    """Copy each particle's row of the rebuild into the flat CSR array (:func:`pack_row`; same
+    order within each list, so every gather sums in the same order as over the rows)."""
     if ti.static(serial):
         ti.loop_config(serialize=True)
     for i in range(noff.shape[0] - 1):
-        o = noff[i]
-        c = ncount[i]
-        for k in range(c):
-            flat[o + k] = rows[i, k]
-        for k in range(o + c, noff[i + 1]):
-            flat[k] = i
+        pack_row(i, rows, ncount, noff, flat)
