@@ -19,8 +19,9 @@ neighbours.  Both store the acceleration a(t) of every particle; a first pass wr
 r' = r + v dt + a dt^2 / 2 into the new buffer and the gather reads it from there.
 
 Three paths: serial runs many steps in one kernel call with serial loops; threads (CPU default
-from 1500 particles) runs many steps in one call on every worker thread, which share each step's
-particles in chunks and wait for each other between steps (a ticket counter, :func:`run`);
+from 1500 particles) runs many steps, and the neighbour rebuilds between them, in one call on
+every worker thread, which share each phase's particles in chunks and wait for each other
+between phases (ticket and gate counters, :func:`run`);
 parallel (GPU default) runs one step per call with parallel loops.  Each particle gathers its own
 forces on every path, so each path is deterministic, and the threads path gives the same bits
 for any thread count and chunking.  Across paths the results agree to round-off only: each path
@@ -89,15 +90,30 @@ NO_REBUILD = 2**62
 # step paths (template argument of run)
 SERIAL, THREADS, PARALLEL = 0, 1, 2
 
-# tickets array (i64) of the threads path: next ticket, finished chunks, chunks per phase,
+# tickets array (i64) of the threads path: next ticket, finished tickets, chunks per phase,
 # entries (loop iterations that start a worker: enough for Taichi to hand one to every thread),
-# stop (1 once a worker found a rebuild due: every worker then leaves)
+# stop (1 once the run is over: every worker leaves), gate (phases opened: phase g may start
+# once gate > g), list builds done in the call, longest list of the last scan, steps done,
+# the packed length, and a ring of phase plans (phase g's at T_PLAN + g % N_PLANS, coded as
+# step * 16 + kind)
 T_NEXT = 0
 T_DONE = 1
 T_CHUNKS = 2
 T_ENTRIES = 3
 T_STOP = 4
-N_TICKETS = 5
+T_GATE = 5
+T_BUILDS = 6
+T_NEED = 7
+T_STEPS = 8
+T_TOTAL = 9
+T_PLAN = 10
+N_PLANS = 4
+N_TICKETS = T_PLAN + N_PLANS
+# phase kinds of the threads path: the step's phases (Heun/Verlet: r', then the body), the
+# neighbour rebuild in 5 phases (cells, sort, scan, offsets, packing), stop
+PH_STEP0, PH_STEP1 = 0, 1
+PH_CELLS, PH_SORT, PH_SCAN, PH_OFFSETS, PH_PACK = 2, 3, 4, 5, 6
+PH_STOP = 15
 
 # spatial hash: cells of side reach; slot = (c_x + H2 c_y + H3 c_z) mod 2^bits (primes of
 # Teschner et al. 2003 for y and z).  x enters unmultiplied, so the ROW = 3 cells c_x - 1 ..
@@ -630,26 +646,36 @@ def phase_chunk(i0: ti.i32, i1: ti.i32, ph: ti.i32, p: ti.i32, step: ti.i64, see
 def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig: arr_f,
         radius: arr_f, water: arr_w, const: arr_v, wstep: ti.i64, fcache: arr_v, ctime: arr_l2,
         nbr: arr_i, noff: arr_i, dirty: arr_i, prm: arr_f, flags: arr_l, tickets: arr_l,
+        cells: arr_iv, keys: arr_i, order: arr_i, start: arr_i, count: arr_i, rows: arr_i2,
+        ncount: arr_i, cell: ti.f64, reach2: ti.f64, mask: ti.i32, pad: ti.i32,
         slot: ti.i32, step0: ti.i64, nsteps: ti.i32, seed: ti.u32, kind: ti.template(),
         integrator: ti.template(), path: ti.template(), half: ti.template()) -> ti.i32:
     """Advance up to ``nsteps`` steps from buffer ``slot``; returns 2 * done + rebuild flag.
 
-    Every path stops after the first step that asks for a neighbour rebuild.
+    The serial and parallel paths stop after the first step that asks for a neighbour rebuild
+    (the host rebuilds); the threads path rebuilds inside the call.
 
     * SERIAL: all steps inside this call with serial particle loops (no per-step launch or
       thread sync); with ``half`` (a half neighbour list, serial only) each step first
       evaluates every pair once (:func:`half_pair_pass`), then integrates per particle.
     * THREADS: all steps inside this call, shared by the worker threads without a launch per
-      step.  Each step (phase) is cut into ``tickets[T_CHUNKS]`` chunks of particles; ticket t
-      is chunk t mod C of phase t div C.  A worker takes the next ticket (an atomic counter),
-      waits until every chunk of the phase before has finished (a second counter), does the
-      chunk, counts it finished and takes the next ticket.  A worker holds at most one
-      unfinished ticket and waits only for lower ones, which are being worked on, so this
-      cannot deadlock, whatever the number of threads (one thread does every ticket in
-      order).  The first worker to find a rebuild due before its step raises ``T_STOP``;
-      only tickets of that step or later are unfinished then, and every worker leaves.  Each
-      particle still gathers its own forces, so the arrays are those of SERIAL.  The counters
-      and ``T_STOP`` must be 0 on entry.
+      step, list rebuilds included.  The call is a sequence of phases of ``tickets[T_CHUNKS]``
+      chunks each: a step's phases (one for Euler, r' and the body for Heun/Verlet) and, before
+      a step whose predecessor asked for it, the 5 phases of a rebuild (:func:`rebuild`'s
+      steps: cells and the scan by chunks, the sort and the CSR offsets by one worker, the
+      packing by chunks).  Ticket t is chunk t mod C of phase t div C.  A worker takes the next
+      ticket (an atomic counter) and waits until the gate counter has opened its phase; the
+      phase's kind is then in the plan ring.  The worker that finishes the last chunk of phase
+      g (the finished counter tells it) plans phase g + 1 from what phase g left (the rebuild
+      request, the list's fit) and opens the gate.  A worker holds at most one unfinished
+      ticket and waits only for lower phases, whose tickets are all taken and being worked on,
+      so this cannot deadlock, whatever the number of threads (one thread does every ticket in
+      order).  The plan is a function of the arrays only, and each particle gathers its own
+      forces, so the arrays do not depend on the threads or the chunking and a rebuild inside
+      the call gives the host's bits.  If the list outgrows its scratch rows or the flat array,
+      the call stops before the step with the rebuild request standing, and the host rebuilds
+      (growing them).  The counters must be as :class:`dem.Simulation` sets them on entry
+      (gate 1, plan of phase 0: step 0).
     * PARALLEL: exactly one step with one parallel particle loop (two for Heun/Verlet).
 
     Heun/Verlet first write every predicted position r' into the new buffer; everybody reads r'
@@ -680,34 +706,76 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
         ti.static_assert(not half, "a half list needs the serial path")
         nph = 1 if ti.static(integrator == EULER) else 2
         nch = tickets[T_CHUNKS]
-        total = ti.cast(nsteps, ti.i64) * nph * nch
+        cap = rows.shape[1] - 1
         for _ in range(ti.cast(tickets[T_ENTRIES], ti.i32)):  # a worker per thread
-            t = total
-            if tickets[T_NEXT] < total and tickets[T_STOP] == 0:  # (plain reads: only save
-                t = ti.atomic_add(tickets[T_NEXT], 1)  # the atomic once all are taken)
-            while t < total:
-                g = t // nch  # phase index since step0
+            t = ti.i64(-1)
+            if tickets[T_STOP] == 0:  # (plain read: only saves the atomic once all is done)
+                t = ti.atomic_add(tickets[T_NEXT], 1)
+            while t >= 0:
+                g = t // nch  # phase index since the call began
                 c = t - g * nch
-                while ti.atomic_add(tickets[T_DONE], 0) < g * nch and ti.atomic_add(
+                while ti.atomic_add(tickets[T_GATE], 0) <= g and ti.atomic_add(
                         tickets[T_STOP], 0) == 0:
                     pass  # the phase before is still running elsewhere
-                s = g // nph
-                ph = g - s * nph
-                if ph == 0 and s > 0 and ti.atomic_add(flags[F_REBUILD], 0) < step0 + s:
-                    ti.atomic_or(tickets[T_STOP], 1)  # a rebuild is due: nobody starts step s
-                if ti.atomic_add(tickets[T_STOP], 0) != 0:
+                if ti.atomic_add(tickets[T_GATE], 0) <= g:
+                    break  # stopped before this phase opened
+                code = tickets[T_PLAN + g % N_PLANS]
+                s = code // 16  # step since step0
+                phk = code - 16 * s
+                if phk == PH_STOP:
                     break
                 i0 = ti.cast(n * c // nch, ti.i32)
                 i1 = ti.cast(n * (c + 1) // nch, ti.i32)
-                phase_chunk(i0, i1, ti.cast(ph, ti.i32), ti.cast((slot + s) % 2, ti.i32),
-                            step0 + s, seed, pos, vel, acc, xref, mobile, trig, radius, water,
-                            const, wstep, fcache, ctime, nbr, noff, prm, flags, kind,
-                            integrator)
-                ti.atomic_add(tickets[T_DONE], 1)
+                q = ti.cast((slot + s) % 2, ti.i32)
+                if phk <= PH_STEP1:
+                    phase_chunk(i0, i1, ti.cast(phk, ti.i32), q, step0 + s, seed, pos, vel,
+                                acc, xref, mobile, trig, radius, water, const, wstep, fcache,
+                                ctime, nbr, noff, prm, flags, kind, integrator)
+                elif phk == PH_CELLS:
+                    for i in range(i0, i1):
+                        rebuild_cell(i, pos[q, i], cell, mask, xref, cells, keys, ctime)
+                elif phk == PH_SORT:
+                    if c == 0:
+                        rebuild_sort(keys, order, start, count, flags)
+                        tickets[T_NEED] = 0
+                elif phk == PH_SCAN:
+                    need = 0
+                    for i in range(i0, i1):
+                        need = ti.max(need, rebuild_scan(i, mask, 0, reach2, xref, cells, order,
+                                                         start, count, rows, ncount))
+                    ti.atomic_max(tickets[T_NEED], ti.cast(need, ti.i64))
+                elif phk == PH_OFFSETS:
+                    if c == 0 and tickets[T_NEED] <= cap:
+                        tickets[T_TOTAL] = pack_offsets(ncount, noff, pad)
+                elif phk == PH_PACK:
+                    for i in range(i0, i1):
+                        pack_row(i, rows, ncount, noff, nbr)
+                if ti.atomic_add(tickets[T_DONE], 1) + 1 == (g + 1) * nch:
+                    # the last of phase g plans phase g + 1, then opens it
+                    nxt = s * 16 + phk + 1  # the next phase of this step or rebuild
+                    if phk == nph - 1:  # the step is done: the next one, a rebuild or stop
+                        nxt = (s + 1) * 16 + PH_STEP0
+                        if s + 1 >= nsteps:
+                            nxt = (s + 1) * 16 + PH_STOP
+                        elif ti.atomic_add(flags[F_REBUILD], 0) < step0 + s + 1:
+                            nxt = (s + 1) * 16 + PH_CELLS
+                    elif phk == PH_OFFSETS:
+                        # the list fits its scratch rows and the flat array, else the host
+                        # rebuilds it (growing them) before step s: stop, the request stays
+                        if tickets[T_NEED] > cap or tickets[T_TOTAL] > nbr.shape[0]:
+                            flags[F_REBUILD] = step0 + s - 1
+                            nxt = s * 16 + PH_STOP
+                    elif phk == PH_PACK:
+                        tickets[T_BUILDS] += 1
+                        nxt = s * 16 + PH_STEP0
+                    if nxt - 16 * (nxt // 16) == PH_STOP:
+                        tickets[T_STEPS] = nxt // 16
+                    tickets[T_PLAN + (g + 1) % N_PLANS] = nxt
+                    ti.atomic_add(tickets[T_GATE], 1)
+                    if nxt - 16 * (nxt // 16) == PH_STOP:
+                        ti.atomic_or(tickets[T_STOP], 1)
                 t = ti.atomic_add(tickets[T_NEXT], 1)
-        done = nsteps
-        if flags[F_REBUILD] < step0 + nsteps:
-            done = ti.cast(flags[F_REBUILD] - step0, ti.i32) + 1
+        done = ti.cast(tickets[T_STEPS], ti.i32)
     else:
         ti.static_assert(not half, "a half list needs the serial path")
         if ti.static(integrator != EULER):

@@ -171,8 +171,10 @@ class Simulation:
         self._flags = arr(ti.i64, (K.N_FLAGS,))
         self._tickets = arr(ti.i64, (K.N_TICKETS,))
         threads = runtime.threads()
-        self._ticket_init = np.array(  # chunks per phase: one per thread, more for large N
-            [0, 0, threads * min(max(n // 20000, 1), 8), 1024 * threads, 0], dtype=np.int64)
+        self._ticket_init = np.zeros(K.N_TICKETS, dtype=np.int64)
+        self._ticket_init[K.T_CHUNKS] = threads * min(max(n // 20000, 1), 8)  # per phase
+        self._ticket_init[K.T_ENTRIES] = 1024 * threads
+        self._ticket_init[K.T_GATE] = 1  # phase 0 (step 0's first phase, T_PLAN + 0) is open
         # cached pair-force sums: value, (level computed, level the particle last moved)
         self._fcache = arr(K.vec3, (n,))
         self._ctime = arr(ti.i64, (n, 2))
@@ -310,8 +312,9 @@ class Simulation:
 
     # ------------------------------------------------------------------ stepping
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` time steps (few kernel calls: one per neighbour rebuild on the serial
-        and threads paths, one per step on the parallel path; the list is rebuilt as needed)."""
+        """Advance ``n`` time steps (few kernel calls: one on the threads path, which rebuilds the
+        neighbour list inside it, one per rebuild on the serial path, one per step on the
+        parallel path; the list is rebuilt as needed)."""
         if not (isinstance(n, (int, np.integer)) and n >= 0):
             raise ValueError(f"n={n!r} is outside the valid range [0, inf) (an integer)")
         remaining = int(n)
@@ -327,8 +330,12 @@ class Simulation:
             ret = K.run(self._pos, self._vel, self._acc, self._xref, self._mobile, self._trig,
                         self._radius, self._water, self._const, self._wstep, self._fcache,
                         self._ctime, nl.nbr, nl.noff, self._dirty, self._prm, self._flags,
-                        self._tickets, self._slot, self._steps, remaining if many else 1,
+                        self._tickets, nl.cells, nl.keys, nl.order, nl.start, nl.count,
+                        nl.rows, nl.ncount, nl.reach, nl.reach**2, nl.mask, nl.pad,
+                        self._slot, self._steps, remaining if many else 1,
                         self.seed, self._kind, self._int, self._path, self._half)
+            if self._path == K.THREADS:  # lists the call rebuilt itself
+                nl.builds += int(self._tickets[K.T_BUILDS])
             done = ret // 2
             self._steps += done
             self._slot = (self._slot + done) % 2

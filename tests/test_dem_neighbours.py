@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import taichi as ti
 
 import dem
 from dem import forces
@@ -138,6 +139,34 @@ def test_threads_path_any_worker_count_and_chunking(integrator, entries, chunks)
         s.step(300)
     assert a.neighbour_builds > 1
     assert all(np.array_equal(x, y) for x, y in zip(_arrays(a), _arrays(b), strict=True))
+
+
+@pytest.mark.parametrize("integrator", ["euler", "verlet"])
+def test_threads_path_rebuilds_inside_the_call_as_the_host_does(integrator):
+    """The threads path rebuilds the list inside a long call (its own phases: cells, sort,
+    scan, offsets, packing); one-step calls leave every rebuild to the host's kernels.  Both
+    give the same bits; with scratch rows too small for the list the call stops and the host
+    grows them, again with the same bits."""
+    from dem import kernels as K
+
+    a = _active_scene(integrator=integrator, path="threads")
+    b = _active_scene(integrator=integrator, path="threads")
+    c = _active_scene(integrator=integrator, path="threads")
+    inside = 0
+    for _ in range(3):
+        a.step(100)
+        inside += int(a._tickets[K.T_BUILDS])
+    for _ in range(300):
+        b.step(1)
+        assert int(b._tickets[K.T_BUILDS]) == 0
+    c._nl.rows = ti.ndarray(ti.i32, shape=(c.n, 5))  # room for 4 neighbours: too few
+    c._nl.capacity = 4
+    c.step(300)
+    assert inside >= 2 and c._nl.capacity > 4
+    for other in (b, c):
+        assert other.neighbour_builds == a.neighbour_builds
+        assert all(np.array_equal(x, y) for x, y in zip(_arrays(a), _arrays(other),
+                                                        strict=True))
 
 
 def test_threads_path_same_bits_with_one_pool_thread(tmp_path):
