@@ -652,8 +652,10 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
         integrator: ti.template(), path: ti.template(), half: ti.template()) -> ti.i32:
     """Advance up to ``nsteps`` steps from buffer ``slot``; returns 2 * done + rebuild flag.
 
-    The serial and parallel paths stop after the first step that asks for a neighbour rebuild
-    (the host rebuilds); the threads path rebuilds inside the call.
+    The serial and threads paths rebuild the neighbour list inside the call (:func:`rebuild`'s
+    steps, the same bits as the host's rebuild); if the list outgrows its scratch rows or the
+    flat array, the call stops before the step with the rebuild request standing and the host
+    rebuilds (growing them).  The parallel path stops after the step that asks for a rebuild.
 
     * SERIAL: all steps inside this call with serial particle loops (no per-step launch or
       thread sync); with ``half`` (a half neighbour list, serial only) each step first
@@ -671,11 +673,8 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
       ticket and waits only for lower phases, whose tickets are all taken and being worked on,
       so this cannot deadlock, whatever the number of threads (one thread does every ticket in
       order).  The plan is a function of the arrays only, and each particle gathers its own
-      forces, so the arrays do not depend on the threads or the chunking and a rebuild inside
-      the call gives the host's bits.  If the list outgrows its scratch rows or the flat array,
-      the call stops before the step with the rebuild request standing, and the host rebuilds
-      (growing them).  The counters must be as :class:`dem.Simulation` sets them on entry
-      (gate 1, plan of phase 0: step 0).
+      forces, so the arrays do not depend on the threads or the chunking.  The counters must
+      be as :class:`dem.Simulation` sets them on entry (gate 1, plan of phase 0: step 0).
     * PARALLEL: exactly one step with one parallel particle loop (two for Heun/Verlet).
 
     Heun/Verlet first write every predicted position r' into the new buffer; everybody reads r'
@@ -685,8 +684,31 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
     n = pos.shape[1]
     done = 0
     if ti.static(path == SERIAL):
-        while done < nsteps and flags[F_REBUILD] == ti.i64(NO_REBUILD):
+        cap = rows.shape[1] - 1
+        stop = 0
+        while done < nsteps and stop == 0:
             p = (slot + done) % 2
+            if flags[F_REBUILD] != ti.i64(NO_REBUILD):  # the list first, as the host would
+                for i in range(n):
+                    rebuild_cell(i, pos[p, i], cell, mask, xref, cells, keys, ctime)
+                rebuild_sort(keys, order, start, count, flags)
+                need = 0
+                for i in range(n):
+                    need = ti.max(need, rebuild_scan(i, mask, 1 if ti.static(half) else 0,
+                                                     reach2, xref, cells, order, start, count,
+                                                     rows, ncount))
+                total = 0
+                if need <= cap:
+                    total = pack_offsets(ncount, noff, pad)
+                if need > cap or total > nbr.shape[0]:  # the host grows them and rebuilds
+                    flags[F_REBUILD] = step0 + done - 1
+                    stop = 1
+                else:
+                    for i in range(n):
+                        pack_row(i, rows, ncount, noff, nbr)
+                    tickets[T_BUILDS] += 1
+            if stop == 1:
+                break
             if ti.static(integrator != EULER):
                 for i in range(n):  # r' of every particle once, instead of per neighbour
                     prepare(i, p, step0 + done, pos, vel, acc, mobile, ctime, prm)

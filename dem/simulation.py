@@ -312,9 +312,8 @@ class Simulation:
 
     # ------------------------------------------------------------------ stepping
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` time steps (few kernel calls: one on the threads path, which rebuilds the
-        neighbour list inside it, one per rebuild on the serial path, one per step on the
-        parallel path; the list is rebuilt as needed)."""
+        """Advance ``n`` time steps (one kernel call on the serial and threads paths, which
+        rebuild the neighbour list inside it, one per step on the parallel path)."""
         if not (isinstance(n, (int, np.integer)) and n >= 0):
             raise ValueError(f"n={n!r} is outside the valid range [0, inf) (an integer)")
         remaining = int(n)
@@ -325,7 +324,7 @@ class Simulation:
         many = self._path != K.PARALLEL
         while remaining > 0:
             nl = self._nl
-            if self._path == K.THREADS:
+            if many:
                 self._tickets.from_numpy(self._ticket_init)
             ret = K.run(self._pos, self._vel, self._acc, self._xref, self._mobile, self._trig,
                         self._radius, self._water, self._const, self._wstep, self._fcache,
@@ -334,8 +333,8 @@ class Simulation:
                         nl.rows, nl.ncount, nl.reach, nl.reach**2, nl.mask, nl.pad,
                         self._slot, self._steps, remaining if many else 1,
                         self.seed, self._kind, self._int, self._path, self._half)
-            if self._path == K.THREADS:  # lists the call rebuilt itself
-                nl.builds += int(self._tickets[K.T_BUILDS])
+            if many:  # lists the call rebuilt itself
+                nl.builds += int(self._tickets.to_numpy()[K.T_BUILDS])
             done = ret // 2
             self._steps += done
             self._slot = (self._slot + done) % 2

@@ -83,11 +83,11 @@ def test_pairs_after_motion_and_rebuilds():
 
 
 def _active_scene(n=(5, 4, 4), seed=3, integrator="euler", path=None, reuse=True,
-                  c_k0=0.002):
+                  c_k0=0.002, half=None):
     pos, radii, masses = dem.initial.simulation1(*n, seed=1)
     cfg = dem.DEMConfig(c_k0=c_k0, skin=0.1)
     sim = dem.Simulation(pos, radii, masses, cfg, integrator=integrator, seed=seed,
-                         path=path, reuse_pair_sums=reuse)
+                         path=path, reuse_pair_sums=reuse, half_list=half)
     sim.set_water_content(np.linspace(0.0, 0.3, len(pos)))
     return sim
 
@@ -141,17 +141,18 @@ def test_threads_path_any_worker_count_and_chunking(integrator, entries, chunks)
     assert all(np.array_equal(x, y) for x, y in zip(_arrays(a), _arrays(b), strict=True))
 
 
-@pytest.mark.parametrize("integrator", ["euler", "verlet"])
-def test_threads_path_rebuilds_inside_the_call_as_the_host_does(integrator):
-    """The threads path rebuilds the list inside a long call (its own phases: cells, sort,
-    scan, offsets, packing); one-step calls leave every rebuild to the host's kernels.  Both
-    give the same bits; with scratch rows too small for the list the call stops and the host
-    grows them, again with the same bits."""
+@pytest.mark.parametrize("integrator,path,half", [("euler", "threads", None),
+                                                  ("verlet", "threads", None),
+                                                  ("heun", "serial", None),
+                                                  ("euler", "serial", True)])
+def test_rebuilds_inside_the_call_give_the_host_bits(integrator, path, half):
+    """The serial and threads paths rebuild the list inside a long call (threads: in phases of
+    their own: cells, sort, scan, offsets, packing); one-step calls leave every rebuild to the
+    host's kernels.  Both give the same bits; with scratch rows too small for the list the
+    call stops and the host grows them, again with the same bits."""
     from dem import kernels as K
 
-    a = _active_scene(integrator=integrator, path="threads")
-    b = _active_scene(integrator=integrator, path="threads")
-    c = _active_scene(integrator=integrator, path="threads")
+    a, b, c = (_active_scene(integrator=integrator, path=path, half=half) for _ in range(3))
     inside = 0
     for _ in range(3):
         a.step(100)
