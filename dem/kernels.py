@@ -936,17 +936,21 @@ def rebuild_scan(i: ti.i32, mask: ti.i32, half: ti.i32, reach2: ti.f64, xref: ti
     xi = xref[i]
     ci = cells[i]
     c = 0
-    for dz, dy in ti.static(ti.ndrange((-1, 2), (-1, 2))):
-        cc = ci + ivec3(-1, dy, dz)  # the row of ROW x-adjacent cells at (dy, dz)
+    for r in range(9):  # (a run-time loop: unrolled, the code compiles ~4x longer)
+        cc = ci + ivec3(-1, r % 3 - 1, r // 3 - 1)  # the row of ROW x-adjacent cells
         s0 = cell_slot(cc, mask)
-        if s0 + ROW - 1 <= mask:  # one contiguous run of particles for the row
-            c = scan_run(i, xi, start[s0], start[s0 + ROW - 1] + count[s0 + ROW - 1], cc,
-                         c, cap, half, reach2, order, cells, xref, rows)
-        else:  # the row wraps around the end of the table: a run per cell
-            for dx in ti.static(range(ROW)):
-                s = (s0 + dx) & mask
-                c = scan_run(i, xi, start[s], start[s] + count[s], cc, c, cap, half,
-                             reach2, order, cells, xref, rows)
+        k0 = start[s0]
+        k1 = start[(s0 + ROW - 1) & mask] + count[(s0 + ROW - 1) & mask]
+        nrun = 1
+        if s0 + ROW - 1 > mask:  # the row wraps around the end of the table: a run per cell
+            nrun = ROW
+            k1 = k0 + count[s0]
+        for q in range(nrun):
+            if q > 0:
+                sq = (s0 + q) & mask
+                k0 = start[sq]
+                k1 = k0 + count[sq]
+            c = scan_run(i, xi, k0, k1, cc, c, cap, half, reach2, order, cells, xref, rows)
     ncount[i] = ti.min(c, cap)
     return c
 
