@@ -790,11 +790,12 @@ def run(pos: arr_v2, vel: arr_v2, acc: arr_v2, xref: arr_v, mobile: arr_i, trig:
                     elif phk == PH_PACK:
                         tickets[T_BUILDS] += 1
                         nxt = s * 16 + PH_STEP0
-                    if nxt - 16 * (nxt // 16) == PH_STOP:
+                    over = nxt - 16 * (nxt // 16) == PH_STOP
+                    if over:
                         tickets[T_STEPS] = nxt // 16
                     tickets[T_PLAN + (g + 1) % N_PLANS] = nxt
                     ti.atomic_add(tickets[T_GATE], 1)
-                    if nxt - 16 * (nxt // 16) == PH_STOP:
+                    if over:
                         ti.atomic_or(tickets[T_STOP], 1)
                 t = ti.atomic_add(tickets[T_NEXT], 1)
         done = ti.cast(tickets[T_STEPS], ti.i32)
