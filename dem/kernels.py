@@ -995,8 +995,8 @@ def rebuild(pos: arr_v2, slot: ti.i32, from_xref: ti.i32, xref: arr_v, cells: ar
     3. Each particle scans its 27 cells as 9 rows (:func:`rebuild_scan`); hash collisions are
        told apart by the integer cell coordinates.  The list is a deterministic function of
        xref.
-    Steps 1 and 3 are parallel unless ``serial``; the sort is always serial.  The threads path
-    of :func:`run` does the same steps inside its own call.
+    Steps 1 and 3 are parallel unless ``serial``; the sort is always serial.  The serial and
+    threads paths of :func:`run` do the same steps inside their own call.
     """
     n = xref.shape[0]
     if ti.static(serial):
