@@ -20,8 +20,19 @@ def _check(name: str, value: float, ok: bool, allowed: str) -> None:
         raise ValueError(f"{name}={value!r} is invalid: {name} must be {allowed}")
 
 
+def _number(x: object) -> bool:
+    """A real number: int, float or a NumPy scalar of those kinds; never a bool (numpy too)."""
+    return (isinstance(x, (int, float, np.floating, np.integer))
+            and not isinstance(x, (bool, np.bool_)))
+
+
 def _finite(x: float) -> bool:
-    return isinstance(x, (int, float, np.floating, np.integer)) and math.isfinite(float(x))
+    return _number(x) and math.isfinite(float(x))
+
+
+def _integer(x: object) -> bool:
+    """An int or NumPy integer, never a bool (a float such as 2.0 is not an integer here)."""
+    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
 
 
 @dataclass(frozen=True)
@@ -61,8 +72,8 @@ class Noise:
     def __post_init__(self) -> None:
         _check("amplitude", self.amplitude, _finite(self.amplitude) and self.amplitude >= 0,
                "a finite number >= 0")
-        _check("modes", self.modes, int(self.modes) == self.modes and self.modes >= 1,
-               "an integer >= 1")
+        _check("seed", self.seed, _integer(self.seed) and self.seed >= 0, "an integer >= 0")
+        _check("modes", self.modes, _integer(self.modes) and self.modes >= 1, "an integer >= 1")
         _check("frequency", self.frequency, _finite(self.frequency) and self.frequency >= 0,
                "a finite number >= 0")
 
@@ -116,7 +127,8 @@ class _Problem:
             _check(name, v, _finite(v) and v >= 0, "a finite number >= 0")
         rd = self.rain_duration
         _check("rain_duration", rd,
-               isinstance(rd, (int, float)) and not math.isnan(rd) and rd > 0, "> 0 (inf allowed)")
+               isinstance(rd, (int, float)) and not isinstance(rd, bool) and not math.isnan(rd)
+               and rd > 0, "> 0 (inf allowed)")
 
     # --- boundary data (physical time t) -------------------------------------------------
     def raining(self, t: float) -> bool:
@@ -158,6 +170,8 @@ class FractalProblem(_Problem):
 
     def __post_init__(self) -> None:
         self._validate()
+        if self.noise is not None and not isinstance(self.noise, Noise):
+            raise ValueError(f"noise={self.noise!r} is invalid: noise must be a Noise or None")
 
     @property
     def L_star(self) -> float:

@@ -1,9 +1,10 @@
 """The front end: ``solve(problem, t_end, method=...)`` and the backend registry.
 
-A backend is a module with two functions::
+A backend is a module with two functions, and optionally a third::
 
     applies(problem) -> str | None      # None if it can solve this problem, else why not
     run(problem, grid, **options) -> (theta, stats)   # theta at grid.t_eval, (nt, nz+1)
+    refuses(problem, t_eval) -> str | None   # None unless too costly at these output times
 
 and one line in ``METHODS`` below. The front end validates the arguments, builds the shared
 :class:`~hydro.grid.Grid`, times the run and wraps the output in a :class:`Solution`.
@@ -13,11 +14,12 @@ from __future__ import annotations
 
 import importlib
 import logging
+import math
 import time
 
 import numpy as np
 
-from .grid import make_grid
+from .grid import MAX_STEPS, make_grid
 from .problems import FractalProblem, FractionalProblem
 from .result import Solution
 
@@ -38,9 +40,89 @@ def _backend(method: str):
     return importlib.import_module(METHODS[method])
 
 
-def methods(problem: FractalProblem | FractionalProblem) -> list[str]:
-    """Names of the backends that can solve ``problem``."""
-    return [m for m in METHODS if _backend(m).applies(problem) is None]
+#: output times on which :func:`methods` judges a backend's cost when no t_end is given
+#: (``solve``'s default outputs for t_end = 1, the model's time unit)
+REFERENCE_T_END = 1.0
+
+
+def _cost_reason(backend, problem, t_eval: np.ndarray) -> str | None:
+    """The backend's refusal for these output times (``refuses(problem, t_eval)``, optional)."""
+    refuses = getattr(backend, "refuses", None)
+    return None if refuses is None else refuses(problem, t_eval)
+
+
+def methods(problem: FractalProblem | FractionalProblem, t_end: float | None = None,
+            t_eval=None) -> list[str]:
+    """Names of the backends that can solve ``problem`` (up to ``t_end`` at ``t_eval``).
+
+    A backend is listed when it applies to the problem and its cost at the output times is
+    acceptable (the analytic series refuses problems needing too many Fourier terms). Without
+    ``t_end`` the output times are ``solve``'s defaults for ``t_end = REFERENCE_T_END``
+    (t = 0, 0.01, ..., 1); with ``t_end`` and no ``t_eval``, 101 times in [0, t_end].
+    """
+    if t_eval is None:
+        t_end_ref = REFERENCE_T_END if t_end is None else _check_t_end(t_end)
+        times = np.linspace(0.0, t_end_ref, 101)
+    else:
+        times = _check_t_eval(t_eval, _check_t_end(t_end) if t_end is not None else math.inf)
+    out = []
+    for m in METHODS:
+        backend = _backend(m)
+        if backend.applies(problem) is None and _cost_reason(backend, problem, times) is None:
+            out.append(m)
+    return out
+
+
+def _is_number(x: object) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(
+        x, (bool, np.bool_))
+
+
+def _check_t_end(t_end: object) -> float:
+    if not (_is_number(t_end) and math.isfinite(float(t_end)) and t_end > 0):
+        raise ValueError(f"t_end={t_end!r} is invalid: t_end must be a finite number > 0")
+    return float(t_end)
+
+
+def _check_t_eval(t_eval: object, t_end: float) -> np.ndarray:
+    """t_eval as solve uses it: 1-D (a scalar is one time), non-empty, finite, sorted
+    non-decreasing, within [0, t_end] (t_end to a relative 1e-12, as the grid allows)."""
+    allowed = ("a non-empty 1-D sequence of finite numbers, sorted non-decreasing, within "
+               f"[0, t_end={t_end!r}]")
+    try:
+        raw = np.asarray(t_eval)
+        # numpy turns [1, True] into integers: look at the elements of a plain sequence
+        items = raw.ravel() if isinstance(t_eval, np.ndarray) else np.asarray(
+            t_eval, dtype=object).ravel()
+    except (TypeError, ValueError):
+        raw = items = np.asarray([], dtype=object)
+    if raw.dtype.kind not in "iuf" or not all(_is_number(v) for v in items):
+        raise ValueError(f"t_eval={t_eval!r} is invalid: t_eval must be {allowed}")
+    arr = np.atleast_1d(raw.astype(float))
+    if arr.ndim != 1 or arr.size == 0 or not np.all(np.isfinite(arr)) or arr[0] < 0 \
+            or np.any(np.diff(arr) < 0) or arr[-1] > t_end * (1 + 1e-12):
+        raise ValueError(f"t_eval={t_eval!r} is invalid: t_eval must be {allowed}")
+    return arr
+
+
+def _check_arguments(t_end: object, nz: object, dt: object, t_eval: object) -> None:
+    """Refuse, naming the argument, what the grid and every backend cannot use."""
+    t_end = _check_t_end(t_end)
+    if not (isinstance(nz, (int, np.integer)) and not isinstance(nz, (bool, np.bool_))
+            and nz >= 2):
+        raise ValueError(f"nz={nz!r} is invalid: nz must be an integer >= 2")
+    if not (_is_number(dt) and math.isfinite(float(dt)) and dt > 0):
+        raise ValueError(f"dt={dt!r} is invalid: dt must be a finite number > 0")
+    if dt > t_end:
+        raise ValueError(f"dt={dt!r} is invalid: dt must be <= t_end={t_end!r} (at least one "
+                         "step)")
+    steps = t_end / float(dt)
+    if not steps <= MAX_STEPS:
+        raise ValueError(f"dt={dt!r} is invalid: dt must be >= t_end/{MAX_STEPS} = "
+                         f"{t_end / MAX_STEPS:.3g} (at most {MAX_STEPS} steps; t_end/dt = "
+                         f"{steps:.3g})")
+    if t_eval is not None:
+        _check_t_eval(t_eval, t_end)
 
 
 def solve(problem: FractalProblem | FractionalProblem, t_end: float, method: str = "abm",
@@ -48,17 +130,24 @@ def solve(problem: FractalProblem | FractionalProblem, t_end: float, method: str
     """Solve eq. (1) or eq. (2) for one column up to ``t_end`` with the backend ``method``.
 
     ``options`` go to the backend (e.g. ``corrector=`` for ``"abm"``). Raises ``ValueError``
-    naming the parameter for invalid input or a backend that does not apply.
+    naming the parameter for invalid input (``t_end``, ``nz``, ``dt`` with
+    ``0 < dt <= t_end`` and ``t_end/dt <= MAX_STEPS``, ``t_eval``) or a backend that does not
+    apply or would be too costly at these output times (``refuses``).
     """
     if not isinstance(problem, (FractalProblem, FractionalProblem)):
         raise ValueError(f"problem={problem!r} is invalid: expected FractalProblem or "
                          "FractionalProblem")
     backend = _backend(method)
+    _check_arguments(t_end, nz, dt, t_eval)
     why = backend.applies(problem)
     if why is not None:
         raise ValueError(f"method={method!r} does not apply to this problem: {why}; "
-                         f"applicable methods: {methods(problem)}")
+                         f"applicable methods: {methods(problem, t_end, t_eval)}")
     grid = make_grid(problem, t_end, nz, dt, t_eval)
+    why = _cost_reason(backend, problem, grid.t_eval)
+    if why is not None:
+        raise ValueError(f"method={method!r} is invalid for this problem: {why}; "
+                         f"applicable methods: {methods(problem, t_end, grid.t_eval)}")
     t0 = time.perf_counter()
     theta, stats = backend.run(problem, grid, **options)
     wall = time.perf_counter() - t0
