@@ -17,6 +17,7 @@ Definitions (see docs/model.md, "Analysis of a run" for the reasons):
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -29,6 +30,7 @@ import numpy as np
 
 from . import analysis_io as aio
 from . import fits
+from .output import atomic_write_bytes
 
 log = logging.getLogger(__name__)
 
@@ -328,9 +330,12 @@ class RunData:
 
 def load_run(run_dir: str | Path) -> RunData:
     """Read every file of a run directory that the analysis uses."""
+    from .rundir import RunDirError
+
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
-        raise ValueError(f"run_dir={str(run_dir)!r} is not a directory")
+        raise RunDirError(f"run_dir={str(run_dir)!r} is invalid: "
+                          + ("it is not a directory" if run_dir.exists() else "no such directory"))
     summary = aio.read_summary(run_dir)
     ts = aio.read_timeseries(run_dir)
     trig = aio.read_triggers(run_dir)
@@ -1035,8 +1040,17 @@ def analyze(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path
     skipped with the reason in report.md; an unexpected error in one section is logged and
     reported without stopping the others.
     """
+    from .rundir import RunDirLock
+
     run = load_run(run_dir)
     out = Path(out_dir) if out_dir is not None else run.run_dir / "analysis"
+    # writing into the run directory: hold its lock (no run may write there meanwhile)
+    inside = out.resolve().is_relative_to(run.run_dir.resolve())
+    with RunDirLock(run.run_dir, "analyze") if inside else contextlib.nullcontext():
+        return _analyze_into(run, out)
+
+
+def _analyze_into(run: RunData, out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     sections: list[Section] = []
     for fn in SECTIONS:
@@ -1058,7 +1072,7 @@ def analyze(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path
         lines += sec.lines
         lines.append("")
     report = out / "report.md"
-    report.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    atomic_write_bytes(report, ("\n".join(lines) + "\n").encode())
     numbers = {
         "run_dir": str(run.run_dir),
         "windows": run.windows.as_dict(),
@@ -1068,7 +1082,7 @@ def analyze(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path
     }
     js = out / "analysis.json"
     text = json.dumps(_finite(numbers), indent=2, default=_json_default, allow_nan=False)
-    js.write_text(text + "\n", encoding="utf-8")
+    atomic_write_bytes(js, (text + "\n").encode())
     paths = [f for s in sections for f in s.figures] + [report, js]
     log.info("analysis of %s: %d files in %s", run.run_dir, len(paths), out)
     return paths

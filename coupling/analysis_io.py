@@ -108,8 +108,11 @@ def list_snapshots(run_dir: Path) -> list[tuple[float, Path]]:
     """(time, path) of every snapshot listed in ``particles.pvd``, sorted by time.
 
     Without a readable .pvd, the files ``snapshots/particles_*.vtu`` are listed with NaN times.
+    A ``file=`` entry that leads outside the run directory (``../``, an absolute path, a link
+    out) is skipped with a warning: the analysis reads only the run directory.
     """
     run_dir = Path(run_dir)
+    root_dir = run_dir.resolve()
     pvd = run_dir / "particles.pvd"
     out: list[tuple[float, Path]] = []
     if pvd.is_file():
@@ -123,12 +126,15 @@ def list_snapshots(run_dir: Path) -> list[tuple[float, Path]]:
                     t = float(ds.get("timestep", "nan"))
                 except ValueError:
                     t = math.nan
+                if not (run_dir / f).resolve().is_relative_to(root_dir):
+                    log.warning("%s: skipped file=%r, outside the run directory", pvd, f)
+                    continue
                 out.append((t, run_dir / f))
         except ET.ParseError as exc:
             log.warning("cannot parse %s: %s", pvd, exc)
     if not out:
         out = [(math.nan, p) for p in sorted((run_dir / "snapshots").glob("particles_*.vtu"))]
-    out = [(t, p) for t, p in out if p.is_file()]
+    out = [(t, p) for t, p in out if p.is_file() and p.resolve().is_relative_to(root_dir)]
     out.sort(key=lambda tp: (math.inf if math.isnan(tp[0]) else tp[0], str(tp[1])))
     return out
 

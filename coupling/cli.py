@@ -7,34 +7,70 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 import time
 from pathlib import Path
 
-EXIT_OK, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 2, 3, 130
+EXIT_OK, EXIT_USAGE, EXIT_DIVERGED, EXIT_IO, EXIT_INTERRUPTED = 0, 2, 3, 4, 130
+LOG_EVERY_S = 10.0  # seconds between progress lines when stderr is not a terminal
 
 
-def _progress_bar(total: int, disable: bool):
-    from tqdm import tqdm
+class _Progress:
+    """Progress of a run: a tqdm bar on a terminal, else one line every LOG_EVERY_S seconds
+    (a batch log gets readable lines, not carriage-return updates)."""
 
-    bar = tqdm(total=total, unit="step", dynamic_ncols=True, disable=disable, smoothing=0.1)
-    state = {"last": None}
+    def __init__(self, total: int, disable: bool, stream=None):
+        self.total = total
+        self.stream = stream if stream is not None else sys.stderr
+        self.disable = disable
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.bar = None
+        self.first: tuple[int, float] | None = None
+        self.last_line = -math.inf
+        if not disable and self.tty:
+            from tqdm import tqdm
 
-    def update(step: int, total_: int, info: dict) -> None:
-        if state["last"] is None:
-            bar.n = step
-            bar.last_print_n = step
-            bar.start_t = time.time()
-            state["last"] = step
-            bar.refresh()
+            self.bar = tqdm(total=total, unit="step", dynamic_ncols=True, smoothing=0.1,
+                            file=self.stream)
+
+    def __call__(self, step: int, total: int, info: dict) -> None:
+        if self.disable:
             return
-        if step > state["last"]:
-            bar.update(step - state["last"])
-            state["last"] = step
-        if "n_mobile" in info:
-            bar.set_postfix(mobile=info["n_mobile"], refresh=False)
+        now = time.monotonic()
+        if self.first is None:
+            self.first = (step, now)
+            if self.bar is not None:
+                self.bar.n = self.bar.last_print_n = step
+                self.bar.start_t = time.time()
+                self.bar.refresh()
+        if self.bar is not None:
+            if step > self.bar.n:
+                self.bar.update(step - self.bar.n)
+            if "n_mobile" in info:
+                self.bar.set_postfix(mobile=info["n_mobile"], refresh=False)
+            return
+        if now - self.last_line < LOG_EVERY_S and step < total:
+            return
+        self.last_line = now
+        s0, t0 = self.first
+        rate = (step - s0) / (now - t0) if now > t0 and step > s0 else math.nan
+        left = f", about {(total - step) / rate:.0f} s left" if rate > 0 else ""
+        mob = f", {info['n_mobile']} mobile" if "n_mobile" in info else ""
+        speed = f", {rate:.0f} steps/s" if rate > 0 else ""
+        print(f"rainslide: step {step}/{total} ({100 * step / max(total, 1):.1f} %)"
+              f"{speed}{mob}{left}", file=self.stream, flush=True)
 
-    return bar, update
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _fail(cmd: str, err: BaseException) -> None:
+    from .rundir import describe_os_error
+
+    text = describe_os_error(err) if isinstance(err, OSError) else str(err)
+    print(f"rainslide {cmd}: {text}", file=sys.stderr)
 
 
 def _cmd_run(args) -> int:
@@ -49,19 +85,27 @@ def _cmd_run(args) -> int:
                                  "integer >= 1")
             scene = scene.with_steps(args.steps)
     except (SceneError, OSError) as err:
-        print(f"rainslide run: {err}", file=sys.stderr)
+        _fail("run", err)
         return EXIT_USAGE
-    bar, update = _progress_bar(scene.steps, disable=args.quiet)
+    progress = _Progress(scene.steps, disable=args.quiet)
     try:
         summary = run(scene, Path(args.out), resume=args.resume, overwrite=args.overwrite,
-                      progress=update)
-    except (RunDirError, SceneError) as err:
-        bar.close()
-        print(f"rainslide run: {err}", file=sys.stderr)
+                      progress=progress)
+    except (RunDirError, SceneError, OSError) as err:
+        progress.close()
+        _fail("run", err)
         return EXIT_USAGE
-    bar.close()
+    progress.close()
+    if summary["status"] == "failed":
+        _fail("run", RuntimeError(summary["message"]))
+        return EXIT_IO
+    res = summary.get("resumed_from")
+    if res:
+        skipped = res["skipped"]
+        print(f"resumed from checkpoints/{res['checkpoint']}"
+              + (f" (skipped {len(skipped)} invalid: {'; '.join(skipped)})" if skipped else ""))
     ft = summary["first_trigger_time"]
-    print(f"{summary['status']}: {summary['message']}")
+    print(f"{summary['message']}")
     print(f"  mode {summary['mode']}, {summary['steps']} steps, t = {summary['time']:g}, "
           f"wall {summary['wall_time']:.1f} s, {summary['n_particles']} particles")
     print(f"  first trigger time: {'none' if ft is None else f'{ft:g}'}, "
@@ -76,8 +120,14 @@ def _cmd_run(args) -> int:
 
 def _cmd_analyze(args) -> int:
     from . import analysis  # written by coupling-analysis; imported only when asked for
+    from .rundir import RunDirError
 
-    paths = analysis.analyze(Path(args.run_dir), out_dir=Path(args.out) if args.out else None)
+    try:
+        paths = analysis.analyze(Path(args.run_dir),
+                                 out_dir=Path(args.out) if args.out else None)
+    except (RunDirError, OSError) as err:
+        _fail("analyze", err)
+        return EXIT_USAGE
     for p in paths:
         print(p)
     return EXIT_OK
@@ -87,7 +137,11 @@ def _cmd_verify(args) -> int:
     from hydro import verify  # written by hydro-verify; imported only when asked for
 
     out = Path(args.out) if args.out else Path("verify")
-    paths = verify.run_study(out, quick=True) if args.quick else verify.run_study(out)
+    try:
+        paths = verify.run_study(out, quick=True) if args.quick else verify.run_study(out)
+    except OSError as err:
+        _fail("verify", err)
+        return EXIT_USAGE
     for p in paths:
         p = Path(p)
         if p.suffix in (".txt", ".md", ".csv") and p.is_file():
@@ -108,10 +162,20 @@ def _cmd_scenes(args) -> int:
     return EXIT_OK
 
 
+def _version() -> str:
+    import importlib.metadata as md
+
+    try:
+        return md.version("rainslide")
+    except md.PackageNotFoundError:  # pragma: no cover - running from a bare checkout
+        return "unknown"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rainslide", description="Rain-induced landslide "
                                 "simulation: fractal/fractional infiltration + particles.")
     p.add_argument("-v", "--verbose", action="store_true", help="log to stderr (INFO)")
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("run", help="run a scene into a run directory")
@@ -145,7 +209,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.verbose:
         logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    return args.func(args)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:  # outside a run (a run checkpoints and returns itself)
+        print(f"rainslide {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":  # pragma: no cover

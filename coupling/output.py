@@ -7,23 +7,28 @@
     DIR/triggers.csv        particle,trigger_time,x0,y0,z0,radius,mass
     DIR/particles.pvd       ParaView collection of DIR/snapshots/particles_NNNNNN.vtu
     DIR/columns.npz         z, t, theta (nt, ncol, nz+1) k-scaled, xy (ncol, 2), k (ncol,)
-    DIR/columns.xdmf/.h5    the same as a meshio XDMF time series (one polyline per column)
-    DIR/checkpoints/step_NNNNNNNNN.npz
+    DIR/columns.xdmf + .h5  the same as a meshio XDMF time series (one polyline per column)
+    DIR/checkpoints/step_NNNNNNNNN.npz (+ .sha256, its checksum)
     DIR/run.log
 
 Floats in the CSV files are written with ``repr`` so a value read back is the value written,
 bit for bit (this is what makes a resumed run's files identical to an uninterrupted one's).
+Every file is written atomically (:func:`atomic_path`: a temporary beside it, fsync, rename),
+so a crash or a full disk leaves the previous version or none, never a half-written file.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import io
 import json
 import logging
 import math
 import os
 import platform
 import re
-import shutil
+from collections.abc import Iterator
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -42,21 +47,65 @@ def _fmt(v) -> str:
     return repr(float(v))
 
 
+def _fsync_dir(path: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path`` (same suffix) to write; on success it is flushed
+    to disk and renamed over ``path``, on failure removed (no partial file is ever left)."""
+    path = Path(path)
+    tmp = path.with_name(f"{path.stem}.tmp{path.suffix}")
+    try:
+        yield tmp
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except BaseException as err:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        if isinstance(err, OSError):
+            raise _named(err, path) from err
+        raise
+    _fsync_dir(path.parent)
+
+
+def _named(err: OSError, path: Path) -> OSError:
+    """``err`` naming ``path`` (a failed write() names no file of its own)."""
+    if err.filename is not None or err.errno is None:
+        return err
+    return type(err)(err.errno, err.strerror, str(path))
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (see :func:`atomic_path`)."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+
+
 def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    atomic_write_bytes(Path(path), text.encode())
 
 
 # ------------------------------------------------------------------------------------------
 class TimeSeries:
-    """``timeseries.csv``: rows buffered in memory and appended on :meth:`flush`."""
+    """``timeseries.csv``: rows buffered in memory, the file rewritten atomically on
+    :meth:`flush` (at checkpoints and at the end; so it never holds a partial row)."""
 
     def __init__(self, path: Path):
         self.path = Path(path)
         self._rows: list[str] = []
         if not self.path.exists():
-            self.path.write_text(",".join(TIMESERIES_COLUMNS) + "\n")
+            _atomic_write_text(self.path, ",".join(TIMESERIES_COLUMNS) + "\n")
 
     def add(self, step: int, time: float, mean_ke: float, mean_v, n_mobile: int,
             mean_theta: float, mean_mu_d: float) -> None:
@@ -66,8 +115,7 @@ class TimeSeries:
 
     def flush(self) -> None:
         if self._rows:
-            with self.path.open("a") as f:
-                f.writelines(self._rows)
+            _atomic_write_text(self.path, self.path.read_text() + "".join(self._rows))
             self._rows.clear()
 
     def truncate_after(self, step: int, every: int, final: int | None = None) -> None:
@@ -115,13 +163,12 @@ def write_vtu(path: Path, positions: np.ndarray, point_data: dict[str, np.ndarra
     cells = [("vertex", np.arange(n, dtype=np.int64).reshape(-1, 1))]
     mesh = meshio.Mesh(np.asarray(positions, dtype=float), cells,
                        point_data={k: np.asarray(v) for k, v in point_data.items()})
-    tmp = Path(path).with_name(Path(path).stem + ".tmp.vtu")
-    meshio.write(tmp, mesh, file_format="vtu")
-    os.replace(tmp, path)
+    with atomic_path(Path(path)) as tmp:
+        meshio.write(tmp, mesh, file_format="vtu")
 
 
 def snapshot_point_data(velocities, mobile, theta, radii, masses, trigger_times) -> dict:
-    """The point data of a snapshot (trigger_time inf -> -1)."""
+    """The point data of a snapshot (``trigger_time`` NaN for a particle that never moved)."""
     tt = np.asarray(trigger_times, dtype=float)
     return {
         "mobile": np.asarray(mobile).astype(np.int32),
@@ -129,7 +176,7 @@ def snapshot_point_data(velocities, mobile, theta, radii, masses, trigger_times)
         "theta": np.asarray(theta, dtype=float),
         "radius": np.asarray(radii, dtype=float),
         "mass": np.asarray(masses, dtype=float),
-        "trigger_time": np.where(np.isfinite(tt), tt, -1.0),
+        "trigger_time": np.where(np.isfinite(tt), tt, np.nan),
         "id": np.arange(tt.size, dtype=np.int64),
     }
 
@@ -159,7 +206,9 @@ class ColumnsRecorder:
     """Column profiles at fixed steps, kept in a memory-mapped scratch file until the end.
 
     Frame ``i`` is the state at step ``i * every``; a resumed run rewrites the frames after
-    its checkpoint, so the final ``columns.npz`` is the uninterrupted run's.
+    its checkpoint, so the final ``columns.npz`` is the uninterrupted run's. The scratch file's
+    blocks are allocated up front (``posix_fallocate``): a disk too small is an ``OSError`` here,
+    never a SIGBUS from a memory-mapped page that finds no room later.
     """
 
     def __init__(self, run_dir: Path, every: int, total_steps: int, ncol: int, nz1: int,
@@ -175,13 +224,23 @@ class ColumnsRecorder:
         elif resume and (Path(run_dir) / "columns.npz").exists():
             with np.load(Path(run_dir) / "columns.npz") as f:
                 old = f["theta"]
-        self._mm = np.lib.format.open_memmap(self.path.with_suffix(".new.npy"), mode="w+",
-                                             dtype=np.float64, shape=shape)
+        new = self.path.with_suffix(".tmp.npy")
+        try:
+            self._mm = np.lib.format.open_memmap(new, mode="w+", dtype=np.float64, shape=shape)
+            with open(new, "r+b") as f:
+                os.posix_fallocate(f.fileno(), 0, os.fstat(f.fileno()).st_size)
+        except BaseException as err:
+            self._mm = None
+            with contextlib.suppress(OSError):
+                new.unlink()
+            if isinstance(err, OSError):
+                raise _named(err, self.path) from err
+            raise
         if old is not None:
             n = min(old.shape[0], nframes)
             self._mm[:n] = old[:n]
             del old
-        os.replace(self.path.with_suffix(".new.npy"), self.path)
+        os.replace(new, self.path)
         self.steps: list[int] = []
 
     def due(self, step: int) -> bool:
@@ -199,59 +258,67 @@ class ColumnsRecorder:
         t = np.arange(n) * self.every * self.dt
         self._mm.flush()
         out = Path(run_dir) / "columns.npz"
-        np.savez_compressed(out, z=np.asarray(z, float), t=t, theta=theta,
-                            xy=np.asarray(xy, float), k=np.asarray(k, float))
+        with atomic_path(out) as tmp:
+            np.savez_compressed(tmp, z=np.asarray(z, float), t=t, theta=theta,
+                                xy=np.asarray(xy, float), k=np.asarray(k, float))
         paths = [out]
         if write_xdmf:
             paths += write_columns_xdmf(Path(run_dir) / "columns.xdmf", z, t, theta, xy)
         return paths
 
     def close(self, delete: bool = False) -> None:
+        if self._mm is None:
+            return
         self._mm.flush()
-        del self._mm
+        self._mm = None
         if delete and self.path.exists():
             self.path.unlink()
 
 
 def write_columns_xdmf(path: Path, z: np.ndarray, t: np.ndarray, theta: np.ndarray,
                        xy: np.ndarray) -> list[Path]:
-    """The columns as a meshio XDMF time series: points (x, y, -z), one polyline per column.
+    """The columns as a meshio XDMF time series (``columns.xdmf`` + ``columns.h5``).
 
-    Written with meshio's ``Binary`` data format (no HDF5 needed): the raw arrays go to
-    ``columns_xdmf/columnsN.bin`` next to ``columns.xdmf``.
+    One polyline per column, its points at (x, y, L - z): depth z below the surface turned into
+    height above the base plane, the particles' frame (base at 0), so columns and particles
+    overlay in ParaView. The HDF5 file is named relative to the ``.xdmf``, so meshio and
+    ParaView read it from any working directory.
     """
     import meshio
 
     path = Path(path)
+    z = np.asarray(z, float)
     ncol, nz1 = theta.shape[1], theta.shape[2]
     pts = np.zeros((ncol * nz1, 3))
     pts[:, 0] = np.repeat(xy[:, 0], nz1)
     pts[:, 1] = np.repeat(xy[:, 1], nz1)
-    pts[:, 2] = -np.tile(np.asarray(z, float), ncol)
+    pts[:, 2] = np.tile(z[-1] - z, ncol)
     base = np.arange(ncol)[:, None] * nz1
     seg = np.stack([base + np.arange(nz1 - 1)[None, :], base + np.arange(1, nz1)[None, :]],
                    axis=-1).reshape(-1, 2)
-    bindir = path.parent / f"{path.stem}_xdmf"
-    if bindir.exists():
-        shutil.rmtree(bindir)
-    bindir.mkdir()
+    h5 = path.with_suffix(".h5")
+    tmp_x, tmp_h5 = path.with_name(f"{path.stem}.tmp.xdmf"), h5.with_name(f"{h5.stem}.tmp.h5")
     cwd = os.getcwd()
     try:
-        # meshio writes the .bin files into the working directory
-        os.chdir(bindir)
-        with meshio.xdmf.TimeSeriesWriter(path.name, data_format="Binary") as w:
+        # meshio writes the .h5 into the working directory, under the .xdmf's stem
+        os.chdir(path.parent)
+        with meshio.xdmf.TimeSeriesWriter(tmp_x.name) as w:
             w.write_points_cells(pts, [("line", seg)])
             for i, ti in enumerate(t):
                 w.write_data(float(ti), point_data={"theta": np.ascontiguousarray(
                     theta[i].reshape(-1))})
+        os.chdir(cwd)
+        text = tmp_x.read_text().replace(f">{tmp_h5.name}:", f">{h5.name}:")
+        with open(tmp_h5, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp_h5, h5)
+        _atomic_write_text(path, text)
     finally:
         os.chdir(cwd)
-    text = (bindir / path.name).read_text()
-    text = re.sub(r">(\s*)(" + re.escape(path.stem) + r"\d+\.bin)(\s*)<",
-                  lambda m: f">{m.group(1)}{bindir.name}/{m.group(2)}{m.group(3)}<", text)
-    _atomic_write_text(path, text)
-    (bindir / path.name).unlink()
-    return [path, bindir]
+        for f in (tmp_x, tmp_h5):
+            with contextlib.suppress(OSError):
+                f.unlink()
+    return [path, h5]
 
 
 # ------------------------------------------------------------------------------------------
@@ -295,9 +362,18 @@ def checkpoint_path(run_dir: Path, step: int) -> Path:
     return Path(run_dir) / "checkpoints" / f"step_{step:09d}.npz"
 
 
+class CheckpointError(ValueError):
+    """A checkpoint file that fails its checksum or cannot be read."""
+
+
+def _sha_path(path: Path) -> Path:
+    return Path(path).with_name(Path(path).name + ".sha256")
+
+
 def save_checkpoint(run_dir: Path, step: int, dem_state: dict | None, hydro_state: dict,
                     meta: dict, keep: int = 3, arrays: dict | None = None) -> Path:
-    """Write ``checkpoints/step_NNNNNNNNN.npz`` atomically and keep the latest ``keep``.
+    """Write ``checkpoints/step_NNNNNNNNN.npz`` atomically with its SHA-256 beside it
+    (``.npz.sha256``) and keep the latest ``keep``.
 
     ``arrays`` are the run's own arrays (e.g. the water content last handed to the DEM).
     """
@@ -309,15 +385,20 @@ def save_checkpoint(run_dir: Path, step: int, dem_state: dict | None, hydro_stat
     flat["meta"] = np.asarray(json.dumps(meta))
     path = checkpoint_path(run_dir, step)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.npz")
-    np.savez(tmp, **flat)
-    os.replace(tmp, path)
+    buf = io.BytesIO()
+    np.savez(buf, **flat)
+    data = buf.getvalue()
+    atomic_write_bytes(path, data)
+    _atomic_write_text(_sha_path(path), hashlib.sha256(data).hexdigest() + "\n")
     for old in list_checkpoints(run_dir)[:-keep]:
         old.unlink()
+        with contextlib.suppress(FileNotFoundError):
+            _sha_path(old).unlink()
     return path
 
 
 def list_checkpoints(run_dir: Path) -> list[Path]:
+    """The checkpoint files of a run directory, oldest first (valid or not)."""
     d = Path(run_dir) / "checkpoints"
     if not d.is_dir():
         return []
@@ -326,13 +407,48 @@ def list_checkpoints(run_dir: Path) -> list[Path]:
 
 def load_checkpoint(path: Path) -> tuple[dict | None, dict, dict]:
     """(dem state or None, hydro state, meta) of a checkpoint file; meta["arrays"] holds the
-    run's own arrays."""
-    with np.load(path, allow_pickle=False) as f:
-        flat = {k: f[k] for k in f.files}
-    meta = json.loads(str(flat.pop("meta")))
+    run's own arrays. Raises :class:`CheckpointError` if the file fails its checksum (where
+    one was written) or cannot be read."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+        sha = _sha_path(path)
+        if sha.exists():
+            want = sha.read_text().strip()
+            got = hashlib.sha256(data).hexdigest()
+            if got != want:
+                raise CheckpointError(f"checkpoint {path.name} is corrupt: SHA-256 {got[:12]}... "
+                                      f"differs from the {want[:12]}... written with it")
+        with np.load(io.BytesIO(data), allow_pickle=False) as f:
+            flat = {k: f[k] for k in f.files}
+        meta = json.loads(str(flat.pop("meta")))
+    except CheckpointError:
+        raise
+    except Exception as err:  # noqa: BLE001 - zip, CRC, EOF, JSON, key errors all mean corrupt
+        raise CheckpointError(f"checkpoint {path.name} cannot be read: "
+                              f"{type(err).__name__}: {err}") from err
     meta["arrays"] = _unflatten(flat, "run")
     dem_state = _unflatten(flat, "dem") if any(k.startswith("dem/") for k in flat) else None
     return dem_state, _unflatten(flat, "hydro"), meta
+
+
+def latest_valid_checkpoint(run_dir: Path) -> tuple[Path, tuple[dict | None, dict, dict],
+                                                    list[str]]:
+    """The newest checkpoint that loads, its contents, and why each newer one was skipped.
+
+    Raises :class:`CheckpointError` naming every reason when none is valid.
+    """
+    skipped: list[str] = []
+    for path in reversed(list_checkpoints(run_dir)):
+        try:
+            return path, load_checkpoint(path), skipped
+        except CheckpointError as err:
+            log.warning("%s", err)
+            skipped.append(str(err))
+    where = Path(run_dir) / "checkpoints"
+    if not skipped:
+        raise CheckpointError(f"{str(where)!r} holds no checkpoints/step_*.npz")
+    raise CheckpointError(f"no valid checkpoint in {str(where)!r}: " + "; ".join(skipped))
 
 
 # ------------------------------------------------------------------------------------------

@@ -15,6 +15,11 @@ equal the uninterrupted run's bit for bit. SIGINT (Ctrl-C) is turned into a stop
 event with a checkpoint (status ``"interrupted"``); a non-finite state or a mean kinetic energy
 above ``dem.max_kinetic_energy`` stops the run (status ``"diverged"``) without overwriting the
 last good checkpoint.
+
+The run directory is locked for the life of the run, ``overwrite`` removes only the files a run
+writes, and a full or read-only disk stops the run with status ``"failed"`` and a one-line
+reason (``coupling.rundir``); ``--resume`` then continues from the newest checkpoint that
+passes its checksum.
 """
 
 from __future__ import annotations
@@ -22,7 +27,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import shutil
 import signal
 import time
 from collections.abc import Callable
@@ -30,51 +34,30 @@ from pathlib import Path
 
 import numpy as np
 
-from . import output
+from . import output, rundir
 from .exchange import Hydrology, ParticleMap, k_field
+from .rundir import RunDirError
 from .scene import Scene
 
 log = logging.getLogger(__name__)
 
-RUN_DIR_MARKERS = ("summary.json", "run.log", "checkpoints")
-
-
-class RunDirError(ValueError):
-    """The run directory cannot be used as asked (exists, or has nothing to resume)."""
+__all__ = ["Diverged", "Run", "RunDirError", "run", "static_failure"]
 
 
 class Diverged(RuntimeError):
     """The particle state became non-finite or its kinetic energy exploded."""
 
 
-# ------------------------------------------------------------------------------------------
-def prepare_run_dir(out_dir: Path, overwrite: bool = False, resume: bool = False) -> Path:
-    """Create ``out_dir`` for a new run, or check it for a resume.
+class _QuietFileHandler(logging.FileHandler):
+    """A log file that stays silent when the disk is full (the run reports that itself)."""
 
-    A non-empty directory is refused unless ``overwrite`` (and then only if it is a run
-    directory, so a typo cannot wipe an unrelated folder) or ``resume``.
-    """
-    out_dir = Path(out_dir)
-    if resume:
-        if not output.list_checkpoints(out_dir):
-            raise RunDirError(f"out={str(out_dir)!r} is invalid for --resume: it holds no "
-                              "checkpoints/step_*.npz")
-        return out_dir
-    if out_dir.exists() and any(out_dir.iterdir()):
-        if not overwrite:
-            raise RunDirError(f"out={str(out_dir)!r} is invalid: the directory exists and is not "
-                              "empty; pass --overwrite to replace it or --resume to continue it")
-        if not any((out_dir / m).exists() for m in RUN_DIR_MARKERS):
-            raise RunDirError(f"out={str(out_dir)!r} is invalid: it is not a run directory (no "
-                              f"{' / '.join(RUN_DIR_MARKERS)}); refusing to delete it")
-        shutil.rmtree(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    return out_dir
+    def handleError(self, record: logging.LogRecord) -> None:  # noqa: N802 - logging's name
+        pass
 
 
 @contextlib.contextmanager
 def _log_to(path: Path):
-    handler = logging.FileHandler(path, mode="a")
+    handler = _QuietFileHandler(path, mode="a")
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     handler.setLevel(logging.INFO)
     root = logging.getLogger()
@@ -127,7 +110,8 @@ class Run:
                  overwrite: bool = False,
                  progress: Callable[[int, int, dict], None] | None = None):
         self.scene = scene
-        self.out = prepare_run_dir(out_dir, overwrite=overwrite, resume=resume)
+        self.out = Path(out_dir)
+        self.overwrite = overwrite
         self.resume = resume
         self.progress = progress
         self.res = scene.resolved
@@ -144,7 +128,26 @@ class Run:
 
     # --------------------------------------------------------------------------------------
     def execute(self) -> dict:
-        """Run to the end (or interruption / divergence); returns the summary dict."""
+        """Run to the end (or interruption / divergence / a failed write); returns the summary
+        dict. Raises :class:`RunDirError` when the run directory cannot be used as asked."""
+        rundir.check_out_dir(self.out)
+        with rundir.RunDirLock(self.out, "run"):
+            self._checkpoint_found = None
+            if self.resume:
+                try:
+                    self._checkpoint_found = output.latest_valid_checkpoint(self.out)
+                except output.CheckpointError as err:
+                    raise RunDirError(f"out={str(self.out)!r} is invalid for --resume: "
+                                      f"{err}") from err
+            rundir.prepare(self.out, overwrite=self.overwrite, resume=self.resume)
+            reserve = rundir.SpaceReserve(self.out)
+            reserve.take()
+            try:
+                return self._execute_locked(reserve)
+            finally:
+                reserve.release()
+
+    def _execute_locked(self, reserve: rundir.SpaceReserve) -> dict:
         with _log_to(self.out / "run.log"):
             log.info("%s scene %r (%s) into %s", "resuming" if self.resume else "starting",
                      self.scene.name, self.scene.mode, self.out)
@@ -157,10 +160,19 @@ class Run:
                     self._run_first_trigger()
                 else:
                     self._run_coupled()
+            except OSError as err:
+                reserve.release()  # room for summary.json and the log lines below
+                self.status = "failed"
+                self.message = (f"{rundir.describe_os_error(err)}; the run stopped at step "
+                                f"{self.step}. Free space (or fix the permissions), then "
+                                "continue with --resume: the last good checkpoint is kept")
             finally:
                 self.wall = self.wall_before + time.perf_counter() - t0
             summary = self._summary()
-            output.write_summary(self.out / "summary.json", summary)
+            try:
+                output.write_summary(self.out / "summary.json", summary)
+            except OSError as err:
+                log.error("cannot write summary.json: %s", rundir.describe_os_error(err))
             log.info("%s at step %d (t=%g): %s", self.status, self.step, self.step * self.dt,
                      self.message)
             return summary
@@ -363,8 +375,8 @@ class Run:
                               self.positions0, self.radii, self.masses)
 
     def _restore(self, hyd: Hydrology, ts: output.TimeSeries | None) -> None:
-        path = output.list_checkpoints(self.out)[-1]
-        dem_state, hyd_state, meta = output.load_checkpoint(path)
+        path, (dem_state, hyd_state, meta), skipped = self._checkpoint_found
+        self.resumed_from = {"checkpoint": path.name, "skipped": skipped}
         if meta["scene"] != output._json_safe(self._scene_key()):
             raise RunDirError(f"scene={self.scene.source!r} is invalid for --resume: it differs "
                               f"from the scene of the run in {str(self.out)!r} (only the step "
@@ -386,7 +398,9 @@ class Run:
         if ts is not None:
             ts.truncate_after(self.step, self.res["output"]["timeseries_every"], self.total)
         self._prune_snapshots()
-        log.info("resumed from %s (step %d)", path.name, self.step)
+        log.info("resumed from %s (step %d)%s", path.name, self.step,
+                 f"; skipped {len(skipped)} newer, invalid: " + "; ".join(skipped)
+                 if skipped else "")
 
     def _prune_snapshots(self) -> None:
         d = self.out / "snapshots"
@@ -637,6 +651,7 @@ class Run:
             "message": self.message,
             "dem_config": dem_config,
             "mode": self.scene.mode,
+            "resumed_from": getattr(self, "resumed_from", None),
         }
 
 

@@ -66,7 +66,7 @@ def test_overwrite_never_deletes_a_foreign_directory(tmp_path, scene_file, capsy
     (out / "thesis.tex").write_text("precious")
     assert main(["run", str(scene_file), "--out", str(out), "-q", "--overwrite"]) == EXIT_USAGE
     assert (out / "thesis.tex").read_text() == "precious"
-    assert "not a run directory" in capsys.readouterr().err
+    assert "the first: 'thesis.tex'" in capsys.readouterr().err
 
 
 def test_resume_needs_a_checkpoint_and_the_same_scene(tmp_path, scene_file, capsys):

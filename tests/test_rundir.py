@@ -1,0 +1,399 @@
+"""The run directory never loses data: --overwrite, locks, full disks, corrupt checkpoints,
+unwritable outputs, and a confined analysis (issue: reliability)."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import shutil
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+from test_run import _files_equal, tiny
+
+from coupling import output, rundir
+from coupling.analysis_io import list_snapshots
+from coupling.cli import EXIT_IO, EXIT_OK, EXIT_USAGE, _Progress, main
+from coupling.run import RunDirError, run
+from coupling.scene import loads_scene
+
+FILES = ("timeseries.csv", "triggers.csv", "particles.pvd")
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return loads_scene(tiny(), "tiny.toml")
+
+
+@pytest.fixture(scope="module")
+def reference(scene, tmp_path_factory):
+    """The uninterrupted run every fault test is compared with, bit for bit."""
+    out = tmp_path_factory.mktemp("ref") / "run"
+    s = run(scene, out)
+    assert s["status"] == "completed" and s["first_trigger_time"] is not None
+    return out
+
+
+def _same_as_reference(ref, out):
+    for name in FILES:
+        _files_equal(ref, out, name)
+    for p in (ref / "snapshots").iterdir():
+        _files_equal(ref, out, f"snapshots/{p.name}")
+    with np.load(ref / "columns.npz") as a, np.load(out / "columns.npz") as b:
+        for k in a.files:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def _no_partial_files(out):
+    """No 0-byte file that looks finished and no temporary of an atomic write is left."""
+    for p in out.rglob("*"):
+        if p.is_file():
+            assert ".tmp" not in p.name, p
+            assert p.stat().st_size > 0, p
+
+
+# ------------------------------------------------------------------------------------------
+# --overwrite removes only what a run writes
+# ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("marker", ["summary.json", "run.log", "checkpoints"])
+def test_overwrite_keeps_foreign_files_and_names_the_first(tmp_path, scene, marker, capsys):
+    out = tmp_path / "proj"
+    (out / "data").mkdir(parents=True)
+    (out / "data" / "thesis.tex").write_text("precious")
+    if marker == "checkpoints":
+        (out / marker).mkdir()
+    else:
+        (out / marker).write_text("{}")
+    with pytest.raises(RunDirError, match=r"the first: 'data/thesis.tex'"):
+        run(scene, out, overwrite=True)
+    assert (out / "data" / "thesis.tex").read_text() == "precious"
+    assert (out / marker).exists()
+
+
+def test_overwrite_replaces_a_previous_run_completely(tmp_path, scene, reference):
+    out = tmp_path / "again"
+    shutil.copytree(reference, out)
+    (out / "snapshots" / "particles_999999.vtu").write_text("stale")  # a longer old run's
+    (out / "analysis").mkdir()
+    (out / "analysis" / "report.md").write_text("old report")
+    s = run(scene, out, overwrite=True)
+    assert s["status"] == "completed"
+    assert not (out / "snapshots" / "particles_999999.vtu").exists()
+    assert not (out / "analysis").exists()
+    _same_as_reference(reference, out)
+
+
+def test_foreign_file_patterns():
+    assert rundir.is_own("snapshots/particles_000100.vtu")
+    assert rundir.is_own("checkpoints/step_000000100.npz.sha256")
+    assert not rundir.is_own("snapshots/sub/particles_000100.vtu")  # one segment per '*'
+    assert not rundir.is_own("data/thesis.tmp.tex")
+    assert not rundir.is_own("notes.txt")
+
+
+def test_overwrite_refuses_a_link_out(tmp_path, scene, reference):
+    outside = tmp_path / "elsewhere"
+    outside.mkdir()
+    (outside / "keep.txt").write_text("x")
+    out = tmp_path / "linked"
+    shutil.copytree(reference, out)
+    shutil.rmtree(out / "snapshots")
+    (out / "snapshots").symlink_to(outside, target_is_directory=True)
+    with pytest.raises(RunDirError, match="'snapshots'"):
+        run(scene, out, overwrite=True)
+    assert (outside / "keep.txt").exists()
+
+
+# ------------------------------------------------------------------------------------------
+# one run at a time
+# ------------------------------------------------------------------------------------------
+def test_a_second_run_is_refused_with_the_holders_pid(tmp_path, scene):
+    out = tmp_path / "busy"
+    out.mkdir()
+    holder = subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(f"""
+            import sys, time
+            from coupling.rundir import RunDirLock
+            with RunDirLock({str(out)!r}):
+                print("locked", flush=True)
+                time.sleep(60)
+        """)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with pytest.raises(RunDirError, match=rf"in use by another rainslide process \(pid "
+                                              rf"{holder.pid} run\)"):
+            run(scene, out)
+        assert not (out / "summary.json").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    # the kernel released the lock of the killed process (kill -9 leaves nothing stale)
+    assert run(scene, out)["status"] == "completed"
+
+
+def test_two_cli_runs_into_one_directory_one_is_refused(tmp_path, scene_toml):
+    out = tmp_path / "race"
+    cmd = [sys.executable, "-m", "coupling.cli", "run", str(scene_toml), "--out", str(out),
+           "-q", "--steps", "200"]
+    procs = [subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
+    codes = sorted(rc for rc, _ in results)
+    assert codes == [EXIT_OK, EXIT_USAGE], results
+    err = next(e for rc, e in results if rc == EXIT_USAGE)
+    assert ("in use by another rainslide process" in err or "is not empty" in err), err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.fixture
+def scene_toml(tmp_path):
+    p = tmp_path / "tiny.toml"
+    p.write_text(tiny())
+    return p
+
+
+# ------------------------------------------------------------------------------------------
+# a full disk: one line, nothing half-written, summary "failed", resume after freeing space
+# ------------------------------------------------------------------------------------------
+@contextlib.contextmanager
+def _tmpfs(path, size):
+    path.mkdir(parents=True, exist_ok=True)
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs here ({r.stderr.strip() or 'not root'}); "
+                    "the full-disk test needs one")
+    try:
+        yield path
+    finally:
+        subprocess.run(["umount", "-l", str(path)], check=False)
+
+
+def test_full_disk_fails_cleanly_and_resumes_bit_identically(tmp_path, scene, scene_toml,
+                                                           reference, capsys):
+    # the disk's use at step 150 of the same run, measured on a roomy tmpfs (deterministic:
+    # the same files of the same sizes); a disk of that size fills up at the next checkpoint
+    used = {}
+
+    def probe(step, total, info):
+        if step == 150:
+            used["150"] = shutil.disk_usage(roomy).used
+
+    roomy = tmp_path / "roomy"
+    with _tmpfs(roomy, "64m"):
+        run(scene, roomy / "run", progress=probe)
+    fs = tmp_path / "fs"
+    with _tmpfs(fs, str(used["150"] + 8192)):
+        out = fs / "run"
+        rc = main(["run", str(scene_toml), "--out", str(out), "-q"])
+        err = capsys.readouterr().err
+        assert rc == EXIT_IO, err
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and "Traceback" not in err, err
+        assert "No space left on device" in lines[0] and "free space there:" in lines[0]
+        assert str(out) in lines[0]
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["status"] == "failed" and "No space left" in summary["message"]
+        assert 150 <= summary["steps"] < 300
+        _no_partial_files(out)
+        assert output.list_checkpoints(out), "at least the first checkpoint was written"
+        # free space, then resume: the uninterrupted run's files, bit for bit
+        subprocess.run(["mount", "-o", "remount,size=64m", str(fs)], check=True)
+        assert main(["run", str(scene_toml), "--out", str(out), "-q", "--resume"]) == EXIT_OK
+        capsys.readouterr()
+        _same_as_reference(reference, out)
+        _no_partial_files(out)
+        assert not (out / rundir.RESERVE_NAME).exists()
+
+
+def test_disk_too_small_for_the_column_record_fails_up_front(tmp_path, scene_toml, capsys):
+    text = tiny().replace("columns_every = 50", "columns_every = 1")
+    text = text.replace("steps = 300", "steps = 3000")
+    scene_toml.write_text(text)
+    fs = tmp_path / "fs"
+    with _tmpfs(fs, "256k"):  # the record needs 3001 x 12 x 13 x 8 B = 3.7 MB
+        rc = main(["run", str(scene_toml), "--out", str(fs / "run"), "-q"])
+        err = capsys.readouterr().err
+        assert rc == EXIT_IO and "columns" in err and "No space left" in err, err
+        assert len(err.strip().splitlines()) == 1
+        _no_partial_files(fs / "run")
+
+
+# ------------------------------------------------------------------------------------------
+# corrupt checkpoints
+# ------------------------------------------------------------------------------------------
+def _truncate(p):
+    p.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+
+
+def _flip(p):
+    b = bytearray(p.read_bytes())
+    b[len(b) // 2] ^= 0x10
+    p.write_bytes(bytes(b))
+
+
+def _empty(p):
+    p.write_bytes(b"")
+
+
+@pytest.mark.parametrize("damage", [_truncate, _flip, _empty], ids=["truncated", "bitflip",
+                                                                      "empty"])
+def test_corrupt_newest_checkpoint_resumes_from_the_previous(tmp_path, scene, reference, damage,
+                                                            capsys, scene_toml):
+    out = tmp_path / "run"
+    shutil.copytree(reference, out)
+    newest = output.list_checkpoints(out)[-1]
+    assert newest.name == "step_000000300.npz"
+    damage(newest)
+    assert main(["run", str(scene_toml), "--out", str(out), "-q", "--resume"]) == EXIT_OK
+    said = capsys.readouterr().out
+    assert "resumed from checkpoints/step_000000200.npz" in said
+    assert "step_000000300.npz" in said  # the one skipped, and why
+    _same_as_reference(reference, out)
+
+
+def test_bitflip_in_a_checkpoint_without_checksum_is_caught_by_the_zip_crc(tmp_path, reference):
+    out = tmp_path / "old"
+    shutil.copytree(reference, out)
+    newest = output.list_checkpoints(out)[-1]
+    output._sha_path(newest).unlink()  # as written before checksums
+    output.load_checkpoint(newest)  # still loads
+    b = bytearray(newest.read_bytes())
+    i = b.find(b"dem/positions")
+    b[i + 200] ^= 0x01  # inside the array data
+    newest.write_bytes(bytes(b))
+    with pytest.raises(output.CheckpointError, match="step_000000300.npz"):
+        output.load_checkpoint(newest)
+
+
+def test_no_valid_checkpoint_is_one_clear_line(tmp_path, reference, scene_toml, capsys):
+    out = tmp_path / "run"
+    shutil.copytree(reference, out)
+    for p in output.list_checkpoints(out):
+        _empty(p)
+    assert main(["run", str(scene_toml), "--out", str(out), "-q", "--resume"]) == EXIT_USAGE
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no valid checkpoint" in err[0] and "step_000000100.npz" in err[0]
+
+
+# ------------------------------------------------------------------------------------------
+# unwritable outputs, missing folders, a confined analysis
+# ------------------------------------------------------------------------------------------
+def test_out_naming_a_file_is_one_line(tmp_path, scene_toml, capsys):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    assert main(["run", str(scene_toml), "--out", str(f), "-q"]) == EXIT_USAGE
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not a directory" in err[0]
+    assert f.read_text() == "x"
+
+
+def test_read_only_mount_is_one_line(tmp_path, scene_toml, capsys):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(ro)],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a read-only tmpfs here ({r.stderr.strip()})")
+    try:
+        for out in (ro, ro / "sub"):
+            assert main(["run", str(scene_toml), "--out", str(out), "-q"]) == EXIT_USAGE
+            err = capsys.readouterr().err.strip().splitlines()
+            assert len(err) == 1 and "Read-only file system" in err[0], err
+    finally:
+        subprocess.run(["umount", "-l", str(ro)], check=False)
+
+
+def test_analyze_a_missing_folder_is_one_line(tmp_path, capsys):
+    assert main(["analyze", str(tmp_path / "nope")]) == EXIT_USAGE
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no such directory" in err[0]
+
+
+def test_analyze_reads_nothing_outside_the_run_directory(tmp_path, reference):
+    out = tmp_path / "run"
+    shutil.copytree(reference, out)
+    secret = tmp_path / "secret.vtu"
+    shutil.copy(out / "snapshots" / "particles_000000.vtu", secret)
+    entries = output.read_pvd(out / "particles.pvd")
+    output.write_pvd(out / "particles.pvd", entries + [(9.0, "../secret.vtu"),
+                                                       (9.5, str(secret))])
+    listed = [p for _, p in list_snapshots(out)]
+    assert len(listed) == len(entries)
+    assert all(p.resolve().is_relative_to(out.resolve()) for p in listed)
+
+
+def test_analyze_holds_the_run_lock(tmp_path, reference, capsys):
+    out = tmp_path / "run"
+    shutil.copytree(reference, out)
+    with rundir.RunDirLock(out):
+        assert main(["analyze", str(out)]) == EXIT_USAGE
+    assert "in use by another rainslide process" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------------------
+# the first hour
+# ------------------------------------------------------------------------------------------
+def test_progress_without_a_terminal_is_periodic_lines(monkeypatch):
+    import coupling.cli as cli
+
+    buf = io.StringIO()
+    p = _Progress(1000, disable=False, stream=buf)
+    assert p.bar is None
+    monkeypatch.setattr(cli, "LOG_EVERY_S", 0.0)
+    for step in (0, 500, 1000):
+        p(step, 1000, {"n_mobile": 3})
+        time.sleep(0.01)
+    p.close()
+    text = buf.getvalue()
+    assert "\r" not in text
+    lines = text.splitlines()
+    assert len(lines) == 3 and lines[-1].startswith("rainslide: step 1000/1000 (100.0 %)")
+    assert "3 mobile" in lines[1] and "steps/s" in lines[1] and "s left" in lines[1]
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    import importlib.metadata as md
+
+    assert capsys.readouterr().out.strip() == f"rainslide {md.version('rainslide')}"
+
+
+def test_completed_message_printed_once(tmp_path, scene_toml, capsys):
+    assert main(["run", str(scene_toml), "--out", str(tmp_path / "r"), "-q", "--steps",
+                 "50"]) == EXIT_OK
+    out = capsys.readouterr().out
+    assert out.splitlines()[0] == "completed 50 steps"
+
+
+def test_never_triggered_particles_carry_nan(reference):
+    import meshio
+
+    m = meshio.read(reference / "snapshots" / "particles_000000.vtu")
+    tt = m.point_data["trigger_time"]
+    assert np.all(np.isnan(tt))  # nothing has moved at t = 0
+    last = sorted((reference / "snapshots").iterdir())[-1]
+    tt = meshio.read(last).point_data["trigger_time"]
+    assert np.all(np.isnan(tt) | (tt >= 0)) and not np.any(tt < 0)
+
+
+def test_columns_xdmf_reads_from_any_working_directory(reference, tmp_path, monkeypatch):
+    import meshio
+
+    monkeypatch.chdir(tmp_path)
+    with meshio.xdmf.TimeSeriesReader(str(reference / "columns.xdmf")) as r:
+        points, _ = r.read_points_cells()
+        t, data, _ = r.read_data(r.num_steps - 1)
+    with np.load(reference / "columns.npz") as c:
+        np.testing.assert_array_equal(data["theta"], c["theta"][-1].reshape(-1))
+        assert t == pytest.approx(c["t"][-1])
+        # columns in the particles' frame: the surface at height L, the bottom on the base
+        z = c["z"]
+        np.testing.assert_array_equal(points[: z.size, 2], z[-1] - z)
