@@ -196,13 +196,30 @@ def _rain_coefficients(pb: FractalProblem, t: float, n: int) -> np.ndarray:
     return b0 * np.exp(-x) - f * t * kummer_e(p, x)
 
 
-def _rain_profile(pb: FractalProblem, xi: np.ndarray, t: float,
-                  uniform: int | None = None) -> tuple[np.ndarray, int]:
+def _rain_terms(pb: FractalProblem, t: float) -> int:
+    """Sine terms the rain-phase series needs at time t > 0 (before the N_MAX cap)."""
     p = 1.0 / pb.alpha
     ts = t**pb.alpha
     scale = max(pb.a * t, pb.d + pb.d_rate * t, 1e-300)
     x1 = pb.D * (math.pi / pb.L_star) ** 2 * ts
-    n = _n_terms(x1, 2 * pb.d / math.pi, 2 * (pb.a + pb.d_rate) * t / math.pi, p, TOL * scale)
+    return _n_terms(x1, 2 * pb.d / math.pi, 2 * (pb.a + pb.d_rate) * t / math.pi, p, TOL * scale)
+
+
+def _projection_terms(pb: FractalProblem) -> int:
+    """Sine terms of the rain-phase solution at T_r that the after-rain projection needs
+    (1e-3 of the rain tolerance, before the N_MAX cap)."""
+    tsr = pb.rain_duration**pb.alpha
+    scale = max(pb.a * pb.rain_duration, pb.d + pb.d_rate * pb.rain_duration, 1e-300)
+    x1 = pb.D * (math.pi / pb.L_star) ** 2 * tsr
+    return _n_terms(x1, 2 * pb.d / math.pi, 2 * (pb.a + pb.d_rate) * pb.rain_duration / math.pi,
+                    1.0 / pb.alpha, 1e-3 * TOL * scale)
+
+
+def _rain_profile(pb: FractalProblem, xi: np.ndarray, t: float,
+                  uniform: int | None = None) -> tuple[np.ndarray, int]:
+    p = 1.0 / pb.alpha
+    ts = t**pb.alpha
+    n = _rain_terms(pb, t)
     if n > N_MAX:
         log.warning("analytic: t=%g needs %d terms, truncated at %d", t, n, N_MAX)
         n = N_MAX
@@ -226,10 +243,7 @@ class _AfterRain:
         # rain-phase sine coefficients at T_r, to the same tolerance as the rain profile
         scale = max(pb.a * self.Tr, pb.d + pb.d_rate * self.Tr, 1e-300)
         self.scale = scale
-        x1 = pb.D * (math.pi / pb.L_star) ** 2 * self.tsr
-        self.nr = min(N_MAX, _n_terms(x1, 2 * pb.d / math.pi,
-                                      2 * (pb.a + pb.d_rate) * self.Tr / math.pi, self.p,
-                                      1e-3 * TOL * scale))
+        self.nr = min(N_MAX, _projection_terms(pb))
         self.c_r = _rain_coefficients(pb, self.Tr, self.nr)
         self._w0 = np.zeros(0)
 
@@ -290,6 +304,113 @@ class _AfterRain:
 
 
 # --------------------------------------------------------------------------------------------
+# cost estimate (formulas only: nothing is summed)
+# --------------------------------------------------------------------------------------------
+#: the most series work one solve may take, in sine-term evaluations (one term of one output
+#: time; an after-rain projection product counts 1/100). Measured on one core (nz = 100, 101
+#: outputs): 0.3-0.5 us per term for non-integer p = 1/alpha and for alpha = 1 (the 64-node
+#: quadrature or the full asymptotic series per term), 0.05-0.13 us for other integer p
+#: (whose asymptotic series terminates), up to 2x more on a loaded machine: WORK_MAX takes
+#: about 2 s (4 s loaded) at the slow rate.
+WORK_MAX = 4_000_000
+_HUGE = 10**18  # the term count reported when the formula's x1 underflows (D t^alpha ~ 0)
+_PRODUCTS_PER_TERM = 100  # after-rain projection: ~9 ns per (mode, sine term) product
+#: backend suggested instead of the analytic series
+_INSTEAD = "use method='abm' (or 'fipy' / 'skfem')"
+
+
+def _after_terms(pb: FractalProblem, t: float) -> int:
+    """Cosine terms the after-rain series needs at t > rain_duration (before the N_MAX cap).
+
+    The formula of :meth:`_AfterRain.profile` with its amplitude 2 max_k |w_k| k^2 (k <= 64,
+    which needs the projection) replaced by the bound 20 theta_r (1 + 1 / sqrt(x1_r)),
+    theta_r = max(a T_r, d + d_rate T_r): 2.4..18.5 times theta_r (1 + x1_r^-1/2) over 220
+    measured problems (alpha 0.2..1, D 1e-3..1, beta 2 and 2.5, T_r 0.05..5); it enters
+    through a log, so the count is over-estimated by at most a few percent.
+    """
+    p = 1.0 / pb.alpha
+    Tr = pb.rain_duration
+    ts = t**pb.alpha
+    tsr = Tr**pb.alpha
+    dts = ts - tsr
+    scale = max(pb.a * Tr, pb.d + pb.d_rate * Tr, 1e-300)
+    mu1 = pb.D * (0.5 * math.pi / pb.L_star) ** 2
+    x1r = pb.D * (math.pi / pb.L_star) ** 2 * tsr
+    theta_r = max(pb.a * Tr, pb.d + pb.d_rate * Tr)
+    amp = 20 * theta_r * (1 + 1 / math.sqrt(x1r)) + 2 * pb.d_rate * t
+    tol_abs = TOL * max(scale, pb.d + pb.d_rate * t)
+    n = 16
+    if amp > 0 and dts > 0:
+        arg = math.log(max(amp / (tol_abs * math.pi**2), 1.0)) / (4 * mu1 * dts)
+        n = max(n, math.ceil(min(math.sqrt(arg), 1e18)) + 1)
+    if pb.d_rate > 0:
+        n = max(n, _n_terms(mu1 * ts * 4, 0.0, 2 * pb.d_rate * t, p, tol_abs))
+    return n
+
+
+def series_cost(problem: FractalProblem, t_eval) -> dict:
+    """What the Fourier solution of ``problem`` at the times ``t_eval`` would cost, from the
+    term-count formulas alone (microseconds): ``terms_max`` (the most terms one output time
+    needs) and the time ``t_max`` needing them, ``projection_terms`` (sine terms of the
+    after-rain projection, 0 without one) and ``work`` (sine-term evaluations in all, the
+    projection's products counted 1/100, see ``WORK_MAX``)."""
+    t_eval = np.asarray(t_eval, dtype=float).ravel()
+    work = 0.0
+    terms_max, t_max = 0, 0.0
+    after_max = 0
+    for t in t_eval:
+        t = float(t)
+        if t <= 0:
+            continue
+        after = t > problem.rain_duration
+        try:
+            n = min(_after_terms(problem, t) if after else _rain_terms(problem, t), _HUGE)
+        except (ZeroDivisionError, OverflowError):  # x1 underflows: unboundedly many terms
+            n = _HUGE
+        work += n
+        if after:
+            after_max = max(after_max, n)
+        if n > terms_max:
+            terms_max, t_max = n, t
+    nr = 0
+    if after_max:
+        try:
+            nr = min(_projection_terms(problem), _HUGE)
+        except (ZeroDivisionError, OverflowError):
+            nr = _HUGE
+        work += nr + nr * (64 + min(after_max, N_MAX)) / _PRODUCTS_PER_TERM
+    return {"terms_max": terms_max, "t_max": t_max, "projection_terms": nr, "work": work}
+
+
+def refuses(problem, t_eval) -> str | None:
+    """None if the series solves ``problem`` at ``t_eval`` correctly (no term cap reached) and
+    within ``WORK_MAX`` (a few seconds), else the reason, naming the terms and the limit."""
+    if not isinstance(problem, FractalProblem) or _fractal_reason(problem) is not None:
+        return None  # the Mittag-Leffler expansion (fractional) bounds its own modes
+    t_eval = np.asarray(t_eval, dtype=float).ravel()
+    npos = int(np.count_nonzero(t_eval > 0))
+    if 16 * npos > WORK_MAX:  # every output time t > 0 sums at least 16 terms
+        return (f"the Fourier series needs at least {16 * npos} term evaluations over "
+                f"{npos} output times t > 0, more than its limit WORK_MAX={WORK_MAX} (a few "
+                f"seconds); {_INSTEAD}, or fewer output times")
+    c = series_cost(problem, t_eval)
+    if c["terms_max"] > N_MAX:
+        return (f"the Fourier series needs {c['terms_max']} terms at t={c['t_max']:g}, more "
+                f"than its limit N_MAX={N_MAX} (the sum would be truncated, the result wrong); "
+                f"{_INSTEAD}")
+    if c["projection_terms"] > N_MAX:
+        return (f"the after-rain projection needs {c['projection_terms']} sine terms at "
+                f"t=rain_duration={problem.rain_duration:g}, more than its limit "
+                f"N_MAX={N_MAX} (the result would be wrong); {_INSTEAD}")
+    if c["work"] > WORK_MAX:
+        return (f"the Fourier series needs {c['work']:.3g} term evaluations over "
+                f"{np.size(t_eval)} output times (up to {c['terms_max']} terms at "
+                f"t={c['t_max']:g}), more than its limit WORK_MAX={WORK_MAX} (a few seconds); "
+                f"{_INSTEAD}, or fewer output times")
+    return None
+
+
+# --------------------------------------------------------------------------------------------
 # public API
 # --------------------------------------------------------------------------------------------
 def _fractal_reason(problem: FractalProblem) -> str | None:
@@ -329,6 +450,9 @@ def theta(problem: FractalProblem, z: np.ndarray, t: float) -> np.ndarray:
     z = np.asarray(z, dtype=float)
     if np.any(z < 0) or np.any(z > problem.L * (1 + 1e-12)):
         raise ValueError(f"z={z!r} is invalid: depths must lie in [0, L={problem.L}]")
+    why = refuses(problem, [t])
+    if why is not None:
+        raise ValueError(f"t={t!r} is invalid for the analytic solution of this problem: {why}")
     return _profile(problem, np.clip(z, 0, problem.L) ** (problem.beta / 2) / problem.L_star,
                     t, None)[0]
 

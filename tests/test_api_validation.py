@@ -5,11 +5,13 @@ neighbours of each refused call still give physically right numbers.
 """
 
 import math
+import time
 
 import numpy as np
 import pytest
 
 import hydro
+from hydro import analytic
 
 BASE = dict(L=1.0, D=1.0, alpha=1.0, beta=2.0, a=1.0)
 
@@ -112,3 +114,45 @@ def test_valid_solve_matches_the_analytic_series():
     # boundary data are exact
     assert np.allclose(ref.theta[:, 0], 0.5 * np.array(te), atol=1e-12)
     assert np.allclose(ref.theta[:, -1], 0.1 + 0.05 * np.array(te), atol=1e-12)
+
+
+# --------------------------------------------------------------------------- analytic extremes
+def test_analytic_refuses_extremes_up_front_and_names_terms_limit_and_backend():
+    p = _fractal(D=1e-6, alpha=0.05, a=0.04, d_rate=0.01)
+    assert "analytic" not in hydro.methods(p)
+    assert hydro.methods(p) == ["abm", "fipy", "skfem"]
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match=r"method='analytic'.*needs \d+ terms at t=.*"
+                                         r"N_MAX=200000.*method='abm'"):
+        hydro.solve(p, 10.0, method="analytic", nz=50, dt=1e-2)
+    assert time.perf_counter() - t0 < 1.0  # a formula, not a sum (it ran > 60 s before)
+    with pytest.raises(ValueError, match=r"^t=1.0 is invalid.*needs \d+ terms"):
+        analytic.theta(p, np.array([0.5]), 1.0)
+
+
+def test_analytic_refuses_too_much_work_over_many_outputs():
+    # 172835 terms at t = 0.01 (below N_MAX, ~1 s at 101 outputs), but 2000 output times
+    p = _fractal(D=1e-8, a=0.04)
+    with pytest.raises(ValueError, match=r"term evaluations over 2000 output times.*"
+                                         r"WORK_MAX=4000000.*method='abm'"):
+        hydro.solve(p, 1.0, method="analytic", nz=20, t_eval=np.linspace(0.01, 1.0, 2000))
+    assert "analytic" in hydro.methods(p, 1.0, t_eval=[0.5, 1.0])
+    assert "analytic" not in hydro.methods(p, 1.0, t_eval=np.linspace(0.01, 1.0, 2000))
+
+
+@pytest.mark.parametrize("alpha, D, d, d_rate, rain", [
+    (1.0, 1e-6, 0.0, 0.0, math.inf), (0.75, 0.05, 0.0, 0.01, 0.3), (0.5, 0.01, 0.0, 0.0, 0.5),
+    (1.0, 1e-3, 0.01, 0.01, 0.5), (0.2, 0.01, 0.0, 0.0, 0.5),
+])
+def test_analytic_term_estimate_bounds_the_sum(alpha, D, d, d_rate, rain, caplog):
+    p = _fractal(D=D, alpha=alpha, a=0.04, d=d, d_rate=d_rate, rain_duration=rain)
+    assert "analytic" in hydro.methods(p, 1.0)
+    with caplog.at_level("WARNING", logger="hydro.analytic"):
+        s = hydro.solve(p, 1.0, method="analytic", nz=40)
+    assert "truncated" not in caplog.text
+    est = analytic.series_cost(p, s.t)["terms_max"]
+    assert s.stats["terms_max"] <= est <= 1.05 * s.stats["terms_max"]
+    # the series is the solution: boundary data exact, and within the maximum principle
+    assert np.allclose(s.theta[:, -1], d + d_rate * s.t, rtol=0, atol=1e-10)
+    assert s.theta.min() >= -1e-10  # round-off of g + q + series, q ~ L^2 / D
+    assert s.theta.max() <= max(0.04 * min(1.0, rain), d + d_rate) + 1e-10
