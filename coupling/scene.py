@@ -8,21 +8,31 @@ fills every default and returns a :class:`Scene`: the *resolved scene* (a plain 
 into ``summary.json``) plus the typed objects a run needs (the hydro problem of eq. (2) or
 eq. (1), the noise, the ``dem.DEMConfig``).
 
-What a scene builds depends on what it has:
+A scene says what it is with the required key ``scene.mode``:
 
-- no ``[particles]`` / ``[dem]``: a hydrology-only run (``Scene.mode == "hydro"``);
-- ``dem.stop = "first_trigger"``: the triggering time of the resting configuration, hydrology
-  advanced and the Mohr-Coulomb check of eq. (9) evaluated, particles never moved
-  (``"first_trigger"``);
-- otherwise a full coupled run (``"coupled"``).
+- ``"hydro"``: a hydrology-only run (no ``[particles]`` / ``[dem]``);
+- ``"first_trigger"``: the triggering time of the resting configuration, hydrology advanced
+  and the Mohr-Coulomb check of eq. (9) evaluated, particles never moved;
+- ``"coupled"``: a full coupled run.
+
+Everything a run cannot do is refused here, before it starts: every number has a finite
+documented range (:func:`key_reference`, ``docs/scenes.md``), the step counts fit the
+9-digit checkpoint names (:data:`STEP_LIMIT`), the estimated memory fits the machine's
+available memory, ``scene.threads`` fits the usable cores, ``scene.arch`` names an
+architecture whose driver is present, the DEM step is below the explicit stability bound of
+:mod:`dem.stability`, an explicit hydrology corrector is within its stability limit and the
+particles lie inside the container.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import inspect
+import logging
 import math
+import os
 import re
 from dataclasses import dataclass, field
 from importlib import resources
@@ -36,6 +46,17 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+log = logging.getLogger(__name__)
+
+MODES = ("coupled", "first_trigger", "hydro")
+STEP_LIMIT = 999_999_999
+"""Most steps of a run (DEM steps, or hydrology steps): checkpoint names have 9 digits."""
+MAX_SCENE_BYTES = 1 << 20
+"""Largest scene file accepted (a scene is a few kB; this keeps parsing well under 1 s)."""
+PARTICLE_BYTES = 1024
+"""Memory per particle used by the estimate (``dem.Simulation.memory_bytes`` is ~0.6 kB at
+48 neighbours; the initial-state builder and the run's NumPy copies add the rest)."""
+
 
 class SceneError(ValueError):
     """An invalid scene: the message names the dotted key, the value and what is allowed."""
@@ -46,7 +67,12 @@ class SceneError(ValueError):
 # ------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Key:
-    """One scene key: its TOML type, default, and an optional check with its description."""
+    """One scene key: its TOML type, default, an optional check with its description, and
+    its meaning (``doc``) for the key reference.
+
+    ``required`` keys have no default; ``default_doc`` describes a default that is derived
+    from other keys (then ``default`` is ``None``).
+    """
 
     kind: str  # "int" | "float" | "str" | "bool" | "list" | "any"
     default: Any = None
@@ -54,6 +80,9 @@ class Key:
     allowed: str = ""
     choices: tuple = ()
     item: str | None = None  # element kind of a "list"
+    doc: str = ""
+    required: bool = False
+    default_doc: str = ""
 
 
 def _type_ok(kind: str, v: Any) -> bool:
@@ -76,8 +105,53 @@ _TYPE_TEXT = {"int": "an integer", "float": "a number", "str": "a string", "bool
               "list": "an array", "any": "a value"}
 
 
+def _show(v: Any, limit: int = 120) -> str:
+    """``repr(v)``, safe for any value (huge integers, long strings, deep nesting)."""
+    if isinstance(v, int) and not isinstance(v, bool) and abs(v) >= 10**60:
+        return f"<an integer of {len(str(abs(v))) if abs(v) < 10**4000 else 'over 4000'} digits>"
+    try:
+        text = repr(v)
+    except (ValueError, RecursionError):
+        text = f"<{type(v).__name__}>"
+    return text if len(text) <= limit else text[:limit - 5] + " ...>"
+
+
 def _fail(path: str, value: Any, allowed: str) -> SceneError:
-    return SceneError(f"{path}={value!r} is invalid: {path} must be {allowed}")
+    return SceneError(f"{path}={_show(value)} is invalid: {path} must be {allowed}")
+
+
+def _fmt(x: float) -> str:
+    """A bound as written in the key reference: 0, 90, 1e6, 0.95, 2**32 - 1 ..."""
+    if isinstance(x, int) and not isinstance(x, bool):
+        return "2**32 - 1" if x == 2**32 - 1 else str(x)
+    if x == int(x) and abs(x) < 1e5:
+        return str(int(x))
+    return f"{x:g}".replace("e+0", "e").replace("e-0", "e-").replace("e+", "e")
+
+
+def _num(kind: str, default: Any, lo: float, hi: float | None, doc: str, *,
+         lo_open: bool = False, hi_open: bool = False, inf: bool = False, note: str = "",
+         default_doc: str = "") -> Key:
+    """A number key with the range lo..hi (``hi=None``: bounded by the machine checks)."""
+    word = "an integer" if kind == "int" else "a number"
+    if hi is None:
+        allowed = f"{word} {'>' if lo_open else '>='} {_fmt(lo)}"
+    else:
+        allowed = (f"{word} in {'(' if lo_open else '['}{_fmt(lo)}, {_fmt(hi)}"
+                   f"{')' if hi_open else ']'}")
+    if inf:
+        allowed += " or inf"
+    if note:
+        allowed += f" ({note})"
+
+    def check(v: Any) -> bool:
+        if inf and v == math.inf:
+            return True
+        ok_lo = v > lo if lo_open else v >= lo
+        ok_hi = hi is None or (v < hi if hi_open else v <= hi)
+        return bool(ok_lo and ok_hi)
+
+    return Key(kind, default, check, allowed, doc=doc, default_doc=default_doc)
 
 
 def _validate_key(path: str, spec: Key, v: Any) -> Any:
@@ -94,91 +168,202 @@ def _validate_key(path: str, spec: Key, v: Any) -> Any:
             if x not in spec.choices:
                 raise _fail(path, v, f"one of {list(spec.choices)}" if spec.kind != "list"
                             else f"a list drawn from {list(spec.choices)}")
-    if spec.kind == "float":
-        v = float(v)
-        if math.isnan(v):
-            raise _fail(path, v, spec.allowed or "a number")
+    if spec.kind == "float" and isinstance(v, float) and math.isnan(v):
+        raise _fail(path, v, spec.allowed or "a number")
+    # the range is checked on the value as given (exact for integers of any size), so the
+    # float conversion below cannot overflow
     if spec.check is not None and not spec.check(v):
         raise _fail(path, v, spec.allowed)
+    if spec.kind == "float":
+        v = float(v)
     return v
-
-
-def _pos(v):
-    return math.isfinite(v) and v > 0
-
-
-def _nonneg(v):
-    return math.isfinite(v) and v >= 0
 
 
 def _int_ge(n):
     return lambda v: v >= n
 
 
+_MEM = "bounded by the memory check"
+
 SCHEMA: dict[str, dict[str, Key]] = {
     "scene": {
-        "name": Key("str", None),
-        "seed": Key("int", 0, _int_ge(0), "an integer >= 0"),
-        "arch": Key("str", "cpu", choices=("cpu", "cuda", "vulkan", "gpu")),
-        "threads": Key("int", 0, _int_ge(0), "an integer >= 0 (0: Taichi's default)"),
+        "mode": Key("str", None, choices=MODES, required=True,
+                    doc="what the scene runs: 'coupled' (hydrology + moving particles), "
+                        "'first_trigger' (hydrology + the Mohr-Coulomb check of eq. 9 on the "
+                        "resting particles, stops at the first trigger) or 'hydro' "
+                        "(hydrology only, no [particles] / [dem])"),
+        "name": Key("str", None, lambda v: 0 < len(v) <= 200, "a string of 1 to 200 characters",
+                    doc="name of the run", default_doc="the file name without .toml"),
+        "seed": _num("int", 0, 0, 2**32 - 1, "seed of every random draw (initial state, "
+                     "parameter variations, noise, k(x, y))"),
+        "arch": Key("str", "cpu", choices=("cpu", "cuda", "vulkan", "gpu"),
+                    allowed="an architecture available here",
+                    doc="Taichi backend of the particles; 'cuda' needs a loadable libcuda and a "
+                        "/dev/nvidia* device, 'vulkan' a loadable libvulkan and a GPU device "
+                        "node, 'gpu' either (refused on a machine without)"),
+        "threads": Key("int", 0, _int_ge(0), "an integer in [0, the usable cores]",
+                       doc="size of the CPU thread pool, 0: one per usable core; at most the "
+                           "usable cores (CPU affinity and cgroup quota): the threads path's "
+                           "workers spin-wait for each other, so more threads than cores only "
+                           "slow it down"),
     },
     "rain": {
-        "a": Key("float", 1.0, _nonneg, "a finite number >= 0"),
-        "duration": Key("float", 1.0, lambda v: v > 0, "a number > 0 (inf allowed)"),
+        "a": _num("float", 1.0, 0.0, 1e3, "rain rate: the surface water content grows as "
+                  "theta(0, t) = a t while it rains (eq. 3)"),
+        "duration": _num("float", 1.0, 1e-9, 1e9, "rain duration; afterwards the surface is a "
+                         "no-flux boundary", inf=True),
     },
     "hydro": {
-        "equation": Key("str", "fractal", choices=("fractal", "fractional")),
-        "method": Key("str", None, choices=("abm", "caputo-abm")),
-        "alpha": Key("float", 1.0, lambda v: 0 < v <= 1, "in (0, 1]"),
-        "beta": Key("float", 2.0, _pos, "a finite number > 0 (fractional: in (1, 2])"),
-        "D": Key("float", None, _pos, "a finite number > 0"),
-        "D0": Key("float", None, _pos, "a finite number > 0"),
-        "gamma": Key("float", None, lambda v: 0 <= v < 2, "in [0, 2)"),
-        "d": Key("float", 0.0, _nonneg, "a finite number >= 0"),
-        "d_rate": Key("float", 0.0, _nonneg, "a finite number >= 0"),
-        "L": Key("float", 10.0, _pos, "a finite number > 0"),
-        "nz": Key("int", 50, _int_ge(2), "an integer >= 2"),
-        "dt": Key("float", None, _pos, "a finite number > 0"),
-        "noise": Key("float", 0.0, _nonneg, "a finite number >= 0"),
-        "noise_modes": Key("int", 8, _int_ge(1), "an integer >= 1"),
-        "noise_frequency": Key("float", 1.0, _nonneg, "a finite number >= 0"),
-        "k_sigma": Key("float", 0.0, _nonneg, "a finite number >= 0"),
-        "corrector": Key("str", "solve"),
-        "t_end": Key("float", None, _pos, "a finite number > 0"),
+        "equation": Key("str", "fractal", choices=("fractal", "fractional"),
+                        doc="'fractal': eq. (2) (Hausdorff derivatives); 'fractional': eq. (1) "
+                            "(Caputo in time, Riesz in space)"),
+        "method": Key("str", None, choices=("abm", "caputo-abm"),
+                      doc="solver: 'abm' for eq. (2), 'caputo-abm' for eq. (1)",
+                      default_doc="the one of hydro.equation"),
+        "alpha": _num("float", 1.0, 0.0, 1.0, "time order alpha", lo_open=True),
+        "beta": _num("float", 2.0, 0.1, 4.0, "space order beta (z* = z^(beta/2))",
+                     note="fractional: in (1, 2]"),
+        "D": _num("float", None, 0.0, 1e6, "constant diffusivity D", lo_open=True,
+                  default_doc="100 unless hydro.D0 / hydro.gamma are given"),
+        "D0": _num("float", None, 0.0, 1e6, "D(z) = D0 z^-gamma (give with hydro.gamma, not "
+                   "with hydro.D)", lo_open=True, default_doc="none"),
+        "gamma": _num("float", None, 0.0, 2.0, "exponent of D(z) = D0 z^-gamma", hi_open=True,
+                      default_doc="none"),
+        "d": _num("float", 0.0, 0.0, 1e3, "bottom water content theta(L, t) = d + d_rate t"),
+        "d_rate": _num("float", 0.0, 0.0, 1e3, "growth rate of the bottom water content"),
+        "L": _num("float", None, 1e-3, 1e6, "column length (depth of the soil column)",
+                  default_doc="the deposit's thickness particles.nz x lattice spacing "
+                              "(coupled / first_trigger), 10 (hydro)"),
+        "nz": _num("int", 50, 2, None, "cells of each column", note=_MEM),
+        "dt": _num("float", None, 1e-12, 1e6, "step of the hydrology in t* = t^alpha",
+                   note=f"and at most {STEP_LIMIT} steps; 'pece' / 'iterate': within the "
+                        "corrector's stability limit",
+                   default_doc="dem.dt (coupled / first_trigger), 1e-3 (hydro)"),
+        "noise": _num("float", 0.0, 0.0, 100.0, "amplitude of the stochastic forcing delta(z, t) "
+                      "of eq. (2), one independent field per column"),
+        "noise_modes": _num("int", 8, 1, 10_000, "sine modes of the noise"),
+        "noise_frequency": _num("float", 1.0, 0.0, 1e6, "largest temporal frequency of the "
+                                "noise"),
+        "k_sigma": _num("float", 0.0, 0.0, 10.0, "spread of k(x, y) = max(0, 1 + k_sigma N(0, 1)) "
+                        "of eq. (8)"),
+        "corrector": Key("str", "solve", choices=("solve", "pece", "iterate"),
+                         doc="corrector of the abm scheme: 'solve' (implicit, unconditionally "
+                             "stable), 'pece' / 'iterate' (explicit, step-limited); "
+                             "'solve' only for hydro.equation='fractional'"),
+        "t_end": _num("float", None, 1e-12, 1e9, "end time of a hydrology-only run",
+                      note=f"and at most {STEP_LIMIT} steps of hydro.dt",
+                      default_doc="dem.steps x dem.dt (coupled / first_trigger; any other "
+                                  "value is refused), 2 x rain.duration or 1 (hydro)"),
         "columns": Key("list", [1, 1], lambda v: len(v) == 2 and min(v) >= 1,
-                       "[nx, ny] with integers >= 1", item="int"),
+                       "[nx, ny] with integers >= 1", item="int",
+                       doc="columns along x and y of a hydrology-only run (coupled scenes use "
+                           "particles.nx, particles.ny)",
+                       default_doc="[1, 1] (hydro), [particles.nx, particles.ny] (coupled / "
+                                   "first_trigger; any other value is refused)"),
     },
     "particles": {
-        "kind": Key("str", "simulation1", choices=("simulation1", "simulation2")),
-        "nx": Key("int", 30, _int_ge(1), "an integer >= 1"),
-        "ny": Key("int", 10, _int_ge(1), "an integer >= 1"),
-        "nz": Key("int", 10, _int_ge(1), "an integer >= 1"),
+        "kind": Key("str", "simulation1", choices=("simulation1", "simulation2"),
+                    doc="initial state: dem.initial.simulation1 (equal radii, Sec. 3.1) or "
+                        "simulation2 (random radii, Sec. 3.2)"),
+        "nx": _num("int", 30, 1, None, "particles along x (down-slope)", note=_MEM),
+        "ny": _num("int", 10, 1, None, "particles along y (across)", note=_MEM),
+        "nz": _num("int", 10, 1, None, "layers of particles (normal to the slope)", note=_MEM),
     },
     "dem": {
-        "integrator": Key("str", None, choices=("euler", "heun", "verlet")),
-        "dt": Key("float", 1e-3, _pos, "a finite number > 0"),
-        "steps": Key("int", 1000, _int_ge(1), "an integer >= 1"),
-        "stop": Key("str", "none", choices=("none", "first_trigger")),
-        "max_kinetic_energy": Key("float", 1e3, _pos,
-                                  "a finite number > 0 (bound on the mean kinetic energy)"),
+        "integrator": Key("str", None, choices=("euler", "heun", "verlet"),
+                          doc="'euler' (eq. 14), 'heun' (eq. 15) or velocity 'verlet'",
+                          default_doc="euler for simulation1, heun for simulation2"),
+        "dt": _num("float", 1e-3, 1e-12, 1.0, "time step of the particles",
+                   note="and at most the stability bound of dem.stability"),
+        "steps": _num("int", 1000, 1, STEP_LIMIT, "steps of the run (checkpoint names have 9 "
+                      "digits)"),
+        "max_kinetic_energy": _num("float", 1e3, 0.0, 1e12, "the run stops as diverged when "
+                                   "the mean kinetic energy exceeds this", lo_open=True),
     },
     "coupling": {
-        "exchange_interval": Key("int", 10, _int_ge(1), "an integer >= 1 (DEM steps)"),
+        "exchange_interval": _num("int", 10, 1, STEP_LIMIT, "DEM steps between two exchanges "
+                                  "of water content (eq. 8)"),
     },
     "output": {
-        "timeseries_every": Key("int", 10, _int_ge(1), "an integer >= 1 (DEM steps)"),
-        "snapshot_interval": Key("int", 1000, _int_ge(0), "an integer >= 0 (DEM steps, 0: none)"),
-        "checkpoint_interval": Key("int", 10000, _int_ge(0),
-                                   "an integer >= 0 (DEM steps, 0: only at the end)"),
-        "keep_checkpoints": Key("int", 3, _int_ge(1), "an integer >= 1"),
-        "columns_every": Key("int", 100, _int_ge(0), "an integer >= 0 (steps, 0: none)"),
+        "timeseries_every": _num("int", 10, 1, STEP_LIMIT, "DEM steps between two rows of "
+                                 "timeseries.csv"),
+        "snapshot_interval": _num("int", 1000, 0, STEP_LIMIT, "DEM steps between two particle "
+                                  "snapshots (0: none)"),
+        "checkpoint_interval": _num("int", 10000, 0, STEP_LIMIT, "steps between two "
+                                    "checkpoints (0: only at the end)"),
+        "keep_checkpoints": _num("int", 3, 1, 1000, "checkpoints kept on disk"),
+        "columns_every": _num("int", 100, 0, STEP_LIMIT, "steps between two frames of the "
+                              "column record columns.npz (0: none)"),
         "write": Key("list", ["timeseries", "triggers", "snapshots", "columns"],
-                     choices=("timeseries", "triggers", "snapshots", "columns"), item="str"),
+                     choices=("timeseries", "triggers", "snapshots", "columns"), item="str",
+                     doc="outputs to write"),
     },
 }
 
 DEFAULT_INTEGRATOR = {"simulation1": "euler", "simulation2": "heun"}
 DEFAULT_FORCE = {"simulation1": "eq10", "simulation2": "eq11"}
+
+# Ranges of the dem.initial.<kind> keyword parameters: (kind, lo, hi, lo_open, doc).
+_INITIAL_SPECS: dict[str, tuple[str, float, float, bool, str]] = {
+    "spacing": ("float", 1e-3, 100.0, False, "lattice spacing of the initial grid (>= "
+                "min_fraction x the contact distance)"),
+    "m0": ("float", 0.0, 1e3, True, "mean particle mass (simulation1)"),
+    "radius": ("float", 1e-3, 10.0, False, "particle radius (simulation1)"),
+    "jitter": ("float", 0.0, 0.5, False, "position jitter, a fraction of the spacing "
+               "(normal, 95 % within it)"),
+    "mass_range": ("float", 0.0, 1.0, False, "mass variation, a fraction of m0 (normal, 95 % "
+                   "within it, clipped at 3.5 sigma)"),
+    "min_fraction": ("float", 0.0, 0.95, False, "no pair starts closer than this fraction of "
+                     "its contact distance"),
+    "density": ("float", 0.0, 1e3, True, "mass density, m = density 4/3 pi R^3 (simulation2)"),
+    "r_min": ("float", 1e-3, 10.0, False, "smallest radius, R ~ U[r_min, r_max] (simulation2)"),
+    "r_max": ("float", 1e-3, 10.0, False, "largest radius (>= r_min; simulation2)"),
+}
+
+# Ranges of the DEMConfig fields: name -> (lo, hi, lo_open, hi_open, note); the meaning is
+# the field's comment in dem/config.py. Physical scale: diameter D = 1, g = 1, m ~ 0.007.
+_DEM_SPECS: dict[str, tuple[float, float, bool, bool, str]] = {
+    "slope_deg": (0.0, 90.0, False, True, ""),
+    "friction_angle_deg": (0.0, 90.0, False, True, ""),
+    "k1": (0.0, 1e3, False, False, ""),
+    "k2": (0.0, 1e3, False, False, ""),
+    "g": (0.0, 1e3, False, False, ""),
+    "c_k0": (0.0, 1e3, False, False, ""),
+    "mu_d0": (0.0, 10.0, False, False, ""),
+    "mu_dlow0": (0.0, 10.0, False, False, ""),
+    "gamma": (0.0, 1e3, False, False, ""),
+    "diameter": (1e-3, 100.0, False, False, ""),
+    "interaction_range": (1e-3, 400.0, False, False,
+                          "and in [diameter, 4 diameter]: the neighbour grid stays finite"),
+    "v_d": (0.0, 100.0, False, False, ""),
+    "k_c": (0.0, 1e3, False, False, ""),
+    "k_theta": (0.0, 1e3, False, False, ""),
+    "k_p": (0.0, 1e3, False, False, ""),
+    "cohesion_depth_gradient": (0.0, 100.0, False, False, ""),
+    "cohesion_variation": (0.0, 1.0, False, False, ""),
+    "friction_variation": (0.0, 0.25, False, False, ""),
+    "gaussian_clip": (0.0, 8.0, True, False, ""),
+    "column_spacing": (1e-3, 1e3, False, False, ""),
+    "wall_stiffness": (0.0, 1e6, False, False, ""),
+    "base_contact_gap": (0.0, 10.0, False, False, ""),
+    "container_length": (0.0, 1e6, True, False,
+                         "and >= the particle block's max(x + R)"),
+    "container_width": (0.0, 1e6, True, False, "and >= the particle block's max(y + R)"),
+    "skin": (0.0, 100.0, True, False, "and <= diameter"),
+    "max_neighbours": (4, 4096, False, False, ""),
+}
+_DEM_DOCS = {
+    "gravity": "gravity on", "base": "the base z = 0 on", "walls": "the container walls on",
+    "triggering": "the Mohr-Coulomb triggering of eq. (9) on (off: every particle moves)",
+    "friction": "the dynamic friction of eq. (13) on", "water": "water content acts (eqs. 7, 8, "
+    "13)",
+    "force": "pair force: 'eq10' (one diameter D) or 'eq11' (R_i + R_j)",
+    "container_length": "L_x; up-slope wall at x = 0, open front at x = L_x (default: the "
+                        "particle block's max(x + R))",
+    "container_width": "W; side walls at y = 0 and y = W (default: the particle block's "
+                       "max(y + R))",
+}
+_GENERIC_BOUND = 1e12  # for a DEMConfig / dem.initial parameter this module does not know yet
 
 
 # ------------------------------------------------------------------------------------------
@@ -205,6 +390,18 @@ def _dem_config_fields() -> dict[str, Any]:
         else:
             out[f.name] = None
     return out
+
+
+_FIELD_COMMENT = re.compile(r"^    (\w+): [^=\n]+= [^#\n]*#\s*(.*)$", re.M)
+
+
+def _dem_field_comments() -> dict[str, str]:
+    """DEMConfig field -> its comment in dem/config.py (the meaning in the key reference)."""
+    try:
+        src = inspect.getsource(demconfig_class())
+    except (OSError, TypeError):
+        return {}
+    return {m.group(1): m.group(2).strip() for m in _FIELD_COMMENT.finditer(src)}
 
 
 def _initial_params(kind: str) -> dict[str, Any]:
@@ -245,6 +442,61 @@ def _plain(v: Any) -> Any:
     return v
 
 
+def _generic_key(default: Any, doc: str) -> Key:
+    kind = _kind_of_default(default)
+    if kind in ("int", "float"):
+        return _num(kind, _plain(default), -_GENERIC_BOUND, _GENERIC_BOUND, doc)
+    return Key(kind if kind != "any" else "float", _plain(default), doc=doc)
+
+
+def particle_keys(kind: str) -> dict[str, Key]:
+    """The keys of ``[particles]`` for ``kind``: SCHEMA's plus dem.initial.<kind>'s."""
+    return dict(_particle_keys(kind))
+
+
+@functools.cache
+def _particle_keys(kind: str) -> dict[str, Key]:
+    keys = dict(SCHEMA["particles"])
+    for name, default in _initial_params(kind).items():
+        spec = _INITIAL_SPECS.get(name)
+        if spec is None:
+            keys[name] = _generic_key(default, f"parameter {name} of dem.initial.{kind}")
+            continue
+        k, lo, hi, lo_open, doc = spec
+        keys[name] = _num(k, _plain(default), lo, hi, doc, lo_open=lo_open,
+                          default_doc="2 r_max" if default is None else "")
+    return keys
+
+
+def dem_keys() -> dict[str, Key]:
+    """The keys of ``[dem]``: SCHEMA's plus every DEMConfig field."""
+    return dict(_dem_keys())
+
+
+@functools.cache
+def _dem_keys() -> dict[str, Key]:
+    keys = dict(SCHEMA["dem"])
+    comments = _dem_field_comments()
+    for name, default in _dem_config_fields().items():
+        if name in keys:
+            continue
+        doc = _DEM_DOCS.get(name) or comments.get(name) or f"DEMConfig.{name}"
+        if name == "force":
+            keys[name] = Key("str", default, choices=("eq10", "eq11"), doc=doc,
+                             default_doc="eq10 for simulation1, eq11 for simulation2")
+        elif name in _DEM_SPECS:
+            lo, hi, lo_open, hi_open, note = _DEM_SPECS[name]
+            kind = "int" if isinstance(lo, int) and isinstance(hi, int) else "float"
+            keys[name] = _num(kind, _plain(default), lo, hi, doc, lo_open=lo_open,
+                              hi_open=hi_open, note=note,
+                              default_doc="inferred" if default is None else "")
+        elif isinstance(default, bool):
+            keys[name] = Key("bool", default, doc=doc)
+        else:
+            keys[name] = _generic_key(default, doc)
+    return keys
+
+
 _NAMED = re.compile(r"^\s*(?:[A-Za-z_]\w*\.)?([A-Za-z_][A-Za-z0-9_]*)\s*=")
 
 
@@ -256,6 +508,48 @@ def _prefix_error(section: str, err: Exception) -> SceneError:
     else:
         msg = f"[{section}]: {msg}"
     return SceneError(msg)
+
+
+# ------------------------------------------------------------------------------------------
+# what this machine can do
+# ------------------------------------------------------------------------------------------
+def available_memory() -> int | None:
+    """Bytes of memory available to a new run: ``MemAvailable`` of /proc/meminfo (else
+    ``os.sysconf`` free pages), capped by a cgroup v2 ``memory.max`` minus what the cgroup
+    uses; ``None`` if nothing can be read."""
+    avail = None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    avail = int(line.split()[1]) * 1024
+                    break
+    except (OSError, ValueError, IndexError):
+        avail = None
+    if avail is None:
+        try:
+            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            avail = None
+    try:
+        with open("/sys/fs/cgroup/memory.max") as f:
+            cap = f.read().strip()
+        if cap != "max":
+            used = 0
+            try:
+                with open("/sys/fs/cgroup/memory.current") as f:
+                    used = int(f.read().strip())
+            except (OSError, ValueError):
+                used = 0
+            free = int(cap) - used
+            avail = free if avail is None else min(avail, free)
+    except (OSError, ValueError):
+        pass
+    return avail
+
+
+def _gib(n: float) -> str:
+    return f"{n / 2**30:.3g} GiB"
 
 
 # ------------------------------------------------------------------------------------------
@@ -274,10 +568,8 @@ class Scene:
 
     @property
     def mode(self) -> str:
-        """"hydro" (no particles), "first_trigger" or "coupled"."""
-        if "dem" not in self.resolved:
-            return "hydro"
-        return "first_trigger" if self.resolved["dem"]["stop"] == "first_trigger" else "coupled"
+        """``scene.mode``: "coupled", "first_trigger" or "hydro"."""
+        return self.resolved["scene"]["mode"]
 
     @property
     def name(self) -> str:
@@ -320,89 +612,263 @@ class Scene:
         return resolve(raw, source=self.source)
 
 
-def _section(raw: dict, name: str, extra_keys: dict[str, Key] | None = None) -> dict:
-    spec = dict(SCHEMA[name])
-    if extra_keys:
-        spec.update(extra_keys)
+def _section(raw: dict, name: str, spec: dict[str, Key] | None = None) -> dict:
+    spec = SCHEMA[name] if spec is None else spec
     given = raw.get(name, {})
     if not isinstance(given, dict):
         raise _fail(name, given, "a table ([" + name + "])")
-    unknown = sorted(set(given) - set(spec))
+    unknown = sorted((k for k in given if k not in spec), key=str)
     if unknown:
         k = unknown[0]
-        raise SceneError(f"{name}.{k}={given[k]!r} is invalid: unknown key {name}.{k}; "
+        raise SceneError(f"{name}.{k}={_show(given[k])} is invalid: unknown key {name}.{k}; "
                          f"allowed keys in [{name}]: {sorted(spec)}")
     out = {}
     for k, s in spec.items():
-        if k in given:
+        if k in given and given[k] is not None:  # (None: not given, in a dict built in Python)
             out[k] = _validate_key(f"{name}.{k}", s, given[k])
+        elif s.required:
+            raise SceneError(f"{name}.{k}=None is invalid: {name}.{k} must be given: "
+                             + (f"one of {list(s.choices)}" if s.choices else s.allowed))
         else:
             out[k] = copy.deepcopy(s.default)
     return out
 
 
 def resolve(raw: dict, source: str = "") -> Scene:
-    """Validate a parsed scene dict and fill its defaults (see the module docstring)."""
+    """Validate a parsed scene dict and fill its defaults (see the module docstring).
+
+    Raises :class:`SceneError` naming the dotted key, the value and what is allowed for
+    anything a run could not do or would do wrongly; builds nothing whose size the scene sets
+    before the memory estimate has passed.
+    """
     if not isinstance(raw, dict):
-        raise SceneError(f"scene={raw!r} is invalid: a scene must be a TOML table")
-    unknown = sorted(set(raw) - set(SCHEMA))
+        raise SceneError(f"scene={_show(raw)} is invalid: a scene must be a TOML table")
+    unknown = sorted((k for k in raw if k not in SCHEMA), key=str)
     if unknown:
-        raise SceneError(f"{unknown[0]}={raw[unknown[0]]!r} is invalid: unknown section "
+        raise SceneError(f"{unknown[0]}={_show(raw[unknown[0]])} is invalid: unknown section "
                          f"[{unknown[0]}]; allowed sections: {list(SCHEMA)}")
     res: dict[str, Any] = {}
-    res["scene"] = _section(raw, "scene")
-    if res["scene"]["name"] is None:
-        res["scene"]["name"] = Path(source).stem if source else "scene"
+    sc = res["scene"] = _section(raw, "scene")
+    mode = sc["mode"]
+    if sc["name"] is None:
+        sc["name"] = (Path(source).stem if source else "scene") or "scene"
+    _check_machine(sc)
     res["rain"] = _section(raw, "rain")
-    has_dem = "dem" in raw or "particles" in raw
-    if "dem" in raw and "particles" not in raw:
-        raise SceneError("particles=None is invalid: a scene with [dem] needs a [particles] "
-                         "table (leave out both for a hydrology-only run)")
-    if "particles" in raw and "dem" not in raw:
-        raise SceneError("dem=None is invalid: a scene with [particles] needs a [dem] table "
-                         "(leave out both for a hydrology-only run)")
-
-    h = _section(raw, "hydro")
-    res["hydro"] = h
-    out = _section(raw, "output")
+    _check_mode_sections(raw, mode)
+    h = res["hydro"] = _section(raw, "hydro")
     res["coupling"] = _section(raw, "coupling")
-    res["output"] = out
-    scene = Scene(resolved=res, source=source, extra={"raw": copy.deepcopy(raw)})
+    res["output"] = _section(raw, "output")
+    given_h = raw.get("hydro", {})
 
-    if has_dem:
-        kind = raw["particles"].get("kind", SCHEMA["particles"]["kind"].default) \
-            if isinstance(raw["particles"], dict) else None
-        if kind not in SCHEMA["particles"]["kind"].choices:
-            _validate_key("particles.kind", SCHEMA["particles"]["kind"], kind)
-        init_keys = {k: Key(_kind_of_default(v), _plain(v)) for k, v in
-                     _initial_params(kind).items()}
-        res["particles"] = _section(raw, "particles", init_keys)
-        _check_initial(kind, res["particles"], res["scene"]["seed"])
-        dem_fields = _dem_config_fields()
-        dem_keys = {k: Key(_kind_of_default(v), _plain(v)) for k, v in dem_fields.items()
-                    if k not in SCHEMA["dem"]}
-        d = _section(raw, "dem", dem_keys)
+    kind = None
+    if mode != "hydro":
+        pk = raw["particles"].get("kind") if isinstance(raw["particles"], dict) else None
+        kind = SCHEMA["particles"]["kind"].default if pk is None else \
+            _validate_key("particles.kind", SCHEMA["particles"]["kind"], pk)
+        p = res["particles"] = _section(raw, "particles", particle_keys(kind))
+        dkeys = dem_keys()
+        d = _section(raw, "dem", dkeys)
         if d["integrator"] is None:
             d["integrator"] = DEFAULT_INTEGRATOR[kind]
-        if "force" in dem_fields and "force" not in raw["dem"]:
+        if "force" in d and ("force" not in raw["dem"] or raw["dem"]["force"] is None):
             d["force"] = DEFAULT_FORCE[kind]
-        scene.dem_config = _build_dem_config(d, dem_fields)
-        # the resolved values are the config's own (after its __post_init__ normalisation)
-        for k in dem_fields:
-            d[k] = _plain(getattr(scene.dem_config, k))
         res["dem"] = d
+        if h["L"] is None:
+            h["L"] = float(p["nz"] * _lattice_spacing(kind, p))
         if h["dt"] is None:
             h["dt"] = d["dt"]
+        run_end = d["steps"] * d["dt"]
         if h["t_end"] is None:
-            h["t_end"] = d["steps"] * d["dt"]
+            h["t_end"] = run_end
+        elif abs(h["t_end"] - run_end) > 1e-9 * max(1.0, run_end):
+            raise _fail("hydro.t_end", h["t_end"], f"dem.steps x dem.dt = {run_end!r} or left "
+                        f"out in scene.mode={mode!r} (the run lasts dem.steps steps)")
+        cols = [p["nx"], p["ny"]]
+        if "columns" in given_h and given_h["columns"] is not None and h["columns"] != cols:
+            raise _fail("hydro.columns", h["columns"], f"[particles.nx, particles.ny] = {cols} "
+                        f"or left out in scene.mode={mode!r} (one column per particle column)")
+        h["columns"] = cols
     else:
+        if h["L"] is None:
+            h["L"] = 10.0
         if h["dt"] is None:
             h["dt"] = 1e-3
         if h["t_end"] is None:
             h["t_end"] = 2.0 * res["rain"]["duration"] if math.isfinite(
                 res["rain"]["duration"]) else 1.0
+    _check_steps(res, mode)
+    _check_memory(res, mode)
+
+    scene = Scene(resolved=res, source=source)
+    if mode != "hydro":
+        p, d = res["particles"], res["dem"]
+        _check_initial(kind, p, sc["seed"])
+        dem_fields = _dem_config_fields()
+        scene.dem_config = _build_dem_config(d, dem_fields)
+        # the resolved values are the config's own (after its __post_init__ normalisation)
+        for k in dem_fields:
+            d[k] = _plain(getattr(scene.dem_config, k))
+        _check_dem_config(scene.dem_config)
+        _check_dem_dt(scene.dem_config, kind, p, d)
+        _check_container(scene.dem_config, kind, p, sc["seed"])
     _build_hydro(scene)
+    scene.extra["raw"] = copy.deepcopy(raw)
     return scene
+
+
+def _check_machine(sc: dict) -> None:
+    """scene.arch must be available here, scene.threads at most the usable cores."""
+    from dem import runtime
+
+    why = runtime.arch_unavailable_reason(sc["arch"]) if sc["arch"] != "cpu" else None
+    if why is not None:
+        raise _fail("scene.arch", sc["arch"], f"one of the architectures available here "
+                    f"{list(runtime.available_arches())} ({why})")
+    cores = runtime.usable_cores()
+    if sc["threads"] > cores:
+        raise _fail("scene.threads", sc["threads"], f"an integer in [0, {cores}] (0: one per "
+                    f"usable core; this process may use {cores} core(s), and the threads "
+                    "path's workers spin-wait for each other, so more threads than cores "
+                    "only slow it down)")
+
+
+def _check_mode_sections(raw: dict, mode: str) -> None:
+    if mode == "hydro":
+        for sec in ("particles", "dem"):
+            if sec in raw:
+                raise SceneError(f"{sec}={_show(raw[sec])} is invalid: scene.mode='hydro' is a "
+                                 f"hydrology-only run and has no [{sec}] table (remove it, or "
+                                 "set scene.mode = 'coupled' or 'first_trigger')")
+        return
+    for sec in ("particles", "dem"):
+        if sec not in raw:
+            raise SceneError(f"{sec}=None is invalid: scene.mode={mode!r} needs a [{sec}] "
+                             "table (a hydrology-only run is scene.mode = 'hydro')")
+
+
+def _lattice_spacing(kind: str, p: dict) -> float:
+    """The initial grid's spacing (dem.initial: ``spacing``, for simulation2 default 2 r_max)."""
+    s = p.get("spacing")
+    if s is None:
+        s = 2.0 * p["r_max"] if kind == "simulation2" else 1.0
+    return float(s)
+
+
+def _hydro_run_end(res: dict, mode: str) -> float:
+    """The last time the hydrology is advanced to (coupled: one exchange beyond the end)."""
+    h = res["hydro"]
+    if mode == "hydro":
+        return h["t_end"]
+    d = res["dem"]
+    return (d["steps"] + res["coupling"]["exchange_interval"]) * d["dt"]
+
+
+def _check_steps(res: dict, mode: str) -> None:
+    """At most STEP_LIMIT steps (DEM steps are range-checked; here the hydrology's)."""
+    h = res["hydro"]
+    t = _hydro_run_end(res, mode)
+    limit = STEP_LIMIT
+    if h["equation"] == "fractional":
+        import hydro.grid
+
+        limit = min(limit, int(getattr(hydro.grid, "MAX_STEPS", limit)))
+    # steps in t* = t^alpha (ColumnBatch) and in t (the run's loop, caputo-abm's grid)
+    span = max(t, t ** h["alpha"])
+    n = span / h["dt"]
+    if n > limit:
+        why = "checkpoint names have 9 digits" if limit == STEP_LIMIT else "caputo-abm's limit"
+        raise _fail("hydro.dt", h["dt"], f">= {span / limit:.6g} here: the run needs {n:.4g} "
+                    f"hydrology steps to t={t:g}, at most {limit} ({why})")
+    if h["equation"] == "fractional" and h["dt"] > h["t_end"] and mode == "hydro":
+        raise _fail("hydro.dt", h["dt"], f"<= hydro.t_end={h['t_end']!r} (at least one step)")
+
+
+def memory_estimate(res: dict, mode: str) -> dict[str, tuple[float, str]]:
+    """Estimated bytes of a run of the resolved scene ``res`` by part, each with the key
+    that sets it: particles, column record, hydrology arrays, event times, time-series
+    buffer. Exact integer arithmetic (sizes such as 2**62 do not overflow)."""
+    h, o, c = res["hydro"], res["output"], res["coupling"]
+    nz1 = h["nz"] + 1
+    parts: dict[str, tuple[float, str]] = {}
+    if mode == "hydro":
+        cx, cy = h["columns"]
+        total = math.ceil(h["t_end"] / h["dt"] - 1e-9)
+        col_key = "hydro.columns"
+        n = 0
+    else:
+        p = res["particles"]
+        cx, cy = p["nx"], p["ny"]
+        n = p["nx"] * p["ny"] * p["nz"]
+        total = res["dem"]["steps"]
+        col_key = "particles." + max(("nx", "ny"), key=lambda k: p[k])
+        big = max(("nx", "ny", "nz"), key=lambda k: p[k])
+        parts["particles"] = (n * PARTICLE_BYTES, f"particles.{big}")
+    ncol = cx * cy
+    # the column record (columns.npz), read back into memory at the end of the run
+    ce = o["columns_every"]
+    if "columns" in o["write"] and ce > 0:
+        frames = total // ce + 1
+        key = max((("output.columns_every", frames), ("hydro.nz", nz1), (col_key, ncol)),
+                  key=lambda kv: kv[1])[0]
+        parts["column record"] = (frames * ncol * nz1 * 8, key)
+    # hydrology: ~12 work arrays of the integrated columns (one without noise) plus the
+    # k-scaled (ncol, nz+1) profiles and their gathers
+    noisy = h["equation"] == "fractal" and h["noise"] > 0
+    nint = ncol if noisy else 1
+    hb = 8 * nz1 * (12 * nint + 3 * ncol)
+    if noisy:
+        hb += 8 * h["noise_modes"] * (nz1 + 3 * ncol)
+    if h["equation"] == "fractional":
+        nsteps = math.ceil(_hydro_run_end(res, mode) / h["dt"])
+        hb += 32 * nsteps  # the shared time grid and its step sizes
+    hkey = "hydro.nz" if nz1 >= max(ncol, 2) else col_key
+    if noisy and h["noise_modes"] > nz1 and h["noise_modes"] > ncol:
+        hkey = "hydro.noise_modes"
+    parts["hydrology"] = (hb, hkey)
+    # event times (a Python set and an array of every exchange / output step)
+    if mode == "hydro":
+        chunk = ce if ce > 0 else max(1, total // 100)
+        every = {"output.columns_every" if ce > 0 else "hydro.t_end": chunk,
+                 "output.checkpoint_interval": o["checkpoint_interval"]}
+    else:
+        every = {"coupling.exchange_interval": c["exchange_interval"]}
+        if "columns" in o["write"] and ce > 0:
+            every["output.columns_every"] = ce
+    events = sum(total // e + 1 for e in every.values() if e > 0)
+    parts["event times"] = (100 * events, min((k for k in every if every[k] > 0),
+                                              key=lambda k: every[k]))
+    # time-series rows, buffered between two checkpoints (first_trigger: the whole run)
+    if mode != "hydro" and "timeseries" in o["write"]:
+        ck = o["checkpoint_interval"]
+        if mode == "first_trigger":
+            rows = total // min(every.values()) + 1
+            tkey = "coupling.exchange_interval"
+        else:
+            rows = (ck if ck > 0 else total) // o["timeseries_every"] + 1
+            tkey = "output.timeseries_every"
+        parts["time series buffer"] = (200 * rows, tkey)
+    if h["equation"] == "fractional":  # the one column's profile at every event time
+        parts["hydrology"] = (parts["hydrology"][0] + 8 * nz1 * events, hkey)
+    return parts
+
+
+def _check_memory(res: dict, mode: str) -> None:
+    parts = memory_estimate(res, mode)
+    total = sum(b for b, _ in parts.values())
+    avail = available_memory()
+    if avail is None:
+        log.warning("available memory unknown: the scene's estimate of %s is not checked",
+                    _gib(total))
+        return
+    if total <= avail:
+        return
+    part, (big, key) = max(parts.items(), key=lambda kv: kv[1][0])
+    sec, name = key.split(".")
+    value = res[sec][name] if sec in res and name in res[sec] else None
+    detail = ", ".join(f"{k} {_gib(b)}" for k, (b, _) in parts.items() if b)
+    raise _fail(key, value, f"smaller: the run needs an estimated {_gib(total)} of memory "
+                f"({detail}; the largest, the {part}, is set by {key}), more than the "
+                f"{_gib(avail)} available on this machine (MemAvailable)")
 
 
 def _check_initial(kind: str, p: dict, seed: int) -> None:
@@ -413,7 +879,7 @@ def _check_initial(kind: str, p: dict, seed: int) -> None:
               and v is not None}
     try:
         getattr(dem.initial, kind)(2, 2, 2, seed=seed, **kwargs)
-    except (ValueError, TypeError) as err:
+    except (ValueError, TypeError, RuntimeError) as err:
         raise _prefix_error("particles", err) from err
 
 
@@ -424,6 +890,57 @@ def _build_dem_config(d: dict, dem_fields: dict):
         return demconfig_class()(**kwargs)
     except (ValueError, TypeError) as err:
         raise _prefix_error("dem", err) from err
+
+
+def _check_dem_config(cfg) -> None:
+    """Cross-key ranges of [dem]: interaction range and skin relative to the diameter."""
+    D = cfg.diameter
+    if not cfg.interaction_range <= 4.0 * D:
+        raise _fail("dem.interaction_range", cfg.interaction_range,
+                    f"in [dem.diameter, 4 dem.diameter] = [{D:g}, {4 * D:g}] (the neighbour "
+                    "grid's cell is the interaction range plus the skin)")
+    if not cfg.skin <= D:
+        raise _fail("dem.skin", cfg.skin, f"in (0, dem.diameter] = (0, {D:g}] (a larger skin "
+                    "only lengthens the neighbour lists)")
+
+
+def _check_dem_dt(cfg, kind: str, p: dict, d: dict) -> None:
+    """dem.dt at most the explicit stability bound of dem.stability."""
+    from dem import stability
+
+    params = {k: v for k, v in p.items() if v is not None}
+    bound = stability.max_stable_dt(cfg, stability.lightest_mass(kind, params),
+                                    stability.smallest_contact(cfg, kind, params),
+                                    integrator=d["integrator"])
+    if d["dt"] > bound.dt_max:
+        raise _fail("dem.dt", d["dt"], f"<= {bound.dt_max:.6g} for this scene: "
+                    f"{bound.describe()}")
+
+
+def _check_container(cfg, kind: str, p: dict, seed: int) -> None:
+    """A given container_length / container_width must hold every initial particle."""
+    if cfg.container_length is None and cfg.container_width is None:
+        return
+    import dem.initial
+
+    kwargs = {k: v for k, v in p.items() if k not in ("kind", "nx", "ny", "nz")
+              and v is not None}
+    try:
+        pos, radii, _ = getattr(dem.initial, kind)(p["nx"], p["ny"], p["nz"], seed=seed,
+                                                   **kwargs)
+    except (ValueError, TypeError, RuntimeError) as err:
+        raise _prefix_error("particles", err) from err
+    for key, axis, side in (("container_length", 0, "beyond the front x = L_x"),
+                            ("container_width", 1, "outside the side walls")):
+        v = getattr(cfg, key)
+        if v is None:
+            continue
+        need = float((pos[:, axis] + radii).max())
+        if v < need:
+            outside = int(((pos[:, axis] + radii) > v).sum())
+            raise _fail(f"dem.{key}", v, f">= {need:.6g}, the particle block's max("
+                        f"{'xy'[axis]} + R) from [particles] ({outside} of {len(radii)} "
+                        f"particles would start {side})")
 
 
 def _build_hydro(scene: Scene) -> None:
@@ -444,6 +961,10 @@ def _build_hydro(scene: Scene) -> None:
     if h["method"] != want:
         raise _fail("hydro.method", h["method"],
                     f"{want!r} for hydro.equation={h['equation']!r}")
+    if h["equation"] == "fractional" and h["corrector"] != "solve":
+        raise _fail("hydro.corrector", h["corrector"],
+                    "'solve' for hydro.equation='fractional' (caputo-abm has no corrector "
+                    "choice)")
     kw = dict(L=h["L"], D=D, alpha=h["alpha"], beta=h["beta"], a=rain["a"], d=h["d"],
               d_rate=h["d_rate"], rain_duration=rain["duration"])
     try:
@@ -458,6 +979,8 @@ def _build_hydro(scene: Scene) -> None:
             if h["noise"] > 0:
                 raise _fail("hydro.noise", h["noise"], "0 for hydro.equation='fractional'")
             scene.problem = hydro.FractionalProblem(**kw)
+    except SceneError:
+        raise
     except ValueError as err:
         msg = str(err)
         m = _NAMED.match(msg)
@@ -466,7 +989,114 @@ def _build_hydro(scene: Scene) -> None:
             sec = "rain" if name in ("a", "rain_duration") else "hydro"
             key = "duration" if name == "rain_duration" else name
             msg = f"{sec}.{key}" + msg[m.end(1):]
+        else:
+            msg = f"[hydro]: {msg}"
         raise SceneError(msg) from err
+    if h["equation"] == "fractal" and h["corrector"] != "solve":
+        # the explicit correctors' stability limit, checked by the stepper the run builds
+        try:
+            hydro.ColumnBatch(scene.problem, 1, nz=h["nz"], dt=h["dt"],
+                              corrector=h["corrector"])
+        except ValueError as err:
+            raise SceneError(f"hydro.dt={h['dt']!r} is invalid: hydro.dt must be within the "
+                             f"stability limit of hydro.corrector={h['corrector']!r}: {err}") \
+                from err
+
+
+# ------------------------------------------------------------------------------------------
+# the key reference
+# ------------------------------------------------------------------------------------------
+def _default_text(k: Key) -> str:
+    if k.required:
+        return "required"
+    if k.default_doc:
+        return k.default_doc
+    if k.default is None:
+        return "none"
+    if isinstance(k.default, bool):
+        return "true" if k.default else "false"
+    if isinstance(k.default, str):
+        return f'"{k.default}"'
+    if isinstance(k.default, list):
+        return "[" + ", ".join(f'"{x}"' if isinstance(x, str) else str(x)
+                               for x in k.default) + "]"
+    if isinstance(k.default, float):
+        return repr(k.default)
+    return str(k.default)
+
+
+def _allowed_text(k: Key) -> str:
+    if k.choices:
+        return ("one of " if k.kind != "list" else "a list drawn from ") + ", ".join(
+            f'"{c}"' for c in k.choices) + (f" ({k.allowed})" if k.allowed and k.kind != "list"
+                                            else "")
+    return k.allowed or _TYPE_TEXT[k.kind]
+
+
+_TOML_TYPE = {"int": "integer", "float": "float", "str": "string", "bool": "boolean",
+              "list": "array", "any": "value"}
+
+
+def _table(section: str, keys: dict[str, Key]) -> list[str]:
+    rows = ["| key | type | default | allowed | meaning |", "|---|---|---|---|---|"]
+    for name, k in keys.items():
+        cells = [f"`{section}.{name}`", _TOML_TYPE[k.kind], _default_text(k), _allowed_text(k),
+                 k.doc]
+        rows.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    return rows
+
+
+def key_reference() -> str:
+    """Every scene key (type, default, allowed range, meaning) as Markdown, generated from
+    :data:`SCHEMA`, ``dem.DEMConfig`` and the ``dem.initial`` builders the loader uses
+    (``docs/scenes.md`` is this text)."""
+    lines = [
+        "# Scene keys",
+        "",
+        "Generated by `coupling.scene.key_reference()` from the schema the loader uses; "
+        "regenerate with",
+        "`python -c \"from coupling.scene import key_reference; print(key_reference(), "
+        "end='')\" > docs/scenes.md`.",
+        "",
+        "A scene is a TOML file with the sections `[scene]`, `[rain]`, `[hydro]`, "
+        "`[particles]`, `[dem]`, `[coupling]` and `[output]`. `scene.mode` is required: "
+        "`\"coupled\"` and `\"first_trigger\"` need `[particles]` and `[dem]`, `\"hydro\"` "
+        "must have neither. Unknown keys and values outside the ranges below are refused with "
+        "the dotted key, the value and what is allowed. Beyond the ranges the loader refuses:",
+        "",
+        f"- more than {STEP_LIMIT} steps (DEM steps, or hydrology steps of hydro.dt to the "
+        "end of the run; checkpoint names have 9 digits);",
+        "- an estimated memory above the machine's available memory (/proc/meminfo "
+        f"MemAvailable): {PARTICLE_BYTES} bytes per particle, the column record (frames x "
+        "columns x (nz + 1) x 8 bytes), the hydrology arrays, the event times and the "
+        "time-series buffer;",
+        "- `scene.threads` above the usable cores, and a `scene.arch` whose GPU driver or "
+        "device is missing;",
+        "- a `dem.dt` above the explicit stability bound of `dem.stability` (0.1 x the "
+        "critical step 2 sqrt(m_min / k_max) of the stiffest contact, the viscous bound "
+        "2 m_min / gamma and, for Euler, gamma / k_max);",
+        "- a `hydro.dt` beyond the stability limit of `hydro.corrector = \"pece\"` or "
+        "`\"iterate\"`;",
+        "- a container (`dem.container_length`, `dem.container_width`) smaller than the "
+        "particle block.",
+        "",
+        "Units are the model's: the particle diameter D = 1, gravity g = 1, particle masses "
+        "~0.007 (Table 1).",
+    ]
+    for sec in SCHEMA:
+        lines += ["", f"## [{sec}]", ""]
+        if sec == "particles":
+            lines += _table(sec, dict(SCHEMA["particles"]))
+            for kind in SCHEMA["particles"]["kind"].choices:
+                extra = {k: v for k, v in particle_keys(kind).items()
+                         if k not in SCHEMA["particles"]}
+                lines += ["", f"### particles.kind = \"{kind}\" (dem.initial.{kind})", ""]
+                lines += _table(sec, extra)
+        elif sec == "dem":
+            lines += _table(sec, dem_keys())
+        else:
+            lines += _table(sec, SCHEMA[sec])
+    return "\n".join(lines) + "\n"
 
 
 # ------------------------------------------------------------------------------------------
@@ -478,28 +1108,74 @@ def packaged_scenes() -> list[str]:
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
 
 
-def scene_text(path_or_name: str | Path) -> tuple[str, str]:
-    """(TOML text, source) of a scene file, or of a packaged scene given by name."""
+def _decode(data: bytes, source: str) -> str:
+    """Strict UTF-8 (a leading byte-order mark is dropped); refuses anything else."""
+    if len(data) > MAX_SCENE_BYTES:
+        raise SceneError(f"scene={source!r} is invalid: {len(data)} bytes, more than a scene "
+                         f"file may have ({MAX_SCENE_BYTES} bytes)")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise SceneError(f"scene={source!r} is invalid: not UTF-8 text (byte "
+                         f"0x{data[err.start]:02x} at offset {err.start})") from None
+    return text[1:] if text.startswith("\ufeff") else text
+
+
+def scene_bytes(path_or_name: str | Path) -> tuple[bytes, str]:
+    """(bytes, source) of a scene file, or of a packaged scene given by name."""
     p = Path(path_or_name)
-    if p.is_file():
-        return p.read_text(), str(p)
+    try:
+        exists = p.exists()
+        regular = p.is_file()
+    except (OSError, ValueError) as err:
+        raise SceneError(f"scene={str(path_or_name)!r} is invalid: not a usable path "
+                         f"({err})") from None
+    if regular:
+        try:
+            size = p.stat().st_size
+            if size > MAX_SCENE_BYTES:
+                raise SceneError(f"scene={str(p)!r} is invalid: {size} bytes, more than a "
+                                 f"scene file may have ({MAX_SCENE_BYTES} bytes)")
+            with p.open("rb") as f:
+                return f.read(MAX_SCENE_BYTES + 1), str(p)
+        except OSError as err:
+            raise SceneError(f"scene={str(p)!r} is invalid: cannot be read "
+                             f"({err.strerror or err})") from None
+    if exists:
+        what = "a directory" if p.is_dir() else "not a regular file"
+        raise SceneError(f"scene={str(p)!r} is invalid: {what} (a scene is a TOML file)")
     name = str(path_or_name)
     if name.endswith(".toml"):
         name = name[:-5]
     if name in packaged_scenes():
         f = resources.files("coupling") / "scenes" / f"{name}.toml"
-        return f.read_text(), f"{name}.toml"
+        return f.read_bytes(), f"{name}.toml"
     raise SceneError(f"scene={str(path_or_name)!r} is invalid: no such file, and not a packaged "
                      f"scene (packaged: {packaged_scenes()})")
 
 
+def scene_text(path_or_name: str | Path) -> tuple[str, str]:
+    """(TOML text, source) of a scene file, or of a packaged scene given by name."""
+    data, source = scene_bytes(path_or_name)
+    return _decode(data, source), source
+
+
 def loads_scene(text: str, source: str = "") -> Scene:
     """Parse and resolve scene TOML text."""
+    where = source or "<text>"
+    if not isinstance(text, str):
+        raise SceneError(f"scene={where!r} is invalid: the scene text must be a str, not "
+                         f"{type(text).__name__}")
+    if len(text) > MAX_SCENE_BYTES:
+        raise SceneError(f"scene={where!r} is invalid: {len(text)} characters, more than a "
+                         f"scene file may have ({MAX_SCENE_BYTES})")
     try:
         raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise SceneError(f"scene={source or '<text>'!r} is invalid: not valid TOML ({err})") \
-            from err
+    except RecursionError:
+        raise SceneError(f"scene={where!r} is invalid: not valid TOML (nested too deeply)") \
+            from None
+    except ValueError as err:  # TOMLDecodeError, and the int-str conversion limit
+        raise SceneError(f"scene={where!r} is invalid: not valid TOML ({err})") from None
     return resolve(raw, source=source)
 
 

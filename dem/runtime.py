@@ -101,3 +101,64 @@ def threads() -> int:
     if _state["arch"] != "cpu":
         return 1
     return int(ti.lang.impl.current_cfg().cpu_max_num_threads)
+
+
+_GPU_LIBS = {"cuda": ("libcuda.so.1", "libcuda.so", "nvcuda.dll", "libcuda.dylib"),
+             "vulkan": ("libvulkan.so.1", "libvulkan.so", "vulkan-1.dll", "libvulkan.1.dylib",
+                        "libMoltenVK.dylib")}
+
+
+def _loadable(names: tuple[str, ...]) -> bool:
+    """True if one of the shared libraries ``names`` can be loaded (nothing is called)."""
+    import ctypes
+
+    for name in names:
+        try:
+            ctypes.CDLL(name)
+        except OSError:
+            continue
+        return True
+    return False
+
+
+def _device_nodes(patterns: tuple[str, ...]) -> bool:
+    import glob
+
+    return any(glob.glob(p) for p in patterns)
+
+
+def arch_unavailable_reason(arch: str) -> str | None:
+    """Why ``arch`` cannot run here (``None`` if it can), found WITHOUT calling ``ti.init``
+    (Taichi can crash the process when a GPU backend is asked for on a machine without one).
+
+    ``cuda`` needs a loadable CUDA driver library (libcuda) and an NVIDIA device node
+    (/dev/nvidia*); ``vulkan`` a loadable Vulkan loader (libvulkan) and a GPU device node
+    (/dev/dri/renderD* or /dev/nvidia*); ``gpu`` either; ``cpu`` always runs.
+    """
+    if arch == "cpu":
+        return None
+    if arch == "gpu":
+        reasons = [arch_unavailable_reason(a) for a in ("cuda", "vulkan")]
+        if None in reasons:
+            return None
+        return "; ".join(r for r in reasons if r)
+    if arch == "cuda":
+        if not _loadable(_GPU_LIBS["cuda"]):
+            return "no CUDA driver: libcuda cannot be loaded"
+        if not _device_nodes(("/dev/nvidia[0-9]*",)):
+            return "no NVIDIA device: no /dev/nvidia0..."
+        return None
+    if arch == "vulkan":
+        if not _loadable(_GPU_LIBS["vulkan"]):
+            return "no Vulkan loader: libvulkan cannot be loaded"
+        if not _device_nodes(("/dev/dri/renderD*", "/dev/nvidia[0-9]*")):
+            return "no GPU device: no /dev/dri/renderD* or /dev/nvidia0..."
+        return None
+    return f"unknown architecture (one of {sorted(_ARCHES)})"
+
+
+def available_arches() -> tuple[str, ...]:
+    """The architectures :func:`init` can start here: ``"cpu"`` and each GPU backend whose
+    driver and device are present (see :func:`arch_unavailable_reason`), without ``ti.init``.
+    """
+    return tuple(a for a in ("cpu", "cuda", "vulkan", "gpu") if arch_unavailable_reason(a) is None)

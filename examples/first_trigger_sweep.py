@@ -1,6 +1,6 @@
 """Triggering time vs the fractal orders alpha and beta for four slope angles (Figs. 19-20).
 
-Uses the first-trigger mode of a scene (``dem.stop = "first_trigger"``): the hydrology is
+Uses the first-trigger mode of a scene (``scene.mode = "first_trigger"``): the hydrology is
 advanced and the Mohr-Coulomb check of eq. (9) is evaluated on the resting configuration,
 particles never move, so each point costs a fraction of a second. As in Sec. 3.3 every
 stochastic variation is removed (no jitter, equal masses, no cohesion / friction / k
@@ -41,9 +41,9 @@ def deterministic(raw: dict, grid: tuple[int, int, int]) -> dict:
         p["mass_range"] = 0.0
     else:
         p["r_max"] = p.get("r_min", 0.5)
+    raw.setdefault("scene", {})["mode"] = "first_trigger"
     d = raw["dem"]
-    d.update(stop="first_trigger", cohesion_variation=0.0, friction_variation=0.0,
-             steps=100000)
+    d.update(cohesion_variation=0.0, friction_variation=0.0, steps=100000)
     raw["hydro"].update(k_sigma=0.0, noise=0.0)
     raw["output"] = {"write": ["timeseries"], "columns_every": 0, "snapshot_interval": 0,
                      "checkpoint_interval": 0}

@@ -13,6 +13,7 @@ from coupling.cli import EXIT_USAGE, main
 
 SCENE = """
 [scene]
+mode = "coupled"
 seed = 2
 [rain]
 a = 3.0

@@ -19,6 +19,7 @@ from coupling.scene import loads_scene
 
 TINY = """
 [scene]
+mode = "coupled"
 seed = 1
 [rain]
 a = 3.0
@@ -175,11 +176,12 @@ def test_run_directory_files(tmp_path):
 
 
 def test_divergence_stops_and_keeps_last_good_checkpoint(tmp_path):
-    # an absurd step (dt = 0.5, 500x Table 1's) explodes the first contacts after the trigger;
-    # a slow rain (theta = a t, interpolated per step) delays the trigger past two checkpoints
-    text = tiny("dt = 0.5\nmax_kinetic_energy = 1.0",
+    # a kinetic-energy bound below that of the first moving particles stops the run (an
+    # absurd dem.dt that explodes is refused by the loader now); a slower rain (theta = a t,
+    # interpolated per step) delays the trigger (t ~ 0.2) past two checkpoints
+    text = tiny("max_kinetic_energy = 1e-9",
                 **{"checkpoint_interval = 100": "checkpoint_interval = 10",
-                   "duration = 0.2": "duration = inf", "a = 3.0": "a = 0.03"})
+                   "duration = 0.2": "duration = inf", "a = 3.0": "a = 1.0"})
     scene = loads_scene(text, "boom.toml")
     out = tmp_path / "boom"
     s = run(scene, out)
@@ -203,6 +205,8 @@ def test_divergence_stops_and_keeps_last_good_checkpoint(tmp_path):
 def test_first_trigger_single_particle_by_hand(tmp_path):
     """One particle, no neighbours: eq. (9) is solved by hand against eq. (5)."""
     text = """
+[scene]
+mode = "first_trigger"
 [rain]
 a = 1.0
 duration = inf
@@ -218,7 +222,6 @@ nz = 1
 jitter = 0.0
 [dem]
 steps = 2000
-stop = "first_trigger"
 cohesion_variation = 0.0
 [coupling]
 exchange_interval = 1
@@ -253,7 +256,8 @@ columns_every = 0
 def test_first_trigger_mode_equals_coupled_first_trigger(tmp_path, kind):
     k = {'kind = "simulation1"': f'kind = "{kind}"'}
     coupled = run(loads_scene(tiny(**k), "c.toml"), tmp_path / "c")
-    ft = run(loads_scene(tiny('stop = "first_trigger"', **k), "f.toml"), tmp_path / "f")
+    ft_text = tiny(**k, **{'mode = "coupled"': 'mode = "first_trigger"'})
+    ft = run(loads_scene(ft_text, "f.toml"), tmp_path / "f")
     assert coupled["first_trigger_time"] is not None
     assert ft["mode"] == "first_trigger"
     assert ft["first_trigger_time"] == coupled["first_trigger_time"]
@@ -265,6 +269,8 @@ def test_first_trigger_mode_equals_coupled_first_trigger(tmp_path, kind):
 
 def test_hydrology_only_run_matches_single_column_solve(tmp_path):
     text = """
+[scene]
+mode = "hydro"
 [rain]
 a = 0.5
 duration = 0.3
@@ -293,6 +299,8 @@ columns_every = 100
 def test_fractional_scene_scales_one_caputo_column(tmp_path):
     """Eq. (1) has no batch stepper: every column is k times one caputo-abm solve (eq. 8)."""
     text = """
+[scene]
+mode = "hydro"
 [rain]
 a = 1.0
 duration = 0.5

@@ -8,8 +8,16 @@ import pytest
 
 from coupling.scene import SceneError, load_scene, loads_scene, packaged_scenes
 
+
+def hydro_scene(text: str) -> str:
+    """``text`` as a hydrology-only scene (scene.mode = "hydro" added to its [scene])."""
+    if "[scene]\n" in text:
+        return text.replace("[scene]\n", '[scene]\nmode = "hydro"\n', 1)
+    return '[scene]\nmode = "hydro"\n' + text
+
 HYDRO_ONLY = """
 [scene]
+mode = "hydro"
 seed = 3
 [rain]
 a = 0.5
@@ -52,6 +60,7 @@ def test_hydro_only_scene_resolves_defaults():
     ("[hydro]\nequation = 'fractional'\nbeta = 2.5\n", "hydro.beta"),
 ])
 def test_invalid_scene_names_the_key(text, key):
+    text = hydro_scene(text)
     with pytest.raises(SceneError) as err:
         loads_scene(text)
     msg = str(err.value)
@@ -60,32 +69,33 @@ def test_invalid_scene_names_the_key(text, key):
 
 def test_error_message_names_value_and_range():
     with pytest.raises(ValueError, match=r"hydro\.alpha=1\.5 .*\(0, 1\]"):
-        loads_scene("[hydro]\nalpha = 1.5\n")
+        loads_scene(hydro_scene("[hydro]\nalpha = 1.5\n"))
 
 
 def test_power_law_diffusivity_and_fractional_method():
-    s = loads_scene("[hydro]\nD0 = 2.0\ngamma = 0.5\n")
+    s = loads_scene(hydro_scene("[hydro]\nD0 = 2.0\ngamma = 0.5\n"))
     assert s.problem.D.D0 == 2.0 and s.problem.D.gamma == 0.5
-    f = loads_scene("[hydro]\nequation = 'fractional'\nbeta = 1.8\nD = 1.0\n")
+    f = loads_scene(hydro_scene("[hydro]\nequation = 'fractional'\nbeta = 1.8\nD = 1.0\n"))
     assert f.resolved["hydro"]["method"] == "caputo-abm"
     with pytest.raises(SceneError, match="hydro.method"):
-        loads_scene("[hydro]\nequation = 'fractional'\nbeta = 1.8\nmethod = 'abm'\n")
+        loads_scene(hydro_scene("[hydro]\nequation = 'fractional'\nbeta = 1.8\nmethod = 'abm'\n"))
 
 
 def test_infinite_rain_is_allowed():
-    s = loads_scene("[rain]\nduration = inf\n[hydro]\nt_end = 0.5\n")
+    s = loads_scene(hydro_scene("[rain]\nduration = inf\n[hydro]\nt_end = 0.5\n"))
     assert math.isinf(s.problem.rain_duration) and s.steps == 500
 
 
 def test_dem_sections_need_each_other():
-    with pytest.raises(SceneError, match="particles"):
-        loads_scene("[dem]\nsteps = 10\n")
-    with pytest.raises(SceneError, match="dem"):
-        loads_scene("[particles]\nnx = 2\n")
+    coupled = '[scene]\nmode = "coupled"\n'
+    with pytest.raises(SceneError, match="^particles=None.*scene.mode='coupled'"):
+        loads_scene(coupled + "[dem]\nsteps = 10\n")
+    with pytest.raises(SceneError, match="^dem=None"):
+        loads_scene(coupled + "[particles]\nnx = 2\n")
 
 
 def test_dem_keys_validated_against_demconfig():
-    base = "[particles]\nnx = 4\nny = 3\nnz = 3\n[dem]\nsteps = 10\n"
+    base = '[scene]\nmode = "coupled"\n[particles]\nnx = 4\nny = 3\nnz = 3\n[dem]\nsteps = 10\n'
     s = loads_scene(base)
     assert s.mode == "coupled"
     assert s.resolved["dem"]["integrator"] == "euler"
@@ -100,18 +110,19 @@ def test_dem_keys_validated_against_demconfig():
         loads_scene(base + "k3 = 1.0\n")
     with pytest.raises(SceneError, match=r"^dem\.walls"):
         loads_scene(base + "walls = 1\n")
-    with pytest.raises(SceneError, match=r"^dem\.stop"):
-        loads_scene(base + "stop = 'later'\n")
+    with pytest.raises(SceneError, match=r"^dem\.stop=.*unknown key"):  # now scene.mode
+        loads_scene(base + "stop = 'first_trigger'\n")
     with pytest.raises(SceneError, match=r"^particles\.jitter=0\.9"):
         loads_scene(base.replace("nz = 3", "nz = 3\njitter = 0.9"))
     with pytest.raises(SceneError, match=r"^particles\.jiter"):
         loads_scene(base.replace("nz = 3", "nz = 3\njiter = 0.1"))
-    ft = loads_scene(base + "stop = 'first_trigger'\n")
+    ft = loads_scene(base.replace('"coupled"', '"first_trigger"'))
     assert ft.mode == "first_trigger"
 
 
 def test_with_steps_changes_only_the_step_count():
-    s = loads_scene("[particles]\nnx = 4\nny = 3\nnz = 3\n[dem]\nsteps = 10\n")
+    s = loads_scene('[scene]\nmode = "coupled"\n[particles]\nnx = 4\nny = 3\nnz = 3\n'
+                    '[dem]\nsteps = 10\n')
     t = s.with_steps(20)
     assert t.steps == 20 and s.steps == 10
     assert t.resolved["dem"]["k1"] == s.resolved["dem"]["k1"]
