@@ -182,8 +182,7 @@ def kinetic_energy(
     if dke.size and np.nanmax(np.abs(dke)) > 0:
         scale = np.nanmax(np.abs(ke)) / np.nanmax(np.abs(dke))
         a1.plot(t_inc, dke * scale, "b-", lw=0.6, label=f"increments x {scale:.3g} (display)")
-    a1.set_ylabel("mean kinetic energy per particle [model units]")
-    a1.legend(fontsize=8)
+    a1.set_ylabel("mean kinetic energy [model units]")
     pos = ke > 0
     if pos.any():
         a2.semilogy(t[pos], ke[pos], "r-", lw=1.2, label="mean kinetic energy")
@@ -192,12 +191,16 @@ def kinetic_energy(
         a2.semilogy(t_inc[p], dke[p], "b.", ms=2, label="positive increments")
     a2.set_xlabel(TIME_LABEL)
     a2.set_ylabel("log scale [model units]")
-    for ax in (a1, a2):
-        for name, tv in (marks or {}).items():
-            if tv is not None and np.isfinite(tv):
-                ax.axvline(tv, ls=":", lw=0.8, color="gray")
-                if ax is a1:
-                    ax.text(tv, ax.get_ylim()[1], name, rotation=90, va="top", fontsize=7)
+    # the window marks are named in the legend, not by text at the lines: marks close in time
+    # would print their names on top of each other
+    styles = [(":", "0.35"), ("--", "0.55"), ("-.", "0.45"), ((0, (1, 3)), "0.25")]
+    shown = [(n, tv) for n, tv in (marks or {}).items() if tv is not None and np.isfinite(tv)]
+    for i, (name, tv) in enumerate(shown):
+        ls, color = styles[i % len(styles)]
+        for ax in (a1, a2):
+            ax.axvline(tv, ls=ls, lw=0.9, color=color,
+                       label=f"{name} (t = {tv:.3g})" if ax is a1 else None)
+    a1.legend(fontsize=8)
     a2.legend(fontsize=8)
     return _save(fig, path)
 
@@ -319,6 +322,7 @@ def velocity_components(
         ax.set_title(f"{comp}, {row}", fontsize=9)
         ax.set_xlabel(f"{comp} [model units]")
         ax.set_ylabel("probability density")
+        ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(5))  # room for "-0.075"
     fig.tight_layout()
     return _save(fig, path)
 
