@@ -152,10 +152,17 @@ def _cmd_verify(args) -> int:
 
 
 def _cmd_scenes(args) -> int:
-    from .scene import packaged_scenes, scene_text
+    from .scene import SceneError, key_reference, packaged_scenes, scene_text
 
+    if args.keys:
+        print(key_reference(), end="")
+        return EXIT_OK
     if args.name:
-        print(scene_text(args.name)[0], end="")
+        try:
+            print(scene_text(args.name)[0], end="")
+        except SceneError as err:
+            _fail("scenes", err)
+            return EXIT_USAGE
         return EXIT_OK
     for name in packaged_scenes():
         print(name)
@@ -198,8 +205,11 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--quick", action="store_true", help="coarse resolutions only")
     v.set_defaults(func=_cmd_verify)
 
-    s = sub.add_parser("scenes", help="list the packaged scenes, or print one")
+    s = sub.add_parser("scenes", help="list the packaged scenes, print one, or every scene key")
     s.add_argument("name", nargs="?", default=None)
+    s.add_argument("--keys", action="store_true",
+                   help="the reference of every scene key: type, default, range, meaning "
+                        "(the same as docs/scenes.md)")
     s.set_defaults(func=_cmd_scenes)
     return p
 

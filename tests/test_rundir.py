@@ -397,3 +397,14 @@ def test_columns_xdmf_reads_from_any_working_directory(reference, tmp_path, monk
         # columns in the particles' frame: the surface at height L, the bottom on the base
         z = c["z"]
         np.testing.assert_array_equal(points[: z.size, 2], z[-1] - z)
+
+
+def test_scenes_keys_is_the_key_reference(capsys):
+    from coupling.scene import key_reference
+
+    assert main(["scenes", "--keys"]) == EXIT_OK
+    out = capsys.readouterr().out
+    assert out == key_reference()
+    for key in ("hydro.method", "hydro.corrector", "dem.dt", "scene.mode", "output.write",
+                "scene.threads", "dem.k1", "particles.jitter"):
+        assert f"| `{key}` |" in out, key
