@@ -766,7 +766,7 @@ def _hydro_run_end(res: dict, mode: str) -> float:
 def _check_steps(res: dict, mode: str) -> None:
     """At most STEP_LIMIT steps (DEM steps are range-checked; here the hydrology's)."""
     h = res["hydro"]
-    t = _hydro_run_end(res, mode)
+    t = h["t_end"]  # (coupled: dem.steps x dem.dt; the one-exchange look-ahead is not counted)
     limit = STEP_LIMIT
     if h["equation"] == "fractional":
         import hydro.grid
@@ -775,7 +775,7 @@ def _check_steps(res: dict, mode: str) -> None:
     # steps in t* = t^alpha (ColumnBatch) and in t (the run's loop, caputo-abm's grid)
     span = max(t, t ** h["alpha"])
     n = span / h["dt"]
-    if n > limit:
+    if n - 1e-9 * n > limit:  # (the run's own step count is ceil(t_end / dt - 1e-9))
         why = "checkpoint names have 9 digits" if limit == STEP_LIMIT else "caputo-abm's limit"
         raise _fail("hydro.dt", h["dt"], f">= {span / limit:.6g} here: the run needs {n:.4g} "
                     f"hydrology steps to t={t:g}, at most {limit} ({why})")
@@ -866,7 +866,8 @@ def _check_memory(res: dict, mode: str) -> None:
     sec, name = key.split(".")
     value = res[sec][name] if sec in res and name in res[sec] else None
     detail = ", ".join(f"{k} {_gib(b)}" for k, (b, _) in parts.items() if b)
-    raise _fail(key, value, f"smaller: the run needs an estimated {_gib(total)} of memory "
+    fix = "larger" if key.endswith(("_every", "_interval")) else "smaller"
+    raise _fail(key, value, f"{fix}: the run needs an estimated {_gib(total)} of memory "
                 f"({detail}; the largest, the {part}, is set by {key}), more than the "
                 f"{_gib(avail)} available on this machine (MemAvailable)")
 
