@@ -99,11 +99,15 @@ class DEMConfig:
 
 def _range(name: str, value: float, lo: float, hi: float, *, lo_open: bool = False,
            hi_open: bool = False) -> None:
+    lb = "(" if lo_open else "["
+    rb = ")" if hi_open else "]"
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool)):
+        # checked before any comparison: a str or None would raise a bare TypeError there
+        raise ValueError(
+            f"DEMConfig.{name}={value!r} is outside the valid range {lb}{lo}, {hi}{rb}: "
+            f"{name} must be a number (int or float, not {type(value).__name__})")
     ok = (value > lo if lo_open else value >= lo) and (value < hi if hi_open else value <= hi)
-    if not (isinstance(value, (int, float)) and not isinstance(value, bool)) or not ok \
-            or math.isnan(value):
-        lb = "(" if lo_open else "["
-        rb = ")" if hi_open else "]"
+    if not ok or math.isnan(value):
         raise ValueError(
             f"DEMConfig.{name}={value!r} is outside the valid range {lb}{lo}, {hi}{rb}")
 
@@ -123,7 +127,7 @@ def _check(c: DEMConfig) -> None:
     _range("gaussian_clip", c.gaussian_clip, 0.0, 8.0, lo_open=True)
     _range("column_spacing", c.column_spacing, 0.0, inf, lo_open=True, hi_open=True)
     _range("skin", c.skin, 0.0, inf, lo_open=True, hi_open=True)
-    if c.force not in FORCES:
+    if not isinstance(c.force, str) or c.force not in FORCES:
         raise ValueError(f"DEMConfig.force={c.force!r} is not one of {FORCES}")
     if c.force == "eq10" and c.interaction_range < c.diameter:
         raise ValueError(

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import taichi as ti
+from scipy.spatial import cKDTree
 
 from dem import columns, forces, runtime
 from dem import kernels as K
@@ -42,6 +43,49 @@ class _HostArray(np.ndarray):
 
 
 _NP_DTYPES = {ti.f64: np.float64, ti.i32: np.int32, ti.i64: np.int64}
+
+#: the largest accepted time step (model units: diameter D = 1, g = 1, so sqrt(D / g) = 1 is
+#: the time a particle takes to fall its own size). A stable explicit step is far below 1
+#: (``dem.stability.max_stable_dt``, which the scene loader applies: 0.1 of the critical
+#: DEM step, ~1e-2 for Table 1); 1e3 only refuses steps no force model can use while leaving
+#: ``steps * dt`` and ``v * dt`` far from overflow.
+DT_MAX = 1e3
+#: two centres closer than this fraction of their contact distance (sigma = D for eq. 10,
+#: R_i + R_j for eq. 11) are refused: the pair force ~ (r / sigma)^-2 is singular at r = 0
+#: (two particles at one position gained a kinetic energy of 6e21 in 200 steps).
+COINCIDENT_FRACTION = 1e-3
+
+
+def _is_integer(v: object) -> bool:
+    """An int or NumPy integer (a 0-d integer array from a checkpoint too), never a bool."""
+    if isinstance(v, (bool, np.bool_)):
+        return False
+    if isinstance(v, (int, np.integer)):
+        return True
+    return isinstance(v, np.ndarray) and v.ndim == 0 and v.dtype.kind in "iu"
+
+
+def _coincident_pair(x: np.ndarray, r: np.ndarray, config: DEMConfig
+                     ) -> tuple[int, int, float, float] | None:
+    """(i, j, distance, limit) of the closest pair with |x_i - x_j| < COINCIDENT_FRACTION *
+    sigma_ij, or None. A k-d tree query of the pairs within the largest such limit."""
+    if len(x) < 2:
+        return None
+    eq10 = config.force == "eq10"
+    reach = COINCIDENT_FRACTION * (config.diameter if eq10 else 2.0 * float(r.max()))
+    # an unbalanced tree builds in half the time (50 vs 96 ms at N = 3e5) and answers the same
+    pairs = cKDTree(x, balanced_tree=False).query_pairs(reach, output_type="ndarray")
+    if not len(pairs):
+        return None
+    i, j = pairs[:, 0], pairs[:, 1]
+    dist = np.linalg.norm(x[i] - x[j], axis=1)
+    limit = COINCIDENT_FRACTION * (np.full(len(i), config.diameter) if eq10 else r[i] + r[j])
+    bad = np.flatnonzero(dist < limit)
+    if not bad.size:
+        return None
+    k = bad[np.lexsort((j[bad], i[bad], dist[bad]))[0]]
+    a, b = sorted((int(i[k]), int(j[k])))
+    return a, b, float(dist[k]), float(limit[k])
 
 
 def _as_array(name: str, a: object, shape: tuple[int, ...], positive: bool = False) -> np.ndarray:
@@ -98,12 +142,14 @@ class Simulation:
         config = DEMConfig() if config is None else config
         if not isinstance(config, DEMConfig):
             raise ValueError(f"config={config!r} is not a DEMConfig")
-        if integrator not in INTEGRATORS:
+        if not isinstance(integrator, str) or integrator not in INTEGRATORS:
             raise ValueError(f"integrator={integrator!r} is not one of {sorted(INTEGRATORS)}")
-        if not (isinstance(dt, (int, float)) and 0 < dt < math.inf):
-            raise ValueError(f"dt={dt!r} is outside the valid range (0, inf)")
-        if not (isinstance(seed, (int, np.integer)) and 0 <= seed < 2**32):
-            raise ValueError(f"seed={seed!r} is outside the valid range [0, 2**32)")
+        if not (isinstance(dt, (int, float)) and not isinstance(dt, bool)
+                and 0 < dt <= DT_MAX):  # NaN fails the comparison
+            raise ValueError(f"dt={dt!r} is outside the valid range (0, {DT_MAX:g}] (a finite "
+                             "number; DT_MAX in model units, see dem.simulation.DT_MAX)")
+        if not (_is_integer(seed) and 0 <= seed < 2**32):
+            raise ValueError(f"seed={seed!r} is outside the valid range [0, 2**32) (an integer)")
         x = np.asarray(positions, dtype=np.float64)
         if x.ndim != 2 or x.shape[1] != 3 or len(x) < 1:
             raise ValueError(f"positions has shape {x.shape}, expected (N, 3) with N >= 1")
@@ -111,6 +157,13 @@ class Simulation:
         x = _as_array("positions", x, (n, 3))
         r = _as_array("radii", radii, (n,), positive=True)
         m = _as_array("masses", masses, (n,), positive=True)
+        close = _coincident_pair(x, r, config)
+        if close is not None:
+            i, j, dist, limit = close
+            raise ValueError(
+                f"positions[{i}] and positions[{j}] are {dist!r} apart, outside the valid range "
+                f"[{limit:g}, inf) ({COINCIDENT_FRACTION:g} x their contact distance): the pair "
+                "force ~ r^-2 is singular for coincident particles")
         if config.container_length is None or config.container_width is None:
             config = config.replace(
                 container_length=config.container_length or float((x[:, 0] + r).max()),
@@ -130,7 +183,7 @@ class Simulation:
                 path = "serial"
             else:
                 path = "threads"
-        if path not in PATHS:
+        if not isinstance(path, str) or path not in PATHS:
             raise ValueError(f"path={path!r} is not one of {sorted(PATHS)}")
         if path == "threads" and runtime.arch() != "cpu":  # spin-waits need CPU threads
             raise ValueError(f"path='threads' is invalid on arch={runtime.arch()!r} "
@@ -314,7 +367,7 @@ class Simulation:
     def step(self, n: int = 1) -> None:
         """Advance ``n`` time steps (one kernel call on the serial and threads paths, which
         rebuild the neighbour list inside it, one per step on the parallel path)."""
-        if not (isinstance(n, (int, np.integer)) and n >= 0):
+        if not (isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 0):
             raise ValueError(f"n={n!r} is outside the valid range [0, inf) (an integer)")
         remaining = int(n)
         self._cache.clear()
@@ -532,9 +585,62 @@ class Simulation:
             "rebuild_pending": int(self._pending),
         }
 
+    _STATE_KEYS = ("positions", "velocities", "accelerations", "mobile", "trigger_times",
+                   "reference_positions", "radii", "masses", "theta", "depth", "rn1", "steps",
+                   "dt", "seed", "integrator")
+
+    def _check_state(self, state: dict) -> None:
+        """Refuse, before anything is changed, a state with a missing key, an array of the
+        wrong shape or with non-finite / out-of-range values, or a negative counter."""
+        if not isinstance(state, dict):
+            raise ValueError(f"state of type {type(state).__name__} is invalid (valid: the "
+                             "dict of Simulation.state())")
+        missing = [k for k in self._STATE_KEYS if k not in state]
+        if missing:
+            raise ValueError(f"state is missing {missing} (valid: the dict of "
+                             "Simulation.state())")
+        n = len(np.atleast_1d(np.asarray(state["radii"])))
+        for key in ("positions", "velocities", "accelerations", "reference_positions"):
+            _as_array(f"state[{key!r}]", state[key], (n, 3))
+        for key in ("radii", "masses"):
+            _as_array(f"state[{key!r}]", state[key], (n,), positive=True)
+        for key, lo, hi in (("theta", 0.0, math.inf), ("depth", 0.0, math.inf),
+                            ("rn1", 0.0, 1.0), ("theta_rate", -math.inf, math.inf)):
+            if key not in state:  # theta_rate: optional (older states hold theta constant)
+                continue
+            a = _as_array(f"state[{key!r}]", state[key], (n,))
+            if a.size and (a.min() < lo or a.max() > hi):
+                raise ValueError(f"state[{key!r}] has values in [{a.min()!r}, {a.max()!r}], "
+                                 f"outside the valid range [{lo}, {hi}]")
+        trig = np.asarray(state["trigger_times"], dtype=np.float64)
+        if trig.shape != (n,):
+            raise ValueError(f"state['trigger_times'] has shape {trig.shape}, expected {(n,)}")
+        if np.any(np.isnan(trig)) or np.any(trig < 0):
+            raise ValueError("state['trigger_times'] contains NaN or negative values (valid "
+                             "range: [0, inf], inf = never triggered)")
+        mob = np.asarray(state["mobile"])
+        if mob.shape != (n,) or not np.all((mob == 0) | (mob == 1)):
+            raise ValueError(f"state['mobile'] (shape {mob.shape}) is invalid: expected {(n,)} "
+                             "values in {0, 1}")
+        steps = state["steps"]
+        if not (_is_integer(steps) and steps >= 0):
+            raise ValueError(f"state['steps']={steps!r} is outside the valid range [0, inf) "
+                             "(an integer)")
+        for key, lo, hi in (("theta_step", 0, int(steps)), ("theta_until", -1, None),
+                            ("rebuild_pending", 0, 1)):
+            if key not in state:
+                continue
+            v = state[key]
+            ok = (_is_integer(v) or (key == "rebuild_pending" and isinstance(v, bool))) \
+                and v >= lo and (hi is None or v <= hi)
+            if not ok:
+                raise ValueError(f"state[{key!r}]={v!r} is outside the valid range [{lo}, "
+                                 f"{'inf)' if hi is None else f'{hi}]'} (an integer)")
+
     def load_state(self, state: dict[str, np.ndarray | int | float | str]) -> None:
         """Restore a :meth:`state` of a simulation with the same particle count and config."""
         n = self.n
+        self._check_state(state)
         if np.shape(state["positions"]) != (n, 3):
             raise ValueError(f"state has {np.shape(state['positions'])[0]} particles, "
                              f"this simulation {n}")

@@ -156,3 +156,115 @@ def test_analytic_term_estimate_bounds_the_sum(alpha, D, d, d_rate, rain, caplog
     assert np.allclose(s.theta[:, -1], d + d_rate * s.t, rtol=0, atol=1e-10)
     assert s.theta.min() >= -1e-10  # round-off of g + q + series, q ~ L^2 / D
     assert s.theta.max() <= max(0.04 * min(1.0, rain), d + d_rate) + 1e-10
+
+
+# --------------------------------------------------------------------------- dem
+import dem  # noqa: E402
+from dem.config import DEMConfig  # noqa: E402
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(k1="1"), "k1"), (dict(k1=None), "k1"), (dict(slope_deg=True), "slope_deg"),
+    (dict(g=np.True_), "g"), (dict(skin="0.2"), "skin"), (dict(container_length="3"),
+                                                         "container_length"),
+    (dict(container_width=True), "container_width"), (dict(diameter=[1.0]), "diameter"),
+    (dict(max_neighbours=48.0), "max_neighbours"), (dict(max_neighbours=True), "max_neighbours"),
+    (dict(force=1), "force"), (dict(force=["eq10"]), "force"), (dict(gravity=1), "gravity"),
+    (dict(open_front="yes"), "open_front"),
+])
+def test_demconfig_refuses_wrong_types_with_valueerror(kwargs, name):
+    with pytest.raises(ValueError, match=rf"^DEMConfig\.{name}="):
+        DEMConfig(**kwargs)
+
+
+def test_demconfig_names_a_non_number():
+    with pytest.raises(ValueError, match=r"^DEMConfig\.k1='1' is outside the valid range "
+                                         r"\[0\.0, inf\): k1 must be a number"):
+        DEMConfig(k1="1")
+
+
+def test_demconfig_every_field_type_is_checked():
+    from dataclasses import fields
+
+    assert {f.type for f in fields(DEMConfig)} <= {"float", "int", "bool", "str", "float | None"}
+
+
+def _pair(gap=1.0, **kw):
+    x = np.array([[2.0, 2.0, 2.0], [2.0 + gap, 2.0, 2.0]])
+    return dem.Simulation(x, np.full(2, 0.5), np.full(2, 0.007), DEMConfig(**kw), dt=1e-3)
+
+
+@pytest.mark.parametrize("dt", [True, np.True_, 1e300, 1e4, math.nan, math.inf, 0.0, -1e-3, "1"])
+def test_simulation_refuses_bad_dt(dt):
+    x = np.array([[2.0, 2.0, 2.0]])
+    with pytest.raises(ValueError, match=r"^dt=\S+ is outside the valid range \(0, 1000\]"):
+        dem.Simulation(x, np.full(1, 0.5), np.full(1, 0.007), DEMConfig(), dt=dt)
+
+
+def test_simulation_refuses_boolean_seed_and_step_count():
+    x = np.array([[2.0, 2.0, 2.0]])
+    with pytest.raises(ValueError, match=r"^seed=True is outside the valid range"):
+        dem.Simulation(x, np.full(1, 0.5), np.full(1, 0.007), seed=True)
+    sim = _pair()
+    for n in (True, np.True_, -1, 1.0):
+        with pytest.raises(ValueError, match=r"^n=\S+ is outside the valid range \[0, inf\)"):
+            sim.step(n)
+    assert sim.steps == 0
+
+
+@pytest.mark.parametrize("force", ["eq10", "eq11"])
+@pytest.mark.parametrize("gap", [0.0, 1e-4, 9.9e-4])
+def test_simulation_refuses_coincident_particles(force, gap):
+    x = np.array([[1.0, 1.0, 1.0], [3.0, 3.0, 3.0], [5.0, 1.0, 1.0], [3.0 + gap, 3.0, 3.0]])
+    with pytest.raises(ValueError, match=r"^positions\[1\] and positions\[3\] are (\S+) "
+                                         r"apart, outside the valid range \[0.001, inf\)") as err:
+        dem.Simulation(x, np.full(4, 0.5), np.full(4, 0.007), DEMConfig(force=force))
+    assert float(str(err.value).split(" are ")[1].split()[0]) == pytest.approx(gap, abs=1e-15)
+
+
+def test_close_but_not_coincident_pair_is_accepted_and_repels():
+    sim = _pair(gap=2e-3, gravity=False, base=False, walls=False, triggering=False,
+                friction=False)
+    sim.step(10)
+    x = sim.positions
+    assert np.isfinite(x).all()
+    assert x[1, 0] - x[0, 0] > 2e-3  # the repulsive branch of eq. (10) pushes them apart
+    assert np.allclose(x[:, 1:], 2.0)  # along the line of centres only
+
+
+def test_load_state_validates_every_array_and_counter():
+    sim = _pair(gravity=True)
+    sim.step(5)
+    good = sim.state()
+    n = 2
+    bad_states = {
+        "positions": np.full((n, 3), np.nan), "velocities": np.full((n, 3), np.inf),
+        "accelerations": np.zeros((n, 2)), "reference_positions": np.full((n, 3), np.nan),
+        "radii": np.array([0.5, -0.5]), "masses": np.array([0.007, np.nan]),
+        "theta": np.array([-0.1, 0.0]), "depth": np.array([np.nan, 0.0]),
+        "rn1": np.array([0.5, 2.0]), "theta_rate": np.array([np.nan, 0.0]),
+        "trigger_times": np.array([np.nan, np.inf]), "mobile": np.array([0, 3]),
+        "steps": -1, "theta_step": -2, "theta_until": -5, "rebuild_pending": 7,
+    }
+    for key, value in bad_states.items():
+        state = dict(good)
+        state[key] = value
+        with pytest.raises(ValueError, match=rf"state\[{key!r}\]"):
+            sim.load_state(state)
+    for value in (True, 2.0, np.array(-3)):
+        with pytest.raises(ValueError, match=r"state\['steps'\]"):
+            sim.load_state(dict(good, steps=value))
+    missing = dict(good)
+    del missing["rn1"]
+    with pytest.raises(ValueError, match=r"state is missing \['rn1'\]"):
+        sim.load_state(missing)
+    # a refused state changed nothing; a valid one (also as 0-d arrays, as from a checkpoint
+    # file) continues exactly like the simulation it came from
+    assert sim.steps == 5
+    ref = _pair(gravity=True)
+    ref.step(5)
+    sim.load_state({k: np.asarray(v) for k, v in good.items()})
+    sim.step(20)
+    ref.step(20)
+    assert np.array_equal(sim.positions, ref.positions)
+    assert np.array_equal(sim.velocities, ref.velocities)
