@@ -116,6 +116,20 @@ def _show(v: Any, limit: int = 120) -> str:
     return text if len(text) <= limit else text[:limit - 5] + " ...>"
 
 
+_BARE = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def key_path(*parts: object) -> str:
+    """The dotted key of ``parts`` as TOML writes it: bare names, others quoted
+    (``coupling."n z"``, ``""``)."""
+    out = []
+    for p in parts:
+        p = str(p)
+        out.append(p if _BARE.match(p) else '"' + p.encode("unicode_escape").decode("ascii")
+                   .replace('"', '\\"') + '"')
+    return ".".join(out)
+
+
 def _fail(path: str, value: Any, allowed: str) -> SceneError:
     return SceneError(f"{path}={_show(value)} is invalid: {path} must be {allowed}")
 
@@ -620,7 +634,8 @@ def _section(raw: dict, name: str, spec: dict[str, Key] | None = None) -> dict:
     unknown = sorted((k for k in given if k not in spec), key=str)
     if unknown:
         k = unknown[0]
-        raise SceneError(f"{name}.{k}={_show(given[k])} is invalid: unknown key {name}.{k}; "
+        dotted = key_path(name, k)
+        raise SceneError(f"{dotted}={_show(given[k])} is invalid: unknown key {dotted}; "
                          f"allowed keys in [{name}]: {sorted(spec)}")
     out = {}
     for k, s in spec.items():
@@ -645,8 +660,9 @@ def resolve(raw: dict, source: str = "") -> Scene:
         raise SceneError(f"scene={_show(raw)} is invalid: a scene must be a TOML table")
     unknown = sorted((k for k in raw if k not in SCHEMA), key=str)
     if unknown:
-        raise SceneError(f"{unknown[0]}={_show(raw[unknown[0]])} is invalid: unknown section "
-                         f"[{unknown[0]}]; allowed sections: {list(SCHEMA)}")
+        u = key_path(unknown[0])
+        raise SceneError(f"{u}={_show(raw[unknown[0]])} is invalid: unknown section "
+                         f"[{u}]; allowed sections: {list(SCHEMA)}")
     res: dict[str, Any] = {}
     sc = res["scene"] = _section(raw, "scene")
     mode = sc["mode"]
@@ -673,8 +689,6 @@ def resolve(raw: dict, source: str = "") -> Scene:
         if "force" in d and ("force" not in raw["dem"] or raw["dem"]["force"] is None):
             d["force"] = DEFAULT_FORCE[kind]
         res["dem"] = d
-        if h["L"] is None:
-            h["L"] = float(p["nz"] * _lattice_spacing(kind, p))
         if h["dt"] is None:
             h["dt"] = d["dt"]
         run_end = d["steps"] * d["dt"]
@@ -689,8 +703,6 @@ def resolve(raw: dict, source: str = "") -> Scene:
                         f"or left out in scene.mode={mode!r} (one column per particle column)")
         h["columns"] = cols
     else:
-        if h["L"] is None:
-            h["L"] = 10.0
         if h["dt"] is None:
             h["dt"] = 1e-3
         if h["t_end"] is None:
@@ -698,6 +710,9 @@ def resolve(raw: dict, source: str = "") -> Scene:
                 res["rain"]["duration"]) else 1.0
     _check_steps(res, mode)
     _check_memory(res, mode)
+    if h["L"] is None:  # (after the memory check: particles.nz is bounded now)
+        h["L"] = float(res["particles"]["nz"] * _lattice_spacing(kind, res["particles"])) \
+            if mode != "hydro" else 10.0
 
     scene = Scene(resolved=res, source=source)
     if mode != "hydro":

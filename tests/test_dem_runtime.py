@@ -28,3 +28,19 @@ def test_pool_follows_the_affinity_of_a_pinned_process():
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = {k: v for k, v in os.environ.items() if k != "RAINSLIDE_THREADS"}
     subprocess.run([sys.executable, "-c", script], check=True, cwd=root, env=env, timeout=120)
+
+
+def test_available_arches_needs_driver_and_device(monkeypatch):
+    """GPU backends are offered only with a loadable driver and a device node, and the
+    check never initialises Taichi (ti.init on a GPU arch without a GPU can crash)."""
+    monkeypatch.setattr(runtime, "_loadable", lambda names: False)
+    assert runtime.available_arches() == ("cpu",)
+    assert "libcuda" in runtime.arch_unavailable_reason("cuda")
+    assert "libvulkan" in runtime.arch_unavailable_reason("vulkan")
+    assert runtime.arch_unavailable_reason("cpu") is None
+    monkeypatch.setattr(runtime, "_loadable", lambda names: "libcuda.so.1" in names)
+    monkeypatch.setattr(runtime, "_device_nodes", lambda patterns: False)
+    assert "/dev/nvidia" in runtime.arch_unavailable_reason("cuda")
+    monkeypatch.setattr(runtime, "_device_nodes", lambda patterns: True)
+    assert runtime.available_arches() == ("cpu", "cuda", "gpu")
+    assert runtime.arch() in (None, "cpu")
