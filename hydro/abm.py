@@ -22,8 +22,8 @@ theta_t* = D(z) theta_z*z* + delta(z, t):
   The first step (and the first after the rain, where the surface row changes) has no
   previous derivative for AB2, so it uses an Euler predictor (AB1 + AM2 = Heun).
 
-The stepping core :class:`Core` works on a block of columns, shape (nz+1, ncol), and is shared
-with :class:`hydro.columns.ColumnBatch`.
+The stepping core :class:`Core` works on a block of columns, shape (nz+1, ncol): the stepper
+core of :mod:`hydro.stepper` that :func:`hydro.solve` and :class:`hydro.stepper.Stepper` drive.
 """
 
 from __future__ import annotations
@@ -34,7 +34,6 @@ import math
 import numpy as np
 from scipy.linalg.lapack import dgttrf, dgttrs
 
-from .grid import Grid, Recorder
 from .problems import FractalProblem, Noise
 
 log = logging.getLogger(__name__)
@@ -125,6 +124,13 @@ class Core:
         self.dt_prev = 0.0
         self.startup = RANNACHER_STEPS
         self.iterations = 0
+        self.max_dt = 0.0
+
+    def stats(self) -> dict:
+        """The corrector, its fixed-point iterations and r = max D dt*/dz*^2 of the longest
+        step taken."""
+        return {"corrector": self.corrector, "iterations": self.iterations,
+                "r": float(np.max(self.coef) * self.max_dt)}
 
     def state(self) -> dict:
         return {"theta": self.theta.copy(), "tstar": self.tstar,
@@ -307,6 +313,7 @@ class Core:
             self.f_prev = f0
             self.startup = 0
         self.dt_prev = dt
+        self.max_dt = max(self.max_dt, dt)
         self.tstar = t1s
         # the first step after the rain restarts the multistep history (the surface row changes)
         if raining and not self.raining_step(t1s):
@@ -334,20 +341,12 @@ def applies(problem) -> str | None:
     return None
 
 
-def run(problem: FractalProblem, grid: Grid, corrector: str = "solve") -> tuple[np.ndarray, dict]:
-    """Integrate eq. (2) on the shared grid; theta at grid.t_eval, shape (nt, nz+1)."""
-    noises = None if problem.deterministic else [problem.noise]
-    core = Core(problem, grid.zstar, grid.z, corrector, noises)
-    steps = np.diff(grid.tstar)
-    # the user's dt: make_grid takes n = ceil(t_end/dt) steps (one more if the rain end is added)
-    n_uniform = steps.size - (1 if grid.t[-1] > problem.rain_duration else 0)
-    core.check_stability(float(np.max(steps)), float(grid.t[-1]) / max(n_uniform, 1))
-    rec = Recorder(problem, grid)
-    rec.push(0.0, core.theta[:, 0])
-    for t1s in grid.tstar[1:]:
-        if rec.done:
-            break
-        core.step(float(t1s))
-        rec.push(float(t1s), core.theta[:, 0])
-    r = float(np.max(core.coef) * np.max(steps))
-    return rec.out, {"corrector": corrector, "iterations": core.iterations, "r": r}
+BATCHED = True  # one Core steps every column as one (nz+1, ncol) array
+
+
+def make_core(problem: FractalProblem, zstar: np.ndarray, z: np.ndarray,
+              noises: list[Noise] | None, *, dt: float, t_end: float | None = None,
+              corrector: str = "solve") -> Core:
+    """The stepper core of eq. (2) (see :mod:`hydro.stepper`): ``len(noises)`` forced columns,
+    or one unforced column; ``dt`` and ``t_end`` are not needed by the scheme."""
+    return Core(problem, zstar, z, corrector, noises)

@@ -1,13 +1,10 @@
 """The front end: ``solve(problem, t_end, method=...)`` and the backend registry.
 
-A backend is a module with two functions, and optionally a third::
-
-    applies(problem) -> str | None      # None if it can solve this problem, else why not
-    run(problem, grid, **options) -> (theta, stats)   # theta at grid.t_eval, (nt, nz+1)
-    refuses(problem, t_eval) -> str | None   # None unless too costly at these output times
-
-and one line in ``METHODS`` below. The front end validates the arguments, builds the shared
-:class:`~hydro.grid.Grid`, times the run and wraps the output in a :class:`Solution`.
+A backend is a module implementing the stepper contract of :mod:`hydro.stepper` (``applies``,
+optionally ``refuses``, ``BATCHED``, ``make_core``) and one line in ``METHODS`` below. The front
+end validates the arguments, builds the shared :class:`~hydro.grid.Grid`, steps the backend's
+core through its nodes (the one loop), records theta at ``t_eval`` and wraps the output in a
+:class:`Solution`.
 """
 
 from __future__ import annotations
@@ -19,7 +16,7 @@ import time
 
 import numpy as np
 
-from .grid import MAX_STEPS, make_grid
+from .grid import MAX_STEPS, Recorder, make_grid
 from .problems import FractalProblem, FractionalProblem
 from .result import Solution
 
@@ -125,6 +122,31 @@ def _check_arguments(t_end: object, nz: object, dt: object, t_eval: object) -> N
         _check_t_eval(t_eval, t_end)
 
 
+def _drive(backend, problem, grid, t_end: float, dt: float, options: dict):
+    """The one loop: the backend's core stepped through every node of ``grid``."""
+    noise = getattr(problem, "noise", None)
+    noises = [noise] if noise is not None and noise.amplitude > 0 else None
+    steps = np.diff(grid.tstar)
+    # the nominal step in t* (two steps next to the rain end are 0.5..1.5 of it)
+    core = backend.make_core(problem, grid.zstar, grid.z, noises, dt=float(np.median(steps)),
+                             t_end=t_end, **options)
+    check = getattr(core, "check_stability", None)
+    if check is not None:
+        # the user's dt: make_grid takes n = ceil(t_end/dt) steps (one more if the rain end
+        # is added)
+        n_uniform = steps.size - (1 if grid.t[-1] > problem.rain_duration else 0)
+        check(float(np.max(steps)), float(grid.t[-1]) / max(n_uniform, 1))
+    rec = Recorder(problem, grid)
+    rec.push(0.0, core.theta[:, 0])
+    for t1s in grid.tstar[1:]:
+        if rec.done:
+            break
+        core.step(float(t1s))
+        rec.push(float(t1s), core.theta[:, 0])
+    stats = getattr(core, "stats", None)
+    return rec.out, (stats() if stats is not None else {})
+
+
 def solve(problem: FractalProblem | FractionalProblem, t_end: float, method: str = "abm",
           nz: int = 100, dt: float = 1e-3, t_eval=None, **options) -> Solution:
     """Solve eq. (1) or eq. (2) for one column up to ``t_end`` with the backend ``method``.
@@ -149,7 +171,10 @@ def solve(problem: FractalProblem | FractionalProblem, t_end: float, method: str
         raise ValueError(f"method={method!r} is invalid for this problem: {why}; "
                          f"applicable methods: {methods(problem, t_end, grid.t_eval)}")
     t0 = time.perf_counter()
-    theta, stats = backend.run(problem, grid, **options)
+    if hasattr(backend, "make_core"):
+        theta, stats = _drive(backend, problem, grid, t_end, dt, options)
+    else:  # not yet converted to the stepper contract
+        theta, stats = backend.run(problem, grid, **options)
     wall = time.perf_counter() - t0
     theta = np.asarray(theta, dtype=float)
     if not np.all(np.isfinite(theta)):

@@ -1,0 +1,278 @@
+"""The stepper contract: every hydrology backend steps; :func:`hydro.solve` and the coupled run
+are the only loops (SciPy's ``OdeSolver`` in spirit: the solver steps, one driver loops).
+
+Adding a backend is one module plus one line in ``hydro.solve.METHODS``. The module provides::
+
+    applies(problem) -> str | None          # None if it can solve this problem, else why not
+    refuses(problem, t_eval) -> str | None  # optional: too costly / inaccurate at these times
+    BATCHED: bool                           # its core steps many columns as one array
+    EXACT: bool                             # optional (default False): no stepping error, the
+                                            #   core may jump to any time in one step
+    make_core(problem, zstar, z, noises, *, dt, t_end, **options) -> core
+
+``zstar`` (nz+1,) are the uniform nodes in the backend's transformed depth (z* = z^{beta/2}
+for eq. 2, z for eq. 1), ``z`` the same nodes in physical depth, ``noises`` one
+:class:`hydro.Noise` per base column or ``None`` (no forcing: one base column serves every
+column, scaled by k), ``dt`` the nominal step in t* (t* = t^alpha for eq. 2, t for eq. 1; the
+shortest step is dt/2, next to the end of the rain), ``t_end`` the last time a run will ask for
+(caputo-abm sizes its memory kernel with it; others ignore it), ``options`` the backend's own
+keywords (``corrector=`` for abm, ...). A non-batched module's core holds one column; the driver
+builds one per base column.
+
+The core: ``tstar`` (float, current t*), ``theta`` ((nz+1, nbase) array, the base columns),
+``step(t1s)`` (advance from ``tstar`` to ``t1s`` in one step), ``state()`` / ``load_state(s)``
+(a dict of numpy arrays and Python scalars, no pickle: what a checkpoint holds to continue
+bit-identically), optionally ``check_stability(dtstar, dt)`` (raise ValueError past a stability
+limit) and ``stats()`` (a dict for :attr:`hydro.Solution.stats`).
+
+:class:`Stepper` is the driver: ``ncol`` columns with their multipliers k of eq. (8), stepped on
+the lattice of multiples of ``dt`` in t* (the node nearest the end of the rain moved onto it, as
+:func:`hydro.grid.make_grid` does) and landing exactly on every time passed to :meth:`advance`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from typing import Any
+
+import numpy as np
+
+from .problems import FractalProblem, FractionalProblem, Noise
+
+_EPS_STEP = 1e-9  # a step node closer than this fraction of dt* to the current time is merged
+
+
+def backend(method: str):
+    """The backend module registered under ``method`` in ``hydro.solve.METHODS``."""
+    from .solve import METHODS
+
+    if method not in METHODS:
+        raise ValueError(f"method={method!r} is invalid: method must be one of {sorted(METHODS)}")
+    return importlib.import_module(METHODS[method])
+
+
+def space_power(problem: FractalProblem | FractionalProblem) -> float:
+    """p with z* = z**p: beta/2 for the fractal eq. (2), 1 for the fractional eq. (1)."""
+    return problem.beta / 2 if isinstance(problem, FractalProblem) else 1.0
+
+
+def time_power(problem: FractalProblem | FractionalProblem) -> float:
+    """p with t* = t**p: alpha for the fractal eq. (2), 1 for the fractional eq. (1)."""
+    return problem.alpha if isinstance(problem, FractalProblem) else 1.0
+
+
+def column_nodes(problem: FractalProblem | FractionalProblem,
+                 nz: int) -> tuple[np.ndarray, np.ndarray]:
+    """(zstar, z): nz + 1 nodes uniform in the transformed depth, and in physical depth."""
+    p = space_power(problem)
+    zstar = np.linspace(0.0, problem.L ** p, int(nz) + 1)
+    z = np.power(zstar, 1.0 / p)
+    z[-1] = problem.L
+    return zstar, z
+
+
+def _is_int(x: Any) -> bool:
+    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
+
+
+class Stepper:
+    """``ncol`` columns of one backend advanced together to exact physical times.
+
+    ``noise``: a :class:`hydro.Noise` (column i forced by ``noise.for_column(i)``), a list of
+    ``ncol`` noises used as they are, or ``None`` (the problem's own noise, if any, spawned per
+    column the same way). Without noise one base column is stepped and scaled by k.
+    """
+
+    def __init__(self, method: str, problem: FractalProblem | FractionalProblem, *,
+                 ncol: int = 1, nz: int = 50, dt: float = 1e-3, k=None,
+                 noise: Noise | list[Noise] | None = None, t_end: float | None = None,
+                 **options):
+        mod = backend(method)
+        why = mod.applies(problem)
+        if why is not None:
+            raise ValueError(f"method={method!r} does not apply to this problem: {why}")
+        if not _is_int(ncol) or ncol < 1:
+            raise ValueError(f"ncol={ncol!r} is invalid: ncol must be an integer >= 1")
+        if not _is_int(nz) or nz < 2:
+            raise ValueError(f"nz={nz!r} is invalid: nz must be an integer >= 2")
+        if isinstance(dt, (bool, np.bool_)) or not (
+                isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt={dt!r} is invalid: dt must be a finite number > 0")
+        if t_end is not None and not (isinstance(t_end, (int, float, np.floating))
+                                      and not isinstance(t_end, bool)
+                                      and math.isfinite(t_end) and t_end > 0):
+            raise ValueError(f"t_end={t_end!r} is invalid: t_end must be a finite number > 0")
+        self.method = method
+        self.problem = problem
+        self.ncol = int(ncol)
+        self.dt = float(dt)
+        self.batched = bool(mod.BATCHED)
+        self.exact = bool(getattr(mod, "EXACT", False))
+        if k is None:
+            self.k = np.ones(self.ncol)
+        else:
+            self.k = np.asarray(k, dtype=float).reshape(-1)
+            if self.k.shape != (self.ncol,) or not np.all(np.isfinite(self.k)) or \
+                    np.any(self.k < 0):
+                raise ValueError(f"k with shape {np.shape(k)} is invalid: k must be {self.ncol} "
+                                 "finite multipliers >= 0")
+        noises = self._noises(noise)
+        self.noisy = noises is not None
+        self.power = space_power(problem)
+        self._p_time = time_power(problem)
+        zstar, self._z = column_nodes(problem, nz)
+        self._h = float(zstar[1] - zstar[0])
+        t_end = float(t_end) if t_end is not None else None
+        kw = dict(dt=self.dt, t_end=t_end, **options)
+        if self.batched or not self.noisy:
+            self._cores = [mod.make_core(problem, zstar, self._z, noises, **kw)]
+        else:
+            self._cores = [mod.make_core(problem, zstar, self._z, [n], **kw) for n in noises]
+        check = getattr(self._cores[0], "check_stability", None)
+        if check is not None:
+            check(self.dt, self.dt)
+        rd = problem.rain_duration
+        self.ts_rain = rd ** self._p_time if math.isfinite(rd) else math.inf
+        self._time = 0.0
+        self._steps = 0
+
+    def _noises(self, noise) -> list[Noise] | None:
+        if noise is None:
+            noise = getattr(self.problem, "noise", None)
+        if isinstance(noise, (list, tuple)):
+            if len(noise) != self.ncol or not all(isinstance(n, Noise) for n in noise):
+                raise ValueError(f"noise is invalid: a list of noises must hold {self.ncol} "
+                                 "hydro.Noise")
+            return list(noise) if any(n.amplitude > 0 for n in noise) else None
+        if noise is not None and not isinstance(noise, Noise):
+            raise ValueError(f"noise={noise!r} is invalid: noise must be a hydro.Noise, a list "
+                             "of them, or None")
+        if noise is None or noise.amplitude == 0:
+            return None
+        return [noise.for_column(i) for i in range(self.ncol)]
+
+    # --- read-only views ---------------------------------------------------------------------
+    @property
+    def z(self) -> np.ndarray:
+        """(nz+1,) physical depths of the nodes."""
+        return self._z
+
+    @property
+    def time(self) -> float:
+        """Current physical time."""
+        return self._time
+
+    @property
+    def steps(self) -> int:
+        """Steps taken so far."""
+        return self._steps
+
+    @property
+    def base_theta(self) -> np.ndarray:
+        """(nz+1, nbase) the stepped columns, before the k of eq. (8)."""
+        if len(self._cores) == 1:
+            return self._cores[0].theta
+        return np.concatenate([c.theta for c in self._cores], axis=1)
+
+    @property
+    def theta(self) -> np.ndarray:
+        """(ncol, nz+1) current water content k * theta (eq. (8))."""
+        return self.k[:, None] * self.base_theta.T
+
+    def stats(self) -> dict:
+        """The backend's own statistics (first core's) and the step count."""
+        s = getattr(self._cores[0], "stats", None)
+        return {**(s() if s is not None else {}), "steps": self._steps}
+
+    # --- stepping ----------------------------------------------------------------------------
+    def _step_all(self, t1s: float) -> None:
+        for c in self._cores:
+            c.step(t1s)
+        self._steps += 1
+
+    def advance(self, t: float) -> None:
+        """Step every column until physical time ``t`` exactly (never backwards)."""
+        if isinstance(t, (bool, np.bool_)) or not (
+                isinstance(t, (int, float, np.floating)) and math.isfinite(t)):
+            raise ValueError(f"t={t!r} is invalid: t must be a finite number >= time "
+                             f"({self._time})")
+        if t < self._time:
+            raise ValueError(f"t={t!r} is invalid: t must be >= the current time {self._time}")
+        if t == self._time:
+            return
+        self._advance_star(float(t) ** self._p_time)
+        self._time = float(t)
+
+    def _advance_star(self, target: float) -> None:
+        core = self._cores[0]
+        dts = self.dt
+        eps = _EPS_STEP * dts
+        if self.exact:
+            # no stepping error: one step to the target (the rain end stays a node)
+            if core.tstar < self.ts_rain < target - eps:
+                self._step_all(self.ts_rain)
+            self._step_all(target)
+            return
+        # As in hydro.grid.make_grid, the lattice node nearest to the end of the rain is moved
+        # onto it (no sliver step); a rain end within dt*/2 of t* = 0 is inserted instead.
+        j_rain = round(self.ts_rain / dts) if math.isfinite(self.ts_rain) else 0
+        while core.tstar < target:
+            now = core.tstar
+            k_next = math.floor(now / dts + _EPS_STEP) + 1
+            if j_rain >= 1 and k_next == j_rain and now >= self.ts_rain - eps:
+                k_next += 1  # that node now sits on the rain end, already passed
+            nxt = k_next * dts
+            raining = now < self.ts_rain * (1 - 1e-10)
+            if raining and (self.ts_rain < nxt - eps or k_next == j_rain):
+                nxt = self.ts_rain
+            if nxt >= target - eps:
+                nxt = target
+            self._step_all(nxt)
+
+    def at_depth(self, depth: np.ndarray, column: np.ndarray) -> np.ndarray:
+        """theta (k * theta) at each depth in its column, linear in z* (eq. (8)).
+
+        ``depth`` (m,) is clipped to [0, L]; ``column`` (m,) integer column indices.
+        """
+        depth = np.asarray(depth, dtype=float)
+        column = np.asarray(column)
+        if depth.shape != column.shape:
+            raise ValueError(f"column with shape {column.shape} is invalid: it must match "
+                             f"depth's shape {depth.shape}")
+        if column.size and (not np.issubdtype(column.dtype, np.integer) or column.min() < 0
+                            or column.max() >= self.ncol):
+            raise ValueError(f"column={column!r} is invalid: indices must be integers in "
+                             f"[0, {self.ncol - 1}]")
+        pb = self.problem
+        zs = np.power(np.clip(depth, 0.0, pb.L), self.power)
+        nz = self._z.size - 1
+        pos = np.clip(zs / self._h, 0.0, nz)
+        j = np.minimum(pos.astype(np.intp), nz - 1)
+        w = pos - j
+        th = self.base_theta
+        c = column if self.noisy else np.zeros_like(column)
+        val = (1.0 - w) * th[j, c] + w * th[j + 1, c]
+        return self.k[column] * val
+
+    # --- checkpointing -----------------------------------------------------------------------
+    def state(self) -> dict:
+        """Everything needed to continue bit-identically (numpy arrays and Python scalars)."""
+        s: dict[str, Any] = {"time": self._time, "steps": self._steps, "k": self.k.copy()}
+        if len(self._cores) == 1:
+            s.update(self._cores[0].state())
+        else:
+            for i, c in enumerate(self._cores):
+                s[f"column{i}"] = c.state()
+        return s
+
+    def load_state(self, state: dict) -> None:
+        """Restore a :meth:`state` of a stepper built with the same arguments."""
+        if len(self._cores) == 1:
+            self._cores[0].load_state(state)
+        else:
+            for i, c in enumerate(self._cores):
+                c.load_state(state[f"column{i}"])
+        self._time = float(state["time"])
+        self._steps = int(state["steps"])
+        self.k = np.array(state["k"], dtype=float)
