@@ -19,13 +19,33 @@ with the boundary data of Sec. 2.1 (hydro.problems.FractionalProblem). Discretis
   so the scheme is unconditionally stable. Its coefficients make u_n a positive combination
   of past values and boundary data through an M-matrix: the discrete maximum principle
   0 <= theta <= max boundary value holds for every dt, nz, D (tested at the extremes).
-* memory: ``history="fast"`` (default) replaces the kernel tau^{-alpha} on [min step, t_end]
+* memory: ``history="fast"`` (default) replaces the kernel tau^{-alpha} on [delta, t_end]
   by a sum of exponentials sum_l w_l exp(-s_l tau) with relative error <= ``tol`` (Gauss-Jacobi
   on [0, 1/t_end] plus composite Gauss-Legendre in log s of the Laplace representation
   tau^{-alpha} = 1/Gamma(alpha) int_0^inf exp(-tau s) s^{alpha-1} ds), so the history is a fixed
   number of exponential modes updated in O(1) per step (Jiang, Zhang, Zhang & Zhang, Commun.
   Comput. Phys. 21 (2017) 650, "fast L1"). ``history="direct"`` sums the exact O(N^2) history
   for checking.
+
+Stepping (the contract of :mod:`hydro.stepper`): :func:`make_core` builds a :class:`Core` that
+advances one base column (``BATCHED``: the problem has no noise, so the one column, scaled by
+k, serves every column) by one L1 step per :meth:`Core.step`.
+
+* Step sizes. The *nominal lattice* is the step array :func:`hydro.grid.make_grid` builds for
+  ``(t_end, dt)``. Steps are grouped by ``round(log h, 9)`` (relative 1e-9), each group stands
+  for one step value (the mean of the lattice's steps in it, or the first step seen for a
+  group the lattice lacks, e.g. a short step landing on an exchange time), and each (surface
+  condition, step value) gets one inverted matrix. Driving the core over
+  ``make_grid(...).tstar`` therefore repeats the former whole-run loop operation for
+  operation (bit-identical); the step table is part of :meth:`Core.state`, the matrices are a
+  cache rebuilt on demand.
+* The SOE kernel is sized on [delta, T] with delta the shortest lattice step (about dt, or
+  0.5 dt next to the rain end) and T = max(t_end, 2 delta). A step ending past T (to a relative
+  1e-9) is refused (ValueError: build the core with the run's real ``t_end``). Steps shorter
+  than delta are accepted and handled exactly: the SOE contributions of the recent intervals
+  that end closer than delta (1 - 1e-6) to the new time are replaced by their exact L1
+  integrals (those intervals, normally just the newest one, are kept in the state), so short
+  steps cost accuracy nothing. ``t_end`` is required for ``history="fast"`` with alpha < 1.
 
 The name "caputo-abm" is the registry's; the corrector here is the implicit L1 rule (no
 explicit predictor is needed because the stiff implicit system is linear and solved exactly).
@@ -36,18 +56,24 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from scipy.linalg import lu_factor, lu_solve
 from scipy.special import gamma, rgamma, roots_jacobi, roots_legendre
 
-from .grid import Grid, Recorder
+from .grid import Grid, Recorder, make_grid
 from .problems import FractionalProblem
 from .riesz import riesz_dirichlet, riesz_reflecting
 
 log = logging.getLogger(__name__)
 
 HISTORIES = ("fast", "direct")
+BATCHED = True  # one base column serves every column (no noise in eq. (1))
+DIRECT_LIMIT = 5e7  # numbers the direct history may store (steps x nodes)
+_NEAR = 1e-6  # an interval ending closer than delta (1 - _NEAR) to the new time is summed exactly
+_T_SLACK = 1e-9  # relative slack on the end of the SOE range
+_MAX_OPS = 64  # cached inverted step matrices before the cache is emptied
 
 
 def applies(problem) -> str | None:
@@ -110,47 +136,101 @@ def _phi(x: np.ndarray) -> np.ndarray:
 
 
 class _FastHistory:
-    """Exponential modes Z_l = int_0^{t_n} exp(-s_l (t_n - s)) u'(s) ds (u piecewise linear)."""
+    """Exponential modes Z_l = int_0^{t_n} exp(-s_l (t_n - s)) u'(s) ds (u piecewise linear).
 
-    def __init__(self, alpha: float, steps: np.ndarray, t_end: float, n_nodes: int, tol: float):
+    ``steps``: the shortest step (a number, or an array of steps whose minimum is taken) is the
+    lower end delta of the SOE range [delta, max(t_end, 2 delta)]. The intervals ending within
+    delta of the current time are kept in ``recent`` (start, end, step value, increment): a
+    later step shorter than delta sums their part of the memory exactly (:meth:`term`).
+    """
+
+    def __init__(self, alpha: float, steps, t_end: float, n_nodes: int, tol: float):
         delta = float(np.min(steps))
-        self.s, self.w, self.err = soe_kernel(alpha, delta, max(float(t_end), 2 * delta), tol)
+        self.alpha = float(alpha)
+        self.delta = delta
+        self.t_max = max(float(t_end), 2 * delta)
+        self.s, self.w, self.err = soe_kernel(alpha, delta, self.t_max, tol)
         self.Z = np.zeros((self.s.size, n_nodes))
         self._Y = self.Z
         self._factors: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.recent: list[tuple[float, float, float, np.ndarray]] = []
 
     def _for_step(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if h not in self._factors:
+            if len(self._factors) >= _MAX_OPS:
+                self._factors.clear()
             decay = np.exp(-self.s * h)
             self._factors[h] = (decay[:, None], _phi(self.s * h)[:, None], self.w * decay)
         return self._factors[h]
 
-    def term(self, h_next: float) -> np.ndarray:
-        """sum_j (u_{j+1}-u_j)/h_j int_{t_j}^{t_{j+1}} (t_{n+1}-s)^{-alpha} ds over j <= n-1."""
+    def _exact_minus_soe(self, interval: tuple[float, float, float, np.ndarray],
+                         t_next: float) -> np.ndarray:
+        """Exact L1 memory of one recent interval at t_next, less its SOE part in Z."""
+        a, b, h, du = interval
+        tau0, tau1 = t_next - b, t_next - a
+        c = 1.0 - self.alpha
+        exact = (tau1**c - tau0**c) / (c * (b - a))
+        soe = float(self.w @ (np.exp(-self.s * tau0) * _phi(self.s * h)))
+        return (exact - soe) * du
+
+    def term(self, h_next: float, t_next: float | None = None) -> np.ndarray:
+        """sum_j (u_{j+1}-u_j)/h_j int_{t_j}^{t_{j+1}} (t_{n+1}-s)^{-alpha} ds over j <= n-1.
+
+        With ``t_next`` (= t_{n+1}), the intervals ending closer than delta (1 - 1e-6) to it,
+        where the SOE is not accurate, are summed exactly instead.
+        """
         decay, _, wdecay = self._for_step(h_next)
         self._Y = decay * self.Z
-        return wdecay @ self.Z
+        out = wdecay @ self.Z
+        if t_next is not None:
+            near = self.delta * (1.0 - _NEAR)
+            for iv in self.recent:
+                if t_next - iv[1] < near:
+                    out = out + self._exact_minus_soe(iv, t_next)
+        return out
 
-    def push(self, du: np.ndarray, h_next: float) -> None:
+    def push(self, du: np.ndarray, h_next: float, t0: float | None = None,
+             t1: float | None = None) -> None:
+        """Add the increment du over the step just taken (from t0 to t1, step value h_next)."""
         _, phi, _ = self._for_step(h_next)
         self._Y += phi * du[None, :]
         self.Z = self._Y
+        if t1 is not None:
+            self.recent = [iv for iv in self.recent if t1 - iv[1] < self.delta]
+            self.recent.append((float(t0), float(t1), float(h_next), du))
 
     @property
     def size(self) -> int:
         return int(self.Z.size)
 
+    def state(self) -> dict[str, Any]:
+        m, nn = len(self.recent), self.Z.shape[1]
+        return {"soe_Z": self.Z.copy(),
+                "recent_t": np.array([iv[:3] for iv in self.recent], dtype=float).reshape(m, 3),
+                "recent_du": np.array([iv[3] for iv in self.recent], dtype=float).reshape(m, nn)}
+
+    def load_state(self, s: dict[str, Any]) -> None:
+        Z = _array(s, "soe_Z", self.Z.shape)
+        rt = np.array(s["recent_t"], dtype=float) if "recent_t" in s else None
+        if rt is None or rt.ndim != 2 or rt.shape[1] != 3:
+            raise ValueError("state recent_t is invalid: expected an (m, 3) array")
+        du = _array(s, "recent_du", (rt.shape[0], self.Z.shape[1]))
+        self.Z = Z
+        self._Y = Z
+        self.recent = [(float(a), float(b), float(h), du[i].copy())
+                       for i, (a, b, h) in enumerate(rt)]
+
 
 class _DirectHistory:
     """The exact L1 history: all past increments kept, O(n) work at step n."""
 
-    def __init__(self, alpha: float, t: np.ndarray, n_nodes: int):
+    def __init__(self, alpha: float, n_nodes: int, capacity: int = 64):
         self.alpha = alpha
-        self.t = t
-        self.du = np.zeros((t.size - 1, n_nodes))
+        self.t = np.zeros(capacity + 1)  # the step nodes t_0 = 0, t_1, ..., t_n
+        self.du = np.zeros((capacity, n_nodes))
         self.n = 0  # increments stored (= steps taken)
 
-    def term(self, h_next: float) -> np.ndarray:
+    def term(self, h_next: float, t_next: float | None = None) -> np.ndarray:
         n = self.n
         if n < 1:
             return np.zeros(self.du.shape[1])
@@ -161,96 +241,286 @@ class _DirectHistory:
         c = ((t_new - tj[:-1]) ** a - (t_new - tj[1:]) ** a) / (a * hj)
         return c @ self.du[:n]
 
-    def push(self, du: np.ndarray, h_next: float) -> None:
-        self.du[self.n] = du
-        self.n += 1
+    def push(self, du: np.ndarray, h_next: float, t0: float | None = None,
+             t1: float | None = None) -> None:
+        n, nn = self.n, self.du.shape[1]
+        if (n + 1) * nn > DIRECT_LIMIT:
+            raise ValueError(f"history='direct' is invalid for {n + 1} steps x {nn} nodes: it "
+                             f"stores every step (limit {DIRECT_LIMIT:.0e} numbers); use "
+                             "history='fast'")
+        if n == self.du.shape[0]:
+            cap = 2 * n
+            self.du = np.concatenate([self.du, np.zeros((cap - n, nn))])
+            self.t = np.concatenate([self.t, np.zeros(cap - n)])
+        self.du[n] = du
+        self.t[n + 1] = self.t[n] + h_next if t1 is None else t1
+        self.n = n + 1
 
     @property
     def size(self) -> int:
         return int(self.n * self.du.shape[1])
 
+    def state(self) -> dict[str, Any]:
+        return {"direct_t": self.t[: self.n + 1].copy(), "direct_du": self.du[: self.n].copy()}
 
-def run(problem: FractionalProblem, grid: Grid, history: str = "fast", tol: float = 1e-10,
-        _source: Callable[[np.ndarray, float], np.ndarray] | None = None,
-        ) -> tuple[np.ndarray, dict]:
-    """Integrate the first of eq. (1) on ``grid``; theta at ``grid.t_eval``, shape (nt, nz+1).
+    def load_state(self, s: dict[str, Any]) -> None:
+        t = np.array(s["direct_t"], dtype=float) if "direct_t" in s else None
+        if t is None or t.ndim != 1 or t.size < 1:
+            raise ValueError("state direct_t is invalid: expected a 1-D array of step nodes")
+        n = t.size - 1
+        du = _array(s, "direct_du", (n, self.du.shape[1]))
+        cap = max(n, 64)
+        self.t = np.zeros(cap + 1)
+        self.t[: n + 1] = t
+        self.du = np.zeros((cap, du.shape[1]))
+        self.du[:n] = du
+        self.n = n
 
-    ``history``: "fast" (sum-of-exponentials memory, O(1) per step, relative kernel error
-    ``tol``) or "direct" (exact O(N^2) memory, for checking). ``_source(z, t)`` adds a source
-    term to the right-hand side (tests only: manufactured solutions). Stats: number of
-    exponential modes, stored history floats (modes x nz for "fast": grows like log(t_end/dt),
-    not with the step count; steps x nz for "direct"), distinct step matrices, SOE error.
+
+def _array(s: dict[str, Any], name: str, shape: tuple[int, ...]) -> np.ndarray:
+    """s[name] as a float array of the given shape (a copy), else ValueError naming it."""
+    if name not in s:
+        raise ValueError(f"state is invalid: it lacks {name!r} (not a caputo-abm core state, "
+                         "or one of another history)")
+    a = np.array(s[name], dtype=float)
+    if a.shape != tuple(shape):
+        raise ValueError(f"state {name} shape={a.shape} is invalid: expected {tuple(shape)}")
+    return a
+
+
+def _step_key(h: float) -> float:
+    """The group of a step size: its log rounded to 9 decimals (relative 1e-9)."""
+    return float(np.round(np.log(np.array([h], dtype=float)), 9)[0])
+
+
+def _is_positive(x: object) -> bool:
+    return (isinstance(x, (int, float, np.integer, np.floating))
+            and not isinstance(x, (bool, np.bool_)) and math.isfinite(float(x)) and x > 0)
+
+
+class Core:
+    """The L1 stepping core of eq. (1) for one base column (built by :func:`make_core`).
+
+    State: ``u`` (nz+1,) the column (``theta`` is its (nz+1, 1) view), ``tstar`` (= t), the step
+    count, the step table (step group -> step value, see the module docstring) and the memory
+    (SOE modes and the recent intervals for "fast", every increment for "direct"). The
+    inverted step matrices and the SOE decay factors are caches rebuilt on demand.
+    """
+
+    def __init__(self, problem: FractionalProblem, zstar: np.ndarray, z: np.ndarray, *,
+                 plan: np.ndarray | None, t_end: float | None, history: str, tol: float,
+                 source: Callable[[np.ndarray, float], np.ndarray] | None):
+        self.problem = problem
+        self.history = history
+        self.zstar = np.asarray(zstar, dtype=float)
+        self.z = np.asarray(z, dtype=float)
+        nz = self.zstar.size - 1
+        self.nz = nz
+        h = float(self.zstar[1] - self.zstar[0])
+        self.alpha, self.beta, self.D = float(problem.alpha), float(problem.beta), float(problem.D)
+        self._A_d, self._c0, self._cL = riesz_dirichlet(nz, h, self.beta)
+        self._A_r, self._cL_r = riesz_reflecting(nz, h, self.beta)
+        self._eye_d, self._eye_r = np.eye(nz - 1), np.eye(nz)
+        self.memory = self.alpha < 1.0
+        self._inv_g1 = float(rgamma(1.0 - self.alpha)) if self.memory else 0.0
+        self._inv_g2 = float(rgamma(2.0 - self.alpha))
+        self._source = source
+        self._rain_end = problem.rain_duration
+        self._surf_a = float(problem.a)
+        self._bot_d, self._bot_r = float(problem.d), float(problem.d_rate)
+        # the step table: group of the nominal lattice's steps -> their mean (as the former
+        # whole-run loop had it), extended by every new step size met while stepping
+        self._plan: dict[float, float] = {}
+        if plan is not None:
+            uniq, which = np.unique(np.round(np.log(plan), 9), return_inverse=True)
+            for i in range(uniq.size):
+                self._plan[float(uniq[i])] = float(np.mean(plan[which == i]))
+        self.hist: _FastHistory | _DirectHistory | None
+        if not self.memory:
+            self.hist = None
+        elif history == "fast":
+            self.hist = _FastHistory(self.alpha, plan, t_end, nz, tol)
+        else:
+            cap = min(plan.size, int(DIRECT_LIMIT // nz)) if plan is not None else 64
+            self.hist = _DirectHistory(self.alpha, nz, max(cap, 1))
+        self._ops: dict[tuple[bool, float], tuple[float, np.ndarray]] = {}
+        self.factorizations = 0
+        self._table = dict(self._plan)
+        self.u = np.zeros(nz + 1)
+        self.u[-1] = problem.bottom(0.0)
+        self.tstar = 0.0
+        self.n_steps = 0
+
+    @property
+    def theta(self) -> np.ndarray:
+        """(nz+1, 1) the base column."""
+        return self.u[:, None]
+
+    def _step_value(self, h: float) -> float:
+        key = _step_key(h)
+        v = self._table.get(key)
+        if v is None:
+            v = float(h)
+            self._table[key] = v
+        return v
+
+    def _operator(self, rain: bool, hn: float) -> tuple[float, np.ndarray]:
+        key = (rain, hn)
+        op = self._ops.get(key)
+        if op is None:
+            if len(self._ops) >= _MAX_OPS:
+                self._ops.clear()
+            k = hn**-self.alpha * self._inv_g2
+            eye = self._eye_d if rain else self._eye_r
+            M = k * eye - self.D * (self._A_d if rain else self._A_r)
+            op = (k, lu_solve(lu_factor(M), eye))
+            self._ops[key] = op
+            self.factorizations += 1
+        return op
+
+    def step(self, t1s: float) -> None:
+        """One implicit L1 step from ``tstar`` to ``t1s`` (t* = t for eq. (1))."""
+        t0 = self.tstar
+        tn = float(t1s)
+        if not (math.isfinite(tn) and tn > t0):
+            raise ValueError(f"t1s={t1s!r} is invalid: the step must end after tstar={t0!r}")
+        hist = self.hist
+        if isinstance(hist, _FastHistory) and tn > hist.t_max * (1.0 + _T_SLACK):
+            raise ValueError(f"t1s={t1s!r} is invalid: it is past the end {hist.t_max!r} of the "
+                             "memory kernel (history='fast' is sized by t_end); build the core "
+                             "with the run's real t_end")
+        hn = self._step_value(tn - t0)
+        nz = self.nz
+        rain = tn <= self._rain_end
+        k, Minv = self._operator(rain, hn)
+        u = self.u
+        rhs = k * u[:nz]
+        if hist is not None:
+            rhs -= self._inv_g1 * hist.term(hn, tn)
+        if self._source is not None:
+            rhs += np.asarray(self._source(self.z[:nz], tn), dtype=float)
+        new = u.copy()
+        new[-1] = self._bot_d + self._bot_r * tn
+        if rain:
+            new[0] = self._surf_a * tn
+            new[1:nz] = Minv @ (rhs[1:] + self.D * (self._c0 * new[0] + self._cL * new[-1]))
+        else:
+            new[:nz] = Minv @ (rhs + self.D * self._cL_r * new[-1])
+        if hist is not None:
+            hist.push(new[:nz] - u[:nz], hn, t0, tn)
+        self.u = new
+        self.tstar = tn
+        self.n_steps += 1
+
+    # --- checkpointing -------------------------------------------------------------------------
+    def state(self) -> dict[str, Any]:
+        """The column, time, step count, step table and memory: arrays and Python scalars."""
+        s: dict[str, Any] = {"u": self.u.copy(), "tstar": self.tstar, "n_steps": self.n_steps,
+                             "step_keys": np.array(list(self._table), dtype=float),
+                             "step_values": np.array(list(self._table.values()), dtype=float)}
+        if self.hist is not None:
+            s.update(self.hist.state())
+        return s
+
+    def load_state(self, s: dict[str, Any]) -> None:
+        """Restore a :meth:`state` of a core built with the same arguments (ValueError if not)."""
+        u = _array(s, "u", self.u.shape)
+        keys = np.array(s.get("step_keys", []), dtype=float).reshape(-1)
+        vals = np.array(s.get("step_values", []), dtype=float).reshape(-1)
+        if "step_keys" not in s or keys.shape != vals.shape:
+            raise ValueError("state step_keys/step_values are invalid: two arrays of one length")
+        tstar = float(s["tstar"]) if "tstar" in s else math.nan
+        if not (math.isfinite(tstar) and tstar >= 0):
+            raise ValueError(f"state tstar={s.get('tstar')!r} is invalid: a finite time >= 0")
+        if self.hist is not None:
+            self.hist.load_state(s)
+        self.u = u
+        self.tstar = tstar
+        self.n_steps = int(s.get("n_steps", 0))
+        self._table = {float(a): float(b) for a, b in zip(keys, vals, strict=True)}
+
+    def stats(self) -> dict[str, Any]:
+        """History kind, modes, stored history floats, matrices inverted, SOE error."""
+        hist = self.hist
+        return {
+            "history": self.history if self.memory else "none (alpha = 1)",
+            "history_modes": int(hist.s.size) if isinstance(hist, _FastHistory) else 0,
+            "history_size": hist.size if hist is not None else 0,
+            "factorizations": self.factorizations,
+            "soe_error": float(hist.err) if isinstance(hist, _FastHistory) else 0.0,
+        }
+
+
+def make_core(problem: FractionalProblem, zstar: np.ndarray, z: np.ndarray, noises=None, *,
+              dt: float, t_end: float | None = None, history: str = "fast", tol: float = 1e-10,
+              _source: Callable[[np.ndarray, float], np.ndarray] | None = None,
+              _steps: np.ndarray | None = None) -> Core:
+    """The stepping core of eq. (1) on the nodes ``zstar`` (= ``z``), see :mod:`hydro.stepper`.
+
+    ``dt`` the nominal step and ``t_end`` the last time a run will ask for: together they give
+    the nominal lattice (:func:`hydro.grid.make_grid`) that fixes the step values and the SOE
+    range; ``t_end`` is required for ``history="fast"`` with alpha < 1 (a step ending past it
+    is refused). ``noises`` must be None (eq. (1) has no noise). ``history``: "fast"
+    (sum-of-exponentials memory, O(1) per step, relative kernel error ``tol``) or "direct"
+    (exact O(N^2) memory, for checking). ``_source(z, t)`` adds a source term to the right-hand
+    side (tests only: manufactured solutions); ``_steps`` replaces the nominal lattice's steps
+    (an explicit step array, e.g. of a given grid).
     """
     why = applies(problem)
     if why is not None:
         raise ValueError(f"problem={problem!r} is invalid: {why}")
+    if noises is not None:
+        raise ValueError(f"noises={noises!r} is invalid: the fractional problem has no noise "
+                         "(noises must be None)")
     if history not in HISTORIES:
         raise ValueError(f"history={history!r} is invalid: history must be one of {HISTORIES}")
     if not (isinstance(tol, (int, float)) and 1e-14 <= tol <= 1e-4):
         raise ValueError(f"tol={tol!r} is invalid: tol must be in [1e-14, 1e-4]")
-    alpha, beta, D = float(problem.alpha), float(problem.beta), float(problem.D)
-    nz, h = grid.nz, grid.dzstar
-    if history == "direct" and (grid.tstar.size - 1) * nz > 5e7:
-        raise ValueError(f"history='direct' is invalid for {grid.tstar.size - 1} steps x {nz} "
-                         "nodes: it stores every step (limit 5e7 numbers); use history='fast'")
-    z, t = grid.z, grid.tstar
-    steps = np.diff(t)
-    A_d, c0, cL = riesz_dirichlet(nz, h, beta)
-    A_r, cL_r = riesz_reflecting(nz, h, beta)
-    memory = alpha < 1.0
-    inv_g1 = float(rgamma(1.0 - alpha)) if memory else 0.0
-    inv_g2 = float(rgamma(2.0 - alpha))
-    if not memory:
-        hist = None
-    elif history == "fast":
-        hist = _FastHistory(alpha, steps, t[-1], nz, tol)
+    if not _is_positive(dt):
+        raise ValueError(f"dt={dt!r} is invalid: dt must be a finite number > 0")
+    if t_end is not None and not _is_positive(t_end):
+        raise ValueError(f"t_end={t_end!r} is invalid: t_end must be a finite number > 0")
+    zstar = np.asarray(zstar, dtype=float)
+    if zstar.ndim != 1 or zstar.size < 3 or np.shape(z) != zstar.shape:
+        raise ValueError(f"zstar with shape {zstar.shape} is invalid: zstar and z must be "
+                         "(nz+1,) nodes with nz >= 2")
+    nz = zstar.size - 1
+    if _steps is not None:
+        plan = np.asarray(_steps, dtype=float).reshape(-1)
+        if plan.size == 0 or not np.all(np.isfinite(plan)) or np.any(plan <= 0):
+            raise ValueError("_steps is invalid: it must be finite steps > 0")
+    elif t_end is not None:
+        plan = np.diff(make_grid(problem, float(t_end), 2, float(dt)).tstar)
     else:
-        hist = _DirectHistory(alpha, t, nz)
+        plan = None
+    memory = float(problem.alpha) < 1.0
+    if memory and history == "fast" and (t_end is None or plan is None):
+        raise ValueError("t_end=None is invalid: t_end is required for history='fast' (it "
+                         "sizes the memory kernel)")
+    if memory and history == "direct" and plan is not None and plan.size * nz > DIRECT_LIMIT:
+        raise ValueError(f"history='direct' is invalid for {plan.size} steps x {nz} "
+                         f"nodes: it stores every step (limit {DIRECT_LIMIT:.0e} numbers); use "
+                         "history='fast'")
+    return Core(problem, zstar, z, plan=plan, t_end=None if t_end is None else float(t_end),
+                history=history, tol=tol, source=_source)
 
-    u = np.zeros(nz + 1)
-    u[-1] = problem.bottom(0.0)
+
+def run(problem: FractionalProblem, grid: Grid, history: str = "fast", tol: float = 1e-10,
+        _source: Callable[[np.ndarray, float], np.ndarray] | None = None,
+        ) -> tuple[np.ndarray, dict]:
+    """theta at ``grid.t_eval`` (nt, nz+1): :func:`make_core` stepped over ``grid.tstar``.
+
+    (The driver :func:`hydro.solve` runs for a module with ``make_core``; kept for callers that
+    hold a grid.) Options as for :func:`make_core`.
+    """
+    core = make_core(problem, grid.zstar, grid.z, None, dt=float(grid.tstar[1]),
+                     t_end=float(grid.tstar[-1]), history=history, tol=tol, _source=_source,
+                     _steps=np.diff(grid.tstar))
     rec = Recorder(problem, grid)
-    rec.push(t[0], u)
-    # distinct step sizes (uniform steps up to rounding, plus the two around the rain end):
-    # each gets one step value, one factorised (here: inverted) matrix per surface condition
-    uniq, which = np.unique(np.round(np.log(steps), 9), return_inverse=True)
-    h_of = [float(np.mean(steps[which == i])) for i in range(uniq.size)]
-    ops: dict[tuple[bool, int], tuple[float, np.ndarray]] = {}
-    eye_d, eye_r = np.eye(nz - 1), np.eye(nz)
-    rain_end = problem.rain_duration
-    surf_a, bot_d, bot_r = float(problem.a), float(problem.d), float(problem.d_rate)
-    for n in range(1, t.size):
-        ik = int(which[n - 1])
-        hn = h_of[ik]
-        tn = float(t[n])
-        rain = tn <= rain_end
-        key = (rain, ik)
-        if key not in ops:
-            k = hn**-alpha * inv_g2
-            M = k * (eye_d if rain else eye_r) - D * (A_d if rain else A_r)
-            ops[key] = (k, lu_solve(lu_factor(M), eye_d if rain else eye_r))
-        k, Minv = ops[key]
-        rhs = k * u[:nz]
-        if hist is not None:
-            rhs -= inv_g1 * hist.term(hn)
-        if _source is not None:
-            rhs += np.asarray(_source(z[:nz], tn), dtype=float)
-        u_old = u.copy()
-        u[-1] = bot_d + bot_r * tn
-        if rain:
-            u[0] = surf_a * tn
-            u[1:nz] = Minv @ (rhs[1:] + D * (c0 * u[0] + cL * u[-1]))
-        else:
-            u[:nz] = Minv @ (rhs + D * cL_r * u[-1])
-        if hist is not None:
-            hist.push(u[:nz] - u_old[:nz], hn)
-        rec.push(tn, u)
-    stats = {
-        "history": history if memory else "none (alpha = 1)",
-        "history_modes": int(hist.s.size) if isinstance(hist, _FastHistory) else 0,
-        "history_size": hist.size if hist is not None else 0,
-        "factorizations": len(ops),
-        "soe_error": float(hist.err) if isinstance(hist, _FastHistory) else 0.0,
-    }
-    log.debug("caputo-abm: %d steps, %s", t.size - 1, stats)
+    rec.push(0.0, core.theta[:, 0])
+    for t1s in grid.tstar[1:]:
+        core.step(float(t1s))
+        rec.push(float(t1s), core.theta[:, 0])
+    stats = core.stats()
+    log.debug("caputo-abm: %d steps, %s", grid.tstar.size - 1, stats)
     return rec.out, stats
