@@ -301,3 +301,268 @@ def test_invalid_options_and_problem():
     assert caputo.applies(fr) is not None and caputo.applies(pb) is None
     with pytest.raises(ValueError, match="beta"):
         riesz_dirichlet(10, 0.1, 0.9)
+
+
+# ------------------------------------------------------------------ the stepper core
+# The whole-run loop caputo.run had before the stepper core, frozen here as the reference the
+# core must repeat bit for bit (its SOE kernel and phi are the module's, unchanged).
+class _RefFast:
+    def __init__(self, alpha, steps, t_end, n_nodes, tol):
+        delta = float(np.min(steps))
+        self.s, self.w, self.err = caputo.soe_kernel(alpha, delta, max(float(t_end), 2 * delta),
+                                                     tol)
+        self.Z = np.zeros((self.s.size, n_nodes))
+        self._Y = self.Z
+        self._f = {}
+
+    def _for(self, h):
+        if h not in self._f:
+            decay = np.exp(-self.s * h)
+            self._f[h] = (decay[:, None], caputo._phi(self.s * h)[:, None], self.w * decay)
+        return self._f[h]
+
+    def term(self, h):
+        decay, _, wdecay = self._for(h)
+        self._Y = decay * self.Z
+        return wdecay @ self.Z
+
+    def push(self, du, h):
+        self._Y += self._for(h)[1] * du[None, :]
+        self.Z = self._Y
+
+
+class _RefDirect:
+    def __init__(self, alpha, t, n_nodes):
+        self.alpha, self.t, self.du, self.n = alpha, t, np.zeros((t.size - 1, n_nodes)), 0
+
+    def term(self, h):
+        n = self.n
+        if n < 1:
+            return np.zeros(self.du.shape[1])
+        t_new = self.t[n] + h
+        a = 1.0 - self.alpha
+        tj = self.t[: n + 1]
+        c = ((t_new - tj[:-1]) ** a - (t_new - tj[1:]) ** a) / (a * np.diff(tj))
+        return c @ self.du[:n]
+
+    def push(self, du, h):
+        self.du[self.n] = du
+        self.n += 1
+
+
+def _reference_run(problem, grid, history="fast", tol=1e-10):
+    from scipy.linalg import lu_factor, lu_solve
+    from scipy.special import rgamma
+
+    from hydro.grid import Recorder
+
+    alpha, beta, D = float(problem.alpha), float(problem.beta), float(problem.D)
+    nz, h = grid.nz, grid.dzstar
+    t = grid.tstar
+    steps = np.diff(t)
+    A_d, c0, cL = riesz_dirichlet(nz, h, beta)
+    A_r, cL_r = riesz_reflecting(nz, h, beta)
+    memory = alpha < 1.0
+    inv_g1 = float(rgamma(1.0 - alpha)) if memory else 0.0
+    inv_g2 = float(rgamma(2.0 - alpha))
+    hist = None if not memory else (_RefFast(alpha, steps, t[-1], nz, tol) if history == "fast"
+                                    else _RefDirect(alpha, t, nz))
+    u = np.zeros(nz + 1)
+    u[-1] = problem.bottom(0.0)
+    rec = Recorder(problem, grid)
+    rec.push(t[0], u)
+    uniq, which = np.unique(np.round(np.log(steps), 9), return_inverse=True)
+    h_of = [float(np.mean(steps[which == i])) for i in range(uniq.size)]
+    ops = {}
+    eye_d, eye_r = np.eye(nz - 1), np.eye(nz)
+    for n in range(1, t.size):
+        ik = int(which[n - 1])
+        hn = h_of[ik]
+        tn = float(t[n])
+        rain = tn <= problem.rain_duration
+        if (rain, ik) not in ops:
+            k = hn**-alpha * inv_g2
+            M = k * (eye_d if rain else eye_r) - D * (A_d if rain else A_r)
+            ops[rain, ik] = (k, lu_solve(lu_factor(M), eye_d if rain else eye_r))
+        k, Minv = ops[rain, ik]
+        rhs = k * u[:nz]
+        if hist is not None:
+            rhs -= inv_g1 * hist.term(hn)
+        u_old = u.copy()
+        u[-1] = problem.d + problem.d_rate * tn
+        if rain:
+            u[0] = problem.a * tn
+            u[1:nz] = Minv @ (rhs[1:] + D * (c0 * u[0] + cL * u[-1]))
+        else:
+            u[:nz] = Minv @ (rhs + D * cL_r * u[-1])
+        if hist is not None:
+            hist.push(u[:nz] - u_old[:nz], hn)
+        rec.push(tn, u)
+    return rec.out, len(ops)
+
+
+def _drive(core, times):
+    """Step ``core`` through ``times``; (len(times), nz+1) columns after each step."""
+    out = []
+    for t1 in times:
+        core.step(float(t1))
+        out.append(core.theta[:, 0].copy())
+    return np.array(out)
+
+
+_CASES = [  # (alpha, beta, t_end, dt, rain_duration): uniform steps, rain end off a node, ...
+    (0.4, 1.5, 1.0, 2.5e-3, 0.3712),
+    (0.75, 2.0, 0.5, 1e-2, math.inf),
+    (0.1, 1.2, 3.1, 7e-3, 1.3),
+    (0.5, 1.8, 1.0, 0.3, 0.5),  # t_end not a multiple of dt: steps of 0.25
+    (1.0, 1.5, 1.0, 0.1, 0.02),  # rain end inserted next to t = 0 (a sliver step)
+    (0.6, 2.0, 1.0, 0.1, 0.98),  # rain end inserted next to t_end
+]
+
+
+@pytest.mark.parametrize("history", caputo.HISTORIES)
+@pytest.mark.parametrize("case", _CASES)
+def test_solve_is_bit_identical_to_the_former_loop(case, history):
+    alpha, beta, T, dt, rd = case
+    pb = FractionalProblem(L=1.0, D=2.0, alpha=alpha, beta=beta, a=1.0, d=0.2, d_rate=0.3,
+                           rain_duration=rd)
+    t_eval = np.linspace(0, T, 7)
+    grid = make_grid(pb, T, 17, dt, t_eval)
+    ref, nops = _reference_run(pb, grid, history)
+    sol = hydro.solve(pb, T, method="caputo-abm", nz=17, dt=dt, t_eval=t_eval, history=history)
+    np.testing.assert_array_equal(sol.theta, ref)
+    # the core made from (dt, t_end) alone, stepped over the grid's nodes, repeats it too
+    core = caputo.make_core(pb, grid.zstar, grid.z, None, dt=dt, t_end=T, history=history)
+    cols = np.vstack([core.theta[:, 0], _drive(core, grid.tstar[1:])])
+    idx = np.searchsorted(grid.tstar, t_eval)  # every output time here is a step node
+    if np.array_equal(grid.tstar[idx], t_eval):
+        np.testing.assert_array_equal(cols[idx], ref)
+    assert core.stats()["factorizations"] == nops
+
+
+def _state_is_plain(s):
+    for key, v in s.items():
+        assert isinstance(v, (np.ndarray, int, float)) and not isinstance(v, bool), key
+        if isinstance(v, np.ndarray):
+            assert v.dtype.kind in "fiu", key
+
+
+@pytest.mark.parametrize("history", caputo.HISTORIES)
+@pytest.mark.parametrize("alpha", [0.45, 1.0])
+def test_state_round_trip_is_bit_identical(history, alpha):
+    # 80 steps across the end of the rain (t = 0.0437: two unequal steps there) and one short
+    # step (0.0601 -> 0.06013 -> 0.061): 40, state(), a fresh core, load_state(), 40 more
+    pb = FractionalProblem(L=1.0, D=0.7, alpha=alpha, beta=1.6, a=1.0, d=0.1, d_rate=0.4,
+                           rain_duration=0.0437)
+    zstar = np.linspace(0, 1, 31)
+    times = np.arange(1, 81) * 1e-3
+    times[43] = 0.0437
+    times = np.sort(np.append(times[times != 0.061], [0.06013, 0.061]))[:80]
+    kw = dict(dt=1e-3, t_end=0.1, history=history)
+    straight = _drive(caputo.make_core(pb, zstar, zstar, None, **kw), times)
+    first = caputo.make_core(pb, zstar, zstar, None, **kw)
+    _drive(first, times[:40])
+    s = first.state()
+    _state_is_plain(s)
+    fresh = caputo.make_core(pb, zstar, zstar, None, **kw)
+    fresh.load_state(s)
+    np.testing.assert_array_equal(_drive(fresh, times[40:]), straight[40:])
+    # and a state taken right after the short step (the exact recent interval is in it)
+    j = int(np.flatnonzero(times == 0.06013)[0]) + 1
+    a = caputo.make_core(pb, zstar, zstar, None, **kw)
+    _drive(a, times[:j])
+    b = caputo.make_core(pb, zstar, zstar, None, **kw)
+    b.load_state(a.state())
+    np.testing.assert_array_equal(_drive(b, times[j:]), straight[j:])
+
+
+def test_load_state_refuses_another_core():
+    pb = FractionalProblem(L=1.0, D=1.0, alpha=0.5, beta=1.5, a=1.0)
+    z10, z20 = np.linspace(0, 1, 11), np.linspace(0, 1, 21)
+    fast = caputo.make_core(pb, z10, z10, None, dt=1e-2, t_end=1.0)
+    fast.step(0.01)
+    with pytest.raises(ValueError, match="shape"):
+        caputo.make_core(pb, z20, z20, None, dt=1e-2, t_end=1.0).load_state(fast.state())
+    with pytest.raises(ValueError, match="direct_t"):
+        caputo.make_core(pb, z10, z10, None, dt=1e-2, t_end=1.0,
+                         history="direct").load_state(fast.state())
+
+
+def test_stepper_matches_solve_and_resumes():
+    # hydro.Stepper advancing to exchange times (every 0.01, dt = 1e-3, the rain ending off a
+    # node) vs solve at those times, scaled by k; and a checkpoint mid-run resumes bit-identically
+    pb = FractionalProblem(L=1.0, D=0.5, alpha=0.6, beta=1.7, a=1.0, d=0.2, d_rate=0.5,
+                           rain_duration=0.0437)
+    k = np.array([0.5, 1.0, 2.0])
+    times = np.arange(1, 11) * 0.01
+    kw = dict(ncol=3, nz=24, dt=1e-3, k=k, t_end=0.1)
+    st = hydro.Stepper("caputo-abm", pb, **kw)
+    prof = []
+    for t in times:
+        st.advance(t)
+        prof.append(st.theta)
+    prof = np.array(prof)  # (nt, ncol, nz+1)
+    sol = hydro.solve(pb, 0.1, method="caputo-abm", nz=24, dt=1e-3, t_eval=times)
+    ref = k[None, :, None] * sol.theta[:, None, :]
+    np.testing.assert_allclose(prof, ref, rtol=1e-12, atol=1e-14)
+    assert st.steps == 100
+    a = hydro.Stepper("caputo-abm", pb, **kw)
+    a.advance(0.05)
+    b = hydro.Stepper("caputo-abm", pb, **kw)
+    b.load_state(a.state())
+    for i, t in enumerate(times[5:], start=5):
+        b.advance(t)
+        np.testing.assert_array_equal(b.theta, prof[i])
+
+
+def test_short_steps_are_exact_and_past_t_end_refused():
+    # Steps far below the SOE's lower end delta (= dt here): the memory of the intervals closer
+    # than delta is summed exactly, so the fast history still matches the direct (exact) one.
+    pb = FractionalProblem(L=1.0, D=1.0, alpha=0.3, beta=1.5, a=1.0, d=0.1, d_rate=0.2,
+                           rain_duration=0.3)
+    zstar = np.linspace(0, 1, 21)
+    lattice = np.arange(1, 501) * 1e-3
+    extra = [0.0400001, 0.0400002, 0.0400005, 0.1000003, 0.29999999, 0.3000001]
+    times = np.unique(np.concatenate([lattice, extra]))
+    kw = dict(dt=1e-3, t_end=0.5)
+    fast = _drive(caputo.make_core(pb, zstar, zstar, None, **kw), times)
+    direct = _drive(caputo.make_core(pb, zstar, zstar, None, history="direct", **kw), times)
+    assert np.max(np.abs(fast - direct)) <= 1e-8 * np.max(np.abs(direct))
+    # not vacuous: the SOE alone is far off at the shortest distance met (tau = 1e-7)
+    core = caputo.make_core(pb, zstar, zstar, None, **kw)
+    s, w = core.hist.s, core.hist.w
+    assert abs(np.exp(-1e-7 * s) @ w * 1e-7**0.3 - 1) > 0.1
+    assert core.stats()["soe_error"] <= 1e-10
+    # past t_end the kernel is not sized: refused, naming t_end
+    late = caputo.make_core(pb, zstar, zstar, None, dt=0.1, t_end=0.2)
+    late.step(0.1)
+    late.step(0.2)
+    with pytest.raises(ValueError, match="t_end"):
+        late.step(0.3)
+
+
+def test_make_core_refusals():
+    pb = FractionalProblem(L=1.0, D=1.0, alpha=0.5, beta=1.5, a=1.0)
+    z = np.linspace(0, 1, 11)
+    with pytest.raises(ValueError, match="t_end"):
+        caputo.make_core(pb, z, z, None, dt=1e-2)
+    with pytest.raises(ValueError, match="noises"):
+        caputo.make_core(pb, z, z, [hydro.Noise(amplitude=0.1)], dt=1e-2, t_end=1.0)
+    with pytest.raises(ValueError, match="dt"):
+        caputo.make_core(pb, z, z, None, dt=0.0, t_end=1.0)
+    with pytest.raises(ValueError, match="history"):
+        caputo.make_core(pb, z, z, None, dt=1e-2, t_end=1.0, history="lubich")
+    with pytest.raises(ValueError, match="FractionalProblem|fractional"):
+        caputo.make_core(FractalProblem(L=1.0, D=1.0, alpha=0.5, beta=1.5, a=1.0), z, z, None,
+                         dt=1e-2, t_end=1.0)
+    core = caputo.make_core(pb, z, z, None, dt=1e-2, t_end=1.0)
+    core.step(0.01)
+    with pytest.raises(ValueError, match="t1s"):
+        core.step(0.01)
+    # no memory (alpha = 1) or the direct history need no t_end; their steps are exact
+    heat = FractionalProblem(L=1.0, D=1.0, alpha=1.0, beta=2.0, a=1.0)
+    for p, hist in ((heat, "fast"), (pb, "direct")):
+        c = caputo.make_core(p, z, z, None, dt=1e-2, history=hist)
+        _drive(c, np.arange(1, 201) * 1e-2)
+        assert c.stats()["history_size"] == (200 * 10 if hist == "direct" else 0)
+    assert caputo.BATCHED is True
