@@ -73,7 +73,7 @@ def dem_alone(scene, steps: int) -> dict:
 
 def dem_replay(scene, steps: int) -> dict:
     """The DEM fed the coupled run's water content; only set_water_content + step timed."""
-    from coupling.exchange import Hydrology, ParticleMap, k_field
+    from coupling.exchange import ParticleMap, hydrology, k_field
 
     t0 = time.perf_counter()
     sim, pos = _simulation(scene)
@@ -82,8 +82,7 @@ def dem_replay(scene, steps: int) -> dict:
     E = scene.resolved["coupling"]["exchange_interval"]
     dt = scene.dt
     k = k_field(nx * ny, h["k_sigma"], scene.seed)
-    hyd = Hydrology(scene.problem, k, nz=h["nz"], dt=h["dt"], noise=scene.noise,
-                    corrector=h["corrector"], times=np.arange(0, steps + E + 1, E) * dt)
+    hyd = hydrology(scene.problem, k, h, scene.noise, t_end=(steps + E) * dt)
     pmap = ParticleMap(pos[:, :2], sim.depth, nx, ny, hyd.z, hyd.power)
     t1 = time.perf_counter()
     timed = cpu = 0.0

@@ -75,10 +75,11 @@ def _fail(cmd: str, err: BaseException) -> None:
 
 def _cmd_run(args) -> int:
     from .run import RunDirError, run
-    from .scene import SceneError, load_scene
+    from .scene import SceneError, load_scene, parse_override
 
     try:
-        scene = load_scene(args.scene)
+        overrides = dict(parse_override(x) for x in args.set or ())
+        scene = load_scene(args.scene, overrides)
         if args.steps is not None:
             if args.steps < 1:
                 raise SceneError(f"steps={args.steps!r} is invalid: --steps must be an "
@@ -189,6 +190,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scene", help="scene TOML file or packaged scene name (e.g. simulation1)")
     r.add_argument("--out", required=True, help="run directory")
     r.add_argument("--steps", type=int, default=None, help="override the step count")
+    r.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="change one scene key (repeatable), validated like the file and "
+                        "recorded in summary.json, e.g. --set hydro.method=skfem --set rain.a=0.5")
     g = r.add_mutually_exclusive_group()
     g.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
     g.add_argument("--resume", action="store_true", help="continue from the last checkpoint")

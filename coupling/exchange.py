@@ -2,7 +2,7 @@
 
 The initial particle layer is cut into the grid's ``nx * ny`` cells in the (x, y) plane of the
 slope (x along the slope, y across it). Each cell carries one infiltration column of eq. (2)
-(or eq. (1)), all columns solved together by :class:`hydro.columns.ColumnBatch`; the column is
+(or eq. (1)), all columns stepped together by one :class:`hydro.Stepper`; the column is
 scaled by the Gaussian factor of eq. (8), ``k = max(0, 1 + k_sigma N(0, 1))``.
 
 A particle reads theta at its depth below the initial local surface in the column of its
@@ -65,7 +65,7 @@ def depth_weights(z: np.ndarray, depth: np.ndarray,
 
     theta(depth) = (1 - w) theta[j] + w theta[j + 1], linear in ``z**power``: ``power`` =
     beta/2 interpolates in the transformed depth z* of eq. (2), where the nodes are uniform
-    (as ``ColumnBatch.at_depth`` does); 1 interpolates in z. Depths outside [0, L] are clamped
+    (as ``hydro.Stepper.at_depth`` does); 1 interpolates in z. Depths outside [0, L] are clamped
     to the surface / bottom value (a grain above the initial surface reads the surface, one
     below the column the bottom condition).
     """
@@ -112,72 +112,16 @@ class ParticleMap:
         return np.maximum(particle_theta(theta_cols, self.col, self.j, self.w), 0.0)
 
 
-class Hydrology:
-    """All columns of a scene, advanced to exact physical times.
+def hydrology(problem, k: np.ndarray, h: dict, noise=None,
+              t_end: float | None = None) -> hydro.Stepper:
+    """Every column of a scene as one :class:`hydro.Stepper` of the scene's ``hydro.method``.
 
-    Fractal scenes (eq. (2)) step a :class:`hydro.columns.ColumnBatch`. Fractional scenes
-    (eq. (1)) have no batch stepper and no column noise: one column is solved up front with
-    ``hydro.solve(method="caputo-abm")`` at every time the run will ask for and each column
-    is that profile times its k.
+    ``h`` is the resolved ``[hydro]`` table (``method``, ``nz``, ``dt``, ``corrector`` for abm),
+    ``k`` the eq. (8) multipliers (one column each), ``t_end`` the last time the run asks for.
+    Any backend steps here: the fractional eq. (1) with caputo-abm carries its memory in the
+    stepper's state like the others.
     """
-
-    def __init__(self, problem, k: np.ndarray, nz: int, dt: float, noise=None,
-                 corrector: str = "solve", times: np.ndarray | None = None):
-        self.problem = problem
-        self.k = np.asarray(k, dtype=float)
-        self.ncol = self.k.size
-        self.fractional = isinstance(problem, hydro.FractionalProblem)
-        # interpolation variable of the particle map: z* = z^(beta/2) for eq. (2), z for (1)
-        self.power = 1.0 if self.fractional else problem.beta / 2
-        if self.fractional:
-            if times is None or len(times) == 0:
-                raise ValueError("times=None is invalid: a fractional scene needs the "
-                                 "exchange times up front")
-            self._times = np.unique(np.concatenate([[0.0], np.asarray(times, float)]))
-            t_end = float(self._times[-1]) if self._times[-1] > 0 else dt
-            sol = hydro.solve(problem, t_end, method="caputo-abm", nz=nz, dt=dt,
-                              t_eval=self._times)
-            self._profiles = sol.theta
-            self.z = sol.z
-            self._time = 0.0
-            self._i = 0
-            log.info("fractional column solved once (caputo-abm, %d outputs)", self._times.size)
-        else:
-            self._batch = hydro.ColumnBatch(problem, self.ncol, nz=nz, dt=dt, k=self.k,
-                                            noise=noise, corrector=corrector)
-            self.z = np.asarray(self._batch.z)
-
-    @property
-    def time(self) -> float:
-        return self._time if self.fractional else float(self._batch.time)
-
-    def advance(self, t: float) -> None:
-        """Advance every column to physical time ``t`` (never backwards)."""
-        if self.fractional:
-            i = int(np.searchsorted(self._times, t * (1 - 1e-12) - 1e-300))
-            if i >= self._times.size or abs(self._times[i] - t) > 1e-9 * max(1.0, t):
-                raise ValueError(f"t={t!r} is invalid: not one of the precomputed exchange times")
-            self._i = i
-            self._time = float(self._times[i])
-        else:
-            if t > self._batch.time:
-                self._batch.advance(t)
-
-    @property
-    def theta(self) -> np.ndarray:
-        """k-scaled theta of every column at the current time, (ncol, nz+1)."""
-        if self.fractional:
-            return self.k[:, None] * self._profiles[self._i][None, :]
-        return np.asarray(self._batch.theta)
-
-    def state(self) -> dict:
-        if self.fractional:
-            return {"i": np.int64(self._i), "time": np.float64(self._time)}
-        return self._batch.state()
-
-    def load_state(self, state: dict) -> None:
-        if self.fractional:
-            self._i = int(state["i"])
-            self._time = float(state["time"])
-        else:
-            self._batch.load_state(state)
+    options = {"corrector": h["corrector"]} if h["method"] == "abm" else {}
+    k = np.asarray(k, dtype=float)
+    return hydro.Stepper(h["method"], problem, ncol=k.size, nz=h["nz"], dt=h["dt"], k=k,
+                         noise=noise, t_end=t_end, **options)

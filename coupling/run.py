@@ -34,8 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
+from hydro import Stepper
+
 from . import output, rundir
-from .exchange import Hydrology, ParticleMap, k_field
+from .exchange import ParticleMap, hydrology, k_field
 from .rundir import RunDirError
 from .scene import Scene
 
@@ -178,18 +180,11 @@ class Run:
             return summary
 
     # --------------------------------------------------------------------------------------
-    def _build_hydrology(self, ncol: int, times: np.ndarray | None) -> Hydrology:
+    def _build_hydrology(self, ncol: int, t_end: float) -> Stepper:
+        """The scene's columns; ``t_end`` is the last time the run advances them to."""
         h = self.res["hydro"]
         self.k = k_field(ncol, h["k_sigma"], self.scene.seed)
-        return Hydrology(self.scene.problem, self.k, nz=h["nz"], dt=h["dt"],
-                         noise=self.scene.noise, corrector=h["corrector"], times=times)
-
-    def _event_times(self, intervals: list[int]) -> np.ndarray:
-        steps = set([0, self.total])
-        for e in intervals:
-            if e > 0:
-                steps.update(range(0, self.total + 1, e))
-        return np.array(sorted(steps), dtype=float) * self.dt
+        return hydrology(self.scene.problem, self.k, h, self.scene.noise, t_end=t_end)
 
     def _columns_recorder(self, ncol: int, nz1: int):
         ce = self.res["output"]["columns_every"]
@@ -198,7 +193,7 @@ class Run:
         return output.ColumnsRecorder(self.out, ce, self.total, ncol, nz1, self.dt,
                                       resume=self.resume)
 
-    def _finish_columns(self, rec, hyd: Hydrology, xy: np.ndarray) -> None:
+    def _finish_columns(self, rec, hyd: Stepper, xy: np.ndarray) -> None:
         if rec is None:
             return
         last = (self.step // rec.every) * rec.every
@@ -229,7 +224,7 @@ class Run:
         self.n = self.positions0.shape[0]
         self.nxy = (nx, ny)
 
-    def _map(self, hyd: Hydrology) -> ParticleMap:
+    def _map(self, hyd: Stepper) -> ParticleMap:
         depth0 = np.asarray(self.sim.depth, dtype=float)
         return ParticleMap(self.positions0[:, :2], depth0, self.nxy[0], self.nxy[1], hyd.z,
                            hyd.power)
@@ -248,22 +243,18 @@ class Run:
     def _is_node(self, step: int) -> bool:
         return any(step % e == 0 for e in self._node_every())
 
-    def _node_times(self) -> np.ndarray:
-        """Every time the hydrology is advanced to, the look-ahead past the end included."""
-        steps = {0, self.total}
-        for e in self._node_every():
-            steps.update(range(0, self.total + 1, e))
-        steps.add(self._next_node(self.total))
-        return np.array(sorted(steps), dtype=float) * self.dt
+    def _last_node_time(self) -> float:
+        """The last time the hydrology is advanced to: the look-ahead past the end."""
+        return self._next_node(self.total) * self.dt
 
-    def _hyd_at(self, hyd: Hydrology, step: int) -> None:
+    def _hyd_at(self, hyd: Stepper, step: int) -> None:
         """Advance the hydrology to ``step``; it must not be ahead of it already."""
         t = step * self.dt
         if hyd.time > t * (1 + 1e-12) + 1e-12:
             raise RuntimeError(f"hydrology at t={hyd.time!r} is ahead of step {step}")
         hyd.advance(t)
 
-    def _exchange(self, hyd: Hydrology, pmap: ParticleMap, step: int) -> None:
+    def _exchange(self, hyd: Stepper, pmap: ParticleMap, step: int) -> None:
         """Hand the DEM theta(t_k) and the rate towards theta(t_{k+1}) (eq. 8 per particle).
 
         The hydrology does not depend on the particles, so at the node t_k the columns are
@@ -360,7 +351,7 @@ class Run:
         r["hydro"].pop("t_end", None)
         return r
 
-    def _checkpoint(self, hyd: Hydrology, ts: output.TimeSeries | None) -> None:
+    def _checkpoint(self, hyd: Stepper, ts: output.TimeSeries | None) -> None:
         if ts is not None:
             ts.flush()
         if self.sim is not None and "triggers" in self.write:
@@ -374,7 +365,7 @@ class Run:
         output.write_triggers(self.out / "triggers.csv", np.asarray(self.sim.trigger_times),
                               self.positions0, self.radii, self.masses)
 
-    def _restore(self, hyd: Hydrology, ts: output.TimeSeries | None) -> None:
+    def _restore(self, hyd: Stepper, ts: output.TimeSeries | None) -> None:
         path, (dem_state, hyd_state, meta), skipped = self._checkpoint_found
         self.resumed_from = {"checkpoint": path.name, "skipped": skipped}
         if meta["scene"] != output._json_safe(self._scene_key()):
@@ -423,7 +414,7 @@ class Run:
         E = self.res["coupling"]["exchange_interval"]
         TS, SN, CK = o["timeseries_every"], o["snapshot_interval"], o["checkpoint_interval"]
         ncol = self.nxy[0] * self.nxy[1]
-        hyd = self._build_hydrology(ncol, self._node_times())
+        hyd = self._build_hydrology(ncol, self._last_node_time())
         pmap = self._map(hyd)
         self.column_xy = pmap.centres
         ts = output.TimeSeries(self.out / "timeseries.csv") if "timeseries" in self.write \
@@ -516,8 +507,7 @@ class Run:
         o = self.res["output"]
         chunk = o["columns_every"] if o["columns_every"] > 0 else max(1, self.total // 100)
         CK = o["checkpoint_interval"]
-        times = self._event_times([chunk, CK])
-        hyd = self._build_hydrology(ncol, times)
+        hyd = self._build_hydrology(ncol, self.total * self.dt)
         cx = np.arange(nx) + 0.5
         cy = np.arange(ny) + 0.5
         xy = np.stack(np.meshgrid(cx, cy, indexing="ij"), axis=-1).reshape(-1, 2)
@@ -575,7 +565,7 @@ class Run:
         """
         self._build_particles()
         ncol = self.nxy[0] * self.nxy[1]
-        hyd = self._build_hydrology(ncol, self._node_times())
+        hyd = self._build_hydrology(ncol, self._last_node_time())
         pmap = self._map(hyd)
         ts = output.TimeSeries(self.out / "timeseries.csv") if "timeseries" in self.write \
             else None

@@ -39,6 +39,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 import hydro
 
 try:
@@ -231,9 +233,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "equation": Key("str", "fractal", choices=("fractal", "fractional"),
                         doc="'fractal': eq. (2) (Hausdorff derivatives); 'fractional': eq. (1) "
                             "(Caputo in time, Riesz in space)"),
-        "method": Key("str", None, choices=("abm", "caputo-abm"),
-                      doc="solver: 'abm' for eq. (2), 'caputo-abm' for eq. (1)",
-                      default_doc="the one of hydro.equation"),
+        "method": Key("str", None, choices=tuple(hydro.METHODS),
+                      doc="hydrology backend, any of hydro.methods(problem): 'abm', 'fipy', "
+                          "'skfem', 'analytic' for eq. (2) (analytic: constant D, no noise, "
+                          "beta = 2); 'caputo-abm' for eq. (1)",
+                      default_doc="'abm' (fractal), 'caputo-abm' (fractional)"),
         "alpha": _num("float", 1.0, 0.0, 1.0, "time order alpha", lo_open=True),
         "beta": _num("float", 2.0, 0.1, 4.0, "space order beta (z* = z^(beta/2))",
                      note="fractional: in (1, 2]"),
@@ -616,6 +620,11 @@ class Scene:
         c = self.resolved["hydro"]["columns"]
         return int(c[0]), int(c[1])
 
+    def with_overrides(self, overrides: dict[str, Any]) -> Scene:
+        """The scene with dotted keys changed (``{"hydro.method": "skfem"}``), validated like
+        the file (``rainslide run --set KEY=VALUE``)."""
+        return resolve(apply_overrides(self.extra["raw"], overrides), source=self.source)
+
     def with_steps(self, steps: int) -> Scene:
         """The same scene with another step count (``rainslide run --steps``)."""
         raw = copy.deepcopy(self.extra["raw"])
@@ -973,14 +982,9 @@ def _build_hydro(scene: Scene) -> None:
     D = h["D"] if h["D"] is not None else hydro.PowerLaw(h["D0"], h["gamma"])
     if h["method"] is None:
         h["method"] = "abm" if h["equation"] == "fractal" else "caputo-abm"
-    want = "abm" if h["equation"] == "fractal" else "caputo-abm"
-    if h["method"] != want:
-        raise _fail("hydro.method", h["method"],
-                    f"{want!r} for hydro.equation={h['equation']!r}")
-    if h["equation"] == "fractional" and h["corrector"] != "solve":
+    if h["method"] != "abm" and h["corrector"] != "solve":
         raise _fail("hydro.corrector", h["corrector"],
-                    "'solve' for hydro.equation='fractional' (caputo-abm has no corrector "
-                    "choice)")
+                    f"'solve' for hydro.method={h['method']!r} (the corrector is abm's)")
     kw = dict(L=h["L"], D=D, alpha=h["alpha"], beta=h["beta"], a=rain["a"], d=h["d"],
               d_rate=h["d_rate"], rain_duration=rain["duration"])
     try:
@@ -1008,7 +1012,8 @@ def _build_hydro(scene: Scene) -> None:
         else:
             msg = f"[hydro]: {msg}"
         raise SceneError(msg) from err
-    if h["equation"] == "fractal" and h["corrector"] != "solve":
+    _check_method(scene)
+    if h["method"] == "abm" and h["corrector"] != "solve":
         # the explicit correctors' stability limit, checked by the stepper the run builds
         try:
             hydro.ColumnBatch(scene.problem, 1, nz=h["nz"], dt=h["dt"],
@@ -1017,6 +1022,34 @@ def _build_hydro(scene: Scene) -> None:
             raise SceneError(f"hydro.dt={h['dt']!r} is invalid: hydro.dt must be within the "
                              f"stability limit of hydro.corrector={h['corrector']!r}: {err}") \
                 from err
+
+
+def _check_method(scene: Scene) -> None:
+    """hydro.method must be one of hydro.methods(problem) for this scene's problem (its noise
+    included) and run length; the refusal lists those and says why each other one does not
+    apply."""
+    from hydro.stepper import backend
+
+    h = scene.resolved["hydro"]
+    pb = scene.problem
+    if scene.noise is not None:
+        pb = dataclasses.replace(pb, noise=scene.noise)
+    t_end = float(h["t_end"])
+    ok = hydro.methods(pb, t_end)
+    if h["method"] in ok:
+        return
+    t_eval = np.linspace(0.0, t_end, 101)
+    why = []
+    for m in hydro.METHODS:
+        if m in ok:
+            continue
+        mod = backend(m)
+        reason = mod.applies(pb)
+        if reason is None and getattr(mod, "refuses", None) is not None:
+            reason = mod.refuses(pb, t_eval)
+        why.append(f"{m}: {reason}")
+    raise _fail("hydro.method", h["method"],
+                f"one of {ok} for this scene ({'; '.join(why)})")
 
 
 # ------------------------------------------------------------------------------------------
@@ -1176,6 +1209,38 @@ def scene_text(path_or_name: str | Path) -> tuple[str, str]:
     return _decode(data, source), source
 
 
+def parse_override(text: str) -> tuple[str, Any]:
+    """``"section.key=value"`` -> ``("section.key", value)``: the value is read as a TOML value
+    (``0.5``, ``true``, ``[2, 3]``, ``"abm"``); anything that is not one is a string
+    (``hydro.method=skfem``)."""
+    key, sep, value = str(text).partition("=")
+    key = key.strip()
+    if not sep or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*\.[A-Za-z_][A-Za-z0-9_]*", key):
+        raise SceneError(f"--set {text!r} is invalid: --set must be SECTION.KEY=VALUE, e.g. "
+                         "hydro.method=skfem or rain.a=0.5")
+    value = value.strip()
+    try:
+        parsed = tomllib.loads(f"v = {value}")["v"]
+    except (ValueError, RecursionError):
+        parsed = value
+    return key, parsed
+
+
+def apply_overrides(raw: dict, overrides: dict[str, Any]) -> dict:
+    """A copy of the parsed scene ``raw`` with each dotted key set (sections created as
+    needed; what is allowed is checked by :func:`resolve`)."""
+    out = copy.deepcopy(raw)
+    for key, value in overrides.items():
+        section, _, name = str(key).partition(".")
+        if not section or not name or "." in name:
+            raise SceneError(f"{key}={value!r} is invalid: an override names SECTION.KEY")
+        table = out.setdefault(section, {})
+        if not isinstance(table, dict):
+            raise SceneError(f"{section}={table!r} is invalid: {section} must be a table")
+        table[name] = value
+    return out
+
+
 def loads_scene(text: str, source: str = "") -> Scene:
     """Parse and resolve scene TOML text."""
     where = source or "<text>"
@@ -1195,7 +1260,9 @@ def loads_scene(text: str, source: str = "") -> Scene:
     return resolve(raw, source=source)
 
 
-def load_scene(path_or_name: str | Path) -> Scene:
-    """Load, validate and resolve a scene file or packaged scene name."""
+def load_scene(path_or_name: str | Path, overrides: dict[str, Any] | None = None) -> Scene:
+    """Load, validate and resolve a scene file or packaged scene name, with dotted-key
+    ``overrides`` applied before validation."""
     text, source = scene_text(path_or_name)
-    return loads_scene(text, source)
+    scene = loads_scene(text, source)
+    return scene.with_overrides(overrides) if overrides else scene

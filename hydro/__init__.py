@@ -3,9 +3,10 @@
 from .problems import FractalProblem, FractionalProblem, Noise, PowerLaw
 from .result import Solution
 from .solve import METHODS, methods, solve
+from .stepper import Stepper
 
 __all__ = ["FractalProblem", "FractionalProblem", "Noise", "PowerLaw", "Solution", "METHODS",
-           "methods", "solve", "ColumnBatch"]
+           "methods", "solve", "Stepper", "ColumnBatch"]
 
 
 def __getattr__(name: str):

@@ -44,19 +44,19 @@ def test_particle_theta_hand_computed_columns():
                                   pmap.theta(theta_cols))
 
 
-def test_map_agrees_with_columnbatch_at_depth():
-    """The gather (linear in z* = z^(beta/2)) equals hydro's own ColumnBatch.at_depth."""
-    from coupling.exchange import Hydrology
+def test_map_agrees_with_the_steppers_at_depth():
+    """The gather (linear in z* = z^(beta/2)) equals hydro's own Stepper.at_depth."""
+    from coupling.exchange import hydrology
 
     prob = hydro.FractalProblem(L=3.0, D=5.0, alpha=0.8, beta=2.5, a=1.0)
     k = k_field(6, 0.3, seed=2)
-    hyd = Hydrology(prob, k, nz=15, dt=1e-3)
+    hyd = hydrology(prob, k, {"method": "abm", "nz": 15, "dt": 1e-3, "corrector": "solve"})
     hyd.advance(0.05)
     rng = np.random.default_rng(0)
     xy = rng.uniform(0, 3, (40, 2))
     depth = rng.uniform(0, 3.5, 40)
     pmap = ParticleMap(xy, depth, 3, 2, hyd.z, hyd.power)
-    ref = hyd._batch.at_depth(depth, pmap.col)
+    ref = hyd.at_depth(depth, pmap.col)
     np.testing.assert_allclose(pmap.theta(hyd.theta), np.maximum(ref, 0), rtol=1e-12,
                                atol=1e-15)
     # every depth above the dry bottom (theta(L) = d = 0) is wet at t = 0.05 with D = 5

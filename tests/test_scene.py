@@ -483,3 +483,39 @@ def test_key_reference_is_docs_scenes_md():
             if key.kind in ("int", "float"):
                 assert key.check is not None and key.allowed, f"{section}.{name}"
                 assert key.doc, f"{section}.{name}"
+
+
+def test_overrides_are_validated_like_the_file_and_recorded():
+    from coupling.scene import load_scene, parse_override
+
+    assert parse_override("hydro.method=skfem") == ("hydro.method", "skfem")
+    assert parse_override("rain.a=0.5") == ("rain.a", 0.5)
+    assert parse_override("hydro.columns=[2, 3]") == ("hydro.columns", [2, 3])
+    assert parse_override('scene.name="x y"') == ("scene.name", "x y")
+    with pytest.raises(SceneError, match="SECTION.KEY=VALUE"):
+        parse_override("rain=1")
+    s = load_scene("simulation1", {"hydro.method": "skfem", "rain.a": 0.5})
+    assert s.resolved["hydro"]["method"] == "skfem" and s.resolved["rain"]["a"] == 0.5
+    assert s.problem.a == 0.5
+    base = load_scene("simulation1")
+    assert base.with_overrides({"rain.a": 1.0}).resolved == base.resolved
+    with pytest.raises(SceneError, match=r"rain\.a=-1"):
+        load_scene("simulation1", {"rain.a": -1})
+    with pytest.raises(SceneError, match=r"unknown key hydro\.bogus"):
+        load_scene("simulation1", {"hydro.bogus": 1})
+    with pytest.raises(SceneError, match=r"hydro\.method='fipyy'"):
+        load_scene("simulation1", {"hydro.method": "fipyy"})
+
+
+def test_method_must_apply_to_the_scene_and_the_refusal_says_why():
+    from coupling.scene import load_scene
+
+    # noise rules out the analytic series: refused naming the methods that apply and why
+    with pytest.raises(SceneError, match=r"hydro\.method='analytic' is invalid.*one of "
+                                         r"\['abm', 'fipy', 'skfem'\].*analytic: .*noise"):
+        load_scene("simulation1", {"hydro.method": "analytic", "hydro.noise": 0.01})
+    with pytest.raises(SceneError, match=r"caputo-abm: "):
+        load_scene("simulation1", {"hydro.method": "caputo-abm"})
+    with pytest.raises(SceneError, match=r"hydro\.corrector='pece'.*'solve' for "
+                                         r"hydro\.method='skfem'"):
+        load_scene("simulation1", {"hydro.method": "skfem", "hydro.corrector": "pece"})
