@@ -29,7 +29,8 @@ with the boundary data of Sec. 2.1 (hydro.problems.FractionalProblem). Discretis
 
 Stepping (the contract of :mod:`hydro.stepper`): :func:`make_core` builds a :class:`Core` that
 advances one base column (``BATCHED``: the problem has no noise, so the one column, scaled by
-k, serves every column) by one L1 step per :meth:`Core.step`.
+k, serves every column) by one L1 step per :meth:`Core.step`; :func:`run` drives it over a
+given :class:`~hydro.grid.Grid` (the former whole-run entry point, same results).
 
 * Step sizes. The *nominal lattice* is the step array :func:`hydro.grid.make_grid` builds for
   ``(t_end, dt)``. Steps are grouped by ``round(log h, 9)`` (relative 1e-9), each group stands
@@ -40,12 +41,14 @@ k, serves every column) by one L1 step per :meth:`Core.step`.
   operation (bit-identical); the step table is part of :meth:`Core.state`, the matrices are a
   cache rebuilt on demand.
 * The SOE kernel is sized on [delta, T] with delta the shortest lattice step (about dt, or
-  0.5 dt next to the rain end) and T = max(t_end, 2 delta). A step ending past T (to a relative
+  0.5 dt next to the rain end; a sliver where make_grid inserts the rain end next to 0 or
+  t_end) and T = max(t_end, 2 delta). A step ending past T (to a relative
   1e-9) is refused (ValueError: build the core with the run's real ``t_end``). Steps shorter
   than delta are accepted and handled exactly: the SOE contributions of the recent intervals
   that end closer than delta (1 - 1e-6) to the new time are replaced by their exact L1
-  integrals (those intervals, normally just the newest one, are kept in the state), so short
-  steps cost accuracy nothing. ``t_end`` is required for ``history="fast"`` with alpha < 1.
+  integrals (those intervals, normally just the newest one, are kept in the state), so a
+  short step keeps the memory's accuracy (tested against the direct history). ``t_end`` is
+  required for ``history="fast"`` with alpha < 1.
 
 The name "caputo-abm" is the registry's; the corrector here is the implicit L1 rule (no
 explicit predictor is needed because the stiff implicit system is linear and solved exactly).
@@ -330,11 +333,11 @@ class Core:
         self._bot_d, self._bot_r = float(problem.d), float(problem.d_rate)
         # the step table: group of the nominal lattice's steps -> their mean (as the former
         # whole-run loop had it), extended by every new step size met while stepping
-        self._plan: dict[float, float] = {}
+        table: dict[float, float] = {}
         if plan is not None:
             uniq, which = np.unique(np.round(np.log(plan), 9), return_inverse=True)
             for i in range(uniq.size):
-                self._plan[float(uniq[i])] = float(np.mean(plan[which == i]))
+                table[float(uniq[i])] = float(np.mean(plan[which == i]))
         self.hist: _FastHistory | _DirectHistory | None
         if not self.memory:
             self.hist = None
@@ -345,7 +348,8 @@ class Core:
             self.hist = _DirectHistory(self.alpha, nz, max(cap, 1))
         self._ops: dict[tuple[bool, float], tuple[float, np.ndarray]] = {}
         self.factorizations = 0
-        self._table = dict(self._plan)
+        self._table = table
+        self._seen: dict[float, float] = {}
         self.u = np.zeros(nz + 1)
         self.u[-1] = problem.bottom(0.0)
         self.tstar = 0.0
@@ -357,11 +361,16 @@ class Core:
         return self.u[:, None]
 
     def _step_value(self, h: float) -> float:
-        key = _step_key(h)
-        v = self._table.get(key)
+        v = self._seen.get(h)  # the exact step sizes met so far (a few ulp variants of each)
         if v is None:
-            v = float(h)
-            self._table[key] = v
+            key = _step_key(h)
+            v = self._table.get(key)
+            if v is None:
+                v = float(h)
+                self._table[key] = v
+            if len(self._seen) >= 4096:
+                self._seen.clear()
+            self._seen[h] = v
         return v
 
     def _operator(self, rain: bool, hn: float) -> tuple[float, np.ndarray]:
@@ -438,6 +447,7 @@ class Core:
         self.tstar = tstar
         self.n_steps = int(s.get("n_steps", 0))
         self._table = {float(a): float(b) for a, b in zip(keys, vals, strict=True)}
+        self._seen = {}
 
     def stats(self) -> dict[str, Any]:
         """History kind, modes, stored history floats, matrices inverted, SOE error."""

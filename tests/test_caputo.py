@@ -8,7 +8,7 @@ from scipy.special import erf, gamma, hyp1f1
 
 import hydro
 from hydro import analytic_fractional, caputo
-from hydro.grid import make_grid
+from hydro.grid import Recorder, make_grid
 from hydro.mittag_leffler import mittag_leffler
 from hydro.problems import FractalProblem, FractionalProblem
 from hydro.riesz import (
@@ -354,8 +354,6 @@ def _reference_run(problem, grid, history="fast", tol=1e-10):
     from scipy.linalg import lu_factor, lu_solve
     from scipy.special import rgamma
 
-    from hydro.grid import Recorder
-
     alpha, beta, D = float(problem.alpha), float(problem.beta), float(problem.D)
     nz, h = grid.nz, grid.dzstar
     t = grid.tstar
@@ -432,11 +430,14 @@ def test_solve_is_bit_identical_to_the_former_loop(case, history):
     sol = hydro.solve(pb, T, method="caputo-abm", nz=17, dt=dt, t_eval=t_eval, history=history)
     np.testing.assert_array_equal(sol.theta, ref)
     # the core made from (dt, t_end) alone, stepped over the grid's nodes, repeats it too
+    # (as solve drives a module with make_core: the Recorder fed after every step)
     core = caputo.make_core(pb, grid.zstar, grid.z, None, dt=dt, t_end=T, history=history)
-    cols = np.vstack([core.theta[:, 0], _drive(core, grid.tstar[1:])])
-    idx = np.searchsorted(grid.tstar, t_eval)  # every output time here is a step node
-    if np.array_equal(grid.tstar[idx], t_eval):
-        np.testing.assert_array_equal(cols[idx], ref)
+    rec = Recorder(pb, grid)
+    rec.push(0.0, core.theta[:, 0])
+    for t1s in grid.tstar[1:]:
+        core.step(float(t1s))
+        rec.push(float(t1s), core.theta[:, 0])
+    np.testing.assert_array_equal(rec.out, ref)
     assert core.stats()["factorizations"] == nops
 
 
