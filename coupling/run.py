@@ -36,6 +36,7 @@ import numpy as np
 
 from hydro import Stepper
 
+from . import events as ev
 from . import output, rundir
 from .exchange import ParticleMap, hydrology, k_field
 from .rundir import RunDirError
@@ -100,10 +101,6 @@ class _SigintFlag:
         return False
 
 
-def _next_multiple(step: int, every: int) -> int:
-    return (step // every + 1) * every
-
-
 # ------------------------------------------------------------------------------------------
 class Run:
     """One run of a scene into ``out_dir`` (see the module docstring)."""
@@ -126,6 +123,10 @@ class Run:
         self.wall_before = 0.0
         self.snapshots: list[int] = []
         self.sim = None
+        self.hyd: Stepper | None = None
+        self.ts: output.TimeSeries | None = None
+        self.rec: output.ColumnsRecorder | None = None
+        self.obs: dict | None = None  # the last observation of the particles
         self.first_trigger_time: float | None = None
 
     # --------------------------------------------------------------------------------------
@@ -238,10 +239,7 @@ class Run:
     def _next_node(self, step: int) -> int:
         """The hydrology node after ``step`` (not capped at the run's end: a run extended with
         ``--steps`` then continues with the same interpolation as an uninterrupted one)."""
-        return min(_next_multiple(step, e) for e in self._node_every())
-
-    def _is_node(self, step: int) -> bool:
-        return any(step % e == 0 for e in self._node_every())
+        return min(ev.next_multiple(step, e) for e in self._node_every())
 
     def _last_node_time(self) -> float:
         """The last time the hydrology is advanced to: the look-ahead past the end."""
@@ -408,92 +406,90 @@ class Run:
             self.progress(step, self.total, info)
 
     # --------------------------------------------------------------------------------------
+    # the one loop
+    # --------------------------------------------------------------------------------------
+    def _drive(self, stops: list[int], events: list[ev.Event],
+               advance: Callable[[int, int], None]) -> None:
+        """Call the due events at each stop, then advance to the next stop (the multiples of
+        ``stops`` and the last step), until the end or a terminal event. Raises ``Diverged``
+        (an event's check) and ``KeyboardInterrupt`` (Ctrl-C, seen at the next stop; a second
+        one at once). A resumed run does not repeat the events of its checkpoint's step."""
+        step = self.step
+        fresh = not self.resume
+        with _SigintFlag() as sig:
+            while True:
+                if fresh or step != self.step:
+                    self.step = step
+                    last = step >= self.total
+                    stop = False
+                    for e in events:
+                        if e.due(step, last):
+                            stop = bool(e(self, step)) and e.terminal or stop
+                    if stop:
+                        return
+                fresh = False
+                self.step = step
+                if step >= self.total:
+                    return
+                if sig.set:
+                    raise KeyboardInterrupt
+                nxt = min([ev.next_multiple(step, e) for e in stops if e > 0] + [self.total])
+                advance(step, nxt)
+                step = nxt
+
+    def _open_outputs(self, ncol: int) -> None:
+        self.ts = output.TimeSeries(self.out / "timeseries.csv") if "timeseries" in self.write \
+            else None
+        self.rec = self._columns_recorder(ncol, self.hyd.z.size)
+        if self.resume:
+            self._restore(self.hyd, self.ts)
+        else:
+            output.write_summary(self.out / "summary.json", self._summary())
+
+    # --------------------------------------------------------------------------------------
     def _run_coupled(self) -> None:
         self._build_particles()
         o = self.res["output"]
         E = self.res["coupling"]["exchange_interval"]
         TS, SN, CK = o["timeseries_every"], o["snapshot_interval"], o["checkpoint_interval"]
-        ncol = self.nxy[0] * self.nxy[1]
-        hyd = self._build_hydrology(ncol, self._last_node_time())
-        pmap = self._map(hyd)
-        self.column_xy = pmap.centres
-        ts = output.TimeSeries(self.out / "timeseries.csv") if "timeseries" in self.write \
-            else None
-        rec = self._columns_recorder(ncol, hyd.z.size)
-        if not self.resume:
-            output.write_summary(self.out / "summary.json", self._summary())
-        fresh = not self.resume
-        if self.resume:
-            self._restore(hyd, ts)
-        step = self.step
-        intervals = [E, TS, CK] + [x for x in (SN, o["columns_every"]) if x > 0]
-        with _SigintFlag() as sig:
-            try:
-                while True:
-                    if fresh or step != self.step:
-                        self._events(step, hyd, pmap, ts, rec, E, TS, SN, CK, fresh)
-                    fresh = False
-                    self.step = step
-                    if step >= self.total:
-                        break
-                    if sig.set:
-                        raise KeyboardInterrupt
-                    nxt = min([_next_multiple(step, e) for e in intervals if e > 0]
-                              + [self.total])
-                    self.sim.step(nxt - step)
-                    step = nxt
-                self._final(hyd, ts)
-            except Diverged as err:
-                self.status, self.message = "diverged", str(err)
-                self.step = step
-                if ts is not None:
-                    ts.flush()
-                if "triggers" in self.write:
-                    self._write_triggers()
-            except KeyboardInterrupt:
-                # a second Ctrl-C may land inside sim.step: the DEM's own counter is the truth
-                self.step = int(self.sim.steps)
-                self.status = "interrupted"
-                self.message = f"interrupted at step {self.step}; resume with --resume"
-                self._checkpoint(hyd, ts)
-            finally:
-                self._finish_columns(rec, hyd, pmap.centres)
-                self._finalise_sim_summary()
-
-    def _events(self, step, hyd, pmap, ts, rec, E, TS, SN, CK, fresh) -> None:
-        if self._is_node(step):  # columns frame at the node, before the look-ahead
-            self._hyd_at(hyd, step)
-            if rec is not None and rec.due(step):
-                rec.record(step, hyd.theta)
-            self._exchange(hyd, pmap, step)
-        last = step >= self.total
-        obs = None
-        snap = "snapshots" in self.write and SN and (step % SN == 0 or last)
-        ckpt = (CK and step % CK == 0) or step == 0 or last
-        if step % TS == 0 or last or snap or ckpt:
-            obs = self._observe(step, positions=bool(snap or ckpt))
-            self._report(step, obs)
-        if ts is not None and (step % TS == 0 or last):
-            ts.add(step, step * self.dt, obs["mean_ke"], obs["mean_v"], obs["n_mobile"],
-                   float(np.mean(self._theta_now())), self._mu_d(obs["mobile"]))
-        if snap:
-            self._snapshot(step, obs)
-        self.step = step
-        if ckpt and not last:  # the final checkpoint is written by _final
-            self._checkpoint(hyd, ts)
-        self._last_obs = obs
-
-    def _final(self, hyd, ts) -> None:
-        self.status = "completed"
-        self.message = f"completed {self.step} steps"
-        self._checkpoint(hyd, ts)
+        self.hyd = self._build_hydrology(self.nxy[0] * self.nxy[1], self._last_node_time())
+        self.pmap = self._map(self.hyd)
+        self.column_xy = self.pmap.centres
+        self._open_outputs(self.nxy[0] * self.nxy[1])
+        snap = ev.Snapshot(SN, at_end=True) if "snapshots" in self.write and SN else None
+        ckpt = ev.Checkpoint(CK, at_start=True)
+        events = [ev.Node(intervals=self._node_every()),
+                  ev.Observe(TS, at_end=True, positions_for=[e for e in (snap, ckpt) if e]),
+                  ev.TimeSeriesRow(TS, at_end=True) if self.ts is not None else None,
+                  snap, ckpt]
+        stops = [E, TS, CK] + [x for x in (SN, o["columns_every"]) if x > 0]
+        try:
+            self._drive(stops, [e for e in events if e is not None],
+                        lambda step, nxt: self.sim.step(nxt - step))
+            self.status, self.message = "completed", f"completed {self.step} steps"
+            self._checkpoint(self.hyd, self.ts)
+        except Diverged as err:
+            self.status, self.message = "diverged", str(err)
+            if self.ts is not None:
+                self.ts.flush()
+            if "triggers" in self.write:
+                self._write_triggers()
+        except KeyboardInterrupt:
+            # a second Ctrl-C may land inside sim.step: the DEM's own counter is the truth
+            self.step = int(self.sim.steps)
+            self.status = "interrupted"
+            self.message = f"interrupted at step {self.step}; resume with --resume"
+            self._checkpoint(self.hyd, self.ts)
+        finally:
+            self._finish_columns(self.rec, self.hyd, self.pmap.centres)
+            self._finalise_sim_summary()
 
     def _finalise_sim_summary(self) -> None:
         tt = np.asarray(self.sim.trigger_times, dtype=float)
         fin = np.isfinite(tt)
         self.first_trigger_time = float(tt[fin].min()) if fin.any() else None
         self.triggered_fraction = float(fin.mean())
-        obs = getattr(self, "_last_obs", None)
+        obs = self.obs
         if obs is None:  # e.g. a resume of a finished run: no event ran in this process
             with contextlib.suppress(Diverged):
                 obs = self._observe(self.step)
@@ -503,48 +499,30 @@ class Run:
     # --------------------------------------------------------------------------------------
     def _run_hydro(self) -> None:
         nx, ny = self.scene.ncol_xy
-        ncol = nx * ny
         o = self.res["output"]
         chunk = o["columns_every"] if o["columns_every"] > 0 else max(1, self.total // 100)
         CK = o["checkpoint_interval"]
-        hyd = self._build_hydrology(ncol, self.total * self.dt)
+        self.hyd = self._build_hydrology(nx * ny, self.total * self.dt)
         cx = np.arange(nx) + 0.5
         cy = np.arange(ny) + 0.5
         xy = np.stack(np.meshgrid(cx, cy, indexing="ij"), axis=-1).reshape(-1, 2)
-        rec = self._columns_recorder(ncol, hyd.z.size)
-        if self.resume:
-            self._restore(hyd, None)
-        else:
-            output.write_summary(self.out / "summary.json", self._summary())
-        step = self.step
-        with _SigintFlag() as sig:
-            try:
-                while True:
-                    hyd.advance(step * self.dt)
-                    self.step = step
-                    if rec is not None and rec.due(step):
-                        rec.record(step, hyd.theta)
-                    if not np.all(np.isfinite(hyd.theta)):
-                        raise Diverged(f"diverged at step {step}: non-finite water content")
-                    if (CK and step % CK == 0) or step == 0:
-                        self._checkpoint(hyd, None)
-                    self._report(step, {"n_mobile": 0})
-                    if step >= self.total:
-                        break
-                    if sig.set:
-                        raise KeyboardInterrupt
-                    step = min([_next_multiple(step, e) for e in (chunk, CK) if e > 0]
-                               + [self.total])
-                self.status, self.message = "completed", f"completed {self.step} hydro steps"
-                self._checkpoint(hyd, None)
-            except Diverged as err:
-                self.status, self.message = "diverged", str(err)
-            except KeyboardInterrupt:
-                self.status = "interrupted"
-                self.message = f"interrupted at step {self.step}; resume with --resume"
-                self._checkpoint(hyd, None)
-            finally:
-                self._finish_columns(rec, hyd, xy)
+        self.write.discard("timeseries")
+        self._open_outputs(nx * ny)
+        events = [ev.Columns(self.rec.every) if self.rec is not None else None,
+                  ev.FiniteWater(1), ev.Checkpoint(CK, at_start=True), ev.Progress(1)]
+        try:
+            self._drive([chunk, CK], [e for e in events if e is not None],
+                        lambda step, nxt: self.hyd.advance(nxt * self.dt))
+            self.status, self.message = "completed", f"completed {self.step} hydro steps"
+            self._checkpoint(self.hyd, None)
+        except Diverged as err:
+            self.status, self.message = "diverged", str(err)
+        except KeyboardInterrupt:
+            self.status = "interrupted"
+            self.message = f"interrupted at step {self.step}; resume with --resume"
+            self._checkpoint(self.hyd, None)
+        finally:
+            self._finish_columns(self.rec, self.hyd, xy)
         self.triggered_fraction = 0.0
         self.final_mean_velocity = None
         self.n = 0
@@ -564,59 +542,40 @@ class Run:
         (one row per exchange), triggers and columns are written.
         """
         self._build_particles()
-        ncol = self.nxy[0] * self.nxy[1]
-        hyd = self._build_hydrology(ncol, self._last_node_time())
-        pmap = self._map(hyd)
-        ts = output.TimeSeries(self.out / "timeseries.csv") if "timeseries" in self.write \
-            else None
-        rec = self._columns_recorder(ncol, hyd.z.size)
-        output.write_summary(self.out / "summary.json", self._summary())
-        zero = np.zeros(3)
+        self.hyd = self._build_hydrology(self.nxy[0] * self.nxy[1], self._last_node_time())
+        self.pmap = self._map(self.hyd)
+        self.resume = False  # nothing to resume: a first-trigger run keeps no checkpoints
+        self._open_outputs(self.nxy[0] * self.nxy[1])
         self.theta_p = np.zeros(self.n)
-        failing = np.zeros(self.n, dtype=bool)
-        tt = np.full(self.n, np.inf)
-        step = 0
-        with _SigintFlag() as sig:
-            while True:
-                self.step = step
-                if self._is_node(step):
-                    self._hyd_at(hyd, step)
-                    if rec is not None and rec.due(step):
-                        rec.record(step, hyd.theta)
-                    self._exchange(hyd, pmap, step)
-                tt = np.asarray(self.sim.trigger_times, dtype=float)
-                fin = np.isfinite(tt)
-                if fin.any():
-                    self.first_trigger_time = float(tt[fin].min())
-                    failing = tt == self.first_trigger_time
-                if ts is not None:
-                    ts.add(step, step * self.dt, 0.0, zero, int(failing.sum()),
-                           float(np.mean(self._theta_now())), math.nan)
-                self._report(step, {"n_mobile": int(failing.sum())})
-                if failing.any() or step >= self.total or sig.set:
-                    break
-                nxt = min(self._next_node(step), self.total)
-                self.sim.step(nxt - step)
-                step = nxt
-        tt = np.where(failing, tt, np.inf)
+        self.failing = np.zeros(self.n, dtype=bool)
+        self.tt = np.full(self.n, np.inf)
+        events = [ev.Node(intervals=self._node_every()), ev.FirstTrigger(1), ev.TriggerRow(1)]
+        interrupted = False
+        try:
+            self._drive(self._node_every(), events,
+                        lambda step, nxt: self.sim.step(nxt - step))
+        except KeyboardInterrupt:
+            interrupted = True
+        tt = np.where(self.failing, self.tt, np.inf)
+        n_fail = int(self.failing.sum())
         if self.first_trigger_time is not None:
             self.status = "completed"
             self.message = (f"first trigger at t={self.first_trigger_time:g} (found in the "
-                            f"interval ending at step {self.step}): {int(failing.sum())} "
+                            f"interval ending at step {self.step}): {n_fail} "
                             "particle(s) fail eq. (9)")
-        elif sig.set:
+        elif interrupted:
             self.status, self.message = "interrupted", f"interrupted at step {self.step}"
         else:
             self.status = "completed"
             self.message = f"no particle triggers within {self.total} steps"
-        if ts is not None:
-            ts.flush()
+        if self.ts is not None:
+            self.ts.flush()
         if "triggers" in self.write:
             output.write_triggers(self.out / "triggers.csv", tt, self.positions0, self.radii,
                                   self.masses)
-        self.triggered_fraction = float(failing.mean())
+        self.triggered_fraction = float(self.failing.mean())
         self.final_mean_velocity = [0.0, 0.0, 0.0]
-        self._finish_columns(rec, hyd, pmap.centres)
+        self._finish_columns(self.rec, self.hyd, self.pmap.centres)
 
     # --------------------------------------------------------------------------------------
     def _summary(self) -> dict:
