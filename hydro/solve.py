@@ -27,6 +27,7 @@ METHODS: dict[str, str] = {
     "abm": "hydro.abm",
     "fipy": "hydro.fipy_fv",
     "skfem": "hydro.skfem_fe",
+    "skfem-p2": "hydro.skfem_p2",
     "caputo-abm": "hydro.caputo",
 }
 

@@ -243,7 +243,13 @@ def test_independent_backends_agree(case):
 # --------------------------------------------------------------------------------------------
 # convergence orders
 # --------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("variant", IMPLICIT, ids=IDS)
+# skfem-p2 (P2 elements) is not second order in space: its orders (>= 3.3 with a fine dt,
+# nodal superconvergence) are asserted in tests/test_skfem_p2.py; here dt = T/400 would make
+# its time error the floor of the fit.
+SECOND_ORDER_SPACE = [v for v in IMPLICIT if v[0] != "skfem-p2"]
+
+
+@pytest.mark.parametrize("variant", SECOND_ORDER_SPACE, ids=[v[0] for v in SECOND_ORDER_SPACE])
 def test_space_order(variant):
     """Space: errors vs eq. (5) at nz = 5, 10, 20, 40 with a fine dt (time error < 1 % of the
     space error at nz = 40); second-order schemes: slope in [1.8, 2.2]."""
@@ -259,7 +265,7 @@ def test_space_order(variant):
     assert 1.8 <= order <= 2.2, f"space order {order:.2f}, errors {errs}"
 
 
-@pytest.mark.parametrize("variant", IMPLICIT, ids=IDS)
+@pytest.mark.parametrize("variant", SECOND_ORDER_SPACE, ids=[v[0] for v in SECOND_ORDER_SPACE])
 def test_space_order_singular_power_law(variant):
     """D = D0 z^-gamma, gamma = 0.5 (infinite at the surface), no analytic solution: the
     successive differences |theta_h - theta_h/2| at nz = 10..80 shrink at a rate >= 1.5."""
@@ -383,7 +389,10 @@ _ALL = variants(_FRACTAL) + ([("skfem-consistent", "skfem", {"lumped": False})]
 # discrete maximum principle when the front is thinner than a cell (sqrt(D t) < h): measured
 # undershoots -0.039 (D = 1e-3, nz = 20) and -0.011 (nz = 2). strict: documented limitation of
 # that option; if it becomes bounded these turn into failures to be removed.
-_KNOWN_UNBOUNDED = {("skfem-consistent", "D=1e-3"), ("skfem-consistent", "nz=2")}
+# P2 elements with consistent mass (skfem-p2, the verification cross-check) likewise: -8.6e-5
+# at D = 1e-3, nz = 20 (hydro/skfem_p2.py, tests/test_skfem_p2.py); bounded at every other one.
+_KNOWN_UNBOUNDED = {("skfem-consistent", "D=1e-3"), ("skfem-consistent", "nz=2"),
+                    ("skfem-p2", "D=1e-3")}
 
 
 @pytest.mark.parametrize("extreme", EXTREMES, ids=[e[0] for e in EXTREMES])
@@ -395,8 +404,8 @@ def test_extremes(variant, extreme, request):
     eid, kw, t_end, nz, dt, names = extreme
     if (vid, eid) in _KNOWN_UNBOUNDED:
         request.applymarker(pytest.mark.xfail(
-            strict=True, reason="consistent-mass P1 FE: no discrete maximum principle for an "
-            "under-resolved front (the default lumped mass is bounded)"))
+            strict=True, reason="consistent-mass FE (P1 lumped=False, P2): no discrete maximum "
+            "principle for an under-resolved front (the default lumped P1 mass is bounded)"))
     p = fractal(**kw)
     _bounded_or_refused(method, opts, p, t_end, nz, dt, names)
 
