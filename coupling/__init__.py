@@ -6,12 +6,16 @@ lazily so ``import coupling`` stays cheap (no Taichi start-up).
 
 from __future__ import annotations
 
-__all__ = ["load_scene", "Scene", "SceneError"]
+__all__ = ["load_scene", "resolve", "Scene", "SceneError", "run_scene"]
 
 
 def __getattr__(name: str):
-    if name in ("load_scene", "Scene", "SceneError"):
+    if name in ("load_scene", "resolve", "Scene", "SceneError"):
         from . import scene
 
         return getattr(scene, name)
+    if name == "run_scene":
+        from .run import run
+
+        return run
     raise AttributeError(f"module 'coupling' has no attribute {name!r}")

@@ -127,6 +127,8 @@ class Run:
         self.ts: output.TimeSeries | None = None
         self.rec: output.ColumnsRecorder | None = None
         self.obs: dict | None = None  # the last observation of the particles
+        self.hydro_wall = 0.0  # seconds spent advancing the hydrology (this process)
+        self.exchanges = 0
         self.first_trigger_time: float | None = None
 
     # --------------------------------------------------------------------------------------
@@ -250,7 +252,12 @@ class Run:
         t = step * self.dt
         if hyd.time > t * (1 + 1e-12) + 1e-12:
             raise RuntimeError(f"hydrology at t={hyd.time!r} is ahead of step {step}")
-        hyd.advance(t)
+        self._advance_hydrology(t)
+
+    def _advance_hydrology(self, t: float) -> None:
+        t0 = time.perf_counter()
+        self.hyd.advance(t)
+        self.hydro_wall += time.perf_counter() - t0
 
     def _exchange(self, hyd: Stepper, pmap: ParticleMap, step: int) -> None:
         """Hand the DEM theta(t_k) and the rate towards theta(t_{k+1}) (eq. 8 per particle).
@@ -267,7 +274,8 @@ class Run:
         else:  # (same function of the same columns: the same bits)
             self.theta_p = pmap.theta(hyd.theta)
         nxt = self._next_node(step)
-        hyd.advance(nxt * self.dt)
+        self._advance_hydrology(nxt * self.dt)
+        self.exchanges += 1
         theta_next = pmap.theta(hyd.theta)
         self._ahead = (nxt, hyd, theta_next)
         self._theta_cache = None
@@ -512,7 +520,7 @@ class Run:
                   ev.FiniteWater(1), ev.Checkpoint(CK, at_start=True), ev.Progress(1)]
         try:
             self._drive([chunk, CK], [e for e in events if e is not None],
-                        lambda step, nxt: self.hyd.advance(nxt * self.dt))
+                        lambda step, nxt: self._advance_hydrology(nxt * self.dt))
             self.status, self.message = "completed", f"completed {self.step} hydro steps"
             self._checkpoint(self.hyd, None)
         except Diverged as err:
@@ -595,6 +603,8 @@ class Run:
             "steps": self.step,
             "time": self.step * self.dt,
             "wall_time": getattr(self, "wall", 0.0),
+            "hydro_wall_time": self.hydro_wall,
+            "exchanges": self.exchanges,
             "n_particles": getattr(self, "n", 0),
             "status": self.status,
             "message": self.message,
@@ -621,6 +631,14 @@ def static_failure(wet_masses: np.ndarray, pair_forces: np.ndarray, gvec: np.nda
 
 def run(scene: Scene, out_dir: Path | str, *, resume: bool = False, overwrite: bool = False,
         progress: Callable[[int, int, dict], None] | None = None) -> dict:
-    """Run ``scene`` into ``out_dir`` and return its summary (the run directory format)."""
+    """Run ``scene`` into ``out_dir`` and return its summary (the dict of ``summary.json``).
+
+    ``progress(step, total, info)`` is called at every observation (each
+    ``output.timeseries_every`` steps) with counts only: ``info["n_mobile"]`` (and
+    ``info["mean_ke"]`` in a coupled run); the particle arrays are ``Run.sim``'s. Raises
+    :class:`RunDirError` when ``out_dir`` cannot be used as asked; the run's own outcome is the
+    summary's ``status``: ``"completed"``, ``"diverged"``, ``"interrupted"`` or ``"failed"``
+    (an output could not be written) with its ``message``. Exposed as ``coupling.run_scene``.
+    """
     return Run(scene, Path(out_dir), resume=resume, overwrite=overwrite,
                progress=progress).execute()
