@@ -65,8 +65,9 @@ def test_applies_only_to_the_fractal_problem(method):
     assert be.applies(FractalProblem(L=1, D=1, alpha=1, beta=2, a=1)) is None
     frac = FractionalProblem(L=1, D=1, alpha=1, beta=2, a=1)
     assert "fractal" in be.applies(frac)
+    grid = make_grid(frac, 0.1, 4, 0.01)
     with pytest.raises(ValueError, match="problem="):
-        be.run(frac, make_grid(frac, 0.1, 4, 0.01))
+        be.make_core(frac, grid.zstar, grid.z, None, dt=0.01)
 
 
 @pytest.mark.parametrize("method", BACKENDS)
