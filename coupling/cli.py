@@ -139,8 +139,24 @@ def _cmd_verify(args) -> int:
 
     out = Path(args.out) if args.out else Path("verify")
     try:
-        paths = verify.run_study(out, quick=True) if args.quick else verify.run_study(out)
-    except OSError as err:
+        if args.problem is None:
+            paths = verify.run_study(out, quick=args.quick)
+        else:
+            import dataclasses
+
+            from .scene import SceneError, load_scene
+
+            try:
+                scene = load_scene(Path(args.problem))
+            except SceneError as err:
+                _fail("verify", err)
+                return EXIT_USAGE
+            problem = scene.problem
+            if scene.noise is not None:
+                problem = dataclasses.replace(problem, noise=scene.noise)
+            paths = verify.run_study(out, quick=args.quick, problem=problem,
+                                     t_end=scene.resolved["hydro"]["t_end"], name=scene.name)
+    except (OSError, ValueError) as err:
         _fail("verify", err)
         return EXIT_USAGE
     for p in paths:
@@ -207,6 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("verify", help="hydrology verification study (eq. 5 vs the schemes)")
     v.add_argument("--out", default=None, help="output directory (default: ./verify)")
     v.add_argument("--quick", action="store_true", help="coarse resolutions only")
+    v.add_argument("--problem", default=None, metavar="FILE.toml",
+                   help="study this scene's problem ([rain] and [hydro], e.g. a hydro-only "
+                        "scene) instead of the paper's cases")
     v.set_defaults(func=_cmd_verify)
 
     s = sub.add_parser("scenes", help="list the packaged scenes, print one, or every scene key")

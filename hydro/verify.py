@@ -1,17 +1,27 @@
-"""Cross-backend verification study: the paper's Fig. 2 and Fig. 3 cases, errors and orders.
+"""Cross-backend verification study: the paper's Fig. 2 and Fig. 3 cases, or a user's problem.
 
 ``run_study(out_dir)`` (the CLI's ``rainslide verify``) solves the Fig. 2 cases (eq. (3)-(5):
 beta = 2, constant D, no noise, alpha in {1, 3/4, 1/2, 1/3}) and the Fig. 3 cases (eq. (2) with
 alpha = 1: beta = 2.5 with constant D, with noise, with D = D0 z^-gamma and noise; beta = 1.6)
-with every applicable backend at several resolutions, and writes
+with every applicable backend at several resolutions (dt proportional to dz*), and writes
 
 * ``fig2.png`` -- analytic profiles theta(z) (solid lines) at several times, each numerical
   backend as markers, one panel per alpha, like the paper's Fig. 2;
 * ``fig3.png`` -- the four Fig. 3 panels with all backends overlaid (analytic where it exists);
-* ``verify.md`` / ``verify.json`` -- per case, backend and resolution: the max-norm error
-  (against the analytic solution, or against the same backend's finest run where no analytic
-  solution exists), the observed order (least-squares slope of log error against log dz*) and
-  the wall time.
+* ``convergence.png`` -- per case, max error against nz and against wall time (log-log), one
+  line per backend (:func:`plot_convergence`);
+* ``verify.md`` / ``verify.json`` -- each backend's own error at its finest resolution and
+  observed order (least-squares slope of log error against log dz*) per case, every run, and
+  the pairwise agreement, flagging pairs that agree to round-off (``ROUNDOFF``): those share
+  their algebra (abm, lumped P1 ``skfem`` and ``fipy`` do for constant D) and are not
+  independent checks of each other; ``skfem-p2`` (P2 elements, BDF2) is the independent one.
+
+The reference of a case is the analytic solution where it applies (and is affordable at the
+output times), else the run of the most accurate backend (the smallest difference between its
+two finest runs) at twice the finest nz, the same reference for every backend.
+``run_study(out_dir, problem=..., t_end=...)`` does the same for one user problem (``rainslide
+verify --problem FILE.toml``: a hydro-only scene's [rain] and [hydro]) with every backend of
+``hydro.methods`` for it.
 
 The helpers (:func:`max_error`, :func:`fit_order`, :func:`available_methods`) are shared with
 the verification tests and the trade-off benchmark. Library code: logging only, no print.
@@ -170,13 +180,22 @@ class Row:
     note: str = ""
 
 
-def _solve(problem, method, nz, dt, t_eval, options):
-    return solve(problem, T_END, method=method, nz=nz, dt=dt, t_eval=t_eval, **options)
+def _solve(problem, method, nz, dt, t_eval, options, t_end: float = T_END):
+    return solve(problem, t_end, method=method, nz=nz, dt=dt, t_eval=t_eval, **options)
 
 
-def _variants(problem) -> list[tuple[str, str, dict]]:
+def _refused(method: str, problem, t_eval) -> str | None:
+    """The backend's own cost refusal at these output times (``refuses``), if any."""
+    backend = importlib.import_module(METHODS[method])
+    refuses = getattr(backend, "refuses", None)
+    return None if refuses is None else refuses(problem, np.asarray(t_eval, dtype=float))
+
+
+def _variants(problem, t_eval=None) -> list[tuple[str, str, dict]]:
     out = []
     for m in numerical_methods(problem):
+        if t_eval is not None and _refused(m, problem, t_eval) is not None:
+            continue
         label, opts = m, {}
         if m in VARIANTS:
             _, opts = VARIANTS[m]
@@ -184,15 +203,53 @@ def _variants(problem) -> list[tuple[str, str, dict]]:
     return out
 
 
+#: two backends whose results differ by less than this (relative to the solution's scale) at
+#: every common resolution agree to round-off: the same algebra, not independent checks
+ROUNDOFF = 1e-12
+
+
+@dataclass
+class Setup:
+    """What a study solves: end time, output times, and dt = t_end / (steps_per_cell nz)."""
+
+    t_end: float = T_END
+    times: tuple[float, ...] = TIMES
+    steps_per_cell: float = T_END / DT_PER_CELL
+
+    def dt(self, nz: int) -> float:
+        """The physical step at ``nz`` cells (dt proportional to dz*)."""
+        return self.t_end / (self.steps_per_cell * nz)
+
+
+def _reference_backend(cname, labels, sols, nz_levels) -> str | None:
+    """The backend whose two finest runs differ least (its own error estimate): the reference
+    where no analytic solution exists."""
+    best, best_diff = None, math.inf
+    for label in labels:
+        have = [nz for nz in nz_levels if (cname, label, nz) in sols]
+        if len(have) < 2:
+            continue
+        diff = max_error(sols[(cname, label, have[-2])], sols[(cname, label, have[-1])])
+        if diff < best_diff:
+            best, best_diff = label, diff
+    return best
+
+
 def _study(cases: dict[str, FractalProblem | FractionalProblem], nz_levels: tuple[int, ...],
-           progress: bool):
-    """Run every (case, backend, nz); return rows and the solutions kept for the plots."""
+           progress: bool, setup: Setup | None = None):
+    """Run every (case, backend, nz); return rows, the solutions and the references.
+
+    Reference of a case: the analytic solution where it applies (and is affordable at these
+    output times), else the run of the most accurate backend (:func:`_reference_backend`) at
+    twice the finest nz -- the same reference for every backend of the case.
+    """
     from tqdm import tqdm
 
-    t_eval = np.asarray(TIMES)
+    setup = setup or Setup()
+    t_eval = np.asarray(setup.times, dtype=float)
     jobs = []
     for cname, p in cases.items():
-        for label, method, opts in _variants(p):
+        for label, method, opts in _variants(p, t_eval):
             for nz in nz_levels:
                 jobs.append((cname, p, label, method, opts, nz))
     rows: list[Row] = []
@@ -202,68 +259,113 @@ def _study(cases: dict[str, FractalProblem | FractionalProblem], nz_levels: tupl
         if label not in warm:
             warm[label] = solve(p, 1.0, method=method, nz=4, dt=0.5, t_eval=[1.0], **opts)
     bar = tqdm(jobs, desc="verify", unit="run", disable=not progress)
+    refused: dict[tuple[str, str], list[Row]] = {}
     for cname, p, label, method, opts, nz in bar:
         bar.set_postfix_str(f"{cname} {label} nz={nz}", refresh=False)
-        dt = DT_PER_CELL / nz
+        dt = setup.dt(nz)
         try:
-            sols[(cname, label, nz)] = _solve(p, method, nz, dt, t_eval, opts)
+            sols[(cname, label, nz)] = _solve(p, method, nz, dt, t_eval, opts, setup.t_end)
         except ValueError as err:  # a backend refusing a resolution is reported, not fatal
             log.warning("%s %s nz=%d refused: %s", cname, label, nz, err)
-            rows.append(Row(cname, label, nz, dt, "-", math.nan, note=f"refused: {err}"))
-    analytic: dict[tuple[str, int], Solution] = {}
+            refused.setdefault((cname, label), []).append(
+                Row(cname, label, nz, dt, "-", math.nan, note=f"refused: {err}"))
+    refs: dict[tuple[str, int], Solution] = {}
+    ref_names: dict[str, str] = {}
     for cname, p in cases.items():
-        if "analytic" not in available_methods(p):
+        if "analytic" in available_methods(p) and _refused("analytic", p, t_eval) is None:
+            for nz in sorted(set(nz_levels) | {PLOT_NZ, 200}):
+                refs[(cname, nz)] = solve(p, setup.t_end, method="analytic", nz=nz,
+                                          dt=setup.t_end, t_eval=t_eval)
+            ref_names[cname] = "analytic"
             continue
-        for nz in sorted(set(nz_levels) | {PLOT_NZ, 200}):
-            analytic[(cname, nz)] = solve(p, T_END, method="analytic", nz=nz, dt=T_END,
-                                          t_eval=t_eval)
+        variants = {lab: (m, o) for lab, m, o in _variants(p, t_eval)}
+        best = _reference_backend(cname, list(variants), sols, nz_levels)
+        if best is None:
+            continue
+        nz_ref = 2 * max(nz_levels)
+        m, o = variants[best]
+        log.info("%s: no analytic solution; reference %s at nz=%d", cname, best, nz_ref)
+        ref = _solve(p, m, nz_ref, setup.dt(nz_ref), t_eval, o, setup.t_end)
+        refs[(cname, nz_ref)] = ref
+        ref_names[cname] = f"{best} nz={nz_ref}"
     for cname, p in cases.items():
-        for label, _m, _o in _variants(p):
+        for label, _m, _o in _variants(p, t_eval):
+            rows += refused.get((cname, label), [])
             have = [nz for nz in nz_levels if (cname, label, nz) in sols]
-            if not have:
+            if not have or cname not in ref_names:
                 continue
             errs, hs = [], []
-            finest = max(have)
             for nz in have:
                 s = sols[(cname, label, nz)]
-                if (cname, nz) in analytic:
-                    ref_name, err = "analytic", max_error(s, analytic[(cname, nz)])
-                elif nz == finest:
-                    continue
-                else:
-                    ref_name = f"finest {label} nz={finest}"
-                    err = max_error(s, sols[(cname, label, finest)])
-                rows.append(Row(cname, label, nz, DT_PER_CELL / nz, ref_name, err,
+                ref = refs.get((cname, nz)) if ref_names[cname] == "analytic" else \
+                    refs[(cname, 2 * max(nz_levels))]
+                err = max_error(s, ref)
+                rows.append(Row(cname, label, nz, setup.dt(nz), ref_names[cname], err,
                                 wall_time=float(s.stats.get("wall_time", math.nan)),
                                 steps=int(s.stats.get("steps", 0))))
                 errs.append(err)
                 hs.append(_l_star(p) / nz)
             if len(errs) >= 2 and min(errs) > 0:
                 rows[-1].order = fit_order(hs, errs)
+    analytic = {k: v for k, v in refs.items() if ref_names.get(k[0]) == "analytic"}
     return rows, sols, analytic
 
 
 def _agreement(cases, sols) -> list[dict]:
-    """Max difference between every pair of backends at the finest common resolution."""
+    """Max difference between every pair of backends at the finest common resolution, and
+    whether they agree to round-off (``identical``: < ROUNDOFF x the solution's scale at every
+    common resolution, i.e. the same algebra, not an independent check)."""
     out = []
-    for cname, p in cases.items():
-        labels = [lab for lab, _m, _o in _variants(p)]
+    for cname, _p in cases.items():
+        labels = sorted({lab for (c, lab, _nz) in sols if c == cname},
+                        key=lambda lab: list(METHODS).index(lab) if lab in METHODS else 99)
         for i, a in enumerate(labels):
             for b in labels[i + 1:]:
-                common = [nz for (c, lab, nz) in sols if c == cname and lab == a
-                          and (cname, b, nz) in sols]
+                common = sorted(nz for (c, lab, nz) in sols if c == cname and lab == a
+                                and (cname, b, nz) in sols)
                 if not common:
                     continue
-                nz = max(common)
-                diff = max_error(sols[(cname, a, nz)], sols[(cname, b, nz)])
-                out.append({"case": cname, "a": a, "b": b, "nz": nz, "max_diff": diff})
+                diffs = [max_error(sols[(cname, a, nz)], sols[(cname, b, nz)]) for nz in common]
+                scale = max(float(np.max(np.abs(sols[(cname, a, nz)].theta))) for nz in common)
+                nz = common[-1]
+                out.append({"case": cname, "a": a, "b": b, "nz": nz, "max_diff": diffs[-1],
+                            "identical": bool(max(diffs) <= ROUNDOFF * max(scale, 1e-300))})
+    return out
+
+
+def summarize(rows: list[Row], agreement: list[dict] | None = None) -> list[dict]:
+    """Each backend's own result per case: error at its finest resolution, observed order,
+    wall time there, the reference, and the backends it agrees with to round-off."""
+    agreement = agreement or []
+    out = []
+    for r in rows:
+        if r.order is None:
+            continue
+        same = sorted({a["b"] if a["a"] == r.backend else a["a"] for a in agreement
+                       if a["case"] == r.case and a["identical"]
+                       and r.backend in (a["a"], a["b"])})
+        out.append({"case": r.case, "backend": r.backend, "nz": r.nz, "error": r.error,
+                    "order": r.order, "wall_time": r.wall_time, "reference": r.reference,
+                    "identical_to": same})
     return out
 
 
 def format_table(rows: list[Row], agreement: list[dict] | None = None) -> str:
-    """The study table as markdown text (what ``rainslide verify`` prints)."""
-    lines = ["| case | backend | nz | dt | error (max) | vs | order | wall [s] |",
-             "|---|---|---:|---:|---:|---|---:|---:|"]
+    """The study table as markdown text (what ``rainslide verify`` prints): each backend's own
+    error and observed order per case first, then every run, then the pairwise agreement."""
+    summary = summarize(rows, agreement)
+    lines = ["Each backend's own error (finest nz, max over nodes and output times) and observed "
+             "order:", "",
+             "| case | backend | nz | error (max) | vs | order | wall [s] | same algebra as |",
+             "|---|---|---:|---:|---|---:|---:|---|"]
+    for r in summary:
+        wall = f"{r['wall_time']:.3f}" if math.isfinite(r["wall_time"]) else ""
+        same = ", ".join(r["identical_to"]) or "-"
+        lines.append(f"| {r['case']} | {r['backend']} | {r['nz']} | {r['error']:.3e} | "
+                     f"{r['reference']} | {r['order']:.2f} | {wall} | {same} |")
+    lines += ["", "Every run:", "",
+              "| case | backend | nz | dt | error (max) | vs | order | wall [s] |",
+              "|---|---|---:|---:|---:|---|---:|---:|"]
     for r in rows:
         order = f"{r.order:.2f}" if r.order is not None else ""
         err = f"{r.error:.2e}" if math.isfinite(r.error) else r.note
@@ -271,16 +373,62 @@ def format_table(rows: list[Row], agreement: list[dict] | None = None) -> str:
         lines.append(f"| {r.case} | {r.backend} | {r.nz} | {r.dt:.3g} | {err} | {r.reference} "
                      f"| {order} | {wall} |")
     if agreement:
-        lines += ["", "Agreement between backends (finest common resolution):", "",
-                  "| case | backend A | backend B | nz | max abs diff |",
-                  "|---|---|---|---:|---:|"]
+        lines += ["", "Agreement between backends (finest common resolution; 'round-off': "
+                  f"< {ROUNDOFF:g} x the solution's scale at every common nz, the same algebra, "
+                  "not an independent check):", "",
+                  "| case | backend A | backend B | nz | max abs diff | |",
+                  "|---|---|---|---:|---:|---|"]
         for a in agreement:
+            flag = "round-off: not independent" if a.get("identical") else ""
             lines.append(f"| {a['case']} | {a['a']} | {a['b']} | {a['nz']} | "
-                         f"{a['max_diff']:.2e} |")
+                         f"{a['max_diff']:.2e} | {flag} |")
     return "\n".join(lines) + "\n"
 
 
-_MARKERS = {"abm": "^", "fipy": "s", "skfem": "o", "caputo-abm": "D"}
+def plot_convergence(rows: list[Row], path: str | os.PathLike, title: str = "") -> Path:
+    """Log-log convergence figure: per case one row of two panels, max error against nz and
+    against wall time, one line per backend (PNG, Agg)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cases = list(dict.fromkeys(r.case for r in rows if math.isfinite(r.error)))
+    fig, axes = plt.subplots(max(len(cases), 1), 2, figsize=(10, 3.2 * max(len(cases), 1)),
+                             squeeze=False)
+    for (ax_n, ax_w), cname in zip(axes, cases, strict=False):
+        mine = [r for r in rows if r.case == cname and math.isfinite(r.error) and r.error > 0]
+        ref = mine[0].reference if mine else ""
+        for label in dict.fromkeys(r.backend for r in mine):
+            rs = sorted((r for r in mine if r.backend == label), key=lambda r: r.nz)
+            order = next((r.order for r in rs if r.order is not None), None)
+            lab = label + (f" (order {order:.2f})" if order is not None else "")
+            mk = _MARKERS.get(label, "x")
+            ax_n.loglog([r.nz for r in rs], [r.error for r in rs], marker=mk, mfc="none",
+                        label=lab)
+            walls = [(r.wall_time, r.error) for r in rs if math.isfinite(r.wall_time)
+                     and r.wall_time > 0]
+            if walls:
+                ax_w.loglog(*zip(*walls, strict=True), marker=mk, mfc="none", label=label)
+        ax_n.set_xlabel("nz (cells)")
+        ax_w.set_xlabel("wall time [s]")
+        for ax in (ax_n, ax_w):
+            ax.set_ylabel(f"max error vs {ref}" if ref else "max error")
+            ax.grid(alpha=0.3, which="both")
+            ax.legend(fontsize=7)
+        ax_n.set_title(cname, fontsize=9)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    log.info("wrote %s", path)
+    return path
+
+
+_MARKERS = {"abm": "^", "fipy": "s", "skfem": "o", "skfem-p2": "v", "caputo-abm": "D"}
 
 
 def _plot(cases, sols, analytic, names, path: Path, title: str, nz_plot: int) -> Path:
@@ -324,18 +472,72 @@ def _plot(cases, sols, analytic, names, path: Path, title: str, nz_plot: int) ->
     return path
 
 
-def run_study(out_dir: str | os.PathLike, quick: bool = False, progress: bool = True
-              ) -> list[Path]:
-    """Run the verification study of Figs. 2-3 (eqs. (2)-(5)) and write its figures and table.
+def _write(out: Path, rows, agreement, header: str, constants: dict) -> list[Path]:
+    table = format_table(rows, agreement)
+    md = out / "verify.md"
+    md.write_text("# Verification study (rainslide verify)\n\n" + header + "\n\n" + table)
+    js = out / "verify.json"
+    js.write_text(json.dumps({
+        "constants": constants,
+        "summary": summarize(rows, agreement),
+        "rows": [asdict(r) for r in rows],
+        "agreement": agreement,
+    }, indent=1, default=float))
+    return [md, js]
 
-    Writes ``fig2.png``, ``fig3.png``, ``verify.md`` and ``verify.json`` into ``out_dir``
-    (created if needed) and returns their paths; ``verify.md`` holds the table
-    (:func:`format_table`) the CLI prints. ``quick`` uses three coarse resolutions only.
+
+def problem_setup(problem: FractalProblem | FractionalProblem, t_end: float) -> Setup:
+    """The study's setup for a user's problem: output times t_end/4, t_end/2, 3t_end/4, t_end,
+    and the standard study's ratio of steps to cells (dt proportional to dz*)."""
+    if not (isinstance(t_end, (int, float)) and math.isfinite(t_end) and t_end > 0):
+        raise ValueError(f"t_end={t_end!r} is invalid: t_end must be a finite number > 0")
+    return Setup(t_end=float(t_end), times=tuple(float(t_end) * np.array([0.25, 0.5, 0.75, 1.0])))
+
+
+def run_study(out_dir: str | os.PathLike, quick: bool = False, progress: bool = True,
+              problem: FractalProblem | FractionalProblem | None = None,
+              t_end: float | None = None, name: str = "problem") -> list[Path]:
+    """Run the verification study and write its figures and tables.
+
+    Without ``problem``: the paper's cases (Figs. 2-3, eqs. (2)-(5)); writes ``fig2.png``,
+    ``fig3.png``, ``convergence.png``, ``verify.md`` and ``verify.json``. With ``problem`` (a
+    user's, e.g. a hydro-only scene's, :func:`coupling.scene.load_scene`): that one case up to
+    ``t_end`` (required then), with every backend of :func:`hydro.methods` for it, against the
+    analytic solution if one applies, else against the most accurate backend's run at twice
+    the finest nz; writes ``convergence.png``, ``verify.md``, ``verify.json``. Returns the
+    paths; ``verify.md`` holds the table (:func:`format_table`) the CLI prints. ``quick`` uses
+    three coarse resolutions only (nz = 10, 20, 40).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    cases = study_cases()
     nz_levels = NZ_LEVELS[:3] if quick else NZ_LEVELS
+    if problem is not None:
+        if not isinstance(problem, (FractalProblem, FractionalProblem)):
+            raise ValueError(f"problem={problem!r} is invalid: expected a FractalProblem or "
+                             "FractionalProblem")
+        if t_end is None:
+            raise ValueError("t_end=None is invalid: a user problem needs its end time")
+        setup = problem_setup(problem, t_end)
+        cases = {name: problem}
+        rows, sols, _analytic = _study(cases, nz_levels, progress, setup)
+        if not any(math.isfinite(r.error) for r in rows):
+            raise ValueError(f"problem={problem!r} is invalid for the study: no backend "
+                             "produced a comparable run")
+        agreement = _agreement(cases, sols)
+        paths = [plot_convergence(rows, out / "convergence.png",
+                                  f"{name}: max error, dt = t_end/({setup.steps_per_cell:g} nz)")]
+        header = (f"Problem {name}: {problem}, t_end={setup.t_end}, output times "
+                  f"{setup.times}, dt = t_end/({setup.steps_per_cell:g} nz). Error: max over "
+                  "nodes and output times; order: least-squares slope of log error vs log "
+                  "dz*. Reference: the analytic solution where it applies, else the most "
+                  "accurate backend (smallest difference of its two finest runs) at twice the "
+                  "finest nz. Wall times are noisy.")
+        constants = {"problem": repr(problem), "t_end": setup.t_end, "times": setup.times,
+                     "steps_per_cell": setup.steps_per_cell, "nz_levels": list(nz_levels)}
+        paths += _write(out, rows, agreement, header, constants)
+        log.info("verification study of %s written to %s", name, out)
+        return paths
+    cases = study_cases()
     rows, sols, analytic = _study(cases, nz_levels, progress)
     agreement = _agreement(cases, sols)
     names2 = [c for c in cases if c.startswith("fig2")]
@@ -347,22 +549,18 @@ def run_study(out_dir: str | os.PathLike, quick: bool = False, progress: bool = 
         _plot(cases, sols, analytic, names3, out / "fig3.png",
               f"Fig. 3: alpha=1, D={D} (or {POWER_LAW}), noise amplitude {NOISE.amplitude}",
               2 * PLOT_NZ),
+        plot_convergence(rows, out / "convergence.png",
+                         f"max error, dt = {DT_PER_CELL}/nz"),
     ]
-    table = format_table(rows, agreement)
-    md = out / "verify.md"
-    md.write_text("# Verification study (rainslide verify)\n\n"
-                  f"Constants: L={L}, D={D}, a={A}, d=0, t_end={T_END}, output times {TIMES}, "
-                  f"dt = {DT_PER_CELL}/nz, noise {NOISE}, power law {POWER_LAW}.\n"
-                  "Error: max over nodes and output times; order: least-squares slope of "
-                  "log error vs log dz* (on the finest row). Wall times are noisy.\n\n" + table)
-    js = out / "verify.json"
-    js.write_text(json.dumps({
-        "constants": {"L": L, "D": D, "a": A, "t_end": T_END, "times": TIMES,
-                      "dt_per_cell": DT_PER_CELL, "nz_levels": list(nz_levels),
-                      "noise": asdict(NOISE), "power_law": asdict(POWER_LAW)},
-        "rows": [asdict(r) for r in rows],
-        "agreement": agreement,
-    }, indent=1, default=float))
-    paths += [md, js]
+    header = (f"Constants: L={L}, D={D}, a={A}, d=0, t_end={T_END}, output times {TIMES}, "
+              f"dt = {DT_PER_CELL}/nz, noise {NOISE}, power law {POWER_LAW}.\n"
+              "Error: max over nodes and output times; order: least-squares slope of "
+              "log error vs log dz* (on the finest row). Reference: the analytic solution "
+              "where it applies, else the most accurate backend (smallest difference of its "
+              "two finest runs) at twice the finest nz. Wall times are noisy.")
+    constants = {"L": L, "D": D, "a": A, "t_end": T_END, "times": TIMES,
+                 "dt_per_cell": DT_PER_CELL, "nz_levels": list(nz_levels),
+                 "noise": asdict(NOISE), "power_law": asdict(POWER_LAW)}
+    paths += _write(out, rows, agreement, header, constants)
     log.info("verification study written to %s", out)
     return paths

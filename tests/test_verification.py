@@ -511,7 +511,7 @@ def test_run_study_quick(tmp_path):
 
     paths = run_study(tmp_path, quick=True, progress=False)
     names = {p.name for p in paths}
-    assert names == {"fig2.png", "fig3.png", "verify.md", "verify.json"}
+    assert names == {"fig2.png", "fig3.png", "convergence.png", "verify.md", "verify.json"}
     assert all(p.stat().st_size > 0 for p in paths)
     rows = json.loads((tmp_path / "verify.json").read_text())["rows"]
     ordered = [r for r in rows if r["order"] is not None and r["reference"] == "analytic"]
@@ -521,3 +521,85 @@ def test_run_study_quick(tmp_path):
         if r["backend"] in fractal_backends:
             assert r["order"] >= 1.8, r
     assert "| case | backend |" in (tmp_path / "verify.md").read_text()
+
+
+# --------------------------------------------------------------------------------------------
+# the study on a user's problem (rainslide verify --problem)
+# --------------------------------------------------------------------------------------------
+def _summary(path):
+    import json
+
+    return json.loads((path / "verify.json").read_text())["summary"]
+
+
+@pytest.mark.parametrize("noisy", [False, True], ids=["analytic", "no-analytic"])
+def test_run_study_user_problem(tmp_path, noisy):
+    """run_study(problem=...) on a tiny problem (rain stopping mid-run; with noise there is no
+    analytic solution): every numerical backend of hydro.methods gets its own error and
+    observed order (second order or better against the series or the reference run), the
+    P2 backend's error is its own (not abm's), and abm / lumped P1 are flagged as the same
+    algebra where no noise breaks the tie."""
+    from hydro.verify import run_study
+
+    p = fractal(rain_duration=0.3, d_rate=0.5,
+                noise=hydro.Noise(0.5, seed=4) if noisy else None)
+    paths = run_study(tmp_path, quick=True, progress=False, problem=p, t_end=T, name="tiny")
+    assert {q.name for q in paths} == {"convergence.png", "verify.md", "verify.json"}
+    assert (tmp_path / "convergence.png").stat().st_size > 0
+    summary = {r["backend"]: r for r in _summary(tmp_path)}
+    expected = set(hydro.methods(p, T, t_eval=[T / 4, T / 2, 3 * T / 4, T])) - {"analytic"}
+    assert set(summary) == expected and "skfem-p2" in summary
+    for r in summary.values():
+        assert r["order"] >= 1.8, r
+        if not noisy:
+            assert r["reference"] == "analytic"
+    if noisy:
+        ref = summary["abm"]["reference"]
+        assert ref.endswith(" nz=80") and all(r["reference"] == ref for r in summary.values())
+    e_p2, e_abm = summary["skfem-p2"]["error"], summary["abm"]["error"]
+    assert abs(e_p2 - e_abm) > 0.1 * e_abm
+    assert "abm" not in summary["skfem-p2"]["identical_to"]
+    if not noisy and "skfem" in summary:
+        assert "skfem" in summary["abm"]["identical_to"]  # lumped P1 == the ABM's algebra
+    assert "| tiny | skfem-p2 |" in (tmp_path / "verify.md").read_text()
+
+
+HYDRO_SCENE = """
+[scene]
+mode = "hydro"
+name = "tiny"
+
+[rain]
+a = 1.0
+duration = 0.3
+
+[hydro]
+D = 0.5
+L = 1.0
+t_end = 0.5
+dt = 0.01
+nz = 10
+"""
+
+
+def test_cli_verify_problem(tmp_path, capsys):
+    """rainslide verify --problem FILE.toml --quick on a hydro-only scene: exit 0, the
+    convergence plot and a table with every backend's own order; a broken file: exit 2 and
+    one line on stderr."""
+    from coupling.cli import main
+
+    f = tmp_path / "tiny.toml"
+    f.write_text(HYDRO_SCENE)
+    out = tmp_path / "out"
+    assert main(["verify", "--problem", str(f), "--quick", "--out", str(out)]) == 0
+    assert (out / "convergence.png").stat().st_size > 0
+    printed = capsys.readouterr().out
+    assert "| tiny | skfem-p2 | 40 |" in printed and "| tiny | abm | 40 |" in printed
+    assert all(r["order"] is not None for r in _summary(out))
+    bad = tmp_path / "bad.toml"
+    bad.write_text(HYDRO_SCENE.replace("D = 0.5", "D = -1.0"))
+    capsys.readouterr()
+    assert main(["verify", "--problem", str(bad), "--quick", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("rainslide verify: ") and "hydro.D" in err[0]
+    assert main(["verify", "--problem", str(tmp_path / "missing.toml"), "--quick"]) == 2
