@@ -29,8 +29,8 @@ with the boundary data of Sec. 2.1 (hydro.problems.FractionalProblem). Discretis
 
 Stepping (the contract of :mod:`hydro.stepper`): :func:`make_core` builds a :class:`Core` that
 advances one base column (``BATCHED``: the problem has no noise, so the one column, scaled by
-k, serves every column) by one L1 step per :meth:`Core.step`; :func:`run` drives it over a
-given :class:`~hydro.grid.Grid` (the former whole-run entry point, same results).
+k, serves every column) by one L1 step per :meth:`Core.step`; :func:`hydro.solve` (through
+the nodes of its grid) and :class:`hydro.Stepper` drive it.
 
 * Step sizes. The *nominal lattice* is the step array :func:`hydro.grid.make_grid` builds for
   ``(t_end, dt)``. Steps are grouped by ``round(log h, 9)`` (relative 1e-9), each group stands
@@ -65,7 +65,7 @@ import numpy as np
 from scipy.linalg import lu_factor, lu_solve
 from scipy.special import gamma, rgamma, roots_jacobi, roots_legendre
 
-from .grid import Grid, Recorder, make_grid
+from .grid import make_grid
 from .problems import FractionalProblem
 from .riesz import riesz_dirichlet, riesz_reflecting
 
@@ -463,8 +463,7 @@ class Core:
 
 def make_core(problem: FractionalProblem, zstar: np.ndarray, z: np.ndarray, noises=None, *,
               dt: float, t_end: float | None = None, history: str = "fast", tol: float = 1e-10,
-              _source: Callable[[np.ndarray, float], np.ndarray] | None = None,
-              _steps: np.ndarray | None = None) -> Core:
+              _source: Callable[[np.ndarray, float], np.ndarray] | None = None) -> Core:
     """The stepping core of eq. (1) on the nodes ``zstar`` (= ``z``), see :mod:`hydro.stepper`.
 
     ``dt`` the nominal step and ``t_end`` the last time a run will ask for: together they give
@@ -473,8 +472,7 @@ def make_core(problem: FractionalProblem, zstar: np.ndarray, z: np.ndarray, nois
     is refused). ``noises`` must be None (eq. (1) has no noise). ``history``: "fast"
     (sum-of-exponentials memory, O(1) per step, relative kernel error ``tol``) or "direct"
     (exact O(N^2) memory, for checking). ``_source(z, t)`` adds a source term to the right-hand
-    side (tests only: manufactured solutions); ``_steps`` replaces the nominal lattice's steps
-    (an explicit step array, e.g. of a given grid).
+    side (tests only: manufactured solutions; ``hydro.solve(..., _source=f)`` passes it).
     """
     why = applies(problem)
     if why is not None:
@@ -495,16 +493,12 @@ def make_core(problem: FractionalProblem, zstar: np.ndarray, z: np.ndarray, nois
         raise ValueError(f"zstar with shape {zstar.shape} is invalid: zstar and z must be "
                          "(nz+1,) nodes with nz >= 2")
     nz = zstar.size - 1
-    if _steps is not None:
-        plan = np.asarray(_steps, dtype=float).reshape(-1)
-        if plan.size == 0 or not np.all(np.isfinite(plan)) or np.any(plan <= 0):
-            raise ValueError("_steps is invalid: it must be finite steps > 0")
-    elif t_end is not None:
+    if t_end is not None:
         plan = np.diff(make_grid(problem, float(t_end), 2, float(dt)).tstar)
     else:
         plan = None
     memory = float(problem.alpha) < 1.0
-    if memory and history == "fast" and (t_end is None or plan is None):
+    if memory and history == "fast" and plan is None:
         raise ValueError("t_end=None is invalid: t_end is required for history='fast' (it "
                          "sizes the memory kernel)")
     if memory and history == "direct" and plan is not None and plan.size * nz > DIRECT_LIMIT:
@@ -514,23 +508,3 @@ def make_core(problem: FractionalProblem, zstar: np.ndarray, z: np.ndarray, nois
     return Core(problem, zstar, z, plan=plan, t_end=None if t_end is None else float(t_end),
                 history=history, tol=tol, source=_source)
 
-
-def run(problem: FractionalProblem, grid: Grid, history: str = "fast", tol: float = 1e-10,
-        _source: Callable[[np.ndarray, float], np.ndarray] | None = None,
-        ) -> tuple[np.ndarray, dict]:
-    """theta at ``grid.t_eval`` (nt, nz+1): :func:`make_core` stepped over ``grid.tstar``.
-
-    (The driver :func:`hydro.solve` runs for a module with ``make_core``; kept for callers that
-    hold a grid.) Options as for :func:`make_core`.
-    """
-    core = make_core(problem, grid.zstar, grid.z, None, dt=float(grid.tstar[1]),
-                     t_end=float(grid.tstar[-1]), history=history, tol=tol, _source=_source,
-                     _steps=np.diff(grid.tstar))
-    rec = Recorder(problem, grid)
-    rec.push(0.0, core.theta[:, 0])
-    for t1s in grid.tstar[1:]:
-        core.step(float(t1s))
-        rec.push(float(t1s), core.theta[:, 0])
-    stats = core.stats()
-    log.debug("caputo-abm: %d steps, %s", grid.tstar.size - 1, stats)
-    return rec.out, stats

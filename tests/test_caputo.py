@@ -197,13 +197,27 @@ def test_after_rain_no_flux_against_classical_series():
     assert errs[1] < 2e-3 and errs[0] / errs[1] > 3.0, errs
 
 
+def _run(pb, grid, **options):
+    """(theta at grid.t_eval, stats): the core stepped through every node of ``grid`` with the
+    Recorder, as hydro.solve drives it (dt = the grid's median step, t_end its end)."""
+    core = caputo.make_core(pb, grid.zstar, grid.z, None,
+                            dt=float(np.median(np.diff(grid.tstar))),
+                            t_end=float(grid.t[-1]), **options)
+    rec = Recorder(pb, grid)
+    rec.push(0.0, core.theta[:, 0])
+    for t1s in grid.tstar[1:]:
+        core.step(float(t1s))
+        rec.push(float(t1s), core.theta[:, 0])
+    return rec.out, core.stats()
+
+
 @pytest.mark.parametrize("beta", [1.5, 2.0])
 def test_fast_history_matches_direct(beta):
     pb = FractionalProblem(L=1.0, D=2.0, alpha=0.4, beta=beta, a=1.0, d=0.2, d_rate=0.3,
                            rain_duration=0.3712)  # not a step node: unequal steps
     grid = make_grid(pb, 1.0, 30, 2.5e-3)
-    fast, sf = caputo.run(pb, grid, history="fast")
-    direct, sd = caputo.run(pb, grid, history="direct")
+    fast, sf = _run(pb, grid, history="fast")
+    direct, sd = _run(pb, grid, history="direct")
     assert np.max(np.abs(fast - direct)) <= 1e-8 * np.max(np.abs(direct))
     assert sf["soe_error"] <= 1e-10
 
@@ -213,8 +227,8 @@ def test_fast_history_storage_does_not_grow_with_steps():
     # (the SOE range), so 100x more steps cost a few more modes, not 100x more storage.
     pb = FractionalProblem(L=1.0, D=1.0, alpha=0.6, beta=1.6, a=1.0)
     grid = make_grid(pb, 1.0, 20, 1e-2)
-    _, fast = caputo.run(pb, grid)
-    _, direct = caputo.run(pb, grid, history="direct")
+    _, fast = _run(pb, grid)
+    _, direct = _run(pb, grid, history="direct")
     assert fast["history_size"] == fast["history_modes"] * 20
     assert direct["history_size"] == 100 * 20  # direct keeps every step's increment
     sizes = {n: caputo._FastHistory(0.6, np.full(n, 1.0 / n), 1.0, 20, 1e-10).size
@@ -245,7 +259,7 @@ def test_manufactured_space_order(beta):
     errs = []
     for nz in (20, 40, 80):
         grid = make_grid(pb, 1.0, nz, 0.05, t_eval=[1.0])
-        th, _ = caputo.run(pb, grid, _source=src)
+        th, _ = _run(pb, grid, _source=src)
         errs.append(np.max(np.abs(th[-1] - exact(grid.z, 1.0))))
     p = orders(errs)
     assert np.all(p > 1.8) and np.all(p < 2.2), (errs, p)
@@ -271,7 +285,7 @@ def test_manufactured_time_order(alpha, expected):
     errs = []
     for dt in (0.1, 0.05, 0.025, 0.0125):
         grid = make_grid(pb, 1.0, nz, dt, t_eval=[1.0])
-        th, _ = caputo.run(pb, grid, _source=src)
+        th, _ = _run(pb, grid, _source=src)
         errs.append(np.max(np.abs(th[-1] - phi)))
     p = orders(errs)
     assert abs(p[-1] - expected) < 0.1, (errs, p)
@@ -285,7 +299,7 @@ def test_bounds_at_extremes(alpha, beta, D, nz):
     pb = FractionalProblem(L=1.0, D=D, alpha=alpha, beta=beta, a=1.0, d=0.5, d_rate=0.0,
                            rain_duration=0.6)
     grid = make_grid(pb, 1.0, nz, 0.1, t_eval=np.linspace(0, 1, 11))
-    th, _ = caputo.run(pb, grid)
+    th, _ = _run(pb, grid)
     top = pb.theta_max(1.0)
     assert th.min() >= -1e-12 and th.max() <= top * (1 + 1e-9), (th.min(), th.max())
 
@@ -294,9 +308,9 @@ def test_invalid_options_and_problem():
     pb = FractionalProblem(L=1.0, D=1.0, alpha=0.5, beta=1.5, a=1.0)
     grid = make_grid(pb, 1.0, 10, 0.1)
     with pytest.raises(ValueError, match="history"):
-        caputo.run(pb, grid, history="lubich")
+        _run(pb, grid, history="lubich")
     with pytest.raises(ValueError, match="tol"):
-        caputo.run(pb, grid, tol=0.5)
+        _run(pb, grid, tol=0.5)
     fr = FractalProblem(L=1.0, D=1.0, alpha=0.5, beta=1.5, a=1.0)
     assert caputo.applies(fr) is not None and caputo.applies(pb) is None
     with pytest.raises(ValueError, match="beta"):
