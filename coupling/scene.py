@@ -235,8 +235,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             "(Caputo in time, Riesz in space)"),
         "method": Key("str", None, choices=tuple(hydro.METHODS),
                       doc="hydrology backend, any of hydro.methods(problem): 'abm', 'fipy', "
-                          "'skfem', 'analytic' for eq. (2) (analytic: constant D, no noise, "
-                          "beta = 2); 'caputo-abm' for eq. (1)",
+                          "'skfem', 'skfem-p2', 'analytic' for eq. (2) (analytic: constant D, "
+                          "no noise); 'caputo-abm' for eq. (1)",
                       default_doc="'abm' (fractal), 'caputo-abm' (fractional)"),
         "alpha": _num("float", 1.0, 0.0, 1.0, "time order alpha", lo_open=True),
         "beta": _num("float", 2.0, 0.1, 4.0, "space order beta (z* = z^(beta/2))",

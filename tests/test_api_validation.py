@@ -120,7 +120,7 @@ def test_valid_solve_matches_the_analytic_series():
 def test_analytic_refuses_extremes_up_front_and_names_terms_limit_and_backend():
     p = _fractal(D=1e-6, alpha=0.05, a=0.04, d_rate=0.01)
     assert "analytic" not in hydro.methods(p)
-    assert hydro.methods(p) == ["abm", "fipy", "skfem"]
+    assert hydro.methods(p) == ["abm", "fipy", "skfem", "skfem-p2"]
     t0 = time.perf_counter()
     with pytest.raises(ValueError, match=r"method='analytic'.*needs \d+ terms at t=.*"
                                          r"N_MAX=200000.*method='abm'"):

@@ -512,7 +512,8 @@ def test_method_must_apply_to_the_scene_and_the_refusal_says_why():
 
     # noise rules out the analytic series: refused naming the methods that apply and why
     with pytest.raises(SceneError, match=r"hydro\.method='analytic' is invalid.*one of "
-                                         r"\['abm', 'fipy', 'skfem'\].*analytic: .*noise"):
+                                         r"\['abm', 'fipy', 'skfem', 'skfem-p2'\]"
+                                         r".*analytic: .*noise"):
         load_scene("simulation1", {"hydro.method": "analytic", "hydro.noise": 0.01})
     with pytest.raises(SceneError, match=r"caputo-abm: "):
         load_scene("simulation1", {"hydro.method": "caputo-abm"})
