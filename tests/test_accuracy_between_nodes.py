@@ -129,3 +129,17 @@ def test_at_refuses_points_outside_and_keeps_shapes(analytic_solutions):
         sol.at(1.5, 0.5)
     with pytest.raises(ValueError, match="^t="):
         sol.at(0.5, 1.5)
+
+
+def test_analytic_at_fractional_is_the_mittag_leffler_expansion():
+    """The fractional eq. (1) (beta = 2) under method 'analytic': at() evaluates the expansion
+    of hydro.analytic_fractional at the points asked (z* = z there)."""
+    from hydro import analytic_fractional
+
+    frac = hydro.FractionalProblem(L=1.0, D=1.0, alpha=0.5, beta=2.0, a=1.0, d_rate=0.2)
+    sol = hydro.solve(frac, 0.5, method="analytic", nz=10, t_eval=np.linspace(0, 0.5, 6))
+    rng = np.random.default_rng(5)
+    z, t = rng.uniform(0, 1, 30), rng.uniform(0.01, 0.5, 30)
+    ref = np.array([analytic_fractional.theta(frac, np.array([zi]), ti)[0]
+                    for zi, ti in zip(z, t, strict=True)])
+    np.testing.assert_allclose(sol.at(z, t), ref, rtol=1e-12, atol=1e-14)
