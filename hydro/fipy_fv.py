@@ -28,8 +28,10 @@ only used to assemble the system of one BE half step per (step size, boundary se
 per-step work is then numpy and one SuperLU solve, which takes the (nz, ncol) block of all
 columns as right-hand sides, bit-identical per column to stepping the column alone (the forcing
 through :class:`hydro.skfem_fe.NoiseColumns`, exact per column). So :class:`Core` steps every
-base column as one array, and a noisy 300-column run costs about one column's Python overhead
-plus the solve, instead of 300 cores. With ``cache=False`` FiPy's own ``eq.solve`` path is one
+base column as one array. Cost (measured on a shared 2-core machine, nz = 50, the column of
+Simulation 1, ``OPENBLAS_NUM_THREADS=1``): 0.02-0.04 ms a step for one column; 300 noisy
+columns 0.8-2 ms a step batched against 12-25 ms as 300 one-column cores (abm: ~0.8 ms).
+With ``cache=False`` FiPy's own ``eq.solve`` path is one
 column (one set of FiPy variables): the same core then loops over the columns, one
 ``eq.solve`` each (costly: it is the reference path the cache is checked against).
 The phase, the Rannacher counter, the cell values and the step sizes the cached systems were
@@ -207,10 +209,12 @@ class Core:
             terms.release_surface()
         return terms
 
-    def _data(self, tstar: float) -> tuple[float, float, np.ndarray | float]:
-        """Surface value, bottom value and delta/D at the cell centres (nz, ncol) at t*."""
+    def _data(self, tstar: float, source: bool = True) -> tuple[float, float, np.ndarray | float]:
+        """Surface value, bottom value and delta/D at the cell centres (nz, ncol) at t*
+        (0.0 for the last without noise or with ``source=False``)."""
         t = float(to_t(self.pb, tstar))
-        src = 0.0 if self._noise is None else self.inv_d[:, None] * self._noise(t)
+        src = 0.0 if self._noise is None or not source else \
+            self.inv_d[:, None] * self._noise(t)
         return self.pb.surface(t), self.pb.bottom(t), src
 
     def _system(self, h: float, raining: bool):
@@ -283,7 +287,7 @@ class Core:
     def _nodes(self, state: np.ndarray, tstar: float, raining: bool) -> np.ndarray:
         """Face values as FiPy's faceValue gives them on this uniform mesh: cell means inside,
         the Dirichlet value on a constrained face, the adjacent cell on the no-flux surface."""
-        g0, g1, _ = self._data(tstar)
+        g0, g1, _ = self._data(tstar, source=False)
         out = np.empty((state.shape[0] + 1, state.shape[1]))
         if self.cache:
             out[1:-1] = 0.5 * (state[:-1] + state[1:])

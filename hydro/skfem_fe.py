@@ -32,9 +32,12 @@ same column stepped alone: SuperLU's multi-right-hand-side solve and scipy's CSR
 block give the per-column numbers, and :class:`NoiseColumns` evaluates every column's forcing
 with numpy's matrix-vector product exactly as :class:`hydro.Noise` does (a stacked ``matmul``;
 one (nq, K) x (K, ncol) GEMM would be ~10 x cheaper but rounds differently). There is no
-per-column Python loop. The step counter of the Rannacher start, the phase (raining or not),
-the load at the current time and the step sizes the cached systems were built with are part of
-:meth:`Core.state`; the factorisations are caches, rebuilt on demand.
+per-column Python loop. Cost (measured on a shared 2-core machine, nz = 50, the column of
+Simulation 1, ``OPENBLAS_NUM_THREADS=1``): 0.03-0.06 ms a step for one column; 300 noisy
+columns 0.5-2.3 ms a step batched against 20-34 ms as 300 one-column cores (abm: ~0.8 ms).
+The step counter of the Rannacher start, the phase (raining or not), the load at the current
+time and the step sizes the cached systems were built with are part of :meth:`Core.state`; the
+factorisations are caches, rebuilt on demand.
 """
 
 from __future__ import annotations
