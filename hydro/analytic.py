@@ -21,6 +21,11 @@ projection of the rain-phase solution at t = rain_duration.
 All special functions are evaluated in real arithmetic: 1F1(1; 1+p; -x) by Gauss-Jacobi
 quadrature of p int_0^1 e^{-x s} (1-s)^{p-1} ds for x <= 40 and by its (convergent to
 e^{-x} accuracy) asymptotic series for x > 40, so nothing overflows for large D t^alpha.
+
+Stepper core (:mod:`hydro.stepper`): ``BATCHED`` and ``EXACT``; :func:`make_core`'s core sums
+the series at each time it is stepped to, exactly (no stepping error), on nodes uniform in z*
+by FFT. Its cost is one evaluation per requested time (a coupled run: every exchange); see
+``WORK_MAX`` for the rate per term.
 """
 
 from __future__ import annotations
@@ -32,7 +37,6 @@ import numpy as np
 from scipy.fft import dct, dst
 from scipy.special import roots_jacobi
 
-from .grid import Grid
 from .problems import FractalProblem, FractionalProblem
 
 log = logging.getLogger(__name__)
@@ -384,9 +388,19 @@ def series_cost(problem: FractalProblem, t_eval) -> dict:
 
 def refuses(problem, t_eval) -> str | None:
     """None if the series solves ``problem`` at ``t_eval`` correctly (no term cap reached) and
-    within ``WORK_MAX`` (a few seconds), else the reason, naming the terms and the limit."""
+    within ``WORK_MAX`` (a few seconds), else the reason, naming the terms and the limit; for
+    the fractional eq. (1), the reason when a time lies after the rain (the Mittag-Leffler
+    expansion holds only while it rains)."""
+    if isinstance(problem, FractionalProblem):
+        # the Mittag-Leffler expansion bounds its own modes, but holds only while it rains
+        t_last = float(np.max(t_eval)) if np.size(t_eval) else 0.0
+        if t_last > problem.rain_duration:
+            return (f"t_eval up to {t_last!r} is invalid: the Mittag-Leffler expansion holds "
+                    f"only while it rains (t <= rain_duration = {problem.rain_duration}); use "
+                    "method='caputo-abm' after the rain")
+        return None
     if not isinstance(problem, FractalProblem) or _fractal_reason(problem) is not None:
-        return None  # the Mittag-Leffler expansion (fractional) bounds its own modes
+        return None
     t_eval = np.asarray(t_eval, dtype=float).ravel()
     npos = int(np.count_nonzero(t_eval > 0))
     if 16 * npos > WORK_MAX:  # every output time t > 0 sums at least 16 terms
@@ -483,27 +497,130 @@ def _after_rain(pb: FractalProblem) -> _AfterRain:
     return _AFTER_CACHE[pb]
 
 
-def run(problem, grid: Grid, **options) -> tuple[np.ndarray, dict]:
-    """theta of eq. (2) (corrected eq. (5)) at grid.t_eval on the nodes grid.z.
+# --------------------------------------------------------------------------------------------
+# the stepper core (hydro.stepper): the series evaluated exactly at every time asked
+# --------------------------------------------------------------------------------------------
+BATCHED = True  # one base column (no noise: every column is it scaled by k)
+EXACT = True  # no stepping error: a step to any t* evaluates the series there exactly
 
-    FractionalProblem with beta = 2 is dispatched to ``hydro.analytic_fractional.run`` (its
-    options pass through); FractalProblem takes no options.
+
+class Core:
+    """The stepper core of method "analytic" (see :mod:`hydro.stepper`).
+
+    ``step(t1s)`` evaluates the series at the physical time t = t1s^(1/alpha) (t = t1s for the
+    fractional eq. (1)) on the nodes ``z``: there is no stepping error, so the core may jump to
+    any later time in one step. ``theta`` is (nz+1, 1). The state is the time (and counters):
+    the profile is a function of it, and :meth:`load_state` recomputes it bit-identically.
     """
-    if isinstance(problem, FractionalProblem):
-        from . import analytic_fractional  # the Mittag-Leffler expansion (beta = 2)
 
-        return analytic_fractional.run(problem, grid, **options)
+    def __init__(self, problem: FractalProblem | FractionalProblem, zstar: np.ndarray,
+                 z: np.ndarray, modes: int | None = None):
+        self.pb = problem
+        self.z = np.asarray(z, dtype=float)
+        zstar = np.asarray(zstar, dtype=float)
+        if zstar.shape != self.z.shape or zstar.ndim != 1 or zstar.size < 2:
+            raise ValueError(f"zstar with shape {zstar.shape} is invalid: zstar and z must be "
+                             "the same 1D nodes (>= 2)")
+        self.fractional = isinstance(problem, FractionalProblem)
+        self.modes = modes
+        self.xi = zstar / zstar[-1]
+        nz = zstar.size - 1
+        # nodes uniform in z* (xi_j = j/nz): the series are summed by FFT there
+        self.uniform = nz if np.allclose(self.xi, np.arange(nz + 1) / nz, rtol=0,
+                                         atol=1e-14) else None
+        self.p_time = 1.0 if self.fractional else float(problem.alpha)
+        rd = problem.rain_duration
+        self.ts_rain = rd**self.p_time if math.isfinite(rd) else math.inf
+        self.terms_max = 0
+        self.evaluations = 0
+        self.tstar = 0.0
+        self.theta = self._evaluate(0.0)
+
+    def _time(self, tstar: float) -> float:
+        """Physical time of ``tstar``; the rain end's t* maps onto rain_duration exactly (the
+        series switch there, and (T^alpha)^(1/alpha) may miss T by a rounding error)."""
+        if math.isfinite(self.ts_rain) and abs(tstar - self.ts_rain) <= 1e-13 * self.ts_rain:
+            return float(self.pb.rain_duration)
+        return float(tstar) ** (1.0 / self.p_time)
+
+    def _evaluate(self, tstar: float) -> np.ndarray:
+        """theta (nz+1, 1) at ``tstar``, summed to the series' tolerance."""
+        t = self._time(tstar)
+        pb = self.pb
+        if self.fractional:
+            from . import analytic_fractional
+
+            if t > pb.rain_duration:
+                raise ValueError(f"t={t!r} is invalid: the Mittag-Leffler expansion holds only "
+                                 f"while it rains (t <= rain_duration = {pb.rain_duration}); "
+                                 "use method='caputo-abm' after the rain")
+            th = analytic_fractional.theta(pb, self.z, t, self.modes)
+            th[0] = pb.surface(t)
+            th[-1] = pb.bottom(t)
+        else:
+            after = _after_rain(pb) if t > pb.rain_duration else None
+            th, n = _profile(pb, self.xi, t, after, self.uniform)
+            self.terms_max = max(self.terms_max, int(n))
+        if t > 0:
+            self.evaluations += 1
+        return th[:, None]
+
+    def step(self, t1s: float) -> None:
+        """Jump from ``tstar`` to ``t1s`` (t*): the series evaluated at t = t1s^(1/alpha)."""
+        t1s = float(t1s)
+        if not (math.isfinite(t1s) and t1s >= self.tstar):
+            raise ValueError(f"t1s={t1s!r} is invalid: t1s must be a finite number >= the "
+                             f"current t* = {self.tstar!r}")
+        self.theta = self._evaluate(t1s)
+        self.tstar = t1s
+
+    def state(self) -> dict:
+        """The current t* and the counters (the profile is recomputed from t*)."""
+        return {"tstar": self.tstar, "terms_max": self.terms_max,
+                "evaluations": self.evaluations}
+
+    def load_state(self, s: dict) -> None:
+        """Restore a :meth:`state`: theta is the series at its t*, exactly as when saved."""
+        tstar = float(s["tstar"])
+        if not (math.isfinite(tstar) and tstar >= 0):
+            raise ValueError(f"state tstar={tstar!r} is invalid: tstar must be a finite "
+                             "number >= 0")
+        self.theta = self._evaluate(tstar)
+        self.tstar = tstar
+        self.terms_max = int(s["terms_max"])
+        self.evaluations = int(s["evaluations"])
+
+    def stats(self) -> dict:
+        """``terms_max`` (the most Fourier terms one evaluation summed; fractal problem) and
+        ``evaluations`` (series evaluations at t > 0); ``modes`` for the fractional one."""
+        if self.fractional:
+            return {"modes": self.modes if self.modes is not None else "auto",
+                    "evaluations": self.evaluations}
+        return {"terms_max": self.terms_max, "evaluations": self.evaluations}
+
+
+def make_core(problem: FractalProblem | FractionalProblem, zstar: np.ndarray, z: np.ndarray,
+              noises: list | None, *, dt: float, t_end: float | None = None,
+              **options) -> Core:
+    """The stepper core of eq. (2) (corrected eq. (5)), or of eq. (1) with beta = 2 (the
+    Mittag-Leffler expansion of :mod:`hydro.analytic_fractional`, option ``modes=``).
+
+    ``noises`` must be None (the series has no forcing); ``dt`` and ``t_end`` are not needed
+    (the core is exact at any time). A FractalProblem takes no options.
+    """
+    why = applies(problem)
+    if why is not None:
+        raise ValueError(f"problem={problem!r} is invalid for the analytic solution: {why}")
+    if noises is not None:
+        raise ValueError("noises is invalid: the analytic solution applies only without noise "
+                         "(noises must be None)")
+    if isinstance(problem, FractionalProblem):
+        bad = sorted(set(options) - {"modes"})
+        if bad:
+            raise ValueError(f"options={bad!r} are invalid: method 'analytic' takes only "
+                             "modes= for FractionalProblem")
+        return Core(problem, zstar, z, options.get("modes"))
     if options:
         raise ValueError(f"options={sorted(options)!r} are invalid: method 'analytic' takes "
                          "none for FractalProblem")
-    xi = grid.zstar / grid.zstar[-1]
-    # the shared grid is uniform in z*: xi_j = j/nz, where the series are FFT sums
-    uniform = grid.nz if np.allclose(xi, np.arange(grid.nz + 1) / grid.nz, rtol=0,
-                                     atol=1e-14) else None
-    after = _after_rain(problem) if grid.t_eval[-1] > problem.rain_duration else None
-    out = np.empty((grid.t_eval.size, xi.size))
-    terms = []
-    for i, t in enumerate(grid.t_eval):
-        out[i], n = _profile(problem, xi, float(t), after, uniform)
-        terms.append(n)
-    return out, {"terms_max": int(max(terms))}
+    return Core(problem, zstar, z)

@@ -143,3 +143,47 @@ def test_analytic_at_fractional_is_the_mittag_leffler_expansion():
     ref = np.array([analytic_fractional.theta(frac, np.array([zi]), ti)[0]
                     for zi, ti in zip(z, t, strict=True)])
     np.testing.assert_allclose(sol.at(z, t), ref, rtol=1e-12, atol=1e-14)
+
+
+def _theta_tstar(pb: hydro.FractalProblem, z: np.ndarray, t: float, dts: float = 1e-4):
+    """d theta / d t* of the series (central difference in t*): D theta_z*z* by eq. (2)."""
+    ts = t**pb.alpha
+    return (analytic.theta(pb, z, (ts + dts) ** (1 / pb.alpha))
+            - analytic.theta(pb, z, (ts - dts) ** (1 / pb.alpha))) / (2 * dts)
+
+
+@pytest.mark.parametrize("alpha, beta", [(1.0, 2.5), (1.0, 2.2), (0.75, 1.7)])
+def test_particle_map_on_the_analytic_stepper(alpha, beta):
+    """coupling.exchange.ParticleMap on hydro.Stepper('analytic'): at the nodes' depths each
+    particle reads the series exactly (k theta of eq. (8)); between them it reads the series'
+    nodal values interpolated linearly in z* (depth_weights, power = beta/2), so its error is
+    the interpolation's, h*^2/8 max|theta_z*z*|: 1e-5..1e-4 at nz = 50, second order in h*, not
+    the 1e-6 of the series itself (the map holds only the nodes)."""
+    from coupling.exchange import ParticleMap
+
+    pb = (hydro.FractalProblem(L=10.0, D=100.0, alpha=1.0, beta=2.5, a=1.0, rain_duration=1.0)
+          if beta == 2.5 else problem(alpha, beta))  # Simulation 1's column, and two others
+    rng = np.random.default_rng(3)
+    k = np.array([1.0, 0.9, 1.1, 1.05])
+    errs = {}
+    for nz in (50, 100):
+        st = hydro.Stepper("analytic", pb, ncol=4, nz=nz, k=k)
+        assert st.power == beta / 2
+        depth = np.concatenate([st.z, rng.uniform(0.0, pb.L, 300), rng.uniform(0, st.z[2], 50)])
+        xy = rng.uniform(0.0, 1.0, (depth.size, 2))
+        pm = ParticleMap(xy, depth, 2, 2, st.z, st.power)
+        h = st.z[-1] ** st.power / nz
+        for t in (0.05, 0.5, 2.0):
+            st.advance(t)
+            got = pm.theta(st.theta)
+            ref = k[pm.col] * analytic.theta(pb, depth, t)
+            node = slice(0, nz + 1)
+            np.testing.assert_allclose(got[node], ref[node], rtol=1e-12, atol=1e-13)
+            err = np.max(np.abs(got - ref))
+            bound = h**2 / 8 * k.max() * np.max(np.abs(_theta_tstar(pb, st.z, t))) / pb.D
+            # the node-wise bound of theta_z*z* stands for its max over each cell (+10 %)
+            assert err <= 1.1 * bound, (nz, t, err, bound)
+            errs[(nz, t)] = err
+    assert max(errs.values()) > 1e-6  # the map is not the series between the nodes
+    for t in (0.05, 0.5, 2.0):
+        assert errs[(100, t)] < errs[(50, t)] / 2.5, errs  # second order (x4 per halving)

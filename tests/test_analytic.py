@@ -216,3 +216,85 @@ def test_fractional_beta2_dispatches_to_mittag_leffler():
         sol = hydro.solve(frac, 0.5, method="analytic", nz=10, t_eval=[0.25, 0.5])
         g = hydro.grid.make_grid(frac, 0.5, 10, 1e-3, [0.25, 0.5])
         assert np.array_equal(sol.theta, analytic_fractional.run(frac, g)[0])
+
+
+# ------------------------------------------------------------------ the stepper core
+def _core(pb, nz=20):
+    zstar, z = hydro.stepper.column_nodes(pb, nz)
+    return analytic.make_core(pb, zstar, z, None, dt=1e-3), z
+
+
+@pytest.mark.parametrize("alpha, beta", [(1.0, 2.5), (0.75, 1.6), (0.5, 2.0)])
+def test_core_jumps_to_any_time_exactly(alpha, beta):
+    # EXACT: one step from t* to any later t* is the series there (no stepping error), before
+    # and after the rain end; the FFT sums on the uniform z* nodes agree with the direct sum
+    pb = _pb(L=2.0, alpha=alpha, beta=beta, d=0.1, d_rate=0.3, rain_duration=0.5)
+    assert analytic.EXACT and analytic.BATCHED
+    core, z = _core(pb)
+    assert core.theta.shape == (21, 1) and core.tstar == 0.0
+    np.testing.assert_array_equal(core.theta[:, 0], theta(pb, z, 0.0))
+    for t in (0.01, 0.5, 0.5 + 1e-6, 0.8, 3.0):
+        core.step(t**alpha)
+        assert core.tstar == t**alpha
+        np.testing.assert_allclose(core.theta[:, 0], theta(pb, z, t), rtol=1e-12, atol=1e-13)
+    assert core.stats()["evaluations"] == 5 and core.stats()["terms_max"] >= 16
+    with pytest.raises(ValueError, match="^t1s="):
+        core.step(0.1)
+
+
+def test_core_resume_is_bit_identical():
+    # the state is t* (and counters): load_state recomputes the profile, so a resumed stepper
+    # continues exactly like the uninterrupted one
+    pb = _pb(L=2.0, alpha=0.75, beta=2.5, d=0.1, d_rate=0.3, rain_duration=0.5)
+    k = np.array([1.0, 0.5, 1.2])
+    a = hydro.Stepper("analytic", pb, ncol=3, nz=20, k=k)
+    for t in (0.1, 0.3):
+        a.advance(t)
+    s = a.state()
+    assert set(s) == {"time", "steps", "k", "tstar", "terms_max", "evaluations"}
+    b = hydro.Stepper("analytic", pb, ncol=3, nz=20, k=k)
+    b.load_state(s)
+    np.testing.assert_array_equal(b.theta, a.theta)
+    for t in (0.45, 0.7, 2.0):
+        a.advance(t)
+        b.advance(t)
+        np.testing.assert_array_equal(b.theta, a.theta)
+    assert a.stats() == b.stats() and a.steps == b.steps
+    # k of eq. (8) scales one base column; the rain end was a node, and the value is exact
+    np.testing.assert_allclose(a.theta, k[:, None] * theta(pb, a.z, 2.0)[None, :],
+                               rtol=1e-12, atol=1e-13)
+    with pytest.raises(ValueError, match="tstar"):
+        b.load_state({**s, "tstar": -1.0})
+
+
+def test_core_refuses_noise_options_and_other_problems():
+    pb = _pb()
+    zstar, z = hydro.stepper.column_nodes(pb, 10)
+    with pytest.raises(ValueError, match="^noises"):
+        analytic.make_core(pb, zstar, z, [hydro.Noise(0.1)], dt=1e-3)
+    with pytest.raises(ValueError, match="^options"):
+        analytic.make_core(pb, zstar, z, None, dt=1e-3, corrector="solve")
+    with pytest.raises(ValueError, match="^problem=.*PowerLaw"):
+        analytic.make_core(_pb(D=hydro.PowerLaw(1.0, 0.5)), zstar, z, None, dt=1e-3)
+    with pytest.raises(ValueError, match="does not apply.*noise"):
+        hydro.Stepper("analytic", _pb(noise=hydro.Noise(0.1)), ncol=2)
+    assert not hasattr(analytic, "run")  # solve drives make_core; nothing calls a run()
+
+
+def test_fractional_core_is_the_mittag_leffler_expansion_while_it_rains():
+    from hydro import analytic_fractional
+
+    frac = hydro.FractionalProblem(L=1.0, D=1.0, alpha=0.5, beta=2.0, a=1.0, d_rate=0.2,
+                                   rain_duration=0.5)
+    st = hydro.Stepper("analytic", frac, ncol=2, nz=10, k=np.array([1.0, 2.0]))
+    st.advance(0.25)
+    ref = analytic_fractional.theta(frac, st.z, 0.25)
+    np.testing.assert_allclose(st.theta[0], ref, rtol=0, atol=1e-14)
+    assert st.theta[0, 0] == 0.25 and st.theta[0, -1] == pytest.approx(0.05, abs=1e-15)
+    np.testing.assert_array_equal(st.theta[1], 2.0 * st.theta[0])
+    with pytest.raises(ValueError, match="rain_duration"):
+        st.advance(0.6)
+    assert "rain_duration" in analytic.refuses(frac, [0.25, 0.6])
+    assert analytic.refuses(frac, [0.25, 0.5]) is None
+    with pytest.raises(ValueError, match="method='analytic' is invalid.*rain_duration"):
+        hydro.solve(frac, 1.0, method="analytic", nz=10)
