@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from .grid import MAX_STEPS, Recorder, make_grid
+from .grid import MAX_STEPS, Recorder, make_grid, to_tstar
 from .problems import FractalProblem, FractionalProblem
 from .result import Solution
 
@@ -139,7 +139,18 @@ def _drive(backend, problem, grid, t_end: float, dt: float, options: dict):
         check(float(np.max(steps)), float(grid.t[-1]) / max(n_uniform, 1))
     rec = Recorder(problem, grid)
     rec.push(0.0, core.theta[:, 0])
-    for t1s in grid.tstar[1:]:
+    nodes = grid.tstar[1:]
+    if getattr(backend, "EXACT", False):
+        # no stepping error: step straight to every output time (the rain end kept as a node,
+        # as Stepper does), so the Recorder stores the exact values instead of interpolating
+        # between grid nodes, and the core evaluates only where asked
+        ts = to_tstar(problem, grid.t_eval)
+        ts_rain = to_tstar(problem, problem.rain_duration) if math.isfinite(
+            problem.rain_duration) else math.inf
+        if ts_rain < ts[-1]:
+            ts = np.append(ts, ts_rain)
+        nodes = np.unique(ts[ts > 0])
+    for t1s in nodes:
         if rec.done:
             break
         core.step(float(t1s))
@@ -172,10 +183,7 @@ def solve(problem: FractalProblem | FractionalProblem, t_end: float, method: str
         raise ValueError(f"method={method!r} is invalid for this problem: {why}; "
                          f"applicable methods: {methods(problem, t_end, grid.t_eval)}")
     t0 = time.perf_counter()
-    if hasattr(backend, "make_core"):
-        theta, stats = _drive(backend, problem, grid, t_end, dt, options)
-    else:  # not yet converted to the stepper contract
-        theta, stats = backend.run(problem, grid, **options)
+    theta, stats = _drive(backend, problem, grid, t_end, dt, options)
     wall = time.perf_counter() - t0
     theta = np.asarray(theta, dtype=float)
     if not np.all(np.isfinite(theta)):

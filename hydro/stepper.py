@@ -22,7 +22,8 @@ builds one per base column.
 The core: ``tstar`` (float, current t*), ``theta`` ((nz+1, nbase) array, the base columns),
 ``step(t1s)`` (advance from ``tstar`` to ``t1s`` in one step), ``state()`` / ``load_state(s)``
 (a dict of numpy arrays and Python scalars, no pickle: what a checkpoint holds to continue
-bit-identically; the keys ``time``, ``steps`` and ``k`` are the driver's), optionally ``check_stability(dtstar, dt)`` (raise ValueError past a stability
+bit-identically; the keys ``time``, ``steps`` and ``k`` are the driver's), optionally
+``check_stability(dtstar, dt)`` (raise ValueError past a stability
 limit) and ``stats()`` (a dict for :attr:`hydro.Solution.stats`).
 
 :class:`Stepper` is the driver: ``ncol`` columns with their multipliers k of eq. (8), stepped on
