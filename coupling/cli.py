@@ -186,6 +186,85 @@ def _cmd_scenes(args) -> int:
     return EXIT_OK
 
 
+class _SweepProgress:
+    """Progress of a sweep over its points: a tqdm bar (done, running, failed in the postfix,
+    time left) on a terminal, else one line every LOG_EVERY_S seconds."""
+
+    def __init__(self, total: int, disable: bool, stream=None):
+        self.total = total
+        self.stream = stream if stream is not None else sys.stderr
+        self.disable = disable
+        self.bar = None
+        self.first: tuple[int, float] | None = None
+        self.last_line = -math.inf
+        if not disable and bool(getattr(self.stream, "isatty", lambda: False)()):
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="point", dynamic_ncols=True, smoothing=0.1,
+                            file=self.stream)
+
+    def __call__(self, done: int, total: int, info: dict) -> None:
+        if self.disable:
+            return
+        now = time.monotonic()
+        if self.first is None:
+            self.first = (done, now)
+            if self.bar is not None:
+                self.bar.n = self.bar.last_print_n = done
+                self.bar.start_t = time.time()
+        if self.bar is not None:
+            if done > self.bar.n:
+                self.bar.update(done - self.bar.n)
+            self.bar.set_postfix(running=info.get("running", 0), failed=info.get("failed", 0))
+            return
+        if now - self.last_line < LOG_EVERY_S and done < total:
+            return
+        self.last_line = now
+        d0, t0 = self.first
+        rate = (done - d0) / (now - t0) if now > t0 and done > d0 else math.nan
+        left = f", about {(total - done) / rate:.0f} s left" if rate > 0 and done < total \
+            else ""
+        print(f"rainslide sweep: {done}/{total} points ({100 * done / max(total, 1):.1f} %), "
+              f"{info.get('running', 0)} running, {info.get('failed', 0)} failed{left}",
+              file=self.stream, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _cmd_sweep(args) -> int:
+    from .rundir import RunDirError
+    from .scene import SceneError
+    from .sweep import Sweep, load_sweep
+
+    try:
+        spec = load_sweep(Path(args.sweep))
+        sweep = Sweep(spec, Path(args.out), workers=args.workers, scheduler=args.scheduler,
+                      resume=args.resume)
+        spec.resolve_points()  # every point's scene, before anything runs
+    except (SceneError, OSError) as err:
+        _fail("sweep", err)
+        return EXIT_USAGE
+    sweep.progress = progress = _SweepProgress(len(spec.points), disable=args.quiet)
+    try:
+        result = sweep.execute()
+    except (RunDirError, SceneError, OSError) as err:
+        progress.close()
+        _fail("sweep", err)
+        return EXIT_USAGE
+    progress.close()
+    counts = ", ".join(f"{n} {st}" for st, n in sorted(result["counts"].items()))
+    print(f"{result['points']} points ({counts}); ran {len(result['ran'])}, "
+          f"{len(result['skipped'])} completed before; wall {result['wall_time']:.1f} s")
+    print(f"  results: {result['results']}")
+    if result["status"] == "interrupted":
+        print(f"rainslide sweep: interrupted; continue with rainslide sweep {args.sweep} "
+              f"--out {args.out} --resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return EXIT_OK
+
+
 def _version() -> str:
     import importlib.metadata as md
 
@@ -234,6 +313,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the reference of every scene key: type, default, range, meaning "
                         "(the same as docs/scenes.md)")
     s.set_defaults(func=_cmd_scenes)
+
+    w = sub.add_parser("sweep", help="run a parameter sweep of a scene (on dask.distributed)")
+    w.add_argument("sweep", help="sweep TOML file: [sweep] scene/mode, [set], [vary]")
+    w.add_argument("--out", required=True, help="sweep directory (results.csv, points/)")
+    w.add_argument("--workers", type=int, default=None,
+                   help="worker processes of the embedded Dask cluster (default: the usable "
+                        "cores; 0: run the points in this process)")
+    w.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="submit to an existing Dask scheduler (e.g. tcp://host:8786)")
+    w.add_argument("--resume", action="store_true", help="run only the points not completed")
+    w.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    w.set_defaults(func=_cmd_sweep)
     return p
 
 
