@@ -103,6 +103,14 @@ class ParticleMap:
         self.depth = np.asarray(depth0, dtype=float).copy()
         self.j, self.w = depth_weights(z, self.depth, power)
 
+    def theta_of(self, stepper: hydro.Stepper) -> np.ndarray:
+        """Per-particle theta of a stepper's columns, >= 0: gathered from the nodes (linear in
+        z*), or summed at the particles' depths by an exact backend (analytic), so the map adds
+        no interpolation error to it."""
+        if stepper.exact:
+            return np.maximum(stepper.at_depth(self.depth, self.col), 0.0)
+        return self.theta(stepper.theta)
+
     def theta(self, theta_cols: np.ndarray) -> np.ndarray:
         """Per-particle theta from the k-scaled column profiles (ncol, nz+1), >= 0.
 

@@ -272,11 +272,11 @@ class Run:
         if ahead is not None and ahead[0] == step and ahead[1] is hyd:
             self.theta_p = ahead[2]
         else:  # (same function of the same columns: the same bits)
-            self.theta_p = pmap.theta(hyd.theta)
+            self.theta_p = pmap.theta_of(hyd)
         nxt = self._next_node(step)
         self._advance_hydrology(nxt * self.dt)
         self.exchanges += 1
-        theta_next = pmap.theta(hyd.theta)
+        theta_next = pmap.theta_of(hyd)
         self._ahead = (nxt, hyd, theta_next)
         self._theta_cache = None
         rate = (theta_next - self.theta_p) / ((nxt - step) * self.dt)

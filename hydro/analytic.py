@@ -544,8 +544,20 @@ class Core:
         return float(tstar) ** (1.0 / self.p_time)
 
     def _evaluate(self, tstar: float) -> np.ndarray:
-        """theta (nz+1, 1) at ``tstar``, summed to the series' tolerance."""
-        t = self._time(tstar)
+        """theta (nz+1, 1) at ``tstar`` on the nodes, summed to the series' tolerance."""
+        th = self._series(self._time(tstar), self.z, self.xi, self.uniform)
+        th[0] = self._boundary(th[0], 0.0, self._time(tstar))
+        th[-1] = self._boundary(th[-1], self.pb.L, self._time(tstar))
+        return th[:, None]
+
+    def _boundary(self, value: float, z: float, t: float) -> float:
+        # the fractional expansion's Dirichlet values are set exactly (the modes vanish there)
+        if not self.fractional:
+            return value
+        return self.pb.surface(t) if z == 0.0 else self.pb.bottom(t)
+
+    def _series(self, t: float, z: np.ndarray, xi: np.ndarray, uniform: int | None
+                ) -> np.ndarray:
         pb = self.pb
         if self.fractional:
             from . import analytic_fractional
@@ -554,16 +566,28 @@ class Core:
                 raise ValueError(f"t={t!r} is invalid: the Mittag-Leffler expansion holds only "
                                  f"while it rains (t <= rain_duration = {pb.rain_duration}); "
                                  "use method='caputo-abm' after the rain")
-            th = analytic_fractional.theta(pb, self.z, t, self.modes)
-            th[0] = pb.surface(t)
-            th[-1] = pb.bottom(t)
+            th = analytic_fractional.theta(pb, z, t, self.modes)
         else:
             after = _after_rain(pb) if t > pb.rain_duration else None
-            th, n = _profile(pb, self.xi, t, after, self.uniform)
+            th, n = _profile(pb, xi, t, after, uniform)
             self.terms_max = max(self.terms_max, int(n))
         if t > 0:
             self.evaluations += 1
-        return th[:, None]
+        return th
+
+    def theta_at(self, z: np.ndarray) -> np.ndarray:
+        """theta at the physical depths ``z`` (clipped to [0, L]) at the current time, summed
+        there (not interpolated between nodes): what the particle map reads from an exact
+        backend."""
+        pb = self.pb
+        z = np.clip(np.asarray(z, dtype=float), 0.0, pb.L)
+        t = self._time(self.tstar)
+        xi = np.power(z, 1.0 if self.fractional else pb.beta / 2) / (
+            pb.L if self.fractional else pb.L_star)
+        th = self._series(t, z, xi, None)
+        if self.fractional:
+            th = np.where(z == 0.0, pb.surface(t), np.where(z == pb.L, pb.bottom(t), th))
+        return th
 
     def step(self, t1s: float) -> None:
         """Jump from ``tstar`` to ``t1s`` (t*): the series evaluated at t = t1s^(1/alpha)."""

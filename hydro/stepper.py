@@ -24,7 +24,8 @@ The core: ``tstar`` (float, current t*), ``theta`` ((nz+1, nbase) array, the bas
 (a dict of numpy arrays and Python scalars, no pickle: what a checkpoint holds to continue
 bit-identically; the keys ``time``, ``steps`` and ``k`` are the driver's), optionally
 ``check_stability(dtstar, dt)`` (raise ValueError past a stability
-limit) and ``stats()`` (a dict for :attr:`hydro.Solution.stats`).
+limit), ``stats()`` (a dict for :attr:`hydro.Solution.stats`) and ``theta_at(z)`` (theta of
+its single column at any physical depths: an exact core's, used by :meth:`Stepper.at_depth`).
 
 :class:`Stepper` is the driver: ``ncol`` columns with their multipliers k of eq. (8), stepped on
 the lattice of multiples of ``dt`` in t* (the node nearest the end of the rain moved onto it, as
@@ -232,7 +233,8 @@ class Stepper:
             self._step_all(nxt)
 
     def at_depth(self, depth: np.ndarray, column: np.ndarray) -> np.ndarray:
-        """theta (k * theta) at each depth in its column, linear in z* (eq. (8)).
+        """theta (k * theta) at each depth in its column (eq. (8)): linear in z* between the
+        nodes, or exact where the core can evaluate anywhere (``theta_at``, analytic).
 
         ``depth`` (m,) is clipped to [0, L]; ``column`` (m,) integer column indices.
         """
@@ -246,6 +248,10 @@ class Stepper:
             raise ValueError(f"column={column!r} is invalid: indices must be integers in "
                              f"[0, {self.ncol - 1}]")
         pb = self.problem
+        exact_at = getattr(self._cores[0], "theta_at", None)
+        if exact_at is not None and not self.noisy:
+            # an exact backend sums its series at the depths asked: no interpolation error
+            return self.k[column] * exact_at(depth)
         zs = np.power(np.clip(depth, 0.0, pb.L), self.power)
         nz = self._z.size - 1
         pos = np.clip(zs / self._h, 0.0, nz)

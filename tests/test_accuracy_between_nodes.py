@@ -187,3 +187,29 @@ def test_particle_map_on_the_analytic_stepper(alpha, beta):
     assert max(errs.values()) > 1e-6  # the map is not the series between the nodes
     for t in (0.05, 0.5, 2.0):
         assert errs[(100, t)] < errs[(50, t)] / 2.5, errs  # second order (x4 per halving)
+
+
+@pytest.mark.parametrize("alpha, beta", [(1.0, 2.5), (0.75, 1.7)])
+def test_particle_map_reads_an_exact_backend_at_the_particles_depths(alpha, beta):
+    """ParticleMap.theta_of: from hydro.Stepper('analytic') each particle gets the series summed
+    at its own depth (k theta of eq. (8)), within 1e-6 anywhere in the column (the gather of
+    the nodes above misses by up to 1e-4), while a numeric backend's particles read the
+    nodes (the same numbers as the gather) within 1e-3 of the series at nz = 50."""
+    from coupling.exchange import ParticleMap
+
+    pb = (hydro.FractalProblem(L=10.0, D=100.0, alpha=1.0, beta=2.5, a=1.0, rain_duration=1.0)
+          if beta == 2.5 else problem(alpha, beta))
+    rng = np.random.default_rng(4)
+    k = np.array([1.0, 0.9, 1.1, 1.05])
+    depth = rng.uniform(0.0, pb.L, 400)
+    xy = rng.uniform(0.0, 1.0, (depth.size, 2))
+    exact = hydro.Stepper("analytic", pb, ncol=4, nz=50, k=k)
+    numeric = hydro.Stepper("abm", pb, ncol=4, nz=50, dt=1e-3, k=k)
+    pm = ParticleMap(xy, depth, 2, 2, exact.z, exact.power)
+    for t in (0.05, 0.5, 2.0):
+        exact.advance(t)
+        numeric.advance(t)
+        ref = np.maximum(k[pm.col] * analytic.theta(pb, depth, t), 0.0)
+        assert np.max(np.abs(pm.theta_of(exact) - ref)) <= 1e-6
+        np.testing.assert_array_equal(pm.theta_of(numeric), pm.theta(numeric.theta))
+        assert np.max(np.abs(pm.theta_of(numeric) - ref)) <= 1e-3
