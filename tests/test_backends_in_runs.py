@@ -104,3 +104,19 @@ def test_backends_agree_in_a_coupled_run(tmp_path):
     assert "analytic" in t1 and t1["analytic"] is not None
     for t in t1.values():
         assert t is not None and abs(t - t1["analytic"]) <= 0.01 * t1["analytic"], t1
+
+
+def test_coupled_fractional_scene_steps_and_resumes_bit_identically(tmp_path):
+    """Eq. (1) in a coupled run: caputo-abm steps with the particles (its sum-of-exponentials
+    memory in the checkpoint) and a Ctrl-C resume gives the uninterrupted files."""
+    text = tiny().replace("[hydro]\n", '[hydro]\nequation = "fractional"\nalpha = 0.7\n'
+                          "beta = 1.8\nD = 5.0\n", 1)
+    scene = loads_scene(text, "tiny.toml")
+    assert scene.resolved["hydro"]["method"] == "caputo-abm" and scene.problem.alpha == 0.7
+    straight = run(scene, tmp_path / "straight")
+    assert straight["status"] == "completed"
+    assert run(scene, tmp_path / "split", progress=_stop_at(150))["status"] == "interrupted"
+    assert run(scene, tmp_path / "split", resume=True)["status"] == "completed"
+    for name in ("timeseries.csv", "triggers.csv", "particles.pvd"):
+        _files_equal(tmp_path / "straight", tmp_path / "split", name)
+    _columns_equal(tmp_path / "straight", tmp_path / "split")
