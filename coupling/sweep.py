@@ -701,7 +701,7 @@ class Sweep:
         n = self.workers or usable_cores()
         env = {"RAINSLIDE_THREADS": os.environ.get("RAINSLIDE_THREADS", "1")}
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, env=env,
+                               dashboard_address=None, env=env, silence_logs=logging.ERROR,
                                preload=["coupling.sweep_worker"])
         try:
             client = Client(cluster)
