@@ -10,24 +10,45 @@ redistributing downwards (docs/model.md, "After the rain").
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
+from .errors import ParameterError, Range
 
-def _check(name: str, value: float, ok: bool, allowed: str) -> None:
+_INF = math.inf
+
+
+def _range_text(r: Range) -> str:
+    """What ``r`` allows, as the messages say it: ``in (0, 1]``, ``a finite number > 0``,
+    ``> 0 (inf allowed)``, ``an integer >= 1``."""
+    op = ">" if r.lo_open else ">="
+    if r.integer:
+        return f"an integer {op} {r.lo}"
+    if r.hi == _INF:
+        return f"a finite number {op} {r.lo}" if r.hi_open else f"{op} {r.lo} (inf allowed)"
+    return f"in {'(' if r.lo_open else '['}{r.lo}, {r.hi}{')' if r.hi_open else ']'}"
+
+
+def _check(owner: str, name: str, value: object, ok: bool, allowed: str) -> None:
+    """Raise the :class:`~hydro.errors.ParameterError` of ``owner.name`` unless ``ok``."""
     if not ok:
-        raise ValueError(f"{name}={value!r} is invalid: {name} must be {allowed}")
+        raise ParameterError(f"{name}={value!r} is invalid: {name} must be {allowed}",
+                             owner, name, value, allowed)
+
+
+def _check_range(owner: str, name: str, value: object, r: Range, extra: str = "") -> None:
+    """``value`` must be a real number (an integer if ``r.integer``) in ``r``; the refusal
+    says ``_range_text(r)`` (plus ``extra``)."""
+    ok = (_integer(value) if r.integer else _number(value)) and r.contains(value)
+    _check(owner, name, value, ok, _range_text(r) + extra)
 
 
 def _number(x: object) -> bool:
     """A real number: int, float or a NumPy scalar of those kinds; never a bool (numpy too)."""
     return (isinstance(x, (int, float, np.floating, np.integer))
             and not isinstance(x, (bool, np.bool_)))
-
-
-def _finite(x: float) -> bool:
-    return _number(x) and math.isfinite(float(x))
 
 
 def _integer(x: object) -> bool:
@@ -42,9 +63,13 @@ class PowerLaw:
     D0: float
     gamma: float
 
+    RANGES: ClassVar[dict[str, Range]] = {"D0": Range(0, _INF, lo_open=True, hi_open=True),
+                                          "gamma": Range(0, 2, hi_open=True)}
+    """The range of each parameter (what ``__post_init__`` checks)."""
+
     def __post_init__(self) -> None:
-        _check("D0", self.D0, _finite(self.D0) and self.D0 > 0, "a finite number > 0")
-        _check("gamma", self.gamma, _finite(self.gamma) and 0 <= self.gamma < 2, "in [0, 2)")
+        for name in self.RANGES:
+            check_parameter("PowerLaw", name, getattr(self, name))
 
     def __call__(self, z: np.ndarray) -> np.ndarray:
         """D(z); infinite at z = 0 when gamma > 0 (the singular surface of the extremes study)."""
@@ -69,13 +94,14 @@ class Noise:
     modes: int = 8
     frequency: float = 1.0
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "amplitude": Range(0, _INF, hi_open=True), "seed": Range(0, integer=True),
+        "modes": Range(1, integer=True), "frequency": Range(0, _INF, hi_open=True)}
+    """The range of each parameter (what ``__post_init__`` checks)."""
+
     def __post_init__(self) -> None:
-        _check("amplitude", self.amplitude, _finite(self.amplitude) and self.amplitude >= 0,
-               "a finite number >= 0")
-        _check("seed", self.seed, _integer(self.seed) and self.seed >= 0, "an integer >= 0")
-        _check("modes", self.modes, _integer(self.modes) and self.modes >= 1, "an integer >= 1")
-        _check("frequency", self.frequency, _finite(self.frequency) and self.frequency >= 0,
-               "a finite number >= 0")
+        for name in self.RANGES:
+            check_parameter("Noise", name, getattr(self, name))
 
     def coefficients(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(c_k, f_k, phi_k) for k = 1..modes."""
@@ -112,23 +138,25 @@ class _Problem:
     d_rate: float = 0.0
     rain_duration: float = math.inf
 
-    _beta_range: tuple[float, float] = field(default=(0.0, math.inf), init=False, repr=False)
-    _beta_text: str = field(default="> 0", init=False, repr=False)
+    RANGES: ClassVar[dict[str, Range]] = {
+        "L": Range(0, _INF, lo_open=True, hi_open=True),
+        "D": Range(0, _INF, lo_open=True, hi_open=True),  # (or a PowerLaw: FractalProblem)
+        "alpha": Range(0, 1, lo_open=True),
+        "beta": Range(0, _INF, lo_open=True, hi_open=True),
+        "a": Range(0, _INF, hi_open=True),
+        "d": Range(0, _INF, hi_open=True),
+        "d_rate": Range(0, _INF, hi_open=True),
+        "rain_duration": Range(0, _INF, lo_open=True),  # inf: it never stops raining
+    }
+    """The range of each number (what ``__post_init__`` checks; the scene key reference reads
+    it from here)."""
 
     def _validate(self) -> None:
-        _check("L", self.L, _finite(self.L) and self.L > 0, "a finite number > 0")
-        if not isinstance(self.D, PowerLaw):
-            _check("D", self.D, _finite(self.D) and self.D > 0, "a finite number > 0 or a PowerLaw")
-        _check("alpha", self.alpha, _finite(self.alpha) and 0 < self.alpha <= 1, "in (0, 1]")
-        lo, hi = self._beta_range
-        _check("beta", self.beta, _finite(self.beta) and lo < self.beta <= hi, self._beta_text)
-        for name in ("a", "d", "d_rate"):
+        owner = type(self).__name__
+        for name in self.RANGES:
             v = getattr(self, name)
-            _check(name, v, _finite(v) and v >= 0, "a finite number >= 0")
-        rd = self.rain_duration
-        _check("rain_duration", rd,
-               isinstance(rd, (int, float)) and not isinstance(rd, bool) and not math.isnan(rd)
-               and rd > 0, "> 0 (inf allowed)")
+            if not (name == "D" and isinstance(v, PowerLaw)):
+                check_parameter(owner, name, v)
 
     # --- boundary data (physical time t) -------------------------------------------------
     def raining(self, t: float) -> bool:
@@ -171,7 +199,7 @@ class FractalProblem(_Problem):
     def __post_init__(self) -> None:
         self._validate()
         if self.noise is not None and not isinstance(self.noise, Noise):
-            raise ValueError(f"noise={self.noise!r} is invalid: noise must be a Noise or None")
+            _check("FractalProblem", "noise", self.noise, False, "a Noise or None")
 
     @property
     def L_star(self) -> float:
@@ -190,13 +218,15 @@ class FractionalProblem(_Problem):
     alpha in (0, 1], beta in (1, 2]; D is a constant here.
     """
 
-    _beta_range: tuple[float, float] = field(default=(1.0, 2.0), init=False, repr=False)
-    _beta_text: str = field(default="in (1, 2]", init=False, repr=False)
+    RANGES: ClassVar[dict[str, Range]] = {**_Problem.RANGES, "beta": Range(1, 2, lo_open=True)}
+    """The range of each number (beta in (1, 2] here)."""
 
     def __post_init__(self) -> None:
         if isinstance(self.D, PowerLaw):
-            raise ValueError("D=PowerLaw(...) is invalid for FractionalProblem: D must be a "
-                             "finite number > 0 (depth-dependent D is offered for FractalProblem)")
+            allowed = ("a finite number > 0 (depth-dependent D is offered for "
+                       "FractalProblem)")
+            raise ParameterError(f"D=PowerLaw(...) is invalid for FractionalProblem: D must be "
+                                 f"{allowed}", "FractionalProblem", "D", self.D, allowed)
         self._validate()
 
     noise = None
@@ -204,3 +234,17 @@ class FractionalProblem(_Problem):
 
 
 Problem = FractalProblem | FractionalProblem
+
+OWNERS: dict[str, type] = {"FractalProblem": FractalProblem,
+                           "FractionalProblem": FractionalProblem, "PowerLaw": PowerLaw,
+                           "Noise": Noise}
+"""The classes that raise :class:`~hydro.errors.ParameterError`, by the ``owner`` it names."""
+
+
+def check_parameter(owner: str, name: str, value: object) -> None:
+    """Check one number as class ``owner`` checks its parameter ``name`` (against
+    ``OWNERS[owner].RANGES[name]``); raises the :class:`~hydro.errors.ParameterError` the class
+    would raise (``check_parameter("FractalProblem", "alpha", 1.5)``)."""
+    r = OWNERS[owner].RANGES[name]  # type: ignore[attr-defined]
+    _check_range(owner, name, value, r, " or a PowerLaw" if name == "D" and owner != "PowerLaw"
+                 else "")
