@@ -2,13 +2,17 @@
 
 Defaults are the paper's Table 1 (Simulation 1); values the paper leaves open carry the default
 documented in docs/model.md (dem).  Invalid values raise ``ValueError`` naming the field, the
-value and the allowed range.
+value and the allowed range: a :class:`dem.errors.ParameterError` (a ``ValueError``) whose
+``owner``, ``name``, ``value`` and ``allowed`` say the same for code; :data:`RANGES` is the
+range of every numeric field.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields, replace
+
+from dem.errors import ParameterError, Range
 
 FORCES = ("eq10", "eq11")
 
@@ -97,54 +101,75 @@ class DEMConfig:
         return asdict(self)
 
 
-def _range(name: str, value: float, lo: float, hi: float, *, lo_open: bool = False,
-           hi_open: bool = False) -> None:
-    lb = "(" if lo_open else "["
-    rb = ")" if hi_open else "]"
+_INF = math.inf
+
+RANGES: dict[str, Range] = {
+    "slope_deg": Range(0.0, 90.0, hi_open=True),
+    "friction_angle_deg": Range(0.0, 90.0, hi_open=True),
+    **{name: Range(0.0, _INF, hi_open=True)
+       for name in ("k1", "k2", "g", "c_k0", "mu_d0", "mu_dlow0", "gamma", "k_c", "k_theta",
+                    "k_p", "cohesion_depth_gradient", "wall_stiffness", "base_contact_gap",
+                    "v_d")},
+    "diameter": Range(0.0, _INF, lo_open=True, hi_open=True),
+    "interaction_range": Range(0.0, _INF, lo_open=True, hi_open=True),  # and >= diameter
+    "cohesion_variation": Range(0.0, 1.0),
+    "friction_variation": Range(0.0, 0.25),
+    "gaussian_clip": Range(0.0, 8.0, lo_open=True),
+    "column_spacing": Range(0.0, _INF, lo_open=True, hi_open=True),
+    "skin": Range(0.0, _INF, lo_open=True, hi_open=True),
+    "container_length": Range(0.0, _INF, lo_open=True, hi_open=True),  # or None
+    "container_width": Range(0.0, _INF, lo_open=True, hi_open=True),  # or None
+    "max_neighbours": Range(4, 4096, integer=True),
+}
+"""The range of every numeric DEMConfig field (what ``__post_init__`` checks; the scene key
+reference reads it from here). ``container_length`` / ``container_width`` may also be None."""
+
+_OPTIONAL = ("container_length", "container_width")
+
+
+def _fail(name: str, value: object, message: str, allowed: str) -> ParameterError:
+    return ParameterError(f"DEMConfig.{name}={value!r} {message}", "DEMConfig", name, value,
+                          allowed)
+
+
+def _range(name: str, value: object, r: Range) -> None:
+    text = r.text()
+    if r.integer:
+        if not isinstance(value, int) or isinstance(value, bool) or not r.contains(value):
+            raise _fail(name, value, f"is outside the valid range {text}",
+                        f"an integer in {text}")
+        return
     if not (isinstance(value, (int, float)) and not isinstance(value, bool)):
         # checked before any comparison: a str or None would raise a bare TypeError there
-        raise ValueError(
-            f"DEMConfig.{name}={value!r} is outside the valid range {lb}{lo}, {hi}{rb}: "
-            f"{name} must be a number (int or float, not {type(value).__name__})")
-    ok = (value > lo if lo_open else value >= lo) and (value < hi if hi_open else value <= hi)
-    if not ok or math.isnan(value):
-        raise ValueError(
-            f"DEMConfig.{name}={value!r} is outside the valid range {lb}{lo}, {hi}{rb}")
+        raise _fail(name, value, f"is outside the valid range {text}: {name} must be a number "
+                    f"(int or float, not {type(value).__name__})", f"a number in {text}")
+    if not r.contains(value):
+        raise _fail(name, value, f"is outside the valid range {text}", f"in {text}")
+
+
+def check_field(name: str, value: object) -> None:
+    """Check one field's value on its own, as ``DEMConfig(**{name: value})`` would (its range
+    in :data:`RANGES`, the choices of ``force``, True / False for a switch); raises the
+    :class:`~dem.errors.ParameterError` it would raise. Cross-field rules
+    (``interaction_range >= diameter``) need the whole config and are checked there."""
+    if name in RANGES:
+        if not (name in _OPTIONAL and value is None):
+            _range(name, value, RANGES[name])
+    elif name == "force":
+        if not isinstance(value, str) or value not in FORCES:
+            raise _fail(name, value, f"is not one of {FORCES}", f"one of {FORCES}")
+    elif _FIELD_TYPES.get(name) == "bool" and not isinstance(value, bool):
+        raise _fail(name, value, "must be True or False", "True or False")
 
 
 def _check(c: DEMConfig) -> None:
-    inf = math.inf
-    _range("slope_deg", c.slope_deg, 0.0, 90.0, hi_open=True)
-    _range("friction_angle_deg", c.friction_angle_deg, 0.0, 90.0, hi_open=True)
-    for name in ("k1", "k2", "g", "c_k0", "mu_d0", "mu_dlow0", "gamma", "k_c", "k_theta", "k_p",
-                 "cohesion_depth_gradient", "wall_stiffness", "base_contact_gap"):
-        _range(name, getattr(c, name), 0.0, inf, hi_open=True)
-    _range("v_d", c.v_d, 0.0, inf, hi_open=True)
-    _range("diameter", c.diameter, 0.0, inf, lo_open=True, hi_open=True)
-    _range("interaction_range", c.interaction_range, 0.0, inf, lo_open=True, hi_open=True)
-    _range("cohesion_variation", c.cohesion_variation, 0.0, 1.0)
-    _range("friction_variation", c.friction_variation, 0.0, 0.25)
-    _range("gaussian_clip", c.gaussian_clip, 0.0, 8.0, lo_open=True)
-    _range("column_spacing", c.column_spacing, 0.0, inf, lo_open=True, hi_open=True)
-    _range("skin", c.skin, 0.0, inf, lo_open=True, hi_open=True)
-    if not isinstance(c.force, str) or c.force not in FORCES:
-        raise ValueError(f"DEMConfig.force={c.force!r} is not one of {FORCES}")
-    if c.force == "eq10" and c.interaction_range < c.diameter:
-        raise ValueError(
-            f"DEMConfig.interaction_range={c.interaction_range!r} must be >= diameter="
-            f"{c.diameter!r} (range [diameter, inf)) so that the attractive branch exists")
-    if c.force == "eq11" and c.interaction_range < c.diameter:
-        raise ValueError(
-            f"DEMConfig.interaction_range={c.interaction_range!r} must be >= diameter="
-            f"{c.diameter!r} (range [diameter, inf)): eq11 uses L_r (R_i+R_j)/D")
-    for name in ("container_length", "container_width"):
-        v = getattr(c, name)
-        if v is not None:
-            _range(name, v, 0.0, inf, lo_open=True, hi_open=True)
-    if not isinstance(c.max_neighbours, int) or isinstance(c.max_neighbours, bool) \
-            or not 4 <= c.max_neighbours <= 4096:
-        raise ValueError(
-            f"DEMConfig.max_neighbours={c.max_neighbours!r} is outside the valid range [4, 4096]")
     for f in fields(c):
-        if f.type in ("bool",) and not isinstance(getattr(c, f.name), bool):
-            raise ValueError(f"DEMConfig.{f.name}={getattr(c, f.name)!r} must be True or False")
+        check_field(f.name, getattr(c, f.name))
+    if c.interaction_range < c.diameter:
+        allowed = (f">= diameter={c.diameter!r} (range [diameter, inf))"
+                   + (" so that the attractive branch exists" if c.force == "eq10"
+                      else ": eq11 uses L_r (R_i+R_j)/D"))
+        raise _fail("interaction_range", c.interaction_range, f"must be {allowed}", allowed)
+
+
+_FIELD_TYPES = {f.name: f.type for f in fields(DEMConfig)}

@@ -19,6 +19,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from dem.errors import ParameterError, Range
+
 CLIP_SIGMAS = 3.5
 
 
@@ -27,20 +29,37 @@ def container(nx: int, ny: int, spacing: float = 1.0) -> tuple[float, float]:
     return nx * spacing, ny * spacing
 
 
-def _check_counts(nx: int, ny: int, nz: int) -> None:
-    for name, v in (("nx", nx), ("ny", ny), ("nz", nz)):
-        if not isinstance(v, (int, np.integer)) or v < 1:
-            raise ValueError(f"{name}={v!r} is outside the valid range [1, inf) (an integer)")
+_INF = float("inf")
+_POSITIVE = Range(0, _INF, lo_open=True, hi_open=True)
+_COUNT = Range(1, _INF, hi_open=True, integer=True)
+
+RANGES: dict[str, Range] = {
+    "nx": _COUNT, "ny": _COUNT, "nz": _COUNT,
+    "spacing": _POSITIVE,  # and >= min_fraction x the contact distance
+    "m0": _POSITIVE, "radius": _POSITIVE, "density": _POSITIVE, "r_min": _POSITIVE,
+    "jitter": Range(0, 0.5), "mass_range": Range(0, 1.0), "min_fraction": Range(0, 0.95),
+}
+"""The range of each number of :func:`simulation1` / :func:`simulation2` (what they check;
+``r_max`` has none of its own: it must be >= ``r_min``). The scene key reference reads it."""
 
 
-def _positive(name: str, v: float) -> None:
-    if not (isinstance(v, (int, float)) and v > 0 and np.isfinite(v)):
-        raise ValueError(f"{name}={v!r} is outside the valid range (0, inf)")
+def check_parameter(builder: str, name: str, value: object) -> None:
+    """Check one parameter of ``builder`` ("simulation1" / "simulation2") against
+    :data:`RANGES`; raises the :class:`~dem.errors.ParameterError` the builder would raise."""
+    r = RANGES[name]
+    kinds = (int, np.integer) if r.integer else (int, float)
+    if not (isinstance(value, kinds) and not isinstance(value, (bool, np.bool_))
+            and r.contains(value)):
+        extra = " (an integer)" if r.integer else ""
+        raise ParameterError(f"{name}={value!r} is outside the valid range {r.text()}{extra}",
+                             builder, name, value, f"in {r.text()}{extra}")
 
 
-def _fraction(name: str, v: float, hi: float) -> None:
-    if not (isinstance(v, (int, float)) and 0 <= v <= hi):
-        raise ValueError(f"{name}={v!r} is outside the valid range [0, {hi}]")
+def _below(builder: str, name: str, value: float, lo: str, why: str) -> ParameterError:
+    """The refusal of a value below a bound set by another parameter."""
+    allowed = f"in [{lo}, inf){why}"
+    return ParameterError(f"{name}={value!r} is outside the valid range [{lo}, inf){why}",
+                          builder, name, value, allowed)
 
 
 def _clipped_normal(rng: np.random.Generator, sigma: float, size: tuple[int, ...]) -> np.ndarray:
@@ -99,16 +118,13 @@ def simulation1(nx: int, ny: int, nz: int, seed: int = 0, spacing: float = 1.0,
     clipped at +-3.5 sigma (default [0.65, 1.35] m0).  No pair is closer than
     ``min_fraction`` D = 0.7 (D = 2 radius).  Returns (positions (N, 3), radii (N,), masses (N,)).
     """
-    _check_counts(nx, ny, nz)
-    _positive("spacing", spacing)
-    _positive("m0", m0)
-    _positive("radius", radius)
-    _fraction("jitter", jitter, 0.5)
-    _fraction("mass_range", mass_range, 1.0)
-    _fraction("min_fraction", min_fraction, 0.95)
+    for name, v in (("nx", nx), ("ny", ny), ("nz", nz), ("spacing", spacing), ("m0", m0),
+                    ("radius", radius), ("jitter", jitter), ("mass_range", mass_range),
+                    ("min_fraction", min_fraction)):
+        check_parameter("simulation1", name, v)
     if spacing < 2 * radius * min_fraction:
-        raise ValueError(f"spacing={spacing!r} is outside the valid range "
-                         f"[{2 * radius * min_fraction}, inf) (min_fraction x diameter)")
+        raise _below("simulation1", "spacing", spacing, f"{2 * radius * min_fraction}",
+                     " (min_fraction x diameter)")
     rng = np.random.default_rng(seed)
     nodes = grid(nx, ny, nz, spacing)
     n = len(nodes)
@@ -129,18 +145,17 @@ def simulation2(nx: int, ny: int, nz: int, seed: int = 0, density: float = 8e-3,
     to 2 r_max (largest particles just touch); positions are jittered as in
     :func:`simulation1` and no pair is closer than ``min_fraction`` (R_i + R_j).
     """
-    _check_counts(nx, ny, nz)
-    _positive("density", density)
-    _positive("r_min", r_min)
-    if not (isinstance(r_max, (int, float)) and r_max >= r_min):
-        raise ValueError(f"r_max={r_max!r} is outside the valid range [r_min={r_min}, inf)")
+    for name, v in (("nx", nx), ("ny", ny), ("nz", nz), ("density", density),
+                    ("r_min", r_min)):
+        check_parameter("simulation2", name, v)
+    if not (isinstance(r_max, (int, float)) and not isinstance(r_max, bool) and r_max >= r_min):
+        raise _below("simulation2", "r_max", r_max, f"r_min={r_min}", "")
     spacing = 2.0 * r_max if spacing is None else spacing
-    _positive("spacing", spacing)
-    _fraction("jitter", jitter, 0.5)
-    _fraction("min_fraction", min_fraction, 0.95)
+    for name, v in (("spacing", spacing), ("jitter", jitter), ("min_fraction", min_fraction)):
+        check_parameter("simulation2", name, v)
     if spacing < 2 * r_max * min_fraction:
-        raise ValueError(f"spacing={spacing!r} is outside the valid range "
-                         f"[{2 * r_max * min_fraction}, inf) (min_fraction x 2 r_max)")
+        raise _below("simulation2", "spacing", spacing, f"{2 * r_max * min_fraction}",
+                     " (min_fraction x 2 r_max)")
     rng = np.random.default_rng(seed)
     nodes = grid(nx, ny, nz, spacing)
     n = len(nodes)
