@@ -22,6 +22,13 @@ available memory, ``scene.threads`` fits the usable cores, ``scene.arch`` names 
 architecture whose driver is present, the DEM step is below the explicit stability bound of
 :mod:`dem.stability`, an explicit hydrology corrector is within its stability limit and the
 particles lie inside the container.
+
+A number that a class checks itself (the problem classes of :mod:`hydro.problems`,
+``dem.DEMConfig``, the ``dem.initial`` builders) is checked by that class, from its range
+table (``RANGES``), when the key is read; the scene adds only its own limits (finite upper
+bounds) and the key reference states the two together. The class refuses with a typed
+``ParameterError`` (``owner``, ``name``, ``value``, ``allowed``), which
+:func:`parameter_keys` maps to the dotted key: no message text is parsed.
 """
 
 from __future__ import annotations
@@ -72,6 +79,9 @@ class Key:
     """One scene key: its TOML type, default, an optional check with its description, and
     its meaning (``doc``) for the key reference.
 
+    ``owner`` = (class, parameter) names the class that checks the value's range (its
+    ``RANGES`` table, see :func:`_owned`); ``check`` then holds only the scene's own limits.
+
     ``required`` keys have no default; ``default_doc`` describes a default that is derived
     from other keys (then ``default`` is ``None``).
     """
@@ -85,6 +95,7 @@ class Key:
     doc: str = ""
     required: bool = False
     default_doc: str = ""
+    owner: tuple[str, str] | None = None  # (class, parameter) that checks the value's range
 
 
 def _type_ok(kind: str, v: Any) -> bool:
@@ -170,6 +181,69 @@ def _num(kind: str, default: Any, lo: float, hi: float | None, doc: str, *,
     return Key(kind, default, check, allowed, doc=doc, default_doc=default_doc)
 
 
+def _owned(kind: str, default: Any, owner: tuple[str, str], doc: str, lo: float | None = None,
+           hi: float | None = None, *, inf: bool = False, note: str = "", default_doc: str = "",
+           machine: bool = False) -> Key:
+    """A number key whose range the class ``owner = (class, parameter)`` checks (its
+    ``RANGES`` entry), narrowed by the scene's own limits ``lo`` / ``hi`` (closed; ``None``:
+    the class's end) so that every documented range is finite. The key reference states the
+    narrowed range; the schema checks only the scene's limits (``machine``: no upper limit,
+    the memory / step checks bound it), the class checks the rest when the key is read."""
+    r = _class_range(owner)
+    d_lo, d_lo_open = (r.lo, r.lo_open) if lo is None or lo < r.lo or (
+        lo == r.lo and r.lo_open) else (lo, False)
+    d_hi, d_hi_open = (r.hi, r.hi_open) if hi is None or hi > r.hi or (
+        hi == r.hi and r.hi_open) else (hi, False)
+    if math.isinf(d_hi) and not machine:
+        d_hi, d_hi_open = _GENERIC_BOUND, False
+    key = _num(kind, default, d_lo, None if machine and math.isinf(d_hi) else d_hi, doc,
+               lo_open=d_lo_open, hi_open=d_hi_open, inf=inf, note=note, default_doc=default_doc)
+    scene_lo = d_lo if (d_lo, d_lo_open) != (r.lo, r.lo_open) else None
+    scene_hi = d_hi if (d_hi, d_hi_open) != (r.hi, r.hi_open) and not math.isinf(d_hi) else None
+
+    def check(v: Any) -> bool:  # the scene's own limits (the class checks its range)
+        if inf and v == math.inf:
+            return True
+        return bool((scene_lo is None or v >= scene_lo) and (scene_hi is None or v <= scene_hi))
+
+    has_limit = scene_lo is not None or scene_hi is not None
+    return dataclasses.replace(key, check=check if has_limit else None, owner=owner)
+
+
+def _class_range(owner: tuple[str, str]):
+    """The ``Range`` of parameter ``owner[1]`` in the table of class ``owner[0]``:
+    ``hydro.<Class>.RANGES``, ``dem.config.RANGES`` (DEMConfig), ``dem.initial.RANGES``
+    (simulation1 / simulation2)."""
+    cls, name = owner
+    if cls == "DEMConfig":
+        from dem.config import RANGES
+    elif cls in _BUILDERS:
+        from dem.initial import RANGES
+    else:
+        RANGES = hydro.problems.OWNERS[cls].RANGES
+    return RANGES[name]
+
+
+def _class_check(owner: tuple[str, str], v: Any) -> None:
+    """Check ``v`` as class ``owner[0]`` checks its parameter ``owner[1]`` (raises its
+    ParameterError)."""
+    cls, name = owner
+    if cls == "DEMConfig":
+        from dem.config import check_field
+
+        check_field(name, v)
+    elif cls in _BUILDERS:
+        from dem.initial import check_parameter
+
+        check_parameter(cls, name, v)
+    else:
+        hydro.problems.check_parameter(cls, name, v)
+
+
+_BUILDERS = ("simulation1", "simulation2")  # the dem.initial builders (particles.kind)
+_GENERIC_BOUND = 1e12  # for a DEMConfig / dem.initial parameter this module does not know yet
+
+
 def _validate_key(path: str, spec: Key, v: Any) -> Any:
     if not _type_ok(spec.kind, v):
         extra = f" ({spec.allowed})" if spec.allowed else ""
@@ -186,6 +260,11 @@ def _validate_key(path: str, spec: Key, v: Any) -> Any:
                             else f"a list drawn from {list(spec.choices)}")
     if spec.kind == "float" and isinstance(v, float) and math.isnan(v):
         raise _fail(path, v, spec.allowed or "a number")
+    if spec.owner is not None:  # the class's own check; the refusal says the documented range
+        try:
+            _class_check(spec.owner, v)
+        except ValueError as err:
+            raise _refusal(err, path.split(".")[0], spec.allowed, default_key=path) from None
     # the range is checked on the value as given (exact for integers of any size), so the
     # float conversion below cannot overflow
     if spec.check is not None and not spec.check(v):
@@ -193,6 +272,12 @@ def _validate_key(path: str, spec: Key, v: Any) -> Any:
     if spec.kind == "float":
         v = float(v)
     return v
+
+
+def _interval(r) -> str:
+    """A class's ``Range`` as the key reference writes it: ``(1, 2]``."""
+    return (f"{'(' if r.lo_open else '['}{_fmt(r.lo)}, {_fmt(r.hi)}"
+            f"{')' if r.hi_open else ']'}")
 
 
 def _int_ge(n):
@@ -224,10 +309,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "slow it down"),
     },
     "rain": {
-        "a": _num("float", 1.0, 0.0, 1e3, "rain rate: the surface water content grows as "
-                  "theta(0, t) = a t while it rains (eq. 3)"),
-        "duration": _num("float", 1.0, 1e-9, 1e9, "rain duration; afterwards the surface is a "
-                         "no-flux boundary", inf=True),
+        "a": _owned("float", 1.0, ("FractalProblem", "a"), "rain rate: the surface water "
+                    "content grows as theta(0, t) = a t while it rains (eq. 3)", hi=1e3),
+        "duration": _owned("float", 1.0, ("FractalProblem", "rain_duration"), "rain duration; "
+                           "afterwards the surface is a no-flux boundary", 1e-9, 1e9, inf=True),
     },
     "hydro": {
         "equation": Key("str", "fractal", choices=("fractal", "fractional"),
@@ -238,30 +323,36 @@ SCHEMA: dict[str, dict[str, Key]] = {
                           "'skfem', 'skfem-p2', 'analytic' for eq. (2) (analytic: constant D, "
                           "no noise); 'caputo-abm' for eq. (1)",
                       default_doc="'abm' (fractal), 'caputo-abm' (fractional)"),
-        "alpha": _num("float", 1.0, 0.0, 1.0, "time order alpha", lo_open=True),
-        "beta": _num("float", 2.0, 0.1, 4.0, "space order beta (z* = z^(beta/2))",
-                     note="fractional: in (1, 2]"),
-        "D": _num("float", None, 0.0, 1e6, "constant diffusivity D", lo_open=True,
-                  default_doc="100 unless hydro.D0 / hydro.gamma are given"),
-        "D0": _num("float", None, 0.0, 1e6, "D(z) = D0 z^-gamma (give with hydro.gamma, not "
-                   "with hydro.D)", lo_open=True, default_doc="none"),
-        "gamma": _num("float", None, 0.0, 2.0, "exponent of D(z) = D0 z^-gamma", hi_open=True,
-                      default_doc="none"),
-        "d": _num("float", 0.0, 0.0, 1e3, "bottom water content theta(L, t) = d + d_rate t"),
-        "d_rate": _num("float", 0.0, 0.0, 1e3, "growth rate of the bottom water content"),
-        "L": _num("float", None, 1e-3, 1e6, "column length (depth of the soil column)",
-                  default_doc="the deposit's thickness particles.nz x lattice spacing "
-                              "(coupled / first_trigger), 10 (hydro)"),
+        "alpha": _owned("float", 1.0, ("FractalProblem", "alpha"), "time order alpha"),
+        "beta": _owned("float", 2.0, ("FractalProblem", "beta"), "space order beta (z* = "
+                       "z^(beta/2))", 0.1, 4.0, note="fractional: in "
+                       + _interval(hydro.FractionalProblem.RANGES["beta"])),
+        "D": _owned("float", None, ("FractalProblem", "D"), "constant diffusivity D", hi=1e6,
+                    default_doc="100 unless hydro.D0 / hydro.gamma are given"),
+        "D0": _owned("float", None, ("PowerLaw", "D0"), "D(z) = D0 z^-gamma (give with "
+                     "hydro.gamma, not with hydro.D)", hi=1e6, default_doc="none"),
+        "gamma": _owned("float", None, ("PowerLaw", "gamma"), "exponent of D(z) = D0 z^-gamma",
+                        default_doc="none"),
+        "d": _owned("float", 0.0, ("FractalProblem", "d"), "bottom water content theta(L, t) = "
+                    "d + d_rate t", hi=1e3),
+        "d_rate": _owned("float", 0.0, ("FractalProblem", "d_rate"), "growth rate of the "
+                         "bottom water content", hi=1e3),
+        "L": _owned("float", None, ("FractalProblem", "L"), "column length (depth of the soil "
+                    "column)", 1e-3, 1e6,
+                    default_doc="the deposit's thickness particles.nz x lattice spacing "
+                                "(coupled / first_trigger), 10 (hydro)"),
         "nz": _num("int", 50, 2, None, "cells of each column", note=_MEM),
         "dt": _num("float", None, 1e-12, 1e6, "step of the hydrology in t* = t^alpha",
                    note=f"and at most {STEP_LIMIT} steps; 'pece' / 'iterate': within the "
                         "corrector's stability limit",
                    default_doc="dem.dt (coupled / first_trigger), 1e-3 (hydro)"),
-        "noise": _num("float", 0.0, 0.0, 100.0, "amplitude of the stochastic forcing delta(z, t) "
-                      "of eq. (2), one independent field per column"),
-        "noise_modes": _num("int", 8, 1, 10_000, "sine modes of the noise"),
-        "noise_frequency": _num("float", 1.0, 0.0, 1e6, "largest temporal frequency of the "
-                                "noise"),
+        "noise": _owned("float", 0.0, ("Noise", "amplitude"), "amplitude of the stochastic "
+                        "forcing delta(z, t) of eq. (2), one independent field per column",
+                        hi=100.0),
+        "noise_modes": _owned("int", 8, ("Noise", "modes"), "sine modes of the noise",
+                              hi=10_000),
+        "noise_frequency": _owned("float", 1.0, ("Noise", "frequency"), "largest temporal "
+                                  "frequency of the noise", hi=1e6),
         "k_sigma": _num("float", 0.0, 0.0, 10.0, "spread of k(x, y) = max(0, 1 + k_sigma N(0, 1)) "
                         "of eq. (8)"),
         "corrector": Key("str", "solve", choices=("solve", "pece", "iterate"),
@@ -321,54 +412,45 @@ SCHEMA: dict[str, dict[str, Key]] = {
 DEFAULT_INTEGRATOR = {"simulation1": "euler", "simulation2": "heun"}
 DEFAULT_FORCE = {"simulation1": "eq10", "simulation2": "eq11"}
 
-# Ranges of the dem.initial.<kind> keyword parameters: (kind, lo, hi, lo_open, doc).
-_INITIAL_SPECS: dict[str, tuple[str, float, float, bool, str]] = {
-    "spacing": ("float", 1e-3, 100.0, False, "lattice spacing of the initial grid (>= "
-                "min_fraction x the contact distance)"),
-    "m0": ("float", 0.0, 1e3, True, "mean particle mass (simulation1)"),
-    "radius": ("float", 1e-3, 10.0, False, "particle radius (simulation1)"),
-    "jitter": ("float", 0.0, 0.5, False, "position jitter, a fraction of the spacing "
-               "(normal, 95 % within it)"),
-    "mass_range": ("float", 0.0, 1.0, False, "mass variation, a fraction of m0 (normal, 95 % "
-                   "within it, clipped at 3.5 sigma)"),
-    "min_fraction": ("float", 0.0, 0.95, False, "no pair starts closer than this fraction of "
-                     "its contact distance"),
-    "density": ("float", 0.0, 1e3, True, "mass density, m = density 4/3 pi R^3 (simulation2)"),
-    "r_min": ("float", 1e-3, 10.0, False, "smallest radius, R ~ U[r_min, r_max] (simulation2)"),
-    "r_max": ("float", 1e-3, 10.0, False, "largest radius (>= r_min; simulation2)"),
+# The dem.initial.<kind> keyword parameters: name -> (doc, scene lo, scene hi). Their ranges
+# are dem.initial.RANGES (checked by the builders); lo / hi (None: the builder's end) narrow
+# them to a finite documented range. r_max has no range of its own there (>= r_min).
+_INITIAL_SPECS: dict[str, tuple[str, float | None, float | None]] = {
+    "spacing": ("lattice spacing of the initial grid (>= min_fraction x the contact distance)",
+                1e-3, 100.0),
+    "m0": ("mean particle mass (simulation1)", None, 1e3),
+    "radius": ("particle radius (simulation1)", 1e-3, 10.0),
+    "jitter": ("position jitter, a fraction of the spacing (normal, 95 % within it)", None,
+               None),
+    "mass_range": ("mass variation, a fraction of m0 (normal, 95 % within it, clipped at 3.5 "
+                   "sigma)", None, None),
+    "min_fraction": ("no pair starts closer than this fraction of its contact distance", None,
+                     None),
+    "density": ("mass density, m = density 4/3 pi R^3 (simulation2)", None, 1e3),
+    "r_min": ("smallest radius, R ~ U[r_min, r_max] (simulation2)", 1e-3, 10.0),
 }
+_R_MAX = (1e-3, 10.0, "largest radius (>= r_min; simulation2)")  # a scene-only range
 
-# Ranges of the DEMConfig fields: name -> (lo, hi, lo_open, hi_open, note); the meaning is
-# the field's comment in dem/config.py. Physical scale: diameter D = 1, g = 1, m ~ 0.007.
-_DEM_SPECS: dict[str, tuple[float, float, bool, bool, str]] = {
-    "slope_deg": (0.0, 90.0, False, True, ""),
-    "friction_angle_deg": (0.0, 90.0, False, True, ""),
-    "k1": (0.0, 1e3, False, False, ""),
-    "k2": (0.0, 1e3, False, False, ""),
-    "g": (0.0, 1e3, False, False, ""),
-    "c_k0": (0.0, 1e3, False, False, ""),
-    "mu_d0": (0.0, 10.0, False, False, ""),
-    "mu_dlow0": (0.0, 10.0, False, False, ""),
-    "gamma": (0.0, 1e3, False, False, ""),
-    "diameter": (1e-3, 100.0, False, False, ""),
-    "interaction_range": (1e-3, 400.0, False, False,
+# The DEMConfig fields' scene limits: name -> (lo, hi, note). Their ranges are
+# dem.config.RANGES (checked by DEMConfig); lo / hi (None: the class's end) narrow them to a
+# finite documented range; the meaning is the field's comment in dem/config.py. Physical
+# scale: diameter D = 1, g = 1, m ~ 0.007.
+_DEM_LIMITS: dict[str, tuple[float | None, float | None, str]] = {
+    **{name: (None, 1e3, "") for name in ("k1", "k2", "g", "c_k0", "gamma", "k_c", "k_theta",
+                                          "k_p")},
+    "mu_d0": (None, 10.0, ""),
+    "mu_dlow0": (None, 10.0, ""),
+    "diameter": (1e-3, 100.0, ""),
+    "interaction_range": (1e-3, 400.0,
                           "and in [diameter, 4 diameter]: the neighbour grid stays finite"),
-    "v_d": (0.0, 100.0, False, False, ""),
-    "k_c": (0.0, 1e3, False, False, ""),
-    "k_theta": (0.0, 1e3, False, False, ""),
-    "k_p": (0.0, 1e3, False, False, ""),
-    "cohesion_depth_gradient": (0.0, 100.0, False, False, ""),
-    "cohesion_variation": (0.0, 1.0, False, False, ""),
-    "friction_variation": (0.0, 0.25, False, False, ""),
-    "gaussian_clip": (0.0, 8.0, True, False, ""),
-    "column_spacing": (1e-3, 1e3, False, False, ""),
-    "wall_stiffness": (0.0, 1e6, False, False, ""),
-    "base_contact_gap": (0.0, 10.0, False, False, ""),
-    "container_length": (0.0, 1e6, True, False,
-                         "and >= the particle block's max(x + R)"),
-    "container_width": (0.0, 1e6, True, False, "and >= the particle block's max(y + R)"),
-    "skin": (0.0, 100.0, True, False, "and <= diameter"),
-    "max_neighbours": (4, 4096, False, False, ""),
+    "v_d": (None, 100.0, ""),
+    "cohesion_depth_gradient": (None, 100.0, ""),
+    "column_spacing": (1e-3, 1e3, ""),
+    "wall_stiffness": (None, 1e6, ""),
+    "base_contact_gap": (None, 10.0, ""),
+    "container_length": (None, 1e6, "and >= the particle block's max(x + R)"),
+    "container_width": (None, 1e6, "and >= the particle block's max(y + R)"),
+    "skin": (None, 100.0, "and <= diameter"),
 }
 _DEM_DOCS = {
     "gravity": "gravity on", "base": "the base z = 0 on", "walls": "the container walls on",
@@ -381,7 +463,6 @@ _DEM_DOCS = {
     "container_width": "W; side walls at y = 0 and y = W (default: the particle block's "
                        "max(y + R))",
 }
-_GENERIC_BOUND = 1e12  # for a DEMConfig / dem.initial parameter this module does not know yet
 
 
 # ------------------------------------------------------------------------------------------
@@ -474,15 +555,21 @@ def particle_keys(kind: str) -> dict[str, Key]:
 
 @functools.cache
 def _particle_keys(kind: str) -> dict[str, Key]:
+    import dem.initial
+
     keys = dict(SCHEMA["particles"])
     for name, default in _initial_params(kind).items():
-        spec = _INITIAL_SPECS.get(name)
-        if spec is None:
+        default_doc = "2 r_max" if default is None else ""
+        if name in dem.initial.RANGES:
+            doc, lo, hi = _INITIAL_SPECS.get(name, (f"parameter {name} of dem.initial.{kind}",
+                                                    None, None))
+            keys[name] = _owned("float", _plain(default), (kind, name), doc, lo, hi,
+                                default_doc=default_doc)
+        elif name == "r_max":
+            lo, hi, doc = _R_MAX
+            keys[name] = _num("float", _plain(default), lo, hi, doc)
+        else:
             keys[name] = _generic_key(default, f"parameter {name} of dem.initial.{kind}")
-            continue
-        k, lo, hi, lo_open, doc = spec
-        keys[name] = _num(k, _plain(default), lo, hi, doc, lo_open=lo_open,
-                          default_doc="2 r_max" if default is None else "")
     return keys
 
 
@@ -493,6 +580,8 @@ def dem_keys() -> dict[str, Key]:
 
 @functools.cache
 def _dem_keys() -> dict[str, Key]:
+    from dem.config import RANGES
+
     keys = dict(SCHEMA["dem"])
     comments = _dem_field_comments()
     for name, default in _dem_config_fields().items():
@@ -502,12 +591,11 @@ def _dem_keys() -> dict[str, Key]:
         if name == "force":
             keys[name] = Key("str", default, choices=("eq10", "eq11"), doc=doc,
                              default_doc="eq10 for simulation1, eq11 for simulation2")
-        elif name in _DEM_SPECS:
-            lo, hi, lo_open, hi_open, note = _DEM_SPECS[name]
-            kind = "int" if isinstance(lo, int) and isinstance(hi, int) else "float"
-            keys[name] = _num(kind, _plain(default), lo, hi, doc, lo_open=lo_open,
-                              hi_open=hi_open, note=note,
-                              default_doc="inferred" if default is None else "")
+        elif name in RANGES:
+            lo, hi, note = _DEM_LIMITS.get(name, (None, None, ""))
+            keys[name] = _owned("int" if RANGES[name].integer else "float", _plain(default),
+                                ("DEMConfig", name), doc, lo, hi, note=note,
+                                default_doc="inferred" if default is None else "")
         elif isinstance(default, bool):
             keys[name] = Key("bool", default, doc=doc)
         else:
@@ -515,17 +603,46 @@ def _dem_keys() -> dict[str, Key]:
     return keys
 
 
-_NAMED = re.compile(r"^\s*(?:[A-Za-z_]\w*\.)?([A-Za-z_][A-Za-z0-9_]*)\s*=")
+@functools.cache
+def parameter_keys() -> dict[tuple[str, str], str]:
+    """(owner, parameter) -> the dotted scene key that sets it, for every parameter the loader
+    hands to a class: ``("FractalProblem", "rain_duration") -> "rain.duration"``,
+    ``("DEMConfig", "k1") -> "dem.k1"``, ``("simulation1", "jitter") -> "particles.jitter"``.
+    A ``ParameterError`` (``hydro.errors``, ``dem.errors``) is re-addressed through this
+    table, never by its message text."""
+    table = {}
+    for owner in ("FractalProblem", "FractionalProblem"):
+        table.update({(owner, name): key for name, key in _PROBLEM_KEYS.items()})
+    table.update(_HYDRO_KEYS)
+    table.update({("DEMConfig", name): f"dem.{name}" for name in _dem_config_fields()})
+    for kind in _BUILDERS:
+        for name in ("nx", "ny", "nz", *_initial_params(kind)):
+            table[(kind, name)] = f"particles.{name}"
+    return table
 
 
-def _prefix_error(section: str, err: Exception) -> SceneError:
-    msg = str(err)
-    m = _NAMED.match(msg)
-    if m:
-        msg = f"{section}.{m.group(1)}" + msg[m.end(1):]
-    else:
-        msg = f"[{section}]: {msg}"
-    return SceneError(msg)
+# the problem classes' parameters (FractalProblem, FractionalProblem) and their scene keys
+_PROBLEM_KEYS = {"L": "hydro.L", "D": "hydro.D", "alpha": "hydro.alpha", "beta": "hydro.beta",
+                 "a": "rain.a", "d": "hydro.d", "d_rate": "hydro.d_rate",
+                 "rain_duration": "rain.duration"}
+_HYDRO_KEYS = {("PowerLaw", "D0"): "hydro.D0", ("PowerLaw", "gamma"): "hydro.gamma",
+               ("Noise", "amplitude"): "hydro.noise", ("Noise", "modes"): "hydro.noise_modes",
+               ("Noise", "frequency"): "hydro.noise_frequency", ("Noise", "seed"): "scene.seed"}
+
+
+def _refusal(err: Exception, section: str, allowed: str | None = None,
+             default_key: str | None = None) -> SceneError:
+    """The SceneError of a class's refusal: a ParameterError (anything with ``owner``,
+    ``name``, ``value``, ``allowed``) named by its dotted key from :func:`parameter_keys`
+    (else ``default_key``), in the scene's form ``key=value is invalid: key must be allowed``
+    (``allowed``: the documented range instead of the class's words); anything else as
+    ``[section]: message``. The message text of ``err`` is never parsed."""
+    owner, name = getattr(err, "owner", None), getattr(err, "name", None)
+    typed = owner is not None and name is not None and hasattr(err, "allowed")
+    key = parameter_keys().get((owner, name), default_key) if typed else None
+    if key is None:
+        return SceneError(f"[{section}]: {err}")
+    return _fail(key, err.value, allowed or err.allowed)  # type: ignore[attr-defined]
 
 
 # ------------------------------------------------------------------------------------------
@@ -905,7 +1022,7 @@ def _check_initial(kind: str, p: dict, seed: int) -> None:
     try:
         getattr(dem.initial, kind)(2, 2, 2, seed=seed, **kwargs)
     except (ValueError, TypeError, RuntimeError) as err:
-        raise _prefix_error("particles", err) from err
+        raise _refusal(err, "particles") from err
 
 
 def _build_dem_config(d: dict, dem_fields: dict):
@@ -914,7 +1031,7 @@ def _build_dem_config(d: dict, dem_fields: dict):
     try:
         return demconfig_class()(**kwargs)
     except (ValueError, TypeError) as err:
-        raise _prefix_error("dem", err) from err
+        raise _refusal(err, "dem") from err
 
 
 def _check_dem_config(cfg) -> None:
@@ -954,7 +1071,7 @@ def _check_container(cfg, kind: str, p: dict, seed: int) -> None:
         pos, radii, _ = getattr(dem.initial, kind)(p["nx"], p["ny"], p["nz"], seed=seed,
                                                    **kwargs)
     except (ValueError, TypeError, RuntimeError) as err:
-        raise _prefix_error("particles", err) from err
+        raise _refusal(err, "particles") from err
     for key, axis, side in (("container_length", 0, "beyond the front x = L_x"),
                             ("container_width", 1, "outside the side walls")):
         v = getattr(cfg, key)
@@ -1002,16 +1119,7 @@ def _build_hydro(scene: Scene) -> None:
     except SceneError:
         raise
     except ValueError as err:
-        msg = str(err)
-        m = _NAMED.match(msg)
-        if m:
-            name = m.group(1)
-            sec = "rain" if name in ("a", "rain_duration") else "hydro"
-            key = "duration" if name == "rain_duration" else name
-            msg = f"{sec}.{key}" + msg[m.end(1):]
-        else:
-            msg = f"[hydro]: {msg}"
-        raise SceneError(msg) from err
+        raise _refusal(err, "hydro") from err
     _check_method(scene)
     if h["method"] == "abm" and h["corrector"] != "solve":
         # the explicit correctors' stability limit, checked by the stepper the run builds

@@ -476,12 +476,15 @@ def test_key_reference_is_docs_scenes_md():
              for k in particle_keys(kind)]
     for k in keys:
         assert f"`{k}`" in ref, k
-    # every number has a finite documented range
+    # every number has a finite documented range, checked by the scene's own limits or by
+    # the class that owns it (key.owner: its RANGES table)
     for section, spec in [(s, SCHEMA[s]) for s in SCHEMA] + [("dem", dem_keys())] + [
             ("particles", particle_keys(kind)) for kind in ("simulation1", "simulation2")]:
         for name, key in spec.items():
             if key.kind in ("int", "float"):
-                assert key.check is not None and key.allowed, f"{section}.{name}"
+                assert key.check is not None or key.owner is not None, f"{section}.{name}"
+                assert key.allowed and "inf" not in key.allowed.replace(" or inf", ""), \
+                    f"{section}.{name}: {key.allowed}"
                 assert key.doc, f"{section}.{name}"
 
 
@@ -520,3 +523,130 @@ def test_method_must_apply_to_the_scene_and_the_refusal_says_why():
     with pytest.raises(SceneError, match=r"hydro\.corrector='pece'.*'solve' for "
                                          r"hydro\.method='skfem'"):
         load_scene("simulation1", {"hydro.method": "skfem", "hydro.corrector": "pece"})
+
+
+# ------------------------------------------------------------------------------------------
+# class refusals are named by their dotted key through a table, whatever their wording
+# ------------------------------------------------------------------------------------------
+def _bad(r) -> float:
+    """A value below the range ``r`` of a class's RANGES table."""
+    lo = r.lo if math.isfinite(r.lo) else -1.0
+    return int(lo) - 1 if r.integer else float(lo) - 1.0
+
+
+def _class_refusals():
+    """(owner, name, provoke, dotted scene text) for every parameter a class range-checks:
+    ``provoke()`` raises the class's ParameterError; the scene text sets the same value."""
+    import dem.config
+    import dem.initial
+    import hydro
+    from hydro.problems import OWNERS
+
+    base = dict(L=1.0, D=1.0, alpha=1.0, beta=2.0, a=1.0)
+    scene_of = {"L": "hydro", "D": "hydro", "alpha": "hydro", "beta": "hydro", "d": "hydro",
+                "d_rate": "hydro", "a": "rain", "rain_duration": "rain"}
+    key_of = {"rain_duration": "duration"}
+    for owner in ("FractalProblem", "FractionalProblem"):
+        cls = OWNERS[owner]
+        for name, r in cls.RANGES.items():
+            v = _bad(r)
+            kw = dict(base, **{name: v}, **({"beta": 1.5} if name != "beta" and
+                                               owner == "FractionalProblem" else {}))
+            eq = "fractal" if owner == "FractalProblem" else "fractional"
+            text = coupled("hydro", f"equation = '{eq}'" + (
+                "\nbeta = 1.5" if eq == "fractional" else ""), hydro_scene(""))
+            text = coupled(scene_of[name], f"{key_of.get(name, name)} = {v}", text)
+            yield owner, name, lambda cls=cls, kw=kw: cls(**kw), text
+    # refused by the class after the schema's check: beta in (1, 2], a constant D
+    yield "FractionalProblem", "beta", lambda: hydro.FractionalProblem(**dict(base, beta=2.5)), \
+        hydro_scene("[hydro]\nequation = 'fractional'\nbeta = 2.5\n")
+    yield "FractionalProblem", "D", lambda: hydro.FractionalProblem(
+        **dict(base, beta=1.5, D=hydro.PowerLaw(1.0, 0.5))), hydro_scene(
+        "[hydro]\nequation = 'fractional'\nbeta = 1.5\nD0 = 1.0\ngamma = 0.5\n")
+    for name, r in hydro.PowerLaw.RANGES.items():
+        kw = {"D0": 1.0, "gamma": 0.5, name: _bad(r)}
+        yield "PowerLaw", name, lambda kw=kw: hydro.PowerLaw(**kw), hydro_scene(
+            f"[hydro]\nD0 = {kw['D0']}\ngamma = {kw['gamma']}\n")
+    noise_key = {"amplitude": "noise", "modes": "noise_modes", "frequency": "noise_frequency"}
+    for name, r in hydro.Noise.RANGES.items():
+        kw = {"amplitude": 0.1, name: _bad(r)}
+        sec, key = ("scene", "seed") if name == "seed" else ("hydro", noise_key[name])
+        yield "Noise", name, lambda kw=kw: hydro.Noise(**kw), coupled(
+            sec, f"{key} = {kw[name]}", hydro_scene("[hydro]\nnoise = 0.1\n"))
+    for name, r in dem.config.RANGES.items():
+        v = _bad(r)
+        yield "DEMConfig", name, lambda name=name, v=v: dem.config.DEMConfig(**{name: v}), \
+            coupled("dem", f"{name} = {v}")
+    yield "DEMConfig", "force", lambda: dem.config.DEMConfig(force="eq12"), \
+        coupled("dem", 'force = "eq12"')
+    yield "DEMConfig", "interaction_range", \
+        lambda: dem.config.DEMConfig(interaction_range=0.5), \
+        coupled("dem", "interaction_range = 0.5")  # below the diameter: a cross-field rule
+    for kind in ("simulation1", "simulation2"):
+        build = getattr(dem.initial, kind)
+        params = {"nx", "ny", "nz", *inspect_params(build)}
+        for name, r in dem.initial.RANGES.items():
+            if name not in params:
+                continue
+            v = _bad(r)
+            counts = {"nx": 2, "ny": 2, "nz": 2}
+            kw = {name: v} if name not in counts else {}
+            counts.update({name: v} if name in counts else {})
+            yield kind, name, lambda b=build, c=counts, kw=kw: b(c["nx"], c["ny"], c["nz"],
+                                                                 **kw), \
+                coupled("particles", f"kind = '{kind}'\n{name} = {v}")
+    yield "simulation1", "spacing", lambda: dem.initial.simulation1(2, 2, 2, spacing=0.5), \
+        coupled("particles", "spacing = 0.5")  # below min_fraction x diameter: cross-field
+    yield "simulation2", "r_max", lambda: dem.initial.simulation2(2, 2, 2, r_max=0.1), \
+        coupled("particles", "kind = 'simulation2'\nr_max = 0.1")
+
+
+def inspect_params(fn) -> set[str]:
+    import inspect
+
+    return set(inspect.signature(fn).parameters)
+
+
+CLASS_REFUSALS = list(_class_refusals())
+
+
+def test_every_class_range_is_provoked():
+    import dem.config
+    import hydro
+
+    seen = {(o, n) for o, n, _, _ in CLASS_REFUSALS}
+    for owner in ("FractalProblem", "FractionalProblem", "PowerLaw", "Noise"):
+        assert {(owner, n) for n in hydro.problems.OWNERS[owner].RANGES} <= seen, owner
+    assert {("DEMConfig", n) for n in dem.config.RANGES} <= seen
+    assert len(CLASS_REFUSALS) > 60
+
+
+@pytest.mark.parametrize("reworded", [False, True], ids=["as-worded", "reworded"])
+@pytest.mark.parametrize("owner, name, provoke, text", CLASS_REFUSALS,
+                         ids=[f"{o}.{n}" for o, n, _, _ in CLASS_REFUSALS])
+def test_class_refusals_map_to_the_dotted_key_whatever_their_wording(
+        monkeypatch, owner, name, provoke, text, reworded):
+    """Each class's ParameterError names itself (owner, name); the scene's table maps it to
+    the dotted key, and a scene setting that value is refused naming that key, even when
+    every class message is reworded to something no pattern could read."""
+    import dem.errors
+    import hydro.errors
+    from coupling.scene import dem_keys, parameter_keys, particle_keys
+
+    with pytest.raises(ValueError) as err:
+        provoke()
+    e = err.value
+    assert (e.owner, e.name) == (owner, name) and e.allowed and e.value is not None
+    key = parameter_keys()[(owner, name)]
+    sec, k = key.split(".")
+    known = {"dem": dem_keys(), "particles": {**particle_keys("simulation1"),
+                                              **particle_keys("simulation2")}}
+    from coupling.scene import SCHEMA
+
+    assert k in known.get(sec, SCHEMA[sec]), key
+    if reworded:
+        for mod in (hydro.errors, dem.errors):
+            monkeypatch.setattr(mod.ParameterError, "__str__",
+                                lambda self: "that will not do, sorry")
+    msg = refused(text, key)
+    assert f" is invalid: {key} must be " in msg and "sorry" not in msg
