@@ -7,10 +7,14 @@ stochastic variation is removed (no jitter, equal masses, no cohesion / friction
 variations).
 
     python examples/first_trigger_sweep.py [--scene simulation1] [--out sweep]
-        [--a 0.1] [--D 1] [--rain inf] [--grid 10 5 10]
+        [--a 0.1] [--D 1] [--rain inf] [--grid 10 5 10] [--quick]
 
 Writes ``OUT/first_trigger_sweep.json`` and ``OUT/first_trigger_sweep.png`` and prints the
 table (trigger time per alpha / beta and slope angle).
+
+``--quick`` is the small setting the test suite runs (tests/test_examples.py, ~15 s): a
+4 x 3 x 4 grid (unless ``--grid`` is given) and only alpha in (1, 0.6), beta in (2, 3), for
+the same four slopes.
 """
 
 from __future__ import annotations
@@ -29,6 +33,9 @@ from coupling.scene import load_scene, resolve
 SLOPES = (40.0, 50.0, 60.0, 70.0)
 ALPHAS = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5)
 BETAS = (2.0, 2.25, 2.5, 2.75, 3.0)
+QUICK_GRID = (4, 3, 4)
+QUICK_ALPHAS = (1.0, 0.6)
+QUICK_BETAS = (2.0, 3.0)
 
 
 def deterministic(raw: dict, grid: tuple[int, int, int]) -> dict:
@@ -63,7 +70,8 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", default="simulation1")
     ap.add_argument("--out", default="sweep")
-    ap.add_argument("--grid", type=int, nargs=3, default=[10, 5, 10])
+    ap.add_argument("--grid", type=int, nargs=3, default=None,
+                    help="particles nx ny nz (default 10 5 10; --quick: 4 3 4)")
     # With the Simulation 1 hydrology (a = 1, D = 100) the first failure is a surface particle
     # at t ~ 0.2, where theta ~ a t whatever alpha and beta: the sweep uses a slow rain on a
     # slowly diffusing soil, so the first trigger waits for the infiltration (t > 1).
@@ -71,8 +79,13 @@ def main(argv=None) -> dict:
     ap.add_argument("--D", type=float, default=1.0, help="diffusivity D (default 1)")
     ap.add_argument("--rain", type=float, default=float("inf"),
                     help="rain duration (default inf: it rains until the trigger)")
+    ap.add_argument("--quick", action="store_true",
+                    help="the small setting of the test suite: a 4 x 3 x 4 grid, alpha in "
+                         "(1, 0.6), beta in (2, 3)")
     args = ap.parse_args(argv)
-    raw = deterministic(load_scene(args.scene).extra["raw"], tuple(args.grid))
+    alphas, betas = (QUICK_ALPHAS, QUICK_BETAS) if args.quick else (ALPHAS, BETAS)
+    grid = tuple(args.grid) if args.grid else (QUICK_GRID if args.quick else (10, 5, 10))
+    raw = deterministic(load_scene(args.scene).extra["raw"], grid)
     raw["rain"].update(a=args.a, duration=args.rain)
     raw["hydro"]["D"] = args.D
     res: dict = {"alpha": {}, "beta": {}}
@@ -80,10 +93,10 @@ def main(argv=None) -> dict:
         tmp = Path(tmp)
         for slope in SLOPES:
             res["alpha"][slope] = [trigger_time(raw, tmp, hydro__alpha=a, hydro__beta=2.0,
-                                                dem__slope_deg=slope) for a in ALPHAS]
+                                                dem__slope_deg=slope) for a in alphas]
             res["beta"][slope] = [trigger_time(raw, tmp, hydro__alpha=1.0, hydro__beta=b,
-                                               dem__slope_deg=slope) for b in BETAS]
-    for name, xs in (("alpha", ALPHAS), ("beta", BETAS)):
+                                               dem__slope_deg=slope) for b in betas]
+    for name, xs in (("alpha", alphas), ("beta", betas)):
         print(f"first trigger time vs {name} ({'beta = 2' if name == 'alpha' else 'alpha = 1'})")
         print(f"{name:>7s}" + "".join(f" {f'slope {s:g}':>10s}" for s in SLOPES))
         for i, x in enumerate(xs):
@@ -93,22 +106,22 @@ def main(argv=None) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "first_trigger_sweep.json").write_text(json.dumps(
-        {"slopes": SLOPES, "alphas": ALPHAS, "betas": BETAS,
+        {"slopes": SLOPES, "alphas": alphas, "betas": betas, "grid": grid,
          "alpha": {str(k): v for k, v in res["alpha"].items()},
          "beta": {str(k): v for k, v in res["beta"].items()}}, indent=1))
-    _plot(res, out / "first_trigger_sweep.png")
+    _plot(res, alphas, betas, out / "first_trigger_sweep.png")
     print(f"wrote {out / 'first_trigger_sweep.json'} and {out / 'first_trigger_sweep.png'}")
     return res
 
 
-def _plot(res: dict, png: Path) -> None:
+def _plot(res: dict, alphas: tuple, betas: tuple, png: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for ax, name, xs in ((axes[0], "alpha", ALPHAS), (axes[1], "beta", BETAS)):
+    for ax, name, xs in ((axes[0], "alpha", alphas), (axes[1], "beta", betas)):
         for s in SLOPES:
             y = np.array([np.nan if v is None else v for v in res[name][s]], dtype=float)
             ax.plot(xs, y, "D-", label=f"slope {s:g} deg")
