@@ -12,6 +12,7 @@ Wall times include the set-up (the SOE kernel dominates at N = 1e3); noisy on a 
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import numpy as np
@@ -42,4 +43,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
     main()

@@ -18,6 +18,7 @@ The source enters through ``hydro.solve(..., _source=f)`` (a test-only hook of t
 
 from __future__ import annotations
 
+import argparse
 import math
 
 import numpy as np
@@ -96,4 +97,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
     main()

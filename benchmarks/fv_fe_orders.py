@@ -20,6 +20,8 @@ the consistent mass (``lumped=False``); abm for comparison. Prints markdown tabl
 
 from __future__ import annotations
 
+import argparse
+
 import numpy as np
 
 from hydro import FractalProblem, Noise, PowerLaw, solve
@@ -102,6 +104,7 @@ def cost() -> None:
 
 
 if __name__ == "__main__":
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
     space()
     time_order()
     against_analytic()
