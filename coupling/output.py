@@ -6,7 +6,9 @@
     DIR/timeseries.csv      step,time,mean_ke,mean_vx,mean_vy,mean_vz,n_mobile,mean_theta,mean_mu_D
     DIR/triggers.csv        particle,trigger_time,x0,y0,z0,radius,mass
     DIR/particles.pvd       ParaView collection of DIR/snapshots/particles_NNNNNN.vtu
-    DIR/columns.npz         z, t, theta (nt, ncol, nz+1) k-scaled, xy (ncol, 2), k (ncol,)
+    DIR/columns.npz         z, t, theta (nt, ncol, nz+1) k-scaled, xy (ncol, 2), k (ncol,);
+                            runs with particles also fs (nt, ncol, nz+1), t_fs_below_1,
+                            z_fs_min (ncol,): the factor of safety (coupling.safety)
     DIR/columns.xdmf + .h5  the same as a meshio XDMF time series (one polyline per column)
     DIR/checkpoints/step_NNNNNNNNN.npz (+ .sha256, its checksum)
     DIR/run.log
@@ -251,19 +253,28 @@ class ColumnsRecorder:
         if i < self._mm.shape[0]:
             self._mm[i] = theta_cols
 
-    def finish(self, run_dir: Path, last_step: int, z: np.ndarray, xy: np.ndarray,
-               k: np.ndarray, write_xdmf: bool = True) -> list[Path]:
+    def frames(self, last_step: int) -> tuple[np.ndarray, np.ndarray]:
+        """(t, theta) of the frames up to ``last_step``: (nt,), (nt, ncol, nz+1)."""
         n = last_step // self.every + 1
-        theta = np.array(self._mm[:n])
-        t = np.arange(n) * self.every * self.dt
+        return np.arange(n) * self.every * self.dt, np.array(self._mm[:n])
+
+    def finish(self, run_dir: Path, last_step: int, z: np.ndarray, xy: np.ndarray,
+               k: np.ndarray, write_xdmf: bool = True,
+               extra: dict[str, np.ndarray] | None = None) -> list[Path]:
+        """Write ``columns.npz`` (and the XDMF series) of the frames up to ``last_step``;
+        ``extra`` arrays go into the npz too, and those shaped like theta into the XDMF."""
+        t, theta = self.frames(last_step)
         self._mm.flush()
+        extra = extra or {}
         out = Path(run_dir) / "columns.npz"
         with atomic_path(out) as tmp:
             np.savez_compressed(tmp, z=np.asarray(z, float), t=t, theta=theta,
-                                xy=np.asarray(xy, float), k=np.asarray(k, float))
+                                xy=np.asarray(xy, float), k=np.asarray(k, float), **extra)
         paths = [out]
         if write_xdmf:
-            paths += write_columns_xdmf(Path(run_dir) / "columns.xdmf", z, t, theta, xy)
+            fields = {name: a for name, a in extra.items() if np.shape(a) == theta.shape}
+            paths += write_columns_xdmf(Path(run_dir) / "columns.xdmf", z, t, theta, xy,
+                                        fields)
         return paths
 
     def close(self, delete: bool = False) -> None:
@@ -276,8 +287,10 @@ class ColumnsRecorder:
 
 
 def write_columns_xdmf(path: Path, z: np.ndarray, t: np.ndarray, theta: np.ndarray,
-                       xy: np.ndarray) -> list[Path]:
-    """The columns as a meshio XDMF time series (``columns.xdmf`` + ``columns.h5``).
+                       xy: np.ndarray, fields: dict[str, np.ndarray] | None = None
+                       ) -> list[Path]:
+    """The columns as a meshio XDMF time series (``columns.xdmf`` + ``columns.h5``): theta and
+    the ``fields`` of theta's shape (e.g. ``fs``, the factor of safety) as point data.
 
     One polyline per column, its points at (x, y, L - z): depth z below the surface turned into
     height above the base plane, the particles' frame (base at 0), so columns and particles
@@ -305,8 +318,9 @@ def write_columns_xdmf(path: Path, z: np.ndarray, t: np.ndarray, theta: np.ndarr
         with meshio.xdmf.TimeSeriesWriter(tmp_x.name) as w:
             w.write_points_cells(pts, [("line", seg)])
             for i, ti in enumerate(t):
-                w.write_data(float(ti), point_data={"theta": np.ascontiguousarray(
-                    theta[i].reshape(-1))})
+                data = {"theta": theta[i]} | {k: v[i] for k, v in (fields or {}).items()}
+                w.write_data(float(ti), point_data={k: np.ascontiguousarray(
+                    np.asarray(v, dtype=float).reshape(-1)) for k, v in data.items()})
         os.chdir(cwd)
         text = tmp_x.read_text().replace(f">{tmp_h5.name}:", f">{h5.name}:")
         with open(tmp_h5, "rb") as f:

@@ -200,8 +200,26 @@ class Run:
         if rec is None:
             return
         last = (self.step // rec.every) * rec.every
-        rec.finish(self.out, last, hyd.z, xy, self.k)
+        extra = {}
+        if self.sim is not None:
+            t, theta = rec.frames(last)
+            extra = self._factor_of_safety(t, theta, hyd.z)
+        rec.finish(self.out, last, hyd.z, xy, self.k, extra=extra)
         rec.close(delete=self.status == "completed")
+
+    def _factor_of_safety(self, t: np.ndarray, theta: np.ndarray,
+                          z: np.ndarray) -> dict[str, np.ndarray]:
+        """FS(z, t) per column (coupling.safety) with the column's mean particle mass and
+        cohesion variation, and the first time each column drops below 1."""
+        from . import safety
+
+        ncol = theta.shape[1]
+        col = self.pmap.col
+        mass = safety.column_means(self.masses, col, ncol)
+        rn1 = safety.column_means(np.asarray(self.sim.state()["rn1"], dtype=float), col, ncol)
+        fs = safety.factor_of_safety(theta, z, self.sim.config, mass, rn1)
+        t_fail, z_fail = safety.first_below_one(fs, t, z)
+        return {"fs": fs, "t_fs_below_1": t_fail, "z_fs_min": z_fail}
 
     # --------------------------------------------------------------------------------------
     def _build_particles(self):

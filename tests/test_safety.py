@@ -1,0 +1,81 @@
+"""The factor of safety per column and depth (coupling.safety): eqs. (7)-(9) for a particle at
+rest under gravity and water, checked by hand and against the particle model's own trigger."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.optimize import brentq
+
+from coupling import safety
+from coupling.run import run
+from coupling.scene import loads_scene
+from dem import DEMConfig
+
+ONE = """
+[scene]
+mode = "coupled"
+[rain]
+a = 1.0
+duration = inf
+[hydro]
+L = 2.0
+nz = 40
+beta = 2.0
+D = 1.0
+[particles]
+nx = 1
+ny = 1
+nz = 1
+jitter = 0.0
+[dem]
+steps = 600
+cohesion_variation = 0.0
+[coupling]
+exchange_interval = 1
+[output]
+columns_every = 1
+snapshot_interval = 0
+"""
+
+
+def test_factor_of_safety_by_hand():
+    c = DEMConfig()
+    m, z, rn1 = 0.007, 0.5, 0.3
+    phi, phi_f = math.radians(c.slope_deg), math.radians(c.friction_angle_deg)
+    ck = c.c_k0 * (1 + c.cohesion_variation * rn1) * (1 + c.cohesion_depth_gradient * z)
+
+    def fs_hand(th):
+        M = m * (1 + th)
+        fs = max(M * c.g * math.cos(phi) - c.k_p * th * m * c.g * z, 0.0) * math.tan(phi_f)
+        return (fs + ck * math.exp(-c.k_c * th)) / (M * c.g * math.sin(phi))
+
+    th = np.array([[[0.0, 0.1, 0.2, 0.3]]]).transpose(2, 1, 0)  # (nt=4, ncol=1, nz+1=1)
+    got = safety.factor_of_safety(th, np.array([z]), c, np.array([m]), np.array([rn1]))
+    np.testing.assert_allclose(got[:, 0, 0], [fs_hand(x) for x in th[:, 0, 0]], rtol=1e-14)
+    # dry, the particle stands (FS > 1); wet enough it fails
+    assert got[0, 0, 0] > 1 > fs_hand(0.5)
+    # first_below_one: the first frame with FS < 1 anywhere in the column, and where
+    fs = np.array([[[2.0, 1.5]], [[1.2, 0.9]], [[0.8, 0.7]]])  # (nt, ncol, nz+1)
+    t_fail, z_fail = safety.first_below_one(fs, np.array([0.0, 1.0, 2.0]), np.array([0.0, 1.0]))
+    assert t_fail[0] == 1.0 and z_fail[0] == 1.0
+    t_fail, _ = safety.first_below_one(fs + 5, np.array([0.0, 1.0, 2.0]), np.array([0.0, 1.0]))
+    assert np.isnan(t_fail[0])
+
+
+def test_factor_of_safety_crosses_one_when_the_particle_triggers(tmp_path):
+    """One particle, no neighbours (the forces are only gravity and water): FS at its depth
+    drops below 1 at its trigger time (within one step and the hydrology's error)."""
+    scene = loads_scene(ONE, "one.toml")
+    s = run(scene, tmp_path / "one")
+    assert s["first_trigger_time"] is not None
+    with np.load(tmp_path / "one" / "columns.npz") as f:
+        fs, t, z, tf = f["fs"], f["t"], f["z"], f["t_fs_below_1"]
+    j = int(np.argmin(np.abs(z - 0.5)))  # a top particle sits one radius below the surface
+    assert abs(z[j] - 0.5) < 1e-12
+    below = np.flatnonzero(fs[:, 0, j] < 1.0)
+    assert below.size
+    t_cross = brentq(lambda x: np.interp(x, t, fs[:, 0, j]) - 1.0, t[below[0] - 1], t[below[0]])
+    assert abs(t_cross - s["first_trigger_time"]) <= 2e-3
+    assert tf[0] <= t[below[0]] + 1e-12  # the column fails first where it is weakest
