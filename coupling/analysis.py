@@ -988,6 +988,56 @@ def section_segregation(run: RunData, out: Path) -> Section:
     return s
 
 
+def section_factor_of_safety(run: RunData, out: Path) -> Section:
+    """The factor of safety per column (coupling.safety, eqs. 7-9 at rest under gravity and
+    water): when each column first drops below 1, against the particles' first triggers."""
+    from . import figures
+    from .exchange import column_index
+
+    s = Section("factor_of_safety", "Factor of safety per column", "eqs. 7-9, TRIGRS-style map")
+    path = run.run_dir / "columns.npz"
+    if not path.is_file():
+        return s.skip("no columns.npz")
+    with np.load(path) as f:
+        if "fs" not in f.files:
+            return s.skip("columns.npz has no factor of safety (a hydrology-only run)")
+        fs, t, z, xy, t_fail = f["fs"], f["t"], f["z"], f["xy"], f["t_fs_below_1"]
+    t_trig = None
+    trig = run.trig
+    if trig is not None and trig["trigger_time"].size and np.all(np.isfinite(xy)):
+        nx = np.unique(np.round(xy[:, 0], 9)).size
+        ny = np.unique(np.round(xy[:, 1], 9)).size
+        x0y0 = np.stack([trig["x0"], trig["y0"]], axis=1)
+        if nx * ny == xy.shape[0] and np.all(np.isfinite(x0y0)):
+            # the run's own map: cells of the bounding box of the initial positions
+            col, _ = column_index(x0y0, nx, ny)
+            t_trig = np.full(xy.shape[0], np.inf)
+            np.minimum.at(t_trig, col, trig["trigger_time"])
+            t_trig[np.isinf(t_trig)] = np.nan
+    fails = np.isfinite(t_fail)
+    i_col = int(np.nanargmin(np.where(fails, t_fail, np.inf))) if fails.any() else 0
+    picks = sorted(set(np.linspace(0, t.size - 1, 5).round().astype(int).tolist()))
+    s.figures.append(figures.factor_of_safety(xy, t_fail, t_trig, z, t, fs[:, i_col, :],
+                                              picks, f"column {i_col}",
+                                              out / "factor_of_safety.png"))
+    s.lines.append(f"{int(fails.sum())} of {fails.size} columns drop below FS = 1"
+                   + (f", the first at t = {_fmt(np.nanmin(t_fail))}, the median at t = "
+                      f"{_fmt(np.nanmedian(t_fail))}" if fails.any() else "") + ".")
+    s.numbers.update(n_columns=int(fails.size), n_fail=int(fails.sum()),
+                     t_first=float(np.nanmin(t_fail)) if fails.any() else None)
+    if t_trig is not None:
+        ok = fails & np.isfinite(t_trig)
+        if ok.any():
+            d = t_trig[ok] - t_fail[ok]
+            s.lines.append(f"Particles' first trigger minus first FS < 1, per column ({ok.sum()} "
+                           f"columns): median {_fmt(np.median(d))}, 5-95 % "
+                           f"[{_fmt(np.percentile(d, 5))}, {_fmt(np.percentile(d, 95))}] "
+                           "(frame spacing of the columns record: "
+                           f"{_fmt(float(t[1] - t[0]) if t.size > 1 else math.nan)}).")
+            s.numbers.update(trigger_minus_fs_median=float(np.median(d)))
+    return s
+
+
 SECTIONS: tuple[Callable[[RunData, Path], Section], ...] = (
     section_configurations,
     section_trigger_intervals,
@@ -996,6 +1046,7 @@ SECTIONS: tuple[Callable[[RunData, Path], Section], ...] = (
     section_mean_velocity,
     section_velocity_components,
     section_segregation,
+    section_factor_of_safety,
 )
 
 

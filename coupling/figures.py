@@ -375,3 +375,48 @@ def segregation(
         a3.set_ylim(0, max(1.2 * np.nanmax(frac), 0.05) if np.isfinite(frac).any() else 1)
         a3.legend(fontsize=8, loc="center right")
     return _save(fig, path)
+
+
+def factor_of_safety(xy: np.ndarray, t_fail: np.ndarray, t_trig: np.ndarray | None,
+                     z: np.ndarray, t: np.ndarray, fs_col: np.ndarray, picks: Sequence[int],
+                     col_label: str, path: Path) -> Path:
+    """Left: the time at which each column's factor of safety first drops below 1, over (x, y)
+    (grey: never); middle: the particles' first trigger per column against it; right: FS(z) of
+    one column at a few times (coupling.safety, eqs. 7-9 at rest)."""
+    fig, (a1, a2, a3) = plt.subplots(1, 3, figsize=(15, 4.6))
+    fails = np.isfinite(t_fail)
+    if (~fails).any():
+        a1.scatter(xy[~fails, 0], xy[~fails, 1], c="lightgray", marker="s", s=30,
+                   label="never below 1")
+    if fails.any():
+        sc = a1.scatter(xy[fails, 0], xy[fails, 1], c=t_fail[fails], cmap="viridis_r",
+                        marker="s", s=30)
+        fig.colorbar(sc, ax=a1, label="first FS < 1 [model units]")
+    a1.set_xlabel("x (down slope) [model units]")
+    a1.set_ylabel("y (across slope) [model units]")
+    a1.set_title("time of FS < 1 per column")
+    a1.set_aspect("equal", adjustable="datalim")
+    if (~fails).any():
+        a1.legend(fontsize=7, loc="upper right")
+    if t_trig is not None:
+        ok = np.isfinite(t_trig) & fails
+        a2.plot(t_fail[ok], t_trig[ok], "b.", ms=4, label=f"columns ({ok.sum()})")
+        if ok.any():
+            lo = float(min(t_fail[ok].min(), t_trig[ok].min()))
+            hi = float(max(t_fail[ok].max(), t_trig[ok].max()))
+            a2.plot([lo, hi], [lo, hi], "k--", lw=0.8, label="equal")
+        a2.legend(fontsize=8)
+    a2.set_xlabel("first FS < 1 [model units]")
+    a2.set_ylabel("first particle trigger in the column")
+    a2.set_title("factor of safety against the particles")
+    for i in picks:
+        a3.plot(fs_col[i], z, lw=1.2, label=f"t = {t[i]:.3g}")
+    a3.axvline(1.0, color="k", ls=":", lw=0.8)
+    a3.invert_yaxis()
+    a3.set_xscale("log")
+    a3.set_xlabel("factor of safety FS")
+    a3.set_ylabel("depth z [model units]")
+    a3.set_title(f"FS(z), {col_label}")
+    a3.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -79,3 +79,23 @@ def test_factor_of_safety_crosses_one_when_the_particle_triggers(tmp_path):
     t_cross = brentq(lambda x: np.interp(x, t, fs[:, 0, j]) - 1.0, t[below[0] - 1], t[below[0]])
     assert abs(t_cross - s["first_trigger_time"]) <= 2e-3
     assert tf[0] <= t[below[0]] + 1e-12  # the column fails first where it is weakest
+
+
+def test_analyze_draws_the_factor_of_safety(tmp_path, monkeypatch):
+    from figure_text import overlapping_texts
+
+    from coupling import analysis, figures
+
+    run(loads_scene(ONE.replace("steps = 600", "steps = 300"), "one.toml"), tmp_path / "r")
+    bad = []
+    save = figures._save
+
+    def check(fig, path):
+        bad.extend(overlapping_texts(fig))
+        return save(fig, path)
+
+    monkeypatch.setattr(figures, "_save", check)
+    names = {p.name for p in analysis.analyze(tmp_path / "r")}
+    assert "factor_of_safety.png" in names and not bad
+    report = (tmp_path / "r" / "analysis" / "report.md").read_text()
+    assert "1 of 1 columns drop below FS = 1" in report
