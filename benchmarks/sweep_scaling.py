@@ -30,7 +30,9 @@ for bit, to the first's.
     python benchmarks/sweep_scaling.py                # full-run points of 2000 steps
     python benchmarks/sweep_scaling.py --steps 500    # quicker
 
-Writes ``benchmarks/results/sweep_scaling.json``. Wall times on a shared machine are noisy.
+Writes ``benchmarks/results/sweep_scaling.json``. Wall times on a shared machine are noisy:
+the table's last column is the machine's 1-minute load average before and after each
+configuration (above the core count, other processes took part of the time).
 """
 
 from __future__ import annotations
@@ -91,7 +93,7 @@ def child(sweep: str, out: str, workers: int | None, scheduler: str | None) -> N
     points = []
     for i in range(len(spec.points)):
         s = json.loads((Path(out) / "points" / f"{i:04d}" / "summary.json").read_text())
-        points.append({k: s.get(k) for k in ("status", "first_trigger_time",
+        points.append({k: s.get(k) for k in ("status", "message", "first_trigger_time",
                                              "triggered_fraction", "final_mean_velocity",
                                              "wall_time", "steps")})
     print(json.dumps({"wall": wall, "counts": res["counts"], "points": points,
@@ -195,11 +197,17 @@ def main(argv=None) -> dict:
             f.write_text(text)
             res = {}
             for i, (cname, cfg) in enumerate(CONFIGS):
-                t0 = time.perf_counter()
+                t0, load0 = time.perf_counter(), os.getloadavg()[0]
                 r = _run_config(cname, cfg, f, tmp / f"{f.stem}-{i}")
                 r["process_wall"] = time.perf_counter() - t0
+                # the machine's 1-minute load before / after: other processes skew the timing
+                r["loadavg"] = [load0, os.getloadavg()[0]]
                 res[cname] = r
-                print(f"  {sname} / {cname}: {r['wall']:.1f} s", file=sys.stderr, flush=True)
+                print(f"  {sname} / {cname}: {r['wall']:.1f} s {r['counts']}", file=sys.stderr,
+                      flush=True)
+                for p in r["points"]:
+                    if p["status"] != "completed":
+                        print(f"    {p['status']}: {p['message']}", file=sys.stderr)
             ref = [_key(p) for p in res[CONFIGS[0][0]]["points"]]
             base1 = res["serial, 1 thread"]["wall"]
             based = res["serial, default threads"]["wall"]
@@ -218,14 +226,15 @@ def main(argv=None) -> dict:
           f"{args.steps} steps")
     head = (f"{'sweep':18s} {'configuration':24s} {'wall s':>7s} {'pts/min':>8s} "
             f"{'x serial1':>9s} {'x serialN':>9s} {'point s':>8s} {'overhead/pt s':>13s} "
-            f"{'same bits':>9s}")
+            f"{'same bits':>9s} {'load':>9s}")
     print(head)
     print("-" * len(head))
     for sname, cname, r in rows:
         print(f"{sname:18s} {cname:24s} {r['wall']:7.1f} {r['points_per_min']:8.1f} "
               f"{r['speedup_vs_serial_1thread']:9.2f} {r['speedup_vs_serial_default']:9.2f} "
               f"{r['mean_point_wall']:8.2f} {r['overhead_per_point']:13.2f} "
-              f"{'yes' if r['identical_to_serial'] else 'NO':>9s}")
+              f"{'yes' if r['identical_to_serial'] else 'NO':>9s} "
+              f"{r['loadavg'][0]:4.1f}-{r['loadavg'][1]:<4.1f}")
     RESULTS.mkdir(exist_ok=True)
     path = RESULTS / "sweep_scaling.json"
     path.write_text(json.dumps(out, indent=1) + "\n")

@@ -75,6 +75,7 @@ from .scene import (
     dem_keys,
     key_path,
     loads_scene,
+    packaged_scenes,
     particle_keys,
     scene_text,
 )
@@ -400,9 +401,11 @@ def loads_sweep(text: str, source: str = "", base_dir: Path | str | None = None)
         base_dir = Path(source).parent if source else Path.cwd()
     cand = Path(base_dir) / scene
     try:
-        ref = cand if cand.is_file() or Path(scene).is_absolute() else scene
+        found = cand.exists()
     except (OSError, ValueError):
-        ref = scene
+        found = False
+    # a file beside the sweep file, else a packaged name, else the path (the refusal names it)
+    ref = cand if found or scene.removesuffix(".toml") not in packaged_scenes() else scene
     try:
         stext, ssource = scene_text(ref)
     except SceneError as err:

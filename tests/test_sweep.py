@@ -329,7 +329,7 @@ def test_summary_keys_are_a_runs(embedded):
     assert set(SUMMARY_KEYS) == set(embedded["serial"][0])
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def scheduler():
     """A real `dask scheduler` and two `dask worker` processes on 127.0.0.1 (self-stopping:
     idle timeout, worker lifetime), stopped in the finally."""
@@ -380,6 +380,21 @@ def test_external_scheduler_gives_the_embedded_results(embedded, scheduler, tmp_
         b = json.loads((embedded["out"] / "points" / f"{i:04d}" / "summary.json").read_text())
         for key in RESULTS + ("scene", "dem_config", "exchanges"):
             assert a[key] == b[key], (i, key)
+
+
+def test_ctrl_c_on_a_cluster_cancels_and_resumes(embedded, scheduler, tmp_path):
+    out = tmp_path / "out"
+
+    def ctrl_c(done, total, info):
+        raise KeyboardInterrupt
+
+    res = run_sweep(load_sweep(embedded["file"]), out, scheduler=scheduler, progress=ctrl_c)
+    assert res["status"] == "interrupted" and res["ran"] == []
+    assert [r["status"] for r in read_results(out / "results.csv")] == ["pending"] * NPOINTS
+    res = run_sweep(load_sweep(embedded["file"]), out, scheduler=scheduler, resume=True)
+    assert res["status"] == "completed" and res["ran"] == list(range(NPOINTS))
+    assert _rows_without_wall(out / "results.csv") == \
+        _rows_without_wall(embedded["out"] / "results.csv")
 
 
 def test_resume_runs_only_the_points_not_completed(embedded, tmp_path):
