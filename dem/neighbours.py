@@ -16,6 +16,7 @@ import numpy as np
 import taichi as ti
 
 from dem import kernels as K
+from dem.state import NEIGHBOUR_ARRAYS, Neighbours, nbytes
 
 log = logging.getLogger(__name__)
 
@@ -54,41 +55,62 @@ class NeighbourList:
         self.serial = bool(serial) and n < PARALLEL_SCAN_FROM
         self.bits = table_bits(n)
         self.mask = (1 << self.bits) - 1
-        self.cells = ti.ndarray(K.ivec3, shape=(n,))
-        self.keys = ti.ndarray(ti.i32, shape=(n,))
-        self.order = ti.ndarray(ti.i32, shape=(n,))
-        self.start = ti.ndarray(ti.i32, shape=(1 << self.bits,))
-        self.count = ti.ndarray(ti.i32, shape=(1 << self.bits,))
-        self.ncount = ti.ndarray(ti.i32, shape=(n,))
+        self.builds = 0
+        slots = 1 << self.bits
         # the rebuild writes fixed-width rows (+ scratch column), then they are packed into
         # CSR: nbr = all lists back to back, noff[i]:noff[i + 1] = the list of i
-        self.rows = ti.ndarray(ti.i32, shape=(n, self.capacity + 1))
-        self.noff = ti.ndarray(ti.i32, shape=(n + 1,))
-        self.nbr = ti.ndarray(ti.i32, shape=(16,))
-        self.builds = 0
+        shapes = {"start": (slots,), "count": (slots,), "rows": (n, self.capacity + 1),
+                  "noff": (n + 1,), "nbr": (16,)}
+        arrays = {name: ti.ndarray(dtype, shape=shapes.get(name, (n,)))
+                  for name, dtype, _, _ in NEIGHBOUR_ARRAYS}
+        #: the argument pack the kernels take (:data:`dem.state.Neighbours`)
+        self.pack = Neighbours(**arrays, cell=self.reach, reach2=self.reach**2, mask=self.mask,
+                               pad=self.pad, half=int(self.half))
+        self._arrays = arrays
+        for name, a in arrays.items():
+            if name not in ("rows", "nbr"):
+                setattr(self, name, a)
 
-    def build(self, pos: ti.Ndarray, slot: int, xref: ti.Ndarray, flags: ti.Ndarray,
-              ctime: ti.Ndarray, from_xref: bool = False) -> None:
-        """Rebuild from the positions in buffer ``slot`` (copied to ``xref``), or from ``xref``
-        itself (``from_xref``, used by checkpoints so the list is the same as before).  One
+    # the two arrays that are reallocated as the lists grow or shrink: kept in the pack
+    @property
+    def rows(self) -> ti.Ndarray:
+        """The rebuild's fixed-width scratch rows (capacity + 1 columns)."""
+        return self._arrays["rows"]
+
+    @rows.setter
+    def rows(self, a: ti.Ndarray) -> None:
+        self._arrays["rows"] = a
+        self.pack.rows = a
+
+    @property
+    def nbr(self) -> ti.Ndarray:
+        """The flat CSR neighbour ids."""
+        return self._arrays["nbr"]
+
+    @nbr.setter
+    def nbr(self, a: ti.Ndarray) -> None:
+        self._arrays["nbr"] = a
+        self.pack.nbr = a
+
+    def build(self, state: object, slot: int, from_xref: bool = False) -> None:
+        """Rebuild from the positions in buffer ``slot`` of the state pack ``state``
+        (:data:`dem.state.State`; copied to its ``xref``), or from ``xref`` itself
+        (``from_xref``, used by checkpoints so the list is the same as before).  One
         kernel call into fixed-width scratch rows (a second one only when the capacity per
         particle has to grow; an oversized capacity shrinks to 1.25 x the longest list + 4),
         then packed into CSR (``nbr``, ``noff``) in the same order per list, so every result is
         unchanged; the step reads only the used entries (~10 % faster at N = 3e5)."""
         while True:
-            need = K.rebuild(pos, slot, int(from_xref), xref, self.cells, self.keys, self.order,
-                             self.start, self.count, self.rows, self.ncount, self.reach,
-                             self.reach**2, self.mask, flags, ctime, int(self.half),
-                             self.serial)
+            need = K.rebuild(state, self.pack, slot, int(from_xref), self.serial)
             if need <= self.capacity:
                 break
             self.capacity = int(need * 1.25) + 4
             log.info("neighbour capacity grows to %d per particle", self.capacity)
             self.rows = ti.ndarray(ti.i32, shape=(self.n, self.capacity + 1))
-        total = K.csr_offsets(self.ncount, self.noff, self.pad)
+        total = K.csr_offsets(self.pack)
         if total > self.nbr.shape[0]:
             self.nbr = ti.ndarray(ti.i32, shape=(int(total * 1.1) + 16,))
-        K.csr_fill(self.rows, self.ncount, self.noff, self.nbr, self.serial)
+        K.csr_fill(self.pack, self.serial)
         fit = int(need * 1.25) + 4
         if self.capacity > fit + 4:  # smaller scratch rows for the next rebuild
             self.capacity = fit
@@ -97,10 +119,8 @@ class NeighbourList:
         self.builds += 1
 
     def memory_bytes(self) -> int:
-        """Bytes held by the list and the hash table."""
-        n, t = self.n, 1 << self.bits
-        return (n * (12 + 4 + 4 + 4) + 2 * 4 * t + 4 * n * (self.capacity + 1)
-                + 4 * (n + 1) + 4 * self.nbr.shape[0])
+        """Bytes of the arrays the list holds now (the list, its scratch and the hash table)."""
+        return sum(nbytes(a) for a in self._arrays.values())
 
     def pairs(self) -> np.ndarray:
         """All listed (i, j) with i < j, shape (P, 2), sorted (for tests)."""

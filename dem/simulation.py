@@ -13,6 +13,8 @@ from dem import columns, forces, runtime
 from dem import kernels as K
 from dem.config import DEMConfig
 from dem.neighbours import PAD_BELOW, NeighbourList
+from dem.params import kernel_params
+from dem.state import STATE_ARRAYS, Params, State, nbytes
 
 log = logging.getLogger(__name__)
 
@@ -209,31 +211,17 @@ class Simulation:
         self._rn1 = columns.column_uniform(x, config.column_spacing, self.seed)
         self._depth = columns.depth_below_surface(x, r, config.column_spacing)
 
-        arr = self._array
-        self._pos = arr(K.vec3, (2, n))
-        self._vel = arr(K.vec3, (2, n))
-        self._acc = arr(K.vec3, (2, n))
-        self._xref = arr(K.vec3, (n,))
-        self._mobile = arr(ti.i32, (n,))
-        self._trig = arr(ti.f64, (n,))
-        self._radius = arr(ti.f64, (n,))
-        # (theta at step wstep, d theta / dt, lower bound of F_s + C', last step of the bound)
-        self._water = arr(K.vec4, (n,))
-        self._const = arr(K.vec3, (n,))  # (dry mass m, depth z, cohesion c_k)
-        self._prm = arr(ti.f64, (K.N_PARAMS,))
-        self._flags = arr(ti.i64, (K.N_FLAGS,))
-        self._tickets = arr(ti.i64, (K.N_TICKETS,))
+        # every kernel array of dem.state.STATE_ARRAYS, as self._<name>, and their pack
+        nh = n if self._half else 1  # only the half list uses dirty and fsum
+        self._arrays = {a.name: self._array(a.dtype, a.shape(n, nh)) for a in STATE_ARRAYS}
+        for name, a in self._arrays.items():
+            setattr(self, "_" + name, a)
+        self._st = State(**self._arrays)
         threads = runtime.threads()
         self._ticket_init = np.zeros(K.N_TICKETS, dtype=np.int64)
         self._ticket_init[K.T_CHUNKS] = threads * min(max(n // 20000, 1), 8)  # per phase
         self._ticket_init[K.T_ENTRIES] = 1024 * threads
         self._ticket_init[K.T_GATE] = 1  # phase 0 (step 0's first phase, T_PLAN + 0) is open
-        # cached pair-force sums: value, (level computed, level the particle last moved)
-        self._fcache = arr(K.vec3, (n,))
-        self._ctime = arr(ti.i64, (n, 2))
-        nh = n if self._half else 1  # only the half list uses these two
-        self._dirty = arr(ti.i32, (nh,))  # half list: the pair sum is recomputed this step
-        self._fsum = arr(K.vec3, (nh,))  # half list: scratch pair sums (refresh)
 
         self._pos.from_numpy(np.stack([x, x]))
         zeros = np.zeros((2, n, 3))
@@ -245,14 +233,14 @@ class Simulation:
         self._flags.from_numpy(np.full(K.N_FLAGS, K.NO_REBUILD, dtype=np.int64))
         self._fcache.from_numpy(np.zeros((n, 3)))
         self._ctime.from_numpy(np.full((n, 2), -1, dtype=np.int64))
-        self._prm.from_numpy(self._params())
+        self._set_params()
         cap = config.max_neighbours // 2 + 4 if self._half else config.max_neighbours
         # the list scan runs in parallel on the threads path (rebuild 1.25 -> 0.9 ms at N = 3000)
         pad = 8 if runtime.arch() == "cpu" and not self._half and n < PAD_BELOW else 1
         self._nl = NeighbourList(n, self._reach(), cap, serial=path == "serial", half=self._half,
                                  pad=pad)
         self._update_material()
-        self._nl.build(self._pos, 0, self._xref, self._flags, self._ctime)
+        self._nl.build(self._st, 0)
         self._refresh(set_mobility=True)
 
     # ------------------------------------------------------------------ setup helpers
@@ -273,42 +261,14 @@ class Simulation:
             cut = c.interaction_range / c.diameter * 2.0 * float(self._radii.max())
         return cut + c.skin
 
-    def _params(self) -> np.ndarray:
-        c = self.config
-        p = np.zeros(K.N_PARAMS)
-        gvec = forces.gravity_acceleration(c)
-        p[K.P_DT] = self.dt
-        p[K.P_GX], p[K.P_GY], p[K.P_GZ] = gvec
-        p[K.P_K1] = c.k1
-        p[K.P_K2] = c.k2
-        p[K.P_D] = c.diameter
-        p[K.P_LR] = c.interaction_range if c.force == "eq10" else c.interaction_range / c.diameter
-        p[K.P_GAMMA] = c.gamma
-        p[K.P_MUD0] = c.mu_d0
-        p[K.P_MUL0] = c.mu_dlow0
-        p[K.P_FVAR] = c.friction_variation
-        p[K.P_GCOS] = c.g * math.cos(c.slope)
-        p[K.P_VD] = c.v_d
-        p[K.P_KW] = c.wall_stiffness
-        p[K.P_LX] = c.container_length
-        p[K.P_W] = c.container_width
-        p[K.P_GAP] = c.base_contact_gap
-        p[K.P_BASE] = float(c.base)
-        p[K.P_WALLS] = float(c.walls)
-        p[K.P_OPEN] = float(c.open_front)
-        p[K.P_TRIG] = float(c.triggering)
-        p[K.P_FRIC] = float(c.friction)
-        p[K.P_HALF_SKIN2] = (0.5 * c.skin) ** 2
-        p[K.P_GCLIP] = c.gaussian_clip
-        p[K.P_REUSE] = float(self._reuse)
-        p[K.P_WATER] = float(c.water)
-        p[K.P_G] = c.g
-        p[K.P_COS] = math.cos(c.slope)
-        p[K.P_TANF] = math.tan(c.friction_angle)
-        p[K.P_KP] = c.k_p
-        p[K.P_KC] = c.k_c
-        p[K.P_KTH] = c.k_theta
-        return p
+    def _set_params(self) -> None:
+        """The kernels' parameter pack from the registry (:func:`dem.params.kernel_params`)."""
+        reals, switches = kernel_params(self.config, self.dt, reuse_pair_sums=self._reuse)
+        self._prm = self._array(ti.f64, reals.shape)
+        self._switch = self._array(ti.i32, switches.shape)
+        self._prm.from_numpy(reals)
+        self._switch.from_numpy(switches)
+        self._pm = Params(real=self._prm, switch=self._switch)
 
     def _update_material(self) -> None:
         """Upload the per-particle constants of eqs. (7), (8): dry mass, depth, c_k; the step
@@ -358,10 +318,8 @@ class Simulation:
 
     def _refresh(self, set_mobility: bool) -> None:
         self._cache.clear()
-        K.refresh(self._pos, self._vel, self._acc, self._mobile, self._trig, self._radius,
-                  self._water, self._const, self._wstep, self._nl.nbr, self._nl.noff,
-                  self._prm, self._slot, self._steps, self.seed, int(set_mobility), self._fsum,
-                  self._kind, self._serial, self._half)
+        K.refresh(self._st, self._nl.pack, self._pm, self._wstep, self._slot, self._steps,
+                  self.seed, int(set_mobility), self._kind, self._serial, self._half)
 
     # ------------------------------------------------------------------ stepping
     def step(self, n: int = 1) -> None:
@@ -372,20 +330,16 @@ class Simulation:
         remaining = int(n)
         self._cache.clear()
         if remaining and self._pending:  # only after loading a state taken mid-rebuild
-            self._nl.build(self._pos, self._slot, self._xref, self._flags, self._ctime)
+            self._nl.build(self._st, self._slot)
             self._pending = False
         many = self._path != K.PARALLEL
+        run = K.RUNS[self._path]
         while remaining > 0:
             nl = self._nl
             if many:
                 self._tickets.from_numpy(self._ticket_init)
-            ret = K.run(self._pos, self._vel, self._acc, self._xref, self._mobile, self._trig,
-                        self._radius, self._water, self._const, self._wstep, self._fcache,
-                        self._ctime, nl.nbr, nl.noff, self._dirty, self._prm, self._flags,
-                        self._tickets, nl.cells, nl.keys, nl.order, nl.start, nl.count,
-                        nl.rows, nl.ncount, nl.reach, nl.reach**2, nl.mask, nl.pad,
-                        self._slot, self._steps, remaining if many else 1,
-                        self.seed, self._kind, self._int, self._path, self._half)
+            ret = run(self._st, nl.pack, self._pm, self._wstep, self._slot, self._steps,
+                      remaining if many else 1, self.seed, self._kind, self._int, self._half)
             if many:  # lists the call rebuilt itself
                 nl.builds += int(self._tickets.to_numpy()[K.T_BUILDS])
             done = ret // 2
@@ -393,7 +347,7 @@ class Simulation:
             self._slot = (self._slot + done) % 2
             remaining -= done
             if ret % 2:
-                self._nl.build(self._pos, self._slot, self._xref, self._flags, self._ctime)
+                self._nl.build(self._st, self._slot)
 
     # ------------------------------------------------------------------ water and depth
     def set_water_content(self, theta: np.ndarray, rate: np.ndarray | None = None, *,
@@ -511,7 +465,7 @@ class Simulation:
         the step kernels evaluate them (eqs. 7, 8, 13), shape (N, 3)."""
         s = self._steps if step is None else int(step)
         out = ti.ndarray(K.vec3, shape=(self.n,))
-        K.material(self._water, self._const, self._prm, s, self._wstep, out)
+        K.material(self._st, self._pm, s, self._wstep, out)
         return out.to_numpy()
 
     @property
@@ -551,8 +505,8 @@ class Simulation:
     def pair_forces(self) -> np.ndarray:
         """sum_j F_ij for every particle at the current positions (eqs. 10/11, 16)."""
         out = ti.ndarray(K.vec3, shape=(self.n,))
-        K.pair_sums(self._pos, self._radius, self._nl.nbr, self._nl.noff, self._prm,
-                    self._slot, out, self._kind, self._serial, self._half)
+        K.pair_sums(self._st, self._nl.pack, self._pm, self._slot, out, self._kind,
+                    self._serial, self._half)
         return out.to_numpy()
 
     def interacting_pairs(self) -> np.ndarray:
@@ -564,11 +518,14 @@ class Simulation:
         return p[d <= cut]
 
     def memory_bytes(self) -> int:
-        """Bytes of all per-particle device arrays, neighbour list and hash table included."""
-        n = self.n
-        device = n * (3 * 2 * 24 + 24 + 4 + 8 * 2 + 16 + 24 + 24 + 16 + (28 if self._half else 0))
-        host = n * 8 * 7  # radii, masses, theta, rate, rn1, depth, c_k
-        return device + host + self._nl.memory_bytes()
+        """Bytes of every array this simulation holds now: the kernel arrays (state, parameters,
+        neighbour list and hash table) and the host copies, each counted from its allocation."""
+        kernel = sum(nbytes(a) for a in self._arrays.values())
+        kernel += nbytes(self._prm) + nbytes(self._switch)
+        host = sum(a.nbytes for a in (self._radii, self._masses, self._theta, self._rate,
+                                      self._rn1, self._depth, self._ck, self._ticket_init,
+                                      getattr(self, "_water_buf", None)) if a is not None)
+        return kernel + host + self._nl.memory_bytes()
 
     # ------------------------------------------------------------------ checkpoints
     def state(self) -> dict[str, np.ndarray | int | float | str]:
@@ -678,5 +635,5 @@ class Simulation:
         self._rn1 = np.asarray(state["rn1"], dtype=np.float64).copy()
         self._update_material()
         self._xref.from_numpy(np.asarray(state["reference_positions"], dtype=np.float64))
-        self._nl.build(self._pos, 0, self._xref, self._flags, self._ctime, from_xref=True)
+        self._nl.build(self._st, 0, from_xref=True)
         self._pending = bool(state.get("rebuild_pending", 0))
