@@ -182,24 +182,24 @@ def _num(kind: str, default: Any, lo: float, hi: float | None, doc: str, *,
 
 
 def _owned(kind: str, default: Any, owner: tuple[str, str], doc: str, lo: float | None = None,
-           hi: float | None = None, *, inf: bool = False, note: str = "", default_doc: str = "",
-           machine: bool = False) -> Key:
+           hi: float | None = None, *, inf: bool = False, note: str = "",
+           default_doc: str = "") -> Key:
     """A number key whose range the class ``owner = (class, parameter)`` checks (its
     ``RANGES`` entry), narrowed by the scene's own limits ``lo`` / ``hi`` (closed; ``None``:
-    the class's end) so that every documented range is finite. The key reference states the
-    narrowed range; the schema checks only the scene's limits (``machine``: no upper limit,
-    the memory / step checks bound it), the class checks the rest when the key is read."""
+    the class's end; an infinite end becomes the generic bound) so that every documented range
+    is finite. The key reference states the narrowed range; the schema checks only the scene's
+    limits, the class checks the rest when the key is read (:func:`_validate_key`)."""
     r = _class_range(owner)
     d_lo, d_lo_open = (r.lo, r.lo_open) if lo is None or lo < r.lo or (
         lo == r.lo and r.lo_open) else (lo, False)
     d_hi, d_hi_open = (r.hi, r.hi_open) if hi is None or hi > r.hi or (
         hi == r.hi and r.hi_open) else (hi, False)
-    if math.isinf(d_hi) and not machine:
+    if math.isinf(d_hi):
         d_hi, d_hi_open = _GENERIC_BOUND, False
-    key = _num(kind, default, d_lo, None if machine and math.isinf(d_hi) else d_hi, doc,
-               lo_open=d_lo_open, hi_open=d_hi_open, inf=inf, note=note, default_doc=default_doc)
+    key = _num(kind, default, d_lo, d_hi, doc, lo_open=d_lo_open, hi_open=d_hi_open, inf=inf,
+               note=note, default_doc=default_doc)
     scene_lo = d_lo if (d_lo, d_lo_open) != (r.lo, r.lo_open) else None
-    scene_hi = d_hi if (d_hi, d_hi_open) != (r.hi, r.hi_open) and not math.isinf(d_hi) else None
+    scene_hi = d_hi if (d_hi, d_hi_open) != (r.hi, r.hi_open) else None
 
     def check(v: Any) -> bool:  # the scene's own limits (the class checks its range)
         if inf and v == math.inf:
@@ -276,8 +276,10 @@ def _validate_key(path: str, spec: Key, v: Any) -> Any:
 
 def _interval(r) -> str:
     """A class's ``Range`` as the key reference writes it: ``(1, 2]``."""
-    return (f"{'(' if r.lo_open else '['}{_fmt(r.lo)}, {_fmt(r.hi)}"
-            f"{')' if r.hi_open else ']'}")
+    def end(x: float) -> str:
+        return ("-" if x < 0 else "") + "inf" if math.isinf(x) else _fmt(x)
+
+    return f"{'(' if r.lo_open else '['}{end(r.lo)}, {end(r.hi)}{')' if r.hi_open else ']'}"
 
 
 def _int_ge(n):
