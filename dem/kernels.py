@@ -28,9 +28,12 @@ from dem.physics import (
     EQ10,
     EQ11,
     at_rest,
+    cohesion,
     friction_coefficient,
+    friction_resistance,
     gaussian_pair,
     mc_threshold,
+    pair_force,
     theta_at,
     velocity_forces,
     wall_force,
@@ -49,12 +52,26 @@ from dem.state import (
     vec3,
     vec4,
 )
-from dem.step import EULER, HEUN, VERLET, gather, half_pair_sums, mark_trigger
+from dem.step import (
+    EULER,
+    HEUN,
+    VERLET,
+    euler_body,
+    gather,
+    half_pair_pass,
+    half_pair_sums,
+    heun_verlet_body,
+    mark_trigger,
+)
 
+# the names docs/model.md and the rest of dem refer to as dem.kernels.<name>
 __all__ = ["EQ10", "EQ11", "EULER", "F_REBUILD", "HEUN", "N_FLAGS", "NO_REBUILD", "N_TICKETS",
            "PARALLEL", "RUNS", "SERIAL", "THREADS", "T_BUILDS", "T_CHUNKS", "T_ENTRIES",
-           "T_GATE", "VERLET", "csr_fill", "csr_offsets", "ivec3", "material", "pair_sums",
-           "rebuild", "refresh", "sample_gaussians", "vec3", "vec4"]
+           "T_GATE", "VERLET", "at_rest", "cohesion", "csr_fill", "csr_offsets", "euler_body",
+           "friction_coefficient", "friction_resistance", "gaussian_pair", "half_pair_pass",
+           "heun_verlet_body", "ivec3", "material", "pair_force", "pair_sums", "rebuild",
+           "refresh", "sample_gaussians", "theta_at", "vec3", "vec4", "velocity_forces",
+           "wall_force", "wet_mass"]
 
 # step paths
 SERIAL, THREADS, PARALLEL = 0, 1, 2

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import taichi as ti
 
+from dem.planner import N_TICKETS
+
 vec3 = ti.types.vector(3, ti.f64)
 vec4 = ti.types.vector(4, ti.f64)
 ivec3 = ti.types.vector(3, ti.i32)
@@ -48,12 +50,6 @@ class Array:
         return ti.types.ndarray(dtype=self.dtype, ndim=self.ndim)
 
 
-def _tickets(n: int, nh: int) -> tuple[int, ...]:
-    from dem.planner import N_TICKETS
-
-    return (N_TICKETS,)
-
-
 #: every per-particle (and per-simulation scratch) array of the step kernels
 STATE_ARRAYS: tuple[Array, ...] = (
     Array("pos", vec3, lambda n, nh: (2, n), "positions, double-buffered (read p, write 1 - p)"),
@@ -73,7 +69,8 @@ STATE_ARRAYS: tuple[Array, ...] = (
     Array("dirty", ti.i32, lambda n, nh: (nh,), "half list: the pair sum is recomputed"),
     Array("fsum", vec3, lambda n, nh: (nh,), "half list: scratch pair sums (refresh)"),
     Array("flags", ti.i64, lambda n, nh: (N_FLAGS,), "flags[F_REBUILD]"),
-    Array("tickets", ti.i64, _tickets, "threads path: counters and plan ring (dem.planner)"),
+    Array("tickets", ti.i64, lambda n, nh: (N_TICKETS,),
+          "threads path: counters and plan ring (dem.planner)"),
 )
 
 #: the neighbour list (CSR: nbr[noff[i]:noff[i + 1]] = the list of i) and its rebuild scratch;
