@@ -1,8 +1,8 @@
 """Scenes: one TOML file that describes a run, validated on load.
 
-A scene has the sections ``[scene]``, ``[rain]``, ``[hydro]``, ``[particles]``, ``[dem]``,
-``[coupling]`` and ``[output]``. :func:`load_scene` reads a file (or the name of a packaged
-scene such as ``"simulation1"``), rejects unknown keys and bad values with a
+A scene has the sections ``[scene]``, ``[rain]``, ``[soil]``, ``[hydro]``, ``[particles]``,
+``[dem]``, ``[coupling]`` and ``[output]``. :func:`load_scene` reads a file (or the name of a
+packaged scene such as ``"simulation1"``), rejects unknown keys and bad values with a
 :class:`SceneError` (a ``ValueError``) naming the dotted key, the value and what is allowed,
 fills every default and returns a :class:`Scene`: the *resolved scene* (a plain dict that goes
 into ``summary.json``) plus the typed objects a run needs (the hydro problem of eq. (2) or
@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 import hydro
+import hydro.rain
 
 try:
     import tomllib
@@ -65,6 +66,12 @@ MAX_SCENE_BYTES = 1 << 20
 PARTICLE_BYTES = 1024
 """Memory per particle used by the estimate (``dem.Simulation.memory_bytes`` is ~0.6 kB at
 48 neighbours; the initial-state builder and the run's NumPy copies add the rest)."""
+
+
+RAIN_MAX = 1e3
+"""Largest rain rate / intensity of a scene (rain.a, rain.periods)."""
+RAIN_PERIODS_MAX = 100_000
+"""Most periods of a rainfall series (rain.periods, rows of rain.file)."""
 
 
 class SceneError(ValueError):
@@ -312,9 +319,46 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "rain": {
         "a": _owned("float", 1.0, ("FractalProblem", "a"), "rain rate: the surface water "
-                    "content grows as theta(0, t) = a t while it rains (eq. 3)", hi=1e3),
+                    "content grows as theta(0, t) = a t while it rains (eq. 3); the shorthand "
+                    "for one period (not with rain.periods / rain.file)", hi=RAIN_MAX,
+                    default_doc="1.0 (none with rain.periods / rain.file)"),
         "duration": _owned("float", 1.0, ("FractalProblem", "rain_duration"), "rain duration; "
-                           "afterwards the surface is a no-flux boundary", 1e-9, 1e9, inf=True),
+                           "afterwards the surface is a no-flux boundary (not with "
+                           "rain.periods / rain.file)", 1e-9, 1e9, inf=True,
+                           default_doc="1.0 (none with rain.periods / rain.file)"),
+        "periods": Key("list", None, item="list",
+                       allowed=f"an array of 1 to {RAIN_PERIODS_MAX} [start, intensity] pairs: "
+                               "starts from 0, strictly increasing, in [0, 1e9]; intensities "
+                               f"in [0, {_fmt(RAIN_MAX)}]",
+                       doc="a rainfall series of piecewise-constant periods (as TRIGRS's): "
+                           "[[0.0, i0], [t1, i1], ...], each intensity (water content per "
+                           "model time unit) from its start (model time units) to the next; "
+                           "the surface value is the cumulative rain R(t) (eq. 3 read as "
+                           "R(t) = a t), capped at soil.theta_s - soil.theta_r; the rain ends "
+                           "at the start of a last zero-intensity period (then no-flux). "
+                           "The resolved scene records the periods used"),
+        "file": Key("str", None, lambda v: 0 < len(v) <= 4096, "a path of 1 to 4096 characters",
+                    doc="a rainfall series from a CSV file (path relative to the scene file): a "
+                        "header row naming the columns rain.time_column (period start, model "
+                        "time units) and rain.intensity_column (water content per model time "
+                        "unit), one row per period; read into rain.periods (the resolved scene "
+                        "holds the periods, not the file)"),
+        "time_column": Key("str", "time", lambda v: 0 < len(v) <= 200,
+                           "a string of 1 to 200 characters",
+                           doc="the CSV column of the period starts (rain.file)"),
+        "intensity_column": Key("str", "intensity", lambda v: 0 < len(v) <= 200,
+                                "a string of 1 to 200 characters",
+                                doc="the CSV column of the intensities (rain.file)"),
+    },
+    "soil": {
+        "theta_r": _owned("float", 0.0, ("Soil", "theta_r"), "residual water content theta_r; "
+                          "the column's theta is the water content above it (theta(z, 0) = 0), "
+                          "so theta <= theta_s - theta_r"),
+        "theta_s": _owned("float", math.inf, ("Soil", "theta_s"), "saturated water content "
+                          "theta_s > theta_r: the surface (rain) and bottom values are capped at "
+                          "theta_s - theta_r and the noise never drives theta out of "
+                          "[0, theta_s - theta_r]; inf: no bound (the paper's model)",
+                          inf=True),
     },
     "hydro": {
         "equation": Key("str", "fractal", choices=("fractal", "fractional"),
@@ -628,6 +672,7 @@ _PROBLEM_KEYS = {"L": "hydro.L", "D": "hydro.D", "alpha": "hydro.alpha", "beta":
                  "a": "rain.a", "d": "hydro.d", "d_rate": "hydro.d_rate",
                  "rain_duration": "rain.duration"}
 _HYDRO_KEYS = {("PowerLaw", "D0"): "hydro.D0", ("PowerLaw", "gamma"): "hydro.gamma",
+               ("Soil", "theta_r"): "soil.theta_r", ("Soil", "theta_s"): "soil.theta_s",
                ("Noise", "amplitude"): "hydro.noise", ("Noise", "modes"): "hydro.noise_modes",
                ("Noise", "frequency"): "hydro.noise_frequency", ("Noise", "seed"): "scene.seed"}
 
@@ -798,6 +843,8 @@ def resolve(raw: dict, source: str = "") -> Scene:
         sc["name"] = (Path(source).stem if source else "scene") or "scene"
     _check_machine(sc)
     res["rain"] = _section(raw, "rain")
+    _resolve_rain(res["rain"], raw.get("rain", {}), source)
+    res["soil"] = _section(raw, "soil")
     _check_mode_sections(raw, mode)
     h = res["hydro"] = _section(raw, "hydro")
     res["coupling"] = _section(raw, "coupling")
@@ -834,8 +881,9 @@ def resolve(raw: dict, source: str = "") -> Scene:
         if h["dt"] is None:
             h["dt"] = 1e-3
         if h["t_end"] is None:
-            h["t_end"] = 2.0 * res["rain"]["duration"] if math.isfinite(
-                res["rain"]["duration"]) else 1.0
+            r = res["rain"]
+            end = r["duration"] if r["periods"] is None else _rainfall(r).end
+            h["t_end"] = 2.0 * end if math.isfinite(end) else 1.0
     _check_steps(res, mode)
     _check_memory(res, mode)
     if h["L"] is None:  # (after the memory check: particles.nz is bounded now)
@@ -1087,6 +1135,74 @@ def _check_container(cfg, kind: str, p: dict, seed: int) -> None:
                         f"particles would start {side})")
 
 
+def _resolve_rain(rain: dict, given: Any, source: str) -> None:
+    """``[rain]``: either the paper's shorthand (rain.a, rain.duration) or a series
+    (rain.periods, or rain.file read into rain.periods); a series leaves rain.a and
+    rain.duration None and rain.file None (the resolved scene holds the periods it used)."""
+    given = given if isinstance(given, dict) else {}
+    has = {k for k in ("a", "duration", "periods", "file") if given.get(k) is not None}
+    if "periods" in has and "file" in has:
+        raise _fail("rain.file", rain["file"], "left out when rain.periods is given (give the "
+                    "series inline or from a file, not both)")
+    series = "periods" if "periods" in has else "file" if "file" in has else None
+    if series is None:
+        return
+    for k in ("a", "duration"):
+        if k in has:
+            raise _fail(f"rain.{k}", rain[k], f"left out when rain.{series} is given (rain.a "
+                        "and rain.duration are the shorthand for a one-period series)")
+    if series == "file":
+        path = Path(rain["file"])
+        if not path.is_absolute() and source and Path(source).exists():
+            path = Path(source).parent / path
+        try:
+            series_ = hydro.rain.read_rainfall_csv(path, rain["time_column"],
+                                                   rain["intensity_column"])
+        except ValueError as err:
+            raise _fail("rain.file", rain["file"], f"a readable rainfall CSV file ({err})") \
+                from None
+        periods = series_.as_lists()
+        if len(periods) > RAIN_PERIODS_MAX:
+            raise _fail("rain.file", rain["file"], f"a CSV file of at most "
+                        f"{RAIN_PERIODS_MAX} periods (it has {len(periods)})")
+    else:
+        periods = rain["periods"]
+    rain["periods"] = _check_periods(periods, "rain.file" if series == "file" else
+                                     "rain.periods")
+    rain["a"] = rain["duration"] = rain["file"] = None
+
+
+def _check_periods(periods: list, key: str) -> list[list[float]]:
+    """The [start, intensity] pairs of a rainfall series, checked (refused naming
+    ``key[i]``), as floats."""
+    allowed = SCHEMA["rain"]["periods"].allowed
+    if not 1 <= len(periods) <= RAIN_PERIODS_MAX:
+        raise _fail(key, periods, allowed)
+    out: list[list[float]] = []
+    for i, p in enumerate(periods):
+        ok = isinstance(p, list) and len(p) == 2 and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in p)
+        if ok:
+            s, v = p
+            ok = (0 <= s <= 1e9 and 0 <= v <= RAIN_MAX and (s == 0 if i == 0 else
+                                                            s > out[-1][0]))
+        if not ok:
+            what = ("[0, intensity]" if i == 0 else f"[start, intensity] with start > "
+                    f"{out[-1][0]!r}") if isinstance(p, list) and len(p) == 2 else \
+                "[start, intensity]"
+            raise _fail(f"{key}[{i}]", p, f"{what} ({allowed})")
+        out.append([float(p[0]), float(p[1])])
+    return out
+
+
+def _rainfall(rain: dict):
+    """The resolved ``[rain]`` as a :class:`hydro.rain.Rainfall`."""
+    if rain["periods"] is None:
+        return hydro.rain.Rainfall.constant(rain["a"], rain["duration"]) if rain["a"] > 0 \
+            else hydro.rain.Rainfall(((0.0, 0.0),))
+    return hydro.rain.Rainfall(tuple((s, i) for s, i in rain["periods"]))
+
+
 def _build_hydro(scene: Scene) -> None:
     h = scene.resolved["hydro"]
     rain = scene.resolved["rain"]
@@ -1104,8 +1220,17 @@ def _build_hydro(scene: Scene) -> None:
     if h["method"] != "abm" and h["corrector"] != "solve":
         raise _fail("hydro.corrector", h["corrector"],
                     f"'solve' for hydro.method={h['method']!r} (the corrector is abm's)")
-    kw = dict(L=h["L"], D=D, alpha=h["alpha"], beta=h["beta"], a=rain["a"], d=h["d"],
-              d_rate=h["d_rate"], rain_duration=rain["duration"])
+    if rain["periods"] is None:
+        kw = dict(a=rain["a"], rain_duration=rain["duration"])
+    else:
+        kw = dict(rain=_rainfall(rain))
+    kw.update(L=h["L"], D=D, alpha=h["alpha"], beta=h["beta"], d=h["d"], d_rate=h["d_rate"])
+    soil = scene.resolved["soil"]
+    if soil["theta_r"] != 0 or soil["theta_s"] != math.inf:
+        try:
+            kw["soil"] = hydro.problems.Soil(soil["theta_r"], soil["theta_s"])
+        except ValueError as err:
+            raise _refusal(err, "soil") from err
     try:
         if h["equation"] == "fractal":
             noise = None
@@ -1217,7 +1342,7 @@ def key_reference() -> str:
         "`python -c \"from coupling.scene import key_reference; print(key_reference(), "
         "end='')\" > docs/scenes.md`.",
         "",
-        "A scene is a TOML file with the sections `[scene]`, `[rain]`, `[hydro]`, "
+        "A scene is a TOML file with the sections `[scene]`, `[rain]`, `[soil]`, `[hydro]`, "
         "`[particles]`, `[dem]`, `[coupling]` and `[output]`. `scene.mode` is required: "
         "`\"coupled\"` and `\"first_trigger\"` need `[particles]` and `[dem]`, `\"hydro\"` "
         "must have neither. Unknown keys and values outside the ranges below are refused with "

@@ -312,6 +312,7 @@ class Core:
             self.theta = new
             self.f_prev = f0
             self.startup = 0
+        self.theta = self.pb.clip(self.theta)  # saturation bounds (problems.Soil), if any
         self.dt_prev = dt
         self.max_dt = max(self.max_dt, dt)
         self.tstar = t1s

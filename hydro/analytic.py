@@ -427,7 +427,29 @@ def refuses(problem, t_eval) -> str | None:
 # --------------------------------------------------------------------------------------------
 # public API
 # --------------------------------------------------------------------------------------------
+def _boundary_reason(problem) -> str | None:
+    """Why the series (eq. 5, and the Mittag-Leffler expansion of eq. 1) cannot take this
+    problem's boundary data, or None: they solve the paper's theta(0, t) = a t surface and
+    d + d_rate t bottom only, not a rain series nor data capped at saturation."""
+    if getattr(problem, "rain", None) is not None:
+        return ("the series solves the paper's a t surface only (a constant rain a for "
+                "rain_duration), not a rain series of several periods")
+    if problem.bounded:
+        cap = problem.capacity
+        if problem.a * problem.rain_duration > cap:
+            return (f"the series solves the paper's a t surface only, and a t reaches the "
+                    f"saturation capacity theta_s - theta_r = {cap:g} during the rain (the "
+                    "surface is capped there)")
+        if problem.d_rate > 0 or problem.d > cap:
+            return (f"the series solves the uncapped bottom d + d_rate t only, and it reaches "
+                    f"the saturation capacity theta_s - theta_r = {cap:g}")
+    return None
+
+
 def _fractal_reason(problem: FractalProblem) -> str | None:
+    why = _boundary_reason(problem)
+    if why is not None:
+        return why
     if not problem.constant_D:
         return "the Fourier solution needs a constant D (got a PowerLaw)"
     if not problem.deterministic:
@@ -438,6 +460,9 @@ def _fractal_reason(problem: FractalProblem) -> str | None:
 def applies(problem) -> str | None:
     """None if eq. (5) (corrected) solves ``problem``, else the reason."""
     if isinstance(problem, FractionalProblem):
+        why = _boundary_reason(problem)
+        if why is not None:
+            return why
         if problem.beta != 2:
             return "the fractional problem has an analytic solution here only for beta = 2"
         try:

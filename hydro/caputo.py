@@ -409,9 +409,9 @@ class Core:
         if self._source is not None:
             rhs += np.asarray(self._source(self.z[:nz], tn), dtype=float)
         new = u.copy()
-        new[-1] = self._bot_d + self._bot_r * tn
+        new[-1] = self.problem.bottom(tn)
         if rain:
-            new[0] = self._surf_a * tn
+            new[0] = self.problem.surface(tn)
             new[1:nz] = Minv @ (rhs[1:] + self.D * (self._c0 * new[0] + self._cL * new[-1]))
         else:
             new[:nz] = Minv @ (rhs + self.D * self._cL_r * new[-1])

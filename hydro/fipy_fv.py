@@ -325,7 +325,7 @@ class Core:
             state = 2.0 * self._be(state, t0 + 0.5 * h, 0.5 * h, raining) - state
             self.n_mid += 1
         self.since_restart += 1
-        self.cells = state
+        self.cells = state = self.pb.clip(state)  # saturation bounds (problems.Soil), if any
         self.tstar = t1
         self.theta = self._nodes(state, t1, raining)
 

@@ -5,17 +5,33 @@ Depth ``z`` runs from the surface (z = 0) to the bottom (z = L). Boundary data f
 After the rain (t > rain_duration) the surface becomes a no-flux boundary
 (``d theta / d z* = 0``): no water enters or leaves there and what infiltrated keeps
 redistributing downwards (docs/model.md, "After the rain").
+
+Two generalisations keep the paper's model as the default (both ``None``):
+
+- ``rain``: a :class:`hydro.rain.Rainfall` series. a t is read as the cumulative rain of a
+  constant intensity a, so the surface value is the cumulative rain R(t) of the series
+  (``theta(0, t) = R(t)``) until the rain ends for good (``rain_duration = rain.end``). A series
+  that is the paper's shorthand (one raining period from t = 0) is normalised to ``a`` and
+  ``rain_duration`` (``rain`` becomes None), so both spellings are the same problem.
+- ``soil``: a :class:`Soil` with the saturation bounds theta_r <= theta <= theta_s. The
+  column's theta is the water content above the residual theta_r (theta(z, 0) = 0: a column
+  at residual content), so it lies in [0, theta_s - theta_r] (:attr:`capacity`): the surface
+  value is min(R(t), capacity), the bottom value min(d + d_rate t, capacity), and the backends
+  clip theta to [0, capacity] after each step (:meth:`clip`: where the noise delta would drive
+  it out; deterministic columns stay inside by the maximum principle). Without ``soil``
+  (``capacity = inf``) nothing is clipped and every number is the paper's model's.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
 
 from .errors import ParameterError, Range
+from .rain import Rainfall
 
 _INF = math.inf
 
@@ -128,15 +144,47 @@ class Noise:
 
 
 @dataclass(frozen=True)
+class Soil:
+    """Saturation bounds of the water content: theta_r <= theta <= theta_s (volume fractions).
+
+    ``theta_r``: residual water content, in [0, 1); ``theta_s``: saturated water content, in
+    (0, 1] or inf (no bound), > theta_r. The problems' theta is measured from theta_r, so it
+    lies in [0, :attr:`capacity`] with capacity = theta_s - theta_r.
+    """
+
+    theta_r: float = 0.0
+    theta_s: float = _INF
+
+    RANGES: ClassVar[dict[str, Range]] = {"theta_r": Range(0, 1, hi_open=True),
+                                          "theta_s": Range(0, 1, lo_open=True)}
+    """The range of each parameter (theta_s: inf is allowed too, meaning no bound)."""
+
+    def __post_init__(self) -> None:
+        for name in self.RANGES:
+            check_parameter("Soil", name, getattr(self, name))
+        if not self.theta_r < self.theta_s:
+            allowed = f"< theta_s = {self.theta_s!r}"
+            raise ParameterError(f"theta_r={self.theta_r!r} is invalid: theta_r must be "
+                                 f"{allowed}", "Soil", "theta_r", self.theta_r, allowed)
+
+    @property
+    def capacity(self) -> float:
+        """theta_s - theta_r: the largest water content above the residual (inf: unbounded)."""
+        return self.theta_s - self.theta_r
+
+
+@dataclass(frozen=True)
 class _Problem:
     L: float
     D: float | PowerLaw
     alpha: float
     beta: float
-    a: float
+    a: float = 0.0  # 0: no rain (or a rain series given as ``rain``)
     d: float = 0.0
     d_rate: float = 0.0
     rain_duration: float = math.inf
+    rain: Rainfall | None = field(default=None, kw_only=True)
+    soil: Soil | None = field(default=None, kw_only=True)
 
     RANGES: ClassVar[dict[str, Range]] = {
         "L": Range(0, _INF, lo_open=True, hi_open=True),
@@ -153,23 +201,72 @@ class _Problem:
 
     def _validate(self) -> None:
         owner = type(self).__name__
+        self._normalise_rain(owner)
+        if self.soil is not None and not isinstance(self.soil, Soil):
+            _check(owner, "soil", self.soil, False, "a hydro.problems.Soil or None")
         for name in self.RANGES:
             v = getattr(self, name)
             if not (name == "D" and isinstance(v, PowerLaw)):
                 check_parameter(owner, name, v)
 
+    def _normalise_rain(self, owner: str) -> None:
+        """A rain series replaces ``a`` and ``rain_duration``: the shorthand series becomes
+        them (rain=None), any other sets ``rain_duration`` to its end."""
+        rain = self.rain
+        if rain is None:
+            return
+        if not isinstance(rain, Rainfall):
+            _check(owner, "rain", rain, False, "a hydro.rain.Rainfall or None")
+        # (rain_duration = rain.end is what this sets: dataclasses.replace passes it back)
+        if self.a != 0 or self.rain_duration not in (math.inf, rain.end):
+            allowed = "None when a or rain_duration is given (give a and rain_duration, or rain)"
+            raise ParameterError(f"rain={rain!r} is invalid: rain must be {allowed}", owner,
+                                 "rain", rain, allowed)
+        const = rain.as_constant()
+        if const is not None:
+            object.__setattr__(self, "a", const[0])
+            object.__setattr__(self, "rain_duration", const[1])
+            object.__setattr__(self, "rain", None)
+        else:
+            object.__setattr__(self, "rain_duration", rain.end)
+
+    # --- saturation bounds ---------------------------------------------------------------
+    @property
+    def capacity(self) -> float:
+        """theta_s - theta_r of the soil, the upper bound of theta (inf without ``soil``)."""
+        return _INF if self.soil is None else self.soil.capacity
+
+    @property
+    def bounded(self) -> bool:
+        """True if theta is bounded by a finite saturation (``soil.theta_s < inf``)."""
+        return math.isfinite(self.capacity)
+
+    def clip(self, theta: np.ndarray) -> np.ndarray:
+        """theta clipped to [0, capacity] (theta_r <= theta_r + theta <= theta_s); ``theta``
+        itself, untouched, when the problem is not :attr:`bounded`."""
+        if not self.bounded:
+            return theta
+        return np.clip(theta, 0.0, self.capacity)
+
     # --- boundary data (physical time t) -------------------------------------------------
     def raining(self, t: float) -> bool:
-        """True while the surface carries the Dirichlet rain condition theta(0, t) = a t."""
+        """True while the surface carries the Dirichlet rain condition theta(0, t) = R(t)."""
         return t <= self.rain_duration
 
+    def cumulative_rain(self, t: float) -> float:
+        """R(t): a min(t, rain_duration) (the paper's eq. 3), or the series' cumulative rain."""
+        if self.rain is None:
+            return self.a * min(t, self.rain_duration)
+        return self.rain.cumulative(min(t, self.rain_duration))
+
     def surface(self, t: float) -> float:
-        """Surface value a*t during the rain (only meaningful while ``raining(t)``)."""
-        return self.a * min(t, self.rain_duration)
+        """Surface value min(R(t), capacity) during the rain: a t for the paper's constant
+        rain (eq. 3), only meaningful while ``raining(t)``."""
+        return min(self.cumulative_rain(t), self.capacity)
 
     def bottom(self, t: float) -> float:
-        """Bottom value theta(L, t) = d + d_rate t."""
-        return self.d + self.d_rate * t
+        """Bottom value theta(L, t) = min(d + d_rate t, capacity)."""
+        return min(self.d + self.d_rate * t, self.capacity)
 
     def diffusivity(self, z: np.ndarray) -> np.ndarray:
         """D(z) on physical depth z (constant D broadcast)."""
@@ -237,7 +334,7 @@ Problem = FractalProblem | FractionalProblem
 
 OWNERS: dict[str, type] = {"FractalProblem": FractalProblem,
                            "FractionalProblem": FractionalProblem, "PowerLaw": PowerLaw,
-                           "Noise": Noise}
+                           "Noise": Noise, "Soil": Soil}
 """The classes that raise :class:`~hydro.errors.ParameterError`, by the ``owner`` it names."""
 
 
@@ -246,5 +343,9 @@ def check_parameter(owner: str, name: str, value: object) -> None:
     ``OWNERS[owner].RANGES[name]``); raises the :class:`~hydro.errors.ParameterError` the class
     would raise (``check_parameter("FractalProblem", "alpha", 1.5)``)."""
     r = OWNERS[owner].RANGES[name]  # type: ignore[attr-defined]
+    if owner == "Soil" and name == "theta_s":  # inf: no saturation bound
+        if not (_number(value) and value == _INF):
+            _check_range(owner, name, value, r, " or inf")
+        return
     _check_range(owner, name, value, r, " or a PowerLaw" if name == "D" and owner != "PowerLaw"
                  else "")

@@ -317,7 +317,7 @@ class Core:
             theta[I] = lu.solve(b[I] - (AID @ xd)[:, None])
             theta[D] = xd[:, None]
             self.n_cn += 1
-        self.theta = theta
+        self.theta = self.pb.clip(theta)  # saturation bounds (problems.Soil), if any
         self.f_old = f
         self.since_restart += 1
         self.tstar = t1

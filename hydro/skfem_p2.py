@@ -328,7 +328,7 @@ class Core:
             u = self._solve(sys_, b, self._boundary(t1, raining))
             self.n_bdf2 += 1
         self.u_prev = self.u
-        self.u = u
+        self.u = self.pb.clip(u)  # saturation bounds (problems.Soil), if any
         self.h_prev = h
         self.since_restart += 1
         self.tstar = t1

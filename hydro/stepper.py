@@ -180,7 +180,7 @@ class Stepper:
     @property
     def theta(self) -> np.ndarray:
         """(ncol, nz+1) current water content k * theta (eq. (8))."""
-        return self.k[:, None] * self.base_theta.T
+        return self.problem.clip(self.k[:, None] * self.base_theta.T)  # <= soil capacity
 
     def stats(self) -> dict:
         """The backend's own statistics (first core's) and the step count."""
@@ -251,7 +251,7 @@ class Stepper:
         exact_at = getattr(self._cores[0], "theta_at", None)
         if exact_at is not None and not self.noisy:
             # an exact backend sums its series at the depths asked: no interpolation error
-            return self.k[column] * exact_at(depth)
+            return self.problem.clip(self.k[column] * exact_at(depth))
         zs = np.power(np.clip(depth, 0.0, pb.L), self.power)
         nz = self._z.size - 1
         pos = np.clip(zs / self._h, 0.0, nz)
@@ -260,7 +260,7 @@ class Stepper:
         th = self.base_theta
         c = column if self.noisy else np.zeros_like(column)
         val = (1.0 - w) * th[j, c] + w * th[j + 1, c]
-        return self.k[column] * val
+        return self.problem.clip(self.k[column] * val)  # k theta <= soil capacity (eq. 8)
 
     # --- checkpointing -----------------------------------------------------------------------
     def state(self) -> dict:
