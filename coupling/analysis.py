@@ -988,6 +988,35 @@ def section_segregation(run: RunData, out: Path) -> Section:
     return s
 
 
+def section_water_content(run: RunData, out: Path) -> Section:
+    """theta(z, t) of one column (Figs. 6, 12): the column with the median k of eq. (8)."""
+    from . import figures
+
+    s = Section("water_content", "Water content of a column", "Figs. 6, 12")
+    path = run.run_dir / "columns.npz"
+    if not path.is_file():
+        return s.skip("no columns.npz")
+    with np.load(path) as f:
+        theta, t, z, k = f["theta"], f["t"], f["z"], f["k"]
+    if t.size < 2:
+        return s.skip("fewer than 2 column frames")
+    i_col = int(np.argsort(k)[k.size // 2])
+    # the curves span the rain and as long again after it (where the profile changes)
+    rain = run.summary.get("scene", {}).get("rain", {}).get("duration")
+    horizon = 2.0 * float(rain) if isinstance(rain, (int, float)) and rain > 0 else t[-1]
+    last = max(int(np.searchsorted(t, horizon, side="right")) - 1, 1)
+    picks = sorted(set(np.linspace(0, last, 8).round().astype(int).tolist()))
+    col = theta[:, i_col, :]
+    s.figures.append(figures.water_content(z, t, col, picks, f"column {i_col} (k = "
+                                           f"{k[i_col]:.3g})", out / "water_content.png"))
+    t_peak = t[int(col[:, 0].argmax())]
+    s.lines.append(f"Column {i_col} (median k = {_fmt(k[i_col])}): theta reaches "
+                   f"{_fmt(float(col.max()))} (at the surface at t = {_fmt(t_peak)}); "
+                   f"{t.size} frames, {z.size} nodes to depth {_fmt(float(z[-1]))}.")
+    s.numbers.update(column=i_col, k=float(k[i_col]), theta_max=float(col.max()))
+    return s
+
+
 def section_factor_of_safety(run: RunData, out: Path) -> Section:
     """The factor of safety per column (coupling.safety, eqs. 7-9 at rest under gravity and
     water): when each column first drops below 1, against the particles' first triggers."""
@@ -1046,6 +1075,7 @@ SECTIONS: tuple[Callable[[RunData, Path], Section], ...] = (
     section_mean_velocity,
     section_velocity_components,
     section_segregation,
+    section_water_content,
     section_factor_of_safety,
 )
 

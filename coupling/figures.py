@@ -420,3 +420,27 @@ def factor_of_safety(xy: np.ndarray, t_fail: np.ndarray, t_trig: np.ndarray | No
     a3.legend(fontsize=7)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def water_content(z: np.ndarray, t: np.ndarray, theta_col: np.ndarray, picks: Sequence[int],
+                  col_label: str, path: Path) -> Path:
+    """Water content of one column (Figs. 6, 12): left, theta(z) at successive times (one curve
+    each, later times further right); right, theta over depth and time as a map."""
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.8))
+    cmap = plt.get_cmap("Blues")
+    for n, i in enumerate(picks):
+        a1.plot(theta_col[i], z, color=cmap(0.3 + 0.7 * n / max(len(picks) - 1, 1)), lw=1.2,
+                label=f"t = {t[i]:.3g}")
+    a1.invert_yaxis()
+    a1.set_xlabel("water content theta")
+    a1.set_ylabel("depth z [model units]")
+    a1.set_title(f"theta(z) at successive times, {col_label}")
+    a1.legend(fontsize=7, ncol=2)
+    im = a2.pcolormesh(t, z, theta_col.T, shading="auto", cmap="Blues")
+    a2.invert_yaxis()
+    fig.colorbar(im, ax=a2, label="theta")
+    a2.set_xlabel(TIME_LABEL)
+    a2.set_ylabel("depth z [model units]")
+    a2.set_title("theta over depth and time")
+    fig.tight_layout()
+    return _save(fig, path)

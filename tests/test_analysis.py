@@ -262,10 +262,11 @@ def test_analyze_synthetic_run_writes_every_figure(tmp_path: Path) -> None:
         if p.suffix == ".png":
             assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     report = (run / "analysis" / "report.md").read_text()
-    # every section of the paper's figures runs; the synthetic run has no column record, so
-    # only the factor-of-safety section (from columns.npz) says why it is skipped
+    # every section of the paper's particle figures runs; the synthetic run has no column
+    # record, so only the sections drawn from columns.npz (water content, factor of safety)
+    # say why they are skipped
     skipped = [ln for ln in report.splitlines() if "Skipped" in ln]
-    assert skipped == ["**Skipped:** no columns.npz."], skipped
+    assert skipped == ["**Skipped:** no columns.npz."] * 2, skipped
     num = json.loads((run / "analysis" / "analysis.json").read_text())
     sec = num["sections"]
     # the synthetic mean velocity is eq. 19 per particle: the model must be close at the end

@@ -96,6 +96,6 @@ def test_analyze_draws_the_factor_of_safety(tmp_path, monkeypatch):
 
     monkeypatch.setattr(figures, "_save", check)
     names = {p.name for p in analysis.analyze(tmp_path / "r")}
-    assert "factor_of_safety.png" in names and not bad
+    assert {"factor_of_safety.png", "water_content.png"} <= names and not bad
     report = (tmp_path / "r" / "analysis" / "report.md").read_text()
     assert "1 of 1 columns drop below FS = 1" in report
