@@ -2,11 +2,13 @@
 
 from .problems import FractalProblem, FractionalProblem, Noise, PowerLaw
 from .result import Solution
+from .richards_problem import Gardner, RichardsProblem, VanGenuchten
 from .solve import METHODS, methods, solve
 from .stepper import Stepper
 
 __all__ = ["FractalProblem", "FractionalProblem", "Noise", "PowerLaw", "Solution", "METHODS",
-           "methods", "solve", "Stepper", "ColumnBatch"]
+           "methods", "solve", "Stepper", "ColumnBatch", "RichardsProblem", "VanGenuchten",
+           "Gardner"]
 
 
 def __getattr__(name: str):

@@ -29,6 +29,7 @@ METHODS: dict[str, str] = {
     "skfem": "hydro.skfem_fe",
     "skfem-p2": "hydro.skfem_p2",
     "caputo-abm": "hydro.caputo",
+    "richards": "hydro.richards",
 }
 
 
