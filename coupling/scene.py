@@ -354,11 +354,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "theta_r": _owned("float", 0.0, ("Soil", "theta_r"), "residual water content theta_r; "
                           "the column's theta is the water content above it (theta(z, 0) = 0), "
                           "so theta <= theta_s - theta_r"),
-        "theta_s": _owned("float", math.inf, ("Soil", "theta_s"), "saturated water content "
+        "theta_s": _owned("float", None, ("Soil", "theta_s"), "saturated water content "
                           "theta_s > theta_r: the surface (rain) and bottom values are capped at "
                           "theta_s - theta_r and the noise never drives theta out of "
-                          "[0, theta_s - theta_r]; inf: no bound (the paper's model)",
-                          inf=True),
+                          "[0, theta_s - theta_r]; none or inf: no bound (the paper's model)",
+                          inf=True, default_doc="none (no bound)"),
     },
     "hydro": {
         "equation": Key("str", "fractal", choices=("fractal", "fractional"),
@@ -845,6 +845,8 @@ def resolve(raw: dict, source: str = "") -> Scene:
     res["rain"] = _section(raw, "rain")
     _resolve_rain(res["rain"], raw.get("rain", {}), source)
     res["soil"] = _section(raw, "soil")
+    if res["soil"]["theta_s"] == math.inf:  # no bound: recorded as none (JSON has no inf)
+        res["soil"]["theta_s"] = None
     _check_mode_sections(raw, mode)
     h = res["hydro"] = _section(raw, "hydro")
     res["coupling"] = _section(raw, "coupling")
@@ -1226,9 +1228,10 @@ def _build_hydro(scene: Scene) -> None:
         kw = dict(rain=_rainfall(rain))
     kw.update(L=h["L"], D=D, alpha=h["alpha"], beta=h["beta"], d=h["d"], d_rate=h["d_rate"])
     soil = scene.resolved["soil"]
-    if soil["theta_r"] != 0 or soil["theta_s"] != math.inf:
+    if soil["theta_r"] != 0 or soil["theta_s"] is not None:
         try:
-            kw["soil"] = hydro.problems.Soil(soil["theta_r"], soil["theta_s"])
+            kw["soil"] = hydro.problems.Soil(soil["theta_r"], math.inf if soil["theta_s"] is None
+                                             else soil["theta_s"])
         except ValueError as err:
             raise _refusal(err, "soil") from err
     try:

@@ -243,7 +243,8 @@ def test_scene_periods_inline_and_from_a_file(tmp_path):
     # the defaults are the paper's: nothing new in the problem
     d = _scene("a = 1.0\nduration = 0.5")
     assert d.problem.rain is None and d.problem.soil is None
-    assert d.resolved["soil"] == {"theta_r": 0.0, "theta_s": math.inf}
+    assert d.resolved["soil"] == {"theta_r": 0.0, "theta_s": None}
+    assert _scene("a = 1.0", "theta_s = inf").resolved["soil"]["theta_s"] is None
 
 
 @pytest.mark.parametrize("rain, soil, match", [
