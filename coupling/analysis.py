@@ -1122,7 +1122,10 @@ def analyze(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path
     reported without stopping the others.
     """
     from .rundir import RunDirLock
+    from .sweep_analysis import analyze_sweep, is_sweep_dir
 
+    if is_sweep_dir(run_dir):  # a sweep folder (rainslide sweep): Figs. 19-23
+        return analyze_sweep(run_dir, out_dir)
     run = load_run(run_dir)
     out = Path(out_dir) if out_dir is not None else run.run_dir / "analysis"
     # writing into the run directory: hold its lock (no run may write there meanwhile)

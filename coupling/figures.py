@@ -444,3 +444,71 @@ def water_content(z: np.ndarray, t: np.ndarray, theta_col: np.ndarray, picks: Se
     a2.set_title("theta over depth and time")
     fig.tight_layout()
     return _save(fig, path)
+
+
+# ------------------------------------------------------------------------------------------
+# sweeps (Figs. 19-23): a result against a varied key, one curve per group, power-law fits
+# ------------------------------------------------------------------------------------------
+def _tick_value(v: float, _pos: int | None = None) -> str:
+    return f"{v:.3g}"
+
+
+def _log_ticks(axis, lo: float, hi: float) -> None:
+    """Readable, non-overlapping tick labels of a log axis spanning [lo, hi] (lo > 0)."""
+    decades = float(np.log10(hi / lo)) if hi > lo else 0.0
+    if decades < 1.0:  # less than a decade: a few plain values
+        ticks = [t for t in matplotlib.ticker.MaxNLocator(4).tick_values(lo, hi)
+                 if lo * (1 - 1e-9) <= t <= hi * (1 + 1e-9) and t > 0]
+        if len(ticks) < 2:
+            ticks = [lo, hi]
+        axis.set_major_locator(matplotlib.ticker.FixedLocator(ticks))
+    else:
+        subs = (1.0, 2.0, 5.0) if decades <= 3.0 else (1.0,)
+        axis.set_major_locator(matplotlib.ticker.LogLocator(base=10.0, subs=subs, numticks=8))
+    axis.set_major_formatter(matplotlib.ticker.FuncFormatter(_tick_value))
+    axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+
+
+def sweep_curves(curves: Sequence, path: Path, x_label: str, y_label: str,
+                 title: str = "") -> Path:
+    """A sweep result against a varied key (Figs. 19-23): one marker colour per curve.
+
+    ``curves`` are :class:`coupling.sweep_analysis.Curve` objects (``label``, ``x``, ``y`` and
+    the log-log ``line`` or ``None``). Log-log axes when every value is positive; each fitted
+    curve gets its power law ``y = c x^p`` (dashed) with the 95 % confidence band of the fit
+    (shaded) and ``p`` and R^2 in the legend, placed beside the axes.
+    """
+    from .sweep_analysis import loglog_band
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    allx = np.concatenate([np.asarray(c.x, dtype=float) for c in curves])
+    ally = np.concatenate([np.asarray(c.y, dtype=float) for c in curves])
+    log_x, log_y = bool(np.all(allx > 0)), bool(np.all(ally > 0))
+    loglog = log_x and log_y
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    ylo, yhi = float(ally.min()), float(ally.max())
+    for i, c in enumerate(curves):
+        col = colours[i % len(colours)]
+        label = c.label
+        if c.line is not None:
+            label += f": p = {c.line.slope:.3g}, R² = {c.line.r2:.4f}"
+        ax.plot(c.x, c.y, "o", color=col, ms=5, label=label)
+        if c.line is not None:
+            xs = np.geomspace(float(np.min(c.x)), float(np.max(c.x)), 100)
+            lo, hi = loglog_band(c.line, xs)
+            if np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)):
+                ax.fill_between(xs, lo, hi, color=col, alpha=0.2, lw=0)
+                ylo, yhi = min(ylo, float(lo.min())), max(yhi, float(hi.max()))
+            ax.plot(xs, c.line(xs), "--", color=col, lw=1.2)
+    if loglog:
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        _log_ticks(ax.xaxis, float(allx.min()), float(allx.max()))
+        _log_ticks(ax.yaxis, ylo, yhi)
+    ax.set_xlabel(x_label)
+    ax.set_ylabel(y_label)
+    ax.set_title(title or f"{y_label} vs {x_label}", fontsize=10)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, borderaxespad=0.0)
+    ax.grid(True, which="major", alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, path)
