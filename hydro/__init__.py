@@ -1,6 +1,7 @@
 """1D infiltration of rain into a soil column: eq. (1) (fractional) and eq. (2) (fractal)."""
 
-from .problems import FractalProblem, FractionalProblem, Noise, PowerLaw
+from .problems import FractalProblem, FractionalProblem, Noise, PowerLaw, Soil
+from .rain import Rainfall, read_rainfall_csv
 from .result import Solution
 from .richards_problem import Gardner, RichardsProblem, VanGenuchten
 from .solve import METHODS, methods, solve
@@ -8,7 +9,7 @@ from .stepper import Stepper
 
 __all__ = ["FractalProblem", "FractionalProblem", "Noise", "PowerLaw", "Solution", "METHODS",
            "methods", "solve", "Stepper", "ColumnBatch", "RichardsProblem", "VanGenuchten",
-           "Gardner"]
+           "Gardner", "Soil", "Rainfall", "read_rainfall_csv"]
 
 
 def __getattr__(name: str):
