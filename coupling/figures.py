@@ -457,8 +457,13 @@ def _log_ticks(axis, lo: float, hi: float) -> None:
     """Readable, non-overlapping tick labels of a log axis spanning [lo, hi] (lo > 0)."""
     decades = float(np.log10(hi / lo)) if hi > lo else 0.0
     if decades < 1.0:  # less than a decade: a few plain values
-        ticks = [t for t in matplotlib.ticker.MaxNLocator(4).tick_values(lo, hi)
-                 if lo * (1 - 1e-9) <= t <= hi * (1 + 1e-9) and t > 0]
+        cand = [t for t in matplotlib.ticker.MaxNLocator(7, steps=[1, 2, 5, 10]).tick_values(lo, hi)
+                if lo * (1 - 1e-9) <= t <= hi * (1 + 1e-9) and t > 0]
+        ticks: list[float] = []
+        gap = max(float(np.log10(hi / lo)), 1e-12) / 6.0  # spaced on the log axis
+        for t in cand:
+            if not ticks or np.log10(t / ticks[-1]) >= gap:
+                ticks.append(float(t))
         if len(ticks) < 2:
             ticks = [lo, hi]
         axis.set_major_locator(matplotlib.ticker.FixedLocator(ticks))

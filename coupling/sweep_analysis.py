@@ -226,15 +226,16 @@ def analyze_sweep(sweep_dir: str | Path, out_dir: str | Path | None = None) -> l
                          f"their values for {len(done)} points; one curve through all.")
             lines.append("")
         table = ["| quantity | curve | n | exponent p | c | R^2 |", "|---|---|---|---|---|---|"]
+        not_drawn: list[str] = []
         for q in quantities:
             vals = [(_num(r.get(x_key)), _num(r.get(q)), r) for r in done]
             vals = [(x, y, r) for x, y, r in vals if y is not None and math.isfinite(y)]
             if not vals:
-                lines.append(f"- {q} vs {x_key}: no finite values, not drawn.")
+                not_drawn.append(f"- {q}: no finite values, not drawn.")
                 continue
             ys = {y for _, y, _ in vals}
             if len(ys) == 1:
-                lines.append(f"- {q} vs {x_key}: constant ({_fmt(ys.pop())}), not drawn.")
+                not_drawn.append(f"- {q}: constant ({_fmt(ys.pop())}), not drawn.")
                 continue
             curves: list[Curve] = []
             for c in (combos if grouped else [None]):
@@ -270,6 +271,8 @@ def analyze_sweep(sweep_dir: str | Path, out_dir: str | Path | None = None) -> l
                     table.append(f"| {q} | {cv.label} | {cv.x.size} | {s['exponent']:.4g} "
                                  f"± {s['exponent_err']:.2g} | {s['prefactor']:.4g} | "
                                  f"{s['r2']:.4f} |")
+        if not_drawn:
+            lines += [*not_drawn, ""]
         if len(table) > 2:
             lines += ["Least-squares power-law fits y = c x^p on log-log axes (exponent ± its "
                       "standard error; the shaded band: 95 % confidence band of the fit).", "",
