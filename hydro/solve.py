@@ -169,9 +169,11 @@ def solve(problem: FractalProblem | FractionalProblem, t_end: float, method: str
     ``0 < dt <= t_end`` and ``t_end/dt <= MAX_STEPS``, ``t_eval``) or a backend that does not
     apply or would be too costly at these output times (``refuses``).
     """
-    if not isinstance(problem, (FractalProblem, FractionalProblem)):
-        raise ValueError(f"problem={problem!r} is invalid: expected FractalProblem or "
-                         "FractionalProblem")
+    from .richards_problem import RichardsProblem
+
+    if not isinstance(problem, (FractalProblem, FractionalProblem, RichardsProblem)):
+        raise ValueError(f"problem={problem!r} is invalid: expected FractalProblem, "
+                         "FractionalProblem or RichardsProblem")
     backend = _backend(method)
     _check_arguments(t_end, nz, dt, t_eval)
     why = backend.applies(problem)

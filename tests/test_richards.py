@@ -235,3 +235,19 @@ def test_state_round_trip_is_bit_identical(noise):
     assert np.array_equal(straight.theta, resumed.theta)
     assert straight.stats() == resumed.stats()
     assert straight.base_theta.shape[1] == (3 if noise else 1)
+
+
+def test_solve_drives_richards_like_the_stepper():
+    """hydro.solve takes a RichardsProblem: its one loop over the core gives the Stepper's
+    profiles at the output times (both land exactly on them)."""
+    from hydro.richards_problem import Gardner, RichardsProblem
+
+    pb = RichardsProblem(L=1.0, soil=Gardner(theta_r=0.05, theta_s=0.45, alpha=2.0, Ks=1.0),
+                         h0=-1.0, rain=[(0.0, 0.5), (0.2, 0.0)])
+    assert hydro.methods(pb) == ["richards"]
+    sol = hydro.solve(pb, 0.3, method="richards", nz=20, dt=0.01, t_eval=[0.1, 0.3])
+    st = hydro.Stepper("richards", pb, ncol=1, nz=20, dt=0.01)
+    for i, t in enumerate((0.1, 0.3)):
+        st.advance(t)
+        np.testing.assert_allclose(sol.theta[i], st.theta[0], rtol=0, atol=1e-12)
+    assert np.all((sol.theta >= 0.05 - 1e-12) & (sol.theta <= 0.45 + 1e-12))
