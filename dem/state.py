@@ -5,12 +5,17 @@ A kernel receives ``st`` (:data:`State`: the particles' arrays), ``nl`` (:data:`
 the list and its rebuild scratch) and ``pm`` (:data:`Params`: the real parameters and the
 switches of :mod:`dem.params`) as Taichi argument packs of ndarrays, and passes them on to
 its funcs as templates; a func reads ``st.pos[p, i]``.  A new per-particle quantity is one row
-of :data:`STATE_ARRAYS` (:class:`dem.Simulation` allocates, names, uploads-zero and counts the
-memory of every row) and its use in the funcs; no signature changes.
+of :data:`STATE_ARRAYS` (:class:`dem.Simulation` allocates every row zero-filled as
+``sim._<name>``, packs it and counts its bytes) and its use in the funcs; no signature
+changes.  Inside a func an array member is aliased with ``ti.static`` (``pos = ti.static(st.pos)``;
+a plain assignment would try to copy it).
 
-Argument packs cost nothing per step: the serial and threads paths run many steps in one call
-and the data pointers are loaded once per kernel (measured against the flat ndarray arguments,
-docs/model.md (dem), "Performance design and profile").
+Measured against the flat ndarray arguments of the single-module version (8975f29): the same
+bits, the same compile time per kernel, the same time per step at N = 3000 and 3e5 (the data
+pointers are loaded once per call); each launch costs ~0.1 ms more in Taichi's Python
+argument walk (step(1) at N = 90: 1.30 -> 1.42 ms), which only a one-step-per-call loop sees.
+Locals of a kernel must not share a member's name (Taichi registers pack members as kernel
+arguments): the paths alias ``nl.mask`` as ``hmask`` etc.
 """
 
 from __future__ import annotations
