@@ -18,7 +18,10 @@ LOG_EVERY_S = 10.0  # seconds between progress lines when stderr is not a termin
 
 class _Progress:
     """Progress of a run: a tqdm bar on a terminal, else one line every LOG_EVERY_S seconds
-    (a batch log gets readable lines, not carriage-return updates)."""
+    (a batch log gets readable lines, not carriage-return updates). Subclasses name the unit
+    and word the postfix and the line."""
+
+    unit = "step"
 
     def __init__(self, total: int, disable: bool, stream=None):
         self.total = total
@@ -31,35 +34,42 @@ class _Progress:
         if not disable and self.tty:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, unit="step", dynamic_ncols=True, smoothing=0.1,
+            self.bar = tqdm(total=total, unit=self.unit, dynamic_ncols=True, smoothing=0.1,
                             file=self.stream)
 
-    def __call__(self, step: int, total: int, info: dict) -> None:
+    def postfix(self, info: dict) -> dict:
+        return {"mobile": info["n_mobile"]} if "n_mobile" in info else {}
+
+    def line(self, n: int, total: int, info: dict, rate: float) -> str:
+        left = f", about {(total - n) / rate:.0f} s left" if rate > 0 else ""
+        mob = f", {info['n_mobile']} mobile" if "n_mobile" in info else ""
+        speed = f", {rate:.0f} steps/s" if rate > 0 else ""
+        return (f"rainslide: step {n}/{total} ({100 * n / max(total, 1):.1f} %)"
+                f"{speed}{mob}{left}")
+
+    def __call__(self, n: int, total: int, info: dict) -> None:
         if self.disable:
             return
         now = time.monotonic()
         if self.first is None:
-            self.first = (step, now)
+            self.first = (n, now)
             if self.bar is not None:
-                self.bar.n = self.bar.last_print_n = step
+                self.bar.n = self.bar.last_print_n = n
                 self.bar.start_t = time.time()
                 self.bar.refresh()
         if self.bar is not None:
-            if step > self.bar.n:
-                self.bar.update(step - self.bar.n)
-            if "n_mobile" in info:
-                self.bar.set_postfix(mobile=info["n_mobile"], refresh=False)
+            if n > self.bar.n:
+                self.bar.update(n - self.bar.n)
+            post = self.postfix(info)
+            if post:
+                self.bar.set_postfix(**post, refresh=False)
             return
-        if now - self.last_line < LOG_EVERY_S and step < total:
+        if now - self.last_line < LOG_EVERY_S and n < total:
             return
         self.last_line = now
-        s0, t0 = self.first
-        rate = (step - s0) / (now - t0) if now > t0 and step > s0 else math.nan
-        left = f", about {(total - step) / rate:.0f} s left" if rate > 0 else ""
-        mob = f", {info['n_mobile']} mobile" if "n_mobile" in info else ""
-        speed = f", {rate:.0f} steps/s" if rate > 0 else ""
-        print(f"rainslide: step {step}/{total} ({100 * step / max(total, 1):.1f} %)"
-              f"{speed}{mob}{left}", file=self.stream, flush=True)
+        n0, t0 = self.first
+        rate = (n - n0) / (now - t0) if now > t0 and n > n0 else math.nan
+        print(self.line(n, total, info, rate), file=self.stream, flush=True)
 
     def close(self) -> None:
         if self.bar is not None:
@@ -186,51 +196,20 @@ def _cmd_scenes(args) -> int:
     return EXIT_OK
 
 
-class _SweepProgress:
+class _SweepProgress(_Progress):
     """Progress of a sweep over its points: a tqdm bar (done, running, failed in the postfix,
     time left) on a terminal, else one line every LOG_EVERY_S seconds."""
 
-    def __init__(self, total: int, disable: bool, stream=None):
-        self.total = total
-        self.stream = stream if stream is not None else sys.stderr
-        self.disable = disable
-        self.bar = None
-        self.first: tuple[int, float] | None = None
-        self.last_line = -math.inf
-        if not disable and bool(getattr(self.stream, "isatty", lambda: False)()):
-            from tqdm import tqdm
+    unit = "point"
 
-            self.bar = tqdm(total=total, unit="point", dynamic_ncols=True, smoothing=0.1,
-                            file=self.stream)
+    def postfix(self, info: dict) -> dict:
+        return {"running": info.get("running", 0), "failed": info.get("failed", 0)}
 
-    def __call__(self, done: int, total: int, info: dict) -> None:
-        if self.disable:
-            return
-        now = time.monotonic()
-        if self.first is None:
-            self.first = (done, now)
-            if self.bar is not None:
-                self.bar.n = self.bar.last_print_n = done
-                self.bar.start_t = time.time()
-        if self.bar is not None:
-            if done > self.bar.n:
-                self.bar.update(done - self.bar.n)
-            self.bar.set_postfix(running=info.get("running", 0), failed=info.get("failed", 0))
-            return
-        if now - self.last_line < LOG_EVERY_S and done < total:
-            return
-        self.last_line = now
-        d0, t0 = self.first
-        rate = (done - d0) / (now - t0) if now > t0 and done > d0 else math.nan
+    def line(self, done: int, total: int, info: dict, rate: float) -> str:
         left = f", about {(total - done) / rate:.0f} s left" if rate > 0 and done < total \
             else ""
-        print(f"rainslide sweep: {done}/{total} points ({100 * done / max(total, 1):.1f} %), "
-              f"{info.get('running', 0)} running, {info.get('failed', 0)} failed{left}",
-              file=self.stream, flush=True)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
+        return (f"rainslide sweep: {done}/{total} points ({100 * done / max(total, 1):.1f} %), "
+                f"{info.get('running', 0)} running, {info.get('failed', 0)} failed{left}")
 
 
 def _cmd_sweep(args) -> int:

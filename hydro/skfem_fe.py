@@ -79,7 +79,16 @@ def assemble(problem: FractalProblem, zstar: np.ndarray, intorder: int = 4
     import skfem
 
     mesh = skfem.MeshLine(np.asarray(zstar, dtype=float))
-    basis = skfem.Basis(mesh, skfem.ElementLineP1(), intorder=intorder)
+    return weighted_matrices(problem, skfem.Basis(mesh, skfem.ElementLineP1(),
+                                                  intorder=intorder))
+
+
+def weighted_matrices(problem: FractalProblem, basis
+                      ) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix, np.ndarray]:
+    """``(M, K, P, z_qp)`` of eq. (2) divided by D on a scikit-fem ``basis`` in z* (P1 here,
+    P2 in :mod:`hydro.skfem_p2`): see :func:`assemble`."""
+    import skfem
+
     zs_qp = basis.global_coordinates().value[0]  # (nelems, nqp), strictly inside elements
     z_qp = np.power(zs_qp, 2.0 / problem.beta)
     inv_d = 1.0 / problem.diffusivity(z_qp)

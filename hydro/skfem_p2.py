@@ -59,6 +59,7 @@ from scipy.sparse.linalg import splu
 
 from .grid import to_t
 from .problems import FractalProblem, FractionalProblem, Noise
+from .skfem_fe import weighted_matrices
 
 log = logging.getLogger(__name__)
 
@@ -89,38 +90,14 @@ def assemble(problem: FractalProblem, zstar: np.ndarray
     import skfem
 
     zstar = np.asarray(zstar, dtype=float)
-    mesh = skfem.MeshLine(zstar)
-    basis = skfem.Basis(mesh, skfem.ElementLineP2(), intorder=INTORDER)
-    zs_qp = basis.global_coordinates().value[0]  # (nelems, nqp), strictly inside the cells
-    z_qp = np.power(zs_qp, 2.0 / problem.beta)
-    inv_d = 1.0 / problem.diffusivity(z_qp)
-
-    @skfem.BilinearForm
-    def mass(u, v, w):
-        return w.inv_d * u * v
-
-    @skfem.BilinearForm
-    def stiffness(u, v, w):
-        return u.grad[0] * v.grad[0]
-
-    M = mass.assemble(basis, inv_d=inv_d).tocsr()
-    K = stiffness.assemble(basis).tocsr()
-    nel, nqp = zs_qp.shape
-    rows, cols, vals = [], [], []
-    qp_index = np.arange(nel * nqp).reshape(nel, nqp)
-    for i in range(basis.Nbfun):
-        phi = basis.basis[i][0].value  # (nelems, nqp)
-        rows.append(np.repeat(basis.element_dofs[i], nqp))
-        cols.append(qp_index.ravel())
-        vals.append((phi * basis.dx * inv_d).ravel())
-    P = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(basis.N, nel * nqp))
+    basis = skfem.Basis(skfem.MeshLine(zstar), skfem.ElementLineP2(), intorder=INTORDER)
+    M, K, P, z_qp = weighted_matrices(problem, basis)
     # vertices first, in the order of zstar (skfem numbers them so; made explicit here)
     perm = np.concatenate([basis.nodal_dofs[0], basis.interior_dofs[0]])
     if not np.allclose(basis.doflocs[0, basis.nodal_dofs[0]], zstar, rtol=0, atol=1e-12):
         raise RuntimeError("skfem numbered the P2 vertex dofs out of the order of zstar")
     M, K, P = M[perm][:, perm].tocsr(), K[perm][:, perm].tocsr(), P[perm].tocsr()
-    return M, K, P, z_qp.ravel()
+    return M, K, P, z_qp
 
 
 def check_noises(noises: object) -> list[Noise] | None:
