@@ -176,7 +176,25 @@ def check_noises(noises: object) -> list[Noise] | None:
     return list(noises)
 
 
-class Core:
+class FEData:
+    """The data of eq. (2) as an FE core needs them (P1 here, P2 in :mod:`hydro.skfem_p2`): the
+    noise load and the Dirichlet values; the core holds ``pb``, ``P``, ``_noise``, ``nn``,
+    ``ncol``."""
+
+    def _load(self, tstar: float) -> np.ndarray:
+        """The load int (delta/D) phi_i dz* of every column at t*, (dofs, ncol)."""
+        if self._noise is None:
+            return np.zeros((self.nn, self.ncol))
+        return self.P @ self._noise(float(to_t(self.pb, tstar)))
+
+    def _boundary(self, tstar: float, raining: bool) -> np.ndarray:
+        """(surface, bottom) while it rains, (bottom,) after: theta at the Dirichlet dofs."""
+        t = float(to_t(self.pb, tstar))
+        return np.array([self.pb.surface(t), self.pb.bottom(t)] if raining
+                        else [self.pb.bottom(t)])
+
+
+class Core(FEData):
     """The scikit-fem stepping core of eq. (2) for ``ncol`` base columns (:mod:`hydro.stepper`).
 
     ``theta`` (nz+1, ncol) nodal values, ``tstar`` the current t*. :meth:`step` is one step of
@@ -254,17 +272,6 @@ class Core:
                 "factorizations": len(self._built)}
 
     # --- data --------------------------------------------------------------------------------
-    def _load(self, tstar: float) -> np.ndarray:
-        """The load int (delta/D) phi_i dz* of every column at t*, (nz+1, ncol)."""
-        if self._noise is None:
-            return np.zeros((self.nn, self.ncol))
-        return self.P @ self._noise(float(to_t(self.pb, tstar)))
-
-    def _boundary(self, tstar: float, raining: bool) -> np.ndarray:
-        t = float(to_t(self.pb, tstar))
-        return np.array([self.pb.surface(t), self.pb.bottom(t)] if raining
-                        else [self.pb.bottom(t)])
-
     def _key(self, h: float, raining: bool) -> tuple:
         return (round(h, 14), (0, self.nn - 1) if raining else (self.nn - 1,))
 

@@ -57,9 +57,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-from .grid import to_t
 from .problems import FractalProblem, FractionalProblem, Noise
-from .skfem_fe import weighted_matrices
+from .skfem_fe import FEData, weighted_matrices
 
 log = logging.getLogger(__name__)
 
@@ -141,7 +140,7 @@ def _check_options(start: object, options: dict) -> None:
                          "done as two backward-Euler half steps after t = 0 and the rain end)")
 
 
-class Core:
+class Core(FEData):
     """The P2/BDF2 stepping core of eq. (2) for ``ncol`` base columns (:mod:`hydro.stepper`).
 
     ``u`` (2 nz + 1, ncol) all dofs, ``theta`` the (nz+1, ncol) vertex values (a view of
@@ -227,17 +226,6 @@ class Core:
                 "factorizations": len(self._built)}
 
     # --- data --------------------------------------------------------------------------------
-    def _load(self, tstar: float) -> np.ndarray:
-        """The load int (delta/D) phi_i dz* of every column at t*, (2 nz + 1, ncol)."""
-        if self._noise is None:
-            return np.zeros((self.nn, self.ncol))
-        return self.P @ self._noise(float(to_t(self.pb, tstar)))
-
-    def _boundary(self, tstar: float, raining: bool) -> np.ndarray:
-        t = float(to_t(self.pb, tstar))
-        return np.array([self.pb.surface(t), self.pb.bottom(t)] if raining
-                        else [self.pb.bottom(t)])
-
     def _key(self, h: float, w: float, raining: bool) -> tuple:
         return (round(h, 14), round(w, 12), bool(raining))
 
