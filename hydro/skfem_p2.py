@@ -58,7 +58,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from .problems import FractalProblem, FractionalProblem, Noise
-from .skfem_fe import FEData, weighted_matrices
+from .skfem_fe import FEData, check_noises, weighted_matrices
 
 log = logging.getLogger(__name__)
 
@@ -97,17 +97,6 @@ def assemble(problem: FractalProblem, zstar: np.ndarray
         raise RuntimeError("skfem numbered the P2 vertex dofs out of the order of zstar")
     M, K, P = M[perm][:, perm].tocsr(), K[perm][:, perm].tocsr(), P[perm].tocsr()
     return M, K, P, z_qp
-
-
-def check_noises(noises: object) -> list[Noise] | None:
-    """``noises`` as a list of :class:`hydro.Noise` (one per base column) or None; ValueError."""
-    if noises is None:
-        return None
-    if not isinstance(noises, (list, tuple)) or len(noises) == 0 or \
-            not all(isinstance(n, Noise) for n in noises):
-        raise ValueError(f"noises={noises!r} is invalid: noises must be None or a non-empty "
-                         "list of hydro.Noise (one per base column)")
-    return list(noises)
 
 
 class NoisePoints:

@@ -10,33 +10,14 @@ import signal
 
 import numpy as np
 import pytest
+from test_run import FRACTIONAL_HYDRO as FRACTIONAL_HYDRO_RUN
 from test_run import _files_equal, tiny
 
 import hydro
 from coupling.run import run
 from coupling.scene import loads_scene
 
-FRACTIONAL_HYDRO = """
-[scene]
-mode = "hydro"
-[rain]
-a = 1.0
-duration = 0.5
-[hydro]
-equation = "fractional"
-alpha = 0.8
-beta = 1.8
-D = 1.0
-L = 3.0
-nz = 16
-dt = 0.01
-t_end = 1.0
-k_sigma = 0.2
-columns = [2, 2]
-[output]
-columns_every = 10
-checkpoint_interval = 20
-"""
+FRACTIONAL_HYDRO = FRACTIONAL_HYDRO_RUN + "checkpoint_interval = 20\n"
 
 FRACTAL_HYDRO = FRACTIONAL_HYDRO.replace('equation = "fractional"\n', "").replace(
     "beta = 1.8", "beta = 2.5").replace("alpha = 0.8", "alpha = 0.9")

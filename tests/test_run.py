@@ -46,6 +46,28 @@ columns_every = 50
 """
 
 
+FRACTIONAL_HYDRO = """
+[scene]
+mode = "hydro"
+[rain]
+a = 1.0
+duration = 0.5
+[hydro]
+equation = "fractional"
+alpha = 0.8
+beta = 1.8
+D = 1.0
+L = 3.0
+nz = 16
+dt = 0.01
+t_end = 1.0
+k_sigma = 0.2
+columns = [2, 2]
+[output]
+columns_every = 10
+"""
+
+
 def tiny(dem_extra: str = "", **replace) -> str:
     text = TINY.format(dem_extra=dem_extra)
     for k, v in replace.items():
@@ -297,27 +319,8 @@ columns_every = 100
 
 
 def test_fractional_scene_scales_one_caputo_column(tmp_path):
-    """Eq. (1) has no batch stepper: every column is k times one caputo-abm solve (eq. 8)."""
-    text = """
-[scene]
-mode = "hydro"
-[rain]
-a = 1.0
-duration = 0.5
-[hydro]
-equation = "fractional"
-alpha = 0.8
-beta = 1.8
-D = 1.0
-L = 3.0
-nz = 16
-dt = 0.01
-t_end = 1.0
-k_sigma = 0.2
-columns = [2, 2]
-[output]
-columns_every = 10
-"""
+    """Eq. (1) has no column noise: every column is k times one caputo-abm solve (eq. 8)."""
+    text = FRACTIONAL_HYDRO
     scene = loads_scene(text, "frac.toml")
     s = run(scene, tmp_path / "f")
     assert s["status"] == "completed"
