@@ -1,0 +1,296 @@
+"""ESRI ASCII grids (``.asc``): the terrain, soil-thickness and release-mask inputs (issue 14).
+
+The format TRIGRS, Scoops3D, ArcGIS and GDAL read and write::
+
+    ncols         4
+    nrows         3
+    xllcorner     500000.0        (or xllcenter: the centre of the lower-left cell)
+    yllcorner     4100000.0       (or yllcenter)
+    cellsize      10.0
+    NODATA_value  -9999           (optional)
+    z z z z                       (the northernmost row first, one row per line)
+    ...
+
+Header keys are case-insensitive and may come in any order. :func:`read_asc` returns a
+:class:`Grid` whose ``values`` are (nrows, ncols) float64 with **row 0 the southernmost**
+(the file's last row: the flip is done here) and NaN for NODATA; :func:`write_asc` writes the
+file back (north first, ``xllcorner``, NODATA for NaN) so that a round trip returns the same
+numbers bit for bit (values are written with ``repr``).
+
+Every refusal is a :class:`GridError` (a ``ValueError``) naming the file, the line (and for a
+value its row and column) and what is wrong: a malformed header (a missing, repeated, unknown
+or non-numeric key, corner and centre both given, a non-positive size), a row of the wrong
+length, a value that is not a number, a NaN or infinite value outside NODATA, too few or too
+many rows; :func:`check_same_grid` refuses a mask or thickness grid that does not lie on the
+terrain's grid.
+
+A grid is in the file's units (metres); :func:`height_field` turns a terrain grid into the
+particles' :class:`dem.terrain.HeightField` in model units (``scale`` metres per model unit).
+GeoTIFF is not read: ``rasterio`` is not installed on this project's machines (convert with
+``gdal_translate -of AAIGrid in.tif out.asc``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Grid", "GridError", "check_same_grid", "height_field", "read_asc", "write_asc"]
+
+DEFAULT_NODATA = -9999.0
+"""NODATA_value written for NaN cells when the grid has none of its own."""
+MAX_CELLS = 50_000_000
+"""Largest grid read (ncols x nrows): 400 MB of float64, far beyond a particle scene."""
+_KEYS = ("ncols", "nrows", "xllcorner", "xllcenter", "yllcorner", "yllcenter", "cellsize",
+         "nodata_value")
+
+
+class GridError(ValueError):
+    """An unusable grid file: the message names the file, where (line, row, column) and what
+    is wrong."""
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A raster on a regular square grid, in the file's units.
+
+    ``values`` (nrows, ncols) float64, row 0 = the southernmost row (lowest y), column 0 = the
+    westernmost (lowest x), NaN = NODATA. ``xll, yll`` = the lower-left *corner* of cell
+    (0, 0); ``nodata`` the NODATA_value of the file (``None``: the file had none).
+    """
+
+    values: np.ndarray
+    xll: float
+    yll: float
+    cellsize: float
+    nodata: float | None = None
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        v = np.asarray(self.values, dtype=np.float64)
+        if v.ndim != 2 or v.shape[0] < 1 or v.shape[1] < 1:
+            raise ValueError(f"values.shape={v.shape!r} is invalid: values must be "
+                             "(nrows, ncols) with nrows, ncols >= 1")
+        for name in ("xll", "yll", "cellsize"):
+            x = getattr(self, name)
+            if not (isinstance(x, (int, float, np.floating)) and math.isfinite(x)):
+                raise ValueError(f"{name}={x!r} is invalid: {name} must be a finite number")
+        if not self.cellsize > 0:
+            raise ValueError(f"cellsize={self.cellsize!r} is invalid: cellsize must be > 0")
+        if np.isinf(v).any():
+            raise ValueError("values is invalid: values must be finite or NaN (NODATA)")
+        object.__setattr__(self, "values", v)
+
+    @property
+    def nrows(self) -> int:
+        return int(self.values.shape[0])
+
+    @property
+    def ncols(self) -> int:
+        return int(self.values.shape[1])
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.nrows, self.ncols
+
+    @property
+    def x0(self) -> float:
+        """x of the centre of cell (0, 0)."""
+        return self.xll + 0.5 * self.cellsize
+
+    @property
+    def y0(self) -> float:
+        """y of the centre of cell (0, 0)."""
+        return self.yll + 0.5 * self.cellsize
+
+    @property
+    def name(self) -> str:
+        return self.source or "<grid>"
+
+    def centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """(x (ncols,), y (nrows,)) of the cell centres."""
+        return (self.x0 + self.cellsize * np.arange(self.ncols),
+                self.y0 + self.cellsize * np.arange(self.nrows))
+
+
+# ------------------------------------------------------------------------------------------
+def _number(text: str, where: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise GridError(f"{where}: {text!r} is not a number") from None
+
+
+def _header(lines: list[str], name: str) -> tuple[dict[str, float], int]:
+    """The header keys (lower case) -> value and the index of the first data line."""
+    head: dict[str, float] = {}
+    i = 0
+    while i < len(lines):
+        cells = lines[i].split()
+        if not cells:
+            i += 1
+            continue
+        key = cells[0].lower()
+        if key not in _KEYS:
+            try:
+                float(cells[0])
+            except ValueError:
+                raise GridError(f"{name}: line {i + 1}: unknown header key {cells[0]!r} "
+                                f"(an ESRI ASCII grid has ncols, nrows, xllcorner or "
+                                "xllcenter, yllcorner or yllcenter, cellsize, "
+                                "NODATA_value)") from None
+            break  # the first data row
+        if len(cells) != 2:
+            raise GridError(f"{name}: line {i + 1}: header line {lines[i].strip()!r} must be "
+                            f"'{cells[0]} VALUE'")
+        if key in head:
+            raise GridError(f"{name}: line {i + 1}: header key {cells[0]!r} given twice")
+        head[key] = _number(cells[1], f"{name}: line {i + 1}: header {cells[0]}")
+        i += 1
+    for k in ("ncols", "nrows", "cellsize"):
+        if k not in head:
+            raise GridError(f"{name}: malformed header: {k} is missing")
+    for axis in ("x", "y"):
+        corner, centre = f"{axis}llcorner", f"{axis}llcenter"
+        if corner in head and centre in head:
+            raise GridError(f"{name}: malformed header: both {corner} and {centre} given")
+        if corner not in head and centre not in head:
+            raise GridError(f"{name}: malformed header: {corner} (or {centre}) is missing")
+    for k in ("ncols", "nrows"):
+        v = head[k]
+        if not (math.isfinite(v) and v == int(v) and v >= 1):
+            raise GridError(f"{name}: malformed header: {k}={v!r} must be an integer >= 1")
+    cs = head["cellsize"]
+    if not (math.isfinite(cs) and cs > 0):
+        raise GridError(f"{name}: malformed header: cellsize={cs!r} must be a finite number > 0")
+    for k in ("xllcorner", "xllcenter", "yllcorner", "yllcenter", "nodata_value"):
+        if k in head and not math.isfinite(head[k]):
+            raise GridError(f"{name}: malformed header: {k}={head[k]!r} must be finite")
+    if head["ncols"] * head["nrows"] > MAX_CELLS:
+        raise GridError(f"{name}: malformed header: {int(head['ncols'])} x "
+                        f"{int(head['nrows'])} cells, more than {MAX_CELLS}")
+    return head, i
+
+
+def read_asc(path: str | Path) -> Grid:
+    """Read an ESRI ASCII grid (see the module docstring); raises :class:`GridError`."""
+    path = Path(path)
+    name = str(path)
+    try:
+        text = path.read_text(encoding="ascii", errors="strict")
+    except UnicodeDecodeError as err:
+        raise GridError(f"{name}: not an ASCII grid (byte 0x{err.object[err.start]:02x} at "
+                        f"offset {err.start})") from None
+    except OSError as err:
+        raise GridError(f"{name}: cannot be read ({err.strerror or err})") from None
+    lines = text.splitlines()
+    head, first = _header(lines, name)
+    ncols, nrows = int(head["ncols"]), int(head["nrows"])
+    cs = head["cellsize"]
+    xll = head["xllcorner"] if "xllcorner" in head else head["xllcenter"] - 0.5 * cs
+    yll = head["yllcorner"] if "yllcorner" in head else head["yllcenter"] - 0.5 * cs
+    nodata = head.get("nodata_value")
+    rows: list[np.ndarray] = []
+    for i in range(first, len(lines)):
+        cells = lines[i].split()
+        if not cells:
+            continue
+        r = len(rows) + 1  # row number in the file, 1 = north
+        if r > nrows:
+            raise GridError(f"{name}: line {i + 1}: more data rows than nrows={nrows}")
+        if len(cells) != ncols:
+            raise GridError(f"{name}: line {i + 1} (row {r} of {nrows}, counted from the "
+                            f"north): {len(cells)} values, ncols is {ncols}")
+        row = np.empty(ncols)
+        for c, cell in enumerate(cells):
+            where = f"{name}: line {i + 1} (row {r}, column {c + 1})"
+            v = _number(cell, where)
+            if not math.isfinite(v):
+                raise GridError(f"{where}: {cell!r} is not a finite number (a missing value "
+                                f"is written as NODATA_value"
+                                + (f"={nodata:g})" if nodata is not None else ", which this "
+                                   "file's header does not give)"))
+            row[c] = v
+        rows.append(row)
+    if len(rows) != nrows:
+        raise GridError(f"{name}: {len(rows)} data rows, nrows is {nrows}")
+    values = np.stack(rows)[::-1].copy()  # row 0 = south
+    if nodata is not None:
+        values[values == nodata] = np.nan
+    log.info("read %s: %d x %d cells of %g, lower-left corner (%g, %g), %d NODATA", name,
+             nrows, ncols, cs, xll, yll, int(np.isnan(values).sum()))
+    return Grid(values, float(xll), float(yll), float(cs), nodata, source=name)
+
+
+def _fmt(v: float) -> str:
+    return repr(float(v))
+
+
+def write_asc(path: str | Path, grid: Grid, nodata: float | None = None) -> Path:
+    """Write ``grid`` as an ESRI ASCII grid (north row first, ``xllcorner``); NaN cells are
+    written as ``nodata`` (default: the grid's own NODATA_value, else -9999), which must not
+    be a value of the grid. Atomic (``coupling.output.atomic_write_bytes``)."""
+    from .output import atomic_write_bytes
+
+    v = grid.values
+    nd = nodata if nodata is not None else (grid.nodata if grid.nodata is not None
+                                            else DEFAULT_NODATA)
+    if not math.isfinite(nd):
+        raise ValueError(f"nodata={nd!r} is invalid: nodata must be a finite number")
+    if np.any(v == nd):
+        raise ValueError(f"nodata={nd!r} is invalid: it is a value of the grid (it would read "
+                         "back as NODATA)")
+    has_nan = bool(np.isnan(v).any())
+    lines = [f"ncols {grid.ncols}", f"nrows {grid.nrows}", f"xllcorner {_fmt(grid.xll)}",
+             f"yllcorner {_fmt(grid.yll)}", f"cellsize {_fmt(grid.cellsize)}"]
+    if has_nan or grid.nodata is not None or nodata is not None:
+        lines.append(f"NODATA_value {_fmt(nd)}")
+    for row in v[::-1]:
+        lines.append(" ".join(_fmt(nd) if math.isnan(x) else _fmt(x) for x in row))
+    path = Path(path)
+    atomic_write_bytes(path, ("\n".join(lines) + "\n").encode("ascii"))
+    return path
+
+
+# ------------------------------------------------------------------------------------------
+def check_same_grid(terrain: Grid, other: Grid, what: str = "grid") -> None:
+    """Refuse ``other`` (a ``what``: "release mask", "thickness grid") unless it lies on
+    ``terrain``'s grid: same nrows, ncols, cellsize and lower-left corner (to 1e-6 of a
+    cell)."""
+    problems = []
+    if other.shape != terrain.shape:
+        problems.append(f"{other.nrows} x {other.ncols} cells (nrows x ncols), the terrain has "
+                        f"{terrain.nrows} x {terrain.ncols}")
+    tol = 1e-6 * terrain.cellsize
+    if abs(other.cellsize - terrain.cellsize) > tol:
+        problems.append(f"cellsize {other.cellsize:g}, the terrain's is {terrain.cellsize:g}")
+    if abs(other.xll - terrain.xll) > tol or abs(other.yll - terrain.yll) > tol:
+        problems.append(f"lower-left corner ({other.xll:g}, {other.yll:g}), the terrain's is "
+                        f"({terrain.xll:g}, {terrain.yll:g})")
+    if problems:
+        raise GridError(f"{other.name}: the {what} does not match the terrain {terrain.name}: "
+                        + "; ".join(problems))
+
+
+def height_field(grid: Grid, scale: float = 1.0, nodata: str = "wall", origin: Any = None):
+    """The terrain ``grid`` (metres) as the particles' ``dem.terrain.HeightField`` in model
+    units: every length divided by ``scale`` (metres per model unit), NODATA kept as NaN and
+    handled as ``nodata`` ("wall" or "hole").
+
+    ``origin`` = (x, y) in metres subtracted from the coordinates first (``None``: the grid's
+    lower-left corner, so the model frame starts at (0, 0) and stays well inside float32)."""
+    from dem.terrain import HeightField
+
+    if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
+        raise ValueError(f"scale={scale!r} is invalid: scale must be a finite number > 0 "
+                         "(metres per model unit)")
+    ox, oy = (grid.xll, grid.yll) if origin is None else (float(origin[0]), float(origin[1]))
+    return HeightField(x0=(grid.x0 - ox) / scale, y0=(grid.y0 - oy) / scale,
+                       cellsize=grid.cellsize / scale, z=grid.values / scale, nodata=nodata)
