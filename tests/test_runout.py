@@ -1,0 +1,122 @@
+"""coupling.runout: maps of hand-built particle sets whose maps are known exactly, and the
+volume balance sum(h x cell area) = volume of the particles inside the extent."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from coupling.grids import Grid, read_asc
+from coupling.runout import CellGrid, Frame, deposit_thickness, runout_maps, write_maps
+
+# 3 rows x 4 columns of 2 x 2 cells, lower-left corner (0, 0): cell (iy, ix) = [2ix, 2ix+2) x
+# [2iy, 2iy+2)
+GRID = CellGrid(x0=1.0, y0=1.0, cellsize=2.0, ny=3, nx=4)
+
+
+def _vol(r):
+    return 4.0 / 3.0 * math.pi * r**3
+
+
+def test_cell_of_half_open_cells_and_outside():
+    xy = np.array([[0.0, 0.0], [1.999, 0.5], [2.0, 0.5], [7.999, 5.999], [8.0, 1.0],
+                   [-1e-9, 1.0], [1.0, 6.0], [np.nan, 1.0]])
+    assert GRID.cell_of(xy).tolist() == [0, 0, 1, 11, -1, -1, -1, -1]
+
+
+def test_thickness_is_volume_over_area_and_conserves_volume():
+    pos = np.array([[1.0, 1.0, 0.5], [1.5, 0.2, 0.5], [7.0, 5.0, 3.0], [20.0, 1.0, 0.0],
+                    [3.0, 3.0, 0.0]])
+    r = np.array([0.5, 0.25, 0.5, 0.5, 0.4])
+    left = np.array([False, False, False, False, True])
+    h = deposit_thickness(GRID, pos, r, left)
+    want = np.zeros((3, 4))
+    want[0, 0] = (_vol(0.5) + _vol(0.25)) / 4.0
+    want[2, 3] = _vol(0.5) / 4.0
+    np.testing.assert_allclose(h, want, rtol=1e-15)
+    # random sets: the balance holds to round-off, whatever lies outside or left
+    rng = np.random.default_rng(1)
+    pos = rng.uniform(-2, 10, (500, 3))
+    r = rng.uniform(0.3, 0.7, 500)
+    left = rng.random(500) < 0.1
+    h = deposit_thickness(GRID, pos, r, left)
+    inside = ((pos[:, 0] >= 0) & (pos[:, 0] < 8) & (pos[:, 1] >= 0) & (pos[:, 1] < 6) & ~left)
+    assert h.sum() * GRID.cell_area == pytest.approx(_vol(r[inside]).sum(), rel=1e-12)
+
+
+def test_maps_of_a_particle_sliding_across_two_cells():
+    """One grain rests in cell (0, 0), then slides at speed 0.5 to (0, 1), then at 2.0 into
+    (1, 1) where it stops; a second grain never moves."""
+    r = np.array([0.5, 0.5])
+    still = [5.0, 5.0, 0.5]
+    frames = [
+        Frame(0.0, np.array([[1.0, 1.0, 0.5], still]), r, np.zeros((2, 3))),
+        Frame(1.0, np.array([[3.0, 1.0, 0.5], still]), r, np.array([[0.5, 0, 0], [0, 0, 0]])),
+        Frame(2.0, np.array([[3.0, 3.0, 0.5], still]), r, np.array([[0, 2.0, 0], [0, 0, 0]])),
+        Frame(3.0, np.array([[3.0, 3.0, 0.5], still]), r, np.zeros((2, 3))),
+    ]
+    m = runout_maps(GRID, frames, v_min=1e-3)
+    h1 = _vol(0.5) / 4.0
+    max_h = np.zeros((3, 4))
+    max_h[0, 0] = max_h[0, 1] = max_h[1, 1] = max_h[2, 2] = h1
+    np.testing.assert_allclose(m.max_thickness, max_h, rtol=1e-15)
+    fin = np.zeros((3, 4))
+    fin[1, 1] = fin[2, 2] = h1
+    np.testing.assert_allclose(m.final_thickness, fin, rtol=1e-15)
+    # speeds: where a particle was; NaN where none ever was
+    assert m.max_speed[0, 0] == 0.0 and m.max_speed[2, 2] == 0.0
+    assert m.max_speed[0, 1] == 0.5 and m.max_speed[1, 1] == 2.0
+    assert np.isnan(m.max_speed).sum() == 12 - 4
+    # arrival of a moving particle: (0, 1) at t = 1, (1, 1) at t = 2; never in (0, 0) (it left
+    # before moving there) nor under the still grain
+    t = m.arrival_time
+    assert t[0, 1] == 1.0 and t[1, 1] == 2.0
+    assert np.isnan(t).sum() == 12 - 2
+    assert m.times.tolist() == [0.0, 1.0, 2.0, 3.0]
+
+
+def test_maps_turn_with_the_particles():
+    """Particles turned by +90 degrees about the centre of a square grid give the maps turned
+    the same way (row 0 is south, so that is np.rot90(k=-1) of the array)."""
+    g = CellGrid(0.5, 0.5, 1.0, 6, 6)
+    rng = np.random.default_rng(4)
+    pos = rng.uniform(0.01, 5.99, (300, 3))
+    vel = rng.normal(0, 1, (300, 3))
+    r = np.full(300, 0.3)
+    turn = np.array([[0.0, -1.0], [1.0, 0.0]])  # +90 degrees about (3, 3)
+    pos2 = pos.copy()
+    pos2[:, :2] = (pos[:, :2] - 3.0) @ turn.T + 3.0
+    a = runout_maps(g, [Frame(0.0, pos, r, vel)])
+    b = runout_maps(g, [Frame(0.0, pos2, r, vel)])
+    np.testing.assert_allclose(b.final_thickness, np.rot90(a.final_thickness, -1), rtol=1e-14)
+    np.testing.assert_array_equal(b.max_speed, np.rot90(a.max_speed, -1))
+
+
+def test_write_maps_on_the_terrain_grid_in_metres(tmp_path):
+    pos = np.array([[1.0, 1.0, 0.5]])
+    m = runout_maps(GRID, [Frame(0.0, pos, np.array([0.5]), np.array([[0.0, 0.3, 0.4]]))])
+    terrain = Grid(np.zeros((3, 4)), 500.0, 800.0, 20.0)  # scale 10 m per model unit
+    paths = write_maps(m, tmp_path, terrain, scale=10.0)
+    assert sorted(p.name for p in paths) == sorted(
+        ["max_thickness.asc", "final_thickness.asc", "max_speed.asc", "arrival_time.asc"])
+    h = read_asc(tmp_path / "final_thickness.asc")
+    assert (h.xll, h.yll, h.cellsize) == (500.0, 800.0, 20.0)
+    assert h.values[0, 0] == pytest.approx(10.0 * _vol(0.5) / 4.0, rel=1e-15)
+    # speed 0.5 model units x 10 m; arrival time unscaled, NODATA where never
+    assert read_asc(tmp_path / "max_speed.asc").values[0, 0] == pytest.approx(5.0)
+    t = read_asc(tmp_path / "arrival_time.asc").values
+    assert t[0, 0] == 0.0 and np.isnan(t).sum() == 11
+    with pytest.raises(ValueError, match="terrain.shape"):
+        write_maps(m, tmp_path, Grid(np.zeros((2, 2)), 0.0, 0.0, 1.0))
+
+
+def test_refusals():
+    with pytest.raises(ValueError, match="no frames"):
+        runout_maps(GRID, [])
+    f = Frame(1.0, np.zeros((1, 3)), np.ones(1), np.zeros((1, 3)))
+    with pytest.raises(ValueError, match="time order"):
+        runout_maps(GRID, [f, Frame(0.5, f.positions, f.radii, f.velocities)])
+    with pytest.raises(ValueError, match="cellsize=0.0 is invalid"):
+        CellGrid(0.0, 0.0, 0.0, 2, 2)
