@@ -275,11 +275,15 @@ def mean_velocity(
     path: Path,
     label: str,
     t_fail: float,
+    extra: Sequence[tuple[np.ndarray, np.ndarray, str, str]] = (),
 ) -> Path:
-    """Mean velocity along the slope (green) vs the effective 1D model of eq. 19 (Figs. 11, 18)."""
+    """Mean velocity along the slope (green) vs the effective 1D model of eq. 19 (Figs. 11, 18);
+    ``extra``: more curves as (t, v, matplotlib format, label)."""
     fig, ax = plt.subplots(figsize=(8, 4.5))
     ax.plot(t, vx, "g-", lw=1.5, label="simulation: mean v_x over all particles")
     ax.plot(t_model, v_model, "k--", lw=1.5, label=label)
+    for tt, vv, fmt, lab in extra:
+        ax.plot(tt, vv, fmt, lw=1.2, label=lab)
     ax.axvline(t_fail, ls=":", color="gray", lw=0.8, label=f"failure instant t0 = {t_fail:.4g}")
     ax.set_xlabel(TIME_LABEL)
     ax.set_ylabel("mean velocity along the slope [model units]")
@@ -515,5 +519,64 @@ def sweep_curves(curves: Sequence, path: Path, x_label: str, y_label: str,
     ax.set_title(title or f"{y_label} vs {x_label}", fontsize=10)
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, borderaxespad=0.0)
     ax.grid(True, which="major", alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+# ------------------------------------------------------------------------------------------
+# terrain (issue 14)
+# ------------------------------------------------------------------------------------------
+def hillshade(z: np.ndarray, cellsize: float, azdeg: float = 315.0, altdeg: float = 45.0
+              ) -> np.ndarray:
+    """Hillshade in [0, 1] of heights ``z`` (ny, nx; row 0 = south, NaN = NODATA -> NaN) lit
+    from ``azdeg`` (clockwise from north) at ``altdeg`` above the horizon
+    (``matplotlib.colors.LightSource``)."""
+    from matplotlib.colors import LightSource
+
+    z = np.asarray(z, dtype=float)
+    nodata = np.isnan(z)
+    filled = np.where(nodata, np.nanmean(z) if (~nodata).any() else 0.0, z)
+    # LightSource takes row 0 as north: flip in and out
+    hs = LightSource(azdeg=azdeg, altdeg=altdeg).hillshade(filled[::-1], dx=cellsize,
+                                                           dy=cellsize)[::-1]
+    return np.where(nodata, np.nan, hs)
+
+
+def runout_maps(z: np.ndarray, x0: float, y0: float, cellsize: float,
+                maps: dict[str, tuple[np.ndarray, str, str]], path: Path, title: str = "",
+                length_label: str = "model units") -> Path:
+    """Runout maps over the hillshade of the terrain: one panel per entry of ``maps``
+    (name -> (values (ny, nx) with NaN or 0 = none, panel title, colour-bar label)); the
+    cells without a value show the bare hillshade, NODATA cells are white."""
+    z = np.asarray(z, dtype=float)
+    ny, nx = z.shape
+    ext = (x0 - 0.5 * cellsize, x0 + (nx - 0.5) * cellsize, y0 - 0.5 * cellsize,
+           y0 + (ny - 0.5) * cellsize)
+    hs = hillshade(z, cellsize)
+    n = len(maps)
+    cols = 2 if n > 1 else 1
+    rows = (n + cols - 1) // cols
+    aspect = (ext[3] - ext[2]) / max(ext[1] - ext[0], 1e-12)
+    fig, axes = plt.subplots(rows, cols, figsize=(6.2 * cols, max(2.6, 5.0 * aspect) * rows + 0.6),
+                             squeeze=False)
+    for ax in axes.ravel()[n:]:
+        ax.set_visible(False)
+    for ax, (name, (v, label, unit)) in zip(axes.ravel(), maps.items(), strict=False):
+        ax.imshow(hs, origin="lower", extent=ext, cmap="gray", vmin=0, vmax=1,
+                  interpolation="nearest")
+        v = np.asarray(v, dtype=float)
+        empty = ~np.isfinite(v) | ((v <= 0) & (name != "arrival_time"))  # (a time 0 is a value)
+        shown = np.ma.masked_where(empty, v)
+        if shown.count():
+            im = ax.imshow(shown, origin="lower", extent=ext, cmap="viridis" if name !=
+                           "arrival_time" else "plasma_r", alpha=0.75, interpolation="nearest")
+            fig.colorbar(im, ax=ax, label=unit, shrink=0.85)
+        else:
+            ax.text(0.5, 0.5, "no particle here", transform=ax.transAxes, ha="center")
+        ax.set_title(label)
+        ax.set_xlabel(f"x [{length_label}]")
+        ax.set_ylabel(f"y [{length_label}]")
+    if title:
+        fig.suptitle(title)
     fig.tight_layout()
     return _save(fig, path)

@@ -264,9 +264,10 @@ def test_analyze_synthetic_run_writes_every_figure(tmp_path: Path) -> None:
     report = (run / "analysis" / "report.md").read_text()
     # every section of the paper's particle figures runs; the synthetic run has no column
     # record, so only the sections drawn from columns.npz (water content, factor of safety)
-    # say why they are skipped
+    # say why they are skipped, and it is on the plane, so the runout maps (a terrain's) too
     skipped = [ln for ln in report.splitlines() if "Skipped" in ln]
-    assert skipped == ["**Skipped:** no columns.npz."] * 2, skipped
+    assert skipped == ["**Skipped:** no columns.npz."] * 2 + [
+        "**Skipped:** not a run on a terrain (no terrain.npz)."], skipped
     num = json.loads((run / "analysis" / "analysis.json").read_text())
     sec = num["sections"]
     # the synthetic mean velocity is eq. 19 per particle: the model must be close at the end

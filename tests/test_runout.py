@@ -120,3 +120,125 @@ def test_refusals():
         runout_maps(GRID, [f, Frame(0.5, f.positions, f.radii, f.velocities)])
     with pytest.raises(ValueError, match="cellsize=0.0 is invalid"):
         CellGrid(0.0, 0.0, 0.0, 2, 2)
+
+
+# ------------------------------------------------------------------------------------------
+# the terrain in a run directory, and the analysis section
+# ------------------------------------------------------------------------------------------
+def _bowl():
+    """A 5 x 6 grid (cellsize 2) of a bowl z = ((x - 6)^2 + (y - 5)^2) / 20, one NODATA cell."""
+    from types import SimpleNamespace
+
+    x = 1.0 + 2.0 * np.arange(6)
+    y = 1.0 + 2.0 * np.arange(5)
+    gx, gy = np.meshgrid(x, y)
+    z = ((gx - 6.0) ** 2 + (gy - 5.0) ** 2) / 20.0
+    z[4, 5] = np.nan
+    return SimpleNamespace(x0=1.0, y0=1.0, cellsize=2.0, z=z, nodata="wall")
+
+
+def test_terrain_vtu_is_the_surface_through_the_cell_centres(tmp_path):
+    import meshio
+
+    from coupling.terrain_output import read_terrain, write_terrain
+
+    f = _bowl()
+    write_terrain(tmp_path, f, scale=10.0, xll=300.0, yll=400.0)
+    mesh = meshio.read(tmp_path / "terrain.vtu")
+    pts = mesh.points
+    assert pts.shape == (30, 3)
+    # point iy * nx + ix at the centre of cell (iy, ix), at its height
+    assert pts[6 * 2 + 3].tolist() == [7.0, 5.0, f.z[2, 3]]
+    np.testing.assert_array_equal(mesh.point_data["height"], f.z.ravel())
+    quads = mesh.cells_dict["quad"]
+    assert len(quads) == 4 * 5 - 1  # the one quad touching the NODATA corner is left out
+    assert 29 not in quads
+    # counter-clockwise seen from above: every quad's normal points up
+    p = pts[quads]
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 3] - p[:, 0])
+    assert np.all(n[:, 2] > 0)
+    back = read_terrain(tmp_path)
+    assert (back.x0, back.cellsize, back.scale, back.xll, back.nodata) == (1.0, 2.0, 10.0,
+                                                                            300.0, "wall")
+    np.testing.assert_array_equal(back.z, f.z)
+
+
+def _terrain_run_dir(tmp_path):
+    """A run directory of a terrain run: terrain, summary and two snapshots of 3 grains, one
+    moving from cell (0, 0) to (2, 3), one resting in (1, 1), one leaving the domain."""
+    from coupling import output
+    from coupling.terrain_output import write_terrain
+
+    d = tmp_path / "run"
+    d.mkdir()
+    write_terrain(d, _bowl(), scale=10.0, xll=300.0, yll=400.0)
+    r = np.full(3, 0.5)
+    frames = [(0.0, [[1.0, 1.0, 1.0], [3.0, 3.0, 1.0], [11.0, 9.0, 1.0]],
+               [[0.0, 0, 0], [0, 0, 0], [0.0, 0, 0]], [0, 0, 0]),
+              (2.0, [[7.0, 5.0, 1.0], [3.0, 3.0, 1.0], [30.0, 9.0, 1.0]],
+               [[1.5, 0, 0], [0, 0, 0], [3.0, 0, 0]], [0, 0, 1])]
+    entries = []
+    for i, (t, pos, vel, left) in enumerate(frames):
+        name = f"snapshots/particles_{i:06d}.vtu"
+        (d / "snapshots").mkdir(exist_ok=True)
+        data = output.snapshot_point_data(np.array(vel), np.zeros(3), np.zeros(3), r,
+                                          np.full(3, 0.007), np.full(3, np.inf))
+        data["left_domain"] = np.array(left, dtype=np.int32)
+        output.write_vtu(d / name, np.array(pos), data)
+        entries.append((t, name))
+    output.write_pvd(d / "particles.pvd", entries)
+    output.write_summary(d / "summary.json", {"status": "completed", "steps": 2, "time": 2.0,
+                                              "n_particles": 3, "left_domain": 1,
+                                              "dem_config": {"v_d": 1e-3}})
+    return d
+
+
+def test_runout_from_run_writes_maps_and_the_analysis_draws_them(tmp_path, monkeypatch):
+    from figure_text import overlapping_texts
+
+    from coupling import analysis, figures
+    from coupling.terrain_output import runout_from_run
+
+    d = _terrain_run_dir(tmp_path)
+    m = runout_from_run(d)
+    h1 = _vol(0.5) / 4.0
+    assert m.max_thickness[0, 0] == m.max_thickness[2, 3] == m.max_thickness[1, 1] == h1
+    assert m.max_thickness[4, 5] == h1  # the third grain, before it left
+    assert m.final_thickness.sum() == pytest.approx(2 * h1)  # it does not count at the end
+    assert m.arrival_time[2, 3] == 2.0 and np.isfinite(m.arrival_time).sum() == 1
+    asc = read_asc(d / "runout" / "final_thickness.asc")
+    assert (asc.xll, asc.yll, asc.cellsize) == (300.0, 400.0, 20.0)
+    assert asc.values[2, 3] == pytest.approx(10.0 * h1)
+    import meshio
+
+    assert "max_speed" in meshio.read(d / "terrain.vtu").point_data
+
+    bad = []
+    save = figures._save
+
+    def check(fig, path):
+        bad.extend(overlapping_texts(fig))
+        return save(fig, path)
+
+    monkeypatch.setattr(figures, "_save", check)
+    names = {p.name for p in analysis.analyze(d)}
+    assert "runout_maps.png" in names and not bad, bad
+    sec = __import__("json").loads((d / "analysis" / "analysis.json").read_text())
+    sec = sec["sections"]["runout"]
+    assert sec["skipped"] is None and sec["cells_reached"] == 1 and sec["left_domain"] == 1
+    assert sec["deposit_volume"] == pytest.approx(2 * _vol(0.5))
+    assert (d / "analysis" / "runout" / "arrival_time.asc").is_file()
+
+
+def test_hillshade_lights_the_slope_facing_the_sun():
+    from coupling.figures import hillshade
+
+    # a plane rising to the east (z = x) faces west: brighter lit from the west than the east
+    z = np.tile(np.arange(5.0), (4, 1))
+    west, east = hillshade(z, 1.0, azdeg=270.0), hillshade(z, 1.0, azdeg=90.0)
+    assert np.all(west > east)
+    # a plane rising to the north (row 0 = south) faces south: brighter lit from the south
+    zn = np.tile(np.arange(4.0)[:, None], (1, 5))
+    assert np.all(hillshade(zn, 1.0, azdeg=180.0) > hillshade(zn, 1.0, azdeg=0.0))
+    z[1, 1] = np.nan
+    assert np.isnan(hillshade(z, 1.0))[1, 1]
