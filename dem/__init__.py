@@ -2,7 +2,8 @@
 
 ``dem`` never imports ``hydro``: the water content arrives as a per-particle array through
 :meth:`dem.Simulation.set_water_content`.  Taichi is imported only when :class:`Simulation` is
-first used (``dem.initial``, ``dem.forces``, ``dem.effective`` are plain NumPy).
+first used (``dem.initial``, ``dem.forces``, ``dem.effective``, ``dem.terrain`` are plain
+NumPy).
 """
 
 from __future__ import annotations
@@ -14,13 +15,15 @@ from typing import TYPE_CHECKING
 # logs the version and the arch instead). An explicit setting by the user wins.
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
 
-from dem import effective, forces, initial
+from dem import effective, forces, initial, terrain
 from dem.config import DEMConfig
+from dem.terrain import HeightField
 
 if TYPE_CHECKING:
     from dem.simulation import Simulation
 
-__all__ = ["DEMConfig", "Simulation", "effective", "forces", "initial"]
+__all__ = ["DEMConfig", "HeightField", "Simulation", "effective", "forces", "initial",
+           "terrain"]
 
 
 def __getattr__(name: str) -> object:
