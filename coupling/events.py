@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .exchange import column_theta
+
 
 def next_multiple(step: int, every: int) -> int:
     """The first multiple of ``every`` after ``step``."""
@@ -63,7 +65,7 @@ class Node(Event):
     def __call__(self, run, step: int) -> None:
         run._hyd_at(run.hyd, step)
         if run.rec is not None and run.rec.due(step):
-            run.rec.record(step, run.hyd.theta)
+            run.rec.record(step, column_theta(run.hyd))  # what the particles read (eq. 8)
         run._exchange(run.hyd, run.pmap, step)
 
 
@@ -152,10 +154,11 @@ class TriggerRow(Event):
 # ------------------------------------------------------------------------------------------
 @dataclass
 class Columns(Event):
-    """A columns frame of a hydrology-only run."""
+    """A columns frame of a hydrology-only run (the coupled runs' quantity: richards columns
+    record the water content above theta_r, :func:`coupling.exchange.column_theta`)."""
 
     def __call__(self, run, step: int) -> None:
-        run.rec.record(step, run.hyd.theta)
+        run.rec.record(step, column_theta(run.hyd))
 
 
 @dataclass

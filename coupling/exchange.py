@@ -5,6 +5,13 @@ slope (x along the slope, y across it). Each cell carries one infiltration colum
 (or eq. (1)), all columns stepped together by one :class:`hydro.Stepper`; the column is
 scaled by the Gaussian factor of eq. (8), ``k = max(0, 1 + k_sigma N(0, 1))``.
 
+With ``hydro.method = "richards"`` the column's own theta is the total volumetric water content
+theta_r <= theta <= theta_s of its soil model; the particles (and the column record) get the
+water content above the residual, ``k (theta - theta_r)`` clipped to [0, theta_s - theta_r]
+(:func:`column_theta`): the meaning theta has in the fractal model with a ``[soil]`` section
+(theta = 0 is the residual state, so a column at its residual water content is the paper's dry
+theta(z, 0) = 0, and the DEM's laws of eqs. 7, 8 and 13 read it unchanged).
+
 A particle reads theta at its depth below the initial local surface in the column of its
 initial (x, y): the water travels with the grain (a grain that slides away keeps the water
 history of the soil it came from, and keeps following that column's infiltration). The map
@@ -84,6 +91,18 @@ def depth_weights(z: np.ndarray, depth: np.ndarray,
     return j.astype(np.int64), w
 
 
+def column_theta(stepper: hydro.Stepper) -> np.ndarray:
+    """(ncol, nz+1) the k-scaled water content of every column as the particles read it
+    (eq. 8): ``stepper.theta`` for the paper's equations; for a :class:`hydro.RichardsProblem`
+    the water content above the residual, ``k (theta - theta_r)`` clipped to
+    [0, theta_s - theta_r] (module docstring)."""
+    pb = stepper.problem
+    if isinstance(pb, hydro.RichardsProblem):
+        above = stepper.base_theta.T - pb.soil.theta_r  # (nbase, nz+1), nbase 1 or ncol
+        return np.clip(stepper.k[:, None] * above, 0.0, pb.soil.theta_s - pb.soil.theta_r)
+    return stepper.theta
+
+
 def particle_theta(theta_cols: np.ndarray, col: np.ndarray, j: np.ndarray,
                    w: np.ndarray) -> np.ndarray:
     """Gather eq. (8)'s theta(x_i, y_i, z_i, t) for every particle from the k-scaled columns.
@@ -109,7 +128,7 @@ class ParticleMap:
         no interpolation error to it."""
         if stepper.exact:
             return np.maximum(stepper.at_depth(self.depth, self.col), 0.0)
-        return self.theta(stepper.theta)
+        return self.theta(column_theta(stepper))
 
     def theta(self, theta_cols: np.ndarray) -> np.ndarray:
         """Per-particle theta from the k-scaled column profiles (ncol, nz+1), >= 0.
@@ -124,12 +143,23 @@ def hydrology(problem, k: np.ndarray, h: dict, noise=None,
               t_end: float | None = None) -> hydro.Stepper:
     """Every column of a scene as one :class:`hydro.Stepper` of the scene's ``hydro.method``.
 
-    ``h`` is the resolved ``[hydro]`` table (``method``, ``nz``, ``dt``, ``corrector`` for abm),
-    ``k`` the eq. (8) multipliers (one column each), ``t_end`` the last time the run asks for.
-    Any backend steps here: the fractional eq. (1) with caputo-abm carries its memory in the
-    stepper's state like the others.
+    ``h`` is the resolved ``[hydro]`` table (``method``, ``nz``, ``dt``, ``corrector`` for abm;
+    ``iteration``, ``max_iter``, ``dt_min`` for richards), ``k`` the eq. (8) multipliers (one
+    column each), ``t_end`` the last time the run asks for. Any backend steps here: the
+    fractional eq. (1) with caputo-abm carries its memory in the stepper's state like the
+    others; richards sub-steps adaptively inside each step of ``h["dt"]``.
     """
-    options = {"corrector": h["corrector"]} if h["method"] == "abm" else {}
+    options = richards_options(h) if h["method"] == "richards" else \
+        {"corrector": h["corrector"]} if h["method"] == "abm" else {}
     k = np.asarray(k, dtype=float)
     return hydro.Stepper(h["method"], problem, ncol=k.size, nz=h["nz"], dt=h["dt"], k=k,
                          noise=noise, t_end=t_end, **options)
+
+
+def richards_options(h: dict) -> dict:
+    """The richards core's solver controls from the resolved ``[hydro]`` table
+    (``hydro.iteration``, ``hydro.max_iter``, ``hydro.dt_min``; see :mod:`hydro.richards`)."""
+    out = {"iteration": h.get("iteration", "newton"), "max_iter": h.get("max_iter", 25)}
+    if h.get("dt_min") is not None:
+        out["dt_min"] = h["dt_min"]
+    return out

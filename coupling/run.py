@@ -19,7 +19,12 @@ last good checkpoint.
 The run directory is locked for the life of the run, ``overwrite`` removes only the files a run
 writes, and a full or read-only disk stops the run with status ``"failed"`` and a one-line
 reason (``coupling.rundir``); ``--resume`` then continues from the newest checkpoint that
-passes its checksum.
+passes its checksum. A hydrology that cannot be advanced (``hydro.method = "richards"`` whose
+sub-step does not converge even at ``hydro.dt_min``) stops the run the same way: status
+``"failed"``, a one-line message naming the time and the column, no checkpoint written for
+the failed state (the newest one stays the last good one) and no water content handed to the
+particles past the last converged state; ``--resume`` may change the richards solver controls
+(``hydro.iteration``, ``hydro.max_iter``, ``hydro.dt_min``) to get past it.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from hydro import Stepper
+from hydro.richards import RichardsConvergenceError
 
 from . import events as ev
 from . import output, rundir
@@ -49,6 +55,16 @@ __all__ = ["Diverged", "Run", "RunDirError", "run", "static_failure"]
 
 class Diverged(RuntimeError):
     """The particle state became non-finite or its kinetic energy exploded."""
+
+
+class HydrologyFailed(RuntimeError):
+    """The hydrology could not be advanced (its solver did not converge, or it produced a
+    non-finite water content): the run stops with status "failed" (module docstring)."""
+
+
+#: solver controls of the richards backend that ``--resume`` may change (to get past a
+#: failed sub-step; the run is then not bit-identical to a straight run of either setting)
+RESUMABLE_HYDRO_KEYS = ("iteration", "max_iter", "dt_min")
 
 
 class _QuietFileHandler(logging.FileHandler):
@@ -246,6 +262,9 @@ class Run:
         self.nxy = (nx, ny)
 
     def _map(self, hyd: Stepper) -> ParticleMap:
+        if self.scene.terrain is not None:  # one column per release cell, depth from z_b + h
+            return ParticleMap.on_columns(self.terrain_column, self.terrain_depth,
+                                          self.scene.terrain.cell_centres(), hyd.z, hyd.power)
         depth0 = np.asarray(self.sim.depth, dtype=float)
         return ParticleMap(self.positions0[:, :2], depth0, self.nxy[0], self.nxy[1], hyd.z,
                            hyd.power)
@@ -274,8 +293,40 @@ class Run:
 
     def _advance_hydrology(self, t: float) -> None:
         t0 = time.perf_counter()
-        self.hyd.advance(t)
-        self.hydro_wall += time.perf_counter() - t0
+        try:
+            self.hyd.advance(t)
+        except RichardsConvergenceError as err:
+            raise HydrologyFailed(self._convergence_failure(err)) from err
+        finally:
+            self.hydro_wall += time.perf_counter() - t0
+
+    def _convergence_failure(self, err: RichardsConvergenceError) -> str:
+        """The one-line message of a richards sub-step that failed at hydro.dt_min."""
+        nx, ny = self.scene.ncol_xy
+        c = err.column
+        where = (f"column {c} (cell ix={c // ny}, iy={c % ny} of {nx} x {ny})"
+                 if self.hyd.noisy else "the unforced column (every column is k times it)")
+        h = self.res["hydro"]
+        return (f"the hydrology (richards) did not converge at t={err.time:.10g} in {where}: "
+                f"a sub-step failed after max_iter={h['max_iter']} iterations even when cut "
+                f"to hydro.dt_min; the water content stays at its last converged state, the "
+                f"last good checkpoint is kept ({self._newest_checkpoint()}). Continue with "
+                "--resume and --set hydro.max_iter=..., hydro.dt_min=... or "
+                "hydro.iteration=picard")
+
+    def _newest_checkpoint(self) -> str:
+        found = output.list_checkpoints(self.out)
+        return f"checkpoints/{found[-1].name}" if found else "none was written yet"
+
+    def _hydrology_failed(self, err: HydrologyFailed) -> None:
+        """Status "failed" with the message; the time series and triggers are flushed as
+        far as they go, no checkpoint is written."""
+        self.status, self.message = "failed", str(err)
+        log.error("%s", err)
+        if self.ts is not None:
+            self.ts.flush()
+        if self.sim is not None and "triggers" in self.write:
+            self._write_triggers()
 
     def _exchange(self, hyd: Stepper, pmap: ParticleMap, step: int) -> None:
         """Hand the DEM theta(t_k) and the rate towards theta(t_{k+1}) (eq. 8 per particle).
@@ -350,6 +401,9 @@ class Run:
         data = output.snapshot_point_data(obs["vel"], obs["mobile"], self._theta_now(),
                                           self.radii,
                                           self.masses, np.asarray(self.sim.trigger_times))
+        left = self._left_domain()
+        if left is not None:
+            data["left_domain"] = left.astype(np.int32)
         output.write_vtu(self.out / "snapshots" / name, obs["pos"], data)
         if step not in self.snapshots:
             self.snapshots.append(step)
@@ -475,6 +529,7 @@ class Run:
     # --------------------------------------------------------------------------------------
     def _run_coupled(self) -> None:
         self._build_particles()
+        self._write_terrain()
         o = self.res["output"]
         E = self.res["coupling"]["exchange_interval"]
         TS, SN, CK = o["timeseries_every"], o["snapshot_interval"], o["checkpoint_interval"]
@@ -521,6 +576,10 @@ class Run:
                 obs = self._observe(self.step)
         self.final_mean_velocity = (None if obs is None else
                                     [float(x) for x in obs["mean_v"]])
+        left = self._left_domain()
+        if left is not None:
+            self.left_count = int(left.sum())
+            log.info("%d of %d particles left the domain", self.left_count, left.size)
 
     # --------------------------------------------------------------------------------------
     def _run_hydro(self) -> None:
@@ -543,6 +602,8 @@ class Run:
             self._checkpoint(self.hyd, None)
         except Diverged as err:
             self.status, self.message = "diverged", str(err)
+        except HydrologyFailed as err:
+            self._hydrology_failed(err)
         except KeyboardInterrupt:
             self.status = "interrupted"
             self.message = f"interrupted at step {self.step}; resume with --resume"
@@ -577,11 +638,14 @@ class Run:
         self.tt = np.full(self.n, np.inf)
         events = [ev.Node(intervals=self._node_every()), ev.FirstTrigger(1), ev.TriggerRow(1)]
         interrupted = False
+        failed = None
         try:
             self._drive(self._node_every(), events,
                         lambda step, nxt: self.sim.step(nxt - step))
         except KeyboardInterrupt:
             interrupted = True
+        except HydrologyFailed as err:
+            failed = err
         tt = np.where(self.failing, self.tt, np.inf)
         n_fail = int(self.failing.sum())
         if self.first_trigger_time is not None:

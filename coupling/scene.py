@@ -358,7 +358,31 @@ SCHEMA: dict[str, dict[str, Key]] = {
                           "theta_s > theta_r: the surface (rain) and bottom values are capped at "
                           "theta_s - theta_r and the noise never drives theta out of "
                           "[0, theta_s - theta_r]; none or inf: no bound (the paper's model)",
-                          inf=True, default_doc="none (no bound)"),
+                          inf=True, default_doc="none (no bound; hydro.method = 'richards' "
+                          "needs it)"),
+        # the soil model of hydro.method = "richards" (hydro.richards_problem)
+        "model": Key("str", "van_genuchten", choices=("van_genuchten", "gardner"),
+                     doc="soil model of hydro.method = 'richards' (not used by the others): "
+                         "'van_genuchten' (van Genuchten-Mualem theta(h), K(h) from soil.alpha, "
+                         "soil.n, soil.l, soil.K_s) or 'gardner' (K = K_s exp(soil.alpha h), "
+                         "theta linear in K); theta_r, theta_s are soil.theta_r, soil.theta_s"),
+        "alpha": _num("float", None, 0.0, 1e6, "the soil model's alpha, 1 / length (van "
+                      "Genuchten's inverse air-entry head, Gardner's exponent); lengths are the "
+                      "model's (particle diameters, as hydro.L)", lo_open=True,
+                      default_doc="none (required with hydro.method = 'richards')"),
+        "n": _num("float", None, 1.0, 100.0, "van Genuchten's n (m = 1 - 1/n)", lo_open=True,
+                  default_doc="none (required with soil.model = 'van_genuchten')"),
+        "l": _num("float", 0.5, -100.0, 100.0, "Mualem's pore-connectivity exponent of the van "
+                  "Genuchten conductivity"),
+        "K_s": _num("float", None, 0.0, 1e6, "saturated hydraulic conductivity, length per model "
+                    "time unit (the rain intensities of a richards column are surface fluxes in "
+                    "the same units)", lo_open=True,
+                    default_doc="none (required with hydro.method = 'richards')"),
+        "h0": _num("float", None, -1e9, 1e6, "initial pressure head of a richards column "
+                   "(uniform; negative: unsaturated), in length units",
+                   default_doc="none (required with hydro.method = 'richards')"),
+        "ponding_depth": _num("float", 0.0, 0.0, 1e6, "surface head of a ponded richards column "
+                              "(where the soil cannot take the rain; the excess runs off)"),
     },
     "hydro": {
         "equation": Key("str", "fractal", choices=("fractal", "fractional"),
@@ -367,7 +391,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "method": Key("str", None, choices=tuple(hydro.METHODS),
                       doc="hydrology backend, any of hydro.methods(problem): 'abm', 'fipy', "
                           "'skfem', 'skfem-p2', 'analytic' for eq. (2) (analytic: constant D, "
-                          "no noise); 'caputo-abm' for eq. (1)",
+                          "no noise); 'caputo-abm' for eq. (1); 'richards' solves the classical "
+                          "Richards equation of the [soil] model instead (hydro.equation, "
+                          "hydro.alpha, hydro.beta, hydro.D, hydro.D0, hydro.gamma, hydro.d, "
+                          "hydro.d_rate are then not used; the particles get the water content "
+                          "above soil.theta_r; model time and length units, docs/model.md)",
                       default_doc="'abm' (fractal), 'caputo-abm' (fractional)"),
         "alpha": _owned("float", 1.0, ("FractalProblem", "alpha"), "time order alpha"),
         "beta": _owned("float", 2.0, ("FractalProblem", "beta"), "space order beta (z* = "
@@ -391,7 +419,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "dt": _num("float", None, 1e-12, 1e6, "step of the hydrology in t* = t^alpha",
                    note=f"and at most {STEP_LIMIT} steps; 'pece' / 'iterate': within the "
                         "corrector's stability limit",
-                   default_doc="dem.dt (coupled / first_trigger), 1e-3 (hydro)"),
+                   default_doc="dem.dt (coupled / first_trigger; richards: "
+                               "coupling.exchange_interval x dem.dt, its own sub-steps adapt "
+                               "inside), 1e-3 (hydro)"),
         "noise": _owned("float", 0.0, ("Noise", "amplitude"), "amplitude of the stochastic "
                         "forcing delta(z, t) of eq. (2), one independent field per column",
                         hi=100.0),
@@ -415,6 +445,21 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "particles.nx, particles.ny)",
                        default_doc="[1, 1] (hydro), [particles.nx, particles.ny] (coupled / "
                                    "first_trigger; any other value is refused)"),
+        # the bottom and the solver of hydro.method = "richards" (hydro.richards)
+        "bottom": Key("str", "free", choices=("free", "head"),
+                      doc="bottom of a richards column: 'free' drainage (unit gradient, q = "
+                          "K(h)) or a fixed 'head' hydro.bottom_head (the others use hydro.d)"),
+        "bottom_head": _num("float", 0.0, -1e6, 1e6, "the pressure head at the bottom with "
+                            "hydro.bottom = 'head' (0: a water table there)"),
+        "iteration": Key("str", "newton", choices=("newton", "picard"),
+                         doc="richards: the nonlinear iteration of each sub-step (Newton, or "
+                             "Celia's modified Picard)"),
+        "max_iter": _num("int", 25, 1, 1000, "richards: iterations of a sub-step before it is "
+                         "cut to a quarter"),
+        "dt_min": _num("float", None, 1e-300, 1e6, "richards: the smallest sub-step; a sub-step "
+                       "that does not converge there stops the run (status 'failed')",
+                       lo_open=True, note="and at most hydro.dt",
+                       default_doc="1e-9 x hydro.dt"),
     },
     "particles": {
         "kind": Key("str", "simulation1", choices=("simulation1", "simulation2"),
@@ -674,7 +719,15 @@ _PROBLEM_KEYS = {"L": "hydro.L", "D": "hydro.D", "alpha": "hydro.alpha", "beta":
 _HYDRO_KEYS = {("PowerLaw", "D0"): "hydro.D0", ("PowerLaw", "gamma"): "hydro.gamma",
                ("Soil", "theta_r"): "soil.theta_r", ("Soil", "theta_s"): "soil.theta_s",
                ("Noise", "amplitude"): "hydro.noise", ("Noise", "modes"): "hydro.noise_modes",
-               ("Noise", "frequency"): "hydro.noise_frequency", ("Noise", "seed"): "scene.seed"}
+               ("Noise", "frequency"): "hydro.noise_frequency", ("Noise", "seed"): "scene.seed",
+               # the richards column (hydro.richards_problem's typed refusals)
+               **{(cls, name): f"soil.{key}" for cls in ("VanGenuchten", "Gardner")
+                  for name, key in (("theta_r", "theta_r"), ("theta_s", "theta_s"),
+                                    ("alpha", "alpha"), ("n", "n"), ("l", "l"),
+                                    ("Ks", "K_s"))},
+               ("RichardsProblem", "L"): "hydro.L", ("RichardsProblem", "h0"): "soil.h0",
+               ("RichardsProblem", "ponding_depth"): "soil.ponding_depth",
+               ("RichardsProblem", "bottom"): "hydro.bottom_head"}
 
 
 def _refusal(err: Exception, section: str, allowed: str | None = None,
@@ -866,8 +919,9 @@ def resolve(raw: dict, source: str = "") -> Scene:
         if "force" in d and ("force" not in raw["dem"] or raw["dem"]["force"] is None):
             d["force"] = DEFAULT_FORCE[kind]
         res["dem"] = d
-        if h["dt"] is None:
-            h["dt"] = d["dt"]
+        if h["dt"] is None:  # richards: one stepper step per exchange, sub-steps inside
+            h["dt"] = d["dt"] * (res["coupling"]["exchange_interval"]
+                                 if h["method"] == "richards" else 1)
         run_end = d["steps"] * d["dt"]
         if h["t_end"] is None:
             h["t_end"] = run_end
@@ -904,8 +958,8 @@ def resolve(raw: dict, source: str = "") -> Scene:
         _check_dem_config(scene.dem_config)
         _check_dem_dt(scene.dem_config, kind, p, d)
         _check_container(scene.dem_config, kind, p, sc["seed"])
-    _build_hydro(scene)
     scene.extra["raw"] = copy.deepcopy(raw)
+    _build_hydro(scene)
     return scene
 
 
@@ -1219,6 +1273,10 @@ def _build_hydro(scene: Scene) -> None:
     D = h["D"] if h["D"] is not None else hydro.PowerLaw(h["D0"], h["gamma"])
     if h["method"] is None:
         h["method"] = "abm" if h["equation"] == "fractal" else "caputo-abm"
+    _check_richards_keys(scene)
+    if h["method"] == "richards":
+        _build_richards(scene)
+        return
     if h["method"] != "abm" and h["corrector"] != "solve":
         raise _fail("hydro.corrector", h["corrector"],
                     f"'solve' for hydro.method={h['method']!r} (the corrector is abm's)")
@@ -1262,6 +1320,86 @@ def _build_hydro(scene: Scene) -> None:
                 from err
 
 
+_RICHARDS_SOIL = ("model", "alpha", "n", "l", "K_s", "h0", "ponding_depth")
+_RICHARDS_HYDRO = ("bottom", "bottom_head", "iteration", "max_iter", "dt_min")
+_FRACTAL_ONLY = ("alpha", "beta", "D", "D0", "gamma", "d", "d_rate")
+
+
+def _given(scene: Scene, section: str, key: str) -> bool:
+    """True when the scene sets ``section.key`` to other than its default (a resolved scene,
+    which holds every default, resolves to itself)."""
+    table = scene.extra["raw"].get(section, {})
+    v = table.get(key) if isinstance(table, dict) else None
+    return v is not None and v != SCHEMA[section][key].default
+
+
+def _check_richards_keys(scene: Scene) -> None:
+    """The [soil] model and the richards keys of [hydro] go with hydro.method = 'richards'
+    only; with it, hydro.equation = 'fractional' is refused and the keys of the paper's
+    equations that it does not use are named in the log."""
+    h = scene.resolved["hydro"]
+    richards = h["method"] == "richards"
+    keys = [("soil", k) for k in _RICHARDS_SOIL] + [("hydro", k) for k in _RICHARDS_HYDRO]
+    if not richards:
+        for sec, k in keys:
+            if _given(scene, sec, k):
+                raise _fail(f"{sec}.{k}", scene.resolved[sec][k], "left out unless "
+                            f"hydro.method = 'richards' (hydro.method={h['method']!r})")
+        return
+    if h["equation"] != "fractal":
+        raise _fail("hydro.equation", h["equation"], "left out (or 'fractal') with "
+                    "hydro.method = 'richards' (it solves the Richards equation)")
+    unused = [f"hydro.{k}" for k in _FRACTAL_ONLY if _given(scene, "hydro", k)]
+    if unused:
+        log.warning("hydro.method = 'richards' solves the Richards equation of [soil]: %s "
+                    "not used", ", ".join(unused))
+
+
+def _build_richards(scene: Scene) -> None:
+    """scene.problem = the :class:`hydro.RichardsProblem` of [soil], [rain] and [hydro]
+    (rain intensities as surface fluxes, length per model time unit), scene.noise its
+    source delta(z, t); refusals by dotted key (docs/scenes.md)."""
+    h, s = scene.resolved["hydro"], scene.resolved["soil"]
+    vg = s["model"] == "van_genuchten"
+    need = ["theta_s", "alpha", "K_s", "h0"] + (["n"] if vg else [])
+    for k in need:
+        if s[k] is None:
+            what = SCHEMA["soil"][k].allowed if k != "theta_s" else "a number in (0, 1]"
+            also = f" and soil.model = {s['model']!r}" if k == "n" else ""
+            raise SceneError(f"soil.{k}=None is invalid: soil.{k} must be given with "
+                             f"hydro.method = 'richards'{also} ({what})")
+    if not vg:
+        for k in ("n", "l"):
+            if _given(scene, "soil", k):
+                raise _fail(f"soil.{k}", s[k], "left out with soil.model = 'gardner' (a van "
+                            "Genuchten parameter)")
+    if h["bottom"] == "free" and _given(scene, "hydro", "bottom_head"):
+        raise _fail("hydro.bottom_head", h["bottom_head"], "left out with hydro.bottom = "
+                    "'free' (or set hydro.bottom = 'head')")
+    if h["dt_min"] is not None and h["dt_min"] > h["dt"]:
+        raise _fail("hydro.dt_min", h["dt_min"], f"<= hydro.dt = {h['dt']!r} (the first "
+                    "sub-step)")
+    rain = _rainfall(scene.resolved["rain"])
+    try:
+        if vg:
+            soil = hydro.VanGenuchten(theta_r=s["theta_r"], theta_s=s["theta_s"],
+                                      alpha=s["alpha"], n=s["n"], Ks=s["K_s"], l=s["l"])
+        else:
+            soil = hydro.Gardner(theta_r=s["theta_r"], theta_s=s["theta_s"], alpha=s["alpha"],
+                                 Ks=s["K_s"])
+        scene.problem = hydro.RichardsProblem(
+            L=h["L"], soil=soil, h0=s["h0"], rain=rain.periods,
+            ponding_depth=s["ponding_depth"],
+            bottom="free" if h["bottom"] == "free" else h["bottom_head"])
+    except ValueError as err:
+        raise _refusal(err, "soil") from err
+    scene.noise = None
+    if h["noise"] > 0:
+        scene.noise = hydro.Noise(h["noise"], seed=scene.seed, modes=h["noise_modes"],
+                                  frequency=h["noise_frequency"])
+    _check_method(scene)
+
+
 def _check_method(scene: Scene) -> None:
     """hydro.method must be one of hydro.methods(problem) for this scene's problem (its noise
     included) and run length; the refusal lists those and says why each other one does not
@@ -1270,7 +1408,7 @@ def _check_method(scene: Scene) -> None:
 
     h = scene.resolved["hydro"]
     pb = scene.problem
-    if scene.noise is not None:
+    if scene.noise is not None and not isinstance(pb, hydro.RichardsProblem):
         pb = dataclasses.replace(pb, noise=scene.noise)
     t_end = float(h["t_end"])
     ok = hydro.methods(pb, t_end)

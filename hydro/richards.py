@@ -78,7 +78,19 @@ _BALANCE_KEYS = ("offered", "infiltrated", "runoff", "drained", "source", "stora
 
 
 class RichardsConvergenceError(RuntimeError):
-    """A sub-step of the Richards solver did not converge even at the minimum step."""
+    """A sub-step of the Richards solver did not converge even at the minimum step.
+
+    ``time``: the start of the failed sub-step (the state is the last converged one, there);
+    ``column``: the base column with the largest residual (with noise, the run's column; without,
+    the one unforced column every column scales by k)."""
+
+    def __init__(self, message: str, time: float = math.nan, column: int = -1):
+        super().__init__(message)
+        self.time = float(time)
+        self.column = int(column)
+
+    def __reduce__(self):  # picklable (errors cross process boundaries in sweeps)
+        return (type(self), (str(self), self.time, self.column))
 
 
 def applies(problem: object) -> str | None:
@@ -455,7 +467,7 @@ class Core:
                         f"residual {res:.3g} > tol={self.tol:.3g} after max_iter="
                         f"{self.max_iter} iterations. theta is left at t={t0:.10g} (last "
                         "converged state); try a smaller dt_min, a larger max_iter or "
-                        "iteration='picard'")
+                        "iteration='picard'", time=t0, column=col)
                 continue
             self.counts["substeps"] += 1
             self.dt_smallest = min(self.dt_smallest, dt)

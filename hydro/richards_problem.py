@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import ParameterError
+
 
 def _number(x: object) -> bool:
     return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(
@@ -37,15 +39,22 @@ def _finite(x: object) -> bool:
     return _number(x) and math.isfinite(float(x))
 
 
-def _check(name: str, value: object, ok: bool, allowed: str) -> None:
+def _check(name: str, value: object, ok: bool, allowed: str,
+           owner: str = "RichardsProblem") -> None:
+    """Raise the typed :class:`hydro.errors.ParameterError` of ``owner.name`` unless ``ok``
+    (the scene loader re-addresses it to its dotted key by ``owner`` and ``name``)."""
     if not ok:
-        raise ValueError(f"{name}={value!r} is invalid: {name} must be {allowed}")
+        raise ParameterError(f"{name}={value!r} is invalid: {name} must be {allowed}", owner,
+                             name, value, allowed)
 
 
-def _check_theta(theta_r: float, theta_s: float) -> None:
-    _check("theta_r", theta_r, _finite(theta_r) and theta_r >= 0, "a finite number >= 0")
+def _check_theta(theta_r: float, theta_s: float, owner: str) -> None:
+    _check("theta_r", theta_r, _finite(theta_r) and theta_r >= 0, "a finite number >= 0", owner)
     _check("theta_s", theta_s, _finite(theta_s) and theta_r < theta_s <= 1,
-           f"a finite number in (theta_r={theta_r!r}, 1]")
+           f"a finite number in (theta_r={theta_r!r}, 1]", owner)
+
+
+_AH_FLOOR = 1e-12  # alpha |h| floor of the van Genuchten derivatives (n < 2: infinite at 0-)
 
 
 @dataclass(frozen=True)
@@ -64,39 +73,45 @@ class VanGenuchten:
     l: float = 0.5  # noqa: E741 (the model's own name for the pore-connectivity exponent)
 
     def __post_init__(self) -> None:
-        _check_theta(self.theta_r, self.theta_s)
-        _check("alpha", self.alpha, _finite(self.alpha) and self.alpha > 0, "a finite number > 0")
-        _check("n", self.n, _finite(self.n) and self.n > 1, "a finite number > 1")
-        _check("Ks", self.Ks, _finite(self.Ks) and self.Ks > 0, "a finite number > 0")
-        _check("l", self.l, _finite(self.l), "a finite number")
+        o = "VanGenuchten"
+        _check_theta(self.theta_r, self.theta_s, o)
+        _check("alpha", self.alpha, _finite(self.alpha) and self.alpha > 0, "a finite number > 0",
+               o)
+        _check("n", self.n, _finite(self.n) and self.n > 1, "a finite number > 1", o)
+        _check("Ks", self.Ks, _finite(self.Ks) and self.Ks > 0, "a finite number > 0", o)
+        _check("l", self.l, _finite(self.l), "a finite number", o)
 
     def evaluate(self, h: np.ndarray, derivatives: bool = True
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
         """(theta, K, C = dtheta/dh, dK/dh) at the heads ``h`` (the last two None unless
         ``derivatives``)."""
         h = np.asarray(h, dtype=float)
-        n, m, a = float(self.n), 1.0 - 1.0 / float(self.n), float(self.alpha)
-        unsat = h < 0
-        ah = a * np.where(unsat, -h, 0.0)  # alpha |h| (0 where saturated)
-        x = np.power(ah, n)
-        se = np.where(unsat, np.power(1.0 + x, -m), 1.0)
-        s = x / (1.0 + x)  # 1 - Se^(1/m), exact also where it is tiny
-        sm = np.power(s, m)
-        b = 1.0 - sm
-        k = self.Ks * np.power(se, self.l) * b * b
+        n, m, a, lc = float(self.n), 1.0 - 1.0 / float(self.n), float(self.alpha), float(self.l)
+        # the powers through logs (exp / log cost a quarter of np.power; the column solver
+        # evaluates this in every iteration): x = (alpha|h|)^n, Se = exp(-m log1p(x)) and, with
+        # s = 1 - Se^(1/m) = x / (1 + x), B = 1 - s^m = -expm1(-m log1p(1/x)): exact also
+        # where s is within round-off of 1 (very dry soil, K ~ Ks Se^l (m/x)^2)
+        ah = np.maximum(-a * h, 0.0)  # alpha |h| (0 where saturated)
+        with np.errstate(divide="ignore"):
+            lah = np.log(ah)  # -inf where saturated: x = 0, Se = 1, B = 1, K = Ks
+            x = np.exp(n * lah)
+            l1x = np.log1p(x)
+            b = -np.expm1(-m * np.log1p(1.0 / x))
+        se = np.exp(-m * l1x)
+        sel = np.sqrt(se) if lc == 0.5 else np.exp(-m * lc * l1x)  # Se^l
+        k = self.Ks * sel * b * b
         theta = self.theta_r + (self.theta_s - self.theta_r) * se
         if not derivatives:
             return theta, k, None, None
         # dSe/dh = m n alpha (alpha|h|)^(n-1) Se / (1 + x); dB/dh = m n alpha (alpha|h|)^(n-2)
         # Se / (1 + x) (infinite at h -> 0- for n < 2: |h| is floored there, the Jacobian only)
-        ahc = np.maximum(ah, 1e-12)
-        dse = np.where(unsat, m * n * a * np.power(ahc, n - 1.0) * se / (1.0 + x), 0.0)
-        db = np.where(unsat, m * n * a * np.power(ahc, n - 2.0) * se / (1.0 + x), 0.0)
+        # g = dln(Se)/dh = m n alpha (alpha|h|)^(n-1) / (1 + x), (alpha|h|)^(n-1) = x / (alpha|h|)
+        g = np.where(h < 0, (m * n * a) * (np.maximum(x, _AH_FLOOR**n) / np.maximum(ah, _AH_FLOOR))
+                     / (1.0 + x), 0.0)
+        dse = g * se
+        db = dse / np.maximum(ah, _AH_FLOOR)
         c = (self.theta_s - self.theta_r) * dse
-        with np.errstate(divide="ignore", invalid="ignore"):
-            dk = self.Ks * (self.l * np.power(se, self.l - 1.0) * dse * b * b
-                            + np.power(se, self.l) * 2.0 * b * db)
-        dk = np.where(unsat, dk, 0.0)
+        dk = self.Ks * sel * b * (lc * b * g + 2.0 * db)
         return theta, k, c, dk
 
     def head(self, theta: np.ndarray) -> np.ndarray:
@@ -124,9 +139,11 @@ class Gardner:
     Ks: float
 
     def __post_init__(self) -> None:
-        _check_theta(self.theta_r, self.theta_s)
-        _check("alpha", self.alpha, _finite(self.alpha) and self.alpha > 0, "a finite number > 0")
-        _check("Ks", self.Ks, _finite(self.Ks) and self.Ks > 0, "a finite number > 0")
+        o = "Gardner"
+        _check_theta(self.theta_r, self.theta_s, o)
+        _check("alpha", self.alpha, _finite(self.alpha) and self.alpha > 0, "a finite number > 0",
+               o)
+        _check("Ks", self.Ks, _finite(self.Ks) and self.Ks > 0, "a finite number > 0", o)
 
     def evaluate(self, h: np.ndarray, derivatives: bool = True
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
