@@ -34,6 +34,7 @@ import math
 import numpy as np
 from scipy.linalg.lapack import dgttrf, dgttrs
 
+from .balance import Balance, trapezoid_weights
 from .problems import FractalProblem, Noise
 
 log = logging.getLogger(__name__)
@@ -111,6 +112,11 @@ class Core:
             problem.rain_duration) else math.inf
         self.noise = NoiseBank(noises, self.z, problem.L) if noises else None
         self.ncol = len(noises) if noises else 1
+        self.flux = problem.flux_surface
+        self.cap = problem.capacity
+        self.w = trapezoid_weights(self.zstar)  # the balance's storage weights (z*)
+        self.w_phys = trapezoid_weights(self.z)  # the same integral in physical depth
+        self._qbar = 0.0  # the flux surface's flux of the stage being stepped
         self._lu: dict[tuple, tuple] = {}
         self.reset()
 
@@ -125,19 +131,40 @@ class Core:
         self.startup = RANNACHER_STEPS
         self.iterations = 0
         self.max_dt = 0.0
+        self.ponded = np.zeros(self.ncol, dtype=bool)  # flux surface held at saturation
+        self.switches = 0
+        self.bal = Balance(self.w, self.theta)
+        self.storage_phys0 = self.w_phys @ self.theta
+
+    def balance(self) -> dict[str, np.ndarray]:
+        """The running water balance of every column (hydro.balance.REPORTED, in z* and t*)
+        with ``storage_physical_change`` (of the integral of theta dz) and
+        ``physical_departure`` (its difference from ``storage_change``)."""
+        b = self.bal.report(self.theta)
+        b["storage_physical_change"] = self.w_phys @ self.theta - self.storage_phys0
+        b["physical_departure"] = b["storage_physical_change"] - b["storage_change"]
+        return b
 
     def stats(self) -> dict:
-        """The corrector, its fixed-point iterations and r = max D dt*/dz*^2 of the longest
-        step taken."""
+        """The corrector, its fixed-point iterations, r = max D dt*/dz*^2 of the longest
+        step taken, the surface condition (ponded columns, switches) and the worst relative
+        closure of the water balance."""
+        b = self.bal.report(self.theta)
         return {"corrector": self.corrector, "iterations": self.iterations,
-                "r": float(np.max(self.coef) * self.max_dt)}
+                "r": float(np.max(self.coef) * self.max_dt),
+                "surface": self.pb.surface_condition,
+                "ponded_columns": int(np.count_nonzero(self.ponded)),
+                "switches": self.switches,
+                "closure_relative_max": float(np.max(b["closure_relative"]))}
 
     def state(self) -> dict:
         return {"theta": self.theta.copy(), "tstar": self.tstar,
                 "f_prev": (np.zeros((0, self.ncol)) if self.f_prev is None
                            else self.f_prev.copy()),
                 "dt_prev": self.dt_prev, "startup": self.startup,
-                "iterations": self.iterations}
+                "iterations": self.iterations, "ponded": self.ponded.astype(np.int8),
+                "switches": self.switches, "storage_phys0": self.storage_phys0.copy(),
+                **self.bal.state()}
 
     def load_state(self, s: dict) -> None:
         theta = np.array(s["theta"], dtype=float)
@@ -151,6 +178,13 @@ class Core:
         self.dt_prev = float(s["dt_prev"])
         self.startup = int(s["startup"])
         self.iterations = int(s["iterations"])
+        if "ponded" not in s:
+            raise ValueError("state is invalid: it lacks 'ponded' (the surface state; a "
+                             "checkpoint of another version?)")
+        self.ponded = np.array(s["ponded"], dtype=bool).reshape(self.ncol)
+        self.switches = int(s["switches"])
+        self.storage_phys0 = np.array(s["storage_phys0"], dtype=float).reshape(self.ncol)
+        self.bal.load_state(s)
 
     # --- the semi-discrete operator ----------------------------------------------------------
     def _time(self, tstar: float) -> float:
@@ -166,7 +200,8 @@ class Core:
         return cache[1]
 
     def _apply(self, theta: np.ndarray, raining: bool) -> np.ndarray:
-        """A theta: central differences, zero rows for the Dirichlet nodes."""
+        """A theta: central differences, zero rows for the Dirichlet nodes (the surface row
+        is Dirichlet if ``raining``: the value surface, or a ponded flux surface)."""
         out = np.zeros_like(theta)
         c = self.coef[1:-1, None]
         out[1:-1] = c * (theta[:-2] - 2 * theta[1:-1] + theta[2:])
@@ -174,20 +209,25 @@ class Core:
             out[0] = 2 * self.coef[0] * (theta[1] - theta[0])
         return out
 
-    def rhs(self, theta: np.ndarray, tstar: float, raining: bool) -> np.ndarray:
-        """f(t*, theta) = A theta + delta, eq. (2) semi-discretised (0 on Dirichlet rows)."""
+    def rhs(self, theta: np.ndarray, tstar: float, raining: bool,
+            cols=slice(None)) -> np.ndarray:
+        """f(t*, theta) = A theta + delta, eq. (2) semi-discretised (0 on Dirichlet rows), for
+        the columns ``cols``; on a flux surface row 0 adds the current flux 2 q / h."""
         f = self._apply(theta, raining)
         src = self._source(tstar)
         if not np.isscalar(src):
             first = 0 if not raining else 1
-            f[first:-1] += src[first:-1]
+            f[first:-1] += src[first:-1, cols]
+        if self._qbar != 0.0 and not raining:
+            f[0] += 2.0 * self._qbar / self.h
         return f
 
     def _dirichlet(self, theta: np.ndarray, tstar: float, raining: bool) -> None:
         t = self._time(tstar)
         theta[-1] = self.pb.bottom(t)
         if raining:
-            theta[0] = self.pb.surface(t)
+            # the value surface min(R(t), capacity), or a ponded flux surface at capacity
+            theta[0] = self.cap if self.flux else self.pb.surface(t)
 
     def _factor(self, c: float, raining: bool):
         """Factors of (I - c A), identity rows on the Dirichlet nodes (cached per c and phase).
@@ -263,43 +303,67 @@ class Core:
                 f"r = max D dt*/dz*^2 = {r:.4g} exceeds the stability limit {lim} "
                 f"(dt* <= {dmax:.4g} at this nz); use corrector='solve' (unconditionally stable)")
 
-    def step(self, t1s: float) -> None:
-        """Advance from self.tstar to t1s (t* units)."""
-        t0s = self.tstar
+    def _set_flux(self, ta: float, tb: float, top: bool) -> float:
+        """The flux surface's flux for the stage (ta*, tb*]: the exact mean dR/dt* over it
+        (:meth:`hydro.problems.FractalProblem.surface_flux_mean`), 0 on a Dirichlet row."""
+        q = 0.0
+        if self.flux and not top:
+            q = self.pb.surface_flux_mean(self._time(ta), self._time(tb), ta, tb)
+        self._qbar = q
+        return q
+
+    def _try(self, theta: np.ndarray, t0s: float, t1s: float, top: bool, cols,
+             startup: int, f_prev: np.ndarray | None):
+        """One step of the columns ``cols`` from ``theta`` (their (nz+1, m) block), the surface
+        row Dirichlet if ``top`` else flux / no-flux. Changes no state but the iteration count.
+
+        Returns (theta at t1*, the stages [(dt*, theta the operator saw, noise rows, flux)]
+        the water balance integrates, f0 for the AB2 history or None, startup left).
+        """
         dt = t1s - t0s
-        raining = self.raining_step(t0s)
+        stages = []
+        f0 = None
         if self.corrector == "solve":
-            if self.startup > 0:
-                th = self.theta
+            if startup > 0:
+                th = theta
                 tm = t0s + 0.5 * dt
                 for ta, tb in ((t0s, tm), (tm, t1s)):
-                    b = th + (tb - ta) * self._src_rows(tb, raining)
-                    self._dirichlet(b, tb, raining)
-                    th = self._implicit(b, tb - ta, raining)
-                self.theta = th
-                self.startup -= 1
+                    q = self._set_flux(ta, tb, top)
+                    b = th + (tb - ta) * self._src_rows(tb, top, cols)
+                    self._dirichlet(b, tb, top)
+                    th = self._implicit(b, tb - ta, top)
+                    stages.append((tb - ta, th, self._noise_rows(tb, top, cols), q))
+                new = th
+                startup -= 1
             else:
-                f0 = self.rhs(self.theta, t0s, raining)
-                b = self.theta + 0.5 * dt * (f0 + self._src_rows(t1s, raining))
-                self._dirichlet(b, t1s, raining)
-                self.theta = self._implicit(b, 0.5 * dt, raining)
+                q = self._set_flux(t0s, t1s, top)
+                f0 = self.rhs(theta, t0s, top, cols)
+                b = theta + 0.5 * dt * (f0 + self._src_rows(t1s, top, cols))
+                self._dirichlet(b, t1s, top)
+                new = self._implicit(b, 0.5 * dt, top)
+                stages.append((dt, 0.5 * (theta + new), self._noise_mean(t0s, t1s, top, cols),
+                               q))
+                f0 = None
         else:
-            f0 = self.rhs(self.theta, t0s, raining)
+            q = self._set_flux(t0s, t1s, top)
+            f0 = self.rhs(theta, t0s, top, cols)
             w = dt / self.dt_prev if self.dt_prev > 0 else math.inf
-            if self.f_prev is None or self.startup > 0 or w > AB2_MAX_RATIO:
+            if f_prev is None or startup > 0 or w > AB2_MAX_RATIO:
                 # no usable history (start, surface switch, or a step after a much shorter
                 # one, where AB2 would extrapolate f by a factor w/2): Euler predictor (Heun)
-                pred = self.theta + dt * f0
+                pred = theta + dt * f0
             else:
-                pred = self.theta + dt * ((1 + 0.5 * w) * f0 - 0.5 * w * self.f_prev)
-            self._dirichlet(pred, t1s, raining)
-            new = self.theta + 0.5 * dt * (f0 + self.rhs(pred, t1s, raining))
-            self._dirichlet(new, t1s, raining)
+                pred = theta + dt * ((1 + 0.5 * w) * f0 - 0.5 * w * f_prev)
+            self._dirichlet(pred, t1s, top)
+            seen = pred
+            new = theta + 0.5 * dt * (f0 + self.rhs(pred, t1s, top, cols))
+            self._dirichlet(new, t1s, top)
             if self.corrector == "iterate":
                 scale = max(float(np.max(np.abs(new))), 1e-300)
                 for _ in range(ITER_MAX):
-                    nxt = self.theta + 0.5 * dt * (f0 + self.rhs(new, t1s, raining))
-                    self._dirichlet(nxt, t1s, raining)
+                    seen = new
+                    nxt = theta + 0.5 * dt * (f0 + self.rhs(new, t1s, top, cols))
+                    self._dirichlet(nxt, t1s, top)
                     self.iterations += 1
                     diff = float(np.max(np.abs(nxt - new)))
                     new = nxt
@@ -309,27 +373,168 @@ class Core:
                     raise FloatingPointError(
                         f"corrector='iterate' did not converge in {ITER_MAX} iterations at "
                         f"dt*={dt:.4g}; use corrector='solve'")
-            self.theta = new
+            stages.append((dt, 0.5 * (theta + seen), self._noise_mean(t0s, t1s, top, cols), q))
+            startup = 0
+        return new, stages, f0, startup
+
+    def _amounts(self, old: np.ndarray, new: np.ndarray, stages: list, top: bool,
+                 offered: float) -> dict[str, np.ndarray]:
+        """The water balance of one step of a block of columns (hydro.balance.TERMS but
+        ``clipped``), from the scheme's own stages: eq. (2) in z*, t*. The surface and
+        bottom face fluxes are the ones rows 1 and nz-1 see; a Dirichlet node's own half
+        cell is balanced by its face flux (the reaction flux)."""
+        h, w = self.h, self.w
+        d1, dm = self.Dn[1], self.Dn[-2]
+        transport = ftop = fbot = noise = flux_in = 0.0
+        for dts, thb, src, q in stages:
+            transport = transport + dts * (w @ self._apply(thb, top))
+            ftop = ftop + dts * d1 * (thb[0] - thb[1]) / h
+            fbot = fbot + dts * dm * (thb[-2] - thb[-1]) / h
+            if src is not None:
+                noise = noise + dts * (w @ src)
+            flux_in += dts * q
+        dth = new - old
+        zero = np.zeros(old.shape[1])
+        if top:
+            infiltrated = w[0] * dth[0] + ftop
+            nonconservative = transport - ftop + fbot
+        else:
+            infiltrated = zero + flux_in
+            nonconservative = transport + fbot
+        out = {"infiltrated": infiltrated, "drained": fbot - w[-1] * dth[-1],
+               "source": zero + noise, "nonconservative": nonconservative}
+        if self.flux:
+            out["offered"] = zero + offered
+            out["runoff"] = (offered - infiltrated) if top else zero
+        else:
+            out["offered"] = infiltrated  # the value surface takes what its value draws
+        return out
+
+    def step(self, t1s: float) -> None:
+        """Advance from self.tstar to t1s (t* units)."""
+        t0s = self.tstar
+        dt = t1s - t0s
+        raining = self.raining_step(t0s)
+        old = self.theta
+        offered = 0.0
+        if self.flux and raining:
+            offered = self.pb.cumulative_rain(self._time(t1s)) - \
+                self.pb.cumulative_rain(self._time(t0s))
+        switched = False
+        if not (self.flux and raining):
+            top = raining and not self.flux
+            new, stages, f0, startup = self._try(old, t0s, t1s, top, slice(None),
+                                                 self.startup, self.f_prev)
+            amounts = self._amounts(old, new, stages, top, offered)
+            self.bal.add(amounts)
+        else:
+            new, f0, startup, switched = self._flux_step(old, t0s, t1s, offered)
+        clipped = self.pb.clip(new)  # saturation bounds (problems.Soil), if any
+        if clipped is not new:
+            self.bal.add({"clipped": self.w @ (clipped - new)})
+        self.theta = clipped
+        if self.corrector != "solve":
             self.f_prev = f0
-            self.startup = 0
-        self.theta = self.pb.clip(self.theta)  # saturation bounds (problems.Soil), if any
+        self.startup = startup
         self.dt_prev = dt
         self.max_dt = max(self.max_dt, dt)
         self.tstar = t1s
         # the first step after the rain restarts the multistep history (the surface row changes)
-        if raining and not self.raining_step(t1s):
+        if (raining and not self.raining_step(t1s)) or switched:
             self.f_prev = None
             self.startup = RANNACHER_STEPS if self.corrector == "solve" else 1
+        if raining and not self.raining_step(t1s):
+            self.ponded[:] = False
 
-    def _src_rows(self, tstar: float, raining: bool) -> np.ndarray | float:
+    def _flux_step(self, old: np.ndarray, t0s: float, t1s: float, offered: float):
+        """A raining step of the flux surface with ponding: each column steps with the rain
+        flux, or held at saturation (ponded) where it cannot take it; a flux column whose
+        surface would pass saturation is redone ponded, a ponded column that would take more
+        than the rain is redone with the flux (kept ponded if that again passes saturation).
+        Returns (theta at t1*, f0 of every column or None, startup left, any switch)."""
+        cap = self.cap
+        new = np.empty_like(old)
+        f0_all = None if self.corrector == "solve" else np.empty_like(old)
+        startup_left = self.startup
+        ponded = self.ponded.copy()
+        results = {}
+        for mode in (False, True):
+            cols = np.flatnonzero(ponded == mode)
+            if cols.size:
+                results[mode] = self._try_cols(old, t0s, t1s, mode, cols, offered)
+        to_pond = to_flux = np.zeros(0, dtype=np.intp)
+        if False in results:
+            cols, th, _, _, _ = results[False]
+            to_pond = cols[th[0] > cap * (1.0 + 1e-12)]
+        if True in results:
+            cols, _, am, _, _ = results[True]
+            to_flux = cols[am["infiltrated"] > offered * (1.0 + 1e-12) + 1e-300]
+        redo = {}
+        if to_pond.size:
+            redo[True] = self._try_cols(old, t0s, t1s, True, to_pond, offered)
+        if to_flux.size:
+            cols, th, am, f0, su = self._try_cols(old, t0s, t1s, False, to_flux, offered)
+            ok = th[0] <= cap * (1.0 + 1e-12)
+            if np.any(ok):
+                redo[False] = (cols[ok], th[:, ok], {k: v[ok] for k, v in am.items()},
+                               None if f0 is None else f0[:, ok], su)
+        for mode, block in list(results.items()) + list(redo.items()):
+            cols, th, am, f0, su = block
+            new[:, cols] = th
+            if f0_all is not None:
+                f0_all[:, cols] = f0
+            startup_left = su
+            ponded[cols] = mode
+        # the kept results' amounts: a redone column counts only its redo
+        done = np.zeros(self.ncol, dtype=bool)
+        for cols, _, am, _, _ in list(redo.values()) + list(results.values()):
+            keep = ~done[cols]
+            self.bal.add({k: v[keep] for k, v in am.items()}, cols[keep])
+            done[cols] = True
+        switched = bool(np.any(ponded != self.ponded))
+        self.switches += int(np.count_nonzero(ponded != self.ponded))
+        if switched:
+            log.debug("abm: t*=%g surface of %d column(s) ponded, %d back to flux", t1s,
+                      np.count_nonzero(ponded & ~self.ponded),
+                      np.count_nonzero(~ponded & self.ponded))
+        self.ponded = ponded
+        return new, f0_all, startup_left, switched
+
+    def _try_cols(self, old, t0s, t1s, top, cols, offered):
+        """:meth:`_try` of the columns ``cols`` and its balance amounts."""
+        f_prev = None if self.f_prev is None else self.f_prev[:, cols]
+        th, stages, f0, su = self._try(old[:, cols], t0s, t1s, top, cols, self.startup, f_prev)
+        return cols, th, self._amounts(old[:, cols], th, stages, top, offered), f0, su
+
+    def _noise_rows(self, tstar: float, top: bool, cols) -> np.ndarray | None:
+        """delta on the unknown rows (0 on the Dirichlet rows) of ``cols``, or None."""
         src = self._source(tstar)
         if np.isscalar(src):
-            return 0.0
-        out = np.array(src, copy=True)
+            return None
+        out = np.array(src[:, cols], copy=True)
         out[-1] = 0.0
-        if raining:
+        if top:
             out[0] = 0.0
         return out
+
+    def _noise_mean(self, t0s: float, t1s: float, top: bool, cols) -> np.ndarray | None:
+        """The trapezoid mean of :meth:`_noise_rows` over a step (what the corrector uses)."""
+        a = self._noise_rows(t0s, top, cols)
+        if a is None:
+            return None
+        return 0.5 * (a + self._noise_rows(t1s, top, cols))
+
+    def _src_rows(self, tstar: float, top: bool, cols=slice(None)) -> np.ndarray | float:
+        """The source rows of the implicit solve: delta (0 on the Dirichlet rows), and the
+        surface flux 2 q / h on row 0 of the flux surface (ghost node theta_-1 = theta_1 +
+        2 h q / D_0: -D_0 d theta/dz* = q)."""
+        out = self._noise_rows(tstar, top, cols)
+        if self._qbar != 0.0:
+            if out is None:
+                n = self.ncol if isinstance(cols, slice) else len(cols)
+                out = np.zeros((self.n, n))
+            out[0] += 2.0 * self._qbar / self.h
+        return 0.0 if out is None else out
 
 
 # ------------------------------------------------------------------------------------------
@@ -343,6 +548,7 @@ def applies(problem) -> str | None:
 
 
 BATCHED = True  # one Core steps every column as one (nz+1, ncol) array
+FLUX_SURFACE = True  # the flux surface with ponding (surface_condition="flux")
 
 
 def make_core(problem: FractalProblem, zstar: np.ndarray, z: np.ndarray,

@@ -459,6 +459,11 @@ def _fractal_reason(problem: FractalProblem) -> str | None:
 
 def applies(problem) -> str | None:
     """None if eq. (5) (corrected) solves ``problem``, else the reason."""
+    if getattr(problem, "surface_condition", "value") == "flux":
+        return ("the flux surface (surface_condition='flux', with ponding) has no series "
+                "solution here; the exact constant-flux solution theta(0, t) = 2 q "
+                "sqrt(t*/(pi D)) holds only for a semi-infinite column "
+                "(tests/test_flux_surface.py)")
     if isinstance(problem, FractionalProblem):
         why = _boundary_reason(problem)
         if why is not None:

@@ -65,6 +65,7 @@ import numpy as np
 from scipy.linalg import lu_factor, lu_solve
 from scipy.special import gamma, rgamma, roots_jacobi, roots_legendre
 
+from .balance import trapezoid_weights
 from .grid import make_grid
 from .problems import FractionalProblem
 from .riesz import riesz_dirichlet, riesz_reflecting
@@ -73,6 +74,12 @@ log = logging.getLogger(__name__)
 
 HISTORIES = ("fast", "direct")
 BATCHED = True  # one base column serves every column (no noise in eq. (1))
+FLUX_SURFACE = True  # the flux surface with ponding (surface_condition="flux")
+# the scalar series of the water balance (Core._bx): the cumulative rain, the bottom value,
+# then the amounts (the discrete I^alpha of their rates)
+_B = {name: i for i, name in enumerate(("rain", "bottom", "infiltrated", "drained", "runoff",
+                                         "source", "nonconservative"))}
+_AMOUNTS = ("infiltrated", "drained", "runoff", "source", "nonconservative")
 DIRECT_LIMIT = 5e7  # numbers the direct history may store (steps x nodes)
 _NEAR = 1e-6  # an interval ending closer than delta (1 - _NEAR) to the new time is summed exactly
 _T_SLACK = 1e-9  # relative slack on the end of the SOE range
@@ -157,6 +164,17 @@ class _FastHistory:
         self._Y = self.Z
         self._factors: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self.recent: list[tuple[float, float, float, np.ndarray]] = []
+
+    def like(self, n_nodes: int) -> _FastHistory:
+        """An empty history of ``n_nodes`` series on the same kernel (shared SOE modes)."""
+        other = object.__new__(_FastHistory)
+        other.alpha, other.delta, other.t_max = self.alpha, self.delta, self.t_max
+        other.s, other.w, other.err = self.s, self.w, self.err
+        other.Z = np.zeros((self.s.size, n_nodes))
+        other._Y = other.Z
+        other._factors = {}
+        other.recent = []
+        return other
 
     def _for_step(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if h not in self._factors:
@@ -354,6 +372,31 @@ class Core:
         self.u[-1] = problem.bottom(0.0)
         self.tstar = 0.0
         self.n_steps = 0
+        # the water balance: storage weights (trapezoid in z), the weighted operator rows,
+        # the amounts with their own L1 memory (same kernel and steps as the column's)
+        self.flux = problem.flux_surface
+        self.cap = problem.capacity
+        self.ponded = False
+        self.switches = 0
+        w = trapezoid_weights(self.zstar)
+        self._w = w
+        wi = w[1:nz]
+        self._wA_d, self._wc0, self._wcL = wi @ self._A_d, float(wi @ self._c0), \
+            float(wi @ self._cL)
+        self._w_c0, self._w_cL = wi * self._c0, wi * self._cL
+        wr = w[:nz]
+        self._wA_r, self._wcL_r = wr @ self._A_r, float(wr @ self._cL_r)
+        self._w_cL_r = wr * self._cL_r
+        self._bx = np.zeros(len(_B))
+        self._bx[_B["bottom"]] = self.u[-1]
+        self._s0 = float(w @ self.u)
+        self._bal_hist: _FastHistory | _DirectHistory | None
+        if not self.memory:
+            self._bal_hist = None
+        elif history == "fast":
+            self._bal_hist = self.hist.like(len(_B))
+        else:
+            self._bal_hist = _DirectHistory(self.alpha, len(_B), max(cap, 1))
 
     @property
     def theta(self) -> np.ndarray:
@@ -404,22 +447,143 @@ class Core:
         k, Minv = self._operator(rain, hn)
         u = self.u
         rhs = k * u[:nz]
+        ht = None
         if hist is not None:
-            rhs -= self._inv_g1 * hist.term(hn, tn)
+            ht = hist.term(hn, tn)
+            rhs -= self._inv_g1 * ht
+        src = None
         if self._source is not None:
-            rhs += np.asarray(self._source(self.z[:nz], tn), dtype=float)
-        new = u.copy()
-        new[-1] = self.problem.bottom(tn)
-        if rain:
-            new[0] = self.problem.surface(tn)
-            new[1:nz] = Minv @ (rhs[1:] + self.D * (self._c0 * new[0] + self._cL * new[-1]))
+            src = np.asarray(self._source(self.z[:nz], tn), dtype=float)
+            rhs += src
+        hs = self._bal_hist.term(hn, tn) if self._bal_hist is not None else self._bx * 0.0
+        if not self.flux:
+            new = u.copy()
+            new[-1] = self.problem.bottom(tn)
+            if rain:
+                new[0] = self.problem.surface(tn)
+                new[1:nz] = Minv @ (rhs[1:] + self.D * (self._c0 * new[0] + self._cL * new[-1]))
+            else:
+                new[:nz] = Minv @ (rhs + self.D * self._cL_r * new[-1])
+            rates = self._rates(u, new, rain, k, ht, hs, src, None)
         else:
-            new[:nz] = Minv @ (rhs + self.D * self._cL_r * new[-1])
+            new, rates = self._flux_step(u, tn, hn, k, rhs, ht, hs, src)
         if hist is not None:
             hist.push(new[:nz] - u[:nz], hn, t0, tn)
+        self._book(rates, new, k, hs, hn, t0, tn)
         self.u = new
         self.tstar = tn
         self.n_steps += 1
+
+    # --- flux surface and water balance ---------------------------------------------------------
+    def _l1(self, x_new: float, x_old: float, k: float, hterm: float) -> float:
+        """The L1 Caputo derivative of a scalar series at the new node (k = h^-alpha /
+        Gamma(2 - alpha), ``hterm`` its history term)."""
+        return k * (x_new - x_old) + self._inv_g1 * hterm
+
+    def _rates(self, u: np.ndarray, new: np.ndarray, top: bool, k: float,
+               ht: np.ndarray | None, hs: np.ndarray, src: np.ndarray | None,
+               q: float | None) -> dict[str, float]:
+        """The balance rates of the step (the Caputo derivatives the L1 rule balances): the
+        exchange of the free rows with the surface and bottom reservoirs of the Riesz operator
+        (``D h sum_i c_i (u_boundary - u_i)``, the classical face fluxes for beta = 2), the
+        Dirichlet half cells' own L1 storage rates, the flux ``q`` of a flux surface."""
+        nz, w, D = self.nz, self._w, self.D
+        h0 = 0.0 if ht is None else float(ht[0])
+        bot_store = w[-1] * self._l1(new[-1], u[-1], k, float(hs[_B["bottom"]]))
+        if top:
+            ui = new[1:nz]
+            transport = D * (self._wA_d @ ui + self._wc0 * new[0] + self._wcL * new[-1])
+            ftop = D * (self._wc0 * new[0] - self._w_c0 @ ui)
+            fbot = D * (self._wcL * new[-1] - self._w_cL @ ui)
+            infiltrated = w[0] * self._l1(new[0], u[0], k, h0) + ftop
+            nonconservative = transport - ftop - fbot
+            source = 0.0 if src is None else float(w[1:nz] @ src[1:])
+        else:
+            ui = new[:nz]
+            transport = D * (self._wA_r @ ui + self._wcL_r * new[-1])
+            fbot = D * (self._wcL_r * new[-1] - self._w_cL_r @ ui)
+            infiltrated = 0.0 if q is None else q
+            nonconservative = transport - fbot
+            source = 0.0 if src is None else float(w[:nz] @ src)
+        r = {"infiltrated": infiltrated, "drained": -(fbot + bot_store), "source": source,
+             "nonconservative": nonconservative, "runoff": 0.0}
+        if q is not None and top:  # ponded
+            r["runoff"] = q - infiltrated
+        return r
+
+    def _flux_step(self, u, tn, hn, k, rhs, ht, hs, src):
+        """The flux surface: the rain's Caputo flux q = D^alpha R (L1 of the cumulative rain,
+        so the column's L1 storage receives exactly R(t)) into the surface half cell, or, where
+        the surface would pass saturation, held at capacity (ponded) with the excess as
+        runoff; back to the flux when the ponded surface would take more than q."""
+        nz, cap = self.nz, self.cap
+        R = self.problem.cumulative_rain(tn)
+        q = self._l1(R, float(self._bx[_B["rain"]]), k, float(hs[_B["rain"]]))
+
+        def flux_try():
+            _, Mr = self._operator(False, hn)
+            new = u.copy()
+            new[-1] = self.problem.bottom(tn)
+            b = rhs + self.D * self._cL_r * new[-1]
+            b[0] += q / self._w[0]
+            new[:nz] = Mr @ b
+            return new, self._rates(u, new, False, k, ht, hs, src, q)
+
+        def ponded_try():
+            _, Md = self._operator(True, hn)
+            new = u.copy()
+            new[-1] = self.problem.bottom(tn)
+            new[0] = cap
+            new[1:nz] = Md @ (rhs[1:] + self.D * (self._c0 * new[0] + self._cL * new[-1]))
+            return new, self._rates(u, new, True, k, ht, hs, src, q)
+
+        was = self.ponded
+        new, rates = ponded_try() if was else flux_try()
+        if not was and new[0] > cap * (1.0 + 1e-12):
+            new, rates = ponded_try()
+            self.ponded = True
+        elif was and rates["infiltrated"] > q * (1.0 + 1e-12) + 1e-300:
+            new_f, rates_f = flux_try()
+            if new_f[0] <= cap * (1.0 + 1e-12):
+                new, rates, self.ponded = new_f, rates_f, False
+        if self.ponded != was:
+            self.switches += 1
+            log.debug("caputo-abm: t=%g surface %s", tn, "ponded" if self.ponded else
+                      "back to the flux")
+        rates["offered_rate"] = q
+        return new, rates
+
+    def _book(self, rates: dict[str, float], new: np.ndarray, k: float, hs: np.ndarray,
+              hn: float, t0: float, tn: float) -> None:
+        """Advance the balance amounts: each is the discrete inverse of the L1 rule applied
+        to its rate (X_n = X_{n-1} + (rate_n - history) / k), so they add up to the storage
+        change S_n - S_0 to round-off (docs/model.md, "Flux surface and water balance")."""
+        old = self._bx.copy()
+        x = old.copy()
+        x[_B["rain"]] = self.problem.cumulative_rain(tn)
+        x[_B["bottom"]] = new[-1]
+        for name in _AMOUNTS:
+            j = _B[name]
+            x[j] = old[j] + (rates[name] - self._inv_g1 * hs[j]) / k
+        if self._bal_hist is not None:
+            self._bal_hist.push(x - old, hn, t0, tn)
+        self._bx = x
+
+    def balance(self) -> dict[str, np.ndarray]:
+        """The running water balance of the column (hydro.balance.REPORTED; ncol = 1), in the
+        L1 (Caputo) sense: each amount is the discrete fractional integral I^alpha of its rate,
+        so storage_change = infiltrated - drained + source + nonconservative to round-off."""
+        from .balance import closure
+
+        b = {name: np.array([self._bx[_B[name]]]) for name in _AMOUNTS}
+        b["offered"] = (np.array([self._bx[_B["rain"]]]) if self.flux
+                        else b["infiltrated"].copy())
+        b["clipped"] = np.zeros(1)
+        s = float(self._w @ self.u)
+        b["storage"] = np.array([s])
+        b["storage_change"] = np.array([s - self._s0])
+        b["closure"], b["closure_relative"] = closure(b, b["storage_change"])
+        return b
 
     # --- checkpointing -------------------------------------------------------------------------
     def state(self) -> dict[str, Any]:
@@ -429,6 +593,10 @@ class Core:
                              "step_values": np.array(list(self._table.values()), dtype=float)}
         if self.hist is not None:
             s.update(self.hist.state())
+        s.update({"ponded": int(self.ponded), "switches": self.switches,
+                  "balance_series": self._bx.copy()})
+        if self._bal_hist is not None:
+            s.update({f"balance_{k}": v for k, v in self._bal_hist.state().items()})
         return s
 
     def load_state(self, s: dict[str, Any]) -> None:
@@ -443,6 +611,13 @@ class Core:
             raise ValueError(f"state tstar={s.get('tstar')!r} is invalid: a finite time >= 0")
         if self.hist is not None:
             self.hist.load_state(s)
+        bx = _array(s, "balance_series", self._bx.shape)
+        if self._bal_hist is not None:
+            self._bal_hist.load_state({k[len("balance_"):]: v for k, v in s.items()
+                                       if k.startswith("balance_")})
+        self._bx = bx
+        self.ponded = bool(s["ponded"])
+        self.switches = int(s["switches"])
         self.u = u
         self.tstar = tstar
         self.n_steps = int(s.get("n_steps", 0))
@@ -458,6 +633,9 @@ class Core:
             "history_size": hist.size if hist is not None else 0,
             "factorizations": self.factorizations,
             "soe_error": float(hist.err) if isinstance(hist, _FastHistory) else 0.0,
+            "surface": self.problem.surface_condition, "ponded": self.ponded,
+            "switches": self.switches,
+            "closure_relative_max": float(self.balance()["closure_relative"][0]),
         }
 
 

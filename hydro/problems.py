@@ -20,6 +20,16 @@ Two generalisations keep the paper's model as the default (both ``None``):
   clip theta to [0, capacity] after each step (:meth:`clip`: where the noise delta would drive
   it out; deterministic columns stay inside by the maximum principle). Without ``soil``
   (``capacity = inf``) nothing is clipped and every number is the paper's model's.
+
+The surface condition while it rains (``surface_condition``):
+
+- ``"value"`` (default, the paper's eq. 3): theta(0, t) = min(R(t), capacity).
+- ``"flux"``: the rain intensity i(t) enters as the flux through the surface (a water depth
+  per time unit), in the model's own time: dR/dt* = i(t) dt/dt* (:meth:`surface_flux_mean`),
+  so the column receives exactly R(t) by time t (docs/model.md, "Flux surface and water
+  balance"); where the surface would pass saturation it is held at theta(0) = capacity
+  (ponding) and the excess runs off (:mod:`hydro.balance`). After the rain the flux is 0: the
+  same no-flux surface as with ``"value"``.
 """
 
 from __future__ import annotations
@@ -185,6 +195,7 @@ class _Problem:
     rain_duration: float = math.inf
     rain: Rainfall | None = field(default=None, kw_only=True)
     soil: Soil | None = field(default=None, kw_only=True)
+    surface_condition: str = field(default="value", kw_only=True)
 
     RANGES: ClassVar[dict[str, Range]] = {
         "L": Range(0, _INF, lo_open=True, hi_open=True),
@@ -202,6 +213,9 @@ class _Problem:
     def _validate(self) -> None:
         owner = type(self).__name__
         self._normalise_rain(owner)
+        if self.surface_condition not in SURFACE_CONDITIONS:
+            _check(owner, "surface_condition", self.surface_condition, False,
+                   f"one of {list(SURFACE_CONDITIONS)}")
         if self.soil is not None and not isinstance(self.soil, Soil):
             _check(owner, "soil", self.soil, False, "a hydro.problems.Soil or None")
         for name in self.RANGES:
@@ -263,6 +277,26 @@ class _Problem:
         """Surface value min(R(t), capacity) during the rain: a t for the paper's constant
         rain (eq. 3), only meaningful while ``raining(t)``."""
         return min(self.cumulative_rain(t), self.capacity)
+
+    @property
+    def flux_surface(self) -> bool:
+        """True if the rain enters as a flux (``surface_condition == "flux"``)."""
+        return self.surface_condition == "flux"
+
+    def intensity(self, t: float) -> float:
+        """i(t): a while it rains (the paper's constant rain), or the series' intensity."""
+        if self.rain is None:
+            return self.a if t < self.rain_duration else 0.0
+        return self.rain.intensity(t)
+
+    def surface_flux_mean(self, t0: float, t1: float, tstar0: float, tstar1: float) -> float:
+        """The flux surface's mean flux over a step: (R(t1) - R(t0)) / (t1* - t0*).
+
+        The intensity i(t) in the model's time t* is dR/dt* = i(t) dt/dt* (= i t^(1-alpha) /
+        alpha for eq. 2's t* = t^alpha); its exact mean over the step is the cumulative rain
+        of the step over the step's length in t*, so a scheme that takes it as the step's
+        flux receives exactly R(t) (docs/model.md, "Flux surface and water balance")."""
+        return (self.cumulative_rain(t1) - self.cumulative_rain(t0)) / (tstar1 - tstar0)
 
     def bottom(self, t: float) -> float:
         """Bottom value theta(L, t) = min(d + d_rate t, capacity)."""
@@ -331,6 +365,10 @@ class FractionalProblem(_Problem):
 
 
 Problem = FractalProblem | FractionalProblem
+
+SURFACE_CONDITIONS = ("value", "flux")
+"""The surface conditions while it rains: the paper's value min(R(t), capacity), or the rain
+flux with ponding (module docstring)."""
 
 OWNERS: dict[str, type] = {"FractalProblem": FractalProblem,
                            "FractionalProblem": FractionalProblem, "PowerLaw": PowerLaw,

@@ -19,6 +19,7 @@ import numpy as np
 from .grid import MAX_STEPS, Recorder, make_grid, to_tstar
 from .problems import FractalProblem, FractionalProblem
 from .result import Solution
+from .stepper import why_not
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +68,7 @@ def methods(problem: FractalProblem | FractionalProblem, t_end: float | None = N
     out = []
     for m in METHODS:
         backend = _backend(m)
-        if backend.applies(problem) is None and _cost_reason(backend, problem, times) is None:
+        if why_not(backend, problem) is None and _cost_reason(backend, problem, times) is None:
             out.append(m)
     return out
 
@@ -176,7 +177,7 @@ def solve(problem: FractalProblem | FractionalProblem, t_end: float, method: str
                          "FractionalProblem or RichardsProblem")
     backend = _backend(method)
     _check_arguments(t_end, nz, dt, t_eval)
-    why = backend.applies(problem)
+    why = why_not(backend, problem)
     if why is not None:
         raise ValueError(f"method={method!r} does not apply to this problem: {why}; "
                          f"applicable methods: {methods(problem, t_end, t_eval)}")

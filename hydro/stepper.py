@@ -6,6 +6,8 @@ Adding a backend is one module plus one line in ``hydro.solve.METHODS``. The mod
     applies(problem) -> str | None          # None if it can solve this problem, else why not
     refuses(problem, t_eval) -> str | None  # optional: too costly / inaccurate at these times
     BATCHED: bool                           # its core steps many columns as one array
+    FLUX_SURFACE: bool                      # optional (default False): it takes the flux
+                                            #   surface (surface_condition="flux")
     EXACT: bool                             # optional (default False): no stepping error, the
                                             #   core may jump to any time in one step
     make_core(problem, zstar, z, noises, *, dt, t_end, **options) -> core
@@ -25,7 +27,9 @@ The core: ``tstar`` (float, current t*), ``theta`` ((nz+1, nbase) array, the bas
 bit-identically; the keys ``time``, ``steps`` and ``k`` are the driver's), optionally
 ``check_stability(dtstar, dt)`` (raise ValueError past a stability
 limit), ``stats()`` (a dict for :attr:`hydro.Solution.stats`) and ``theta_at(z)`` (theta of
-its single column at any physical depths: an exact core's, used by :meth:`Stepper.at_depth`).
+its single column at any physical depths: an exact core's, used by :meth:`Stepper.at_depth`)
+and ``balance()`` (the running water balance of its columns, a dict of (ncol,) arrays with the
+keys of :data:`hydro.balance.REPORTED`; :meth:`Stepper.balance`).
 
 :class:`Stepper` is the driver: ``ncol`` columns with their multipliers k of eq. (8), stepped on
 the lattice of multiples of ``dt`` in t* (the node nearest the end of the rain moved onto it, as
@@ -52,6 +56,17 @@ def backend(method: str):
     if method not in METHODS:
         raise ValueError(f"method={method!r} is invalid: method must be one of {sorted(METHODS)}")
     return importlib.import_module(METHODS[method])
+
+
+def why_not(mod, problem) -> str | None:
+    """None if the backend module ``mod`` solves ``problem``, else the reason: its own
+    ``applies(problem)``, or that it has no flux surface (``FLUX_SURFACE``)."""
+    why = mod.applies(problem)
+    if why is None and getattr(problem, "surface_condition", "value") == "flux" \
+            and not getattr(mod, "FLUX_SURFACE", False):
+        why = ("it has no flux surface condition (surface_condition='flux'; 'abm' and "
+               "'caputo-abm' have one)")
+    return why
 
 
 def space_power(problem: FractalProblem | FractionalProblem) -> float:
@@ -91,7 +106,7 @@ class Stepper:
                  noise: Noise | list[Noise] | None = None, t_end: float | None = None,
                  **options):
         mod = backend(method)
-        why = mod.applies(problem)
+        why = why_not(mod, problem)
         if why is not None:
             raise ValueError(f"method={method!r} does not apply to this problem: {why}")
         if not _is_int(ncol) or ncol < 1:
@@ -186,6 +201,22 @@ class Stepper:
         """The backend's own statistics (first core's) and the step count."""
         s = getattr(self._cores[0], "stats", None)
         return {**(s() if s is not None else {}), "steps": self._steps}
+
+    def balance(self) -> dict[str, np.ndarray] | None:
+        """The running water balance of every column ((ncol,) arrays, the keys of
+        :data:`hydro.balance.REPORTED` and the backend's own), each column's stepped balance
+        times its k of eq. (8); None if the backend keeps none. The fractal eq. (2) keeps it in
+        z* and t* (docs/model.md, "Flux surface and water balance")."""
+        from .balance import scaled
+
+        parts = [getattr(c, "balance", None) for c in self._cores]
+        if any(p is None for p in parts):
+            return None
+        got = [p() for p in parts]
+        b = {key: np.concatenate([g[key] for g in got]) for key in got[0]}
+        if not self.noisy:  # one base column serves every column
+            b = {key: np.repeat(v[:1], self.ncol) for key, v in b.items()}
+        return scaled(b, self.k)
 
     # --- stepping ----------------------------------------------------------------------------
     def _step_all(self, t1s: float) -> None:
