@@ -38,11 +38,16 @@ class _Progress:
                             file=self.stream)
 
     def postfix(self, info: dict) -> dict:
-        return {"mobile": info["n_mobile"]} if "n_mobile" in info else {}
+        out = {"mobile": info["n_mobile"]} if "n_mobile" in info else {}
+        if info.get("n_left") is not None:  # a run on a terrain: particles that left it
+            out["left"] = info["n_left"]
+        return out
 
     def line(self, n: int, total: int, info: dict, rate: float) -> str:
         left = f", about {(total - n) / rate:.0f} s left" if rate > 0 else ""
         mob = f", {info['n_mobile']} mobile" if "n_mobile" in info else ""
+        if info.get("n_left") is not None:
+            mob += f", {info['n_left']} left the domain"
         speed = f", {rate:.0f} steps/s" if rate > 0 else ""
         return (f"rainslide: step {n}/{total} ({100 * n / max(total, 1):.1f} %)"
                 f"{speed}{mob}{left}")

@@ -122,6 +122,23 @@ class ParticleMap:
         self.depth = np.asarray(depth0, dtype=float).copy()
         self.j, self.w = depth_weights(z, self.depth, power)
 
+    @classmethod
+    def on_columns(cls, col: np.ndarray, depth0: np.ndarray, centres: np.ndarray,
+                   z: np.ndarray, power: float = 1.0) -> ParticleMap:
+        """The map of particles whose columns are known (a run on a terrain: the release cell
+        each particle starts in, ``coupling.terrain_input``), ``depth0`` their depth below the
+        local soil surface z_b + thickness, ``centres`` (ncol, 2) the columns' (x, y)."""
+        centres = np.asarray(centres, dtype=float)
+        col = np.asarray(col, dtype=np.int64)
+        if col.ndim != 1 or (col.size and (col.min() < 0 or col.max() >= len(centres))):
+            raise ValueError(f"col is invalid: col must be (N,) column indices in [0, "
+                             f"{len(centres)})")
+        self = cls.__new__(cls)
+        self.col, self.centres = col.copy(), centres
+        self.depth = np.asarray(depth0, dtype=float).copy()
+        self.j, self.w = depth_weights(z, self.depth, power)
+        return self
+
     def theta_of(self, stepper: hydro.Stepper) -> np.ndarray:
         """Per-particle theta of a stepper's columns, >= 0: gathered from the nodes (linear in
         z*), or summed at the particles' depths by an exact backend (analytic), so the map adds

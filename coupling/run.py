@@ -217,7 +217,10 @@ class Run:
             return
         last = (self.step // rec.every) * rec.every
         extra = {}
-        if self.sim is not None:
+        if self.sim is not None and self.scene.terrain is not None:
+            log.info("no factor of safety per column on a terrain (coupling.safety takes the "
+                     "plane's one slope)")
+        elif self.sim is not None:
             t, theta = rec.frames(last)
             extra = self._factor_of_safety(t, theta, hyd.z)
         rec.finish(self.out, last, hyd.z, xy, self.k, extra=extra)
@@ -249,17 +252,68 @@ class Run:
         kind = p.pop("kind")
         nx, ny, nz = p.pop("nx"), p.pop("ny"), p.pop("nz")
         kwargs = {k: v for k, v in p.items() if v is not None}
-        pos, radii, masses = getattr(dem.initial, kind)(nx, ny, nz, seed=self.scene.seed,
-                                                        **kwargs)
+        if self.scene.terrain is not None:
+            pos, radii, masses = self._terrain_particles(self.scene.terrain, kwargs)
+        else:
+            pos, radii, masses = getattr(dem.initial, kind)(nx, ny, nz, seed=self.scene.seed,
+                                                            **kwargs)
         d = self.res["dem"]
         self.sim = dem.Simulation(pos, radii, masses, self.scene.dem_config,
                                   integrator=d["integrator"], dt=d["dt"], seed=self.scene.seed,
                                   arch=sc["arch"])
+        if self.scene.terrain is not None:  # eq. 8's depth is the hydrology map's
+            self.sim.set_depth(self.terrain_depth)
         self.positions0 = np.asarray(pos, dtype=float).copy()
         self.radii = np.asarray(self.sim.radii, dtype=float)
         self.masses = np.asarray(self.sim.masses, dtype=float)
         self.n = self.positions0.shape[0]
-        self.nxy = (nx, ny)
+        self.nxy = (nx, ny) if self.scene.terrain is None else (self.scene.terrain.ncol, 1)
+
+    # --------------------------------------------------------------------------------------
+    # a terrain ([terrain], issue 14)
+    # --------------------------------------------------------------------------------------
+    def _terrain_particles(self, tin, kwargs: dict):
+        """The soil layer of the release area on the scene's lattice
+        (``dem.initial.on_terrain``); keeps each particle's hydrology column (its release
+        cell) and depth below the local soil surface for the map of eq. (8)."""
+        import dem.initial
+
+        from .scene import PARTICLE_BYTES, available_memory
+
+        avail = available_memory()
+        cap = {} if avail is None else {"max_particles": max(1, int(avail // PARTICLE_BYTES))}
+        pos, radii, masses, _column, _depth = dem.initial.on_terrain(
+            tin.field, np.nan_to_num(tin.thickness, nan=0.0), tin.release,
+            seed=self.scene.seed, **kwargs, **cap)
+        # the column of eq. (2) and the depth of eqs. (2), (8): the release cell under the
+        # particle and the depth below the layer's top, both along the local normal (on a
+        # planar DEM the plane frame's; coupling.terrain_input.TerrainInput.columns_and_depth)
+        self.terrain_column, self.terrain_depth = tin.columns_and_depth(pos)
+        log.info("terrain: %d particles in %d release cells", len(radii), tin.ncol)
+        return pos, radii, masses
+
+    def _left_domain(self) -> np.ndarray | None:
+        """(N,) bool: particles that left the terrain's domain (None on the plane)."""
+        if self.scene.terrain is None or self.sim is None:
+            return None
+        return np.asarray(self.sim.left_domain).astype(bool)
+
+    def _write_terrain(self) -> None:
+        """terrain.vtu / terrain.npz beside particles.pvd (coupling.terrain_output)."""
+        if self.scene.terrain is None:
+            return
+        from .terrain_output import write_terrain
+
+        tin = self.scene.terrain
+        write_terrain(self.out, tin.field, tin.scale, tin.grid.xll, tin.grid.yll)
+
+    def _finish_runout(self) -> None:
+        """The runout maps (runout/*.asc, point data of terrain.vtu) from the snapshots."""
+        if self.scene.terrain is None or not self.snapshots:
+            return
+        from .terrain_output import runout_from_run
+
+        runout_from_run(self.out, v_min=float(self.sim.config.v_d))
 
     def _map(self, hyd: Stepper) -> ParticleMap:
         if self.scene.terrain is not None:  # one column per release cell, depth from z_b + h
@@ -382,8 +436,13 @@ class Run:
         vel = np.asarray(sim.velocities, dtype=float)
         pos = np.asarray(sim.positions, dtype=float) if positions else None
         mobile = np.asarray(sim.mobile).astype(bool)
-        ke = 0.5 * self.masses * np.einsum("ij,ij->i", vel, vel)
-        mean_ke = float(ke.mean())
+        v_in, m_in = vel, self.masses
+        left = self._left_domain()
+        if left is not None:  # a particle that left the domain counts no more
+            mobile = mobile & ~left
+            v_in, m_in = vel[~left], self.masses[~left]
+        ke = 0.5 * m_in * np.einsum("ij,ij->i", v_in, v_in)
+        mean_ke = float(ke.mean()) if ke.size else 0.0
         bound = self.res["dem"]["max_kinetic_energy"]
         t = step * self.dt
         if not (np.all(np.isfinite(vel)) and (pos is None or np.all(np.isfinite(pos)))):
@@ -393,7 +452,9 @@ class Run:
             raise Diverged(f"diverged at step {step} (t={t:g}): mean kinetic energy "
                            f"{mean_ke:.6g} exceeds dem.max_kinetic_energy={bound:g}")
         return {"pos": pos, "vel": vel, "mobile": mobile, "mean_ke": mean_ke,
-                "mean_v": vel.mean(axis=0), "n_mobile": int(mobile.sum())}
+                "mean_v": v_in.mean(axis=0) if len(v_in) else np.zeros(3),
+                "n_mobile": int(mobile.sum()),
+                "n_left": None if left is None else int(left.sum())}
 
     def _snapshot(self, step: int, obs: dict) -> None:
         name = output.snapshot_name(step)
@@ -482,6 +543,8 @@ class Run:
         self._write_pvd()
 
     def _report(self, step: int, info: dict) -> None:
+        if self.obs is not None and self.obs.get("n_left") is not None and "n_mobile" in info:
+            info = {**info, "n_left": self.obs["n_left"]}
         if self.progress is not None:
             self.progress(step, self.total, info)
 
@@ -530,6 +593,7 @@ class Run:
     def _run_coupled(self) -> None:
         self._build_particles()
         self._write_terrain()
+        self._write_terrain()
         o = self.res["output"]
         E = self.res["coupling"]["exchange_interval"]
         TS, SN, CK = o["timeseries_every"], o["snapshot_interval"], o["checkpoint_interval"]
@@ -564,6 +628,7 @@ class Run:
         finally:
             self._finish_columns(self.rec, self.hyd, self.pmap.centres)
             self._finalise_sim_summary()
+            self._finish_runout()
 
     def _finalise_sim_summary(self) -> None:
         tt = np.asarray(self.sim.trigger_times, dtype=float)
@@ -576,6 +641,10 @@ class Run:
                 obs = self._observe(self.step)
         self.final_mean_velocity = (None if obs is None else
                                     [float(x) for x in obs["mean_v"]])
+        left = self._left_domain()
+        if left is not None:
+            self.left_count = int(left.sum())
+            log.info("%d of %d particles left the domain", self.left_count, left.size)
         left = self._left_domain()
         if left is not None:
             self.left_count = int(left.sum())
@@ -675,7 +744,8 @@ class Run:
             import dataclasses
 
             # the simulation's config: container size inferred from the particles included
-            dem_config = output._json_safe(dataclasses.asdict(cfg))
+            dem_config = output._json_safe(cfg.to_dict() if getattr(cfg, "terrain", None)
+                                           is not None else dataclasses.asdict(cfg))
         return {
             "scene": self.res,
             "versions": output.versions(),
@@ -693,6 +763,8 @@ class Run:
             "dem_config": dem_config,
             "mode": self.scene.mode,
             "resumed_from": getattr(self, "resumed_from", None),
+            **({"left_domain": getattr(self, "left_count", 0)}
+               if self.scene.terrain is not None else {}),
         }
 
 

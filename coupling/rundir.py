@@ -37,6 +37,8 @@ _WRITTEN = (
     "snapshots/particles_*.vtu",
     "checkpoints/step_*.npz", "checkpoints/step_*.npz.sha256",
     "analysis/*.png", "analysis/report.md", "analysis/analysis.json",
+    # a run on a terrain (coupling.terrain_output, coupling.runout)
+    "terrain.vtu", "terrain.npz", "runout/*.asc", "analysis/runout/*.asc",
 )
 
 
@@ -49,7 +51,7 @@ def _temporary(pattern: str) -> str:
 
 #: What a run owns: the files it writes and the temporaries of their atomic writes.
 OWN_FILES = _WRITTEN + tuple(_temporary(p) for p in _WRITTEN if not p.startswith("."))
-OWN_DIRS = ("snapshots", "checkpoints", "analysis")
+OWN_DIRS = ("snapshots", "checkpoints", "runout", "analysis/runout", "analysis")  # subfolders 1st
 
 
 class RunDirError(ValueError):

@@ -469,6 +469,38 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "ny": _num("int", 10, 1, None, "particles along y (across)", note=_MEM),
         "nz": _num("int", 10, 1, None, "layers of particles (normal to the slope)", note=_MEM),
     },
+    "terrain": {
+        "file": Key("str", None, lambda v: 0 < len(v) <= 4096, "a path of 1 to 4096 characters",
+                    required=True,
+                    doc="the terrain: an ESRI ASCII grid (.asc: ncols, nrows, xllcorner or "
+                        "xllcenter, yllcorner or yllcenter, cellsize, NODATA_value; as TRIGRS "
+                        "reads), heights in metres, path relative to the scene file. With "
+                        "[terrain] the base is this surface in a global frame with vertical "
+                        "gravity (dem.slope_deg is not used), the particles fill the soil layer "
+                        "of the release area (dem.initial.on_terrain: particles.nx, ny, nz are "
+                        "not used) and the hydrology has one column per release cell"),
+        "thickness": Key("any", 1.0, lambda v: (isinstance(v, str) and 0 < len(v) <= 4096) or (
+            isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v <= 1e6),
+            "a number in (0, 1e6] (metres) or the path of a thickness grid (.asc on the "
+            "terrain's grid)",
+            doc="vertical thickness of the soil layer above the bedrock (metres): one number, "
+                "or a grid on the terrain's grid (finite and > 0 on every release cell); the "
+                "particles fill z_b .. z_b + thickness; a particle's depth (eqs. 2, 8) is its "
+                "distance below z_b + thickness along the local normal, hydro.L defaults to "
+                "the thickest layer measured so"),
+        "release": Key("str", None, lambda v: 0 < len(v) <= 4096, "a path of 1 to 4096 "
+                       "characters",
+                       doc="release mask (.asc on the terrain's grid): a nonzero value marks a "
+                           "release cell, where particles are placed; it must hold one on a "
+                           "data cell", default_doc="none (every data cell of the terrain)"),
+        "scale": _num("float", 1.0, 1e-6, 1e6, "metres per model unit (the grids are in "
+                      "metres; the model's unit is the particle diameter D = 1)"),
+        "nodata": Key("str", "wall", choices=("wall", "hole"),
+                      doc="a NODATA cell of the terrain is a vertical 'wall' (particles bounce "
+                          "off its edge with dem.wall_stiffness) or a 'hole' (a particle over "
+                          "it leaves the domain); particles that leave the grid's extent leave "
+                          "the domain too (no longer integrated; summary.json left_domain)"),
+    },
     "dem": {
         "integrator": Key("str", None, choices=("euler", "heun", "verlet"),
                           doc="'euler' (eq. 14), 'heun' (eq. 15) or velocity 'verlet'",
@@ -669,6 +701,9 @@ def dem_keys() -> dict[str, Key]:
     return dict(_dem_keys())
 
 
+_NOT_DEM_KEYS = ("terrain",)  # DEMConfig fields set by another section ([terrain])
+
+
 @functools.cache
 def _dem_keys() -> dict[str, Key]:
     from dem.config import RANGES
@@ -676,7 +711,7 @@ def _dem_keys() -> dict[str, Key]:
     keys = dict(SCHEMA["dem"])
     comments = _dem_field_comments()
     for name, default in _dem_config_fields().items():
-        if name in keys:
+        if name in keys or name in _NOT_DEM_KEYS:
             continue
         doc = _DEM_DOCS.get(name) or comments.get(name) or f"DEMConfig.{name}"
         if name == "force":
@@ -706,6 +741,8 @@ def parameter_keys() -> dict[tuple[str, str], str]:
         table.update({(owner, name): key for name, key in _PROBLEM_KEYS.items()})
     table.update(_HYDRO_KEYS)
     table.update({("DEMConfig", name): f"dem.{name}" for name in _dem_config_fields()})
+    if ("DEMConfig", "terrain") in table:
+        table[("DEMConfig", "terrain")] = "terrain.file"
     for kind in _BUILDERS:
         for name in ("nx", "ny", "nz", *_initial_params(kind)):
             table[(kind, name)] = f"particles.{name}"
@@ -799,6 +836,7 @@ class Scene:
     problem: Any = None  # hydro.FractalProblem | hydro.FractionalProblem
     noise: Any = None  # hydro.Noise | None
     dem_config: Any = None  # dem.DEMConfig | None
+    terrain: Any = None  # coupling.terrain_input.TerrainInput | None ([terrain])
     extra: dict = field(default_factory=dict)
 
     @property
@@ -831,6 +869,8 @@ class Scene:
     @property
     def ncol_xy(self) -> tuple[int, int]:
         """Columns along x and y: the particle grid's nx, ny (or hydro.columns)."""
+        if self.terrain is not None:  # one column per release cell
+            return self.terrain.ncol, 1
         if "particles" in self.resolved:
             p = self.resolved["particles"]
             return p["nx"], p["ny"]
@@ -907,11 +947,18 @@ def resolve(raw: dict, source: str = "") -> Scene:
     given_h = raw.get("hydro", {})
 
     kind = None
+    tin = None  # the checked [terrain] (coupling.terrain_input.TerrainInput)
+    if mode == "hydro" and "terrain" in raw:
+        raise SceneError(f"terrain={_show(raw['terrain'])} is invalid: scene.mode='hydro' has no "
+                         "particles and no [terrain] (set scene.mode = 'coupled' or "
+                         "'first_trigger')")
     if mode != "hydro":
         pk = raw["particles"].get("kind") if isinstance(raw["particles"], dict) else None
         kind = SCHEMA["particles"]["kind"].default if pk is None else \
             _validate_key("particles.kind", SCHEMA["particles"]["kind"], pk)
         p = res["particles"] = _section(raw, "particles", particle_keys(kind))
+        if "terrain" in raw:
+            res["terrain"], tin = _resolve_terrain(raw, p, kind, source)
         dkeys = dem_keys()
         d = _section(raw, "dem", dkeys)
         if d["integrator"] is None:
@@ -928,7 +975,7 @@ def resolve(raw: dict, source: str = "") -> Scene:
         elif abs(h["t_end"] - run_end) > 1e-9 * max(1.0, run_end):
             raise _fail("hydro.t_end", h["t_end"], f"dem.steps x dem.dt = {run_end!r} or left "
                         f"out in scene.mode={mode!r} (the run lasts dem.steps steps)")
-        cols = [p["nx"], p["ny"]]
+        cols = [p["nx"], p["ny"]] if tin is None else [tin.ncol, 1]
         if "columns" in given_h and given_h["columns"] is not None and h["columns"] != cols:
             raise _fail("hydro.columns", h["columns"], f"[particles.nx, particles.ny] = {cols} "
                         f"or left out in scene.mode={mode!r} (one column per particle column)")
@@ -941,20 +988,23 @@ def resolve(raw: dict, source: str = "") -> Scene:
             end = r["duration"] if r["periods"] is None else _rainfall(r).end
             h["t_end"] = 2.0 * end if math.isfinite(end) else 1.0
     _check_steps(res, mode)
-    _check_memory(res, mode)
+    _check_memory(res, mode, tin)
+    if h["L"] is None and tin is not None:  # the thickest soil of the release area
+        h["L"] = tin.column_length()
     if h["L"] is None:  # (after the memory check: particles.nz is bounded now)
         h["L"] = float(res["particles"]["nz"] * _lattice_spacing(kind, res["particles"])) \
             if mode != "hydro" else 10.0
 
-    scene = Scene(resolved=res, source=source)
+    scene = Scene(resolved=res, source=source, terrain=tin)
     if mode != "hydro":
         p, d = res["particles"], res["dem"]
         _check_initial(kind, p, sc["seed"])
         dem_fields = _dem_config_fields()
-        scene.dem_config = _build_dem_config(d, dem_fields)
+        scene.dem_config = _build_dem_config(d, dem_fields, None if tin is None else tin.field)
         # the resolved values are the config's own (after its __post_init__ normalisation)
         for k in dem_fields:
-            d[k] = _plain(getattr(scene.dem_config, k))
+            if k not in _NOT_DEM_KEYS:
+                d[k] = _plain(getattr(scene.dem_config, k))
         _check_dem_config(scene.dem_config)
         _check_dem_dt(scene.dem_config, kind, p, d)
         _check_container(scene.dem_config, kind, p, sc["seed"])
@@ -1030,7 +1080,7 @@ def _check_steps(res: dict, mode: str) -> None:
         raise _fail("hydro.dt", h["dt"], f"<= hydro.t_end={h['t_end']!r} (at least one step)")
 
 
-def memory_estimate(res: dict, mode: str) -> dict[str, tuple[float, str]]:
+def memory_estimate(res: dict, mode: str, terrain=None) -> dict[str, tuple[float, str]]:
     """Estimated bytes of a run of the resolved scene ``res`` by part, each with the key
     that sets it: particles, column record, hydrology arrays, event times, time-series
     buffer. Exact integer arithmetic (sizes such as 2**62 do not overflow)."""
@@ -1042,6 +1092,12 @@ def memory_estimate(res: dict, mode: str) -> dict[str, tuple[float, str]]:
         total = math.ceil(h["t_end"] / h["dt"] - 1e-9)
         col_key = "hydro.columns"
         n = 0
+    elif terrain is not None:  # the lattice of the release area, one column per release cell
+        cx, cy = terrain.ncol, 1
+        n = terrain.n_estimate
+        total = res["dem"]["steps"]
+        col_key = "terrain.release"
+        parts["particles"] = (n * PARTICLE_BYTES, "terrain.release")
     else:
         p = res["particles"]
         cx, cy = p["nx"], p["ny"]
@@ -1099,8 +1155,8 @@ def memory_estimate(res: dict, mode: str) -> dict[str, tuple[float, str]]:
     return parts
 
 
-def _check_memory(res: dict, mode: str) -> None:
-    parts = memory_estimate(res, mode)
+def _check_memory(res: dict, mode: str, terrain=None) -> None:
+    parts = memory_estimate(res, mode, terrain)
     total = sum(b for b, _ in parts.values())
     avail = available_memory()
     if avail is None:
@@ -1131,9 +1187,41 @@ def _check_initial(kind: str, p: dict, seed: int) -> None:
         raise _refusal(err, "particles") from err
 
 
-def _build_dem_config(d: dict, dem_fields: dict):
+def _resolve_terrain(raw: dict, p: dict, kind: str, source: str):
+    """``[terrain]`` (coupling.terrain_input): the resolved table and the checked grids. The
+    particles fill the release area, so particles.nx / ny / nz are not used (resolved as
+    none), and the plane's slope and container keys do not apply."""
+    from .terrain_input import TerrainKeyError, load_terrain
+
+    t = _section(raw, "terrain")
+    if kind != "simulation1":
+        raise _fail("particles.kind", kind, "'simulation1' with [terrain] "
+                    "(dem.initial.on_terrain places particles of one radius, particles.radius)")
+    given_p = raw["particles"] if isinstance(raw["particles"], dict) else {}
+    for k in ("nx", "ny", "nz"):
+        if given_p.get(k) is not None:
+            raise _fail(f"particles.{k}", given_p[k], "left out with [terrain] (the particles "
+                        "fill the soil layer of the release area, terrain.release and "
+                        "terrain.thickness)")
+        p[k] = None
+    given_d = raw["dem"] if isinstance(raw["dem"], dict) else {}
+    for k in ("slope_deg", "container_length", "container_width"):
+        if given_d.get(k) is not None:
+            raise _fail(f"dem.{k}", given_d[k], "left out with [terrain] (the terrain's local "
+                        "slope replaces dem.slope_deg; its extent and NODATA cells bound the "
+                        "domain)")
+    try:
+        tin = load_terrain(t, source, _lattice_spacing(kind, p))
+    except TerrainKeyError as err:
+        raise _fail(err.key, err.value, err.allowed) from None
+    return t, tin
+
+
+def _build_dem_config(d: dict, dem_fields: dict, terrain=None):
     kwargs = {k: (tuple(v) if isinstance(dem_fields[k], tuple) and isinstance(v, list) else v)
               for k, v in d.items() if k in dem_fields}
+    if terrain is not None:
+        kwargs["terrain"] = terrain
     try:
         return demconfig_class()(**kwargs)
     except (ValueError, TypeError) as err:
@@ -1486,7 +1574,9 @@ def key_reference() -> str:
         "A scene is a TOML file with the sections `[scene]`, `[rain]`, `[soil]`, `[hydro]`, "
         "`[particles]`, `[dem]`, `[coupling]` and `[output]`. `scene.mode` is required: "
         "`\"coupled\"` and `\"first_trigger\"` need `[particles]` and `[dem]`, `\"hydro\"` "
-        "must have neither. Unknown keys and values outside the ranges below are refused with "
+        "must have neither; `[terrain]` (optional) puts the particles on a digital terrain "
+        "model instead of the inclined plane. Unknown keys and values outside the ranges "
+        "below are refused with "
         "the dotted key, the value and what is allowed. Beyond the ranges the loader refuses:",
         "",
         f"- more than {STEP_LIMIT} steps (DEM steps, or hydrology steps of hydro.dt to the "
@@ -1503,7 +1593,11 @@ def key_reference() -> str:
         "- a `hydro.dt` beyond the stability limit of `hydro.corrector = \"pece\"` or "
         "`\"iterate\"`;",
         "- a container (`dem.container_length`, `dem.container_width`) smaller than the "
-        "particle block.",
+        "particle block;",
+        "- with `[terrain]`: a grid that is not a readable ESRI ASCII grid (naming the file, "
+        "line, row and column), a release mask or thickness grid off the terrain's grid, a "
+        "release area with no cells, and a lattice whose particles exceed the memory check "
+        "(named `terrain.release`).",
         "",
         "Units are the model's: the particle diameter D = 1, gravity g = 1, particle masses "
         "~0.007 (Table 1).",
