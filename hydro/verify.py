@@ -16,6 +16,12 @@ with every applicable backend at several resolutions (dt proportional to dz*), a
   their algebra (abm, lumped P1 ``skfem`` and ``fipy`` do for constant D) and are not
   independent checks of each other; ``skfem-p2`` (P2 elements, BDF2) is the independent one.
 
+It also verifies method ``"richards"`` (the classical Richards equation, its own problem class)
+against the exact Gardner infiltration of :mod:`hydro.richards_exact` (Srivastava & Yeh 1991):
+its error and observed order in space (fixed sub-steps dt = T/(2 nz^2), so the time error stays
+below the space error) and in time (nz = 200, dt halved), and the worst relative water-balance
+closure of those runs (:func:`richards_rows`; the two "richards" cases of the table).
+
 The reference of a case is the analytic solution where it applies (and is affordable at the
 output times), else the run of the most accurate backend (the smallest difference between its
 two finest runs) at twice the finest nz, the same reference for every backend.
@@ -157,6 +163,61 @@ def study_cases() -> dict[str, FractalProblem | FractionalProblem]:
     cases["eq1 fractional alpha=0.75 beta=2"] = FractionalProblem(L=L, D=D, alpha=0.75,
                                                                   beta=2.0, a=A)
     return cases
+
+
+#: the richards cases: Gardner soil, column, initial steady flux qA, surface flux qB from t = 0,
+#: output times (hydro.richards_exact; the same case as tests/test_richards.py)
+RICHARDS_SOIL = dict(theta_r=0.05, theta_s=0.45, alpha=2.0, Ks=1.0)
+RICHARDS_CASE = dict(L=1.0, qA=0.1, qB=0.9, times=(0.05, 0.1, 0.25))
+RICHARDS_NZ = (10, 20, 40, 80)
+RICHARDS_DT = (0.01, 0.005, 0.0025, 0.00125)
+RICHARDS_NZ_TIME = 200
+
+
+def richards_rows(quick: bool = False) -> tuple[list[Row], float]:
+    """Method "richards" against the exact Gardner infiltration (module docstring): the rows
+    of the space case (nz = 10, 20, 40[, 80], dt = T/(2 nz^2), order against dz) and of the
+    time case (nz = 200, dt = 0.02, 0.01, 0.005[, 0.0025], order against dt), error = max over
+    nodes and the output times, with the worst relative water-balance closure of all runs."""
+    import time as _time
+
+    from .richards_exact import GardnerInfiltration
+    from .richards_problem import Gardner
+    from .stepper import Stepper
+
+    c = RICHARDS_CASE
+    ex = GardnerInfiltration(Gardner(**RICHARDS_SOIL), c["L"], c["qA"], c["qB"], "free")
+    pb = ex.problem()
+    times = c["times"]
+    t_end = times[-1]
+    ref = "exact Gardner (Srivastava & Yeh 1991)"
+    closure = 0.0
+
+    def one(case: str, nz: int, dt: float) -> Row:
+        nonlocal closure
+        t0 = _time.perf_counter()
+        st = Stepper("richards", pb, nz=nz, dt=t_end, dt_init=dt, adapt=False)
+        err = 0.0
+        for t in times:
+            st.advance(t)
+            err = max(err, float(np.max(np.abs(st.theta[0] - ex.theta(st.z, t)))))
+        wall = _time.perf_counter() - t0
+        s = st.stats()
+        closure = max(closure, float(s["closure_relative_max"]))
+        return Row(case, "richards", nz, dt, ref, err, wall_time=wall, steps=int(s["substeps"]))
+
+    n = 3 if quick else len(RICHARDS_NZ)
+    space = [one("richards gardner space (dt = T/(2 nz^2))", nz, t_end / (2 * nz * nz))
+             for nz in RICHARDS_NZ[:n]]
+    space[-1].order = fit_order([c["L"] / r.nz for r in space], [r.error for r in space])
+    tim = [one(f"richards gardner time (nz = {RICHARDS_NZ_TIME})", RICHARDS_NZ_TIME, dt)
+           for dt in RICHARDS_DT[:n]]
+    tim[-1].order = fit_order([r.dt for r in tim], [r.error for r in tim])
+    for r in space + tim:
+        r.note = f"max balance closure {closure:.1e} (relative)"
+    log.info("richards: space order %.2f, time order %.2f, closure %.1e", space[-1].order,
+             tim[-1].order, closure)
+    return space + tim, closure
 
 
 def _l_star(problem) -> float:
@@ -540,6 +601,7 @@ def run_study(out_dir: str | os.PathLike, quick: bool = False, progress: bool = 
     cases = study_cases()
     rows, sols, analytic = _study(cases, nz_levels, progress)
     agreement = _agreement(cases, sols)
+    rich, closure = richards_rows(quick)
     names2 = [c for c in cases if c.startswith("fig2")]
     names3 = [c for c in cases if c.startswith("fig3")]
     paths = [
@@ -549,16 +611,25 @@ def run_study(out_dir: str | os.PathLike, quick: bool = False, progress: bool = 
         _plot(cases, sols, analytic, names3, out / "fig3.png",
               f"Fig. 3: alpha=1, D={D} (or {POWER_LAW}), noise amplitude {NOISE.amplitude}",
               2 * PLOT_NZ),
-        plot_convergence(rows, out / "convergence.png",
-                         f"max error, dt = {DT_PER_CELL}/nz"),
+        plot_convergence(rows + [r for r in rich if "space" in r.case],
+                         out / "convergence.png", f"max error, dt = {DT_PER_CELL}/nz "
+                         "(richards: dt = T/(2 nz^2))"),
     ]
     header = (f"Constants: L={L}, D={D}, a={A}, d=0, t_end={T_END}, output times {TIMES}, "
               f"dt = {DT_PER_CELL}/nz, noise {NOISE}, power law {POWER_LAW}.\n"
               "Error: max over nodes and output times; order: least-squares slope of "
               "log error vs log dz* (on the finest row). Reference: the analytic solution "
               "where it applies, else the most accurate backend (smallest difference of its "
-              "two finest runs) at twice the finest nz. Wall times are noisy.")
+              "two finest runs) at twice the finest nz. Wall times are noisy.\n"
+              f"richards (the classical Richards equation): Gardner soil {RICHARDS_SOIL}, "
+              f"{RICHARDS_CASE}, free drainage, fixed sub-steps; against the exact solution "
+              "(hydro.richards_exact); space order against dz at dt = T/(2 nz^2), time order "
+              f"against dt at nz = {RICHARDS_NZ_TIME}; water balance closes to "
+              f"{closure:.1e} (relative, worst run).")
+    rows = rows + rich
     constants = {"L": L, "D": D, "a": A, "t_end": T_END, "times": TIMES,
+                 "richards": {"soil": RICHARDS_SOIL, **RICHARDS_CASE,
+                              "balance_closure_relative_max": closure},
                  "dt_per_cell": DT_PER_CELL, "nz_levels": list(nz_levels),
                  "noise": asdict(NOISE), "power_law": asdict(POWER_LAW)}
     paths += _write(out, rows, agreement, header, constants)

@@ -504,7 +504,8 @@ def test_fit_order_recovers_a_known_slope():
 def test_run_study_quick(tmp_path):
     """``rainslide verify`` (quick): writes both figures and the table; every backend that has
     the analytic reference shows second order (slope >= 1.8, nz = 10..40, dt ~ h*) on every
-    Fig. 2 / Fig. 3 case, and at least the registry's numerical backends appear."""
+    Fig. 2 / Fig. 3 case, and at least the registry's numerical backends appear; richards has
+    its orders against the exact Gardner solution."""
     import json
 
     from hydro.verify import run_study
@@ -521,6 +522,14 @@ def test_run_study_quick(tmp_path):
         if r["backend"] in fractal_backends:
             assert r["order"] >= 1.8, r
     assert "| case | backend |" in (tmp_path / "verify.md").read_text()
+    # richards against the exact Gardner infiltration: second order in space (dt = T/(2 nz^2)),
+    # first in time (backward Euler), the water balance closed to round-off
+    data = json.loads((tmp_path / "verify.json").read_text())
+    rich = {r["case"].split()[2]: r for r in data["summary"] if r["backend"] == "richards"}
+    assert set(rich) == {"space", "time"}
+    assert 1.9 < rich["space"]["order"] < 2.1 and rich["space"]["error"] < 2e-4, rich
+    assert 0.9 < rich["time"]["order"] < 1.1, rich
+    assert data["constants"]["richards"]["balance_closure_relative_max"] < 1e-10
 
 
 # --------------------------------------------------------------------------------------------
