@@ -6,8 +6,10 @@ numeric varied key ``x`` and every numeric result ``y`` (first triggering time, 
 velocity along the slope ``final_mean_velocity_x`` and its magnitude ``final_mean_speed``,
 triggered fraction, the ``collect`` columns), :func:`analyze_sweep` draws ``y`` against ``x``
 (log-log when every value is positive), one curve per value of the other varied keys (one per
-slope angle in Figs. 19-20), and fits each curve by least squares on log-log axes, as the paper
-does: ``log10 y = log10 c + p log10 x``, ``y = c x^p``, with R^2 of that line
+slope angle in Figs. 19-20; more than ``MAX_GROUPS`` combinations of a grid: every point in
+one cloud, still one fit per combination in the table; other keys that vary with every point,
+as in a random sweep: one curve through all), and fits each curve by least squares on log-log
+axes, as the paper does: ``log10 y = log10 c + p log10 x``, ``y = c x^p``, with R^2 of that line
 (:func:`coupling.fits.fit_power_law_xy`). The shaded band is the pointwise 95 % confidence band
 of the fitted line (of ``log10 y``, from the covariance of the regression's two coefficients,
 Student t with n - 2 degrees of freedom); ``analysis.json`` also gives the 95 % prediction band
@@ -46,7 +48,7 @@ LABELS = {
     "first_trigger_time": "first triggering time [model units]",
     "final_mean_velocity_x": "final mean velocity along the slope v_x [model units]",
     SPEED: "final mean speed |v| [model units]",
-    "triggered_fraction": "triggered fraction of the columns",
+    "triggered_fraction": "triggered fraction of the particles",
 }
 NOT_DRAWN = ("point", "status", "message", "wall_time", "final_mean_velocity_y",
              "final_mean_velocity_z")
@@ -220,8 +222,18 @@ def analyze_sweep(sweep_dir: str | Path, out_dir: str | Path | None = None) -> l
         combos = sorted({tuple(r.get(k, "") for k in others) for r in done},
                         key=lambda c: [(_num(v) is None, _num(v) or 0.0, v) for v in c])
         grouped = bool(others) and len(combos) <= MAX_GROUPS and len(combos) * 2 <= len(done)
+        # a grid of the other keys (3 points per combination or more): one fit per
+        # combination even where too many to draw (a power law through points of different
+        # curves would mix them); the other keys varying with every point (a random sweep):
+        # one curve through all
+        per_combo = grouped or (bool(others) and len(combos) * 3 <= len(done))
         lines: list[str] = []
-        if others and not grouped:
+        if per_combo and not grouped:
+            lines.append(f"{len(combos)} combinations of {', '.join(others)} for "
+                         f"{len(done)} points: the figures show every point, the table one "
+                         "fit per combination.")
+            lines.append("")
+        elif others and not grouped:
             lines.append(f"Not grouped by {', '.join(others)}: {len(combos)} combinations of "
                          f"their values for {len(done)} points; one curve through all.")
             lines.append("")
@@ -238,7 +250,7 @@ def analyze_sweep(sweep_dir: str | Path, out_dir: str | Path | None = None) -> l
                 not_drawn.append(f"- {q}: constant ({_fmt(ys.pop())}), not drawn.")
                 continue
             curves: list[Curve] = []
-            for c in (combos if grouped else [None]):
+            for c in (combos if per_combo else [None]):
                 sel = [(x, y, r) for x, y, r in vals
                        if c is None or tuple(r.get(k, "") for k in others) == c]
                 if not sel:
@@ -255,9 +267,15 @@ def analyze_sweep(sweep_dir: str | Path, out_dir: str | Path | None = None) -> l
                 curves.append(curve)
             name = f"{_safe_name(q)}_vs_{_safe_name(x_key)}.png"
             title = f"{q} vs {x_key}"
+            drawn = curves
             if grouped:
                 title += f" (one curve per {', '.join(k.split('.')[-1] for k in others)})"
-            paths.append(figures.sweep_curves(curves, out / name, x_key,
+            if per_combo and not grouped:
+                sel = sorted(((x, y, r) for x, y, r in vals), key=lambda t: t[0])
+                drawn = [Curve(f"all points ({len(curves)} curves, fits in report.md)", {},
+                               np.array([t[0] for t in sel]), np.array([t[1] for t in sel]),
+                               [int(_num(t[2].get("point")) or 0) for t in sel])]
+            paths.append(figures.sweep_curves(drawn, out / name, x_key,
                                               LABELS.get(q, q), title))
             lines.append(f"![{Path(name).stem}]({name})")
             lines.append("")

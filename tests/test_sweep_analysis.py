@@ -192,3 +192,41 @@ def test_figure_sweeps_vary_what_the_paper_varies(name):
     for s in scenes:
         assert s.mode == "coupled" and s.resolved["dem"]["steps"] == 10_000  # 10^4 steps
         assert all(s.resolved["dem"][k] == v for k, v in fixed.items())
+
+
+def test_many_curves_fitted_one_by_one_not_pooled(tmp_path):
+    """A grid whose other key has more values than are drawn (the open-choice sweeps: 81
+    combinations) still gets one fit per curve: y = c_j x^p_j with its own exponent
+    p_j = -0.3 - 0.1 j for each of 10 values of k_c, recovered to 1e-9 with R^2 = 1; a single
+    power law through all 60 points (what the analysis did before) mixes them."""
+    from coupling.sweep_analysis import MAX_GROUPS
+
+    kcs = [10.0 + j for j in range(MAX_GROUPS + 2)]
+    xs = np.geomspace(0.5, 1.0, 6)
+    keys = ["dem.k_c", "hydro.alpha"]
+    rows = []
+    for j, kc in enumerate(kcs):
+        for x in xs:
+            t = (1.0 + j) * x ** (-0.3 - 0.1 * j)
+            rows.append(point_row(len(rows), {"dem.k_c": kc, "hydro.alpha": float(x)},
+                                  {"status": "completed", "message": "first trigger",
+                                   "first_trigger_time": t, "triggered_fraction": 0.006,
+                                   "final_mean_velocity": [0.0, 0.0, 0.0], "wall_time": 1.0},
+                                  []))
+    d = tmp_path / "sweep"
+    d.mkdir()
+    (d / "results.csv").write_bytes(results_csv(rows, ["point", *keys, *RESULT_COLUMNS]))
+    (d / "sweep.toml").write_text('[sweep]\nscene = "simulation1"\n')
+    (d / "points.json").write_text(json.dumps({"varied": keys}))
+    analyze_sweep(d)
+    doc = json.loads((d / "analysis" / "analysis.json").read_text())
+    got = {f["group"]["dem.k_c"]: f for f in _fits(doc, "first_trigger_time")}
+    assert sorted(got) == kcs
+    for j, kc in enumerate(kcs):
+        assert got[kc]["n"] == xs.size and got[kc]["r2"] > 1 - 1e-12
+        assert abs(got[kc]["exponent"] - (-0.3 - 0.1 * j)) < 1e-9
+    assert "first_trigger_time_vs_hydro_alpha.png" in doc["figures"]
+    # a pooled fit of the same points: R^2 far from 1
+    pooled = fits.fit_power_law_xy(np.tile(xs, len(kcs)),
+                                   np.array([float(r["first_trigger_time"]) for r in rows]))
+    assert pooled.r2 < 0.5
