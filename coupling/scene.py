@@ -349,6 +349,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "intensity_column": Key("str", "intensity", lambda v: 0 < len(v) <= 200,
                                 "a string of 1 to 200 characters",
                                 doc="the CSV column of the intensities (rain.file)"),
+        "surface": Key("str", "value", choices=("value", "flux"),
+                       doc="surface condition while it rains: 'value' (the paper's theta(0, t) "
+                           "= R(t) capped at saturation) or 'flux' (the intensity enters as the "
+                           "flux through the surface, a water depth per model time unit, in "
+                           "the model's time t*: dR/dt*; where the surface would pass "
+                           "soil.theta_s - soil.theta_r it is held there (ponding) and the "
+                           "excess runs off; hydro.method 'abm' or 'caputo-abm'; richards "
+                           "columns always take the rain as a flux)"),
     },
     "soil": {
         "theta_r": _owned("float", 0.0, ("Soil", "theta_r"), "residual water content theta_r; "
@@ -1372,7 +1380,8 @@ def _build_hydro(scene: Scene) -> None:
         kw = dict(a=rain["a"], rain_duration=rain["duration"])
     else:
         kw = dict(rain=_rainfall(rain))
-    kw.update(L=h["L"], D=D, alpha=h["alpha"], beta=h["beta"], d=h["d"], d_rate=h["d_rate"])
+    kw.update(L=h["L"], D=D, alpha=h["alpha"], beta=h["beta"], d=h["d"], d_rate=h["d_rate"],
+              surface_condition=rain["surface"])
     soil = scene.resolved["soil"]
     if soil["theta_r"] != 0 or soil["theta_s"] is not None:
         try:
@@ -1492,7 +1501,7 @@ def _check_method(scene: Scene) -> None:
     """hydro.method must be one of hydro.methods(problem) for this scene's problem (its noise
     included) and run length; the refusal lists those and says why each other one does not
     apply."""
-    from hydro.stepper import backend
+    from hydro.stepper import backend, why_not
 
     h = scene.resolved["hydro"]
     pb = scene.problem
@@ -1508,7 +1517,7 @@ def _check_method(scene: Scene) -> None:
         if m in ok:
             continue
         mod = backend(m)
-        reason = mod.applies(pb)
+        reason = why_not(mod, pb)
         if reason is None and getattr(mod, "refuses", None) is not None:
             reason = mod.refuses(pb, t_eval)
         why.append(f"{m}: {reason}")
