@@ -286,9 +286,10 @@ class Run:
             tin.field, np.nan_to_num(tin.thickness, nan=0.0), tin.release,
             seed=self.scene.seed, **kwargs, **cap)
         # the column of eq. (2) and the depth of eqs. (2), (8): the release cell under the
-        # particle and the depth below the layer's top, both along the local normal (on a
-        # planar DEM the plane frame's; coupling.terrain_input.TerrainInput.columns_and_depth)
-        self.terrain_column, self.terrain_depth = tin.columns_and_depth(pos)
+        # particle and the depth below the top of its grain column, both along the local
+        # normal (on a planar DEM the plane frame's; TerrainInput.columns_and_depth)
+        spacing = float(kwargs.get("spacing", 1.0))
+        self.terrain_column, self.terrain_depth = tin.columns_and_depth(pos, radii, spacing)
         log.info("terrain: %d particles in %d release cells", len(radii), tin.ncol)
         return pos, radii, masses
 

@@ -79,21 +79,24 @@ class TerrainInput:
         n_z = self.field.normal(xy[:, 0], xy[:, 1])[:, 2]
         return float(np.max(self.thickness.ravel()[self.cells] * n_z))
 
-    def columns_and_depth(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Each particle's hydrology column and depth (eqs. 2, 8), from its position (N, 3):
+    def columns_and_depth(self, positions: np.ndarray, radii: np.ndarray, spacing: float
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """Each particle's hydrology column and depth (eqs. 2, 8), from the positions (N, 3):
 
-        the foot of the particle on the surface along the local normal, foot = x - d n (d the
+        the foot of a particle on the surface along the local normal, foot = x - d n (d its
         distance to the surface, ``HeightField.distance``), picks the release cell (the nearest
-        release cell where the foot falls outside the release area); the depth is the soil
-        layer's thickness along the normal there, thickness x n_z, less d (>= 0). On a planar
-        DEM this is the plane frame's: the column under the particle normal to the slope and
-        the depth normal to it below the layer's top. (``dem.initial.on_terrain``'s own
-        column is the cell vertically below the centre, which on a steep slope lies down-slope
-        of the release area for the upper layers.)"""
+        one where the foot falls outside the release area); the depth is measured along the
+        normal below the top of the grains above it, as ``dem.columns`` does on the plane: the
+        highest d + R among the particles whose feet lie within half a lattice ``spacing`` of
+        its own (its lattice column), less d. On a planar DEM this is the plane frame's column
+        depth exactly (its bins hold one lattice column each). (``dem.initial.on_terrain``'s
+        own column is the cell vertically below the centre, down-slope of the release area for
+        the upper layers of a steep slope; its depth is vertical, from z_b + thickness.)"""
         from scipy.spatial import cKDTree
 
         f = self.field
         p = np.asarray(positions, dtype=float)
+        r = np.asarray(radii, dtype=float)
         d = f.distance(p)
         n = f.normal(p[:, 0], p[:, 1])
         foot = p - d[:, None] * n
@@ -109,10 +112,11 @@ class TerrainInput:
         if lost.any():
             _, near = cKDTree(self.cell_centres()).query(foot[lost, :2])
             col[lost] = near
-        xy = self.cell_centres()[col]
-        n_z = f.normal(xy[:, 0], xy[:, 1])[:, 2]
-        depth = np.maximum(self.thickness.ravel()[self.cells[col]] * n_z - d, 0.0)
-        return col, depth
+        top_of = d + r
+        top = top_of.copy()
+        for i, js in enumerate(cKDTree(foot).query_ball_point(foot, 0.5 * spacing)):
+            top[i] = top_of[js].max()
+        return col, np.maximum(top - d, 0.0)
 
     def column_of(self, flat_cell: np.ndarray) -> np.ndarray:
         """The hydrology column (index into ``cells``) of flat cell indices; refuses a cell

@@ -180,3 +180,126 @@ def test_terrain_needs_particles(tmp_path):
     with pytest.raises(SceneError, match=r"scene\.mode='hydro' has no particles and no "
                        r"\[terrain\]"):
         load_scene(p)
+
+
+# ------------------------------------------------------------------------------------------
+# end to end: a planar DEM at 60 degrees against the plane frame
+# ------------------------------------------------------------------------------------------
+def _has_on_terrain() -> bool:
+    import dem.initial
+
+    return hasattr(dem.initial, "on_terrain")
+
+
+needs_on_terrain = pytest.mark.skipif(not _has_on_terrain(),
+                                      reason="dem.initial.on_terrain not there yet")
+
+BLOCK = (8, 3, 3)  # Simulation 1's block at reduced size (nx, ny, nz)
+STEPS = 1500
+RUN = """
+[scene]
+mode = "coupled"
+seed = 3
+[rain]
+a = 1.0
+duration = 1.0
+[hydro]
+beta = 2.5
+D = 100.0
+L = {L}
+nz = 30
+k_sigma = 0.0
+[particles]
+kind = "simulation1"
+{particles}
+[dem]
+steps = {steps}
+max_kinetic_energy = 10.0
+{dem}
+[coupling]
+exchange_interval = 10
+[output]
+timeseries_every = 10
+snapshot_interval = 150
+checkpoint_interval = 0
+columns_every = 0
+write = ["timeseries", "triggers", "snapshots"]
+{terrain}
+"""
+
+
+def _plane_run(tmp_path):
+    from coupling.run import run
+    from coupling.scene import loads_scene
+
+    nx, ny, nz = BLOCK
+    text = RUN.format(L=float(nz), particles=f"nx = {nx}\nny = {ny}\nnz = {nz}",
+                      steps=STEPS, dem="slope_deg = 60.0", terrain="")
+    return run(loads_scene(text, "plane.toml"), tmp_path / "plane")
+
+
+def _terrain_run(tmp_path, turns: int = 0):
+    """The block on a planar DEM falling at 60 degrees towards +x (turned by turns x 90
+    degrees): horizontal cells of 0.5 (1 x 0.5 on the slope), a NODATA wall column up-slope
+    and wall rows at the sides standing in for Simulation 1's container, the release area the
+    block's footprint, 2 nx cells of run-out below it."""
+    from coupling.run import run
+
+    nx, ny, nz = BLOCK
+    c, phi = 0.5, math.radians(60.0)
+    rx, ry = int(round(nx * math.cos(phi) / c)), int(round(ny / c))
+    gx, gy = 1 + rx + 2 * nx, ry + 2
+    z = -math.tan(phi) * np.tile((np.arange(gx) - 0.5) * c, (gy, 1))
+    z[:, 0] = z[0, :] = z[-1, :] = np.nan
+    rel = np.zeros((gy, gx))
+    rel[1:-1, 1:1 + rx] = 1.0
+    d = tmp_path / f"terrain{turns}"
+    d.mkdir()
+    write_asc(d / "terrain.asc", Grid(np.rot90(z, -turns), 0.0, 0.0, c))
+    write_asc(d / "release.asc", Grid(np.rot90(rel, -turns), 0.0, 0.0, c))
+    terrain = ('[terrain]\nfile = "terrain.asc"\nrelease = "release.asc"\n'
+               f"thickness = {nz / math.cos(phi) + 1e-9}\nscale = 1.0\n")
+    (d / "scene.toml").write_text(RUN.format(L=float(nz), particles="", steps=STEPS, dem="",
+                                             terrain=terrain))
+    return run(load_scene(d / "scene.toml"), d / "run"), d / "run"
+
+
+@needs_on_terrain
+def test_planar_dem_reproduces_the_plane_frame_and_turns_with_azimuth(tmp_path):
+    from coupling.terrain_output import runout_from_run
+
+    plane = _plane_run(tmp_path)
+    flat, run0 = _terrain_run(tmp_path, 0)
+    turned, run1 = _terrain_run(tmp_path, 1)
+    n = math.prod(BLOCK)
+    for s in (plane, flat, turned):
+        assert s["status"] == "completed", s["message"]
+        assert s["n_particles"] == n
+    t0 = plane["first_trigger_time"]
+    assert t0 is not None and 0 < t0 < STEPS * 1e-3
+    # the issue's tolerances: first trigger within 1 %, triggered fraction within 2 %
+    for s in (flat, turned):
+        assert abs(s["first_trigger_time"] - t0) <= 0.01 * t0
+        assert abs(s["triggered_fraction"] - plane["triggered_fraction"]) <= 0.02
+        assert s["left_domain"] == 0
+    # the mean velocity down the slope: the plane frame's v_x, the DEM's along its fall line
+    # (+x turned by 0 / 90 degrees, 60 degrees below the horizontal)
+    vp = plane["final_mean_velocity"][0]
+    for s, (ex, ey) in ((flat, (1.0, 0.0)), (turned, (0.0, 1.0))):
+        v = np.asarray(s["final_mean_velocity"])
+        down = (v[0] * ex + v[1] * ey) * 0.5 - v[2] * math.sqrt(3) / 2
+        assert down == pytest.approx(vp, rel=0.1)
+    # the runout maps turn with the DEM: the deposit's volume-weighted centroid
+    m0, m1 = runout_from_run(run0), runout_from_run(run1)
+    h0, h1 = m0.final_thickness, np.rot90(m1.final_thickness, 1)
+    assert h1.shape == h0.shape
+    vol = 4 / 3 * math.pi * 0.5**3 * n
+    for h in (h0, h1):  # every particle is on the grid: the balance is exact
+        assert h.sum() * m0.grid.cell_area == pytest.approx(vol, rel=1e-12)
+    iy, ix = np.indices(h0.shape)
+    for w in (iy, ix):
+        assert (w * h1).sum() / h1.sum() == pytest.approx((w * h0).sum() / h0.sum(), abs=0.5)
+    # the arrival times of the turned run are the first run's, turned
+    a0, a1 = m0.arrival_time, np.rot90(m1.arrival_time, 1)
+    both = np.isfinite(a0) & np.isfinite(a1)
+    assert both.sum() >= 0.9 * max(np.isfinite(a0).sum(), np.isfinite(a1).sum())
