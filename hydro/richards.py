@@ -5,7 +5,12 @@ The equation (:mod:`hydro.richards_problem`; z positive downwards, gravity inclu
     d theta(h)/dt = d/dz [ K(h) (dh/dz - 1) ] + delta(z, t),   q = K (1 - dh/dz) (downwards)
 
 for a :class:`hydro.RichardsProblem` (van Genuchten-Mualem or Gardner soil), ``delta`` the
-optional per-column :class:`hydro.Noise` source of the coupled runs (zero by default).
+optional per-column :class:`hydro.Noise` source of the coupled runs (zero by default), taken
+as the soil can hold it: a sink (delta < 0) times the effective saturation Se = (theta -
+theta_r)/(theta_s - theta_r) at the start of each sub-step, a source times 1 - Se, so the
+noise never drives theta out of [theta_r, theta_s] (with a sink of the raw delta on soil near
+theta_r no head solves the step and the solver fails) -- the Richards analogue of the fractal
+columns' clip to [0, capacity].
 
 Discretisation (plain NumPy, no FE library):
 
@@ -361,8 +366,9 @@ class Core:
 
         Returns (converged, iterations, residual, worst column)."""
         t1 = t0 + dt
-        src = self.noise(t1).T if self.noise is not None else None
         th_old = self._theta
+        src = self._bounded_source(self.noise(t1).T, th_old) if self.noise is not None \
+            else None
         ponded = self.ponded.copy()
         h = self._h
         iters = 0
@@ -418,6 +424,16 @@ class Core:
         self._set_theta()
         self._last_dtheta = float(np.max(np.abs(self._theta - th_old)))
         return True, iters, res, col
+
+    def _bounded_source(self, delta: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """The noise source delta as the column can take it: a sink scaled by the effective
+        saturation Se = (theta - theta_r)/(theta_s - theta_r) of the sub-step's start, a
+        source by 1 - Se (module docstring). Without it a sink on soil near theta_r asks for
+        water that is not there (no head solves the step: h -> -inf) and a source on saturated
+        soil for storage that is not there."""
+        soil = self.soil
+        se = np.clip((theta - soil.theta_r) / (soil.theta_s - soil.theta_r), 0.0, 1.0)
+        return np.where(delta < 0.0, delta * se, delta * (1.0 - se))
 
     def _surface_flux(self, out: dict, dt: float, r: float, ponded: np.ndarray,
                       src: np.ndarray | None) -> np.ndarray:

@@ -92,9 +92,9 @@ class VanGenuchten:
         # s = 1 - Se^(1/m) = x / (1 + x), B = 1 - s^m = -expm1(-m log1p(1/x)): exact also
         # where s is within round-off of 1 (very dry soil, K ~ Ks Se^l (m/x)^2)
         ah = np.maximum(-a * h, 0.0)  # alpha |h| (0 where saturated)
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", over="ignore"):
             lah = np.log(ah)  # -inf where saturated: x = 0, Se = 1, B = 1, K = Ks
-            x = np.exp(n * lah)
+            x = np.exp(n * lah)  # inf for absurd heads of a Newton iterate: Se = K = 0
             l1x = np.log1p(x)
             b = -np.expm1(-m * np.log1p(1.0 / x))
         se = np.exp(-m * l1x)
@@ -105,9 +105,10 @@ class VanGenuchten:
             return theta, k, None, None
         # dSe/dh = m n alpha (alpha|h|)^(n-1) Se / (1 + x); dB/dh = m n alpha (alpha|h|)^(n-2)
         # Se / (1 + x) (infinite at h -> 0- for n < 2: |h| is floored there, the Jacobian only)
-        # g = dln(Se)/dh = m n alpha (alpha|h|)^(n-1) / (1 + x), (alpha|h|)^(n-1) = x / (alpha|h|)
-        g = np.where(h < 0, (m * n * a) * (np.maximum(x, _AH_FLOOR**n) / np.maximum(ah, _AH_FLOOR))
-                     / (1.0 + x), 0.0)
+        # g = dln(Se)/dh = m n alpha (alpha|h|)^(n-1) / (1 + x) = m n alpha s / (alpha|h|) with
+        # s = x / (1 + x) = 1 / (1 + 1/x) (finite for x = inf)
+        g = np.where(h < 0, (m * n * a) / (1.0 + 1.0 / np.maximum(x, _AH_FLOOR**n))
+                     / np.maximum(ah, _AH_FLOOR), 0.0)
         dse = g * se
         db = dse / np.maximum(ah, _AH_FLOOR)
         c = (self.theta_s - self.theta_r) * dse

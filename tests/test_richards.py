@@ -251,3 +251,37 @@ def test_solve_drives_richards_like_the_stepper():
         st.advance(t)
         np.testing.assert_allclose(sol.theta[i], st.theta[0], rtol=0, atol=1e-12)
     assert np.all((sol.theta >= 0.05 - 1e-12) & (sol.theta <= 0.45 + 1e-12))
+
+
+def test_noise_on_dry_soil_stays_within_the_bounds_and_the_balance_closes(monkeypatch):
+    """A strong noise on soil near theta_r: the sink is scaled by Se, the source by 1 - Se, so
+    theta stays in [theta_r, theta_s], the solver converges and the balance (source included)
+    closes; the raw sink asks for water that is not there and no head solves the step."""
+    pb = hydro.RichardsProblem(L=1.0, soil=LOAM, h0=-100.0)
+    kw = dict(ncol=4, nz=20, dt=0.01, noise=hydro.Noise(0.5, seed=3), dt_min=1e-6)
+    st = Stepper("richards", pb, **kw)
+    for j in range(1, 21):
+        st.advance(0.02 * j)
+        assert np.all(st.theta >= LOAM.theta_r) and np.all(st.theta <= LOAM.theta_s)
+    b = st._cores[0].balance()
+    assert np.all(np.abs(b["source"]) > 1e-4) and np.all(b["closure_relative"] < 1e-10), b
+    monkeypatch.setattr(richards.Core, "_bounded_source", lambda self, d, th: d)
+    raw = Stepper("richards", pb, **kw)
+    with pytest.raises(richards.RichardsConvergenceError):
+        for j in range(1, 21):
+            raw.advance(0.02 * j)
+
+
+def test_van_genuchten_conductivity_of_very_dry_soil_is_exact():
+    """Far on the dry side (x = (alpha|h|)^n >> 1) 1 - (1 - Se^(1/m))^m = m/x (1 + O(1/x)), so
+    K = Ks Se^l (m/x)^2 to round-off: the evaluation keeps that (1 - s^m with s rounded to 1
+    would not); and absurd heads (a Newton iterate) give K = Se = 0, finite derivatives."""
+    soil = hydro.VanGenuchten(theta_r=0.05, theta_s=0.45, alpha=1.5, n=3.0, Ks=2.0, l=2.0)
+    h = -np.array([1e5, 1e6, 1e8])
+    x = (1.5 * -h) ** 3.0
+    m = 1.0 - 1.0 / 3.0
+    se = (1.0 + x) ** -m
+    _, k, c, dk = soil.evaluate(h)
+    np.testing.assert_allclose(k, 2.0 * se**2 * (m / x) ** 2, rtol=1e-12)
+    th, k, c, dk = soil.evaluate(np.array([-1e200]))
+    assert th[0] == soil.theta_r and k[0] == 0 and np.isfinite(c[0]) and np.isfinite(dk[0])
