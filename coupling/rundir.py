@@ -34,6 +34,7 @@ _WRITTEN = (
     LOCK_NAME, RESERVE_NAME,
     "summary.json", "run.log", "timeseries.csv", "triggers.csv", "particles.pvd",
     "columns.npz", "columns.xdmf", "columns.h5", "columns.scratch.npy",
+    "columns.balance.scratch.npy",  # the water balance per frame (coupling.water_balance)
     "snapshots/particles_*.vtu",
     "checkpoints/step_*.npz", "checkpoints/step_*.npz.sha256",
     "analysis/*.png", "analysis/report.md", "analysis/analysis.json",

@@ -1,0 +1,215 @@
+"""The per-column water balance of a run (:meth:`hydro.Stepper.balance`, :mod:`hydro.balance`).
+
+* :class:`BalanceColumnsRecorder`: the column record (:class:`coupling.output.ColumnsRecorder`)
+  that also keeps the balance at every frame, in a scratch file of its own that a resumed run
+  continues (as the theta frames); ``columns.npz`` gets ``balance_<term>`` arrays (nt, ncol).
+* :func:`summary`: the ``water_balance`` block of ``summary.json`` (totals over the columns,
+  the worst relative closure, per-column values for up to :data:`PER_COLUMN_MAX` columns).
+* :func:`section_water_balance` and :func:`figure`: the water-balance section of
+  ``rainslide analyze`` (rain, infiltration, runoff, storage, drainage and closure against
+  time).
+
+The amounts are volumes per unit area of a column, in the variables the backend conserves:
+z* and t* for the fractal eq. (2), the L1 (Caputo) sense for eq. (1), physical for richards
+(docs/model.md, "Flux surface and water balance").
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hydro.balance import totals
+
+from . import output
+
+log = logging.getLogger(__name__)
+
+SAVED = ("offered", "infiltrated", "runoff", "drained", "source", "clipped", "nonconservative",
+         "storage_change", "closure", "physical_departure")
+"""The balance terms written per frame into ``columns.npz`` (``balance_<term>``), where the
+backend reports them."""
+
+PER_COLUMN_MAX = 4096
+"""summary.json lists the per-column balance up to this many columns (columns.npz always)."""
+
+
+def variables(hyd) -> str:
+    """In which variables the backend's balance is kept (for the reports)."""
+    from hydro import FractalProblem, FractionalProblem
+
+    pb = hyd.problem
+    if isinstance(pb, FractalProblem):
+        return "z*, t* (eq. 2: storage = integral of theta dz*)"
+    if isinstance(pb, FractionalProblem):
+        return "L1 (eq. 1: each amount is the discrete I^alpha of its rate)"
+    return "physical depth and time"
+
+
+def summary(hyd) -> dict[str, Any] | None:
+    """The ``water_balance`` block of summary.json, or None without a balance."""
+    if hyd is None:
+        return None
+    b = hyd.balance()
+    if b is None:
+        return None
+    out: dict[str, Any] = {
+        "variables": variables(hyd),
+        "surface": getattr(hyd.problem, "surface_condition", "flux"),
+        "totals": totals(b),
+        "columns": hyd.ncol,
+    }
+    if hyd.ncol <= PER_COLUMN_MAX:
+        out["per_column"] = {k: [float(x) for x in v] for k, v in b.items()}
+    return out
+
+
+class BalanceColumnsRecorder(output.ColumnsRecorder):
+    """The column record with the water balance of every frame (the balance of ``hyd`` when
+    a frame is recorded); resumed like the theta frames."""
+
+    def __init__(self, run_dir: Path, every: int, total_steps: int, ncol: int, nz1: int,
+                 dt: float, hyd, resume: bool = False):
+        super().__init__(run_dir, every, total_steps, ncol, nz1, dt, resume=resume)
+        self.hyd = hyd
+        b = hyd.balance()
+        self.terms = tuple(k for k in SAVED if b is not None and k in b)
+        self._bm = None
+        if not self.terms:
+            return
+        self.bpath = Path(run_dir) / "columns.balance.scratch.npy"
+        nframes = total_steps // self.every + 1
+        shape = (nframes, len(self.terms), ncol)
+        old = None
+        if resume and self.bpath.exists():
+            old = np.load(self.bpath, mmap_mode="r")
+        elif resume and (Path(run_dir) / "columns.npz").exists():
+            with np.load(Path(run_dir) / "columns.npz") as f:
+                if all(f"balance_{k}" in f.files for k in self.terms):
+                    old = np.stack([f[f"balance_{k}"] for k in self.terms], axis=1)
+        new = self.bpath.with_suffix(".tmp.npy")
+        self._bm = np.lib.format.open_memmap(new, mode="w+", dtype=np.float64, shape=shape)
+        if old is not None and old.shape[1:] == shape[1:]:
+            n = min(old.shape[0], nframes)
+            self._bm[:n] = old[:n]
+        del old
+        new.replace(self.bpath)
+
+    def record(self, step: int, theta_cols: np.ndarray) -> None:
+        super().record(step, theta_cols)
+        i = step // self.every
+        if self._bm is not None and i < self._bm.shape[0]:
+            b = self.hyd.balance()
+            self._bm[i] = np.stack([b[k] for k in self.terms])
+
+    def finish(self, run_dir: Path, last_step: int, z: np.ndarray, xy: np.ndarray,
+               k: np.ndarray, write_xdmf: bool = True,
+               extra: dict[str, np.ndarray] | None = None) -> list[Path]:
+        extra = dict(extra or {})
+        if self._bm is not None:
+            n = last_step // self.every + 1
+            self._bm.flush()
+            for j, name in enumerate(self.terms):
+                extra[f"balance_{name}"] = np.array(self._bm[:n, j, :])
+        return super().finish(run_dir, last_step, z, xy, k, write_xdmf, extra)
+
+    def close(self, delete: bool = False) -> None:
+        super().close(delete)
+        if self._bm is None:
+            return
+        self._bm.flush()
+        self._bm = None
+        if delete:
+            with contextlib.suppress(FileNotFoundError):
+                self.bpath.unlink()
+
+
+# ------------------------------------------------------------------------------------------
+# analysis
+# ------------------------------------------------------------------------------------------
+_CURVES = (("offered", "rain offered"), ("infiltrated", "infiltrated"), ("runoff", "runoff"),
+           ("storage_change", "stored (change)"), ("drained", "drained at the bottom"),
+           ("source", "noise source"))
+
+
+def figure(t: np.ndarray, bal: dict[str, np.ndarray], title: str, path: Path) -> Path:
+    """Left: the mean per column of each balance amount against time; right: the largest
+    |closure| of any column against time (log scale)."""
+    from . import figures
+
+    plt = figures.plt
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.6))
+    for key, label in _CURVES:
+        if key in bal and (key != "source" or np.any(bal[key] != 0)):
+            a1.plot(t, bal[key].mean(axis=1), lw=1.4, label=label,
+                    ls="--" if key == "infiltrated" else "-")
+    a1.set_xlabel(figures.TIME_LABEL)
+    a1.set_ylabel("volume per unit area (mean over columns)")
+    a1.set_title(title)
+    a1.legend(fontsize=8)
+    worst = np.max(np.abs(bal["closure"]), axis=1)
+    pos = worst > 0
+    if np.any(pos):  # exact zeros (t = 0) have no place on the log axis
+        a2.semilogy(t[pos], worst[pos], color="k", lw=1.2, marker=".", ms=3)
+        lo, hi = float(np.min(worst[pos])), float(np.max(worst[pos]))
+        a2.set_ylim(lo / 10, hi * 10)
+    else:
+        a2.text(0.5, 0.5, "closure exactly 0", ha="center", transform=a2.transAxes)
+    a2.set_xlabel(figures.TIME_LABEL)
+    a2.set_ylabel("largest |closure| of a column")
+    a2.set_title("closure error")
+    fig.tight_layout()
+    return figures._save(fig, path)
+
+
+def section_water_balance(run, out: Path):
+    """The water balance of the columns (hydro.balance): rain, infiltration, runoff, storage,
+    drainage and closure against time, from columns.npz; totals from summary.json."""
+    from .analysis import Section, _fmt
+
+    s = Section("water_balance", "Water balance of the columns",
+                "issue 12 (not in the paper)")
+    path = run.run_dir / "columns.npz"
+    if not path.is_file():
+        return s.skip("no columns.npz")
+    with np.load(path) as f:
+        names = [n[len("balance_"):] for n in f.files if n.startswith("balance_")]
+        if "closure" not in names:
+            return s.skip("columns.npz has no water balance (a backend without one, or a run "
+                          "of an older version)")
+        bal = {n: f[f"balance_{n}"] for n in names}
+        t = f["t"]
+    if t.size < 2:
+        return s.skip("fewer than 2 column frames")
+    wb = run.summary.get("water_balance") or {}
+    var = wb.get("variables", "the backend's variables")
+    surface = wb.get("surface", "n/a")
+    s.figures.append(figure(t, bal, f"water balance ({surface} surface)",
+                            out / "water_balance.png"))
+    last = {k: float(v[-1].sum()) for k, v in bal.items()}
+    worst = float(np.max(np.abs(bal["closure"])))
+    scale = max((abs(last[k]) for k in ("offered", "infiltrated", "drained", "storage_change")
+                 if k in last), default=0.0)
+    s.lines.append(f"Balance in {var}, {surface} surface, {bal['closure'].shape[1]} columns, "
+                   f"totals at t = {_fmt(float(t[-1]))}: rain offered {_fmt(last.get('offered'))}, "
+                   f"infiltrated {_fmt(last.get('infiltrated'))}, runoff "
+                   f"{_fmt(last.get('runoff'))}, drained {_fmt(last.get('drained'))}, stored "
+                   f"{_fmt(last.get('storage_change'))}"
+                   + (f", noise source {_fmt(last['source'])}" if last.get("source") else "")
+                   + f"; largest |closure| of a column {_fmt(worst, '.2e')}"
+                   + (f" ({_fmt(worst / scale * bal['closure'].shape[1], '.1e')} of the mean "
+                      "column's largest term)" if scale > 0 else "") + ".")
+    if surface == "value":
+        s.lines.append("With the paper's value surface the rain is not a flux: offered = "
+                       "infiltrated (the surface takes what its value draws), no runoff.")
+    if "physical_departure" in last and math.isfinite(last["physical_departure"]):
+        s.lines.append("The integral of theta dz in physical depth departs from the conserved "
+                       f"integral of theta dz* by {_fmt(last['physical_departure'])} in total "
+                       "(eq. 2's fractal measure, not an error; docs/model.md).")
+    s.numbers.update({k: v for k, v in last.items()}, closure_abs_max=worst)
+    return s
