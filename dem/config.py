@@ -13,6 +13,7 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 
 from dem.errors import ParameterError, Range
+from dem.terrain import HeightField
 
 FORCES = ("eq10", "eq11")
 
@@ -24,6 +25,11 @@ class DEMConfig:
     Geometry is in the frame of the inclined plane: x down-slope, y across, z normal to the
     plane, base at z = 0.  ``container_length`` / ``container_width`` of ``None`` are inferred
     from the initial positions by :class:`dem.Simulation` (tight box around the particles).
+
+    ``terrain`` (a :class:`dem.terrain.HeightField`): the base is that surface in a global
+    frame with gravity (0, 0, -g); ``slope_deg`` is then not used (the local slope under each
+    particle replaces phi), the container walls are off and the grid's extent bounds the
+    domain (docs/model.md (dem), "The base as a height field").
     """
 
     # Table 1
@@ -56,6 +62,8 @@ class DEMConfig:
     container_length: float | None = None  # L_x; up-slope wall at x = 0, open front at x = L_x
     container_width: float | None = None  # W; side walls at y = 0 and y = W (for x <= L_x)
     open_front: bool = True  # False closes the box with a wall at x = L_x
+    # the base as a height field (issue #14); None: the inclined plane z = 0
+    terrain: HeightField | None = None  # height field base (global frame, vertical gravity)
     # component switches
     gravity: bool = True
     base: bool = True
@@ -97,8 +105,14 @@ class DEMConfig:
         return replace(self, **changes)
 
     def to_dict(self) -> dict[str, object]:
-        """Plain dict of every field (for scene files and checkpoints)."""
-        return asdict(self)
+        """Plain dict of every field (for scene files and checkpoints); a terrain is
+        described by its grid (x0, y0, cellsize, nx, ny, nodata), not its heights."""
+        t = self.terrain
+        d = asdict(self.replace(terrain=None)) if t is not None else asdict(self)
+        if t is not None:
+            d["terrain"] = {"x0": t.x0, "y0": t.y0, "cellsize": t.cellsize, "nx": t.nx,
+                            "ny": t.ny, "nodata": t.nodata}
+        return d
 
 
 _INF = math.inf
@@ -158,6 +172,10 @@ def check_field(name: str, value: object) -> None:
     elif name == "force":
         if not isinstance(value, str) or value not in FORCES:
             raise _fail(name, value, f"is not one of {FORCES}", f"one of {FORCES}")
+    elif name == "terrain":
+        if value is not None and not isinstance(value, HeightField):
+            raise _fail(name, value, "is not a dem.terrain.HeightField or None",
+                        "a dem.terrain.HeightField or None")
     elif _FIELD_TYPES.get(name) == "bool" and not isinstance(value, bool):
         raise _fail(name, value, "must be True or False", "True or False")
 

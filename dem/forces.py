@@ -7,6 +7,8 @@ compare the kernels with (pair force, pair potential).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from dem.config import DEMConfig
@@ -95,16 +97,18 @@ def cohesion(c_k: np.ndarray, theta: np.ndarray, config: DEMConfig) -> np.ndarra
 
 
 def mohr_coulomb_threshold(masses: np.ndarray, theta: np.ndarray, depth: np.ndarray,
-                           c_k: np.ndarray, config: DEMConfig) -> np.ndarray:
+                           c_k: np.ndarray, config: DEMConfig,
+                           cos_slope: np.ndarray | float | None = None) -> np.ndarray:
     """tau_f,i = F_s,i + C' with F_s,i = (M_i g cos(phi) - p) tan(phi') (eqs. 7, 9).
 
     F_s is clipped at 0: a pore pressure above the normal load leaves no frictional resistance
-    (it cannot pull the particle down-slope).
+    (it cannot pull the particle down-slope).  ``cos_slope``: the cosine of the local slope
+    under each particle (a terrain, -g_hat . n); None: cos(phi) of the plane.
     """
     m_wet = wet_mass(masses, theta, config)
     p = pore_pressure(masses, theta, depth, config)
-    fs = np.maximum(m_wet * config.g * np.cos(config.slope) - p, 0.0) * np.tan(
-        config.friction_angle)
+    cos = np.cos(config.slope) if cos_slope is None else np.asarray(cos_slope)
+    fs = np.maximum(m_wet * config.g * cos - p, 0.0) * np.tan(config.friction_angle)
     return fs + cohesion(c_k, theta, config)
 
 
@@ -123,10 +127,21 @@ def mu_dynamic(theta: np.ndarray, config: DEMConfig, rgn1: np.ndarray | float = 
     return mu_d * w + mu_l * (1.0 - w)
 
 
+def gravity_direction(config: DEMConfig) -> tuple[float, float, float]:
+    """The unit vector g_hat of gravity: (sin phi, 0, -cos phi) in the plane's frame,
+    (0, 0, -1) with a terrain (whatever ``config.gravity``: it sets the local slope)."""
+    if config.terrain is not None:
+        return (0.0, 0.0, -1.0)
+    return (math.sin(config.slope), 0.0, -math.cos(config.slope))
+
+
 def gravity_acceleration(config: DEMConfig) -> np.ndarray:
-    """g (sin phi, 0, -cos phi) in the plane's frame (force = M_i times this)."""
+    """g (sin phi, 0, -cos phi) in the plane's frame, (0, 0, -g) with a terrain (force = M_i
+    times this)."""
     if not config.gravity:
         return np.zeros(3)
+    if config.terrain is not None:
+        return np.array([0.0, 0.0, -config.g])
     return config.g * np.array([np.sin(config.slope), 0.0, -np.cos(config.slope)])
 
 

@@ -16,6 +16,8 @@ pairs get both jitters redrawn until none is left (the r^-2 repulsion explodes o
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -164,3 +166,190 @@ def simulation2(nx: int, ny: int, nz: int, seed: int = 0, density: float = 8e-3,
     pos = jittered(nodes, radii, container(nx, ny, spacing), spacing, jitter, rng, min_fraction,
                    "sum")
     return pos, radii, masses
+
+
+#: the default of ``on_terrain``'s ``max_particles`` (~600 B per particle: ~1.2 GB)
+MAX_PARTICLES = 2_000_000
+
+
+def _release_frame(field, release: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t1, t2, n): the frame of the least-squares plane through the release cells' heights:
+    t1 down its steepest descent, n its upward normal, t2 = n x t1 (x, y, z of the plane
+    frame); (e_x, e_y, e_z) for a horizontal plane."""
+    xc, yc = field.centres()
+    iy, ix = np.nonzero(release)
+    a = np.stack([np.ones(len(ix)), xc[ix] - xc[ix].mean(), yc[iy] - yc[iy].mean()], axis=1)
+    coef = np.linalg.lstsq(a, field.filled[iy, ix], rcond=None)[0]
+    gx, gy = float(coef[1]), float(coef[2])
+    grad = math.hypot(gx, gy)
+    if grad < 1e-12:
+        return np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    cos = 1.0 / math.sqrt(1.0 + grad * grad)
+    sin = grad * cos
+    dx, dy = -gx / grad, -gy / grad
+    t1 = np.array([dx * cos, dy * cos, -sin])
+    n = np.array([-gx * cos, -gy * cos, cos])
+    return t1, np.cross(n, t1), n
+
+
+def _foot(field, p: np.ndarray, nrm: np.ndarray, iterations: int = 8) -> np.ndarray:
+    """The points of the surface reached from ``p`` along -``nrm`` (Newton on
+    z - s n_z = z_b(x - s n_x, y - s n_y); one step on a plane)."""
+    s = np.zeros(len(p))
+    for _ in range(iterations):
+        q = p - s[:, None] * nrm
+        f = q[:, 2] - field.height(q[:, 0], q[:, 1])
+        g = field.gradient(q[:, 0], q[:, 1])
+        df = -nrm[2] + g[:, 0] * nrm[0] + g[:, 1] * nrm[1]
+        df = np.where(np.abs(df) < 1e-6, -1e-6, df)
+        s = s - f / df
+    return p - s[:, None] * nrm
+
+
+def on_terrain(field, thickness, release, *, spacing: float = 1.0, jitter: float = 0.2,
+               radius: float = 0.5, m0: float = 0.007, mass_range: float = 0.4,
+               min_fraction: float = 0.7, seed: int = 0, max_particles: int = MAX_PARTICLES
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Fill the soil layer between a terrain's surface z_b(x, y) and z_b + ``thickness`` in
+    the cells where ``release`` is True with Simulation 1's particles (issue #14).
+
+    ``field``: a :class:`dem.terrain.HeightField`; ``thickness``: the layer's vertical
+    thickness, a number or an (ny, nx) array (model units; read per cell); ``release``: (ny, nx)
+    bool (NODATA cells are never filled).  The lattice is Simulation 1's (spacing s, equal
+    radii, masses m0 (1 + N(0, (mass_range/4)^2)) clipped at 3.5 sigma, jitter N(0,
+    (jitter s/4)^2) per coordinate, no pair closer than ``min_fraction`` D) in the frame of the
+    least-squares plane through the release cells' heights (x down its steepest descent, y
+    across, z its normal), nodes at ((i + 1/2) s, (j + 1/2) s, (k + 1/2) s) from the up-slope
+    corner of the release area on that plane; a node is kept when its foot on the surface
+    (along that plane's normal) lies in a release cell, its distance from the surface along
+    the local normal is >= R and its vertical height above the surface is at most the foot
+    cell's thickness minus R / n_z (the particle lies in the layer).  On a planar DEM this
+    is :func:`simulation1`'s grid turned with the plane
+    (same node order, same masses and jitter for the same seed; only the container clip is
+    gone).  Jittered centres closer than R to the surface are lifted vertically to R; one that
+    jitters out of the domain keeps its node.
+
+    Returns (positions (N, 3), radii (N,), masses (N,), column (N,) = iy * nx + ix of the cell
+    each particle starts in, depth (N,) = z_b + thickness - z, the vertical distance below the
+    local soil surface, >= 0).  Refuses (``ValueError`` naming what) a release area without a
+    valid cell, shape mismatches, a non-finite or negative thickness in the release area and
+    more than ``max_particles`` particles.
+    """
+    from dem.terrain import CELL_OUT, HeightField
+
+    if not isinstance(field, HeightField):
+        raise ValueError(f"field={field!r} is not a dem.terrain.HeightField")
+    for name, v in (("spacing", spacing), ("m0", m0), ("radius", radius), ("jitter", jitter),
+                    ("mass_range", mass_range), ("min_fraction", min_fraction)):
+        check_parameter("on_terrain", name, v)
+    if spacing < 2 * radius * min_fraction:
+        raise _below("on_terrain", "spacing", spacing, f"{2 * radius * min_fraction}",
+                     " (min_fraction x diameter)")
+    if isinstance(max_particles, bool) or not isinstance(max_particles, (int, np.integer)) \
+            or max_particles < 1:
+        raise ValueError(f"max_particles={max_particles!r} is outside the valid range [1, inf) "
+                         "(an integer)")
+    shape = field.shape
+    rel = np.asarray(release)
+    if rel.shape != shape:
+        raise ValueError(f"release has shape {rel.shape}, expected the terrain's {shape} "
+                         "(ny, nx)")
+    if rel.dtype != bool:
+        if not np.all((rel == 0) | (rel == 1)):
+            raise ValueError("release must be a bool mask (or 0 / 1)")
+        rel = rel.astype(bool)
+    rel = rel & field.valid
+    if not rel.any():
+        raise ValueError("release has no cell on valid terrain (the release area is empty)")
+    thk = np.broadcast_to(np.asarray(thickness, dtype=np.float64), shape) \
+        if np.ndim(thickness) == 0 else np.asarray(thickness, dtype=np.float64)
+    if thk.shape != shape:
+        raise ValueError(f"thickness has shape {thk.shape}, expected a number or the terrain's "
+                         f"{shape} (ny, nx)")
+    bad = rel & ~(np.isfinite(thk) & (thk >= 0))
+    if bad.any():
+        iy, ix = (int(k) for k in np.argwhere(bad)[0])
+        raise ValueError(f"thickness[{iy}, {ix}]={float(thk[iy, ix])!r} in the release area "
+                         "is outside the valid range [0, inf)")
+
+    t1, t2, nrm = _release_frame(field, rel)
+    h = field.cellsize
+    xc, yc = field.centres()
+    iy, ix = np.nonzero(rel)
+    corners = np.array([(sx, sy) for sx in (-0.5, 0.5) for sy in (-0.5, 0.5)]) * h
+    cx = (xc[ix][:, None] + corners[None, :, 0]).ravel()
+    cy = (yc[iy][:, None] + corners[None, :, 1]).ravel()
+    ref = np.array([xc[ix].mean(), yc[iy].mean(), 0.0])
+    ref[2] = float(field.height(ref[0], ref[1]))
+    pts = np.stack([cx, cy, field.height(cx, cy)], axis=1) - ref
+    u, v, w = pts @ t1, pts @ t2, pts @ nrm
+    origin = ref + u.min() * t1 + v.min() * t2
+    ni = max(int(math.ceil((u.max() - u.min()) / spacing - 1e-9)), 1)
+    nj = max(int(math.ceil((v.max() - v.min()) / spacing - 1e-9)), 1)
+    w_lo = float(w.min()) - spacing
+    w_hi = float(w.max()) + float(thk[rel].max()) + spacing
+    k_lo = int(math.floor(w_lo / spacing))
+    k_hi = int(math.ceil(w_hi / spacing))
+    jj, ii = np.meshgrid(np.arange(nj), np.arange(ni), indexing="ij")
+    layer = origin + ((ii.ravel() + 0.5) * spacing)[:, None] * t1 + (
+        (jj.ravel() + 0.5) * spacing)[:, None] * t2
+    tol = 1e-9 * spacing
+    kept: list[np.ndarray] = []
+    count = 0
+    for k in range(k_lo, k_hi + 1):
+        p = layer + ((k + 0.5) * spacing) * nrm
+        foot = _foot(field, p, nrm)
+        cix, ciy = field.cell_index(foot[:, 0], foot[:, 1])
+        inside = (cix >= 0) & (cix < field.nx) & (ciy >= 0) & (ciy < field.ny)
+        ok = np.zeros(len(p), dtype=bool)
+        ok[inside] = rel[ciy[inside], cix[inside]]
+        if not ok.any():
+            continue
+        p = p[ok]
+        nz = field.normal(p[:, 0], p[:, 1])[:, 2]
+        above = p[:, 2] - field.height(p[:, 0], p[:, 1])
+        top = thk[ciy[ok], cix[ok]] - radius / nz
+        sel = (above * nz >= radius - tol) & (above <= top + tol) & (
+            field.code_at(p[:, 0], p[:, 1]) != CELL_OUT)
+        if sel.any():
+            kept.append(p[sel])
+            count += int(sel.sum())
+            if count > max_particles:
+                raise ValueError(f"the release area would hold more than max_particles="
+                                 f"{max_particles} particles (at least {count}); raise "
+                                 "max_particles or the spacing, or shrink the release area")
+    if not count:
+        raise ValueError("the release area holds no particle: thickness below a diameter "
+                         f"(2 radius = {2 * radius}) everywhere in it")
+    nodes = np.concatenate(kept)
+    n = len(nodes)
+    rng = np.random.default_rng(seed)
+    radii = np.full(n, float(radius))
+    masses = m0 * (1.0 + _clipped_normal(rng, mass_range / 4.0, (n,)))
+    frame = np.stack([t1, t2, nrm])  # rows: the lattice axes
+    sigma = jitter * spacing / 4.0
+
+    def place(idx: np.ndarray, out: np.ndarray) -> None:
+        p = nodes[idx] + _clipped_normal(rng, sigma, (len(idx), 3)) @ frame
+        nz = field.normal(p[:, 0], p[:, 1])[:, 2]
+        dist = (p[:, 2] - field.height(p[:, 0], p[:, 1])) * nz
+        low = dist < radius
+        p[low, 2] += (radius - dist[low]) / nz[low]
+        out_ = field.code_at(p[:, 0], p[:, 1]) == CELL_OUT
+        p[out_] = nodes[idx][out_]
+        out[idx] = p
+
+    pos = np.empty((n, 3))
+    place(np.arange(n), pos)
+    for _ in range(200):
+        pairs = cKDTree(pos).query_pairs(min_fraction * 2.0 * radius, output_type="ndarray")
+        if not len(pairs):
+            break
+        place(np.unique(pairs.ravel()), pos)
+    else:
+        raise RuntimeError(f"could not keep pairs >= {min_fraction} x contact apart in 200 "
+                           "rounds; lower jitter or min_fraction")
+    cix, ciy = field.cell_index(pos[:, 0], pos[:, 1])
+    column = ciy * field.nx + cix
+    depth = np.maximum(field.height(pos[:, 0], pos[:, 1]) + thk[ciy, cix] - pos[:, 2], 0.0)
+    return pos, radii, masses, column.astype(np.int64), depth

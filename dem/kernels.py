@@ -23,7 +23,8 @@ is compiled on its own and LLVM's fast-math contractions and vectorised reductio
 import taichi as ti
 
 from dem import path_parallel, path_serial, path_threads
-from dem.params import P
+from dem.base import B_LEFT, cell_code, local_cos, surface
+from dem.params import P, S
 from dem.physics import (
     EQ10,
     EQ11,
@@ -103,17 +104,27 @@ def refresh(st: State, nl: Neighbours, pm: Params, wstep: ti.i64, slot: ti.i32, 
             fp = st.fsum[i]
         else:
             fp = gather(i, x, r, slot, st, nl, pm, kind)
+        geo = surface(x, pm)
+        n = vec3(geo[0], geo[1], geo[2])
+        cosl = local_cos(n, pm)
+        code = cell_code(x, pm)
+        gone = 0
+        if pm.switch[S.TERRAIN] != 0:
+            gone = ti.select(st.bstate[i] == B_LEFT, 1, 0)
         fi = m * g + fp
         mob = st.mobile[i]
-        if set_mobility == 1:
-            mob = 1 - at_rest(fi, v, i, th, m, st.const, st.water, step, pm)
+        if set_mobility == 1 and gone == 0:
+            mob = 1 - at_rest(fi, v, n, cosl, i, th, m, st.const, st.water, step, pm)
             mark_trigger(i, mob, ti.cast(step, ti.f64) * pm.real[P.DT], st)
-        if mob == 1:
-            mu = friction_coefficient(x, r, th, i, step, seed, pm)
-            st.acc[slot, i] = (fi + wall_force(x, r, pm)) / m + velocity_forces(v, mu, m, pm)
+        if mob == 1 and gone == 0:
+            mu = friction_coefficient(geo[3], r, th, i, step, seed, pm)
+            st.acc[slot, i] = (fi + wall_force(x, r, geo, code, pm)) / m + velocity_forces(
+                v, mu, m, n, pm.real[P.G] * cosl, pm)
         else:
             st.acc[slot, i] = vec3(0.0)
             st.vel[slot, i] = vec3(0.0)
+            if gone != 0:
+                st.mobile[i] = 0
 
 
 @ti.kernel
@@ -131,14 +142,18 @@ def pair_sums(st: State, nl: Neighbours, pm: Params, slot: ti.i32,
 
 
 @ti.kernel
-def material(st: State, pm: Params, step: ti.i64, wstep: ti.i64,
+def material(st: State, pm: Params, step: ti.i64, wstep: ti.i64, slot: ti.i32,
              out: ti.types.ndarray(dtype=vec3, ndim=1)):
     """out_i = (M_i, F_s + C', exp(-k_theta theta_i)) at ``step`` as the step kernels compute
-    them (eqs. 7, 8, 13; diagnostics and tests)."""
+    them, F_s with the local slope at the positions of buffer ``slot`` (eqs. 7, 8, 13;
+    diagnostics and tests)."""
     for i in range(out.shape[0]):
         th = theta_at(i, step, wstep, st.water, pm)
         m = wet_mass(i, th, st.const)
-        out[i] = vec3(m, mc_threshold(i, th, m, st.const, pm), ti.exp(-pm.real[P.KTH] * th))
+        geo = surface(st.pos[slot, i], pm)
+        cosl = local_cos(vec3(geo[0], geo[1], geo[2]), pm)
+        out[i] = vec3(m, mc_threshold(i, th, m, cosl, st.const, pm),
+                      ti.exp(-pm.real[P.KTH] * th))
 
 
 @ti.kernel

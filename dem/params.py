@@ -52,8 +52,6 @@ REALS: tuple[Param, ...] = (
     Param("MUD0", lambda c, dt, r: c.mu_d0, "upper dynamic friction (eq. 13)"),
     Param("MUL0", lambda c, dt, r: c.mu_dlow0, "lower dynamic friction (eq. 13)"),
     Param("FVAR", lambda c, dt, r: c.friction_variation, "mu = mu0 (1 + FVAR rgn)"),
-    Param("GCOS", lambda c, dt, r: c.g * math.cos(c.slope),
-          "g cos(phi): normal load per unit mass in eq. (13)"),
     Param("VD", lambda c, dt, r: c.v_d, "velocity threshold of eq. (9)"),
     Param("KW", lambda c, dt, r: c.wall_stiffness, "wall spring"),
     Param("LX", lambda c, dt, r: c.container_length, "container length L_x"),
@@ -62,7 +60,17 @@ REALS: tuple[Param, ...] = (
     Param("HALF_SKIN2", lambda c, dt, r: (0.5 * c.skin) ** 2, "(skin / 2)^2: rebuild trigger"),
     Param("GCLIP", lambda c, dt, r: c.gaussian_clip, "|rgn| clip"),
     Param("G", lambda c, dt, r: c.g, "g"),
-    Param("COS", lambda c, dt, r: math.cos(c.slope), "cos(phi)"),
+    Param("GHX", lambda c, dt, r: forces.gravity_direction(c)[0],
+          "unit gravity direction g_hat (x, y, z): cos of the local slope = -g_hat . n "
+          "(eqs. 7, 13); (sin phi, 0, -cos phi) on the plane, (0, 0, -1) on a terrain"),
+    Param("GHY", lambda c, dt, r: forces.gravity_direction(c)[1], "(y)"),
+    Param("GHZ", lambda c, dt, r: forces.gravity_direction(c)[2], "(z)"),
+    Param("TX0", lambda c, dt, r: c.terrain.x0 if c.terrain is not None else 0.0,
+          "terrain: x of the centre of cell (0, 0)"),
+    Param("TY0", lambda c, dt, r: c.terrain.y0 if c.terrain is not None else 0.0,
+          "terrain: y of the centre of cell (0, 0)"),
+    Param("TINV", lambda c, dt, r: 1.0 / c.terrain.cellsize if c.terrain is not None else 1.0,
+          "terrain: 1 / cellsize"),
     Param("TANF", lambda c, dt, r: math.tan(c.friction_angle), "tan(phi')"),
     Param("KP", lambda c, dt, r: c.k_p, "k_p of eq. (8)"),
     Param("KC", lambda c, dt, r: c.k_c, "k_c of C' = c_k exp(-k_c theta)"),
@@ -71,8 +79,10 @@ REALS: tuple[Param, ...] = (
 
 #: i32 0 / 1 switches (``pm.switch[S.<NAME>] != 0``)
 SWITCHES: tuple[Param, ...] = (
-    Param("BASE", lambda c, dt, r: c.base, "the base z = 0 (spring, friction)"),
-    Param("WALLS", lambda c, dt, r: c.walls, "the up-slope and side walls"),
+    Param("BASE", lambda c, dt, r: c.base,
+          "the base (spring, friction): z = 0 or the terrain's surface"),
+    Param("WALLS", lambda c, dt, r: c.walls and c.terrain is None,
+          "the up-slope and side walls (off with a terrain)"),
     Param("OPEN", lambda c, dt, r: c.open_front, "open front (no wall at x = L_x)"),
     Param("TRIG", lambda c, dt, r: c.triggering, "eq. (9) rest test"),
     Param("FRIC", lambda c, dt, r: c.friction, "dynamic friction (eq. 13)"),
@@ -80,6 +90,8 @@ SWITCHES: tuple[Param, ...] = (
           "reuse unchanged pair-force sums (bit-neutral); off: always recompute"),
     Param("WATER", lambda c, dt, r: c.water,
           "theta enters eqs. (7), (8), (13); off: dry (M = m, p = 0, C' = c_k, w = 1)"),
+    Param("TERRAIN", lambda c, dt, r: c.terrain is not None,
+          "the base is a height field (dem.base): local frame, extent, NODATA cells"),
 )
 
 

@@ -43,7 +43,7 @@ def run(st: State, nl: Neighbours, pm: Params, wstep: ti.i64, slot: ti.i32, step
             need = 0
             for i in range(n):
                 need = ti.max(need, rebuild_scan(i, hmask, 1 if ti.static(half) else 0, r2,
-                                                 st.xref, nl))
+                                                 st.xref, st.bstate, nl))
             total = 0
             if need <= cap:
                 total = pack_offsets(nl, padding)

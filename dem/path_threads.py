@@ -116,7 +116,7 @@ def run(st: State, nl: Neighbours, pm: Params, wstep: ti.i64, slot: ti.i32, step
             elif phk == PH_SCAN:
                 need = 0
                 for i in range(i0, i1):
-                    need = ti.max(need, rebuild_scan(i, hmask, 0, r2, st.xref, nl))
+                    need = ti.max(need, rebuild_scan(i, hmask, 0, r2, st.xref, st.bstate, nl))
                 ti.atomic_max(tk[T_NEED], ti.cast(need, ti.i64))
             elif phk == PH_OFFSETS:
                 if c == 0 and tk[T_NEED] <= cap:

@@ -12,8 +12,9 @@ and step: :mod:`dem.step`.
 
 import taichi as ti
 
+from dem.base import CELL_NEAR_WALL, nodata_walls
 from dem.params import P, S
-from dem.state import vec3
+from dem.state import vec3, vec4
 
 # force laws (template argument ``kind``)
 EQ10, EQ11 = 10, 11
@@ -78,15 +79,17 @@ def pair_force(d: vec3, ri: ti.f64, rj: ti.f64, sig0: ti.f64, lr0: ti.f64, k1: t
 
 
 @ti.func
-def wall_force(x: vec3, r: ti.f64, pm: ti.template()) -> vec3:
-    """Linear springs k_w * penetration from the base z = 0, the up-slope wall x = 0, the side
-    walls y = 0 and y = W (for x <= L_x) and, for a closed front, x = L_x."""
+def wall_force(x: vec3, r: ti.f64, geo: vec4, code: ti.i32, pm: ti.template()) -> vec3:
+    """Linear springs k_w * penetration: the base along its normal n (``geo`` = (n, h) of
+    :func:`dem.base.surface`: R - h; on the plane z = 0, n = e_z), on the plane the up-slope
+    wall x = 0, the side walls y = 0 and y = W (for x <= L_x) and, for a closed front,
+    x = L_x; on a terrain the NODATA walls next to a cell of code CELL_NEAR_WALL."""
     f = vec3(0.0)
     kw = pm.real[P.KW]
     if pm.switch[S.BASE] != 0:
-        pen = r - x[2]
+        pen = r - geo[3]
         if pen > 0.0:
-            f[2] += kw * pen
+            f += kw * pen * vec3(geo[0], geo[1], geo[2])
     if pm.switch[S.WALLS] != 0:
         pen = r - x[0]
         if pen > 0.0:
@@ -102,8 +105,9 @@ def wall_force(x: vec3, r: ti.f64, pm: ti.template()) -> vec3:
                 pen = x[0] + r - pm.real[P.LX]
                 if pen > 0.0:
                     f[0] -= kw * pen
+    if code == CELL_NEAR_WALL:
+        f += nodata_walls(x, r, pm)
     return f
-
 
 
 @ti.func
@@ -125,13 +129,14 @@ def wet_mass(i: ti.i32, th: ti.f64, const: ti.template()) -> ti.f64:
 
 
 @ti.func
-def friction_resistance(i: ti.i32, th: ti.f64, m_wet: ti.f64, const: ti.template(),
-                        pm: ti.template()) -> ti.f64:
-    """F_s = max(M g cos(phi) - p, 0) tan(phi') with the pore pressure p = k_p theta m g z
-    (eqs. 7, 8; as ``dem.forces``)."""
+def friction_resistance(i: ti.i32, th: ti.f64, m_wet: ti.f64, cosl: ti.f64,
+                        const: ti.template(), pm: ti.template()) -> ti.f64:
+    """F_s = max(M g cos - p, 0) tan(phi') with the pore pressure p = k_p theta m g z and
+    ``cosl`` the cosine of the local slope (cos(phi) on the plane; eqs. 7, 8; as
+    ``dem.forces``)."""
     ci = const[i]
     p = pm.real[P.KP] * th * ci[0] * pm.real[P.G] * ci[1]
-    return ti.max(m_wet * pm.real[P.G] * pm.real[P.COS] - p, 0.0) * pm.real[P.TANF]
+    return ti.max(m_wet * pm.real[P.G] * cosl - p, 0.0) * pm.real[P.TANF]
 
 
 @ti.func
@@ -141,20 +146,21 @@ def cohesion(i: ti.i32, th: ti.f64, const: ti.template(), pm: ti.template()) -> 
 
 
 @ti.func
-def mc_threshold(i: ti.i32, th: ti.f64, m_wet: ti.f64, const: ti.template(),
+def mc_threshold(i: ti.i32, th: ti.f64, m_wet: ti.f64, cosl: ti.f64, const: ti.template(),
                  pm: ti.template()) -> ti.f64:
     """F_s + C' of eqs. (7)-(9)."""
-    return friction_resistance(i, th, m_wet, const, pm) + cohesion(i, th, const, pm)
+    return friction_resistance(i, th, m_wet, cosl, const, pm) + cohesion(i, th, const, pm)
 
 
 @ti.func
-def friction_coefficient(x: vec3, r: ti.f64, th: ti.f64, i: ti.i32, step: ti.i64,
+def friction_coefficient(h: ti.f64, r: ti.f64, th: ti.f64, i: ti.i32, step: ti.i64,
                          seed: ti.u32, pm: ti.template()) -> ti.f64:
-    """mu_D of eq. (13) for a particle touching the base (z <= R + gap), else 0, with
+    """mu_D of eq. (13) for a particle touching the base (distance h <= R + gap along the
+    base normal; h = z on the plane), else 0, with
     mu_d = mu_d0 (1 + 0.1 rgn1), mu_dlow = mu_dlow0 (1 + 0.1 rgn2) drawn for (step, particle)
     and w = exp(-k_theta theta)."""
     mu = 0.0
-    if pm.switch[S.FRIC] != 0 and pm.switch[S.BASE] != 0 and x[2] <= r + pm.real[P.GAP]:
+    if pm.switch[S.FRIC] != 0 and pm.switch[S.BASE] != 0 and h <= r + pm.real[P.GAP]:
         w = ti.exp(-pm.real[P.KTH] * th)
         gs = gaussian_pair(seed, step, i, pm.real[P.GCLIP])
         mu_d = pm.real[P.MUD0] * (1.0 + pm.real[P.FVAR] * gs[0])
@@ -164,19 +170,27 @@ def friction_coefficient(x: vec3, r: ti.f64, th: ti.f64, i: ti.i32, step: ti.i64
 
 
 @ti.func
-def velocity_forces(v: vec3, mu: ti.f64, m: ti.f64, pm: ti.template()) -> vec3:
-    """Acceleration of dynamic friction (eq. 13, coefficient ``mu``) and viscosity (eq. 12).
+def tangential(a: vec3, n: vec3) -> vec3:
+    """a - (a . n) n: the part of ``a`` along the base ((a_x, a_y, 0) on the plane)."""
+    return a - a.dot(n) * n
 
-    Friction opposes the in-plane velocity; its velocity change per step is capped at the
-    in-plane speed, so it can stop a particle but never reverse it.
+
+@ti.func
+def velocity_forces(v: vec3, mu: ti.f64, m: ti.f64, n: vec3, gn: ti.f64,
+                    pm: ti.template()) -> vec3:
+    """Acceleration of dynamic friction (eq. 13, coefficient ``mu``, normal load per unit
+    mass ``gn`` = |g . n| = g cos(local slope)) and viscosity (eq. 12).
+
+    Friction opposes the velocity along the base (normal n); its velocity change per step is
+    capped at that speed, so it can stop a particle but never reverse it.
     """
     a = -pm.real[P.GAMMA] / m * v
     if mu > 0.0:
-        speed = ti.sqrt(v[0] * v[0] + v[1] * v[1])
+        vt = tangential(v, n)
+        speed = ti.sqrt(vt[0] * vt[0] + vt[1] * vt[1] + vt[2] * vt[2])
         if speed > 0.0:
-            mag = ti.min(mu * pm.real[P.GCOS], speed / pm.real[P.DT])
-            a[0] -= mag * v[0] / speed
-            a[1] -= mag * v[1] / speed
+            mag = ti.min(mu * gn, speed / pm.real[P.DT])
+            a -= mag * vt / speed
     return a
 
 
@@ -188,9 +202,11 @@ def predict(x: vec3, v: vec3, a: vec3, dt: ti.f64) -> vec3:
 
 
 @ti.func
-def at_rest(fshear: vec3, v: vec3, i: ti.i32, th: ti.f64, m_wet: ti.f64, const: ti.template(),
-            water: ti.template(), step: ti.i64, pm: ti.template()) -> ti.i32:
-    """Eq. (9): |F_i| < F_s + C' and |v| < v_d, with F_i's in-plane (x, y) part, at ``step``.
+def at_rest(fshear: vec3, v: vec3, n: vec3, cosl: ti.f64, i: ti.i32, th: ti.f64,
+            m_wet: ti.f64, const: ti.template(), water: ti.template(), step: ti.i64,
+            pm: ti.template()) -> ti.i32:
+    """Eq. (9): |F_i| < F_s + C' and |v| < v_d, with F_i's part along the base (normal n; the
+    (x, y) part on the plane) and the local slope's cosine ``cosl`` in F_s, at ``step``.
 
     The threshold (eqs. 7, 8) is evaluated only for a particle slower than v_d, and not at all
     while the demand is below the host's lower bound of it (``water[i][2]``, valid up to step
@@ -198,11 +214,11 @@ def at_rest(fshear: vec3, v: vec3, i: ti.i32, th: ti.f64, m_wet: ti.f64, const: 
     """
     rest = 0
     if pm.switch[S.TRIG] != 0 and v.norm() < pm.real[P.VD]:
-        fs = ti.sqrt(fshear[0] * fshear[0] + fshear[1] * fshear[1])
+        ft = tangential(fshear, n)
+        fs = ti.sqrt(ft[0] * ft[0] + ft[1] * ft[1] + ft[2] * ft[2])
         wi = water[i]
         if ti.cast(step, ti.f64) <= wi[3] and fs < wi[2]:
             rest = 1
-        elif fs < mc_threshold(i, th, m_wet, const, pm):
+        elif fs < mc_threshold(i, th, m_wet, cosl, const, pm):
             rest = 1
     return rest
-

@@ -11,9 +11,13 @@ slot-sorted order.  ``st`` and ``nl`` are the packs of :mod:`dem.state`.
 import taichi as ti
 
 from dem.state import F_REBUILD, NO_REBUILD, Neighbours, State, ivec3, vec3
+from dem.terrain import B_LEFT
 
 ROW = 3
 H2, H3 = 19349663, 83492791
+#: the cell coordinate (x = y = z) of particles that left the domain (dem.base): far from any
+#: cell a particle in the domain can have, and scanned by none
+LEFT_CELL = -(2**30)
 
 
 @ti.func
@@ -50,6 +54,8 @@ def rebuild_cell(i: ti.i32, x: vec3, cell: ti.f64, mask: ti.i32, st: ti.template
     st.xref[i] = x
     c = ivec3(ti.floor(x[0] / cell, ti.i32), ti.floor(x[1] / cell, ti.i32),
               ti.floor(x[2] / cell, ti.i32))
+    if st.bstate[i] == B_LEFT:  # out of the domain: a cell no particle in it can neighbour
+        c = ivec3(LEFT_CELL)
     nl.cells[i] = c
     nl.keys[i] = cell_slot(c, mask)
     st.ctime[i, 0] = -1
@@ -83,18 +89,20 @@ def rebuild_sort(st: ti.template(), nl: ti.template()):
 
 @ti.func
 def rebuild_scan(i: ti.i32, mask: ti.i32, half: ti.i32, reach2: ti.f64, xref: ti.template(),
-                 nl: ti.template()) -> ti.i32:
+                 bstate: ti.template(), nl: ti.template()) -> ti.i32:
     """Step 3 for particle i: scan the 27 cells around its own in a fixed order, as 9 rows of
     three x-adjacent cells (consecutive slots: one run of the sorted order each), keep every
     j != i within sqrt(reach2) at xref (``half``: only j > i) in row i; returns the length
-    needed (ncount[i] is capped at the rows' capacity)."""
+    needed (ncount[i] is capped at the rows' capacity).  A particle that left the domain
+    (``bstate[i] == B_LEFT``) gets an empty list."""
     start = ti.static(nl.start)
     count = ti.static(nl.count)
     cap = nl.rows.shape[1] - 1  # the last column is scratch for the branch-free append
     xi = xref[i]
     ci = nl.cells[i]
     c = 0
-    for r in range(9):  # (a run-time loop: unrolled, the code compiles ~4x longer)
+    nrows = ti.select(bstate[i] == B_LEFT, 0, 9)
+    for r in range(nrows):  # (a run-time loop: unrolled, the code compiles ~4x longer)
         cc = ci + ivec3(-1, r % 3 - 1, r // 3 - 1)  # the row of ROW x-adjacent cells
         s0 = cell_slot(cc, mask)
         k0 = start[s0]
@@ -174,7 +182,7 @@ def rebuild(st: State, nl: Neighbours, slot: ti.i32, from_xref: ti.i32,
     if ti.static(serial):
         ti.loop_config(serialize=True)
     for i in range(n):
-        c = rebuild_scan(i, hmask, half_list, r2, st.xref, nl)
+        c = rebuild_scan(i, hmask, half_list, r2, st.xref, st.bstate, nl)
         ti.atomic_max(need, c)
     return need
 

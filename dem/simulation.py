@@ -15,6 +15,7 @@ from dem.config import DEMConfig
 from dem.neighbours import PAD_BELOW, NeighbourList
 from dem.params import kernel_params
 from dem.state import STATE_ARRAYS, Params, State, nbytes
+from dem.terrain import B_LEFT, B_NONE
 
 log = logging.getLogger(__name__)
 
@@ -166,6 +167,17 @@ class Simulation:
                 f"positions[{i}] and positions[{j}] are {dist!r} apart, outside the valid range "
                 f"[{limit:g}, inf) ({COINCIDENT_FRACTION:g} x their contact distance): the pair "
                 "force ~ r^-2 is singular for coincident particles")
+        t = config.terrain
+        if t is not None and t.has_walls and float(r.max()) > t.cellsize:
+            raise ValueError(f"radii has max {float(r.max())!r} > terrain cellsize "
+                             f"{t.cellsize!r}: NODATA walls are felt from the 8 neighbour cells "
+                             "only (valid: radii <= cellsize, or nodata='hole')")
+        if t is not None and (config.container_length is None
+                              or config.container_width is None):
+            # (no container on a terrain: the extent bounds the domain; recorded as its size)
+            xmin, xmax, ymin, ymax = t.extent
+            config = config.replace(container_length=config.container_length or xmax - xmin,
+                                    container_width=config.container_width or ymax - ymin)
         if config.container_length is None or config.container_width is None:
             config = config.replace(
                 container_length=config.container_length or float((x[:, 0] + r).max()),
@@ -213,7 +225,8 @@ class Simulation:
 
         # every kernel array of dem.state.STATE_ARRAYS, as self._<name>, and their pack
         nh = n if self._half else 1  # only the half list uses dirty and fsum
-        self._arrays = {a.name: self._array(a.dtype, a.shape(n, nh)) for a in STATE_ARRAYS}
+        nt = n if config.terrain is not None else 1  # only a terrain uses gcache
+        self._arrays = {a.name: self._array(a.dtype, a.shape(n, nh, nt)) for a in STATE_ARRAYS}
         for name, a in self._arrays.items():
             setattr(self, "_" + name, a)
         self._st = State(**self._arrays)
@@ -228,6 +241,7 @@ class Simulation:
         self._vel.from_numpy(zeros)
         self._acc.from_numpy(zeros)
         self._mobile.from_numpy(np.zeros(n, dtype=np.int32))
+        self._bstate.from_numpy(np.where(self._outside(x), B_LEFT, B_NONE).astype(np.int32))
         self._trig.from_numpy(np.full(n, np.inf))
         self._radius.from_numpy(r)
         self._flags.from_numpy(np.full(K.N_FLAGS, K.NO_REBUILD, dtype=np.int64))
@@ -262,13 +276,33 @@ class Simulation:
         return cut + c.skin
 
     def _set_params(self) -> None:
-        """The kernels' parameter pack from the registry (:func:`dem.params.kernel_params`)."""
+        """The kernels' parameter pack from the registry (:func:`dem.params.kernel_params`)
+        and the terrain's patch coefficients and cell codes (1 x 1 zeros on the plane)."""
         reals, switches = kernel_params(self.config, self.dt, reuse_pair_sums=self._reuse)
         self._prm = self._array(ti.f64, reals.shape)
         self._switch = self._array(ti.i32, switches.shape)
         self._prm.from_numpy(reals)
         self._switch.from_numpy(switches)
-        self._pm = Params(real=self._prm, switch=self._switch)
+        t = self.config.terrain
+        if t is None:
+            surf, cell = np.zeros((1, 1, 4)), np.zeros((1, 1), dtype=np.int32)
+        else:
+            surf, cell = t.kernel_arrays()
+        self._surf = self._array(K.vec4, surf.shape[:2])
+        self._cell = self._array(ti.i32, cell.shape)
+        self._surf.from_numpy(surf)
+        self._cell.from_numpy(cell)
+        self._pm = Params(real=self._prm, switch=self._switch, surf=self._surf, cell=self._cell)
+
+    def _outside(self, x: np.ndarray) -> np.ndarray:
+        """(N,) bool: positions out of the domain (outside the terrain's extent, over a hole or
+        inside a wall cell); all False on the plane."""
+        t = self.config.terrain
+        if t is None:
+            return np.zeros(len(x), dtype=bool)
+        from dem.terrain import CELL_OUT
+
+        return t.code_at(x[:, 0], x[:, 1]) == CELL_OUT
 
     def _update_material(self) -> None:
         """Upload the per-particle constants of eqs. (7), (8): dry mass, depth, c_k; the step
@@ -276,7 +310,9 @@ class Simulation:
         c = self.config
         self._ck = forces.cohesion_coefficient(self._rn1, self._depth, c)
         w = 1.0 if c.water else 0.0  # dry: theta enters nothing
-        a = self._masses * c.g * math.cos(c.slope)
+        # the bound holds for the smallest cosine of the local slope (a terrain: over the grid)
+        cos = math.cos(c.slope) if c.terrain is None else c.terrain.min_cos()
+        a = self._masses * c.g * cos
         self._bound_consts = (a, w * (a - c.k_p * self._masses * c.g * self._depth),
                               self._masses * c.g, self._masses * c.g * (1.0 + c.k_p * self._depth),
                               math.tan(c.friction_angle), w * c.k_c)
@@ -465,7 +501,7 @@ class Simulation:
         the step kernels evaluate them (eqs. 7, 8, 13), shape (N, 3)."""
         s = self._steps if step is None else int(step)
         out = ti.ndarray(K.vec3, shape=(self.n,))
-        K.material(self._st, self._pm, s, self._wstep, out)
+        K.material(self._st, self._pm, s, self._wstep, self._slot, out)
         return out.to_numpy()
 
     @property
@@ -480,9 +516,25 @@ class Simulation:
 
     @property
     def threshold(self) -> np.ndarray:
-        """F_s + C' of eq. (9) for each particle at the current time (NumPy, eqs. 7, 8)."""
+        """F_s + C' of eq. (9) for each particle at the current time (NumPy, eqs. 7, 8; on a
+        terrain with the local slope under each particle)."""
+        cos = None
+        if self.config.terrain is not None:
+            x = self.positions
+            cos = self.config.terrain.normal(x[:, 0], x[:, 1])[:, 2]
         return forces.mohr_coulomb_threshold(self._masses, self.theta, self._depth, self._ck,
-                                             self.config)
+                                             self.config, cos)
+
+    @property
+    def left_domain(self) -> np.ndarray:
+        """(N,) bool: particles that left the terrain's extent or fell into a hole (frozen,
+        no longer integrated, no forces; all False on the plane)."""
+        return self._read("bstate") == B_LEFT
+
+    @property
+    def left_count(self) -> int:
+        """How many particles have left the domain."""
+        return int(self.left_domain.sum())
 
     @property
     def time(self) -> float:
@@ -498,9 +550,12 @@ class Simulation:
         return self._nl.builds
 
     def kinetic_energy(self) -> float:
-        """Sum of M_i |v_i|^2 / 2 with the wet mass."""
+        """Sum of M_i |v_i|^2 / 2 with the wet mass (particles in the domain)."""
         v = self.velocities
-        return float(0.5 * (self.wet_masses * (v * v).sum(axis=1)).sum())
+        e = self.wet_masses * (v * v).sum(axis=1)
+        if self.config.terrain is not None:
+            e = e[~self.left_domain]
+        return float(0.5 * e.sum())
 
     def pair_forces(self) -> np.ndarray:
         """sum_j F_ij for every particle at the current positions (eqs. 10/11, 16)."""
@@ -521,7 +576,8 @@ class Simulation:
         """Bytes of every array this simulation holds now: the kernel arrays (state, parameters,
         neighbour list and hash table) and the host copies, each counted from its allocation."""
         kernel = sum(nbytes(a) for a in self._arrays.values())
-        kernel += nbytes(self._prm) + nbytes(self._switch)
+        kernel += nbytes(self._prm) + nbytes(self._switch) + nbytes(self._surf) + nbytes(
+            self._cell)
         host = sum(a.nbytes for a in (self._radii, self._masses, self._theta, self._rate,
                                       self._rn1, self._depth, self._ck, self._ticket_init,
                                       getattr(self, "_water_buf", None)) if a is not None)
@@ -539,7 +595,7 @@ class Simulation:
             "theta_until": -1 if self._until is None else self._until,
             "depth": self.depth, "rn1": self._rn1.copy(), "steps": self._steps, "dt": self.dt,
             "seed": self.seed, "integrator": self.integrator,
-            "rebuild_pending": int(self._pending),
+            "rebuild_pending": int(self._pending), "left_domain": self.left_domain,
         }
 
     _STATE_KEYS = ("positions", "velocities", "accelerations", "mobile", "trigger_times",
@@ -575,10 +631,13 @@ class Simulation:
         if np.any(np.isnan(trig)) or np.any(trig < 0):
             raise ValueError("state['trigger_times'] contains NaN or negative values (valid "
                              "range: [0, inf], inf = never triggered)")
-        mob = np.asarray(state["mobile"])
-        if mob.shape != (n,) or not np.all((mob == 0) | (mob == 1)):
-            raise ValueError(f"state['mobile'] (shape {mob.shape}) is invalid: expected {(n,)} "
-                             "values in {0, 1}")
+        for key in ("mobile", "left_domain"):
+            if key not in state:  # left_domain: optional (states of plane runs before it)
+                continue
+            mob = np.asarray(state[key])
+            if mob.shape != (n,) or not np.all((mob == 0) | (mob == 1)):
+                raise ValueError(f"state[{key!r}] (shape {mob.shape}) is invalid: expected "
+                                 f"{(n,)} values in {{0, 1}}")
         steps = state["steps"]
         if not (_is_integer(steps) and steps >= 0):
             raise ValueError(f"state['steps']={steps!r} is outside the valid range [0, inf) "
@@ -621,6 +680,9 @@ class Simulation:
         self._vel.from_numpy(two(np.asarray(state["velocities"], dtype=np.float64)))
         self._acc.from_numpy(two(np.asarray(state["accelerations"], dtype=np.float64)))
         self._mobile.from_numpy(np.asarray(state["mobile"], dtype=np.int32))
+        left = np.zeros(n, dtype=bool) if state.get("left_domain") is None else np.asarray(
+            state["left_domain"], dtype=bool)
+        self._bstate.from_numpy(np.where(left, B_LEFT, B_NONE).astype(np.int32))
         self._trig.from_numpy(np.asarray(state["trigger_times"], dtype=np.float64))
         self._radii = np.asarray(state["radii"], dtype=np.float64).copy()
         self._masses = np.asarray(state["masses"], dtype=np.float64).copy()

@@ -7,7 +7,13 @@ Every force of the model that depends on a position is a spring for small displa
   stiffness ``|dF/dr| = 2 k sigma^2 / r^3``, i.e. ``2 k / sigma`` at contact ``r = sigma``
   (``k = k1`` on the repulsive side, ``k2`` on the attractive side);
 * the base and the walls are linear springs ``k_w`` (``DEMConfig.wall_stiffness``) per unit
-  penetration (``dem.kernels.wall_force``).
+  penetration (``dem.kernels.wall_force``).  On the plane the base (normal e_z) and the
+  container walls (e_x, e_y) push along orthogonal directions, so their stiffnesses never add
+  along one direction: ``k_w``.  On a terrain (``DEMConfig.terrain``) the base pushes along
+  the local normal n and a NODATA wall along a horizontal e; the two springs together have
+  the stiffness matrix ``k_w (n n^T + e e^T)``, whose largest eigenvalue is
+  ``k_w (1 + |n . e|) <= 2 k_w`` (:func:`wall_stiffness`; two walls of a concave corner are
+  orthogonal to each other).
 
 A pair oscillates with its reduced mass ``m_i m_j / (m_i + m_j) >= m_min / 2``, so for the
 lightest particle of mass ``m_min`` the stiffest contact has the angular frequency
@@ -79,6 +85,19 @@ def pair_stiffness(config: DEMConfig, sigma: float) -> float:
     return 2.0 * max(config.k1, config.k2) / sigma
 
 
+def wall_stiffness(config: DEMConfig) -> float:
+    """The stiffest combination of base and wall springs one particle can touch: ``k_w`` on
+    the plane (orthogonal springs), ``2 k_w`` on a terrain with NODATA walls (base along the
+    tilted normal + a vertical wall), ``k_w`` on a terrain without (module docstring)."""
+    t = config.terrain
+    if t is None:
+        return config.wall_stiffness if (config.walls or config.base) else 0.0
+    walls = t.has_walls
+    if walls and config.base:
+        return 2.0 * config.wall_stiffness
+    return config.wall_stiffness if (walls or config.base) else 0.0
+
+
 def max_stable_dt(config: DEMConfig, m_min: float, sigma_min: float,
                   integrator: str = "euler", safety: float = SAFETY) -> StepBound:
     """The largest stable step for particles of mass >= ``m_min`` and contact distance
@@ -87,7 +106,7 @@ def max_stable_dt(config: DEMConfig, m_min: float, sigma_min: float,
         raise ValueError(f"m_min={m_min!r} is outside the valid range (0, inf)")
     # a pair oscillates with its reduced mass >= m_min / 2: twice the stiffness on m_min
     k_pair = 2.0 * pair_stiffness(config, sigma_min)
-    k_wall = config.wall_stiffness if (config.walls or config.base) else 0.0
+    k_wall = wall_stiffness(config)
     k_max = max(k_pair, k_wall)
     inf = math.inf
     osc = safety * 2.0 * math.sqrt(m_min / k_max) if k_max > 0 else inf

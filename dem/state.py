@@ -40,16 +40,17 @@ NO_REBUILD = 2**62
 
 @dataclass(frozen=True)
 class Array:
-    """One kernel array: element type, shape from (n particles, n of the half-list scratch)."""
+    """One kernel array: element type, shape from (n particles, n of the half-list scratch,
+    n of the terrain's per-particle arrays: n with a terrain, else 1)."""
 
     name: str
     dtype: object
-    shape: Callable[[int, int], tuple[int, ...]]
+    shape: Callable[[int, int, int], tuple[int, ...]]
     doc: str
 
     @property
     def ndim(self) -> int:
-        return len(self.shape(1, 1))
+        return len(self.shape(1, 1, 1))
 
     def annotation(self) -> ti.types.ndarray:
         return ti.types.ndarray(dtype=self.dtype, ndim=self.ndim)
@@ -57,24 +58,31 @@ class Array:
 
 #: every per-particle (and per-simulation scratch) array of the step kernels
 STATE_ARRAYS: tuple[Array, ...] = (
-    Array("pos", vec3, lambda n, nh: (2, n), "positions, double-buffered (read p, write 1 - p)"),
-    Array("vel", vec3, lambda n, nh: (2, n), "velocities, double-buffered"),
-    Array("acc", vec3, lambda n, nh: (2, n), "accelerations a(t) (Heun / Verlet), double-buffered"),
-    Array("xref", vec3, lambda n, nh: (n,), "positions at the last neighbour rebuild"),
-    Array("mobile", ti.i32, lambda n, nh: (n,), "eq. (9) state: 1 = in motion"),
-    Array("trig", ti.f64, lambda n, nh: (n,), "first time mobile, inf if never"),
-    Array("radius", ti.f64, lambda n, nh: (n,), "R_i"),
-    Array("water", vec4, lambda n, nh: (n,),
+    Array("pos", vec3, lambda n, nh, nt: (2, n),
+          "positions, double-buffered (read p, write 1 - p)"),
+    Array("vel", vec3, lambda n, nh, nt: (2, n), "velocities, double-buffered"),
+    Array("acc", vec3, lambda n, nh, nt: (2, n),
+          "accelerations a(t) (Heun / Verlet), double-buffered"),
+    Array("xref", vec3, lambda n, nh, nt: (n,), "positions at the last neighbour rebuild"),
+    Array("mobile", ti.i32, lambda n, nh, nt: (n,), "eq. (9) state: 1 = in motion"),
+    Array("trig", ti.f64, lambda n, nh, nt: (n,), "first time mobile, inf if never"),
+    Array("bstate", ti.i32, lambda n, nh, nt: (n,),
+          "terrain (dem.base): B_NONE, B_OK / B_WALL (gcache holds the base frame of the "
+          "current position, cell code OK / next to a wall), B_LEFT (left the domain: frozen)"),
+    Array("gcache", vec4, lambda n, nh, nt: (nt,),
+          "terrain: (n, h) of the base at the particle's position (valid while it rests)"),
+    Array("radius", ti.f64, lambda n, nh, nt: (n,), "R_i"),
+    Array("water", vec4, lambda n, nh, nt: (n,),
           "(theta at step wstep, d theta / dt, lower bound lb of F_s + C', last step s_lb of "
           "the bound; -1, -1: none): theta is linear in time, lb <= F_s + C' up to s_lb"),
-    Array("const", vec3, lambda n, nh: (n,), "(dry mass m, depth below the surface z, c_k)"),
-    Array("fcache", vec3, lambda n, nh: (n,), "stored pair-force sum"),
-    Array("ctime", ti.i64, lambda n, nh: (n, 2),
+    Array("const", vec3, lambda n, nh, nt: (n,), "(dry mass m, depth below the surface z, c_k)"),
+    Array("fcache", vec3, lambda n, nh, nt: (n,), "stored pair-force sum"),
+    Array("ctime", ti.i64, lambda n, nh, nt: (n, 2),
           "(level the stored sum was computed at, level the particle last moved)"),
-    Array("dirty", ti.i32, lambda n, nh: (nh,), "half list: the pair sum is recomputed"),
-    Array("fsum", vec3, lambda n, nh: (nh,), "half list: scratch pair sums (refresh)"),
-    Array("flags", ti.i64, lambda n, nh: (N_FLAGS,), "flags[F_REBUILD]"),
-    Array("tickets", ti.i64, lambda n, nh: (N_TICKETS,),
+    Array("dirty", ti.i32, lambda n, nh, nt: (nh,), "half list: the pair sum is recomputed"),
+    Array("fsum", vec3, lambda n, nh, nt: (nh,), "half list: scratch pair sums (refresh)"),
+    Array("flags", ti.i64, lambda n, nh, nt: (N_FLAGS,), "flags[F_REBUILD]"),
+    Array("tickets", ti.i64, lambda n, nh, nt: (N_TICKETS,),
           "threads path: counters and plan ring (dem.planner)"),
 )
 
@@ -104,8 +112,13 @@ State = ti.types.argpack(**{a.name: a.annotation() for a in STATE_ARRAYS})
 Neighbours = ti.types.argpack(
     **{name: ti.types.ndarray(dtype=dt, ndim=nd) for name, dt, nd, _ in NEIGHBOUR_ARRAYS},
     **{name: dt for name, dt, _ in NEIGHBOUR_SCALARS})
+#: ``real``, ``switch``: :mod:`dem.params`; ``surf`` (ny - 1, nx - 1) patch coefficients and
+#: ``cell`` (ny, nx) cell codes of the terrain (:meth:`dem.terrain.HeightField.kernel_arrays`;
+#: 1 x 1 zeros on the plane)
 Params = ti.types.argpack(real=ti.types.ndarray(dtype=ti.f64, ndim=1),
-                          switch=ti.types.ndarray(dtype=ti.i32, ndim=1))
+                          switch=ti.types.ndarray(dtype=ti.i32, ndim=1),
+                          surf=ti.types.ndarray(dtype=vec4, ndim=2),
+                          cell=ti.types.ndarray(dtype=ti.i32, ndim=2))
 
 _SCALAR_BYTES = {"f64": 8, "i64": 8, "i32": 4, "f32": 4}
 

@@ -22,6 +22,7 @@ contracts multiply-adds (Taichi's fast math).
 
 import taichi as ti
 
+from dem.base import CELL_OUT, base_code, base_frame, local_cos, moved
 from dem.params import P, S
 from dem.physics import (
     EQ11,
@@ -227,35 +228,54 @@ def pair_sum(i: ti.i32, xi: vec3, ri: ti.f64, level: ti.i64, src: ti.i32, st: ti
 
 
 @ti.func
+def freeze(i: ti.i32, q: ti.i32, x: vec3, st: ti.template()):
+    """A particle that has left the domain: kept at x, v = a = 0, not mobile (its lists are
+    empty from the next rebuild on, so it exerts no force)."""
+    st.pos[q, i] = x
+    st.vel[q, i] = vec3(0.0)
+    st.acc[q, i] = vec3(0.0)
+    st.mobile[i] = 0
+
+
+@ti.func
 def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, wstep: ti.i64,
                st: ti.template(), nl: ti.template(), pm: ti.template(), kind: ti.template(),
                half: ti.template()):
     """Eq. (14): r' = r + v dt, v' = v + F(r, v) dt / M, everything at the old time."""
     q = 1 - p
     x = st.pos[p, i]
-    v = st.vel[p, i]
-    r = st.radius[i]
-    th = theta_at(i, step, wstep, st.water, pm)
-    m = wet_mass(i, th, st.const)
-    dt = pm.real[P.DT]
-    g = vec3(pm.real[P.GX], pm.real[P.GY], pm.real[P.GZ])
-    fp = pair_sum(i, x, r, step, p, st, nl, pm, kind, half)
-    fi = m * g + fp
-    mob = 1 - at_rest(fi, v, i, th, m, st.const, st.water, step, pm)
-    mark_trigger(i, mob, ti.cast(step, ti.f64) * dt, st)
-    if mob == 1:
-        mu = friction_coefficient(x, r, th, i, step, seed, pm)
-        a = (fi + wall_force(x, r, pm)) / m + velocity_forces(v, mu, m, pm)
-        xn = x + v * dt
-        st.pos[q, i] = xn
-        st.ctime[i, 1] = step + 1
-        st.vel[q, i] = v + a * dt
-        st.acc[q, i] = a
-        check_skin(i, xn, step, st, pm)
+    geo = base_frame(i, x, step, st, pm)
+    code = base_code(i, st, pm)
+    if code == CELL_OUT:
+        freeze(i, q, x, st)
     else:
-        st.pos[q, i] = x
-        st.vel[q, i] = vec3(0.0)
-        st.acc[q, i] = vec3(0.0)
+        v = st.vel[p, i]
+        r = st.radius[i]
+        th = theta_at(i, step, wstep, st.water, pm)
+        m = wet_mass(i, th, st.const)
+        dt = pm.real[P.DT]
+        g = vec3(pm.real[P.GX], pm.real[P.GY], pm.real[P.GZ])
+        fp = pair_sum(i, x, r, step, p, st, nl, pm, kind, half)
+        n = vec3(geo[0], geo[1], geo[2])
+        cosl = local_cos(n, pm)
+        fi = m * g + fp
+        mob = 1 - at_rest(fi, v, n, cosl, i, th, m, st.const, st.water, step, pm)
+        mark_trigger(i, mob, ti.cast(step, ti.f64) * dt, st)
+        if mob == 1:
+            mu = friction_coefficient(geo[3], r, th, i, step, seed, pm)
+            a = (fi + wall_force(x, r, geo, code, pm)) / m + velocity_forces(
+                v, mu, m, n, pm.real[P.G] * cosl, pm)
+            xn = x + v * dt
+            st.pos[q, i] = xn
+            st.ctime[i, 1] = step + 1
+            moved(i, st, pm)
+            st.vel[q, i] = v + a * dt
+            st.acc[q, i] = a
+            check_skin(i, xn, step, st, pm)
+        else:
+            st.pos[q, i] = x
+            st.vel[q, i] = vec3(0.0)
+            st.acc[q, i] = vec3(0.0)
 
 
 @ti.func
@@ -267,47 +287,57 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, wstep: ti
     Heun: a1 = a(r', v + a dt), v^ = v + (a + a1) dt / 2, a2 = a(r', v^),
     v' = v + (a + a2) dt / 2 as printed.  Verlet: v_h = v + a dt / 2, r' = r + v_h dt; the
     conservative forces at r' and viscosity by the trapezoidal rule (closed form, implicit in
-    v'), friction evaluated with v_h.  Mobility for the next step is decided at t + dt.
+    v'), friction evaluated with v_h.  Mobility for the next step is decided at t + dt.  A
+    particle whose r' is out of the domain stays there (frozen).
     """
     q = 1 - p
-    v = st.vel[p, i]
-    a = st.acc[p, i]
-    r = st.radius[i]
-    dt = pm.real[P.DT]
-    s1 = step + 1
-    th = theta_at(i, s1, wstep, st.water, pm)  # the forces are evaluated at t + dt
-    m = wet_mass(i, th, st.const)
-    g = vec3(pm.real[P.GX], pm.real[P.GY], pm.real[P.GZ])
     xn = st.pos[q, i]  # r' = r + v dt + a dt^2 / 2, written for every particle by prepare
-    fp = pair_sum(i, xn, r, s1, q, st, nl, pm, kind, half)
-    fi = m * g + fp
-    apos = (fi + wall_force(xn, r, pm)) / m
-    vn = vec3(0.0)
-    mu = 0.0
-    was_mobile = st.mobile[i]
-    if was_mobile == 1:  # (mu_D is drawn only for a particle that moves: resting ones skip it)
-        mu = friction_coefficient(xn, r, th, i, s1, seed, pm)
-        if ti.static(integrator == HEUN):
-            a1 = apos + velocity_forces(v + a * dt, mu, m, pm)
-            vhat = v + 0.5 * dt * (a + a1)
-            a2 = apos + velocity_forces(vhat, mu, m, pm)
-            vn = v + 0.5 * dt * (a + a2)
-        else:
-            vh = v + 0.5 * dt * a
-            vfric = velocity_forces(vh, mu, m, pm) + pm.real[P.GAMMA] / m * vh
-            vn = (vh + 0.5 * dt * (apos + vfric)) / (1.0 + 0.5 * dt * pm.real[P.GAMMA] / m)
-    mob = 1 - at_rest(fi, vn, i, th, m, st.const, st.water, s1, pm)
-    mark_trigger(i, mob, ti.cast(s1, ti.f64) * dt, st)
-    if mob == 1:
-        if was_mobile == 0:
-            mu = friction_coefficient(xn, r, th, i, s1, seed, pm)
-        an = apos + velocity_forces(vn, mu, m, pm)
-        st.vel[q, i] = vn
-        st.acc[q, i] = an
-        check_skin(i, predict(xn, vn, an, dt), step, st, pm)
+    geo = base_frame(i, xn, step, st, pm)
+    code = base_code(i, st, pm)
+    if code == CELL_OUT:
+        freeze(i, q, xn, st)
     else:
-        st.vel[q, i] = vec3(0.0)
-        st.acc[q, i] = vec3(0.0)
+        v = st.vel[p, i]
+        a = st.acc[p, i]
+        r = st.radius[i]
+        dt = pm.real[P.DT]
+        s1 = step + 1
+        th = theta_at(i, s1, wstep, st.water, pm)  # the forces are evaluated at t + dt
+        m = wet_mass(i, th, st.const)
+        g = vec3(pm.real[P.GX], pm.real[P.GY], pm.real[P.GZ])
+        fp = pair_sum(i, xn, r, s1, q, st, nl, pm, kind, half)
+        n = vec3(geo[0], geo[1], geo[2])
+        cosl = local_cos(n, pm)
+        gn = pm.real[P.G] * cosl
+        fi = m * g + fp
+        apos = (fi + wall_force(xn, r, geo, code, pm)) / m
+        vn = vec3(0.0)
+        mu = 0.0
+        was_mobile = st.mobile[i]
+        if was_mobile == 1:  # (mu_D is drawn only for a particle that moves: resting ones skip it)
+            mu = friction_coefficient(geo[3], r, th, i, s1, seed, pm)
+            if ti.static(integrator == HEUN):
+                a1 = apos + velocity_forces(v + a * dt, mu, m, n, gn, pm)
+                vhat = v + 0.5 * dt * (a + a1)
+                a2 = apos + velocity_forces(vhat, mu, m, n, gn, pm)
+                vn = v + 0.5 * dt * (a + a2)
+            else:
+                vh = v + 0.5 * dt * a
+                vfric = velocity_forces(vh, mu, m, n, gn, pm) + pm.real[P.GAMMA] / m * vh
+                vn = (vh + 0.5 * dt * (apos + vfric)) / (1.0 + 0.5 * dt * pm.real[P.GAMMA] / m)
+        mob = 1 - at_rest(fi, vn, n, cosl, i, th, m, st.const, st.water, s1, pm)
+        mark_trigger(i, mob, ti.cast(s1, ti.f64) * dt, st)
+        if mob == 1:
+            if was_mobile == 0:
+                mu = friction_coefficient(geo[3], r, th, i, s1, seed, pm)
+            an = apos + velocity_forces(vn, mu, m, n, gn, pm)
+            st.vel[q, i] = vn
+            st.acc[q, i] = an
+            moved(i, st, pm)  # the next r' differs from this one
+            check_skin(i, predict(xn, vn, an, dt), step, st, pm)
+        else:
+            st.vel[q, i] = vec3(0.0)
+            st.acc[q, i] = vec3(0.0)
 
 
 @ti.func

@@ -24,7 +24,7 @@ def test_kernel_params_are_typed_and_derived_from_the_config():
     assert switches.dtype == np.int32 and set(switches.tolist()) <= {0, 1}
     assert reals[P.DT] == 2e-3 and reals[P.KC] == 7.0 and reals[P.LX] == 30.0
     assert tuple(reals[[P.GX, P.GY, P.GZ]]) == tuple(forces.gravity_acceleration(c))
-    assert reals[P.GCOS] == c.g * math.cos(c.slope)
+    assert reals[P.GHZ] == -math.cos(c.slope) and reals[P.GHX] == math.sin(c.slope)
     assert reals[P.HALF_SKIN2] == (0.5 * c.skin) ** 2
     assert switches[S.WATER] == 0 and switches[S.REUSE] == 0 and switches[S.BASE] == 1
     eq11 = dem.DEMConfig.table2(container_length=30.0, container_width=10.0)
