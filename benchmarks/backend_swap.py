@@ -9,14 +9,22 @@ one:
 - ``sim1-Dz-noise``: the same block with D(z) = 100 z^-0.5 and a stochastic forcing of
   amplitude 0.05 (every column its own), which leaves abm, fipy, skfem (and skfem-p2).
 
+``richards`` (the classical Richards equation, not the paper's eq. 2) runs on both scenes too,
+on the soil of ``examples/richards.toml`` (van Genuchten, K_s = 10, h0 = -20) under the scene's
+rain read as a surface flux (1 length unit per time unit until t = 1), with the scene's noise in
+the second one (every one of the 300 columns its own); its hydro.dt is its scene default, one
+exchange (sub-steps adapt inside), halved / doubled by the levels. Its theta (above theta_r) is
+other physics: its reference is its own finest run.
+
 Per run: the first trigger time, the triggered fraction at the end, the mean |theta - theta_ref|
 over the particles at the end against the reference run (the finest run of ``analytic`` where
-it applies, else of ``abm``), the hydrology's wall time per exchange and in total
+it applies, else of ``abm``; richards: its own), the hydrology's wall time per exchange and in total
 (``summary.json``'s ``hydro_wall_time`` / ``exchanges``) and the whole run's wall time. Per
 scene it names the cheapest run whose first trigger time is within 1 % of the reference's.
 
     python benchmarks/backend_swap.py                     # both scenes, every backend
     python benchmarks/backend_swap.py --steps 1000 --scenes simulation1
+    python benchmarks/backend_swap.py --richards-cost     # richards' cost per exchange only
 
 Writes ``benchmarks/results/backend_swap.json``. Wall times on a shared machine are noisy; the
 backends of one scene run back to back in one process (Taichi compiled once).
@@ -39,6 +47,9 @@ SCENES = {
     "sim1-Dz-noise": {"hydro.D0": 100.0, "hydro.gamma": 0.5, "hydro.noise": 0.05},
 }
 LEVELS = {"coarse": (0.5, 2.0), "default": (1.0, 1.0), "fine": (2.0, 0.5)}
+#: the soil of examples/richards.toml (method "richards" only)
+RICHARDS = {"soil.model": "van_genuchten", "soil.theta_r": 0.05, "soil.theta_s": 0.45,
+            "soil.alpha": 1.0, "soil.n": 2.0, "soil.K_s": 10.0, "soil.h0": -20.0}
 
 
 def _scene(name: str, steps: int, method: str, level: str):
@@ -49,8 +60,13 @@ def _scene(name: str, steps: int, method: str, level: str):
     base = load_scene("simulation1")
     h = base.resolved["hydro"]
     fz, fdt = LEVELS[level]
-    over = {**SCENES[name], "dem.steps": steps, "hydro.method": method,
-            "hydro.nz": max(2, int(round(h["nz"] * fz))), "hydro.dt": h["dt"] * fdt,
+    dt = h["dt"]
+    extra = {}
+    if method == "richards":  # its scene default: one exchange; the [soil] model
+        dt = base.resolved["dem"]["dt"] * base.resolved["coupling"]["exchange_interval"]
+        extra = RICHARDS
+    over = {**SCENES[name], **extra, "dem.steps": steps, "hydro.method": method,
+            "hydro.nz": max(2, int(round(h["nz"] * fz))), "hydro.dt": dt * fdt,
             "output.snapshot_interval": steps, "output.checkpoint_interval": 0,
             "output.columns_every": 0, "output.write": ["snapshots"]}
     raw = copy.deepcopy(base.extra["raw"])
@@ -66,7 +82,7 @@ def _methods(name: str, steps: int) -> list[str]:
 
     sc = _scene(name, steps, "abm", "default")
     pb = sc.problem if sc.noise is None else dataclasses.replace(sc.problem, noise=sc.noise)
-    return hydro.methods(pb, sc.resolved["hydro"]["t_end"])
+    return hydro.methods(pb, sc.resolved["hydro"]["t_end"]) + ["richards"]
 
 
 def _final_theta(out: Path) -> np.ndarray:
@@ -92,35 +108,70 @@ def one(name: str, steps: int, method: str, level: str, out: Path) -> dict:
             "theta": _final_theta(out)}
 
 
+def richards_cost(exchanges: int = 30) -> list[dict]:
+    """The hydrology alone of the noisy scene with richards (300 own columns, nz = 50): sub-steps,
+    iterations and wall time per exchange (dt = 0.01) at hydro.dt = dem.dt and at the default,
+    one exchange (docs/model.md, "The classical Richards equation")."""
+    from coupling.exchange import hydrology, k_field
+
+    sc = _scene("sim1-Dz-noise", 2000, "richards", "default")
+    E = sc.resolved["coupling"]["exchange_interval"] * sc.resolved["dem"]["dt"]
+    out = []
+    for dt in (sc.resolved["dem"]["dt"], E):
+        h = dict(sc.resolved["hydro"], dt=dt)
+        st = hydrology(sc.problem, k_field(300, h["k_sigma"], sc.seed), h, sc.noise)
+        t0 = time.perf_counter()
+        for j in range(1, exchanges + 1):
+            st.advance(E * j)
+        wall = time.perf_counter() - t0
+        s = st.stats()
+        out.append({"hydro_dt": dt, "substeps": s["substeps"] / exchanges,
+                    "iterations": s["iterations"] / exchanges,
+                    "ms_per_exchange": 1e3 * wall / exchanges})
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
     ap.add_argument("--methods", nargs="+", default=None, help="default: hydro.methods(scene)")
     ap.add_argument("--tag", default="")
+    ap.add_argument("--richards-cost", action="store_true",
+                    help="only richards' hydrology cost per exchange (300 noisy columns)")
     args = ap.parse_args(argv)
+    if args.richards_cost:
+        print("| hydro.dt | sub-steps / exchange | iterations / exchange | ms / exchange |")
+        print("|---|---|---|---|")
+        for r in richards_cost():
+            print(f"| {r['hydro_dt']:g} | {r['substeps']:.1f} | {r['iterations']:.1f} | "
+                  f"{r['ms_per_exchange']:.0f} |")
+        return 0
     rows: list[dict] = []
     best: dict[str, str] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.scenes:
             methods = args.methods or _methods(name, args.steps)
             ref_method = "analytic" if "analytic" in methods else "abm"
-            recs = []
+            recs: list[dict] = []
             for m in methods:
                 for level in LEVELS:
                     r = one(name, args.steps, m, level, Path(tmp) / f"{name}-{m}-{level}")
                     recs.append(r)
                     print(f"  {name:14s} {m:10s} {level:8s} t1 = {r['first_trigger_time']} "
                           f"wall {r['wall_s']:.1f} s", flush=True)
-            ref = next(r for r in recs if r["method"] == ref_method and r["level"] == "fine")
+            fine = {r["method"]: r for r in recs if r["level"] == "fine"}
             for r in recs:
+                # richards is other physics: against its own finest run
+                own = r["method"] == "richards" or ref_method not in fine
+                ref = fine[r["method"] if own else ref_method]
                 r["mean_abs_dtheta"] = float(np.mean(np.abs(r["theta"] - ref["theta"])))
                 t1, t1r = r["first_trigger_time"], ref["first_trigger_time"]
                 r["trigger_rel_err"] = (abs(t1 - t1r) / t1r if t1 is not None and t1r
                                         else None)
-                r["reference"] = f"{ref_method} fine"
+                r["reference"] = f"{ref['method']} fine"
             ok = [r for r in recs if r["trigger_rel_err"] is not None
-                  and r["trigger_rel_err"] <= 0.01]
+                  and r["trigger_rel_err"] <= 0.01 and r["method"] != "richards"]
             cheapest = min(ok, key=lambda r: r["hydro_s"]) if ok else None
             best[name] = (f"{cheapest['method']} {cheapest['level']} (nz={cheapest['nz']}, "
                           f"dt={cheapest['dt']:g})" if cheapest else "none")
