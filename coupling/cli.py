@@ -167,7 +167,7 @@ def _cmd_verify(args) -> int:
                 _fail("verify", err)
                 return EXIT_USAGE
             problem = scene.problem
-            if scene.noise is not None:
+            if scene.noise is not None and hasattr(problem, "noise"):  # (not richards')
                 problem = dataclasses.replace(problem, noise=scene.noise)
             paths = verify.run_study(out, quick=args.quick, problem=problem,
                                      t_end=scene.resolved["hydro"]["t_end"], name=scene.name)

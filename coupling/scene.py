@@ -1420,6 +1420,7 @@ def _build_hydro(scene: Scene) -> None:
 _RICHARDS_SOIL = ("model", "alpha", "n", "l", "K_s", "h0", "ponding_depth")
 _RICHARDS_HYDRO = ("bottom", "bottom_head", "iteration", "max_iter", "dt_min")
 _FRACTAL_ONLY = ("alpha", "beta", "D", "D0", "gamma", "d", "d_rate")
+_WARNED: set[tuple[str, ...]] = set()  # the unused-keys warnings given in this process
 
 
 def _given(scene: Scene, section: str, key: str) -> bool:
@@ -1447,7 +1448,8 @@ def _check_richards_keys(scene: Scene) -> None:
         raise _fail("hydro.equation", h["equation"], "left out (or 'fractal') with "
                     "hydro.method = 'richards' (it solves the Richards equation)")
     unused = [f"hydro.{k}" for k in _FRACTAL_ONLY if _given(scene, "hydro", k)]
-    if unused:
+    if unused and tuple(unused) not in _WARNED:  # (a scene resolves again per --set/--steps)
+        _WARNED.add(tuple(unused))
         log.warning("hydro.method = 'richards' solves the Richards equation of [soil]: %s "
                     "not used", ", ".join(unused))
 

@@ -573,9 +573,11 @@ def run_study(out_dir: str | os.PathLike, quick: bool = False, progress: bool = 
     out.mkdir(parents=True, exist_ok=True)
     nz_levels = NZ_LEVELS[:3] if quick else NZ_LEVELS
     if problem is not None:
-        if not isinstance(problem, (FractalProblem, FractionalProblem)):
-            raise ValueError(f"problem={problem!r} is invalid: expected a FractalProblem or "
-                             "FractionalProblem")
+        from .richards_problem import RichardsProblem
+
+        if not isinstance(problem, (FractalProblem, FractionalProblem, RichardsProblem)):
+            raise ValueError(f"problem={problem!r} is invalid: expected a FractalProblem, "
+                             "FractionalProblem or RichardsProblem")
         if t_end is None:
             raise ValueError("t_end=None is invalid: a user problem needs its end time")
         setup = problem_setup(problem, t_end)
@@ -592,7 +594,10 @@ def run_study(out_dir: str | os.PathLike, quick: bool = False, progress: bool = 
                   "nodes and output times; order: least-squares slope of log error vs log "
                   "dz*. Reference: the analytic solution where it applies, else the most "
                   "accurate backend (smallest difference of its two finest runs) at twice the "
-                  "finest nz. Wall times are noisy.")
+                  "finest nz. Wall times are noisy."
+                  + (" richards: its sub-steps adapt inside each dt (its own control); a "
+                     "scene's hydro.noise is not part of this study."
+                     if isinstance(problem, RichardsProblem) else ""))
         constants = {"problem": repr(problem), "t_end": setup.t_end, "times": setup.times,
                      "steps_per_cell": setup.steps_per_cell, "nz_levels": list(nz_levels)}
         paths += _write(out, rows, agreement, header, constants)

@@ -612,3 +612,44 @@ def test_cli_verify_problem(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("rainslide verify: ") and "hydro.D" in err[0]
     assert main(["verify", "--problem", str(tmp_path / "missing.toml"), "--quick"]) == 2
+
+
+RICHARDS_HYDRO_SCENE = """
+[scene]
+mode = "hydro"
+[rain]
+periods = [[0.0, 0.5], [0.5, 0.0]]
+[soil]
+theta_r = 0.05
+theta_s = 0.45
+alpha = 1.0
+n = 2.0
+K_s = 1.0
+h0 = -5.0
+[hydro]
+method = "richards"
+L = 3.0
+dt = 0.01
+t_end = 1.0
+noise = 0.02
+"""
+
+
+def test_cli_verify_problem_of_a_richards_scene(tmp_path, capsys):
+    """rainslide verify --problem on a richards hydro-only scene (noise given: not part of the
+    study): exit 0, richards against its own run at twice the finest nz, the error falling as
+    nz doubles."""
+    import json
+
+    from coupling.cli import main
+
+    f = tmp_path / "r.toml"
+    f.write_text(RICHARDS_HYDRO_SCENE)
+    out = tmp_path / "out"
+    assert main(["verify", "--problem", str(f), "--quick", "--out", str(out)]) == 0
+    assert "| r | richards | 40 |" in capsys.readouterr().out
+    rows = [r for r in json.loads((out / "verify.json").read_text())["rows"]
+            if r["backend"] == "richards"]
+    errs = [r["error"] for r in sorted(rows, key=lambda r: r["nz"])]
+    assert [r["reference"] for r in rows] == ["richards nz=80"] * 3
+    assert errs[0] > errs[1] > errs[2] > 0, errs
