@@ -189,3 +189,10 @@ def test_a_hydrology_only_richards_run_fails_the_same_way(tmp_path):
     assert s["status"] == "failed" and "t=0.15" in s["message"] and s["steps"] == 15
     with np.load(tmp_path / "h" / "columns.npz") as c:  # the frames up to the failure
         assert c["theta"].shape[0] == 4 and np.all(np.isfinite(c["theta"]))
+
+
+def test_first_trigger_mode_with_richards_finds_the_coupled_runs_first_trigger(straight,
+                                                                                tmp_path):
+    s = run(SCENE.with_overrides({"scene.mode": "first_trigger"}), tmp_path / "ft")
+    assert s["status"] == "completed" and s["first_trigger_time"] == straight[1][
+        "first_trigger_time"]
