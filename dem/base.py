@@ -15,11 +15,40 @@ import taichi as ti
 
 from dem.params import P, S
 from dem.state import F_REBUILD, vec3, vec4
-from dem.terrain import B_LEFT, B_NONE, B_OK, B_WALL, CELL_NEAR_WALL, CELL_OK, CELL_OUT
+from dem.terrain import B_LEFT, B_NONE, B_OK, B_SEEN, B_WALL, CELL_NEAR_WALL, CELL_OK, CELL_OUT
 
-__all__ = ["B_LEFT", "B_NONE", "B_OK", "B_WALL", "CELL_NEAR_WALL", "CELL_OK", "CELL_OUT",
+__all__ = ["B_LEFT", "B_NONE", "B_OK", "B_SEEN", "B_WALL", "CELL_NEAR_WALL", "CELL_OK", "CELL_OUT",
            "base_code", "base_frame", "cell_code", "local_cos", "moved", "nodata_walls",
            "surface"]
+
+
+@ti.func
+def _patch_frame(u: ti.f64, v: ti.f64, pm: ti.template()) -> vec4:
+    """(n, z_b) of the bilinear patch at grid coordinates u = (x - x0) / h, v (clamped)."""
+    surf = ti.static(pm.surf)
+    inv = pm.real[P.TINV]
+    jx = ti.math.clamp(ti.floor(u, ti.i32), 0, surf.shape[1] - 1)
+    jy = ti.math.clamp(ti.floor(v, ti.i32), 0, surf.shape[0] - 1)
+    fx = u - jx
+    fy = v - jy
+    c = surf[jy, jx]
+    bx = c[1] + c[3] * fy
+    zb = c[0] + fx * bx + c[2] * fy
+    gx = bx * inv
+    gy = (c[2] + c[3] * fx) * inv
+    nz = 1.0 / ti.sqrt(1.0 + gx * gx + gy * gy)
+    return vec4(-gx * nz, -gy * nz, nz, zb)
+
+
+@ti.func
+def _grid_uv(x: vec3, pm: ti.template()) -> ti.math.vec2:
+    """(u, v) = ((x - x0) / h, (y - y0) / h), clamped to a band around the grid (so that
+    floor fits an i32 for any position)."""
+    inv = pm.real[P.TINV]
+    cells = ti.static(pm.cell)
+    return ti.math.vec2(
+        ti.math.clamp((x[0] - pm.real[P.TX0]) * inv, -2.0, cells.shape[1] + 2.0),
+        ti.math.clamp((x[1] - pm.real[P.TY0]) * inv, -2.0, cells.shape[0] + 2.0))
 
 
 @ti.func
@@ -28,23 +57,9 @@ def surface(x: vec3, pm: ti.template()) -> vec4:
     from the base along it; (0, 0, 1, z) on the plane."""
     out = vec4(0.0, 0.0, 1.0, x[2])
     if pm.switch[S.TERRAIN] != 0:
-        surf = ti.static(pm.surf)
-        nyp = surf.shape[0]
-        nxp = surf.shape[1]
-        inv = pm.real[P.TINV]
-        u = ti.math.clamp((x[0] - pm.real[P.TX0]) * inv, -2.0, nxp + 3.0)
-        v = ti.math.clamp((x[1] - pm.real[P.TY0]) * inv, -2.0, nyp + 3.0)
-        jx = ti.math.clamp(ti.floor(u, ti.i32), 0, nxp - 1)
-        jy = ti.math.clamp(ti.floor(v, ti.i32), 0, nyp - 1)
-        fx = u - jx
-        fy = v - jy
-        c = surf[jy, jx]
-        bx = c[1] + c[3] * fy
-        zb = c[0] + fx * bx + c[2] * fy
-        gx = bx * inv
-        gy = (c[2] + c[3] * fx) * inv
-        nz = 1.0 / ti.sqrt(1.0 + gx * gx + gy * gy)
-        out = vec4(-gx * nz, -gy * nz, nz, (x[2] - zb) * nz)
+        uv = _grid_uv(x, pm)
+        f = _patch_frame(uv[0], uv[1], pm)
+        out = vec4(f[0], f[1], f[2], (x[2] - f[3]) * f[2])
     return out
 
 
@@ -57,11 +72,8 @@ def local_cos(n: vec3, pm: ti.template()) -> ti.f64:
 
 @ti.func
 def _cell_of(x: vec3, pm: ti.template()) -> ti.math.ivec2:
-    inv = pm.real[P.TINV]
-    cells = ti.static(pm.cell)
-    u = ti.math.clamp((x[0] - pm.real[P.TX0]) * inv + 0.5, -2.0, cells.shape[1] + 2.0)
-    v = ti.math.clamp((x[1] - pm.real[P.TY0]) * inv + 0.5, -2.0, cells.shape[0] + 2.0)
-    return ti.math.ivec2(ti.floor(u, ti.i32), ti.floor(v, ti.i32))
+    uv = _grid_uv(x, pm)
+    return ti.math.ivec2(ti.floor(uv[0] + 0.5, ti.i32), ti.floor(uv[1] + 0.5, ti.i32))
 
 
 @ti.func
@@ -96,22 +108,34 @@ def base_frame(i: ti.i32, x: vec3, step: ti.i64, st: ti.template(), pm: ti.templ
     rebuild is requested after ``step`` (the rebuild drops it from every list).  The frame of
     a particle whose position has not changed since it was computed is read back from
     ``st.gcache`` (a resting particle keeps its position: :func:`moved` clears the cache of
-    one that moves); the value is the same, only the lookup is saved.
+    one that moves); the value is the same, only the lookup is saved.  The frame is stored
+    only for a particle that rested at its last evaluation (a sliding one would only write
+    it to discard it); a sliding one keeps just this step's code (B_SEEN + code).
     """
     geo = vec4(0.0, 0.0, 1.0, x[2])
     if pm.switch[S.TERRAIN] != 0:
         b = st.bstate[i]
         if b == B_OK or b == B_WALL:
             geo = st.gcache[i]
-        elif b == B_NONE:
-            code = cell_code(x, pm)
+        elif b != B_LEFT:
+            uv = _grid_uv(x, pm)
+            cells = ti.static(pm.cell)
+            ix = ti.floor(uv[0] + 0.5, ti.i32)
+            iy = ti.floor(uv[1] + 0.5, ti.i32)
+            code = CELL_OUT
+            if 0 <= ix < cells.shape[1] and 0 <= iy < cells.shape[0]:
+                code = cells[iy, ix]
             if code == CELL_OUT:
                 st.bstate[i] = B_LEFT
                 ti.atomic_min(st.flags[F_REBUILD], step)
             else:
-                geo = surface(x, pm)
-                st.gcache[i] = geo
-                st.bstate[i] = code + 1
+                f = _patch_frame(uv[0], uv[1], pm)
+                geo = vec4(f[0], f[1], f[2], (x[2] - f[3]) * f[2])
+                if st.mobile[i] == 0:  # it rested at its last evaluation: likely again
+                    st.gcache[i] = geo
+                    st.bstate[i] = code + 1
+                else:  # sliding on: the frame is not kept, only this step's code
+                    st.bstate[i] = B_SEEN + code
     return geo
 
 
@@ -121,7 +145,8 @@ def base_code(i: ti.i32, st: ti.template(), pm: ti.template()) -> ti.i32:
     CELL_OK on the plane."""
     code = CELL_OK
     if pm.switch[S.TERRAIN] != 0:
-        code = st.bstate[i] - 1
+        b = st.bstate[i]
+        code = ti.select(b >= B_SEEN, b - B_SEEN, b - 1)
     return code
 
 
@@ -129,7 +154,9 @@ def base_code(i: ti.i32, st: ti.template(), pm: ti.template()) -> ti.i32:
 def moved(i: ti.i32, st: ti.template(), pm: ti.template()):
     """Particle i's position changes in this step: its cached base frame is stale."""
     if pm.switch[S.TERRAIN] != 0:
-        st.bstate[i] = B_NONE
+        b = st.bstate[i]
+        if b == B_OK or b == B_WALL:
+            st.bstate[i] = B_NONE
 
 
 @ti.func

@@ -55,8 +55,9 @@ CELL_OK = 0  # valid, no NODATA wall among its 8 neighbours
 CELL_NEAR_WALL = 1  # valid, a NODATA wall cell among its 8 neighbours
 CELL_OUT = 2  # NODATA (a hole, or the inside of a wall), or outside the grid's extent
 #: a particle's base state in the kernels (``dem.base``): no frame cached; the cached frame is
-#: that of its position and its cell code is CELL_OK / CELL_NEAR_WALL (= code + 1); left
-B_NONE, B_OK, B_WALL, B_LEFT = 0, CELL_OK + 1, CELL_NEAR_WALL + 1, CELL_OUT + 1
+#: that of its position and its cell code is CELL_OK / CELL_NEAR_WALL (= code + 1); left the
+#: domain; B_SEEN + code: no frame cached, this step's cell code
+B_NONE, B_OK, B_WALL, B_LEFT, B_SEEN = 0, CELL_OK + 1, CELL_NEAR_WALL + 1, CELL_OUT + 1, 4
 
 
 def _finite_number(name: str, v: object, positive: bool = False) -> float:

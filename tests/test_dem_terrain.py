@@ -179,9 +179,11 @@ def _frame(phi_deg, az_deg):
 def test_planar_dem_gives_the_plane_frame_trajectories_turned(azimuth):
     """A small block on the plane frame (slope 60 deg, tilted gravity) and on a planar DEM
     tilted 60 deg (vertical gravity): the same trajectories up to the rotation, to round-off
-    (1e-9; both integrate the same equations, only the frame differs)."""
+    (1e-9; both integrate the same equations, only the frame differs).  Cohesion c_k0 =
+    0.004 holds a few particles at first, which their neighbours later set moving (rest test,
+    the cached base frame of resting particles and its invalidation all take part)."""
     pos, radii, masses = dem.initial.simulation1(4, 3, 3, seed=3)
-    common = {"walls": False, "water": False, "c_k0": 0.0, "cohesion_variation": 0.0,
+    common = {"walls": False, "water": False, "c_k0": 0.004, "cohesion_variation": 0.0,
               "cohesion_depth_gradient": 0.0}
     plane = dem.Simulation(pos, radii, masses, dem.DEMConfig(slope_deg=60.0, **common),
                            seed=5)
@@ -190,15 +192,17 @@ def test_planar_dem_gives_the_plane_frame_trajectories_turned(azimuth):
     origin = np.array([0.0, 0.0, float(field.height(0.0, 0.0))])
     glob = dem.Simulation(origin + pos @ rot, radii, masses,
                           dem.DEMConfig(terrain=field, **common), seed=5)
+    moving = []
     for _ in range(3):
         plane.step(100)
         glob.step(100)
+        moving.append(int(plane.mobile.sum()))
         back = (glob.positions - origin) @ rot.T
         np.testing.assert_allclose(back, plane.positions, atol=1e-9, rtol=0)
         np.testing.assert_allclose(glob.velocities @ rot.T, plane.velocities, atol=1e-9,
                                    rtol=0)
         np.testing.assert_array_equal(glob.mobile, plane.mobile)
-    assert plane.mobile.any() and np.abs(plane.velocities).max() > 1e-3
+    assert 0 < moving[0] < moving[-1] and np.abs(plane.velocities).max() > 1e-3
 
 
 def test_leaving_the_extent_and_holes_are_counted_and_frozen():
