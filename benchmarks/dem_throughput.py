@@ -22,6 +22,15 @@ Prints a table and the target checks and writes ``benchmarks/results/dem_through
     python benchmarks/dem_throughput.py --quick          # smoke run (small sizes)
     python benchmarks/dem_throughput.py                  # N = 3e3, 3e4, 3e5
     python benchmarks/dem_throughput.py --arch cuda      # Taichi on a GPU (peers stay on CPU)
+    python benchmarks/dem_throughput.py --base planar-dem  # height-field base vs the plane
+
+``--base planar-dem`` (issue #14) times, in one process and alternating, the Simulation-1
+block (20 x 15 x 10, Table 1, dt = 1e-3, Euler, container walls off) on the plane frame
+(slope 60 deg, tilted gravity) and the same block turned onto a planar height field tilted
+60 deg (vertical gravity, ``DEMConfig.terrain``): both integrate the same equations, so they
+do the same work apart from the base's cost.  Two states: everything sliding
+(``triggering=False``) and Table 1 as is (dry: the block rests on its cohesion).  Prints the
+per-step cost ratio (CPU and wall, per round and the median) against the target 1.10.
 """
 
 from __future__ import annotations
@@ -235,6 +244,79 @@ def worker_taichi(inp: Path, steps: int, warmup: int, arch: str, profile: bool,
     rec["peak_rss_delta_per_particle"] = rec["peak_rss_delta_bytes"] / n
     np.save(inp.with_suffix(".taichi.npy"), np.asarray(sim.positions, dtype=np.float64))
     return rec
+
+
+def _turned_block(dem, grid: tuple[int, int, int], slope_deg: float, azimuth_deg: float,
+                  seed: int):
+    """(positions on the plane, radii, masses, the planar field, positions on it): the
+    Simulation-1 block and the same block turned onto a planar DEM of the same tilt."""
+    pos, radii, masses = dem.initial.simulation1(*grid, seed=seed)
+    f, a = np.radians(slope_deg), np.radians(azimuth_deg)
+    t1 = np.array([np.cos(a) * np.cos(f), np.sin(a) * np.cos(f), -np.sin(f)])
+    t2 = np.array([-np.sin(a), np.cos(a), 0.0])
+    rot = np.stack([t1, t2, np.cross(t1, t2)])
+    ext = float(pos[:, :2].max()) + 30.0  # room to slide within the extent
+    n = int(np.ceil(2 * ext))
+    field = dem.HeightField.planar(slope_deg, azimuth_deg, n, n, 1.0, -ext, -ext,
+                                   z0=float(np.tan(f) * 2 * ext))
+    origin = np.array([0.0, 0.0, float(field.height(0.0, 0.0))])
+    return pos, radii, masses, field, origin + pos @ rot
+
+
+def base_comparison(args) -> dict:
+    """The ``--base planar-dem`` mode (module docstring): one process, both simulations,
+    alternating rounds of ``steps`` steps; returns the records (also written as JSON)."""
+    import taichi as ti
+
+    import dem
+    import dem.runtime
+
+    dem.runtime.init(args.arch)
+    grid = (20, 15, 10)
+    steps = args.steps[0] if args.steps else 500
+    path = None if args.taichi_path == "auto" else args.taichi_path
+    if path is None and args.arch == "cpu":
+        path = "serial"  # one thread: its CPU time is the work, robust on a shared machine
+    pos, radii, masses, field, gpos = _turned_block(dem, grid, 60.0, args.azimuth, args.seed)
+    out = {"benchmark": "base planar-dem", "grid": list(grid), "n": len(pos), "steps": steps,
+           "rounds": args.rounds, "path": path, "arch": args.arch, "git": _git("rev-parse", "HEAD"),
+           "loadavg_start": os.getloadavg(), "cases": {}}
+    for case, extra in (("sliding", {"triggering": False}), ("resting", {})):
+        plane_cfg = dem.DEMConfig(slope_deg=60.0, walls=False, **extra)
+        dem_cfg = dem.DEMConfig(terrain=field, **extra)
+        kw = {} if path is None else {"path": path}
+        sims = {"plane": dem.Simulation(pos, radii, masses, plane_cfg, dt=DT, **kw),
+                "planar-dem": dem.Simulation(gpos, radii, masses, dem_cfg, dt=DT, **kw)}
+        for sim in sims.values():  # JIT and the first neighbour builds
+            sim.step(max(10, steps // 10))
+            ti.sync()
+        rec = {k: {"wall_s": [], "cpu_s": []} for k in sims}
+        for _ in range(args.rounds):
+            for name, sim in sims.items():
+                c0, t0 = time.process_time(), time.perf_counter()
+                sim.step(steps)
+                ti.sync()
+                rec[name]["wall_s"].append(time.perf_counter() - t0)
+                rec[name]["cpu_s"].append(time.process_time() - c0)
+        ratio_cpu = [b / a for a, b in zip(rec["plane"]["cpu_s"], rec["planar-dem"]["cpu_s"],
+                                           strict=True)]
+        ratio_wall = [b / a for a, b in zip(rec["plane"]["wall_s"],
+                                            rec["planar-dem"]["wall_s"], strict=True)]
+        p, g = sims["plane"], sims["planar-dem"]
+        # the fastest round of each: the least disturbed by other tenants
+        best_ratio_cpu = min(rec["planar-dem"]["cpu_s"]) / min(rec["plane"]["cpu_s"])
+        rec.update(ratio_cpu=ratio_cpu, ratio_wall=ratio_wall, best_ratio_cpu=best_ratio_cpu,
+                   median_ratio_cpu=float(np.median(ratio_cpu)),
+                   median_ratio_wall=float(np.median(ratio_wall)),
+                   us_per_step_plane_cpu=1e6 * float(np.median(rec["plane"]["cpu_s"])) / steps,
+                   us_per_step_dem_cpu=1e6 * float(np.median(rec["planar-dem"]["cpu_s"]))
+                   / steps,
+                   mobile=[int(p.mobile.sum()), int(g.mobile.sum())],
+                   neighbour_builds=[p.neighbour_builds, g.neighbour_builds],
+                   left_domain=g.left_count)
+        out["cases"][case] = rec
+    out["loadavg_end"] = os.getloadavg()
+    return out
 
 
 def _spawn(args: list[str], timeout: float, threads: int = 0) -> dict:
@@ -561,14 +643,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--taichi-threads", type=int, nargs="*", default=[1],
                     help="extra Taichi runs with RAINSLIDE_THREADS=T (besides dem's own pool); "
                          "1 gives the per-core figure; none: --taichi-threads")
-    ap.add_argument("--rounds", type=int, default=3,
-                    help="rounds over all engines (interleaved, fresh processes); best counts")
+    ap.add_argument("--rounds", type=int, default=None,
+                    help="rounds over all engines (interleaved, fresh processes); best counts "
+                         "(default 3; --base planar-dem: alternating rounds, default 7)")
     ap.add_argument("--repeats", type=int, default=1,
                     help="timed runs inside each engine process after its warm-up")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--timeout", type=float, default=1800.0, help="per engine run, seconds")
     ap.add_argument("--out", type=Path, default=HERE / "results")
     ap.add_argument("--tag", default="", help="suffix for the output file names")
+    ap.add_argument("--base", choices=["plane", "planar-dem"], default="plane",
+                    help="planar-dem: time the height-field base against the plane path "
+                         "(Simulation-1 block, alternating rounds; --steps per round)")
+    ap.add_argument("--azimuth", type=float, default=0.0,
+                    help="--base planar-dem: down-slope azimuth of the planar DEM (degrees)")
     # internal: one engine in a fresh process
     ap.add_argument("--worker", choices=["numpy", "taichi"], help=argparse.SUPPRESS)
     ap.add_argument("--input", type=Path, help=argparse.SUPPRESS)
@@ -587,6 +675,26 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    if args.base == "planar-dem":
+        args.rounds = 7 if args.rounds is None else args.rounds
+        res = base_comparison(args)
+        args.out.mkdir(parents=True, exist_ok=True)
+        path = args.out / f"dem_base_cost{args.tag}.json"
+        path.write_text(json.dumps(res, indent=1))
+        print(f"height-field base vs plane, N = {res['n']}, {res['steps']} steps x "
+              f"{res['rounds']} alternating rounds, path {res['path']}, load "
+              f"{res['loadavg_start'][0]:.1f} -> {res['loadavg_end'][0]:.1f}")
+        for case, r in res["cases"].items():
+            print(f"  {case:8s} plane {r['us_per_step_plane_cpu']:7.1f} us/step, planar DEM "
+                  f"{r['us_per_step_dem_cpu']:7.1f} us/step (CPU); ratio median "
+                  f"{r['median_ratio_cpu']:.3f} CPU, {r['median_ratio_wall']:.3f} wall "
+                  f"(rounds {min(r['ratio_cpu']):.3f}..{max(r['ratio_cpu']):.3f}), fastest "
+                  f"rounds {r['best_ratio_cpu']:.3f} CPU; target <= 1.10: "
+                  f"{'met' if r['median_ratio_cpu'] <= 1.10 else 'MISSED'}"
+                  f"; mobile {r['mobile']}, builds {r['neighbour_builds']}")
+        print(f"  written: {path}")
+        return 0
+    args.rounds = 3 if args.rounds is None else args.rounds
     grids, steps_tab = (QUICK_GRIDS, QUICK_STEPS) if args.quick else (GRIDS, DEFAULT_STEPS)
     sizes = args.sizes or list(grids)
     if args.quick and args.lammps_skins == [0.1, 0.2, 0.3]:
