@@ -558,8 +558,9 @@ def runout_maps(z: np.ndarray, x0: float, y0: float, cellsize: float,
     for ax in axes.ravel()[n:]:
         ax.set_visible(False)
     for ax, (name, (v, label, unit)) in zip(axes.ravel(), maps.items(), strict=False):
-        ax.imshow(hs, origin="lower", extent=ext, cmap="gray", vmin=0, vmax=1,
-                  interpolation="nearest")
+        # a soft grey (the shade never black) so the maps on top stay readable
+        ax.imshow(hs, origin="lower", extent=ext, cmap="gray", vmin=-0.6, vmax=1.1,
+                  interpolation="bilinear")
         v = np.asarray(v, dtype=float)
         empty = ~np.isfinite(v) | ((v <= 0) & (name != "arrival_time"))  # (a time 0 is a value)
         shown = np.ma.masked_where(empty, v)

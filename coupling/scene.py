@@ -493,9 +493,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "terrain's grid)",
             doc="vertical thickness of the soil layer above the bedrock (metres): one number, "
                 "or a grid on the terrain's grid (finite and > 0 on every release cell); the "
-                "particles fill z_b .. z_b + thickness; a particle's depth (eqs. 2, 8) is its "
-                "distance below z_b + thickness along the local normal, hydro.L defaults to "
-                "the thickest layer measured so"),
+                "particles fill z_b .. z_b + thickness; a particle's depth (eqs. 2, 8) is "
+                "measured along the local normal below the top of its grain column, hydro.L "
+                "defaults to the thickest layer measured along the normal"),
         "release": Key("str", None, lambda v: 0 < len(v) <= 4096, "a path of 1 to 4096 "
                        "characters",
                        doc="release mask (.asc on the terrain's grid): a nonzero value marks a "
@@ -1222,6 +1222,12 @@ def _resolve_terrain(raw: dict, p: dict, kind: str, source: str):
         tin = load_terrain(t, source, _lattice_spacing(kind, p))
     except TerrainKeyError as err:
         raise _fail(err.key, err.value, err.allowed) from None
+    radius = p.get("radius") if p.get("radius") is not None else 0.5
+    if getattr(tin.field, "has_walls", False) and radius > tin.field.cellsize:
+        raise _fail("terrain.scale", t["scale"], f"at most {tin.grid.cellsize / radius:g} (the "
+                    f"terrain's cellsize {tin.grid.cellsize:g} m / particles.radius "
+                    f"{radius:g}) with NODATA walls: a wall is felt from the 8 neighbour cells "
+                    "only, so a particle's radius must not exceed a cell")
     return t, tin
 
 

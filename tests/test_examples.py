@@ -33,6 +33,17 @@ SCENES = sorted(EXAMPLES.glob("*.toml"))
 SWEEPS = sorted((EXAMPLES / "sweeps").glob("*.toml"))
 
 
+def _terrain_ready() -> bool:
+    """The particle side of issue 14 is there (DEMConfig.terrain, dem.initial.on_terrain)."""
+    import dataclasses
+
+    import dem.config
+    import dem.initial
+
+    return hasattr(dem.initial, "on_terrain") and "terrain" in {
+        f.name for f in dataclasses.fields(dem.config.DEMConfig)}
+
+
 def _example_module(name: str):
     spec = importlib.util.spec_from_file_location(f"example_{name}", EXAMPLES / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
@@ -98,6 +109,8 @@ def test_first_trigger_sweep_quick(tmp_path):
 
 @pytest.mark.parametrize("path", SCENES, ids=[p.name for p in SCENES])
 def test_example_scene_runs(path, tmp_path):
+    if "\n[terrain]" in path.read_text() and not _terrain_ready():
+        pytest.skip("a [terrain] scene needs dem.DEMConfig.terrain and dem.initial.on_terrain")
     scene = load_scene(path).with_steps(200)
     p = scene.resolved["particles"] if "particles" in scene.resolved else None
     summary = run(scene, tmp_path / "run")
@@ -105,7 +118,11 @@ def test_example_scene_runs(path, tmp_path):
     assert summary["steps"] == 200
     assert summary["time"] == pytest.approx(200 * scene.dt)
     if p is not None:
-        assert summary["n_particles"] == p["nx"] * p["ny"] * p["nz"]
+        if "terrain" in scene.resolved:  # the lattice of the release area
+            assert summary["n_particles"] > 0
+            assert 0 <= summary["left_domain"] <= summary["n_particles"]
+        else:
+            assert summary["n_particles"] == p["nx"] * p["ny"] * p["nz"]
         assert 0.0 <= summary["triggered_fraction"] <= 1.0
         v = summary["final_mean_velocity"]
         assert len(v) == 3 and all(math.isfinite(c) for c in v)

@@ -303,3 +303,12 @@ def test_planar_dem_reproduces_the_plane_frame_and_turns_with_azimuth(tmp_path):
     a0, a1 = m0.arrival_time, np.rot90(m1.arrival_time, 1)
     both = np.isfinite(a0) & np.isfinite(a1)
     assert both.sum() >= 0.9 * max(np.isfinite(a0).sum(), np.isfinite(a1).sum())
+
+
+def test_radius_beyond_a_cell_with_nodata_walls_is_refused(tmp_path):
+    g = _plane_grid()
+    v = g.values.copy()
+    v[0, :] = np.nan  # a wall row; cells of 2 m / scale 8 = 0.25 model units < radius 0.5
+    with pytest.raises(SceneError, match=r"terrain\.scale=8\.0 is invalid: terrain\.scale must "
+                       r"be at most 4 \(the terrain's cellsize 2 m / particles\.radius 0\.5\)"):
+        load_scene(_scene(tmp_path, grid=Grid(v, g.xll, g.yll, g.cellsize), terrain="scale = 8.0"))
