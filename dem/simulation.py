@@ -103,8 +103,9 @@ def _as_array(name: str, a: object, shape: tuple[int, ...], positive: bool = Fal
 
 
 class Simulation:
-    """Particles on the inclined plane, advanced by eq. (14) ``euler``, eq. (15) ``heun`` or a
-    velocity Verlet ``verlet``, with the triggering of eqs. (7)-(9) and forces of eqs. (10)-(13).
+    """Particles on the inclined plane (or a height field, ``DEMConfig.terrain``), advanced by
+    eq. (14) ``euler``, eq. (15) ``heun`` or a velocity Verlet ``verlet``, with the triggering
+    of eqs. (7)-(9) and forces of eqs. (10)-(13).
 
     Water content arrives per particle through :meth:`set_water_content`; all random parameter
     variations are counter-based hashes of ``seed``, so runs are reproducible and a checkpoint
@@ -448,7 +449,8 @@ class Simulation:
 
     @property
     def positions(self) -> np.ndarray:
-        """Centres (N, 3) in the plane's frame (copy)."""
+        """Centres (N, 3) in the plane's frame, or the terrain's global frame (copy); a
+        particle that left the domain stays where it was found out."""
         return self._read("pos")
 
     @property
