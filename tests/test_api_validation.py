@@ -170,7 +170,8 @@ from dem.config import DEMConfig  # noqa: E402
     (dict(container_width=True), "container_width"), (dict(diameter=[1.0]), "diameter"),
     (dict(max_neighbours=48.0), "max_neighbours"), (dict(max_neighbours=True), "max_neighbours"),
     (dict(force=1), "force"), (dict(force=["eq10"]), "force"), (dict(gravity=1), "gravity"),
-    (dict(open_front="yes"), "open_front"),
+    (dict(open_front="yes"), "open_front"), (dict(terrain="dem.asc"), "terrain"),
+    (dict(terrain=np.zeros((3, 3))), "terrain"),
 ])
 def test_demconfig_refuses_wrong_types_with_valueerror(kwargs, name):
     with pytest.raises(ValueError, match=rf"^DEMConfig\.{name}="):
@@ -186,7 +187,8 @@ def test_demconfig_names_a_non_number():
 def test_demconfig_every_field_type_is_checked():
     from dataclasses import fields
 
-    assert {f.type for f in fields(DEMConfig)} <= {"float", "int", "bool", "str", "float | None"}
+    assert {f.type for f in fields(DEMConfig)} <= {"float", "int", "bool", "str", "float | None",
+                                                   "HeightField | None"}
 
 
 def _pair(gap=1.0, **kw):
