@@ -10,7 +10,9 @@ Definitions (see docs/model.md, "Analysis of a run" for the reasons):
 
 * first trigger ``t_first``: earliest ``trigger_time`` in triggers.csv;
 * early window (initial phase of triggering): ``t_first < t <= t_10``, ``t_10`` the first time
-  10 % of the particles are mobile (at least the first 20 increments after ``t_first``);
+  10 % of the particles are mobile (at least the first 100 increments after ``t_first``);
+* kinetic-energy increments, two readings: successive time-series rows, and successive
+  trigger events (:func:`trigger_event_energies`);
 * end of triggering ``t_end``: the earlier of the last trigger and the first time 95 % are mobile;
 * failure instant ``t0`` of eq. 19: the first time 50 % are mobile, else ``t_first``.
 """
@@ -37,7 +39,7 @@ log = logging.getLogger(__name__)
 EARLY_FRACTION = 0.10
 END_FRACTION = 0.95
 FAILURE_FRACTION = 0.50
-MIN_EARLY_INCREMENTS = 20
+MIN_EARLY_INCREMENTS = 100
 LARGE_RADIUS = (0.62, 0.6667)  # paper: "range ~[0.62, 0.6666]"; 0.6667 keeps r = 2/3
 N_LAYERS = 4
 N_BOOT = 200
@@ -83,6 +85,65 @@ def effective_velocity(
     return (v0 - v_inf) * np.exp(-gamma * t / m) + v_inf
 
 
+def integrate_eq18(t: np.ndarray, v0: float, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Eq. 18 with time-varying coefficients, ``dv/dt = a(t) - b(t) v``, ``v(t[0]) = v0``.
+
+    ``a``, ``b`` are sampled at the (increasing) times ``t``; on each interval they are replaced
+    by their trapezoid means and that constant-coefficient step is taken exactly
+    (``v' = v exp(-b h) + a h (1 - exp(-b h)) / (b h)``, eq. 19 over one interval). So constant
+    coefficients reproduce eq. 19 to round-off, and smooth ones converge at second order in
+    the sampling interval (both tested). ``b >= 0`` (viscosity over a mass).
+    """
+    t = np.asarray(t, dtype=float)
+    a = np.broadcast_to(np.asarray(a, dtype=float), t.shape)
+    b = np.broadcast_to(np.asarray(b, dtype=float), t.shape)
+    if t.ndim != 1 or t.size == 0:
+        raise ValueError(f"t has shape {t.shape}; need a non-empty 1-D array")
+    h = np.diff(t)
+    if np.any(~(h > 0)):
+        raise ValueError("t must be strictly increasing")
+    if np.any(~np.isfinite(a)) or np.any(~(b >= 0)):
+        raise ValueError("a must be finite and b finite and >= 0 at every sample")
+    am = 0.5 * (a[1:] + a[:-1])
+    x = 0.5 * (b[1:] + b[:-1]) * h
+    decay = np.exp(-x)
+    small = x < 1e-8
+    phi1 = np.where(small, 1.0 - 0.5 * x, -np.expm1(-x) / np.where(small, 1.0, x))
+    v = np.empty_like(t)
+    v[0] = float(v0)
+    for k in range(h.size):
+        v[k + 1] = v[k] * decay[k] + am[k] * h[k] * phi1[k]
+    return v
+
+
+def applied_coefficients(
+    ts: dict[str, np.ndarray], n_particles: int, phi: float, gamma: float, g: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """(a, b) of eq. 18 for the mean v_x over *all* particles, as the particle model applies
+    its forces, from the time-series columns of ``dem.effective.applied_terms``.
+
+    Only mobile particles move, gravity gives each the acceleration g sin(phi) whatever its mass,
+    mu_D acts only on those touching the base and viscosity is gamma v / M with the wet mass, so
+    ``d<v_x>/dt = f_mob g (sin phi - f_base <mu_D>_base cos phi) - gamma <v_x> / <M>_mob`` up
+    to the internal forces and walls, with ``f_mob = n_mobile / N``. Rows without a mobile
+    particle have a = 0 and a wet mass interpolated from the rows that have one.
+    """
+    if n_particles <= 0:
+        raise ValueError(f"n_particles={n_particles} must be > 0")
+    f_mob = np.asarray(ts["n_mobile"], dtype=float) / n_particles
+    f_base = np.nan_to_num(np.asarray(ts["base_fraction"], dtype=float), nan=0.0)
+    mu = np.asarray(ts["mean_mu_D_base"], dtype=float)
+    mu_eff = np.where(f_base > 0, f_base * np.nan_to_num(mu, nan=0.0), 0.0)
+    a = np.where(f_mob > 0, f_mob * g * (math.sin(phi) - mu_eff * math.cos(phi)), 0.0)
+    m = np.asarray(ts["mobile_wet_mass"], dtype=float)
+    ok = np.isfinite(m) & (m > 0)
+    if not ok.any():
+        raise ValueError("mobile_wet_mass has no finite positive value")
+    t = np.asarray(ts["time"], dtype=float)
+    m = np.where(ok, m, np.interp(t, t[ok], m[ok]))
+    return a, gamma / m
+
+
 def trigger_intervals(trigger_times: np.ndarray) -> np.ndarray:
     """Intervals between successive trigger events (Figs. 8, 15): sorted finite times, diffs > 0.
 
@@ -92,6 +153,33 @@ def trigger_intervals(trigger_times: np.ndarray) -> np.ndarray:
     t = np.sort(t[np.isfinite(t) & (t >= 0)])
     d = np.diff(t)
     return d[d > 0]
+
+
+def trigger_event_energies(
+    time: np.ndarray, energy: np.ndarray, trigger_times: np.ndarray, tol: float = 1e-9
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """The mean kinetic energy sampled at successive trigger events (Sec. 3.1: "the mean
+    energy in correspondence of the time of subsequent particle triggering"; Figs. 9-10, 16-17).
+
+    A trigger event is a distinct finite trigger time (particles triggered in one step are one
+    event); its energy is that of the first row at or after it (``time >= t_event - tol``).
+    Events falling between the same two rows share that row and count once, so the sampling
+    is exact only when the series has a row at every step (``output.timeseries_every = 1``).
+    Returns (row times, energies, number of distinct events); the increments between
+    consecutive trigger events are ``np.diff`` of the energies.
+    """
+    time = np.asarray(time, dtype=float)
+    energy = np.asarray(energy, dtype=float)
+    if time.shape != energy.shape:
+        raise ValueError(f"time and energy shapes differ: {time.shape} vs {energy.shape}")
+    if np.any(np.diff(time) < 0):
+        raise ValueError("time must be sorted")
+    tt = np.asarray(trigger_times, dtype=float)
+    ev = np.unique(tt[np.isfinite(tt) & (tt >= 0)])
+    rows = np.searchsorted(time, ev - tol, side="left")
+    rows = np.unique(rows[rows < time.size])
+    rows = rows[np.isfinite(energy[rows])]
+    return time[rows], energy[rows], int(ev.size)
 
 
 def count_large_by_layer(
@@ -643,18 +731,32 @@ def section_kinetic_energy(run: RunData, out: Path) -> Section:
     return s
 
 
-def section_increments(run: RunData, out: Path) -> Section:
-    """Gaussian -> power-law transition of the kinetic-energy increments (Figs. 10, 17)."""
+def _gauss_interpretation(gauss: fits.GaussianFit | None) -> str:
+    if gauss is None:
+        return "no Gaussian fit"
+    if gauss.r2 > 0.9 and not gauss.normal_p < 0.05:
+        return f"early increments are compatible with a Gaussian (R^2 = {gauss.r2:.3f})"
+    if gauss.r2 > 0.9:
+        return (
+            f"the Gaussian curve fits the early histogram (R^2 = {gauss.r2:.3f}) but the "
+            "normality test rejects a Gaussian"
+        )
+    if gauss.normal_p >= 0.05:
+        return (
+            f"the histogram of {gauss.n} early increments is not bell-shaped (R^2 = "
+            f"{gauss.r2:.3f}), though the normality test cannot reject a Gaussian "
+            f"(p = {gauss.normal_p:.2g}): too few data to tell"
+        )
+    return f"early increments are not Gaussian (R^2 = {gauss.r2:.3f})"
+
+
+def _increment_fits(
+    ti: np.ndarray, de: np.ndarray, w: Windows, what: str, png: Path
+) -> tuple[list[str], dict[str, Any], Path]:
+    """Gaussian on the early window, power laws on |dE| up to the end of triggering, for one
+    reading of the increments (``ti``: the time each increment ends at)."""
     from . import figures
 
-    s = Section("ke_increments", "Kinetic-energy increments: Gaussian -> power law", "Figs. 10, 17")
-    inc = _increments(run)
-    w = run.windows
-    if inc is None:
-        return s.skip("timeseries.csv missing or shorter than 3 rows")
-    if w.t_first is None:
-        return s.skip("no particle ever triggered: no triggering phase to analyse")
-    ti, de = inc
     after = ti > w.t_first
     t_early = w.t_10 if w.t_10 is not None else w.t_end
     early_mask = after & (ti <= (t_early if t_early is not None else -np.inf))
@@ -663,11 +765,15 @@ def section_increments(run: RunData, out: Path) -> Section:
         idx = np.nonzero(after)[0][:MIN_EARLY_INCREMENTS]
         early_mask = np.zeros_like(after)
         early_mask[idx] = True
-        rule = f"the first {idx.size} increments after the first trigger (10 % window too short)"
+        t_last = _fmt(ti[idx[-1]]) if idx.size else "n/a"
+        rule = (
+            f"the first {idx.size} increments after the first trigger, to t = {t_last} (the "
+            f"10 % window holds fewer than {MIN_EARLY_INCREMENTS})"
+        )
     t_end = w.t_end if w.t_end is not None else ti[-1]
     if t_end <= w.t_first:  # everything triggered at once: use the whole run
         t_end = ti[-1]
-    late_mask = (ti > w.t_first) & (ti <= t_end)
+    late_mask = after & (ti <= t_end)
     early = de[early_mask]
     late = np.abs(de[late_mask])
     gauss = g_err = None
@@ -677,53 +783,30 @@ def section_increments(run: RunData, out: Path) -> Section:
         g_err = str(exc)
     lsq, ccdf, ml, e1, e2 = _fit_distribution(late)
     late_label = f"first trigger < t <= {_fmt(t_end)}"
-    s.figures.append(
-        figures.increments_transition(
-            early if gauss else None,
-            gauss,
-            late,
-            lsq,
-            ml,
-            out / "ke_increments.png",
-            "early window",
-            late_label,
-        )
+    fig = figures.increments_transition(
+        early if gauss else None, gauss, late, lsq, ml, png, f"early window, {what}", late_label
     )
-    s.lines.append(f"Early window (initial phase of triggering): {rule}; {early.size} increments.")
+    lines = [f"Early window (initial phase of triggering): {rule}; {early.size} increments."]
     if gauss is not None:
-        s.lines.append(
+        lines.append(
             f"- Gaussian least squares on the histogram: mu = {_fmt(gauss.mu)}, sigma = "
             f"{_fmt(gauss.sigma)}, R^2 = {_fmt(gauss.r2, '.4f')} (sample mean {_fmt(gauss.mu_ml)}, "
             f"sd {_fmt(gauss.sigma_ml)}); D'Agostino-Pearson normality test p = "
             f"{_fmt(gauss.normal_p, '.3g')} (p < 0.05 rejects a Gaussian)"
         )
     else:
-        s.lines.append(f"- Gaussian fit skipped: {g_err}")
+        lines.append(f"- Gaussian fit skipped: {g_err}")
     npos = int(np.sum(de[late_mask] > 0))
-    s.lines.append(
+    lines.append(
         f"Up to the end of triggering ({late_label}): {int(late_mask.sum())} increments, "
         f"{npos} positive; the power law is fitted to the nonzero magnitudes |dE|."
     )
-    s.lines += _lsq_lines(lsq, ccdf, e1) + _ml_lines(ml, e2)
-    if gauss is None:
-        gtxt = "no Gaussian fit"
-    elif gauss.r2 > 0.9 and not gauss.normal_p < 0.05:
-        gtxt = f"early increments are compatible with a Gaussian (R^2 = {gauss.r2:.3f})"
-    elif gauss.r2 > 0.9:
-        gtxt = (
-            f"the Gaussian curve fits the early histogram (R^2 = {gauss.r2:.3f}) but the "
-            "normality test rejects a Gaussian"
-        )
-    elif gauss.normal_p >= 0.05:
-        gtxt = (
-            f"the histogram of {gauss.n} early increments is not bell-shaped (R^2 = "
-            f"{gauss.r2:.3f}), though the normality test cannot reject a Gaussian "
-            f"(p = {gauss.normal_p:.2g}): too few data to tell"
-        )
-    else:
-        gtxt = f"early increments are not Gaussian (R^2 = {gauss.r2:.3f})"
-    s.lines.append(f"- interpretation: {gtxt}; later magnitudes: {_interpret_pl(ml, lsq)}")
-    s.numbers.update(
+    lines += _lsq_lines(lsq, ccdf, e1) + _ml_lines(ml, e2)
+    lines.append(
+        f"- interpretation: {_gauss_interpretation(gauss)}; later magnitudes: "
+        f"{_interpret_pl(ml, lsq)}"
+    )
+    numbers = dict(
         early_rule=rule,
         n_early=int(early.size),
         n_late=int(late_mask.sum()),
@@ -733,6 +816,60 @@ def section_increments(run: RunData, out: Path) -> Section:
         ccdf=ccdf and ccdf.summary(),
         ml=ml and ml.summary(),
     )
+    return lines, numbers, fig
+
+
+def section_increments(run: RunData, out: Path) -> Section:
+    """Gaussian -> power law of the kinetic-energy increments (Figs. 10, 17), two readings:
+    differences of successive time-series rows, and differences between consecutive trigger
+    events (:func:`trigger_event_energies`, the paper's "in correspondence of the time of
+    subsequent particle triggering")."""
+    s = Section("ke_increments", "Kinetic-energy increments: Gaussian -> power law", "Figs. 10, 17")
+    inc = _increments(run)
+    w = run.windows
+    if inc is None:
+        return s.skip("timeseries.csv missing or shorter than 3 rows")
+    if w.t_first is None:
+        return s.skip("no particle ever triggered: no triggering phase to analyse")
+    every = np.diff(run.ts["step"])
+    every = int(np.median(every)) if every.size and np.all(np.isfinite(every)) else None
+    s.lines.append(
+        f"**Reading 1, fixed rows:** increments are differences of successive time-series rows "
+        f"(every {every if every else 'n/a'} steps)."
+    )
+    lines, numbers, fig = _increment_fits(inc[0], inc[1], w, "fixed rows",
+                                          out / "ke_increments.png")
+    s.lines += lines
+    s.figures.append(fig)
+    s.numbers.update(numbers)
+    if run.trig is None:
+        s.lines.append("**Reading 2, trigger events:** skipped, triggers.csv missing.")
+        return s
+    t, e = run.ts["time"], run.ts["mean_ke"]
+    ok = np.isfinite(t) & np.isfinite(e)
+    dt = run.const.get("dt") or 0.0
+    te, ee, n_ev = trigger_event_energies(t[ok], e[ok], run.trig["trigger_time"],
+                                          tol=0.5 * dt if dt else 1e-9)
+    res = (
+        "one row per step: every event sampled at its own step"
+        if every == 1
+        else f"rows every {every} steps: events between two rows share one sample; "
+        "`--set output.timeseries_every=1` samples every event"
+    )
+    s.lines.append(
+        f"**Reading 2, trigger events (the paper's):** the mean kinetic energy at successive "
+        f"trigger events, {n_ev} distinct trigger times on {te.size} rows ({res}); increments "
+        "are the differences between consecutive events."
+    )
+    s.numbers["events"] = {"n_events": n_ev, "n_rows": int(te.size), "every": every}
+    if te.size < 3:
+        s.lines.append(f"- skipped: {te.size} event rows, need at least 3")
+        return s
+    lines, numbers, fig = _increment_fits(te[1:], np.diff(ee), w, "trigger events",
+                                          out / "ke_increments_events.png")
+    s.lines += lines
+    s.figures.append(fig)
+    s.numbers["events"].update(numbers)
     return s
 
 
@@ -750,8 +887,32 @@ def _mean_mass(run: RunData) -> tuple[float | None, str]:
     return None, "no masses in triggers.csv or snapshots"
 
 
+def _col(ts: dict[str, np.ndarray], name: str) -> np.ndarray | None:
+    """A time-series column, ``None`` when the run did not record it (older runs)."""
+    v = ts.get(name)
+    if v is None or not np.any(np.isfinite(v)):
+        return None
+    return np.asarray(v, dtype=float)
+
+
+def _rms(sim: np.ndarray, model: np.ndarray) -> float:
+    ok = np.isfinite(sim) & np.isfinite(model)
+    return float(np.sqrt(np.mean((sim[ok] - model[ok]) ** 2))) if ok.any() else float("nan")
+
+
 def section_mean_velocity(run: RunData, out: Path) -> Section:
-    """Mean velocity along the slope vs the effective model of eq. 19 (Figs. 11, 18)."""
+    """Mean velocity along the slope vs the effective model of eqs. 18-19 (Figs. 11, 18).
+
+    Three comparisons: (1) eq. 19 as before (dry mass of the triggered particles, mu_D of every
+    mobile particle) against the mean over all particles; with the columns of
+    ``dem.effective.applied_terms`` also (2) eq. 19 with the coefficients the particle model
+    applies (time means over t >= t0 of the mobile particles' wet mass and of the friction they
+    feel: base share times mu_D on the base) against the mean over the mobile particles, and
+    (3) eq. 18 integrated with those coefficients row by row (:func:`applied_coefficients`,
+    :func:`integrate_eq18`) against the mean over all particles, with the mean residual
+    acceleration eq. 18 leaves out (internal forces, walls, the friction cap, <v/M> vs
+    <v>/<M>).
+    """
     from . import figures
 
     s = Section("mean_velocity", "Mean velocity along the slope vs eq. 19", "Figs. 11, 18")
@@ -784,31 +945,27 @@ def section_mean_velocity(run: RunData, out: Path) -> Section:
     except ValueError as exc:
         return s.skip(f"eq. 19 not evaluable: {exc}")
     label = (
-        f"eq. 19: <m> = {m:.3g}, <mu_D> = {mu_m:.3g}, gamma = {c['gamma']:.3g}, "
-        f"phi = {math.degrees(c['phi']):.0f} deg"
-    )
-    s.figures.append(
-        figures.mean_velocity(
-            t, vx, t[i0:], v_model, out / "mean_velocity.png", label, float(t[i0])
-        )
+        f"(1) eq. 19 as printed: <m> = {m:.3g} dry, <mu_D> = {mu_m:.3g}, gamma = "
+        f"{c['gamma']:.3g}, phi = {math.degrees(c['phi']):.0f} deg"
     )
     sim = vx[i0:]
-    ok = np.isfinite(sim)
-    rms = float(np.sqrt(np.mean((sim[ok] - v_model[ok]) ** 2))) if ok.any() else float("nan")
-    scale = float(np.nanmax(np.abs(sim))) if ok.any() else float("nan")
+    rms = _rms(sim, v_model)
+    scale = float(np.nanmax(np.abs(sim))) if np.isfinite(sim).any() else float("nan")
+
+    def pct(r: float) -> str:
+        return _fmt(100 * r / scale if scale else float("nan"), ".1f")
+
     s.lines += [
         f"Failure instant t0 = {_fmt(t[i0])} ({w.failure_rule}); v0 = mean v_x there = {_fmt(v0)}.",
-        f"- <m> = {_fmt(m)} ({m_rule}); <mu_D> = {_fmt(mu_m)} (time mean of mean_mu_D over "
-        f"t >= t0); phi = {math.degrees(c['phi']):.2f} deg, gamma = {_fmt(c['gamma'])}, "
+        f"**(1) eq. 19 as printed** against the mean v_x over all particles: <m> = {_fmt(m)} "
+        f"({m_rule}); <mu_D> = {_fmt(mu_m)} (time mean of mean_mu_D, every mobile particle, "
+        f"over t >= t0); phi = {math.degrees(c['phi']):.2f} deg, gamma = {_fmt(c['gamma'])}, "
         f"g = {_fmt(c['g'])}"
         + (f" (Table 1 defaults for {c['defaults']})" if c["defaults"] else ""),
         f"- model time constant <m>/gamma = {_fmt(m / c['gamma'])}, terminal velocity "
         f"{_fmt(v_inf)}; simulation at the end {_fmt(sim[-1])}, model {_fmt(v_model[-1])}",
-        f"- RMS difference simulation - model over t >= t0: {_fmt(rms)} "
-        f"({_fmt(100 * rms / scale if scale else float('nan'), '.1f')} % of max |v_x|)",
-        "- interpretation: eq. 19 neglects internal forces and the particles still at rest "
-        "(the simulated mean is over all particles), so agreement is expected in trend and order "
-        "of magnitude, not in detail.",
+        f"- RMS difference simulation - model over t >= t0: {_fmt(rms)} ({pct(rms)} % of max "
+        "|v_x|)",
     ]
     s.numbers.update(
         t0=float(t[i0]),
@@ -822,7 +979,99 @@ def section_mean_velocity(run: RunData, out: Path) -> Section:
         constants={k: c[k] for k in ("phi", "gamma", "g")},
         defaults=c["defaults"],
     )
+    extra: list[tuple[np.ndarray, np.ndarray, str, str]] = []
+    # mean_mu_D_base is NaN throughout when no mobile particle ever touches the base
+    cols = [_col(run.ts, k) for k in ("mean_vx_mobile", "mobile_wet_mass", "base_fraction")]
+    if any(v is None for v in cols) or "mean_mu_D_base" not in run.ts or run.n_particles <= 0:
+        s.lines.append(
+            "- eqs. 18-19 with the coefficients the particle model applies: skipped, the run "
+            "did not record the columns mean_vx_mobile, mobile_wet_mass, base_fraction, "
+            "mean_mu_D_base (runs before they were added)."
+        )
+    else:
+        extra = _applied_comparisons(run, s, i0, pct)
+    s.lines.append(
+        "- interpretation: the printed eq. 19 takes the dry mass and lets mu_D act on every "
+        "mobile particle, while the particle model has the wet mass in its viscous term, "
+        "friction only on the base and particles at rest; (2) and (3) put those back, and what "
+        "is left is the internal forces (pair forces between mobile and resting particles, the "
+        "walls)."
+    )
+    s.figures.append(
+        figures.mean_velocity(
+            t, vx, t[i0:], v_model, out / "mean_velocity.png", label, float(t[i0]), extra
+        )
+    )
     return s
+
+
+def _applied_comparisons(run: RunData, s: Section, i0: int, pct) -> list:
+    """Comparisons (2) and (3) of :func:`section_mean_velocity`; returns the extra curves."""
+    ts, c = run.ts, run.const
+    t, vx = ts["time"], ts["mean_vx"]
+    phi, gamma, g = c["phi"], c["gamma"], c["g"]
+    vmob = ts["mean_vx_mobile"][i0:]
+    mw = ts["mobile_wet_mass"][i0:]
+    fb = np.nan_to_num(ts["base_fraction"][i0:], nan=0.0)
+    mub = np.where(fb > 0, np.nan_to_num(ts["mean_mu_D_base"][i0:], nan=0.0), 0.0)
+    m_app = float(np.nanmean(mw))
+    mu_app = float(np.mean(fb * mub))
+    tm = t[i0:] - t[i0]
+    v0m = float(vmob[0]) if np.isfinite(vmob[0]) else 0.0
+    v2 = effective_velocity(tm, v0m, m_app, mu_app, phi, gamma, g)
+    v2_inf = effective_terminal_velocity(m_app, mu_app, phi, gamma, g)
+    rms2 = _rms(vmob, v2)
+    a, b = applied_coefficients(ts, run.n_particles, phi, gamma, g)
+    v3 = integrate_eq18(t[i0:], float(vx[i0]), a[i0:], b[i0:])
+    rms3 = _rms(vx[i0:], v3)
+    # the mean acceleration eq. 18 leaves out, row by row (midpoint rule)
+    h = np.diff(t[i0:])
+    resid = np.diff(vx[i0:]) / h - (0.5 * (a[i0 + 1:] + a[i0:-1])
+                                    - 0.5 * (b[i0 + 1:] + b[i0:-1])
+                                    * 0.5 * (vx[i0 + 1:] + vx[i0:-1]))
+    r_mean = float(np.nanmean(resid)) if resid.size else float("nan")
+    gs = g * math.sin(phi)
+    mu_on = float(np.mean(mub[fb > 0])) if np.any(fb > 0) else float("nan")
+    r_end = float(np.nanmean(resid[-max(1, resid.size // 10):])) if resid.size else math.nan
+    shift = r_end / float(b[-1])
+    s.lines += [
+        f"**(2) eq. 19 with the applied coefficients** against the mean v_x over the mobile "
+        f"particles: <M> = {_fmt(m_app)} (time mean over t >= t0 of the mobile particles' wet "
+        f"mass m (1 + theta)), <mu_D> = {_fmt(mu_app)} (time mean of base share x mu_D on the "
+        f"base; base share {_fmt(float(np.mean(fb)))}, mu_D there {_fmt(mu_on)}); "
+        f"terminal velocity {_fmt(v2_inf)}",
+        f"- simulation (mobile mean) at the end {_fmt(float(vmob[-1]))}, model "
+        f"{_fmt(float(v2[-1]))}; RMS {_fmt(rms2)} ({pct(rms2)} % of max |v_x|)",
+        f"**(3) eq. 18 with time-varying applied coefficients** against the mean v_x over all "
+        f"particles: a(t) = f_mob g (sin phi - f_base mu_D,base cos phi), b(t) = gamma / "
+        f"<M>_mob, integrated from v0 = {_fmt(float(vx[i0]))} at t0",
+        f"- simulation at the end {_fmt(float(vx[-1]))}, model {_fmt(float(v3[-1]))}; RMS "
+        f"{_fmt(rms3)} ({pct(rms3)} % of max |v_x|)",
+        f"- what eq. 18 leaves out (internal forces, walls, the friction cap, <v/M> != "
+        f"<v>/<M>): mean residual acceleration d<v_x>/dt - (a - b <v_x>) over t >= t0 = "
+        f"{_fmt(r_mean)} ({_fmt(100 * r_mean / gs, '.2f')} % of g sin phi); over the last "
+        f"10 % of the rows {_fmt(r_end)}, which shifts the quasi-steady velocity by "
+        f"residual / b = {_fmt(shift)}",
+    ]
+    s.numbers["applied"] = {
+        "mean_wet_mass": m_app,
+        "mean_mu_D": mu_app,
+        "base_fraction": float(np.mean(fb)),
+        "v_inf": v2_inf,
+        "final_sim_mobile": float(vmob[-1]),
+        "final_model_eq19": float(v2[-1]),
+        "rms_eq19": rms2,
+        "final_model_eq18": float(v3[-1]),
+        "rms_eq18": rms3,
+        "mean_residual_acceleration": r_mean,
+        "end_residual_acceleration": r_end,
+        "end_velocity_shift": shift,
+    }
+    return [
+        (t[i0:], vmob, "m-", "simulation: mean v_x over the mobile particles"),
+        (t[i0:], v2, "m:", f"(2) eq. 19, applied: <M> = {m_app:.3g} wet, <mu_D> = {mu_app:.3g}"),
+        (t[i0:], v3, "b-.", "(3) eq. 18, time-varying applied coefficients"),
+    ]
 
 
 # --- velocity components -----------------------------------------------------------------------

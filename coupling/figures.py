@@ -275,11 +275,15 @@ def mean_velocity(
     path: Path,
     label: str,
     t_fail: float,
+    extra: Sequence[tuple[np.ndarray, np.ndarray, str, str]] = (),
 ) -> Path:
-    """Mean velocity along the slope (green) vs the effective 1D model of eq. 19 (Figs. 11, 18)."""
+    """Mean velocity along the slope (green) vs the effective 1D model of eq. 19 (Figs. 11, 18);
+    ``extra``: more curves as (t, v, matplotlib format, label)."""
     fig, ax = plt.subplots(figsize=(8, 4.5))
     ax.plot(t, vx, "g-", lw=1.5, label="simulation: mean v_x over all particles")
     ax.plot(t_model, v_model, "k--", lw=1.5, label=label)
+    for tt, vv, fmt, lab in extra:
+        ax.plot(tt, vv, fmt, lw=1.2, label=lab)
     ax.axvline(t_fail, ls=":", color="gray", lw=0.8, label=f"failure instant t0 = {t_fail:.4g}")
     ax.set_xlabel(TIME_LABEL)
     ax.set_ylabel("mean velocity along the slope [model units]")

@@ -189,6 +189,73 @@ def test_eq19_rejects_bad_gamma() -> None:
         analysis.effective_velocity(1.0, 0.0, 0.007, 0.4, 1.0, 0.0)
 
 
+def test_eq18_time_varying_is_eq19_for_constant_coefficients() -> None:
+    """integrate_eq18 with constant a, b is the closed form of eq. 19, on an uneven grid."""
+    m, mu, phi, gamma, g = 0.0081, 0.37, math.radians(60), 0.01, 1.0
+    t = np.cumsum(np.random.default_rng(0).uniform(0.01, 0.3, 60))
+    for v0 in (0.0, 0.3, 2.0):
+        a = g * (math.sin(phi) - mu * math.cos(phi))
+        got = analysis.integrate_eq18(t, v0, np.full(t.size, a), np.full(t.size, gamma / m))
+        ref = analysis.effective_velocity(t - t[0], v0, m, mu, phi, gamma, g)
+        np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-15)
+
+
+def test_eq18_time_varying_converges_at_second_order() -> None:
+    """Smooth a(t), b(t) sampled every h: the error against solve_ivp falls as h^2."""
+    def a(t):
+        return 0.4 + 0.3 * np.sin(2 * t)
+
+    def b(t):
+        return 1.2 + 0.8 * np.cos(3 * t)
+
+    ref = solve_ivp(lambda t, v: a(t) - b(t) * v, (0, 4), [0.1], rtol=1e-12, atol=1e-14,
+                    dense_output=True)
+    errs = []
+    for n in (40, 80, 160):
+        t = np.linspace(0, 4, n + 1)
+        errs.append(np.max(np.abs(analysis.integrate_eq18(t, 0.1, a(t), b(t)) - ref.sol(t)[0])))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all((orders > 1.9) & (orders < 2.1)), orders
+
+
+def test_applied_coefficients_by_hand() -> None:
+    """a = f_mob g (sin phi - f_base mu_base cos phi), b = gamma / <M>_mob; no mobile: a = 0."""
+    phi, gamma = math.radians(60), 0.01
+    ts = {
+        "time": np.array([0.0, 1.0, 2.0, 3.0]),
+        "n_mobile": np.array([0, 10, 40, 40]),
+        "base_fraction": np.array([np.nan, 0.0, 0.25, 0.5]),
+        "mean_mu_D_base": np.array([np.nan, np.nan, 0.6, 0.4]),
+        "mobile_wet_mass": np.array([np.nan, 0.008, 0.01, 0.012]),
+    }
+    a, b = analysis.applied_coefficients(ts, 40, phi, gamma)
+    s, c = math.sin(phi), math.cos(phi)
+    np.testing.assert_allclose(a, [0.0, 0.25 * s, s - 0.25 * 0.6 * c, s - 0.5 * 0.4 * c],
+                               rtol=1e-15)
+    np.testing.assert_allclose(b, gamma / np.array([0.008, 0.008, 0.01, 0.012]), rtol=1e-15)
+    with pytest.raises(ValueError, match="n_particles"):
+        analysis.applied_coefficients(ts, 0, phi, gamma)
+
+
+def test_trigger_event_energies_hand_built() -> None:
+    """E sampled at successive trigger events: one sample per distinct trigger step on a
+    series with a row per step; events between two coarser rows share the next row."""
+    dt = 1e-3
+    steps = np.arange(0, 61)
+    t = steps * dt
+    e = 1e-3 * steps.astype(float) ** 2  # known energy at every step
+    trig = np.array([5, 5, 9, 20, 21, 40, np.inf, -1.0]) * dt  # 5 events (5 twice)
+    te, ee, n = analysis.trigger_event_energies(t, e, trig, tol=0.5 * dt)
+    assert n == 5
+    np.testing.assert_allclose(te, np.array([5, 9, 20, 21, 40]) * dt)
+    np.testing.assert_allclose(np.diff(ee), 1e-3 * np.diff(np.array([5, 9, 20, 21, 40]) ** 2))
+    rows = steps[::10]  # rows every 10 steps: events 5, 9 -> row 10; 21 -> row 30
+    te, ee, n = analysis.trigger_event_energies(t[rows], e[rows], trig, tol=0.5 * dt)
+    assert n == 5
+    np.testing.assert_allclose(te, np.array([10, 20, 30, 40]) * dt)
+    np.testing.assert_allclose(ee, 1e-3 * np.array([10, 20, 30, 40]) ** 2.0)
+
+
 # ----------------------------------------------------------------------------- statistics
 def test_trigger_intervals_merge_simultaneous_and_skip_inf() -> None:
     t = np.array([3.0, 1.0, 1.0, np.inf, 2.5, -1.0, np.nan])
@@ -242,6 +309,7 @@ EXPECTED = {
     "trigger_intervals.png",
     "kinetic_energy.png",
     "ke_increments.png",
+    "ke_increments_events.png",
     "mean_velocity.png",
     "velocity_components.png",
     "segregation.png",
