@@ -91,12 +91,24 @@ class Observe(Event):
 @dataclass
 class TimeSeriesRow(Event):
     """One row of ``timeseries.csv``: mean kinetic energy, mean velocity, mobile count, mean
-    theta and mean mu_D of the mobile particles."""
+    theta and mean mu_D of the mobile particles, then the eq. (18) terms of the mobile
+    particles (``coupling.output.SLIDING_COLUMNS``)."""
 
     def __call__(self, run, step: int) -> None:
         obs = run.obs
         run.ts.add(step, step * run.dt, obs["mean_ke"], obs["mean_v"], obs["n_mobile"],
-                   float(np.mean(run._theta_now())), run._mu_d(obs["mobile"]))
+                   float(np.mean(run._theta_now())), run._mu_d(obs["mobile"]),
+                   self.sliding(run, obs))
+
+    @staticmethod
+    def sliding(run, obs: dict):
+        """The eq. (18) terms of the mobile particles as the DEM applies them
+        (:func:`dem.effective.applied_terms`: <v_x>, wet mass, share on the base, mu_D there)."""
+        from dem import effective
+
+        pos = obs["pos"] if obs["pos"] is not None else np.asarray(run.sim.positions)
+        return effective.applied_terms(pos, obs["vel"], run.radii, run.masses,
+                                       run._theta_now(), obs["mobile"], run.sim.config)
 
 
 @dataclass

@@ -3,7 +3,10 @@
 ::
 
     DIR/summary.json        resolved scene, versions, first trigger, final state, status
-    DIR/timeseries.csv      step,time,mean_ke,mean_vx,mean_vy,mean_vz,n_mobile,mean_theta,mean_mu_D
+    DIR/timeseries.csv      step,time,mean_ke,mean_vx,mean_vy,mean_vz,n_mobile,mean_theta,mean_mu_D,
+                            mean_vx_mobile,mobile_wet_mass,base_fraction,mean_mu_D_base
+                            (the last four: eq. 18's terms as the particle model applies them,
+                            dem.effective.applied_terms; NaN with no mobile particle)
     DIR/triggers.csv        particle,trigger_time,x0,y0,z0,radius,mass
     DIR/particles.pvd       ParaView collection of DIR/snapshots/particles_NNNNNN.vtu
     DIR/columns.npz         z, t, theta (nt, ncol, nz+1) k-scaled, xy (ncol, 2), k (ncol,);
@@ -40,6 +43,10 @@ log = logging.getLogger(__name__)
 
 TIMESERIES_COLUMNS = ["step", "time", "mean_ke", "mean_vx", "mean_vy", "mean_vz", "n_mobile",
                       "mean_theta", "mean_mu_D"]
+#: appended after TIMESERIES_COLUMNS' first nine (whose bits they leave alone): the terms of
+#: eq. (18) over the mobile particles (:func:`dem.effective.applied_terms`)
+SLIDING_COLUMNS = ["mean_vx_mobile", "mobile_wet_mass", "base_fraction", "mean_mu_D_base"]
+TIMESERIES_COLUMNS += SLIDING_COLUMNS
 TRIGGER_COLUMNS = ["particle", "trigger_time", "x0", "y0", "z0", "radius", "mass"]
 
 
@@ -110,9 +117,14 @@ class TimeSeries:
             _atomic_write_text(self.path, ",".join(TIMESERIES_COLUMNS) + "\n")
 
     def add(self, step: int, time: float, mean_ke: float, mean_v, n_mobile: int,
-            mean_theta: float, mean_mu_d: float) -> None:
+            mean_theta: float, mean_mu_d: float, sliding=None) -> None:
+        """One row; ``sliding``: the values of :data:`SLIDING_COLUMNS` (NaN when omitted)."""
+        sliding = [math.nan] * len(SLIDING_COLUMNS) if sliding is None else list(sliding)
+        if len(sliding) != len(SLIDING_COLUMNS):
+            raise ValueError(f"sliding={sliding!r} must hold {len(SLIDING_COLUMNS)} values "
+                             f"({', '.join(SLIDING_COLUMNS)})")
         vals = [step, time, mean_ke, mean_v[0], mean_v[1], mean_v[2], int(n_mobile), mean_theta,
-                mean_mu_d]
+                mean_mu_d, *sliding]
         self._rows.append(",".join(_fmt(v) for v in vals) + "\n")
 
     def flush(self) -> None:
