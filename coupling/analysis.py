@@ -1367,6 +1367,8 @@ def section_runout(run: RunData, out: Path) -> Section:
     return s
 
 
+from .water_balance import section_water_balance  # noqa: E402 (it imports Section from here)
+
 SECTIONS: tuple[Callable[[RunData, Path], Section], ...] = (
     section_configurations,
     section_trigger_intervals,
@@ -1377,6 +1379,7 @@ SECTIONS: tuple[Callable[[RunData, Path], Section], ...] = (
     section_segregation,
     section_water_content,
     section_factor_of_safety,
+    section_water_balance,
     section_runout,
 )
 

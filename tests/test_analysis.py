@@ -331,10 +331,11 @@ def test_analyze_synthetic_run_writes_every_figure(tmp_path: Path) -> None:
             assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     report = (run / "analysis" / "report.md").read_text()
     # every section of the paper's particle figures runs; the synthetic run has no column
-    # record, so only the sections drawn from columns.npz (water content, factor of safety)
-    # say why they are skipped, and it is on the plane, so the runout maps (a terrain's) too
+    # record, so only the sections drawn from columns.npz (water content, factor of safety,
+    # water balance) say why they are skipped, and it is on the plane, so the runout maps
+    # (a terrain's) too
     skipped = [ln for ln in report.splitlines() if "Skipped" in ln]
-    assert skipped == ["**Skipped:** no columns.npz."] * 2 + [
+    assert skipped == ["**Skipped:** no columns.npz."] * 3 + [
         "**Skipped:** not a run on a terrain (no terrain.npz)."], skipped
     num = json.loads((run / "analysis" / "analysis.json").read_text())
     sec = num["sections"]
