@@ -152,3 +152,18 @@ def test_height_field_is_in_model_units(tmp_path):
     assert f.height(np.array([2.5 + 5.0]), np.array([2.5]))[0] == pytest.approx(1.0)
     with pytest.raises(ValueError, match="scale=0 is invalid"):
         height_field(g, scale=0)
+
+
+def test_the_shipped_hillslope_grids_are_what_the_script_writes(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    ex = Path(__file__).resolve().parents[1] / "examples"
+    out = subprocess.run([sys.executable, str(ex / "make_hillslope.py"), "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    for name in ("terrain.asc", "release.asc"):
+        assert (tmp_path / name).read_bytes() == (ex / "hillslope" / name).read_bytes(), name
+    rel = read_asc(ex / "hillslope" / "release.asc")
+    assert rel.values.sum() == 96  # 12 x 8 m of 1 m cells
