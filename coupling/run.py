@@ -217,10 +217,7 @@ class Run:
             return
         last = (self.step // rec.every) * rec.every
         extra = {}
-        if self.sim is not None and self.scene.terrain is not None:
-            log.info("no factor of safety per column on a terrain (coupling.safety takes the "
-                     "plane's one slope)")
-        elif self.sim is not None:
+        if self.sim is not None:
             t, theta = rec.frames(last)
             extra = self._factor_of_safety(t, theta, hyd.z)
         rec.finish(self.out, last, hyd.z, xy, self.k, extra=extra)
@@ -236,7 +233,18 @@ class Run:
         col = self.pmap.col
         mass = safety.column_means(self.masses, col, ncol)
         rn1 = safety.column_means(np.asarray(self.sim.state()["rn1"], dtype=float), col, ncol)
-        fs = safety.factor_of_safety(theta, z, self.sim.config, mass, rn1)
+        cfg = self.sim.config
+        if self.scene.terrain is None:
+            fs = safety.factor_of_safety(theta, z, cfg, mass, rn1)
+        else:  # a terrain: each column (release cell) at its own local slope
+            xy = self.scene.terrain.cell_centres()
+            n_z = np.clip(cfg.terrain.normal(xy[:, 0], xy[:, 1])[:, 2], -1.0, 1.0)
+            slope = np.degrees(np.arccos(n_z))
+            fs = np.empty_like(np.asarray(theta, dtype=float))
+            for i in range(ncol):
+                c_i = cfg.replace(slope_deg=float(min(slope[i], 89.999)))
+                fs[:, i:i + 1] = safety.factor_of_safety(theta[:, i:i + 1], z, c_i,
+                                                         mass[i:i + 1], rn1[i:i + 1])
         t_fail, z_fail = safety.first_below_one(fs, t, z)
         return {"fs": fs, "t_fs_below_1": t_fail, "z_fs_min": z_fail}
 

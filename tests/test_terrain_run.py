@@ -222,8 +222,8 @@ exchange_interval = 10
 timeseries_every = 10
 snapshot_interval = 150
 checkpoint_interval = 0
-columns_every = 0
-write = ["timeseries", "triggers", "snapshots"]
+columns_every = 20
+write = ["timeseries", "triggers", "snapshots", "columns"]
 {terrain}
 """
 
@@ -299,6 +299,15 @@ def test_planar_dem_reproduces_the_plane_frame_and_turns_with_azimuth(tmp_path):
     iy, ix = np.indices(h0.shape)
     for w in (iy, ix):
         assert (w * h1).sum() / h1.sum() == pytest.approx((w * h0).sum() / h0.sum(), abs=0.5)
+    # the factor of safety per column (coupling.safety at each release cell's local slope):
+    # the same when turned; near the plane frame's first FS < 1 (0.26 there, 0.24 here, frames
+    # every 0.02): its columns average the grains of 1 x 1 bins, the DEM's release cells
+    # 1 x 0.5 on the slope (every other one empty across), so the column means differ
+    first = []
+    for d in (tmp_path / "plane", run0, run1):
+        with np.load(d / "columns.npz") as f:
+            first.append(float(np.nanmin(f["t_fs_below_1"])))
+    assert first[2] == first[1] and first[1] == pytest.approx(first[0], rel=0.1)
     # the arrival times of the turned run are the first run's, turned
     a0, a1 = m0.arrival_time, np.rot90(m1.arrival_time, 1)
     both = np.isfinite(a0) & np.isfinite(a1)
