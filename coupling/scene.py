@@ -1439,7 +1439,8 @@ def _given(scene: Scene, section: str, key: str) -> bool:
 
 def _check_richards_keys(scene: Scene) -> None:
     """The [soil] model and the richards keys of [hydro] go with hydro.method = 'richards'
-    only; with it, hydro.equation = 'fractional' is refused and the keys of the paper's
+    only (refused with another method, and left out of its resolved scene); with it,
+    hydro.equation = 'fractional' is refused and the keys of the paper's
     equations that it does not use are named in the log."""
     h = scene.resolved["hydro"]
     richards = h["method"] == "richards"
@@ -1449,6 +1450,10 @@ def _check_richards_keys(scene: Scene) -> None:
             if _given(scene, sec, k):
                 raise _fail(f"{sec}.{k}", scene.resolved[sec][k], "left out unless "
                             f"hydro.method = 'richards' (hydro.method={h['method']!r})")
+        # not in the resolved scene either: summary.json and the checkpoints' scene of the
+        # paper's equations stay what they were (older runs still --resume)
+        for sec, k in keys:
+            scene.resolved[sec].pop(k, None)
         return
     if h["equation"] != "fractal":
         raise _fail("hydro.equation", h["equation"], "left out (or 'fractal') with "

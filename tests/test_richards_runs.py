@@ -196,3 +196,12 @@ def test_first_trigger_mode_with_richards_finds_the_coupled_runs_first_trigger(s
     s = run(SCENE.with_overrides({"scene.mode": "first_trigger"}), tmp_path / "ft")
     assert s["status"] == "completed" and s["first_trigger_time"] == straight[1][
         "first_trigger_time"]
+
+
+def test_a_scene_of_the_papers_equations_resolves_without_the_richards_keys():
+    """summary.json and the checkpoints' scene of a fractal run hold no richards key, so runs
+    checkpointed before method richards existed still --resume (their scene compares equal)."""
+    res = load_scene("simulation1").resolved
+    assert set(res["soil"]) == {"theta_r", "theta_s"}
+    assert not {"bottom", "bottom_head", "iteration", "max_iter", "dt_min"} & set(res["hydro"])
+    assert {"model", "K_s", "h0"} <= set(SCENE.resolved["soil"])
