@@ -5,9 +5,10 @@
   continues (as the theta frames); ``columns.npz`` gets ``balance_<term>`` arrays (nt, ncol).
 * :func:`summary`: the ``water_balance`` block of ``summary.json`` (totals over the columns,
   the worst relative closure, per-column values for up to :data:`PER_COLUMN_MAX` columns).
-* :func:`section_water_balance` and :func:`figure`: the water-balance section of
-  ``rainslide analyze`` (rain, infiltration, runoff, storage, drainage and closure against
-  time).
+* :func:`section_water_balance`, :func:`figure` and :func:`storm_figure`: the water-balance
+  section of ``rainslide analyze`` (rain, infiltration, runoff, storage, drainage and closure
+  against time; and the storm with the landslide: intensity, infiltration rate, balance, the
+  fraction of columns with FS < 1 and of mobile particles).
 
 The amounts are volumes per unit area of a column, in the variables the backend conserves:
 z* and t* for the fractal eq. (2), the L1 (Caputo) sense for eq. (1), physical for richards
@@ -167,6 +168,57 @@ def figure(t: np.ndarray, bal: dict[str, np.ndarray], title: str, path: Path) ->
     return figures._save(fig, path)
 
 
+def _intensity(scene: dict, t: np.ndarray) -> np.ndarray | None:
+    """The rain intensity of the run's resolved [rain] at the times t (None if unknown)."""
+    rain = scene.get("rain", {}) if isinstance(scene, dict) else {}
+    periods = rain.get("periods")
+    if periods is None and isinstance(rain.get("a"), (int, float)):
+        dur = rain.get("duration")
+        periods = [[0.0, rain["a"]]] + ([[dur, 0.0]] if isinstance(dur, (int, float)) else [])
+    if not periods:
+        return None
+    starts = np.array([p[0] for p in periods], dtype=float)
+    rates = np.array([p[1] for p in periods], dtype=float)
+    return rates[np.clip(np.searchsorted(starts, t, side="right") - 1, 0, None)]
+
+
+def storm_figure(t: np.ndarray, bal: dict[str, np.ndarray],
+                 rain: tuple[np.ndarray, np.ndarray] | None, fs_t: np.ndarray | None,
+                 ts: dict[str, np.ndarray] | None, n: int, path: Path) -> Path:
+    """The storm and the landslide on one time axis: the rain intensity ``rain = (times,
+    intensity)`` and the infiltration rate between frames (mean per column); stored water,
+    runoff and drainage; the fraction of columns whose factor of safety has dropped below 1
+    (``fs_t``: each column's first time) and the mobile fraction of the particles."""
+    from . import figures
+
+    plt = figures.plt
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(9, 8.4), sharex=True)
+    if rain is not None:
+        a1.plot(rain[0], rain[1], color="tab:blue", lw=1.2, label="rain intensity")
+    rate = np.diff(bal["infiltrated"].mean(axis=1)) / np.diff(t)
+    a1.stairs(rate, t, color="tab:orange", lw=1.4, label="infiltration rate (between frames)")
+    a1.set_ylabel("per time unit")
+    a1.legend(fontsize=8)
+    a1.set_title("rain, infiltration, water balance, failure")
+    for key, label in (("storage_change", "stored (change)"), ("runoff", "runoff"),
+                       ("drained", "drained")):
+        if key in bal:
+            a2.plot(t, bal[key].mean(axis=1), label=label)
+    a2.set_ylabel("per unit area (mean)")
+    a2.legend(fontsize=8)
+    if fs_t is not None:
+        a3.plot(t, [float(np.mean(fs_t <= x)) for x in t], label="columns with FS < 1")
+    if ts is not None and n > 0 and "n_mobile" in ts:
+        a3.plot(ts["time"], ts["n_mobile"] / n, label="mobile particles")
+    a3.set_ylim(-0.02, 1.02)
+    a3.set_ylabel("fraction")
+    a3.set_xlabel(figures.TIME_LABEL)
+    if a3.lines:
+        a3.legend(fontsize=8, loc="center right")
+    fig.tight_layout()
+    return figures._save(fig, path)
+
+
 def section_water_balance(run, out: Path):
     """The water balance of the columns (hydro.balance): rain, infiltration, runoff, storage,
     drainage and closure against time, from columns.npz; totals from summary.json."""
@@ -184,6 +236,7 @@ def section_water_balance(run, out: Path):
                           "of an older version)")
         bal = {n: f[f"balance_{n}"] for n in names}
         t = f["t"]
+        fs_t = f["t_fs_below_1"] if "t_fs_below_1" in f.files else None
     if t.size < 2:
         return s.skip("fewer than 2 column frames")
     wb = run.summary.get("water_balance") or {}
@@ -191,6 +244,10 @@ def section_water_balance(run, out: Path):
     surface = wb.get("surface", "n/a")
     s.figures.append(figure(t, bal, f"water balance ({surface} surface)",
                             out / "water_balance.png"))
+    fine = np.linspace(float(t[0]), float(t[-1]), 2000)
+    inten = _intensity(run.summary.get("scene", {}), fine)
+    s.figures.append(storm_figure(t, bal, None if inten is None else (fine, inten), fs_t,
+                                  run.ts, run.n_particles, out / "storm.png"))
     last = {k: float(v[-1].sum()) for k, v in bal.items()}
     worst = float(np.max(np.abs(bal["closure"])))
     scale = max((abs(last[k]) for k in ("offered", "infiltrated", "drained", "storage_change")
