@@ -409,6 +409,10 @@ class Run:
         self._advance_hydrology(nxt * self.dt)
         self.exchanges += 1
         theta_next = pmap.theta_of(hyd)
+        if not np.all(np.isfinite(theta_next)):  # never hand the particles a NaN
+            raise HydrologyFailed(f"the hydrology ({hyd.method}) produced a non-finite water "
+                                  f"content at t={nxt * self.dt:.10g}; the last good "
+                                  f"checkpoint is kept ({self._newest_checkpoint()})")
         self._ahead = (nxt, hyd, theta_next)
         self._theta_cache = None
         rate = (theta_next - self.theta_p) / ((nxt - step) * self.dt)
@@ -497,6 +501,8 @@ class Run:
         if "dem" in r:
             r["dem"].pop("steps", None)
         r["hydro"].pop("t_end", None)
+        for k in RESUMABLE_HYDRO_KEYS:  # richards' solver controls may change on --resume
+            r["hydro"].pop(k, None)
         return r
 
     def _checkpoint(self, hyd: Stepper, ts: output.TimeSeries | None) -> None:
@@ -602,7 +608,6 @@ class Run:
     def _run_coupled(self) -> None:
         self._build_particles()
         self._write_terrain()
-        self._write_terrain()
         o = self.res["output"]
         E = self.res["coupling"]["exchange_interval"]
         TS, SN, CK = o["timeseries_every"], o["snapshot_interval"], o["checkpoint_interval"]
@@ -628,6 +633,8 @@ class Run:
                 self.ts.flush()
             if "triggers" in self.write:
                 self._write_triggers()
+        except HydrologyFailed as err:
+            self._hydrology_failed(err)
         except KeyboardInterrupt:
             # a second Ctrl-C may land inside sim.step: the DEM's own counter is the truth
             self.step = int(self.sim.steps)
@@ -650,10 +657,6 @@ class Run:
                 obs = self._observe(self.step)
         self.final_mean_velocity = (None if obs is None else
                                     [float(x) for x in obs["mean_v"]])
-        left = self._left_domain()
-        if left is not None:
-            self.left_count = int(left.sum())
-            log.info("%d of %d particles left the domain", self.left_count, left.size)
         left = self._left_domain()
         if left is not None:
             self.left_count = int(left.sum())
@@ -736,6 +739,9 @@ class Run:
         else:
             self.status = "completed"
             self.message = f"no particle triggers within {self.total} steps"
+        if failed is not None and self.first_trigger_time is None:
+            self.status, self.message = "failed", str(failed)
+            log.error("%s", failed)
         if self.ts is not None:
             self.ts.flush()
         if "triggers" in self.write:
