@@ -1201,6 +1201,10 @@ def _resolve_terrain(raw: dict, p: dict, kind: str, source: str):
     none), and the plane's slope and container keys do not apply."""
     from .terrain_input import TerrainKeyError, load_terrain
 
+    given_t = raw["terrain"] if isinstance(raw["terrain"], dict) else {}
+    for k, v in given_t.items():  # a bad value is named before a missing terrain.file
+        if k in SCHEMA["terrain"] and v is not None:
+            _validate_key(f"terrain.{k}", SCHEMA["terrain"][k], v)
     t = _section(raw, "terrain")
     if kind != "simulation1":
         raise _fail("particles.kind", kind, "'simulation1' with [terrain] "

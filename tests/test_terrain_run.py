@@ -321,3 +321,14 @@ def test_radius_beyond_a_cell_with_nodata_walls_is_refused(tmp_path):
     with pytest.raises(SceneError, match=r"terrain\.scale=8\.0 is invalid: terrain\.scale must "
                        r"be at most 4 \(the terrain's cellsize 2 m / particles\.radius 0\.5\)"):
         load_scene(_scene(tmp_path, grid=Grid(v, g.xll, g.yll, g.cellsize), terrain="scale = 8.0"))
+
+
+def test_a_bad_terrain_value_is_named_before_a_missing_file(tmp_path):
+    p = _scene(tmp_path, terrain="nodata = true")
+    p.write_text(p.read_text().replace('file = "terrain.asc"\n', ""))
+    with pytest.raises(SceneError, match=r"^terrain\.nodata=True is invalid"):
+        load_scene(p)
+    p.write_text(p.read_text().replace("nodata = true\n", ""))
+    with pytest.raises(SceneError, match=r"^terrain\.file=None is invalid: terrain\.file must be "
+                       "given"):
+        load_scene(p)
