@@ -43,7 +43,7 @@ from hydro import Stepper
 from hydro.richards import RichardsConvergenceError
 
 from . import events as ev
-from . import output, rundir
+from . import output, rundir, water_balance
 from .exchange import ParticleMap, hydrology, k_field
 from .rundir import RunDirError
 from .scene import Scene
@@ -209,8 +209,9 @@ class Run:
         ce = self.res["output"]["columns_every"]
         if "columns" not in self.write or ce <= 0:
             return None
-        return output.ColumnsRecorder(self.out, ce, self.total, ncol, nz1, self.dt,
-                                      resume=self.resume)
+        # the column record with the water balance of every frame (coupling.water_balance)
+        return water_balance.BalanceColumnsRecorder(self.out, ce, self.total, ncol, nz1,
+                                                    self.dt, self.hyd, resume=self.resume)
 
     def _finish_columns(self, rec, hyd: Stepper, xy: np.ndarray) -> None:
         if rec is None:
@@ -778,6 +779,7 @@ class Run:
             "dem_config": dem_config,
             "mode": self.scene.mode,
             "resumed_from": getattr(self, "resumed_from", None),
+            "water_balance": water_balance.summary(self.hyd),
             **({"left_domain": getattr(self, "left_count", 0)}
                if self.scene.terrain is not None else {}),
         }

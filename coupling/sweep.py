@@ -99,9 +99,10 @@ MAX_POINTS = 100_000
 SUMMARY_KEYS = ("scene", "versions", "first_trigger_time", "triggered_fraction",
                 "final_mean_velocity", "steps", "time", "wall_time", "hydro_wall_time",
                 "exchanges", "n_particles", "status", "message", "dem_config", "mode",
-                "resumed_from")
+                "resumed_from", "water_balance")
 """The keys of a run's ``summary.json`` (what ``sweep.collect`` may name; dotted paths reach
-into ``scene``, ``versions`` and ``dem_config``)."""
+into ``scene``, ``versions``, ``dem_config`` and ``water_balance``, e.g.
+``water_balance.totals.runoff``)."""
 RESULT_COLUMNS = ("status", "message", "first_trigger_time", "triggered_fraction",
                   "final_mean_velocity_x", "final_mean_velocity_y", "final_mean_velocity_z",
                   "wall_time")
@@ -321,9 +322,11 @@ def _check_collect(value: Any) -> list[str]:
         head = name.partition(".")[0] if isinstance(name, str) else None
         if head not in SUMMARY_KEYS:
             raise _bad(path, name, f"a summary key, one of {list(SUMMARY_KEYS)} (dotted to "
-                       "reach into scene, versions, dem_config: \"scene.hydro.method\")")
-        if "." in name and head not in ("scene", "versions", "dem_config"):
-            raise _bad(path, name, "a dotted path only into scene, versions or dem_config")
+                       "reach into scene, versions, dem_config, water_balance: "
+                       "\"scene.hydro.method\")")
+        if "." in name and head not in ("scene", "versions", "dem_config", "water_balance"):
+            raise _bad(path, name, "a dotted path only into scene, versions, dem_config or "
+                       "water_balance")
         if name not in out:
             out.append(name)
     return out

@@ -7,6 +7,8 @@ surface is offered exactly R(t); for beta = 2 physical and transformed storage a
 column brought to a uniform theta = d has stored d (L^(beta/2) - 0) in z* and d L in z.
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -121,3 +123,94 @@ def test_backends_without_a_balance_say_so():
     pb = FractalProblem(L=1.0, D=1.0, alpha=1.0, beta=2.0, a=0.5)
     assert Stepper("analytic", pb, nz=10, dt=1e-2).balance() is None
     assert set(hydro.balance.REPORTED) <= set(Stepper("abm", pb, nz=10, dt=1e-2).balance())
+
+
+# --- runs: summary.json, columns.npz, resume, analysis ------------------------------------
+FLUX_HYDRO = """
+[scene]
+mode = "hydro"
+[rain]
+periods = [[0.0, 2.0], [0.2, 0.0], [0.4, 1.0], [0.6, 0.0]]
+surface = "flux"
+[soil]
+theta_r = 0.05
+theta_s = 0.45
+[hydro]
+alpha = 0.9
+beta = 2.5
+D = 0.2
+L = 2.0
+nz = 16
+dt = 0.01
+t_end = 1.0
+k_sigma = 0.2
+noise = 0.1
+columns = [2, 2]
+[output]
+columns_every = 10
+checkpoint_interval = 20
+"""
+
+
+def _run(tmp_path, name, **kw):
+    from coupling.run import run
+    from coupling.scene import loads_scene
+
+    return run(loads_scene(FLUX_HYDRO, "flux.toml"), tmp_path / name, **kw)
+
+
+def test_run_writes_the_balance_and_resumes_it_bit_identically(tmp_path):
+    import os
+    import signal
+
+    a = _run(tmp_path, "a")
+    assert a["status"] == "completed"
+    wb = a["water_balance"]
+    assert wb["surface"] == "flux" and wb["totals"]["closure_relative_max"] < 1e-10
+    assert wb["totals"]["runoff"] > 0  # the first burst ponds
+    with np.load(tmp_path / "a" / "columns.npz") as c:
+        k, t = c["k"], c["t"]
+        # the flux surface is offered R(t) per column, times k (eq. 8)
+        rain = hydro.Rainfall(((0.0, 2.0), (0.2, 0.0), (0.4, 1.0), (0.6, 0.0)))
+        R = np.array([rain.cumulative(x) for x in t])
+        np.testing.assert_allclose(c["balance_offered"], R[:, None] * k[None, :], rtol=1e-12,
+                                   atol=1e-15)
+        assert np.max(np.abs(c["balance_closure"])) < 1e-12
+        assert np.all(c["balance_source"][-1] != 0)  # one noise per column
+    np.testing.assert_allclose(wb["per_column"]["offered"], 0.6 * k, rtol=1e-12)
+
+    def ctrl_c(step, total, info):
+        if step == 40:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    assert _run(tmp_path, "b", progress=ctrl_c)["status"] == "interrupted"
+    b = _run(tmp_path, "b", resume=True)
+    assert b["status"] == "completed"
+    with np.load(tmp_path / "a" / "columns.npz") as ca, \
+            np.load(tmp_path / "b" / "columns.npz") as cb:
+        for name in ca.files:
+            np.testing.assert_array_equal(ca[name], cb[name], err_msg=name)
+    assert a["water_balance"] == b["water_balance"]
+
+
+def test_analyze_draws_the_water_balance_without_overlapping_text(tmp_path, monkeypatch):
+    from figure_text import overlapping_texts
+
+    from coupling import analysis, figures, water_balance
+
+    assert _run(tmp_path, "r")["status"] == "completed"
+    assert water_balance.section_water_balance in analysis.SECTIONS  # rainslide analyze
+    bad = []
+    save = figures._save
+
+    def check(fig, path):
+        bad.extend((Path(path).name, x, y) for x, y in overlapping_texts(fig))
+        return save(fig, path)
+
+    monkeypatch.setattr(figures, "_save", check)
+    sec = water_balance.section_water_balance(analysis.load_run(tmp_path / "r"), tmp_path)
+    assert sec.skipped is None and [p.name for p in sec.figures] == ["water_balance.png",
+                                                                   "storm.png"]
+    assert not bad, bad
+    assert sec.numbers["runoff"] > 0 and sec.numbers["closure_abs_max"] < 1e-12
+    assert "runoff" in sec.lines[0] and "departs" in sec.lines[-1]  # beta = 2.5
