@@ -18,26 +18,32 @@ from dem.state import F_REBUILD, vec3, vec4
 from dem.terrain import B_LEFT, B_NONE, B_OK, B_SEEN, B_WALL, CELL_NEAR_WALL, CELL_OK, CELL_OUT
 
 __all__ = ["B_LEFT", "B_NONE", "B_OK", "B_SEEN", "B_WALL", "CELL_NEAR_WALL", "CELL_OK", "CELL_OUT",
-           "base_code", "base_frame", "cell_code", "local_cos", "moved", "nodata_walls",
-           "surface"]
+           "base_code", "base_frame", "cell_code", "full_frame", "local_cos", "nodata_walls",
+           "settle", "surface"]
 
 
 @ti.func
-def _patch_frame(u: ti.f64, v: ti.f64, pm: ti.template()) -> vec4:
-    """(n, z_b) of the bilinear patch at grid coordinates u = (x - x0) / h, v (clamped)."""
+def _patch(u: ti.f64, v: ti.f64, pm: ti.template()) -> vec4:
+    """(b + d f_y, c + d f_x, z_b, 0) of the bilinear patch at grid coordinates
+    u = (x - x0) / h, v (clamped): h times the gradient, and the height."""
     surf = ti.static(pm.surf)
-    inv = pm.real[P.TINV]
     jx = ti.math.clamp(ti.floor(u, ti.i32), 0, surf.shape[1] - 1)
     jy = ti.math.clamp(ti.floor(v, ti.i32), 0, surf.shape[0] - 1)
     fx = u - jx
     fy = v - jy
     c = surf[jy, jx]
     bx = c[1] + c[3] * fy
-    zb = c[0] + fx * bx + c[2] * fy
-    gx = bx * inv
-    gy = (c[2] + c[3] * fx) * inv
+    return vec4(bx, c[2] + c[3] * fx, c[0] + fx * bx + c[2] * fy, 0.0)
+
+
+@ti.func
+def _normal_frame(p: vec4, z: ti.f64, pm: ti.template()) -> vec4:
+    """(n, h) from a :func:`_patch` result and the height z of the point."""
+    inv = pm.real[P.TINV]
+    gx = p[0] * inv
+    gy = p[1] * inv
     nz = 1.0 / ti.sqrt(1.0 + gx * gx + gy * gy)
-    return vec4(-gx * nz, -gy * nz, nz, zb)
+    return vec4(-gx * nz, -gy * nz, nz, (z - p[2]) * nz)
 
 
 @ti.func
@@ -58,8 +64,7 @@ def surface(x: vec3, pm: ti.template()) -> vec4:
     out = vec4(0.0, 0.0, 1.0, x[2])
     if pm.switch[S.TERRAIN] != 0:
         uv = _grid_uv(x, pm)
-        f = _patch_frame(uv[0], uv[1], pm)
-        out = vec4(f[0], f[1], f[2], (x[2] - f[3]) * f[2])
+        out = _normal_frame(_patch(uv[0], uv[1], pm), x[2], pm)
     return out
 
 
@@ -100,17 +105,24 @@ def cell_code(x: vec3, pm: ti.template()) -> ti.i32:
 
 
 @ti.func
-def base_frame(i: ti.i32, x: vec3, step: ti.i64, st: ti.template(), pm: ti.template()) -> vec4:
-    """(n, h) of the base under particle i at x (:func:`surface`); on a terrain also the cell
-    code, kept in ``st.bstate[i]`` (code + 1, or B_LEFT).
+def base_frame(i: ti.i32, x: vec3, r: ti.f64, v: vec3, known: ti.template(), step: ti.i64,
+               st: ti.template(), pm: ti.template()) -> vec4:
+    """(n, h) of the base under particle i (radius r) at x (:func:`surface`); on a terrain
+    also the cell code, kept in ``st.bstate[i]`` (code + 1, B_SEEN + code, or B_LEFT).
 
     A particle found out of the domain for the first time gets B_LEFT and a neighbour
     rebuild is requested after ``step`` (the rebuild drops it from every list).  The frame of
     a particle whose position has not changed since it was computed is read back from
-    ``st.gcache`` (a resting particle keeps its position: :func:`moved` clears the cache of
-    one that moves); the value is the same, only the lookup is saved.  The frame is stored
-    only for a particle that rested at its last evaluation (a sliding one would only write
-    it to discard it); a sliding one keeps just this step's code (B_SEEN + code).
+    ``st.gcache`` (a resting particle keeps its position; :func:`settle` stores the frame of
+    a particle that comes to rest and drops that of one that moves); the value is the same,
+    only the lookup is saved.
+
+    The normal is not computed for a particle that cannot touch the base, (z - z_b) n_min >
+    R + gap with n_min the smallest n_z of the grid (``P.TNMIN``), and does not take the rest
+    test (with ``known``, the velocity ``v`` of the rest test is given: |v| >= v_d or the test
+    is off; without, the caller decides later): (0, 0, 0, z - z_b) is returned, n_z = 0
+    marking "no normal" (no spring, no friction, no rest test reads it: h = z - z_b >= the
+    true distance > R + gap); :func:`full_frame` computes it where a later rest test needs it.
     """
     geo = vec4(0.0, 0.0, 1.0, x[2])
     if pm.switch[S.TERRAIN] != 0:
@@ -129,14 +141,26 @@ def base_frame(i: ti.i32, x: vec3, step: ti.i64, st: ti.template(), pm: ti.templ
                 st.bstate[i] = B_LEFT
                 ti.atomic_min(st.flags[F_REBUILD], step)
             else:
-                f = _patch_frame(uv[0], uv[1], pm)
-                geo = vec4(f[0], f[1], f[2], (x[2] - f[3]) * f[2])
-                if st.mobile[i] == 0:  # it rested at its last evaluation: likely again
-                    st.gcache[i] = geo
-                    st.bstate[i] = code + 1
-                else:  # sliding on: the frame is not kept, only this step's code
-                    st.bstate[i] = B_SEEN + code
+                ptc = _patch(uv[0], uv[1], pm)
+                dz = x[2] - ptc[2]
+                slow = 0
+                if ti.static(known):  # (the condition of dem.physics.at_rest)
+                    slow = ti.select(pm.switch[S.TRIG] != 0 and v.norm() < pm.real[P.VD], 1, 0)
+                if slow == 0 and dz * pm.real[P.TNMIN] > r + pm.real[P.GAP]:
+                    geo = vec4(0.0, 0.0, 0.0, dz)
+                else:
+                    geo = _normal_frame(ptc, x[2], pm)
+                st.bstate[i] = B_SEEN + code  # :func:`settle` keeps the frame if it rests
     return geo
+
+
+@ti.func
+def full_frame(geo: vec4, x: vec3, pm: ti.template()) -> vec4:
+    """``geo`` with its normal: computed at x where :func:`base_frame` skipped it."""
+    out = geo
+    if geo[2] == 0.0:
+        out = surface(x, pm)
+    return out
 
 
 @ti.func
@@ -151,12 +175,18 @@ def base_code(i: ti.i32, st: ti.template(), pm: ti.template()) -> ti.i32:
 
 
 @ti.func
-def moved(i: ti.i32, st: ti.template(), pm: ti.template()):
-    """Particle i's position changes in this step: its cached base frame is stale."""
+def settle(i: ti.i32, geo: vec4, mob: ti.i32, st: ti.template(), pm: ti.template()):
+    """After the rest test of particle i: a resting particle (``mob`` = 0) keeps its position,
+    so its frame ``geo`` is stored for the next evaluation (B_OK / B_WALL); a moving one's
+    stored frame is dropped (B_SEEN + code)."""
     if pm.switch[S.TERRAIN] != 0:
         b = st.bstate[i]
-        if b == B_OK or b == B_WALL:
-            st.bstate[i] = B_NONE
+        if mob == 0:
+            if b >= B_SEEN and geo[2] > 0.0:
+                st.gcache[i] = geo
+                st.bstate[i] = b - B_SEEN + 1
+        elif b == B_OK or b == B_WALL:
+            st.bstate[i] = B_SEEN + b - 1
 
 
 @ti.func

@@ -71,6 +71,8 @@ REALS: tuple[Param, ...] = (
           "terrain: y of the centre of cell (0, 0)"),
     Param("TINV", lambda c, dt, r: 1.0 / c.terrain.cellsize if c.terrain is not None else 1.0,
           "terrain: 1 / cellsize"),
+    Param("TNMIN", lambda c, dt, r: c.terrain.min_cos() if c.terrain is not None else 1.0,
+          "terrain: the smallest n_z of the interpolant (who cannot touch the base)"),
     Param("TANF", lambda c, dt, r: math.tan(c.friction_angle), "tan(phi')"),
     Param("KP", lambda c, dt, r: c.k_p, "k_p of eq. (8)"),
     Param("KC", lambda c, dt, r: c.k_c, "k_c of C' = c_k exp(-k_c theta)"),

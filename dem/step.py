@@ -22,7 +22,7 @@ contracts multiply-adds (Taichi's fast math).
 
 import taichi as ti
 
-from dem.base import CELL_OUT, base_code, base_frame, local_cos, moved
+from dem.base import CELL_OUT, base_code, base_frame, full_frame, local_cos, settle
 from dem.params import P, S
 from dem.physics import (
     EQ11,
@@ -244,13 +244,13 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, wstep: ti.i64,
     """Eq. (14): r' = r + v dt, v' = v + F(r, v) dt / M, everything at the old time."""
     q = 1 - p
     x = st.pos[p, i]
-    geo = base_frame(i, x, step, st, pm)
+    v = st.vel[p, i]
+    r = st.radius[i]
+    geo = base_frame(i, x, r, v, True, step, st, pm)
     code = base_code(i, st, pm)
     if code == CELL_OUT:
         freeze(i, q, x, st)
     else:
-        v = st.vel[p, i]
-        r = st.radius[i]
         th = theta_at(i, step, wstep, st.water, pm)
         m = wet_mass(i, th, st.const)
         dt = pm.real[P.DT]
@@ -261,6 +261,7 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, wstep: ti.i64,
         fi = m * g + fp
         mob = 1 - at_rest(fi, v, n, cosl, i, th, m, st.const, st.water, step, pm)
         mark_trigger(i, mob, ti.cast(step, ti.f64) * dt, st)
+        settle(i, geo, mob, st, pm)
         if mob == 1:
             mu = friction_coefficient(geo[3], r, th, i, step, seed, pm)
             a = (fi + wall_force(x, r, geo, code, pm)) / m + velocity_forces(
@@ -268,7 +269,6 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, wstep: ti.i64,
             xn = x + v * dt
             st.pos[q, i] = xn
             st.ctime[i, 1] = step + 1
-            moved(i, st, pm)
             st.vel[q, i] = v + a * dt
             st.acc[q, i] = a
             check_skin(i, xn, step, st, pm)
@@ -292,14 +292,14 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, wstep: ti
     """
     q = 1 - p
     xn = st.pos[q, i]  # r' = r + v dt + a dt^2 / 2, written for every particle by prepare
-    geo = base_frame(i, xn, step, st, pm)
+    r = st.radius[i]
+    geo = base_frame(i, xn, r, vec3(0.0), False, step, st, pm)  # (v' is not known yet)
     code = base_code(i, st, pm)
     if code == CELL_OUT:
         freeze(i, q, xn, st)
     else:
         v = st.vel[p, i]
         a = st.acc[p, i]
-        r = st.radius[i]
         dt = pm.real[P.DT]
         s1 = step + 1
         th = theta_at(i, s1, wstep, st.water, pm)  # the forces are evaluated at t + dt
@@ -325,15 +325,20 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, wstep: ti
                 vh = v + 0.5 * dt * a
                 vfric = velocity_forces(vh, mu, m, n, gn, pm) + pm.real[P.GAMMA] / m * vh
                 vn = (vh + 0.5 * dt * (apos + vfric)) / (1.0 + 0.5 * dt * pm.real[P.GAMMA] / m)
+        if geo[2] == 0.0:  # (terrain: base_frame skipped the normal; the rest test needs it)
+            if pm.switch[S.TRIG] != 0 and vn.norm() < pm.real[P.VD]:
+                geo = full_frame(geo, xn, pm)
+                n = vec3(geo[0], geo[1], geo[2])
+                cosl = local_cos(n, pm)
         mob = 1 - at_rest(fi, vn, n, cosl, i, th, m, st.const, st.water, s1, pm)
         mark_trigger(i, mob, ti.cast(s1, ti.f64) * dt, st)
+        settle(i, geo, mob, st, pm)
         if mob == 1:
             if was_mobile == 0:
                 mu = friction_coefficient(geo[3], r, th, i, s1, seed, pm)
             an = apos + velocity_forces(vn, mu, m, n, gn, pm)
             st.vel[q, i] = vn
             st.acc[q, i] = an
-            moved(i, st, pm)  # the next r' differs from this one
             check_skin(i, predict(xn, vn, an, dt), step, st, pm)
         else:
             st.vel[q, i] = vec3(0.0)

@@ -175,8 +175,8 @@ def _frame(phi_deg, az_deg):
     return np.stack([t1, t2, np.cross(t1, t2)])  # rows: plane x, y, z in the global frame
 
 
-@pytest.mark.parametrize("azimuth", [0.0, 130.0])
-def test_planar_dem_gives_the_plane_frame_trajectories_turned(azimuth):
+@pytest.mark.parametrize(("azimuth", "integrator"), [(0.0, "euler"), (130.0, "heun")])
+def test_planar_dem_gives_the_plane_frame_trajectories_turned(azimuth, integrator):
     """A small block on the plane frame (slope 60 deg, tilted gravity) and on a planar DEM
     tilted 60 deg (vertical gravity): the same trajectories up to the rotation, to round-off
     (1e-9; both integrate the same equations, only the frame differs).  Cohesion c_k0 =
@@ -186,12 +186,12 @@ def test_planar_dem_gives_the_plane_frame_trajectories_turned(azimuth):
     common = {"walls": False, "water": False, "c_k0": 0.004, "cohesion_variation": 0.0,
               "cohesion_depth_gradient": 0.0}
     plane = dem.Simulation(pos, radii, masses, dem.DEMConfig(slope_deg=60.0, **common),
-                           seed=5)
+                           integrator=integrator, seed=5)
     field = HeightField.planar(60.0, azimuth, 40, 40, 1.0, -20.0, -20.0, z0=5.0)
     rot = _frame(60.0, azimuth)
     origin = np.array([0.0, 0.0, float(field.height(0.0, 0.0))])
     glob = dem.Simulation(origin + pos @ rot, radii, masses,
-                          dem.DEMConfig(terrain=field, **common), seed=5)
+                          dem.DEMConfig(terrain=field, **common), integrator=integrator, seed=5)
     moving = []
     for _ in range(3):
         plane.step(100)
