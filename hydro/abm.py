@@ -124,7 +124,7 @@ class Core:
     def reset(self) -> None:
         self.theta = np.zeros((self.n, self.ncol))
         self.theta[-1] = self.pb.bottom(0.0)
-        self._src_cache: tuple[float, np.ndarray] | None = None
+        self._src_cache: dict[float, np.ndarray] = {}  # delta at the last two times
         self.tstar = 0.0
         self.f_prev: np.ndarray | None = None
         self.dt_prev = 0.0
@@ -194,10 +194,13 @@ class Core:
         if self.noise is None:
             return 0.0
         cache = self._src_cache
-        if cache is None or cache[0] != tstar:
-            cache = (tstar, self.noise(self._time(tstar)))
-            self._src_cache = cache
-        return cache[1]
+        val = cache.get(tstar)
+        if val is None:
+            # a step reads delta at its two ends, the water balance too: keep both
+            if len(cache) >= 2:
+                del cache[next(iter(cache))]
+            val = cache[tstar] = self.noise(self._time(tstar))
+        return val
 
     def _apply(self, theta: np.ndarray, raining: bool) -> np.ndarray:
         """A theta: central differences, zero rows for the Dirichlet nodes (the surface row
@@ -317,7 +320,8 @@ class Core:
         """One step of the columns ``cols`` from ``theta`` (their (nz+1, m) block), the surface
         row Dirichlet if ``top`` else flux / no-flux. Changes no state but the iteration count.
 
-        Returns (theta at t1*, the stages [(dt*, theta the operator saw, noise rows, flux)]
+        Returns (theta at t1*, the stages [(dt*, theta the operator saw, sum_j w_j delta_j,
+        flux)]
         the water balance integrates, f0 for the AB2 history or None, startup left).
         """
         dt = t1s - t0s
@@ -332,7 +336,7 @@ class Core:
                     b = th + (tb - ta) * self._src_rows(tb, top, cols)
                     self._dirichlet(b, tb, top)
                     th = self._implicit(b, tb - ta, top)
-                    stages.append((tb - ta, th, self._noise_rows(tb, top, cols), q))
+                    stages.append((tb - ta, th, self._noise_sum(tb, top, cols), q))
                 new = th
                 startup -= 1
             else:
@@ -377,6 +381,14 @@ class Core:
             startup = 0
         return new, stages, f0, startup
 
+    def _weighted_rows(self, top: bool) -> np.ndarray:
+        """w^T A of the surface row kind (``top``: Dirichlet): sum_j w_j (A theta)_j =
+        (w^T A) theta, one product per stage for the water balance."""
+        cache = self.__dict__.setdefault("_wA", {})
+        if top not in cache:
+            cache[top] = self.w @ self._apply(np.eye(self.n), top)
+        return cache[top]
+
     def _amounts(self, old: np.ndarray, new: np.ndarray, stages: list, top: bool,
                  offered: float) -> dict[str, np.ndarray]:
         """The water balance of one step of a block of columns (hydro.balance.TERMS but
@@ -385,13 +397,14 @@ class Core:
         cell is balanced by its face flux (the reaction flux)."""
         h, w = self.h, self.w
         d1, dm = self.Dn[1], self.Dn[-2]
+        wA = self._weighted_rows(top)
         transport = ftop = fbot = noise = flux_in = 0.0
         for dts, thb, src, q in stages:
-            transport = transport + dts * (w @ self._apply(thb, top))
+            transport = transport + dts * (wA @ thb)
             ftop = ftop + dts * d1 * (thb[0] - thb[1]) / h
             fbot = fbot + dts * dm * (thb[-2] - thb[-1]) / h
             if src is not None:
-                noise = noise + dts * (w @ src)
+                noise = noise + dts * src
             flux_in += dts * q
         dth = new - old
         zero = np.zeros(old.shape[1])
@@ -517,12 +530,32 @@ class Core:
             out[0] = 0.0
         return out
 
+    def _noise_sum(self, tstar: float, top: bool, cols) -> np.ndarray | None:
+        """sum_j w_j delta_j over the unknown rows of ``cols`` (the noise the step adds to
+        the storage, per unit t*), or None without noise."""
+        src = self._source(tstar)
+        if np.isscalar(src):
+            return None
+        wf = self._free_weights(top)
+        return wf @ src[:, cols]
+
     def _noise_mean(self, t0s: float, t1s: float, top: bool, cols) -> np.ndarray | None:
-        """The trapezoid mean of :meth:`_noise_rows` over a step (what the corrector uses)."""
-        a = self._noise_rows(t0s, top, cols)
+        """The trapezoid mean of :meth:`_noise_sum` over a step (what the corrector uses)."""
+        a = self._noise_sum(t0s, top, cols)
         if a is None:
             return None
-        return 0.5 * (a + self._noise_rows(t1s, top, cols))
+        return 0.5 * (a + self._noise_sum(t1s, top, cols))
+
+    def _free_weights(self, top: bool) -> np.ndarray:
+        """The storage weights of the unknown rows (0 on the Dirichlet rows)."""
+        cache = self.__dict__.setdefault("_wfree", {})
+        if top not in cache:
+            wf = self.w.copy()
+            wf[-1] = 0.0
+            if top:
+                wf[0] = 0.0
+            cache[top] = wf
+        return cache[top]
 
     def _src_rows(self, tstar: float, top: bool, cols=slice(None)) -> np.ndarray | float:
         """The source rows of the implicit solve: delta (0 on the Dirichlet rows), and the
