@@ -49,3 +49,21 @@ def overlapping_texts(fig, pad: float = 0.0) -> list[tuple[str, str]]:
         if np.all(np.isfinite(bb.extents)) and bb.width > 0 and bb.height > 0:
             boxes.append((t.get_text(), bb.expanded(1.0, 1.0).padded(-pad)))
     return [(a, b) for (a, ba), (b, bb) in itertools.combinations(boxes, 2) if ba.overlaps(bb)]
+
+
+def watch_saved_figures(monkeypatch) -> list[tuple[str, str, str]]:
+    """Check every figure ``coupling.figures`` saves from now on: returns the list that
+    collects ``(file name, text, text)`` for each overlapping pair (empty when none)."""
+    from pathlib import Path
+
+    from coupling import figures
+
+    bad: list[tuple[str, str, str]] = []
+    save = figures._save
+
+    def check(fig, path):
+        bad.extend((Path(path).name, a, b) for a, b in overlapping_texts(fig))
+        return save(fig, path)
+
+    monkeypatch.setattr(figures, "_save", check)
+    return bad

@@ -462,19 +462,11 @@ def test_contract_with_coupling_output_writers(tmp_path: Path) -> None:
 def test_no_figure_text_overlaps(tmp_path: Path, monkeypatch) -> None:
     """Every figure of analyze(): no two drawn texts (titles, axis and tick labels, legends,
     annotations) overlap (the window marks of kinetic_energy.png once printed on each other)."""
-    from figure_text import overlapping_texts
+    from figure_text import watch_saved_figures
 
-    from coupling import figures
 
     run = make_run_dir(tmp_path / "run")
-    bad: list[tuple[str, str, str]] = []
-    save = figures._save
-
-    def check(fig, path):
-        bad.extend((Path(path).name, a, b) for a, b in overlapping_texts(fig))
-        return save(fig, path)
-
-    monkeypatch.setattr(figures, "_save", check)
+    bad = watch_saved_figures(monkeypatch)
     names = {p.name for p in analysis.analyze(run)}
     assert EXPECTED <= names
     assert not bad, bad

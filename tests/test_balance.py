@@ -7,8 +7,6 @@ surface is offered exactly R(t); for beta = 2 physical and transformed storage a
 column brought to a uniform theta = d has stored d (L^(beta/2) - 0) in z* and d L in z.
 """
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -194,20 +192,13 @@ def test_run_writes_the_balance_and_resumes_it_bit_identically(tmp_path):
 
 
 def test_analyze_draws_the_water_balance_without_overlapping_text(tmp_path, monkeypatch):
-    from figure_text import overlapping_texts
+    from figure_text import watch_saved_figures
 
-    from coupling import analysis, figures, water_balance
+    from coupling import analysis, water_balance
 
     assert _run(tmp_path, "r")["status"] == "completed"
     assert water_balance.section_water_balance in analysis.SECTIONS  # rainslide analyze
-    bad = []
-    save = figures._save
-
-    def check(fig, path):
-        bad.extend((Path(path).name, x, y) for x, y in overlapping_texts(fig))
-        return save(fig, path)
-
-    monkeypatch.setattr(figures, "_save", check)
+    bad = watch_saved_figures(monkeypatch)
     sec = water_balance.section_water_balance(analysis.load_run(tmp_path / "r"), tmp_path)
     assert sec.skipped is None and [p.name for p in sec.figures] == ["water_balance.png",
                                                                    "storm.png"]

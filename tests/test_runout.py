@@ -194,9 +194,9 @@ def _terrain_run_dir(tmp_path):
 
 
 def test_runout_from_run_writes_maps_and_the_analysis_draws_them(tmp_path, monkeypatch):
-    from figure_text import overlapping_texts
+    from figure_text import watch_saved_figures
 
-    from coupling import analysis, figures
+    from coupling import analysis
     from coupling.terrain_output import runout_from_run
 
     d = _terrain_run_dir(tmp_path)
@@ -213,14 +213,7 @@ def test_runout_from_run_writes_maps_and_the_analysis_draws_them(tmp_path, monke
 
     assert "max_speed" in meshio.read(d / "terrain.vtu").point_data
 
-    bad = []
-    save = figures._save
-
-    def check(fig, path):
-        bad.extend(overlapping_texts(fig))
-        return save(fig, path)
-
-    monkeypatch.setattr(figures, "_save", check)
+    bad = watch_saved_figures(monkeypatch)
     names = {p.name for p in analysis.analyze(d)}
     assert "runout_maps.png" in names and not bad, bad
     sec = __import__("json").loads((d / "analysis" / "analysis.json").read_text())

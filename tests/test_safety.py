@@ -82,19 +82,12 @@ def test_factor_of_safety_crosses_one_when_the_particle_triggers(tmp_path):
 
 
 def test_analyze_draws_the_factor_of_safety(tmp_path, monkeypatch):
-    from figure_text import overlapping_texts
+    from figure_text import watch_saved_figures
 
-    from coupling import analysis, figures
+    from coupling import analysis
 
     run(loads_scene(ONE.replace("steps = 600", "steps = 300"), "one.toml"), tmp_path / "r")
-    bad = []
-    save = figures._save
-
-    def check(fig, path):
-        bad.extend(overlapping_texts(fig))
-        return save(fig, path)
-
-    monkeypatch.setattr(figures, "_save", check)
+    bad = watch_saved_figures(monkeypatch)
     names = {p.name for p in analysis.analyze(tmp_path / "r")}
     assert {"factor_of_safety.png", "water_content.png"} <= names and not bad
     report = (tmp_path / "r" / "analysis" / "report.md").read_text()
