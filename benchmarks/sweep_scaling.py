@@ -5,7 +5,9 @@ Two sweeps, each run in every configuration below:
 - ``first-trigger x16``: 16 first-trigger points of the Fig. 19 grid
   (``examples/sweeps/fig19.toml``, slopes 40-70 deg x alpha 1.0-0.7; ~0.4 s a point);
 - ``full-run x8``: 8 coupled runs of Simulation 1 (3000 particles, ``--steps`` DEM steps,
-  default 2000), a Monte-Carlo over ``scene.seed`` 0..7 (the stochastic variations).
+  default 20000: ~20 s a point on one core, so a worker's one-off start-up (Taichi's kernel
+  load, ~5 s) is a small part of a point as in real sweeps of 10^5-step runs), a Monte-Carlo
+  over ``scene.seed`` 0..7 (the stochastic variations).
 
 Configurations, each in a fresh process (Taichi starts once per process, with its thread
 count fixed then; every configuration pays its own kernel compilation):
@@ -27,8 +29,8 @@ start-up, scheduling, transfers, summaries, idle slots at the end). Every config
 first trigger times, triggered fractions and final mean velocities are checked equal, bit
 for bit, to the first's.
 
-    python benchmarks/sweep_scaling.py                # full-run points of 2000 steps
-    python benchmarks/sweep_scaling.py --steps 500    # quicker
+    python benchmarks/sweep_scaling.py                # full-run points of 20000 steps (~10 min)
+    python benchmarks/sweep_scaling.py --steps 2000   # quicker (start-up dominates)
 
 Writes ``benchmarks/results/sweep_scaling.json``. Wall times on a shared machine are noisy:
 the table's last column is the machine's 1-minute load average before and after each
@@ -172,7 +174,7 @@ def _key(p: dict) -> tuple:
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=2000, help="DEM steps of a full-run point")
+    ap.add_argument("--steps", type=int, default=20000, help="DEM steps of a full-run point")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--child-out", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--workers", type=int, default=None, help=argparse.SUPPRESS)
