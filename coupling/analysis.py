@@ -33,6 +33,7 @@ import numpy as np
 from . import analysis_io as aio
 from . import fits
 from .output import atomic_write_bytes
+from .terrain_output import mean_fall_line, read_terrain
 
 log = logging.getLogger(__name__)
 
@@ -922,6 +923,12 @@ def section_mean_velocity(run: RunData, out: Path) -> Section:
     if w.t_failure is None:
         return s.skip("no particle ever triggered: no failure instant")
     t, vx, mu = run.ts["time"], run.ts["mean_vx"], run.ts["mean_mu_D"]
+    c = run.const
+    terrain = read_terrain(run.run_dir)
+    if terrain is not None:  # global frame: along the terrain's mean fall line and its angle
+        e, phi = mean_fall_line(terrain)
+        vx = e[0] * vx + e[1] * run.ts["mean_vy"] + e[2] * run.ts["mean_vz"]
+        c = dict(c, phi=phi)
     i0 = int(np.searchsorted(t, w.t_failure))
     i0 = min(i0, t.size - 1)
     if t.size - i0 < 3:
@@ -936,7 +943,6 @@ def section_mean_velocity(run: RunData, out: Path) -> Section:
     if mu_after.size == 0:
         return s.skip("mean_mu_D is NaN after the failure instant (no mobile particle data)")
     mu_m = float(mu_after.mean())
-    c = run.const
     v0 = float(vx[i0])
     tm = t[i0:] - t[i0]
     try:
@@ -955,6 +961,12 @@ def section_mean_velocity(run: RunData, out: Path) -> Section:
     def pct(r: float) -> str:
         return _fmt(100 * r / scale if scale else float("nan"), ".1f")
 
+    if terrain is not None:
+        s.lines.append(
+            f"On a terrain: v_x is the mean velocity along the terrain's mean fall line "
+            f"(least-squares plane, e = ({e[0]:.3f}, {e[1]:.3f}, {e[2]:.3f})) and phi its "
+            f"slope angle, {math.degrees(phi):.2f} deg."
+        )
     s.lines += [
         f"Failure instant t0 = {_fmt(t[i0])} ({w.failure_rule}); v0 = mean v_x there = {_fmt(v0)}.",
         f"**(1) eq. 19 as printed** against the mean v_x over all particles: <m> = {_fmt(m)} "
@@ -982,7 +994,12 @@ def section_mean_velocity(run: RunData, out: Path) -> Section:
     extra: list[tuple[np.ndarray, np.ndarray, str, str]] = []
     # mean_mu_D_base is NaN throughout when no mobile particle ever touches the base
     cols = [_col(run.ts, k) for k in ("mean_vx_mobile", "mobile_wet_mass", "base_fraction")]
-    if any(v is None for v in cols) or "mean_mu_D_base" not in run.ts or run.n_particles <= 0:
+    if terrain is not None:
+        s.lines.append(
+            "- eqs. 18-19 with the coefficients the particle model applies: skipped on a "
+            "terrain (base_fraction and mean_vx_mobile are recorded in the plane frame only)."
+        )
+    elif any(v is None for v in cols) or "mean_mu_D_base" not in run.ts or run.n_particles <= 0:
         s.lines.append(
             "- eqs. 18-19 with the coefficients the particle model applies: skipped, the run "
             "did not record the columns mean_vx_mobile, mobile_wet_mass, base_fraction, "

@@ -20,6 +20,7 @@ no quad touches it.
 from __future__ import annotations
 
 import logging
+import math
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -97,6 +98,26 @@ def read_terrain(run_dir: str | Path) -> SimpleNamespace | None:
                                cellsize=float(f["cellsize"]), z=np.array(f["z"]),
                                nodata=str(f["nodata"]), scale=float(f["scale"]),
                                xll=float(f["xll"]), yll=float(f["yll"]))
+
+
+def mean_fall_line(terrain: SimpleNamespace) -> tuple[np.ndarray, float]:
+    """The down-slope unit vector and slope angle of the terrain's least-squares mean plane
+    z = a x + b y + c over its data cells: ``e = (-grad / |grad|, -|grad|) / sqrt(1 + |grad|^2)``
+    and ``phi = atan |grad|``; on a planar DEM the fall line and the angle of eq. (19)'s plane.
+    """
+    z = np.asarray(terrain.z, dtype=float)
+    iy, ix = np.nonzero(np.isfinite(z))
+    if iy.size < 3:
+        raise ValueError("terrain.z has fewer than 3 data cells: no mean plane")
+    x = terrain.x0 + ix * terrain.cellsize
+    y = terrain.y0 + iy * terrain.cellsize
+    a, b, _ = np.linalg.lstsq(np.column_stack([x, y, np.ones_like(x)]), z[iy, ix],
+                              rcond=None)[0]
+    grad = math.hypot(a, b)
+    if grad == 0.0:
+        return np.array([1.0, 0.0, 0.0]), 0.0
+    e = np.array([-a / grad, -b / grad, -grad]) / math.sqrt(1.0 + grad * grad)
+    return e, math.atan(grad)
 
 
 def runout_from_run(run_dir: str | Path, v_min: float = 1e-3, write: bool = True):

@@ -235,3 +235,20 @@ def test_hillshade_lights_the_slope_facing_the_sun():
     assert np.all(hillshade(zn, 1.0, azdeg=180.0) > hillshade(zn, 1.0, azdeg=0.0))
     z[1, 1] = np.nan
     assert np.isnan(hillshade(z, 1.0))[1, 1]
+
+
+@pytest.mark.parametrize("azimuth", [0.0, 90.0, 210.0])
+def test_mean_fall_line_of_a_planar_dem_is_its_steepest_descent(azimuth):
+    from types import SimpleNamespace
+
+    from coupling.terrain_output import mean_fall_line
+
+    phi, az = math.radians(35.0), math.radians(azimuth)
+    iy, ix = np.indices((7, 9))
+    x, y = 2.0 + 0.5 * ix, -1.0 + 0.5 * iy
+    z = 10.0 - math.tan(phi) * (x * math.cos(az) + y * math.sin(az))
+    z[0, 0] = np.nan  # NODATA cells take no part in the fit
+    e, angle = mean_fall_line(SimpleNamespace(x0=2.0, y0=-1.0, cellsize=0.5, z=z))
+    assert angle == pytest.approx(phi, rel=1e-12)
+    want = [math.cos(phi) * math.cos(az), math.cos(phi) * math.sin(az), -math.sin(phi)]
+    np.testing.assert_allclose(e, want, atol=1e-12)

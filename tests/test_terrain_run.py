@@ -312,6 +312,19 @@ def test_planar_dem_reproduces_the_plane_frame_and_turns_with_azimuth(tmp_path):
     a0, a1 = m0.arrival_time, np.rot90(m1.arrival_time, 1)
     both = np.isfinite(a0) & np.isfinite(a1)
     assert both.sum() >= 0.9 * max(np.isfinite(a0).sum(), np.isfinite(a1).sum())
+    # analyze's eq. 19 section reads the DEM runs along their fall line at their slope angle:
+    # the plane frame's velocity and model, not the global v_x (half of it at 60 degrees)
+    from coupling.analysis import analyze
+
+    mv = []
+    for d in (tmp_path / "plane", run0, run1):
+        analyze(d)
+        mv.append(json.loads((d / "analysis" / "analysis.json").read_text())
+                  ["sections"]["mean_velocity"])
+    for m in mv[1:]:
+        assert m["constants"]["phi"] == pytest.approx(math.radians(60.0), rel=1e-12)
+        assert m["final_sim"] == pytest.approx(mv[0]["final_sim"], rel=0.1)
+        assert m["final_model"] == pytest.approx(mv[0]["final_model"], rel=0.02)
 
 
 def test_radius_beyond_a_cell_with_nodata_walls_is_refused(tmp_path):
