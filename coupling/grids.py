@@ -26,8 +26,9 @@ terrain's grid.
 
 A grid is in the file's units (metres); :func:`height_field` turns a terrain grid into the
 particles' :class:`dem.terrain.HeightField` in model units (``scale`` metres per model unit).
-GeoTIFF is not read: ``rasterio`` is not installed on this project's machines (convert with
-``gdal_translate -of AAIGrid in.tif out.asc``).
+GeoTIFF (``.tif``, ``.tiff``) is read by :func:`read_geotiff` through ``rasterio``, the
+optional extra ``pip install 'rainslide[geotiff]'``: band 1 of a north-up raster with square
+cells, its nodata value as NaN; :func:`read_grid` picks the reader by the file's ending.
 """
 
 from __future__ import annotations
@@ -42,7 +43,8 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Grid", "GridError", "check_same_grid", "height_field", "read_asc", "write_asc"]
+__all__ = ["Grid", "GridError", "check_same_grid", "height_field", "read_asc", "read_geotiff",
+           "read_grid", "write_asc"]
 
 DEFAULT_NODATA = -9999.0
 """NODATA_value written for NaN cells when the grid has none of its own."""
@@ -227,6 +229,64 @@ def read_asc(path: str | Path) -> Grid:
     log.info("read %s: %d x %d cells of %g, lower-left corner (%g, %g), %d NODATA", name,
              nrows, ncols, cs, xll, yll, int(np.isnan(values).sum()))
     return Grid(values, float(xll), float(yll), float(cs), nodata, source=name)
+
+
+GEOTIFF_SUFFIXES = (".tif", ".tiff")
+
+
+def read_geotiff(path: str | Path) -> Grid:
+    """Read band 1 of a GeoTIFF as a :class:`Grid` (row 0 south, NaN for its nodata value)
+    through ``rasterio`` (the ``geotiff`` extra); refuses, naming the file, a raster that is
+    rotated, not north-up or without square cells, and says how to install rasterio."""
+    path = Path(path)
+    name = str(path)
+    try:
+        import rasterio
+    except ImportError:
+        raise GridError(f"{name}: reading GeoTIFF needs rasterio (pip install "
+                        f"'rainslide[geotiff]'), or convert it: gdal_translate -of AAIGrid "
+                        f"{path.name} {path.stem}.asc") from None
+    try:
+        with rasterio.open(path) as src:
+            values = src.read(1).astype(np.float64)
+            tr, nodata = src.transform, src.nodata
+    except (rasterio.errors.RasterioError, OSError) as err:
+        raise GridError(f"{name}: cannot be read as a GeoTIFF ({err})") from None
+    if tr.b != 0.0 or tr.d != 0.0:
+        raise GridError(f"{name}: a rotated raster (transform {tuple(tr)[:6]}) is not a grid "
+                        "of square cells along x and y")
+    if not (tr.a > 0.0 and tr.e < 0.0):
+        raise GridError(f"{name}: not north-up (pixel size {tr.a:g} x {tr.e:g}; expected a "
+                        "positive width and a negative height)")
+    if not math.isclose(tr.a, -tr.e, rel_tol=1e-9):
+        raise GridError(f"{name}: cells of {tr.a:g} x {-tr.e:g} are not square")
+    nrows = values.shape[0]
+    values = values[::-1].copy()  # row 0 = south
+    if nodata is not None and math.isfinite(nodata):
+        values[values == nodata] = np.nan
+    elif nodata is not None:
+        values[~np.isfinite(values)] = np.nan
+    bad = ~np.isfinite(values) & ~np.isnan(values)
+    if bad.any():
+        iy, ix = (int(v[0]) for v in np.nonzero(bad))
+        raise GridError(f"{name}: row {nrows - iy} (from the north), column {ix + 1}: "
+                        f"{values[iy, ix]!r} is not a finite number")
+    if np.isnan(values).any() and nodata is None:
+        iy, ix = (int(v[0]) for v in np.nonzero(np.isnan(values)))
+        raise GridError(f"{name}: row {nrows - iy} (from the north), column {ix + 1}: NaN, "
+                        "and the file declares no nodata value")
+    xll, yll = float(tr.c), float(tr.f + tr.e * nrows)
+    log.info("read %s: %d x %d cells of %g, lower-left corner (%g, %g), %d NODATA", name,
+             nrows, values.shape[1], tr.a, xll, yll, int(np.isnan(values).sum()))
+    return Grid(values, xll, yll, float(tr.a), None if nodata is None else float(nodata),
+                source=name)
+
+
+def read_grid(path: str | Path) -> Grid:
+    """:func:`read_geotiff` for a ``.tif`` / ``.tiff`` file, else :func:`read_asc`."""
+    if Path(path).suffix.lower() in GEOTIFF_SUFFIXES:
+        return read_geotiff(path)
+    return read_asc(path)
 
 
 def _fmt(v: float) -> str:

@@ -482,7 +482,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                     required=True,
                     doc="the terrain: an ESRI ASCII grid (.asc: ncols, nrows, xllcorner or "
                         "xllcenter, yllcorner or yllcenter, cellsize, NODATA_value; as TRIGRS "
-                        "reads), heights in metres, path relative to the scene file. With "
+                        "reads) or a GeoTIFF (.tif, .tiff: band 1, north-up, square cells; "
+                        "needs the geotiff extra, rasterio), heights in metres, path relative "
+                        "to the scene file. With "
                         "[terrain] the base is this surface in a global frame with vertical "
                         "gravity (dem.slope_deg is not used), the particles fill the soil layer "
                         "of the release area (dem.initial.on_terrain: particles.nx, ny, nz are "
@@ -1620,10 +1622,10 @@ def key_reference() -> str:
         "`\"iterate\"`;",
         "- a container (`dem.container_length`, `dem.container_width`) smaller than the "
         "particle block;",
-        "- with `[terrain]`: a grid that is not a readable ESRI ASCII grid (naming the file, "
-        "line, row and column), a release mask or thickness grid off the terrain's grid, a "
-        "release area with no cells, and a lattice whose particles exceed the memory check "
-        "(named `terrain.release`).",
+        "- with `[terrain]`: a grid that is not a readable ESRI ASCII grid or GeoTIFF "
+        "(naming the file, line, row and column), a release mask or thickness grid off the "
+        "terrain's grid, a release area with no cells, and a lattice whose particles exceed "
+        "the memory check (named `terrain.release`).",
         "",
         "Units are the model's: the particle diameter D = 1, gravity g = 1, particle masses "
         "~0.007 (Table 1).",

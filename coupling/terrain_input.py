@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from .grids import Grid, GridError, check_same_grid, height_field, read_asc
+from .grids import Grid, GridError, check_same_grid, height_field, read_grid
 
 log = logging.getLogger(__name__)
 
@@ -140,9 +140,10 @@ def resolve_path(value: str, source: str) -> Path:
 
 def _read(key: str, value: str, source: str) -> Grid:
     try:
-        return read_asc(resolve_path(value, source))
+        return read_grid(resolve_path(value, source))
     except GridError as err:
-        raise TerrainKeyError(key, value, f"a readable ESRI ASCII grid ({err})") from None
+        raise TerrainKeyError(key, value, f"a readable ESRI ASCII grid or GeoTIFF ({err})"
+                              ) from None
 
 
 def _where(grid: Grid, iy: int, ix: int) -> str:

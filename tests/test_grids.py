@@ -167,3 +167,57 @@ def test_the_shipped_hillslope_grids_are_what_the_script_writes(tmp_path):
         assert (tmp_path / name).read_bytes() == (ex / "hillslope" / name).read_bytes(), name
     rel = read_asc(ex / "hillslope" / "release.asc")
     assert rel.values.sum() == 96  # 12 x 8 m of 1 m cells
+
+
+# ------------------------------------------------------------------------------------------
+# GeoTIFF (the optional geotiff extra: rasterio)
+# ------------------------------------------------------------------------------------------
+def _write_tif(path, values_north_first, transform, nodata=-9999.0):
+    rasterio = pytest.importorskip("rasterio")
+    with rasterio.open(path, "w", driver="GTiff", height=values_north_first.shape[0],
+                       width=values_north_first.shape[1], count=1, dtype="float64",
+                       transform=transform, nodata=nodata) as dst:
+        dst.write(values_north_first, 1)
+    return path
+
+
+def test_geotiff_reads_as_the_same_grid_as_its_ascii_twin(tmp_path):
+    pytest.importorskip("rasterio")
+    from affine import Affine
+
+    from coupling.grids import read_grid
+
+    rng = np.random.default_rng(5)
+    north_first = rng.uniform(100.0, 200.0, (4, 6))
+    north_first[1, 2] = -9999.0
+    # upper-left corner (500000, 4100040), 10 m cells: lower-left corner (500000, 4100000)
+    tif = _write_tif(tmp_path / "dem.tif", north_first,
+                     Affine(10.0, 0.0, 500000.0, 0.0, -10.0, 4100040.0))
+    g = read_grid(tif)
+    want = north_first[::-1].copy()
+    want[want == -9999.0] = np.nan
+    np.testing.assert_array_equal(g.values, want)  # row 0 south, NODATA as NaN
+    assert (g.xll, g.yll, g.cellsize) == (500000.0, 4100000.0, 10.0)
+    twin = read_grid(write_asc(tmp_path / "dem.asc", g))
+    np.testing.assert_array_equal(twin.values, g.values)
+    assert (twin.xll, twin.yll, twin.cellsize) == (g.xll, g.yll, g.cellsize)
+
+
+def test_geotiff_without_square_north_up_cells_is_refused_naming_the_file(tmp_path):
+    pytest.importorskip("rasterio")
+    from affine import Affine
+
+    from coupling.grids import read_geotiff
+
+    v = np.ones((3, 3))
+    cases = {
+        "rect.tif": (Affine(10.0, 0.0, 0.0, 0.0, -5.0, 30.0), "are not square"),
+        "southup.tif": (Affine(10.0, 0.0, 0.0, 0.0, 10.0, 0.0), "not north-up"),
+        "rotated.tif": (Affine(10.0, 1.0, 0.0, 1.0, -10.0, 30.0), "a rotated raster"),
+    }
+    for name, (tr, why) in cases.items():
+        p = _write_tif(tmp_path / name, v, tr)
+        with pytest.raises(GridError, match=rf"{name}: .*{why}"):
+            read_geotiff(p)
+    with pytest.raises(GridError, match=r"nothing\.tif: cannot be read as a GeoTIFF"):
+        read_geotiff(tmp_path / "nothing.tif")

@@ -327,6 +327,24 @@ def test_planar_dem_reproduces_the_plane_frame_and_turns_with_azimuth(tmp_path):
         assert m["final_model"] == pytest.approx(mv[0]["final_model"], rel=0.02)
 
 
+def test_a_geotiff_terrain_resolves_as_its_ascii_twin(tmp_path):
+    pytest.importorskip("rasterio")
+    import rasterio
+    from affine import Affine
+
+    g = _plane_grid()
+    asc = load_scene(_scene(tmp_path, terrain="thickness = 3.0")).dem_config.terrain
+    tr = Affine(g.cellsize, 0.0, g.xll, 0.0, -g.cellsize, g.yll + g.cellsize * g.nrows)
+    with rasterio.open(tmp_path / "terrain.tif", "w", driver="GTiff", height=g.nrows,
+                       width=g.ncols, count=1, dtype="float64", transform=tr) as dst:
+        dst.write(g.values[::-1], 1)
+    p = tmp_path / "scene.toml"
+    p.write_text(p.read_text().replace('file = "terrain.asc"', 'file = "terrain.tif"'))
+    tif = load_scene(p).dem_config.terrain
+    np.testing.assert_array_equal(tif.z, asc.z)
+    assert (tif.x0, tif.y0, tif.cellsize) == (asc.x0, asc.y0, asc.cellsize)
+
+
 def test_radius_beyond_a_cell_with_nodata_walls_is_refused(tmp_path):
     g = _plane_grid()
     v = g.values.copy()
