@@ -327,6 +327,54 @@ def test_planar_dem_reproduces_the_plane_frame_and_turns_with_azimuth(tmp_path):
         assert m["final_model"] == pytest.approx(mv[0]["final_model"], rel=0.02)
 
 
+@needs_on_terrain
+def test_a_terrain_run_resumes_bit_identically(tmp_path):
+    """Ctrl-C at step 1200 and --resume: every file of the straight run, the runout maps and the
+    particles that left the domain (a hole across the run-out) included."""
+    import os
+    import signal
+
+    from coupling.run import run
+
+    nx, ny, nz = 4, 2, 2
+    c, phi = 0.5, math.radians(60.0)
+    rx, ry = int(round(nx * math.cos(phi) / c)), int(round(ny / c))
+    gx, gy = 1 + rx + 2 * nx, ry + 2
+    z = -math.tan(phi) * np.tile((np.arange(gx) - 0.5) * c, (gy, 1))
+    z[:, 0] = z[0, :] = z[-1, :] = np.nan
+    z[1:-1, 2 + rx:] = np.nan  # NODATA holes from one cell below the release area on
+    rel = np.zeros((gy, gx))
+    rel[1:-1, 1:1 + rx] = 1.0
+    write_asc(tmp_path / "terrain.asc", Grid(z, 0.0, 0.0, c))
+    write_asc(tmp_path / "release.asc", Grid(rel, 0.0, 0.0, c))
+    terrain = ('[terrain]\nfile = "terrain.asc"\nrelease = "release.asc"\nnodata = "hole"\n'
+               f"thickness = {nz / math.cos(phi) + 1e-9}\nscale = 1.0\n")
+    text = RUN.format(L=float(nz), particles="", steps=3000, dem="friction = false",
+                      terrain=terrain).replace(
+        "checkpoint_interval = 0", "checkpoint_interval = 300")
+    (tmp_path / "scene.toml").write_text(text)
+    scene = load_scene(tmp_path / "scene.toml")
+
+    def ctrl_c(step, total, info):
+        if step == 1200:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    a = run(scene, tmp_path / "a")
+    s = run(scene, tmp_path / "b", progress=ctrl_c)
+    assert s["status"] == "interrupted" and s["steps"] == 1200
+    b = run(scene, tmp_path / "b", resume=True)
+    assert a["status"] == b["status"] == "completed"
+    assert a["left_domain"] == b["left_domain"] >= 1  # one falls into the holes after t = 1.5
+    for name in ("timeseries.csv", "triggers.csv", "particles.pvd", "terrain.vtu"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+    for f in sorted((tmp_path / "a" / "runout").glob("*.asc")):
+        assert f.read_bytes() == (tmp_path / "b" / "runout" / f.name).read_bytes(), f.name
+    with np.load(tmp_path / "a" / "columns.npz") as ca, \
+            np.load(tmp_path / "b" / "columns.npz") as cb:
+        for k in ca.files:
+            np.testing.assert_array_equal(ca[k], cb[k], err_msg=k)
+
+
 def test_a_geotiff_terrain_resolves_as_its_ascii_twin(tmp_path):
     pytest.importorskip("rasterio")
     import rasterio
