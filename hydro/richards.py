@@ -66,6 +66,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg.lapack import dgtsv
 
+from .balance import closure
 from .problems import Noise
 from .richards_problem import RichardsProblem
 
@@ -244,13 +245,11 @@ class Core:
         """Per column (ncol,) running totals since t = 0 (volume per unit area): ``offered``
         (rain), ``infiltrated`` (through the surface), ``runoff``, ``drained`` (out at the
         bottom), ``source`` (noise), ``storage_change`` and ``closure`` = storage change -
-        (infiltrated - drained + source), with ``closure_relative`` (over the largest term)."""
+        (infiltrated - drained + source), with ``closure_relative`` over the largest term
+        (:func:`hydro.balance.closure`, as for the other backends)."""
         b = {k: self.bal[k].copy() for k in _BALANCE_KEYS if k != "storage0"}
         b["storage_change"] = self._storage() - self.bal["storage0"]
-        b["closure"] = b["storage_change"] - (b["infiltrated"] - b["drained"] + b["source"])
-        scale = np.maximum.reduce([np.abs(b[k]) for k in ("offered", "infiltrated", "drained",
-                                                          "source", "storage_change")])
-        b["closure_relative"] = np.abs(b["closure"]) / np.maximum(scale, 1e-300)
+        b["closure"], b["closure_relative"] = closure(b, b["storage_change"])
         return b
 
     def stats(self) -> dict[str, Any]:
