@@ -164,10 +164,18 @@ def hydrology(problem, k: np.ndarray, h: dict, noise=None,
     ``iteration``, ``max_iter``, ``dt_min`` for richards), ``k`` the eq. (8) multipliers (one
     column each), ``t_end`` the last time the run asks for. Any backend steps here: the
     fractional eq. (1) with caputo-abm carries its memory in the stepper's state like the
-    others; richards sub-steps adaptively inside each step of ``h["dt"]``.
+    others (sized for any run length up to the scene's limit, ``horizon`` of
+    :func:`hydro.caputo.make_core`, so that a resume with more steps is bit-identical);
+    richards sub-steps adaptively inside each step of ``h["dt"]``.
     """
     options = richards_options(h) if h["method"] == "richards" else \
         {"corrector": h["corrector"]} if h["method"] == "abm" else {}
+    if h["method"] == "caputo-abm" and t_end is not None:
+        # the memory kernel and step table for the longest run the scene allows, not this
+        # run's end: a checkpoint resumed with more steps then repeats the straight run's bits
+        from hydro.grid import MAX_STEPS
+
+        options["horizon"] = max(float(t_end), MAX_STEPS * float(h["dt"]))
     k = np.asarray(k, dtype=float)
     return hydro.Stepper(h["method"], problem, ncol=k.size, nz=h["nz"], dt=h["dt"], k=k,
                          noise=noise, t_end=t_end, **options)

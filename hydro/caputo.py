@@ -639,18 +639,37 @@ class Core:
         }
 
 
+def plan_steps(problem: FractionalProblem, dt: float, horizon: float) -> np.ndarray:
+    """The steps of the nominal lattice that fix a core's step table and SOE range when it is
+    built for a ``horizon`` rather than a run's ``t_end``: :func:`hydro.grid.make_grid`'s
+    steps up to two steps past the end of the rain (the moved node and its neighbours; four
+    nominal steps when the rain does not end before the horizon). They depend on the problem
+    and ``dt`` only, so a run of any length up to the horizon (one resumed with more steps)
+    does the same arithmetic as the straight run, step for step."""
+    rd = float(problem.rain_duration)
+    n = math.ceil(rd / dt - 1e-9) + 2 if math.isfinite(rd) and rd < horizon else 4
+    return np.diff(make_grid(problem, n * float(dt), 2, float(dt)).tstar)
+
+
 def make_core(problem: FractionalProblem, zstar: np.ndarray, z: np.ndarray, noises=None, *,
               dt: float, t_end: float | None = None, history: str = "fast", tol: float = 1e-10,
+              horizon: float | None = None,
               _source: Callable[[np.ndarray, float], np.ndarray] | None = None) -> Core:
     """The stepping core of eq. (1) on the nodes ``zstar`` (= ``z``), see :mod:`hydro.stepper`.
 
     ``dt`` the nominal step and ``t_end`` the last time a run will ask for: together they give
     the nominal lattice (:func:`hydro.grid.make_grid`) that fixes the step values and the SOE
     range; ``t_end`` is required for ``history="fast"`` with alpha < 1 (a step ending past it
-    is refused). ``noises`` must be None (eq. (1) has no noise). ``history``: "fast"
-    (sum-of-exponentials memory, O(1) per step, relative kernel error ``tol``) or "direct"
-    (exact O(N^2) memory, for checking). ``_source(z, t)`` adds a source term to the right-hand
-    side (tests only: manufactured solutions; ``hydro.solve(..., _source=f)`` passes it).
+    is refused). ``horizon`` (>= t_end) instead sizes the SOE range on [delta, horizon] and
+    takes the step values from :func:`plan_steps`: nothing of the core then depends on
+    ``t_end``, so a run continued to a later end (a checkpoint resumed with more steps) is
+    bit-identical to one run straight to it (the coupled runs pass the longest run a scene
+    allows; a wider SOE range costs a few more modes: 208 instead of 104 for [5e-4, 1e6]
+    instead of [5e-4, 1.5] at tol 1e-10). ``noises`` must be None (eq. (1) has no noise).
+    ``history``: "fast" (sum-of-exponentials memory, O(1) per step, relative kernel error
+    ``tol``) or "direct" (exact O(N^2) memory, for checking). ``_source(z, t)`` adds a source
+    term to the right-hand side (tests only: manufactured solutions; ``hydro.solve(...,
+    _source=f)`` passes it).
     """
     why = applies(problem)
     if why is not None:
@@ -671,7 +690,13 @@ def make_core(problem: FractionalProblem, zstar: np.ndarray, z: np.ndarray, nois
         raise ValueError(f"zstar with shape {zstar.shape} is invalid: zstar and z must be "
                          "(nz+1,) nodes with nz >= 2")
     nz = zstar.size - 1
-    if t_end is not None:
+    if horizon is not None:
+        if not _is_positive(horizon) or (t_end is not None and horizon < t_end):
+            raise ValueError(f"horizon={horizon!r} is invalid: horizon must be a finite number "
+                             f">= t_end={t_end!r}")
+        plan = plan_steps(problem, float(dt), float(horizon))
+        t_end = float(horizon)
+    elif t_end is not None:
         plan = np.diff(make_grid(problem, float(t_end), 2, float(dt)).tstar)
     else:
         plan = None

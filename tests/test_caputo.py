@@ -581,3 +581,31 @@ def test_make_core_refusals():
         _drive(c, np.arange(1, 201) * 1e-2)
         assert c.stats()["history_size"] == (200 * 10 if hist == "direct" else 0)
     assert caputo.BATCHED is True
+
+
+def test_horizon_makes_the_core_independent_of_t_end():
+    # Built for a horizon, a core does the same arithmetic whatever t_end says: the 0.05 run
+    # continued from its state to 0.1 equals the 0.1 run bit for bit (what a resumed coupled
+    # run with more steps needs), and both stay within the SOE tolerance of the direct history.
+    pb = FractionalProblem(L=1.0, D=0.5, alpha=0.6, beta=1.7, a=1.0, d=0.2, d_rate=0.5,
+                           rain_duration=0.0437)
+    times = np.arange(1, 11) * 0.01
+    kw = dict(ncol=2, nz=24, dt=1e-3, k=np.array([0.5, 2.0]), horizon=50.0)
+    long = hydro.Stepper("caputo-abm", pb, t_end=0.1, **kw)
+    prof = []
+    for t in times:
+        long.advance(t)
+        prof.append(long.theta)
+    short = hydro.Stepper("caputo-abm", pb, t_end=0.05, **kw)
+    short.advance(0.05)
+    more = hydro.Stepper("caputo-abm", pb, t_end=0.1, **kw)
+    more.load_state(short.state())
+    for i, t in enumerate(times[5:], start=5):
+        more.advance(t)
+        np.testing.assert_array_equal(more.theta, prof[i])
+    direct = hydro.solve(pb, 0.1, method="caputo-abm", nz=24, dt=1e-3, t_eval=times,
+                         history="direct")
+    np.testing.assert_allclose(np.array(prof)[:, 1] / 2.0, direct.theta, rtol=1e-8, atol=1e-12)
+    with pytest.raises(ValueError, match="horizon"):
+        caputo.make_core(pb, np.linspace(0, 1, 9), np.linspace(0, 1, 9), None, dt=1e-3,
+                         t_end=1.0, horizon=0.5)

@@ -409,3 +409,26 @@ def test_trigger_clock_independent_of_exchange_interval(tmp_path):
         times[e] = run(loads_scene(text, "e.toml"), tmp_path / f"e{e}")["first_trigger_time"]
     assert times[1] is not None
     assert abs(times[10] - times[1]) <= 1e-3 + 1e-12
+
+
+FRACTIONAL = {"hydro.equation": "fractional", "hydro.beta": 1.8, "hydro.alpha": 0.8,
+              "hydro.method": "caputo-abm"}
+
+
+def test_fractional_run_extended_with_more_steps_equals_the_straight_run(tmp_path):
+    """caputo-abm's memory (its SOE modes and step table) is sized for the longest run the
+    scene allows, not for this run's end: a coupled and a hydrology-only fractional run
+    resumed with more steps write the straight run's bytes (the memory's size used to follow
+    the run length, and the resume was refused: soe_Z shape=(96, 50), expected (104, 50))."""
+    scene = loads_scene(tiny(), "tiny.toml").with_overrides(FRACTIONAL)
+    assert run(scene, tmp_path / "straight")["status"] == "completed"
+    assert run(scene.with_steps(120), tmp_path / "short")["status"] == "completed"
+    s = run(scene, tmp_path / "short", resume=True)
+    assert s["status"] == "completed" and s["steps"] == 300
+    for name in ("timeseries.csv", "triggers.csv", "columns.npz", "particles.pvd"):
+        _files_equal(tmp_path / "straight", tmp_path / "short", name)
+    hyd = loads_scene(FRACTIONAL_HYDRO, "frac.toml")
+    assert run(hyd, tmp_path / "h-straight")["status"] == "completed"
+    assert run(hyd.with_steps(37), tmp_path / "h-short")["status"] == "completed"
+    assert run(hyd, tmp_path / "h-short", resume=True)["status"] == "completed"
+    _files_equal(tmp_path / "h-straight", tmp_path / "h-short", "columns.npz")
