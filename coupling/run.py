@@ -68,15 +68,34 @@ RESUMABLE_HYDRO_KEYS = ("iteration", "max_iter", "dt_min")
 
 
 class _QuietFileHandler(logging.FileHandler):
-    """A log file that stays silent when the disk is full (the run reports that itself)."""
+    """A log file that stays silent when the disk is full (the run reports that itself).
+
+    With ``hold`` it keeps the records in memory (the file not even opened) until
+    :meth:`write_held`: a ``--resume`` writes nothing into the run directory before the
+    checkpoint has been checked against the scene; a refused one leaves no trace."""
+
+    def __init__(self, path: Path, hold: bool = False):
+        super().__init__(path, mode="a", delay=True)
+        self.held: list[logging.LogRecord] | None = [] if hold else None
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if self.held is not None:
+            self.held.append(record)
+        else:
+            super().emit(record)
+
+    def write_held(self) -> None:
+        held, self.held = self.held, None
+        for record in held or ():
+            super().emit(record)
 
     def handleError(self, record: logging.LogRecord) -> None:  # noqa: N802 - logging's name
         pass
 
 
 @contextlib.contextmanager
-def _log_to(path: Path):
-    handler = _QuietFileHandler(path, mode="a")
+def _log_to(path: Path, hold: bool = False):
+    handler = _QuietFileHandler(path, hold=hold)
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     handler.setLevel(logging.INFO)
     root = logging.getLogger()
@@ -85,7 +104,7 @@ def _log_to(path: Path):
         root.setLevel(logging.INFO)
     root.addHandler(handler)
     try:
-        yield
+        yield handler
     finally:
         root.removeHandler(handler)
         root.setLevel(old)
@@ -151,7 +170,7 @@ class Run:
     def execute(self) -> dict:
         """Run to the end (or interruption / divergence / a failed write); returns the summary
         dict. Raises :class:`RunDirError` when the run directory cannot be used as asked."""
-        rundir.check_out_dir(self.out)
+        rundir.check_out_dir(self.out, create=not self.resume)
         with rundir.RunDirLock(self.out, "run"):
             self._checkpoint_found = None
             if self.resume:
@@ -160,6 +179,7 @@ class Run:
                 except output.CheckpointError as err:
                     raise RunDirError(f"out={str(self.out)!r} is invalid for --resume: "
                                       f"{err}") from err
+                self._check_resume_scene()  # before anything is written
             rundir.prepare(self.out, overwrite=self.overwrite, resume=self.resume)
             reserve = rundir.SpaceReserve(self.out)
             reserve.take()
@@ -169,7 +189,7 @@ class Run:
                 reserve.release()
 
     def _execute_locked(self, reserve: rundir.SpaceReserve) -> dict:
-        with _log_to(self.out / "run.log"):
+        with _log_to(self.out / "run.log", hold=self.resume) as self._log:
             log.info("%s scene %r (%s) into %s", "resuming" if self.resume else "starting",
                      self.scene.name, self.scene.mode, self.out)
             t0 = time.perf_counter()
@@ -520,33 +540,50 @@ class Run:
         output.write_triggers(self.out / "triggers.csv", np.asarray(self.sim.trigger_times),
                               self.positions0, self.radii, self.masses)
 
-    def _restore(self, hyd: Stepper, ts: output.TimeSeries | None) -> None:
-        path, (dem_state, hyd_state, meta), skipped = self._checkpoint_found
-        self.resumed_from = {"checkpoint": path.name, "skipped": skipped}
-        if meta["scene"] != output._json_safe(self._scene_key()):
+    def _check_resume_scene(self) -> None:
+        """Refuse a resume whose scene differs from the checkpoint's (only the step count may
+        change) or whose checkpoint lies past the end: before any file is touched."""
+        path, (_dem, _hyd, meta), _skipped = self._checkpoint_found
+        if meta.get("scene") != output._json_safe(self._scene_key()):
             raise RunDirError(f"scene={self.scene.source!r} is invalid for --resume: it differs "
                               f"from the scene of the run in {str(self.out)!r} (only the step "
                               "count may change)")
-        self.step = int(meta["step"])
-        if self.step > self.total:
+        if int(meta["step"]) > self.total:
             raise RunDirError(f"steps={self.total} is invalid for --resume: the checkpoint is "
-                              f"at step {self.step}")
+                              f"at step {int(meta['step'])}")
+
+    def _load_checkpoint(self, hyd: Stepper) -> None:
+        """Load the checkpoint found into the built particles and columns (their shapes are
+        checked: a checkpoint that does not fit is refused naming it) and the run's counters.
+        Writes nothing; :meth:`_restore_outputs` then cuts the outputs back to its step."""
+        path, (dem_state, hyd_state, meta), skipped = self._checkpoint_found
+        self._check_resume_scene()
+        try:
+            if self.sim is not None and dem_state is not None:
+                # the DEM state holds theta(t_k), its rate and t_k; the hydrology is at t_{k+1}
+                self.sim.load_state(dem_state)
+            hyd.load_state(hyd_state)
+        except (ValueError, KeyError, TypeError) as err:
+            raise RunDirError(f"out={str(self.out)!r} is invalid for --resume: checkpoint "
+                              f"{path.name} does not fit this scene ({err})") from None
+        self.resumed_from = {"checkpoint": path.name, "skipped": skipped}
+        self.step = int(meta["step"])
         self.wall_before = float(meta["wall_time"])
         self.first_trigger_time = meta.get("first_trigger_time")
         sn = self.res["output"]["snapshot_interval"]
         self.snapshots = [s for s in meta["snapshots"]
                           if s <= self.step and sn and (s % sn == 0 or s == self.total)]
         if self.sim is not None and dem_state is not None:
-            # the DEM state holds theta(t_k), its rate and t_k; the hydrology is at t_{k+1}
-            self.sim.load_state(dem_state)
             self.theta_p = np.asarray(meta["arrays"]["theta_p"], dtype=float)
-        hyd.load_state(hyd_state)
-        if ts is not None:
-            ts.truncate_after(self.step, self.res["output"]["timeseries_every"], self.total)
-        self._prune_snapshots()
         log.info("resumed from %s (step %d)%s", path.name, self.step,
                  f"; skipped {len(skipped)} newer, invalid: " + "; ".join(skipped)
                  if skipped else "")
+        self._log.write_held()  # the checkpoint fits: the run directory may be written now
+
+    def _restore_outputs(self, ts: output.TimeSeries | None) -> None:
+        if ts is not None:
+            ts.truncate_after(self.step, self.res["output"]["timeseries_every"], self.total)
+        self._prune_snapshots()
 
     def _prune_snapshots(self) -> None:
         d = self.out / "snapshots"
@@ -601,20 +638,22 @@ class Run:
             else None
         self.rec = self._columns_recorder(ncol, self.hyd.z.size)
         if self.resume:
-            self._restore(self.hyd, self.ts)
+            self._restore_outputs(self.ts)
         else:
             output.write_summary(self.out / "summary.json", self._summary())
 
     # --------------------------------------------------------------------------------------
     def _run_coupled(self) -> None:
         self._build_particles()
-        self._write_terrain()
         o = self.res["output"]
         E = self.res["coupling"]["exchange_interval"]
         TS, SN, CK = o["timeseries_every"], o["snapshot_interval"], o["checkpoint_interval"]
         self.hyd = self._build_hydrology(self.nxy[0] * self.nxy[1], self._last_node_time())
         self.pmap = self._map(self.hyd)
         self.column_xy = self.pmap.centres
+        if self.resume:  # everything checked before the first file is written
+            self._load_checkpoint(self.hyd)
+        self._write_terrain()
         self._open_outputs(self.nxy[0] * self.nxy[1])
         snap = ev.Snapshot(SN, at_end=True) if "snapshots" in self.write and SN else None
         ckpt = ev.Checkpoint(CK, at_start=True)
@@ -674,6 +713,8 @@ class Run:
         cy = np.arange(ny) + 0.5
         xy = np.stack(np.meshgrid(cx, cy, indexing="ij"), axis=-1).reshape(-1, 2)
         self.write.discard("timeseries")
+        if self.resume:
+            self._load_checkpoint(self.hyd)
         self._open_outputs(nx * ny)
         events = [ev.Columns(self.rec.every) if self.rec is not None else None,
                   ev.FiniteWater(1), ev.Checkpoint(CK, at_start=True), ev.Progress(1)]
@@ -714,6 +755,7 @@ class Run:
         self.hyd = self._build_hydrology(self.nxy[0] * self.nxy[1], self._last_node_time())
         self.pmap = self._map(self.hyd)
         self.resume = False  # nothing to resume: a first-trigger run keeps no checkpoints
+        self._log.write_held()
         self._open_outputs(self.nxy[0] * self.nxy[1])
         self.theta_p = np.zeros(self.n)
         self.failing = np.zeros(self.n, dtype=bool)

@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import fnmatch
 import logging
@@ -112,11 +113,15 @@ def _content(out_dir: Path) -> list[Path]:
     return [p for p in out_dir.iterdir() if p.name not in (LOCK_NAME, RESERVE_NAME)]
 
 
-def check_out_dir(out_dir: Path) -> Path:
-    """``out_dir`` must be a directory or not exist yet; create it (and its parents)."""
+def check_out_dir(out_dir: Path, create: bool = True) -> Path:
+    """``out_dir`` must be a directory or not exist yet; create it (and its parents). With
+    ``create=False`` (``--resume``) it must exist."""
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise RunDirError(f"out={str(out_dir)!r} is invalid: it exists and is not a directory")
+    if not create and not out_dir.is_dir():
+        raise RunDirError(f"out={str(out_dir)!r} is invalid for --resume: no such directory "
+                          "(nothing to continue)")
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -182,6 +187,8 @@ class RunDirLock:
 
     def __exit__(self, *exc) -> bool:
         if self._fd is not None:
+            with contextlib.suppress(OSError):  # a released lock holds no pid: a refused run
+                os.ftruncate(self._fd, 0)  # leaves the file as it found it
             os.close(self._fd)  # closing the descriptor releases the flock
             self._fd = None
         return False

@@ -54,7 +54,7 @@ def _no_partial_files(out):
     for p in out.rglob("*"):
         if p.is_file():
             assert ".tmp" not in p.name, p
-            assert p.stat().st_size > 0, p
+            assert p.stat().st_size > 0 or p.name == rundir.LOCK_NAME, p  # (a pid while held)
 
 
 # ------------------------------------------------------------------------------------------
@@ -107,6 +107,52 @@ def test_overwrite_refuses_a_link_out(tmp_path, scene, reference):
     with pytest.raises(RunDirError, match="'snapshots'"):
         run(scene, out, overwrite=True)
     assert (outside / "keep.txt").exists()
+
+
+# ------------------------------------------------------------------------------------------
+# --resume checks everything before it writes
+# ------------------------------------------------------------------------------------------
+def _tree(d):
+    """{relative path: bytes} of every file below d (the lock file included)."""
+    return {p.relative_to(d).as_posix(): p.read_bytes() for p in sorted(d.rglob("*"))
+            if p.is_file()}
+
+
+def _wrong_shape_checkpoint(out):
+    """The newest checkpoint with its DEM positions cut to one particle (checksum renewed)."""
+    path = output.list_checkpoints(out)[-1]
+    dem_state, hyd_state, meta = output.load_checkpoint(path)
+    dem_state["positions"] = dem_state["positions"][:1]
+    arrays = meta.pop("arrays")
+    output.save_checkpoint(out, meta["step"], dem_state, hyd_state, meta, arrays=arrays)
+
+
+@pytest.mark.parametrize("how", ["another rain", "another scene", "wrong shapes"])
+def test_a_refused_resume_leaves_the_directory_byte_identical(tmp_path, reference, scene_toml,
+                                                             how, capsys):
+    out = tmp_path / "run"
+    shutil.copytree(reference, out)
+    args = ["run", str(scene_toml), "--out", str(out), "-q", "--resume"]
+    if how == "another rain":
+        args += ["--set", "rain.a=2.0"]
+    elif how == "another scene":
+        scene_toml.write_text(tiny(**{"nx = 4": "nx = 5"}))
+    else:
+        _wrong_shape_checkpoint(out)
+    before = _tree(out)
+    assert main(args) == EXIT_USAGE
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert ("does not fit this scene" if how == "wrong shapes" else "differs from the scene") \
+        in err
+    assert _tree(out) == before
+
+
+def test_resume_of_a_missing_directory_creates_nothing(tmp_path, scene_toml, capsys):
+    out = tmp_path / "nothing" / "here"
+    assert main(["run", str(scene_toml), "--out", str(out), "-q", "--resume"]) == EXIT_USAGE
+    assert "no such directory" in capsys.readouterr().err
+    assert not (tmp_path / "nothing").exists()
 
 
 # ------------------------------------------------------------------------------------------

@@ -360,6 +360,24 @@ def test_a_terrain_run_resumes_bit_identically(tmp_path):
             os.kill(os.getpid(), signal.SIGINT)
 
     a = run(scene, tmp_path / "a")
+    # a refused --resume (another rain, another scene) touches nothing: terrain.vtu keeps its
+    # runout fields, no scratch file or log line appears (it used to rewrite terrain.vtu first)
+    from coupling.run import RunDirError
+    from coupling.scene import loads_scene
+
+    def tree(d):
+        return {p.relative_to(d).as_posix(): p.read_bytes() for p in sorted(d.rglob("*"))
+                if p.is_file()}
+
+    before = tree(tmp_path / "a")
+    assert "runout/final_thickness.asc" in before
+    with pytest.raises(RunDirError, match="differs from the scene"):
+        run(scene.with_overrides({"rain.a": 2.0}), tmp_path / "a", resume=True)
+    plane = RUN.format(L=2.0, particles="nx = 3\nny = 2\nnz = 2", steps=3000, dem="",
+                       terrain="")
+    with pytest.raises(RunDirError, match="differs from the scene"):
+        run(loads_scene(plane, "plane.toml"), tmp_path / "a", resume=True)
+    assert tree(tmp_path / "a") == before
     s = run(scene, tmp_path / "b", progress=ctrl_c)
     assert s["status"] == "interrupted" and s["steps"] == 1200
     b = run(scene, tmp_path / "b", resume=True)
