@@ -18,6 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 
+from . import rundir  # noqa: E402
 from .fits import GaussianFit, LineFit, PowerLawLSQ, PowerLawML, log_histogram  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -33,6 +34,7 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI, bbox_inches="tight")
     plt.close(fig)
+    rundir.note_written(path)
     log.info("wrote %s", path)
     return path
 

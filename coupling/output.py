@@ -39,6 +39,8 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from . import rundir
+
 log = logging.getLogger(__name__)
 
 TIMESERIES_COLUMNS = ["step", "time", "mean_ke", "mean_vx", "mean_vy", "mean_vz", "n_mobile",
@@ -86,6 +88,7 @@ def atomic_path(path: Path) -> Iterator[Path]:
             raise _named(err, path) from err
         raise
     _fsync_dir(path.parent)
+    rundir.note_written(path)
 
 
 def _named(err: OSError, path: Path) -> OSError:
@@ -255,6 +258,7 @@ class ColumnsRecorder:
             self._mm[:n] = old[:n]
             del old
         os.replace(new, self.path)
+        rundir.note_written(self.path)
         self.steps: list[int] = []
 
     def due(self, step: int) -> bool:
@@ -338,6 +342,7 @@ def write_columns_xdmf(path: Path, z: np.ndarray, t: np.ndarray, theta: np.ndarr
         with open(tmp_h5, "rb") as f:
             os.fsync(f.fileno())
         os.replace(tmp_h5, h5)
+        rundir.note_written(h5)
         _atomic_write_text(path, text)
     finally:
         os.chdir(cwd)

@@ -89,6 +89,11 @@ class _QuietFileHandler(logging.FileHandler):
         for record in held or ():
             super().emit(record)
 
+    def _open(self):
+        stream = super()._open()
+        rundir.note_written(Path(self.baseFilename))
+        return stream
+
     def handleError(self, record: logging.LogRecord) -> None:  # noqa: N802 - logging's name
         pass
 

@@ -1,9 +1,12 @@
 """The run directory as a place that never loses data: what a run owns, a lock, a space reserve.
 
 * **Ownership.** A run (and ``rainslide analyze``) writes only the files matched by
-  :data:`OWN_FILES`. ``--overwrite`` removes those and nothing else; a directory holding any
-  other file is refused, naming the first foreign file, so a typo in ``--out`` cannot wipe a
-  user's folder.
+  :data:`OWN_FILES`, and notes each in the directory's manifest (:data:`MANIFEST_NAME`: one
+  line per write, its path, size and modification time) as it writes it. ``--overwrite``
+  removes only files the manifest holds as they were written; a directory holding any other
+  file (one no run writes, or one of a run's names that this tool did not write or that was
+  edited since: a hand-made ``analysis/my_figure.png``, a hand-edited ``analysis/report.md``)
+  is refused, naming the first such file, so a typo in ``--out`` cannot wipe a user's work.
 * **Lock.** :class:`RunDirLock` takes an exclusive ``flock`` on ``DIR/.rainslide.lock`` for the
   life of a run (and of ``analyze`` writing into it); a second process is refused with the
   holder's pid. The kernel drops the lock when its process dies, so ``kill -9`` leaves no stale
@@ -27,12 +30,13 @@ log = logging.getLogger(__name__)
 
 LOCK_NAME = ".rainslide.lock"
 RESERVE_NAME = ".rainslide.reserve"
+MANIFEST_NAME = ".rainslide.manifest"
 RESERVE_BYTES = 1 << 16  # room for summary.json (a few KB) and the last log lines
 
 #: Glob patterns (relative to the run directory, ``/`` separated, ``*`` within one name) of
 #: every file a run or ``rainslide analyze`` writes.
 _WRITTEN = (
-    LOCK_NAME, RESERVE_NAME,
+    LOCK_NAME, RESERVE_NAME, MANIFEST_NAME,
     "summary.json", "run.log", "timeseries.csv", "triggers.csv", "particles.pvd",
     "columns.npz", "columns.xdmf", "columns.h5", "columns.scratch.npy",
     "columns.balance.scratch.npy",  # the water balance per frame (coupling.water_balance)
@@ -73,6 +77,70 @@ def is_own(rel: str) -> bool:
     return any(_match(rel, pat) for pat in OWN_FILES)
 
 
+# ------------------------------------------------------------------------------------------
+# the manifest: what this tool wrote
+# ------------------------------------------------------------------------------------------
+#: Run directories locked by this process (innermost last): where :func:`note_written` records.
+_ACTIVE: list[Path] = []
+#: Files a run rewrites in place as it goes (memory-mapped scratch, the appended log): the
+#: manifest holds their names only.
+_MUTABLE = ("run.log", "columns.scratch.npy", "columns.balance.scratch.npy")
+_INTERNAL = (LOCK_NAME, RESERVE_NAME, MANIFEST_NAME)
+
+
+def note_written(path: Path) -> None:
+    """Record in the manifest of the run directory this process holds locked (the innermost
+    one containing ``path``) that ``path`` was just written by this tool, with its size and
+    modification time. A file outside every locked run directory is not recorded."""
+    path = Path(path).absolute()
+    for root in reversed(_ACTIVE):
+        try:
+            rel = path.relative_to(root).as_posix()
+        except ValueError:
+            continue
+        if rel in _INTERNAL:
+            return
+        st = os.stat(path)
+        stamp = "-\t-" if rel in _MUTABLE else f"{st.st_size}\t{st.st_mtime_ns}"
+        with open(root / MANIFEST_NAME, "a", encoding="utf-8") as f:
+            f.write(f"{rel}\t{stamp}\n")
+        return
+
+
+def read_manifest(out_dir: Path) -> dict[str, tuple[str, str]]:
+    """{relative path: (size, mtime_ns)} of the manifest's last record of each file (``-``
+    for files rewritten in place); a torn last line (``kill -9``) is ignored."""
+    try:
+        text = (Path(out_dir) / MANIFEST_NAME).read_text(encoding="utf-8", errors="replace")
+    except FileNotFoundError:
+        return {}
+    held: dict[str, tuple[str, str]] = {}
+    for line in text.splitlines():
+        parts = line.split("\t")
+        if len(parts) == 3:
+            held[parts[0]] = (parts[1], parts[2])
+    return held
+
+
+def unwritten_files(out_dir: Path) -> list[str]:
+    """Files under ``out_dir`` with a run's names that the manifest does not hold as they
+    are now (written by someone else, or changed since this tool wrote them), sorted."""
+    out_dir = Path(out_dir)
+    held = read_manifest(out_dir)
+    bad = []
+    for rel, plain in _entries(out_dir):
+        if not plain or not is_own(rel) or rel in _INTERNAL:
+            continue
+        rec = held.get(rel)
+        if rec is None:
+            bad.append(rel)
+        elif rec != ("-", "-"):
+            st = os.stat(out_dir / rel)
+            if rec != (str(st.st_size), str(st.st_mtime_ns)):
+                bad.append(rel)
+    return sorted(bad)
+
+
 def _entries(out_dir: Path):
     """(relative path, is a plain file) of every file, link and empty directory below."""
     for root, dirs, files in os.walk(out_dir):  # never descends into linked directories
@@ -101,7 +169,7 @@ def clear_run_files(out_dir: Path) -> int:
     for rel, plain in list(_entries(out_dir)):
         if plain and is_own(rel) and rel not in (LOCK_NAME, RESERVE_NAME):
             (out_dir / rel).unlink()
-            n += 1
+            n += rel != MANIFEST_NAME
     for d in OWN_DIRS:
         p = out_dir / d
         if p.is_dir() and not p.is_symlink() and not any(p.iterdir()):
@@ -150,6 +218,12 @@ def prepare(out_dir: Path, *, overwrite: bool = False, resume: bool = False) -> 
         raise RunDirError(f"out={str(out_dir)!r} is invalid for --overwrite: it holds files no "
                           f"run writes ({len(foreign)}, the first: {foreign[0]!r}); refusing to "
                           "touch it - choose another --out or move them away")
+    changed = unwritten_files(out_dir)
+    if changed:
+        raise RunDirError(f"out={str(out_dir)!r} is invalid for --overwrite: it holds files "
+                          f"this tool did not write or that were changed since "
+                          f"({len(changed)}, the first: {changed[0]!r}); refusing to touch "
+                          "it - choose another --out or move them away")
     n = clear_run_files(out_dir)
     log.info("--overwrite: removed %d files of the previous run in %s", n, out_dir)
 
@@ -183,6 +257,7 @@ class RunDirLock:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()} {self.what}\n".encode(), 0)
         self._fd = fd
+        _ACTIVE.append(self.path.parent.absolute())
         return self
 
     def __exit__(self, *exc) -> bool:
@@ -191,6 +266,7 @@ class RunDirLock:
                 os.ftruncate(self._fd, 0)  # leaves the file as it found it
             os.close(self._fd)  # closing the descriptor releases the flock
             self._fd = None
+            _ACTIVE.remove(self.path.parent.absolute())
         return False
 
 

@@ -100,6 +100,7 @@ class BalanceColumnsRecorder(output.ColumnsRecorder):
             self._bm[:n] = old[:n]
         del old
         new.replace(self.bpath)
+        output.rundir.note_written(self.bpath)
 
     def record(self, step: int, theta_cols: np.ndarray) -> None:
         super().record(step, theta_cols)

@@ -78,14 +78,52 @@ def test_overwrite_keeps_foreign_files_and_names_the_first(tmp_path, scene, mark
 def test_overwrite_replaces_a_previous_run_completely(tmp_path, scene, reference):
     out = tmp_path / "again"
     shutil.copytree(reference, out)
-    (out / "snapshots" / "particles_999999.vtu").write_text("stale")  # a longer old run's
-    (out / "analysis").mkdir()
-    (out / "analysis" / "report.md").write_text("old report")
+    with rundir.RunDirLock(out):  # files an older, longer run of this tool wrote
+        (out / "snapshots" / "particles_999999.vtu").write_text("stale")
+        (out / "analysis").mkdir()
+        output.atomic_write_bytes(out / "analysis" / "report.md", b"old report")
+        rundir.note_written(out / "snapshots" / "particles_999999.vtu")
     s = run(scene, out, overwrite=True)
     assert s["status"] == "completed"
     assert not (out / "snapshots" / "particles_999999.vtu").exists()
     assert not (out / "analysis").exists()
     _same_as_reference(reference, out)
+
+
+@pytest.mark.parametrize("user_file", ["analysis/my_figure.png", "analysis/report.md",
+                                       "runout/my_dem.asc", "snapshots/particles_user.vtu",
+                                       "checkpoints/step_000000007.npz"])
+def test_overwrite_refuses_user_files_with_a_runs_names(tmp_path, scene_toml, reference,
+                                                         user_file, capsys):
+    """--overwrite deletes only what the manifest says this tool wrote: a file of the user's
+    under one of a run's names (or a run's file edited by hand) is refused, naming it, and
+    nothing at all is removed."""
+    out = tmp_path / "mine"
+    shutil.copytree(reference, out)
+    (out / user_file).parent.mkdir(parents=True, exist_ok=True)
+    (out / user_file).write_text("the user's own")
+    before = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*")
+              if p.is_file()}
+    assert main(["run", str(scene_toml), "--out", str(out), "-q", "--overwrite"]) \
+        == EXIT_USAGE
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and f"the first: {user_file!r}" in err, err
+    after = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*")
+             if p.is_file() and p.name != rundir.LOCK_NAME}
+    assert after == {k: v for k, v in before.items() if k != rundir.LOCK_NAME}
+
+
+def test_overwrite_refuses_a_hand_edited_run_file(tmp_path, scene, reference):
+    out = tmp_path / "edited"
+    shutil.copytree(reference, out)
+    manifest = rundir.read_manifest(out)
+    assert "timeseries.csv" in manifest and "summary.json" in manifest
+    assert all(rundir.is_own(rel) for rel in manifest)
+    with open(out / "triggers.csv", "a") as f:
+        f.write("# checked by hand\n")
+    with pytest.raises(RunDirError, match="changed since.*'triggers.csv'"):
+        run(scene, out, overwrite=True)
+    assert (out / "triggers.csv").read_text().endswith("# checked by hand\n")
 
 
 def test_foreign_file_patterns():
