@@ -112,6 +112,8 @@ def _cmd_run(args) -> int:
         _fail("run", err)
         return EXIT_USAGE
     progress.close()
+    for line in summary.get("warnings", []):
+        print(f"rainslide run: warning: {line}", file=sys.stderr)
     if summary["status"] == "failed":
         _fail("run", RuntimeError(summary["message"]))
         return EXIT_IO

@@ -64,8 +64,12 @@ class Node(Event):
 
     def __call__(self, run, step: int) -> None:
         run._hyd_at(run.hyd, step)
+        if run.unbounded:
+            run._check_water_bound(step)
         if run.rec is not None and run.rec.due(step):
             run.rec.record(step, column_theta(run.hyd))  # what the particles read (eq. 8)
+        if run.fs_watch is not None:
+            run._watch_failure(step)
         run._exchange(run.hyd, run.pmap, step)
 
 
@@ -182,6 +186,8 @@ class FiniteWater(Event):
             from .run import Diverged
 
             raise Diverged(f"diverged at step {step}: non-finite water content")
+        if run.unbounded:
+            run._check_water_bound(step)
 
 
 @dataclass

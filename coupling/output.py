@@ -222,18 +222,25 @@ def read_pvd(path: Path) -> list[tuple[float, str]]:
 class ColumnsRecorder:
     """Column profiles at fixed steps, kept in a memory-mapped scratch file until the end.
 
-    Frame ``i`` is the state at step ``i * every``; a resumed run rewrites the frames after
-    its checkpoint, so the final ``columns.npz`` is the uninterrupted run's. The scratch file's
+    Frame ``i`` is the state at step ``i * every`` (with ``at_end``, one more frame at the
+    last step when ``every`` does not divide it: a hydrology-only run ends at ``t_end``); a
+    resumed run rewrites the frames after its checkpoint, so the final ``columns.npz`` is the
+    uninterrupted run's. The scratch file's
     blocks are allocated up front (``posix_fallocate``): a disk too small is an ``OSError`` here,
     never a SIGBUS from a memory-mapped page that finds no room later.
     """
 
     def __init__(self, run_dir: Path, every: int, total_steps: int, ncol: int, nz1: int,
-                 dt: float, resume: bool = False):
+                 dt: float, resume: bool = False, at_end: bool = False):
         self.path = Path(run_dir) / "columns.scratch.npy"
         self.every = int(every)
         self.dt = float(dt)
-        nframes = total_steps // self.every + 1
+        self.total, self.at_end = int(total_steps), bool(at_end)
+        steps = list(range(0, self.total + 1, self.every))
+        #: the step of each frame
+        self.frame_steps = np.array(steps + ([self.total] if at_end and steps[-1] != self.total
+                                             else []), dtype=np.int64)
+        nframes = len(self.frame_steps)
         shape = (nframes, ncol, nz1)
         old = None
         if resume and self.path.exists():
@@ -262,17 +269,26 @@ class ColumnsRecorder:
         self.steps: list[int] = []
 
     def due(self, step: int) -> bool:
-        return self.every > 0 and step % self.every == 0
+        return self.every > 0 and (step % self.every == 0
+                                   or (self.at_end and step == self.total))
+
+    def index(self, step: int) -> int:
+        """The frame of ``step`` (a step :meth:`due`)."""
+        return int(np.searchsorted(self.frame_steps, step, side="left"))
+
+    def count(self, last_step: int) -> int:
+        """The number of frames up to ``last_step``."""
+        return int(np.searchsorted(self.frame_steps, last_step, side="right"))
 
     def record(self, step: int, theta_cols: np.ndarray) -> None:
-        i = step // self.every
+        i = self.index(step)
         if i < self._mm.shape[0]:
             self._mm[i] = theta_cols
 
     def frames(self, last_step: int) -> tuple[np.ndarray, np.ndarray]:
         """(t, theta) of the frames up to ``last_step``: (nt,), (nt, ncol, nz+1)."""
-        n = last_step // self.every + 1
-        return np.arange(n) * self.every * self.dt, np.array(self._mm[:n])
+        n = self.count(last_step)
+        return self.frame_steps[:n] * self.dt, np.array(self._mm[:n])
 
     def finish(self, run_dir: Path, last_step: int, z: np.ndarray, xy: np.ndarray,
                k: np.ndarray, write_xdmf: bool = True,

@@ -44,7 +44,7 @@ from hydro.richards import RichardsConvergenceError
 
 from . import events as ev
 from . import output, rundir, water_balance
-from .exchange import ParticleMap, hydrology, k_field
+from .exchange import ParticleMap, column_theta, hydrology, k_field
 from .rundir import RunDirError
 from .scene import Scene
 
@@ -141,6 +141,17 @@ class _SigintFlag:
         return False
 
 
+def _shield_sigint() -> Callable[[], None] | None:
+    """Ignore SIGINT from now on (a run that has been interrupted is closing: its checkpoint
+    and summary are written whatever else arrives); returns the undo, None off the main
+    thread."""
+    try:
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        return None
+    return lambda: signal.signal(signal.SIGINT, old)
+
+
 # ------------------------------------------------------------------------------------------
 class Run:
     """One run of a scene into ``out_dir`` (see the module docstring)."""
@@ -170,6 +181,10 @@ class Run:
         self.hydro_wall = 0.0  # seconds spent advancing the hydrology (this process)
         self.exchanges = 0
         self.first_trigger_time: float | None = None
+        self.fs_watch = None  # the first FS < 1 per column, at every node (coupling.safety)
+        self.warnings: list[str] = []  # one line each, in the summary (the CLI prints them)
+        # theta has no upper bound without [soil]: watched until it passes 1 (warned once)
+        self.unbounded = not getattr(scene.problem, "bounded", True)
 
     # --------------------------------------------------------------------------------------
     def execute(self) -> dict:
@@ -199,29 +214,68 @@ class Run:
                      self.scene.name, self.scene.mode, self.out)
             t0 = time.perf_counter()
             self._t0 = t0
+            self._unshield = None
             try:
-                if self.scene.mode == "hydro":
-                    self._run_hydro()
-                elif self.scene.mode == "first_trigger":
-                    self._run_first_trigger()
-                else:
-                    self._run_coupled()
-            except OSError as err:
-                reserve.release()  # room for summary.json and the log lines below
-                self.status = "failed"
-                self.message = (f"{rundir.describe_os_error(err)}; the run stopped at step "
-                                f"{self.step}. Free space (or fix the permissions), then "
-                                "continue with --resume: the last good checkpoint is kept")
+                try:
+                    if self.scene.mode == "hydro":
+                        self._run_hydro()
+                    elif self.scene.mode == "first_trigger":
+                        self._run_first_trigger()
+                    else:
+                        self._run_coupled()
+                except OSError as err:
+                    reserve.release()  # room for summary.json and the log lines below
+                    self.status = "failed"
+                    self.message = (f"{rundir.describe_os_error(err, self.out)}; the run "
+                                    f"stopped at step {self.step}. Free space (or fix the "
+                                    f"permissions), then {self._how_to_continue()}")
+                except KeyboardInterrupt:  # outside the loop, or a Ctrl-C while closing
+                    self._closing()
+                    self.status = "interrupted"
+                    self.message = f"interrupted at step {self.step}; {self._how_to_continue()}"
+                finally:
+                    self.wall = self.wall_before + time.perf_counter() - t0
+                summary = self._summary()
+                try:
+                    output.write_summary(self.out / "summary.json", summary)
+                except OSError as err:
+                    log.error("cannot write summary.json: %s",
+                              rundir.describe_os_error(err, self.out))
+                log.info("%s at step %d (t=%g): %s", self.status, self.step,
+                         self.step * self.dt, self.message)
+                return summary
             finally:
-                self.wall = self.wall_before + time.perf_counter() - t0
-            summary = self._summary()
-            try:
-                output.write_summary(self.out / "summary.json", summary)
-            except OSError as err:
-                log.error("cannot write summary.json: %s", rundir.describe_os_error(err))
-            log.info("%s at step %d (t=%g): %s", self.status, self.step, self.step * self.dt,
-                     self.message)
-            return summary
+                if self._unshield is not None:
+                    self._unshield()
+
+    def _warn(self, line: str) -> None:
+        log.warning("%s", line)
+        self.warnings.append(line)
+
+    def _check_water_bound(self, step: int) -> None:
+        """Warn once when theta passes 1 in a scene without [soil] (nothing bounds it then:
+        a storm in mm/h read as model units gives theta of 45)."""
+        top = float(np.max(self.hyd.theta))
+        if top > 1.0:
+            self.unbounded = False  # once
+            self._warn(f"theta reached {top:.6g} > 1 at t={step * self.dt:g} and nothing "
+                       "bounds it: the scene has no [soil] section; set soil.theta_s (the "
+                       "saturated water content, e.g. 0.45) to cap it, or check the rain's "
+                       "units (model units, not mm/h)")
+
+    def _closing(self) -> None:
+        """An interrupted run closes: further Ctrl-C are ignored until its summary is out."""
+        if self._unshield is None:
+            self._unshield = _shield_sigint()
+
+    def _how_to_continue(self) -> str:
+        """The advice of a run that stopped early: --resume where a valid checkpoint is on
+        disk, else a fresh run (nothing to resume from)."""
+        ck = output.list_checkpoints(self.out) if self.scene.mode != "first_trigger" else []
+        if ck:
+            return "continue with --resume (the last good checkpoint is kept)"
+        return ("run it again with --overwrite (no checkpoint was written, so there is "
+                "nothing to resume from)")
 
     # --------------------------------------------------------------------------------------
     def _build_hydrology(self, ncol: int, t_end: float) -> Stepper:
@@ -236,12 +290,13 @@ class Run:
             return None
         # the column record with the water balance of every frame (coupling.water_balance)
         return water_balance.BalanceColumnsRecorder(self.out, ce, self.total, ncol, nz1,
-                                                    self.dt, self.hyd, resume=self.resume)
+                                                    self.dt, self.hyd, resume=self.resume,
+                                                    at_end=self.scene.mode == "hydro")
 
     def _finish_columns(self, rec, hyd: Stepper, xy: np.ndarray) -> None:
         if rec is None:
             return
-        last = (self.step // rec.every) * rec.every
+        last = int(rec.frame_steps[rec.count(self.step) - 1])
         extra = {}
         if self.sim is not None:
             t, theta = rec.frames(last)
@@ -249,16 +304,49 @@ class Run:
         rec.finish(self.out, last, hyd.z, xy, self.k, extra=extra)
         rec.close(delete=self.status == "completed")
 
-    def _factor_of_safety(self, t: np.ndarray, theta: np.ndarray,
-                          z: np.ndarray) -> dict[str, np.ndarray]:
-        """FS(z, t) per column (coupling.safety) with the column's mean particle mass and
-        cohesion variation, and the first time each column drops below 1."""
+    def _column_particles(self, ncol: int) -> tuple[np.ndarray, np.ndarray]:
+        """Each column's mean particle mass and cohesion variation rn1 (coupling.safety)."""
         from . import safety
 
-        ncol = theta.shape[1]
         col = self.pmap.col
         mass = safety.column_means(self.masses, col, ncol)
         rn1 = safety.column_means(np.asarray(self.sim.state()["rn1"], dtype=float), col, ncol)
+        return mass, rn1
+
+    def _start_failure_watch(self, ncol: int) -> None:
+        """Watch the first FS < 1 of each column at every node, where the column record is
+        written (its ``t_fs_below_1`` and ``z_fs_min``)."""
+        from . import safety
+
+        if self.rec is None or self.sim is None:
+            return
+        self.fs_watch = safety.FirstFailure(ncol)
+        self._fs_args = self._column_particles(ncol)
+        self._fs_slope = None
+        if self.scene.terrain is not None:  # each column (release cell) at its own slope
+            xy = self.scene.terrain.cell_centres()
+            n_z = np.clip(self.sim.config.terrain.normal(xy[:, 0], xy[:, 1])[:, 2], -1.0, 1.0)
+            self._fs_slope = np.radians(np.minimum(np.degrees(np.arccos(n_z)), 89.999))
+        held = getattr(self, "_fs_held", {})  # a resumed run: what its checkpoint had seen
+        if "fs_t_fail" in held and held["fs_t_fail"].shape == (ncol,):
+            self.fs_watch.t[:], self.fs_watch.z[:] = held["fs_t_fail"], held["fs_z_fail"]
+
+    def _watch_failure(self, step: int) -> None:
+        from . import safety
+
+        fs = safety.factor_of_safety(column_theta(self.hyd), self.hyd.z, self.sim.config,
+                                     *self._fs_args, slope=self._fs_slope)
+        self.fs_watch.update(step * self.dt, fs, self.hyd.z)
+
+    def _factor_of_safety(self, t: np.ndarray, theta: np.ndarray,
+                          z: np.ndarray) -> dict[str, np.ndarray]:
+        """FS(z, t) per column (coupling.safety) with the column's mean particle mass and
+        cohesion variation at the frames, and the first time each column drops below 1 (at
+        any node, :class:`coupling.safety.FirstFailure`)."""
+        from . import safety
+
+        ncol = theta.shape[1]
+        mass, rn1 = self._column_particles(ncol)
         cfg = self.sim.config
         if self.scene.terrain is None:
             fs = safety.factor_of_safety(theta, z, cfg, mass, rn1)
@@ -272,6 +360,8 @@ class Run:
                 fs[:, i:i + 1] = safety.factor_of_safety(theta[:, i:i + 1], z, c_i,
                                                          mass[i:i + 1], rn1[i:i + 1])
         t_fail, z_fail = safety.first_below_one(fs, t, z)
+        if self.fs_watch is not None:
+            t_fail, z_fail = self.fs_watch.t.copy(), self.fs_watch.z.copy()
         return {"fs": fs, "t_fs_below_1": t_fail, "z_fs_min": z_fail}
 
     # --------------------------------------------------------------------------------------
@@ -517,6 +607,7 @@ class Run:
         return {"step": self.step, "snapshots": self.snapshots, "wall_time":
                 self.wall_before + time.perf_counter() - self._t0,
                 "first_trigger_time": self.first_trigger_time,
+                "exchanges": self.exchanges, "hydro_wall_time": self.hydro_wall,
                 "scene": output._json_safe(self._scene_key())}
 
     def _scene_key(self) -> dict:
@@ -538,6 +629,8 @@ class Run:
             self._write_triggers()
         dem_state = self.sim.state() if self.sim is not None else None
         arrays = {"theta_p": self.theta_p} if self.sim is not None else {}
+        if self.fs_watch is not None:
+            arrays |= {"fs_t_fail": self.fs_watch.t, "fs_z_fail": self.fs_watch.z}
         output.save_checkpoint(self.out, self.step, dem_state, hyd.state(), self._meta(),
                                keep=self.res["output"]["keep_checkpoints"], arrays=arrays)
 
@@ -575,11 +668,15 @@ class Run:
         self.step = int(meta["step"])
         self.wall_before = float(meta["wall_time"])
         self.first_trigger_time = meta.get("first_trigger_time")
+        self.exchanges = int(meta.get("exchanges", 0))  # the run's count, all segments
+        self.hydro_wall = float(meta.get("hydro_wall_time", 0.0))
         sn = self.res["output"]["snapshot_interval"]
         self.snapshots = [s for s in meta["snapshots"]
                           if s <= self.step and sn and (s % sn == 0 or s == self.total)]
         if self.sim is not None and dem_state is not None:
             self.theta_p = np.asarray(meta["arrays"]["theta_p"], dtype=float)
+            self._fs_held = {k: np.asarray(meta["arrays"][k], dtype=float)
+                             for k in ("fs_t_fail", "fs_z_fail") if k in meta["arrays"]}
         log.info("resumed from %s (step %d)%s", path.name, self.step,
                  f"; skipped {len(skipped)} newer, invalid: " + "; ".join(skipped)
                  if skipped else "")
@@ -660,6 +757,7 @@ class Run:
             self._load_checkpoint(self.hyd)
         self._write_terrain()
         self._open_outputs(self.nxy[0] * self.nxy[1])
+        self._start_failure_watch(self.nxy[0] * self.nxy[1])
         snap = ev.Snapshot(SN, at_end=True) if "snapshots" in self.write and SN else None
         ckpt = ev.Checkpoint(CK, at_start=True)
         events = [ev.Node(intervals=self._node_every()),
@@ -681,11 +779,12 @@ class Run:
         except HydrologyFailed as err:
             self._hydrology_failed(err)
         except KeyboardInterrupt:
+            self._closing()
             # a second Ctrl-C may land inside sim.step: the DEM's own counter is the truth
             self.step = int(self.sim.steps)
             self.status = "interrupted"
-            self.message = f"interrupted at step {self.step}; resume with --resume"
             self._checkpoint(self.hyd, self.ts)
+            self.message = f"interrupted at step {self.step}; {self._how_to_continue()}"
         finally:
             self._finish_columns(self.rec, self.hyd, self.pmap.centres)
             self._finalise_sim_summary()
@@ -721,7 +820,7 @@ class Run:
         if self.resume:
             self._load_checkpoint(self.hyd)
         self._open_outputs(nx * ny)
-        events = [ev.Columns(self.rec.every) if self.rec is not None else None,
+        events = [ev.Columns(self.rec.every, at_end=True) if self.rec is not None else None,
                   ev.FiniteWater(1), ev.Checkpoint(CK, at_start=True), ev.Progress(1)]
         try:
             self._drive([chunk, CK], [e for e in events if e is not None],
@@ -733,9 +832,10 @@ class Run:
         except HydrologyFailed as err:
             self._hydrology_failed(err)
         except KeyboardInterrupt:
+            self._closing()
             self.status = "interrupted"
-            self.message = f"interrupted at step {self.step}; resume with --resume"
             self._checkpoint(self.hyd, None)
+            self.message = f"interrupted at step {self.step}; {self._how_to_continue()}"
         finally:
             self._finish_columns(self.rec, self.hyd, xy)
         self.triggered_fraction = 0.0
@@ -762,6 +862,7 @@ class Run:
         self.resume = False  # nothing to resume: a first-trigger run keeps no checkpoints
         self._log.write_held()
         self._open_outputs(self.nxy[0] * self.nxy[1])
+        self._start_failure_watch(self.nxy[0] * self.nxy[1])
         self.theta_p = np.zeros(self.n)
         self.failing = np.zeros(self.n, dtype=bool)
         self.tt = np.full(self.n, np.inf)
@@ -772,6 +873,7 @@ class Run:
             self._drive(self._node_every(), events,
                         lambda step, nxt: self.sim.step(nxt - step))
         except KeyboardInterrupt:
+            self._closing()
             interrupted = True
         except HydrologyFailed as err:
             failed = err
@@ -783,7 +885,8 @@ class Run:
                             f"interval ending at step {self.step}): {n_fail} "
                             "particle(s) fail eq. (9)")
         elif interrupted:
-            self.status, self.message = "interrupted", f"interrupted at step {self.step}"
+            self.status = "interrupted"
+            self.message = f"interrupted at step {self.step}; {self._how_to_continue()}"
         else:
             self.status = "completed"
             self.message = f"no particle triggers within {self.total} steps"
@@ -826,6 +929,7 @@ class Run:
             "dem_config": dem_config,
             "mode": self.scene.mode,
             "resumed_from": getattr(self, "resumed_from", None),
+            "warnings": self.warnings,
             "water_balance": water_balance.summary(self.hyd),
             **({"left_domain": getattr(self, "left_count", 0)}
                if self.scene.terrain is not None else {}),

@@ -100,10 +100,13 @@ def note_written(path: Path) -> None:
             continue
         if rel in _INTERNAL:
             return
-        st = os.stat(path)
-        stamp = "-\t-" if rel in _MUTABLE else f"{st.st_size}\t{st.st_mtime_ns}"
-        with open(root / MANIFEST_NAME, "a", encoding="utf-8") as f:
-            f.write(f"{rel}\t{stamp}\n")
+        try:  # a record lost (a full disk) only makes --overwrite refuse that file later
+            st = os.stat(path)
+            stamp = "-\t-" if rel in _MUTABLE else f"{st.st_size}\t{st.st_mtime_ns}"
+            with open(root / MANIFEST_NAME, "a", encoding="utf-8") as f:
+                f.write(f"{rel}\t{stamp}\n")
+        except OSError as err:
+            log.debug("manifest of %s: %s not recorded (%s)", root, rel, err)
         return
 
 
@@ -189,7 +192,7 @@ def check_out_dir(out_dir: Path, create: bool = True) -> Path:
         raise RunDirError(f"out={str(out_dir)!r} is invalid: it exists and is not a directory")
     if not create and not out_dir.is_dir():
         raise RunDirError(f"out={str(out_dir)!r} is invalid for --resume: no such directory "
-                          "(nothing to continue)")
+                          "(no checkpoints to continue from)")
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -322,11 +325,17 @@ def _size(n: int | None) -> str:
     raise AssertionError
 
 
-def describe_os_error(err: OSError) -> str:
-    """One line: what failed, on which path, and the free space where the disk is full."""
+def describe_os_error(err: OSError, where: Path | None = None) -> str:
+    """One line: what failed, on which path (``where``, the directory written into, when the
+    error names no file), and the free space where the disk is full."""
     path = err.filename or ""
     what = err.strerror or str(err)
-    line = f"{what}: {str(path)!r}" if path else what
+    if path:
+        line = f"{what}: {str(path)!r}"
+    elif where is not None:
+        line, path = f"{what} (writing into {str(where)!r})", where
+    else:
+        line = what
     if is_space_error(err) and path:
         line += f" (free space there: {_size(free_bytes(Path(path)))})"
     return line

@@ -25,12 +25,13 @@ import numpy as np
 
 
 def factor_of_safety(theta: np.ndarray, depth: np.ndarray, config, mass: np.ndarray,
-                     rn1: np.ndarray) -> np.ndarray:
+                     rn1: np.ndarray, slope: np.ndarray | None = None) -> np.ndarray:
     """FS of eqs. (7)-(9) for a particle at rest (gravity and water only).
 
     ``theta`` (..., ncol, nz+1) k-scaled water content, ``depth`` (nz+1,) the column nodes,
-    ``config`` a ``dem.DEMConfig``, ``mass`` and ``rn1`` (ncol,) per column. Returns an array of
-    ``theta``'s shape; inf where nothing drives (a flat slope or no gravity).
+    ``config`` a ``dem.DEMConfig``, ``mass`` and ``rn1`` (ncol,) per column, ``slope`` (ncol,)
+    each column's own slope angle in radians (a terrain; None: the plane's). Returns an array
+    of ``theta``'s shape; inf where nothing drives (a flat slope or no gravity).
     """
     from dem import forces
 
@@ -40,8 +41,13 @@ def factor_of_safety(theta: np.ndarray, depth: np.ndarray, config, mass: np.ndar
     c_k = forces.cohesion_coefficient(np.asarray(rn1, dtype=float)[:, None],
                                       np.asarray(depth, dtype=float)[None, :], config)
     c_k = np.broadcast_to(c_k, theta.shape)
-    resist = forces.mohr_coulomb_threshold(m, theta, z, c_k, config)
-    drive = forces.wet_mass(m, theta, config) * config.g * math.sin(config.slope) \
+    if slope is None:
+        cos, sin = None, math.sin(config.slope)
+    else:
+        a = np.asarray(slope, dtype=float)[:, None]
+        cos, sin = np.cos(a), np.sin(a)
+    resist = forces.mohr_coulomb_threshold(m, theta, z, c_k, config, cos_slope=cos)
+    drive = forces.wet_mass(m, theta, config) * config.g * sin \
         if config.gravity else np.zeros(theta.shape)
     with np.errstate(divide="ignore"):
         return np.where(drive > 0, resist / np.where(drive > 0, drive, 1.0), np.inf)
@@ -68,3 +74,21 @@ def column_means(values: np.ndarray, col: np.ndarray, ncol: int) -> np.ndarray:
     s = np.bincount(col, weights=np.asarray(values, dtype=float), minlength=ncol)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(n > 0, s / np.where(n > 0, n, 1.0), np.nan)
+
+
+class FirstFailure:
+    """Per column, the first time FS < 1 anywhere in the column and the depth where FS is
+    smallest then, watched at every hydrology node (exchange) of a run, not only at the
+    frames of its column record. NaN for a column that has not failed."""
+
+    def __init__(self, ncol: int):
+        self.t = np.full(ncol, np.nan)
+        self.z = np.full(ncol, np.nan)
+
+    def update(self, t: float, fs: np.ndarray, depth: np.ndarray) -> None:
+        """``fs`` (ncol, nz+1) the factor of safety at time ``t``."""
+        fs = np.asarray(fs, dtype=float)
+        new = np.isnan(self.t) & (fs.min(axis=1) < 1.0)
+        if new.any():
+            self.t[new] = t
+            self.z[new] = np.asarray(depth, dtype=float)[np.argmin(fs[new], axis=1)]

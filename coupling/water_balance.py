@@ -75,8 +75,9 @@ class BalanceColumnsRecorder(output.ColumnsRecorder):
     a frame is recorded); resumed like the theta frames."""
 
     def __init__(self, run_dir: Path, every: int, total_steps: int, ncol: int, nz1: int,
-                 dt: float, hyd, resume: bool = False):
-        super().__init__(run_dir, every, total_steps, ncol, nz1, dt, resume=resume)
+                 dt: float, hyd, resume: bool = False, at_end: bool = False):
+        super().__init__(run_dir, every, total_steps, ncol, nz1, dt, resume=resume,
+                         at_end=at_end)
         self.hyd = hyd
         b = hyd.balance()
         self.terms = tuple(k for k in SAVED if b is not None and k in b)
@@ -84,7 +85,7 @@ class BalanceColumnsRecorder(output.ColumnsRecorder):
         if not self.terms:
             return
         self.bpath = Path(run_dir) / "columns.balance.scratch.npy"
-        nframes = total_steps // self.every + 1
+        nframes = len(self.frame_steps)
         shape = (nframes, len(self.terms), ncol)
         old = None
         if resume and self.bpath.exists():
@@ -104,7 +105,7 @@ class BalanceColumnsRecorder(output.ColumnsRecorder):
 
     def record(self, step: int, theta_cols: np.ndarray) -> None:
         super().record(step, theta_cols)
-        i = step // self.every
+        i = self.index(step)
         if self._bm is not None and i < self._bm.shape[0]:
             b = self.hyd.balance()
             self._bm[i] = np.stack([b[k] for k in self.terms])
@@ -114,7 +115,7 @@ class BalanceColumnsRecorder(output.ColumnsRecorder):
                extra: dict[str, np.ndarray] | None = None) -> list[Path]:
         extra = dict(extra or {})
         if self._bm is not None:
-            n = last_step // self.every + 1
+            n = self.count(last_step)
             self._bm.flush()
             for j, name in enumerate(self.terms):
                 extra[f"balance_{name}"] = np.array(self._bm[:n, j, :])

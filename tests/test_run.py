@@ -116,6 +116,9 @@ def test_resume_is_bit_identical(tmp_path):
         np.testing.assert_array_equal(ca[k], cb[k], err_msg=k)
     assert s1["first_trigger_time"] == s3["first_trigger_time"]
     assert s1["final_mean_velocity"] == s3["final_mean_velocity"]
+    # the summary counts the whole run's exchanges, not the last segment's
+    assert s1["exchanges"] > s2["exchanges"] > 0
+    assert s3["exchanges"] == s1["exchanges"]
 
     # a shorter run extended with --resume --steps gives the same files as well
     short = tmp_path / "short"
@@ -432,3 +435,52 @@ def test_fractional_run_extended_with_more_steps_equals_the_straight_run(tmp_pat
     assert run(hyd.with_steps(37), tmp_path / "h-short")["status"] == "completed"
     assert run(hyd, tmp_path / "h-short", resume=True)["status"] == "completed"
     _files_equal(tmp_path / "h-straight", tmp_path / "h-short", "columns.npz")
+
+
+HYDRO_ONLY = """
+[scene]
+mode = "hydro"
+[hydro]
+L = 1.0
+D = 1.0
+nz = 10
+t_end = 1.05
+[output]
+columns_every = {every}
+"""
+
+
+def test_a_hydrology_only_run_records_its_last_frame_at_t_end(tmp_path):
+    """1050 steps with a frame every 100: the record ends at t_end (it used to end at the
+    frame of step 1000), and that last frame is the state at step 1050 that a record every
+    50 steps holds too."""
+    odd = run(loads_scene(HYDRO_ONLY.format(every=100), "odd.toml"), tmp_path / "odd")
+    even = run(loads_scene(HYDRO_ONLY.format(every=50), "even.toml"), tmp_path / "even")
+    assert odd["status"] == even["status"] == "completed" and odd["steps"] == 1050
+    with np.load(tmp_path / "odd" / "columns.npz") as a, \
+            np.load(tmp_path / "even" / "columns.npz") as b:
+        assert a["t"].size == 12 and a["t"][-1] == pytest.approx(1.05, rel=1e-12)
+        np.testing.assert_array_equal(a["t"][:-1], b["t"][::2])
+        np.testing.assert_array_equal(a["theta"], b["theta"][list(range(0, 21, 2)) + [21]])
+        assert np.any(a["theta"][-1] != a["theta"][-2])  # a new state, not a repeated frame
+
+
+def test_theta_past_one_without_soil_is_warned_once(tmp_path, capsys):
+    """Nothing bounds theta without [soil]: when it passes 1 the run warns once (summary,
+    run.log, the CLI's stderr) naming soil.theta_s; with soil.theta_s set, no warning."""
+    from coupling.cli import EXIT_OK, main
+
+    wet = HYDRO_ONLY.format(every=50) + "[rain]\na = 5.0\nduration = 1.05\n"
+    s = run(loads_scene(wet, "wet.toml"), tmp_path / "wet")
+    assert len(s["warnings"]) == 1 and "soil.theta_s" in s["warnings"][0]
+    with np.load(tmp_path / "wet" / "columns.npz") as f:
+        assert f["theta"].max() > 1.0
+    assert (tmp_path / "wet" / "run.log").read_text().count("soil.theta_s") == 1
+    capped = wet + "[soil]\ntheta_s = 0.45\n"
+    assert run(loads_scene(capped, "capped.toml"), tmp_path / "capped")["warnings"] == []
+    path = tmp_path / "wet.toml"
+    path.write_text(wet)
+    capsys.readouterr()
+    assert main(["run", str(path), "--out", str(tmp_path / "cli"), "-q"]) == EXIT_OK
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("rainslide run: warning: theta reached"), err

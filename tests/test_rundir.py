@@ -306,6 +306,67 @@ def test_disk_too_small_for_the_column_record_fails_up_front(tmp_path, scene_tom
         assert rc == EXIT_IO and "columns" in err and "No space left" in err, err
         assert len(err.strip().splitlines()) == 1
         _no_partial_files(fs / "run")
+        # no checkpoint was written: the advice is a fresh run, not a --resume it would refuse
+        assert not output.list_checkpoints(fs / "run")
+        assert "--overwrite" in err and "--resume" not in err, err
+        summary = json.loads((fs / "run" / "summary.json").read_text())
+        assert summary["status"] == "failed" and "--resume" not in summary["message"]
+
+
+def test_describe_os_error_names_the_directory_when_the_error_names_no_file(tmp_path):
+    import errno
+
+    line = rundir.describe_os_error(OSError(errno.ENOSPC, "No space left on device"), tmp_path)
+    assert str(tmp_path) in line and "free space there:" in line
+
+
+# ------------------------------------------------------------------------------------------
+# Ctrl-C, twice
+# ------------------------------------------------------------------------------------------
+def test_a_second_ctrl_c_while_closing_loses_nothing(tmp_path, scene, reference, monkeypatch):
+    """Ctrl-C at step 150, and again while the run writes its checkpoint: the checkpoint and
+    a summary with status "interrupted" at step 150 are written all the same (it used to stay
+    "running" at step 0), and --resume gives the straight run's files."""
+    import os
+    import signal
+
+    def ctrl_c(step, total, info):
+        if step == 150:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    real = output.save_checkpoint
+
+    def second_ctrl_c(out, step, *a, **k):
+        if step == 150:
+            os.kill(os.getpid(), signal.SIGINT)  # lands while the run closes
+        return real(out, step, *a, **k)
+
+    monkeypatch.setattr(output, "save_checkpoint", second_ctrl_c)
+    out = tmp_path / "twice"
+    s = run(scene, out, progress=ctrl_c)
+    monkeypatch.setattr(output, "save_checkpoint", real)
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert s["status"] == on_disk["status"] == "interrupted"
+    assert s["steps"] == on_disk["steps"] == 150
+    assert "--resume" in on_disk["message"]
+    assert output.list_checkpoints(out)[-1].name == "step_000000150.npz"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    assert run(scene, out, resume=True)["status"] == "completed"
+    _same_as_reference(reference, out)
+
+
+def test_ctrl_c_before_the_first_checkpoint_advises_a_fresh_run(tmp_path, scene, monkeypatch):
+    from coupling import run as run_module
+
+    def interrupted(self, *a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(run_module.Run, "_build_particles", interrupted)
+    out = tmp_path / "early"
+    s = run(scene, out)
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert s["status"] == on_disk["status"] == "interrupted" and on_disk["steps"] == 0
+    assert "--overwrite" in on_disk["message"] and "--resume" not in on_disk["message"]
 
 
 # ------------------------------------------------------------------------------------------

@@ -92,3 +92,30 @@ def test_analyze_draws_the_factor_of_safety(tmp_path, monkeypatch):
     assert {"factor_of_safety.png", "water_content.png"} <= names and not bad
     report = (tmp_path / "r" / "analysis" / "report.md").read_text()
     assert "1 of 1 columns drop below FS = 1" in report
+
+
+def test_first_fs_below_one_is_watched_at_every_exchange(tmp_path):
+    """The first FS < 1 of each column is the one a record of every node holds (exchange
+    resolution), however sparse the column record: a run with a frame every 100 steps gives
+    the same t_fs_below_1 and z_fs_min as one with a frame at every exchange (10 steps), and
+    it falls between the sparse frames (it used to read the next frame's time)."""
+    from test_run import tiny
+
+    def first(every, name):
+        text = tiny().replace("columns_every = 50", f"columns_every = {every}")
+        run(loads_scene(text, f"{name}.toml"), tmp_path / name)
+        with np.load(tmp_path / name / "columns.npz") as f:
+            return f["t_fs_below_1"], f["z_fs_min"], f["t"], f["fs"], f["z"]
+
+    t_s, z_s, frames_s, _, _ = first(100, "sparse")
+    t_d, z_d, frames_d, fs_d, depth = first(10, "dense")
+    assert np.isfinite(t_d).any()
+    np.testing.assert_array_equal(t_s, t_d)
+    np.testing.assert_array_equal(z_s, z_d)
+    # the dense record's frames are every node: its own first_below_one agrees
+    t_f, z_f = safety.first_below_one(fs_d, frames_d, depth)
+    np.testing.assert_allclose(t_d, t_f, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(np.isnan(z_d), np.isnan(z_f))
+    ok = np.isfinite(t_d)
+    assert not np.all(np.isin(np.round(t_s[ok], 9), np.round(frames_s, 9))), \
+        "some column fails between two sparse frames"
