@@ -217,6 +217,39 @@ class _SweepProgress(_Progress):
                 f"{info.get('running', 0)} running, {info.get('failed', 0)} failed{left}")
 
 
+class _ResolveProgress(_Progress):
+    """Progress of resolving a sweep's points before anything runs (milliseconds a point):
+    a tqdm bar after its first second on a terminal, else a line every LOG_EVERY_S seconds
+    (none for a sweep resolved sooner)."""
+
+    unit = "point"
+
+    def __init__(self, total: int, disable: bool, stream=None):
+        super().__init__(total, disable=True, stream=stream)
+        self.disable = disable
+        self.t0 = self.last_line = time.monotonic()
+        if not disable and self.tty:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit=self.unit, desc="resolving", delay=1.0,
+                            dynamic_ncols=True, file=self.stream, leave=False)
+
+    def __call__(self, n: int, total: int, info: dict | None = None) -> None:
+        if self.disable:
+            return
+        if self.bar is not None:
+            self.bar.update(n - self.bar.n)
+            return
+        now = time.monotonic()
+        if now - self.last_line < LOG_EVERY_S or n >= total:
+            return
+        self.last_line = now
+        rate = n / (now - self.t0) if now > self.t0 else 0.0
+        left = f", about {(total - n) / rate:.0f} s left" if rate > 0 else ""
+        print(f"rainslide sweep: resolving the points' scenes: {n}/{total} "
+              f"({100 * n / max(total, 1):.1f} %){left}", file=self.stream, flush=True)
+
+
 def _cmd_sweep(args) -> int:
     from .rundir import RunDirError
     from .scene import SceneError
@@ -226,7 +259,11 @@ def _cmd_sweep(args) -> int:
         spec = load_sweep(Path(args.sweep))
         sweep = Sweep(spec, Path(args.out), workers=args.workers, scheduler=args.scheduler,
                       resume=args.resume)
-        spec.resolve_points()  # every point's scene, before anything runs
+        resolving = _ResolveProgress(len(spec.points), disable=args.quiet)
+        try:
+            spec.resolve_points(resolving)  # every point's scene, before anything runs
+        finally:
+            resolving.close()
     except (SceneError, OSError) as err:
         _fail("sweep", err)
         return EXIT_USAGE
@@ -302,8 +339,8 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("sweep", help="sweep TOML file: [sweep] scene/mode, [set], [vary]")
     w.add_argument("--out", required=True, help="sweep directory (results.csv, points/)")
     w.add_argument("--workers", type=int, default=None,
-                   help="worker processes of the embedded Dask cluster (default: the usable "
-                        "cores; 0: run the points in this process)")
+                   help="worker processes of the embedded Dask cluster (default and most: the "
+                        "usable cores; 0: run the points in this process)")
     w.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="submit to an existing Dask scheduler (e.g. tcp://host:8786)")
     w.add_argument("--resume", action="store_true", help="run only the points not completed")

@@ -26,12 +26,16 @@ lists side by side (they must have the same length), ``random`` draws ``samples`
 key from its own generator seeded by ``sweep.seed`` and the key's name (so adding a key does not
 change the others' draws, and more samples extend the same sequence). The file is validated like
 a scene: unknown keys and bad values are refused with a :class:`SweepError` naming
-``sweep.<key>`` or ``vary."<scene key>"``; then every point's scene is resolved
-(:mod:`coupling.scene`) before anything runs, a bad point refused with its index and the key.
+``sweep.<key>`` or ``vary."<scene key>"`` (a ``collect`` path must be one a run's summary
+holds: :func:`collect_paths`); then every point's scene is resolved (:mod:`coupling.scene`)
+before anything runs, a bad point refused with its index and the key (at most
+:data:`MAX_POINTS` points, milliseconds each).
 
 :class:`Sweep` runs the points on an embedded ``LocalCluster`` (one single-threaded worker
-process per usable core by default), on an existing Dask cluster (``scheduler=ADDRESS``), or
-serially in this process (``workers=0``). The sweep directory holds::
+process per usable core by default, more ``workers`` capped at the usable cores; no
+dashboard), on an existing Dask cluster (``scheduler=ADDRESS``, connected to within
+:data:`CONNECT_TIMEOUT_S` before anything is written), or serially in this process
+(``workers=0``). The sweep directory holds::
 
     DIR/sweep.toml                the sweep file (a copy; --resume refuses a different one)
     DIR/points.json               every point's varied values and the fixed overrides
@@ -94,15 +98,27 @@ SWEEP_MODES = ("grid", "zip", "random")
 LIST_FORMS = ("linspace", "logspace", "range")
 RANDOM_FORMS = ("uniform", "loguniform", "randint", "choice")
 SECTIONS = ("sweep", "set", "vary")
-MAX_POINTS = 100_000
-"""Most points of one sweep (each point's scene is resolved before anything runs)."""
+MAX_POINTS = 10_000
+"""Most points of one sweep. Each point's scene is resolved before anything runs, about 2 ms
+a point for the packaged scenes and 8 ms for the terrain example (which reads its grids
+again for every point), measured on this project's 2-core VM: 10 000 points take 20 to 80 s,
+shown by a progress bar; 100 000 took about 5 minutes, silently."""
 SUMMARY_KEYS = ("scene", "versions", "first_trigger_time", "triggered_fraction",
                 "final_mean_velocity", "steps", "time", "wall_time", "hydro_wall_time",
                 "exchanges", "n_particles", "status", "message", "dem_config", "mode",
-                "resumed_from", "water_balance")
+                "resumed_from", "water_balance", "left_domain")
 """The keys of a run's ``summary.json`` (what ``sweep.collect`` may name; dotted paths reach
 into ``scene``, ``versions``, ``dem_config`` and ``water_balance``, e.g.
-``water_balance.totals.runoff``)."""
+``water_balance.totals.runoff``; ``left_domain`` only in terrain runs)."""
+BALANCE_TERMS = ("offered", "infiltrated", "runoff", "drained", "source", "clipped",
+                 "nonconservative", "storage", "storage_change", "closure",
+                 "storage_physical_change", "physical_departure")
+"""The water-balance terms a run's summary may hold under ``water_balance.totals`` and
+``water_balance.per_column`` (:data:`hydro.balance.REPORTED` and the physical-space ones of
+the Caputo backends, :meth:`hydro.abm`); ``totals`` has ``closure_relative_max``,
+``per_column`` ``closure_relative``."""
+CONNECT_TIMEOUT_S = 4.0  # an existing scheduler must answer within this, before anything is
+# written into the sweep directory
 RESULT_COLUMNS = ("status", "message", "first_trigger_time", "triggered_fraction",
                   "final_mean_velocity_x", "final_mean_velocity_y", "final_mean_velocity_z",
                   "wall_time")
@@ -160,18 +176,33 @@ class SweepSpec:
         """Every dotted override of point ``i``: the fixed ones, then its varied values."""
         return {**self.fixed, **self.points[i]}
 
-    def resolve_points(self) -> list[Any]:
+    def resolve_points(self, progress: Callable[[int, int], None] | None = None) -> list[Any]:
         """Resolve every point's scene (:class:`coupling.scene.Scene`), refusing the first bad
-        one with its index, its values and the scene's own message naming the key."""
+        one with its index, its values and the scene's own message naming the key.
+
+        ``progress(done, total)`` is called after each point (resolving takes milliseconds
+        a point: :data:`MAX_POINTS`). Points with the same overrides (repeated random
+        draws) share one resolved scene."""
+        t0 = time.perf_counter()
         base = loads_scene(self.scene_text, self.scene_source)
+        n = len(self.points)
         scenes = []
-        for i in range(len(self.points)):
-            try:
-                scenes.append(base.with_overrides(self.overrides(i)))
-            except SceneError as err:
-                vals = ", ".join(f"{k}={_show(v, 40)}" for k, v in self.points[i].items())
-                raise SweepError(f"point {i} ({vals}): {err}") from err
+        seen: dict[str, Any] = {}
+        for i in range(n):
+            ov = self.overrides(i)
+            key = repr(list(ov.items()))
+            if key not in seen:
+                try:
+                    seen[key] = base.with_overrides(ov)
+                except SceneError as err:
+                    vals = ", ".join(f"{k}={_show(v, 40)}" for k, v in self.points[i].items())
+                    raise SweepError(f"point {i} ({vals}): {err}") from err
+            scenes.append(seen[key])
+            if progress is not None:
+                progress(i + 1, n)
         self.scenes = scenes
+        log.info("resolved %d points (%d distinct scenes) in %.1f s", n, len(seen),
+                 time.perf_counter() - t0)
         return scenes
 
 
@@ -313,13 +344,54 @@ def expand(mode: str, vary: dict[str, Any], samples: int | None = None,
     return [{k: drawn[k][i] for k in keys} for i in range(int(samples))]
 
 
+def collect_paths() -> dict[str, set[str] | None]:
+    """What a run's summary can hold under each summary key: the dotted paths below it that
+    ``sweep.collect`` may name (``None``: a plain value, nothing below it)."""
+    import dataclasses
+
+    from .output import versions
+    from .scene import demconfig_class
+
+    nested = {k: None for k in SUMMARY_KEYS}
+    nested["versions"] = set(versions())
+    dem = {f.name for f in dataclasses.fields(demconfig_class())}
+    dem |= {f"terrain.{k}" for k in ("x0", "y0", "cellsize", "nx", "ny", "nodata")}
+    nested["dem_config"] = dem
+    scene: set[str] = set()
+    for sec, keys in known_scene_keys().items():
+        scene |= {sec, *(f"{sec}.{k}" for k in keys)}
+    nested["scene"] = scene
+    terms = set(BALANCE_TERMS)
+    nested["water_balance"] = {"variables", "surface", "columns", "totals", "per_column",
+                               *(f"totals.{t}" for t in (*terms, "closure_relative_max")),
+                               *(f"per_column.{t}" for t in (*terms, "closure_relative"))}
+    return nested
+
+
+def _below(head: str, rest: str, paths: set[str]) -> str:
+    """What ``head.rest`` (not in ``paths``) could be: the valid keys below its longest valid
+    prefix (a few of them)."""
+    parts = rest.split(".")
+    rel = next((".".join(parts[:j]) for j in range(len(parts) - 1, 0, -1)
+                if ".".join(parts[:j]) in paths), "")
+    known = f"{head}.{rel}" if rel else head
+    kids = sorted(p for p in paths if (p.startswith(rel + ".") and "." not in p[len(rel) + 1:]
+                                       if rel else "." not in p))
+    if not kids:
+        return f"a path a run's summary holds: {known} is a value, with no keys below it"
+    shown = [f"{head}.{k}" for k in kids]
+    more = f", ... ({len(shown)} in all)" if len(shown) > 10 else ""
+    return f"a path a run's summary holds; below {known}: {', '.join(shown[:10])}{more}"
+
+
 def _check_collect(value: Any) -> list[str]:
     if not isinstance(value, list):
         raise _bad("sweep.collect", value, "an array of summary keys")
     out = []
+    nested = None
     for i, name in enumerate(value):
         path = f"sweep.collect[{i}]"
-        head = name.partition(".")[0] if isinstance(name, str) else None
+        head, _, rest = name.partition(".") if isinstance(name, str) else (None, "", "")
         if head not in SUMMARY_KEYS:
             raise _bad(path, name, f"a summary key, one of {list(SUMMARY_KEYS)} (dotted to "
                        "reach into scene, versions, dem_config, water_balance: "
@@ -327,6 +399,10 @@ def _check_collect(value: Any) -> list[str]:
         if "." in name and head not in ("scene", "versions", "dem_config", "water_balance"):
             raise _bad(path, name, "a dotted path only into scene, versions, dem_config or "
                        "water_balance")
+        if "." in name:
+            nested = nested or collect_paths()
+            if rest not in nested[head]:
+                raise _bad(path, name, _below(head, rest, nested[head]))
         if name not in out:
             out.append(name)
     return out
@@ -510,13 +586,14 @@ ProgressFn = Callable[[int, int, dict], None]
 class Sweep:
     """The points of ``spec`` run into the sweep directory ``out_dir``.
 
-    ``workers``: size of the embedded ``LocalCluster`` (default: the usable cores; one
-    single-threaded worker process each); ``0`` runs the points one after the other in this
-    process, without Dask. ``scheduler``: the address of an existing Dask scheduler to submit
-    to instead (its workers need rainslide installed; with ``keep_runs`` they write the run
-    folders into ``out_dir``, so it must be a shared filesystem; otherwise only the client
-    writes). ``progress(done, total, info)`` is called as points finish and about once a
-    second, with ``info`` = ``{"running", "failed", "skipped"}`` counts.
+    ``workers``: size of the embedded ``LocalCluster`` (default and most: the usable cores,
+    a larger number is capped with a warning; one single-threaded worker process each);
+    ``0`` runs the points one after the other in this process, without Dask.
+    ``scheduler``: the address of an existing Dask scheduler to submit to instead (its
+    workers need rainslide installed; with ``keep_runs`` they write the run folders into
+    ``out_dir``, so it must be a shared filesystem; otherwise only the client writes).
+    ``progress(done, total, info)`` is called as points finish and about once a second, with
+    ``info`` = ``{"running", "failed", "skipped"}`` counts.
     """
 
     def __init__(self, spec: SweepSpec, out_dir: Path | str, *, workers: int | None = None,
@@ -528,6 +605,13 @@ class Sweep:
         if scheduler is not None and workers is not None:
             raise SweepError(f"workers={workers!r} is invalid: give either workers (the "
                              "embedded cluster) or scheduler (an existing one), not both")
+        if scheduler is None and workers:
+            cores = _usable_cores()
+            if workers > cores:
+                log.warning("workers=%d is capped at %d, the usable cores of this machine "
+                            "(one worker process each; a --scheduler's cluster sets its own "
+                            "size)", workers, cores)
+                workers = cores
         self.spec = spec
         self.out = Path(out_dir)
         self.workers = workers
@@ -541,6 +625,7 @@ class Sweep:
         self.columns = ["point", *spec.keys, *RESULT_COLUMNS,
                         *[c for c in spec.collect if c not in RESULT_COLUMNS]]
         self._last_write = -math.inf
+        self._external = None  # the client of an existing scheduler, while executing
 
     # --------------------------------------------------------------------------------------
     def point_dir(self, i: int) -> Path:
@@ -567,6 +652,16 @@ class Sweep:
         cannot be used as asked."""
         t0 = time.perf_counter()
         scenes = self.spec.scenes or self.spec.resolve_points()
+        # an existing scheduler answers before anything is written into the directory
+        self._external = self._connect() if self.scheduler is not None else None
+        try:
+            return self._execute(scenes, t0)
+        finally:
+            if self._external is not None:
+                self._external.close()
+                self._external = None
+
+    def _execute(self, scenes: list[Any], t0: float) -> dict[str, Any]:
         rundir.check_out_dir(self.out)
         with rundir.RunDirLock(self.out, "sweep"):
             skipped = self._prepare(scenes)
@@ -687,28 +782,41 @@ class Sweep:
         self._report(0)
         return "completed"
 
+    def _connect(self):
+        """A client of the existing scheduler, or :class:`RunDirError` naming its address if
+        none answers within :data:`CONNECT_TIMEOUT_S`."""
+        from distributed import Client
+
+        try:
+            return Client(self.scheduler, timeout=CONNECT_TIMEOUT_S)
+        except (OSError, TimeoutError, ValueError, TypeError) as err:
+            why = " ".join(str(err).split()) or type(err).__name__
+            raise RunDirError(f"scheduler={self.scheduler!r} is invalid: no Dask scheduler "
+                              f"answered there within {CONNECT_TIMEOUT_S:g} s ({why}); "
+                              "nothing was written") from None
+
     @contextlib.contextmanager
     def _client(self):
         from distributed import Client, LocalCluster
 
         if self.scheduler is not None:
-            try:
-                client = Client(self.scheduler, timeout=30)
-            except (OSError, TimeoutError, ValueError) as err:
-                raise RunDirError(f"scheduler={self.scheduler!r} is invalid: cannot connect "
-                                  f"to a Dask scheduler there ({err})") from err
+            if self._external is not None:  # connected by execute
+                yield self._external
+                return
+            client = self._connect()
             try:
                 yield client
             finally:
                 client.close()
             return
-        from dem.runtime import usable_cores
-
-        n = self.workers or usable_cores()
+        n = self.workers or _usable_cores()
         env = {"RAINSLIDE_THREADS": os.environ.get("RAINSLIDE_THREADS", "1")}
+        # no dashboard: the scheduler's HTTP server (health routes only) on a free local port,
+        # not distributed's default 8787 (taken by any other cluster: a warning every sweep)
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, env=env, silence_logs=logging.ERROR,
-                               preload=["coupling.sweep_worker"])
+                               dashboard_address="127.0.0.1:0",
+                               scheduler_kwargs={"dashboard": False}, env=env,
+                               silence_logs=logging.ERROR, preload=["coupling.sweep_worker"])
         try:
             client = Client(cluster)
             try:
@@ -768,6 +876,13 @@ class Sweep:
         else:
             msg = f"the task was {f.status} by the cluster"
         return {"summary": {"status": ERROR, "message": msg}, "worker": None}
+
+
+def _usable_cores() -> int:
+    """The cores this process may run on (:func:`dem.runtime.usable_cores`)."""
+    from dem.runtime import usable_cores
+
+    return usable_cores()
 
 
 def run_sweep(spec: SweepSpec, out_dir: Path | str, *, workers: int | None = None,

@@ -326,7 +326,8 @@ def test_results_csv_has_one_row_per_point(embedded):
 
 
 def test_summary_keys_are_a_runs(embedded):
-    assert set(SUMMARY_KEYS) == set(embedded["serial"][0])
+    # left_domain: only in a terrain run's summary
+    assert set(SUMMARY_KEYS) == set(embedded["serial"][0]) | {"left_domain"}
 
 
 @pytest.fixture(scope="module")
