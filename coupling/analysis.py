@@ -407,6 +407,8 @@ class RunData:
     n_particles: int
     const: dict[str, Any]
     windows: Windows
+    #: the archives (columns.npz, terrain.npz) that exist but cannot be read: name -> reason
+    unreadable: dict[str, str] = field(default_factory=dict)
     _cache: dict[int, aio.Snapshot] = field(default_factory=dict)
 
     def snapshot(self, i: int) -> aio.Snapshot:
@@ -441,7 +443,35 @@ def load_run(run_dir: str | Path) -> RunData:
             n = int(trig["trigger_time"].size)
     tt = trig["trigger_time"] if trig is not None else None
     w = triggering_windows(ts, tt, n)
-    return RunData(run_dir, summary, ts, trig, snaps, int(n), dem_constants(summary), w)
+    unreadable = {}
+    for name in NPZ_FILES:
+        why = _npz_problem(run_dir / name)
+        if why is not None:
+            unreadable[name] = why
+            log.warning("cannot read %s: %s; the sections that need it are skipped",
+                        run_dir / name, why)
+    return RunData(run_dir, summary, ts, trig, snaps, int(n), dem_constants(summary), w,
+                   unreadable)
+
+
+NPZ_FILES = ("columns.npz", "terrain.npz")
+
+
+def _npz_problem(path: Path) -> str | None:
+    """Why the .npz archive ``path`` cannot be read (not a zip, cut short, a member's CRC
+    wrong), or ``None`` if it is readable or absent. Reads it in chunks: no array is loaded."""
+    import zipfile
+
+    if not path.is_file():
+        return None
+    try:
+        with zipfile.ZipFile(path) as z:
+            bad = z.testzip()
+        if bad is not None:
+            return f"its member {bad!r} is corrupt (CRC mismatch)"
+    except (OSError, EOFError, ValueError, zipfile.BadZipFile, zipfile.LargeZipFile) as exc:
+        return f"{type(exc).__name__}: {exc}"
+    return None
 
 
 def _fmt(x: Any, spec: str = ".4g") -> str:
@@ -1262,6 +1292,8 @@ def section_water_content(run: RunData, out: Path) -> Section:
     path = run.run_dir / "columns.npz"
     if not path.is_file():
         return s.skip("no columns.npz")
+    if "columns.npz" in run.unreadable:
+        return s.skip(f"columns.npz is unreadable ({run.unreadable['columns.npz']})")
     with np.load(path) as f:
         theta, t, z, k = f["theta"], f["t"], f["z"], f["k"]
     if t.size < 2:
@@ -1293,6 +1325,8 @@ def section_factor_of_safety(run: RunData, out: Path) -> Section:
     path = run.run_dir / "columns.npz"
     if not path.is_file():
         return s.skip("no columns.npz")
+    if "columns.npz" in run.unreadable:
+        return s.skip(f"columns.npz is unreadable ({run.unreadable['columns.npz']})")
     with np.load(path) as f:
         if "fs" not in f.files:
             return s.skip("columns.npz has no factor of safety (a hydrology-only run)")
@@ -1345,6 +1379,8 @@ def section_runout(run: RunData, out: Path) -> Section:
     from .terrain_output import read_terrain
 
     s = Section("runout", "Runout maps on the terrain", "issue 14; r.avaflow-style maps")
+    if "terrain.npz" in run.unreadable:
+        return s.skip(f"terrain.npz is unreadable ({run.unreadable['terrain.npz']})")
     t = read_terrain(run.run_dir)
     if t is None:
         return s.skip("not a run on a terrain (no terrain.npz)")
@@ -1462,9 +1498,16 @@ def _analyze_into(run: RunData, out: Path) -> list[Path]:
         try:
             sections.append(fn(run, out))
         except Exception as exc:  # noqa: BLE001 - one broken section must not lose the others
-            log.exception("analysis section %s failed", fn.__name__)
-            sec = Section(fn.__name__.removeprefix("section_"), fn.__name__, "")
-            sections.append(sec.skip(f"failed with {type(exc).__name__}: {exc}"))
+            # one line (the traceback only at DEBUG); where an unreadable archive was already
+            # named by load_run, its other readers' failures are no news (INFO)
+            why = f"failed with {type(exc).__name__}: {exc}"
+            key = fn.__name__.removeprefix("section_")
+            log.log(logging.INFO if run.unreadable else logging.WARNING,
+                    "%s: analysis section %s skipped: %s", run.run_dir, key, why)
+            log.debug("analysis section %s failed", key, exc_info=True)
+            sec = Section(key, fn.__name__, "")
+            sections.append(sec.skip(why if not run.unreadable else
+                                     f"{why} ({', '.join(run.unreadable)} unreadable)"))
     lines = _header(run)
     for sec in sections:
         lines.append(f"## {sec.title} ({sec.paper})")

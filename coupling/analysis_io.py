@@ -8,6 +8,7 @@ read, so the analysis works on a copied run directory without the simulation cod
 from __future__ import annotations
 
 import csv
+import io
 import json
 import logging
 import math
@@ -47,20 +48,49 @@ def read_summary(run_dir: Path) -> dict[str, Any]:
 
 
 def read_table(path: Path, columns: tuple[str, ...] = ()) -> dict[str, np.ndarray] | None:
-    """A CSV with a header row as ``{column: float array}``; ``None`` if the file is missing.
+    """A CSV with a header row as ``{column: float array}``; ``None`` if the file is missing
+    or unreadable (not UTF-8 text, not CSV: a warning naming the file).
 
     Cells that are not numbers (``nan``, ``inf``, empty) become NaN / inf as Python's ``float``
     reads them. Columns named in ``columns`` but absent from the file are filled with NaN.
+    A row whose cell count differs from the header's, or a last row without its line end (a
+    truncated file: a run killed while writing, a copy cut short), is left out with one
+    warning naming the file and the line.
     """
     path = Path(path)
     if not path.is_file():
         return None
-    with open(path, newline="", encoding="utf-8") as fh:
-        rows = list(csv.reader(fh))
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read()
+        text = raw.decode("utf-8")
+        reader = csv.reader(io.StringIO(text, newline=""))
+        rows = [(reader.line_num, r) for r in reader]
+    except (UnicodeDecodeError, csv.Error) as exc:
+        log.warning("cannot read %s: %s", path, exc)
+        return None
     if not rows:
         return None
-    header = [h.strip() for h in rows[0]]
-    body = [r for r in rows[1:] if r and any(c.strip() for c in r)]
+    if len(rows) == 1 and not text.endswith(("\n", "\r")):
+        log.warning("%s line 1: the header has no line end (the file is cut short); "
+                    "read as empty", path)
+        return None
+    header = [h.strip() for h in rows[0][1]]
+    bad: list[tuple[int, str]] = []
+    body = []
+    for i, (line, r) in enumerate(rows[1:], start=1):
+        if not (r and any(c.strip() for c in r)):
+            continue
+        if len(r) != len(header):
+            bad.append((line, f"{len(r)} cells, the header has {len(header)}"))
+        elif i == len(rows) - 1 and not text.endswith(("\n", "\r")):
+            bad.append((line, "no line end (the file is cut short)"))
+        else:
+            body.append(r)
+    if bad:
+        line, why = bad[0]
+        more = f" (and {len(bad) - 1} more rows)" if len(bad) > 1 else ""
+        log.warning("%s line %d: %s; left out%s", path, line, why, more)
 
     def num(c: str) -> float:
         try:
@@ -68,7 +98,7 @@ def read_table(path: Path, columns: tuple[str, ...] = ()) -> dict[str, np.ndarra
         except ValueError:
             return math.nan
 
-    data = np.array([[num(c) for c in r[: len(header)]] for r in body], dtype=float)
+    data = np.array([[num(c) for c in r] for r in body], dtype=float)
     data = data.reshape(len(body), len(header))
     table = {h: data[:, i] for i, h in enumerate(header)}
     for c in columns:

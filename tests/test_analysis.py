@@ -470,3 +470,63 @@ def test_no_figure_text_overlaps(tmp_path: Path, monkeypatch) -> None:
     names = {p.name for p in analysis.analyze(run)}
     assert EXPECTED <= names
     assert not bad, bad
+
+
+# ------------------------------------------------------------------ damaged run directories
+def test_read_table_leaves_out_a_cut_row_with_one_warning(tmp_path: Path, caplog) -> None:
+    """A CSV cut short (a run killed while writing, a copy cut off) loses its last row only:
+    cut between cells (too few cells) or inside the last cell (no line end); one warning names
+    the file and the line."""
+    from coupling.analysis_io import read_table
+
+    p = tmp_path / "t.csv"
+    whole = "a,b,c\n1,2,3\n4,5,6\n7,8,9\n"
+    for cut, line, why in ((len(whole) - 3, 4, "2 cells, the header has 3"),
+                           (len(whole) - 2, 4, "no line end")):
+        p.write_text(whole[:cut])
+        caplog.clear()
+        t = read_table(p)
+        assert t["a"].tolist() == [1.0, 4.0] and t["c"].tolist() == [3.0, 6.0]
+        [rec] = [r for r in caplog.records if r.levelname == "WARNING"]
+        assert f"{p} line {line}: {why}" in rec.getMessage() and rec.exc_info is None
+    p.write_text(whole)
+    caplog.clear()
+    assert read_table(p)["b"].tolist() == [2.0, 5.0, 8.0] and not caplog.records
+    p.write_text("a,b,c\n1,2\n4,5,6\n7\n")  # ragged rows inside: each left out, one warning
+    caplog.clear()
+    assert read_table(p)["a"].tolist() == [4.0]
+    [rec] = caplog.records
+    assert "line 2: 2 cells" in rec.getMessage() and "and 1 more rows" in rec.getMessage()
+    p.write_bytes(b"a,b\n\xff\xfe,1\n")  # not text: read as missing, naming the file
+    caplog.clear()
+    assert read_table(p) is None and str(p) in caplog.records[0].getMessage()
+
+
+def test_rainslide_analyze_a_damaged_run_prints_no_traceback(tmp_path: Path) -> None:
+    """timeseries.csv and triggers.csv cut inside a row, columns.npz cut short: `rainslide
+    analyze` reports, exits 0, and stderr holds one line per damaged file, no traceback."""
+    import subprocess
+    import sys
+    import zipfile
+
+    run = make_run_dir(tmp_path / "run", n=60, steps=400)
+    for name in ("timeseries.csv", "triggers.csv"):
+        b = (run / name).read_bytes()
+        (run / name).write_bytes(b[: len(b) - 7])
+    np.savez(run / "columns.npz", t=np.arange(3.0), theta=np.zeros((3, 2, 4)))
+    b = (run / "columns.npz").read_bytes()
+    (run / "columns.npz").write_bytes(b[: len(b) // 2])
+    with pytest.raises(zipfile.BadZipFile):
+        np.load(run / "columns.npz")
+    r = subprocess.run([sys.executable, "-m", "coupling", "analyze", str(run)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "Traceback" not in r.stderr
+    lines = r.stderr.splitlines()
+    assert len(lines) == 3, r.stderr
+    assert any(f"{run / 'timeseries.csv'} line " in x for x in lines)
+    assert any(f"{run / 'triggers.csv'} line " in x for x in lines)
+    assert any(f"cannot read {run / 'columns.npz'}: BadZipFile" in x for x in lines)
+    report = (run / "analysis" / "report.md").read_text()
+    assert report.count("columns.npz is unreadable (BadZipFile") == 2
+    assert "(columns.npz unreadable)" in report  # the water balance's own reader
