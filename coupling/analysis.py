@@ -411,6 +411,16 @@ class RunData:
     unreadable: dict[str, str] = field(default_factory=dict)
     _cache: dict[int, aio.Snapshot] = field(default_factory=dict)
 
+    @property
+    def frame(self) -> str:
+        """The particles' frame: "terrain" (map coordinates, x east, y north, z the elevation)
+        for a run on a terrain (its scene has [terrain], or the folder a terrain.npz), else
+        "slope" (the plane frame, x down slope, z normal to it)."""
+        scene = self.summary.get("scene")
+        on = (isinstance(scene, dict) and isinstance(scene.get("terrain"), dict)) \
+            or (self.run_dir / "terrain.npz").is_file()
+        return "terrain" if on else "slope"
+
     def snapshot(self, i: int) -> aio.Snapshot:
         """The i-th snapshot (read once)."""
         i = i % len(self.snapshot_list)
@@ -633,17 +643,30 @@ def section_configurations(run: RunData, out: Path) -> Section:
         mob = sn.get("mobile")
         mob = np.zeros(len(sn.points), bool) if mob is None else np.asarray(mob).ravel() > 0
         snaps.append((sn.time, sn.points, mob))
-    s.figures.append(figures.configurations(snaps, out / "configurations.png"))
+    frame = run.frame
+    s.figures.append(figures.configurations(snaps, out / "configurations.png", frame=frame))
     t, p, mob = snaps[-1]
-    s.figures.append(
-        figures.world_frame(p, mob, run.const["phi"], out / "final_configuration.png", t)
-    )
-    s.lines.append(
-        "Side view (x along the slope, z normal to it) and top view (x, y) of the snapshots at "
-        + ", ".join(f"t = {_fmt(tt)} ({int(m.sum())} of {m.size} mobile)" for tt, _, m in snaps)
-        + "; the final configuration is also drawn in the real frame (slope rotated by phi = "
-        + f"{math.degrees(run.const['phi']):.1f} deg)."
-    )
+    when = ", ".join(f"t = {_fmt(tt)} ({int(m.sum())} of {m.size} mobile)" for tt, _, m in snaps)
+    if frame == "slope":
+        s.figures.append(
+            figures.world_frame(p, mob, run.const["phi"], out / "final_configuration.png", t)
+        )
+        s.lines.append(
+            "Side view (x along the slope, z normal to it) and top view (x, y) of the snapshots "
+            f"at {when}; the final configuration is also drawn in the real frame (slope rotated "
+            f"by phi = {math.degrees(run.const['phi']):.1f} deg)."
+        )
+    else:
+        s.lines.append(f"Side view (x east, z the elevation) and map view (x east, y north) of "
+                       f"the snapshots at {when}.")
+        terrain = None if "terrain.npz" in run.unreadable else read_terrain(run.run_dir)
+        if terrain is not None:
+            e, phi = mean_fall_line(terrain)
+            s.figures.append(figures.world_frame(p, mob, phi, out / "final_configuration.png",
+                                                 t, fall_line=e))
+            s.lines[-1] = s.lines[-1][:-1] + (
+                "; the final configuration is also drawn along the terrain's mean fall line "
+                f"(mean slope {math.degrees(phi):.1f} deg).")
     s.numbers["snapshots"] = [
         {"time": tt, "n_mobile": int(m.sum()), "n": int(m.size)} for tt, _, m in snaps
     ]
@@ -1231,7 +1254,8 @@ def section_segregation(run: RunData, out: Path) -> Section:
         err = str(exc)
     s.figures.append(
         figures.segregation(
-            sn.points, large, edges, n_large, fit, out / "segregation.png", sel, n_all
+            sn.points, large, edges, n_large, fit, out / "segregation.png", sel, n_all,
+            frame=run.frame,
         )
     )
     s.lines.append(
@@ -1348,7 +1372,7 @@ def section_factor_of_safety(run: RunData, out: Path) -> Section:
     picks = sorted(set(np.linspace(0, t.size - 1, 5).round().astype(int).tolist()))
     s.figures.append(figures.factor_of_safety(xy, t_fail, t_trig, z, t, fs[:, i_col, :],
                                               picks, f"column {i_col}",
-                                              out / "factor_of_safety.png"))
+                                              out / "factor_of_safety.png", frame=run.frame))
     s.lines.append(f"{int(fails.sum())} of {fails.size} columns drop below FS = 1"
                    + (f", the first at t = {_fmt(np.nanmin(t_fail))}, the median at t = "
                       f"{_fmt(np.nanmedian(t_fail))}" if fails.any() else "") + ".")

@@ -41,13 +41,28 @@ def _marker_size(n: int) -> float:
     return float(np.clip(3000.0 / max(n, 1), 1.0, 30.0))
 
 
+#: the names of the particle coordinates: in the plane frame of a slope (Simulations 1, 2),
+#: and in the map frame of a run on a terrain ([terrain]: x east, y north, z the elevation)
+AXES = {
+    "slope": ("x (down slope)", "y (across slope)", "z (normal to slope)"),
+    "terrain": ("x (east)", "y (north)", "z (elevation)"),
+}
+
+
+def axis_label(frame: str, i: int) -> str:
+    """The label of coordinate ``i`` (0, 1, 2) in ``frame`` ("slope" or "terrain")."""
+    return f"{AXES[frame][i]} [model units]"
+
+
 def configurations(
-    snaps: Sequence[tuple[float, np.ndarray, np.ndarray]], path: Path, title: str = ""
+    snaps: Sequence[tuple[float, np.ndarray, np.ndarray]], path: Path, title: str = "",
+    frame: str = "slope",
 ) -> Path:
     """Configurations at rest (red) / mobile (green) at several times (Figs. 7, 13).
 
     ``snaps`` holds (time, points (N, 3), mobile (N,) bool). Top row: side view, x along the slope
-    vs z normal to it; bottom row: top view, x vs y.
+    vs z normal to it; bottom row: top view, x vs y. On a terrain (``frame="terrain"``) the
+    same coordinates are the map's: x east, y north, z the elevation.
     """
     k = len(snaps)
     fig, axes = plt.subplots(2, k, figsize=(4.0 * k, 6.5), squeeze=False)
@@ -59,42 +74,53 @@ def configurations(
     }
     for j, (t, p, mob) in enumerate(snaps):
         s = _marker_size(len(p))
-        for row, (c, lab) in enumerate(((2, "z (normal to slope)"), (1, "y (across slope)"))):
+        for row, c in enumerate((2, 1)):
             ax = axes[row, j]
             ax.scatter(p[~mob, 0], p[~mob, c], s=s, c=REST, label=f"at rest ({(~mob).sum()})")
             ax.scatter(p[mob, 0], p[mob, c], s=s, c=MOBILE, label=f"mobile ({mob.sum()})")
             ax.set_xlim(*xlim)
             ax.set_ylim(*lims[c])
-            ax.set_xlabel("x (down slope) [model units]")
-            ax.set_ylabel(f"{lab} [model units]")
+            ax.set_xlabel(axis_label(frame, 0))
+            ax.set_ylabel(axis_label(frame, c))
             if row == 0:
                 ax.set_title(f"t = {t:.4g}")
             ax.legend(loc="upper right", fontsize=7, markerscale=2)
     fig.suptitle(title or "configurations: red at rest, green mobile")
+    fig.tight_layout()  # long tick labels (map coordinates) must not push a label into a legend
     return _save(fig, path)
 
 
-def world_frame(points: np.ndarray, mobile: np.ndarray, phi: float, path: Path, t: float) -> Path:
+def world_frame(points: np.ndarray, mobile: np.ndarray, phi: float, path: Path, t: float,
+                fall_line: np.ndarray | None = None) -> Path:
     """Final configuration rotated into the real (horizontal, vertical) frame of a slope phi.
 
     The right-bottom panel of Figs. 7 and 13: the plane frame (x down slope, z normal) is rotated
-    by the slope angle so the base is drawn inclined as it is in reality.
+    by the slope angle so the base is drawn inclined as it is in reality. On a terrain the
+    points are already in the real frame: with ``fall_line`` (the terrain's mean down-slope
+    unit vector) the figure shows the distance along its horizontal direction against the
+    elevation, unrotated (``phi`` is then the mean slope, for the title).
     """
-    x, z = points[:, 0], points[:, 2]
-    X = x * np.cos(phi) + z * np.sin(phi)
-    Z = -x * np.sin(phi) + z * np.cos(phi)
     fig, ax = plt.subplots(figsize=(7, 5))
-    xb = np.array([min(0.0, x.min()), x.max() + 2])
-    ax.plot(xb * np.cos(phi), -xb * np.sin(phi), "k-", lw=1, label="base of the slope")
-    s = _marker_size(len(x))
+    if fall_line is None:
+        x, z = points[:, 0], points[:, 2]
+        X = x * np.cos(phi) + z * np.sin(phi)
+        Z = -x * np.sin(phi) + z * np.cos(phi)
+        xb = np.array([min(0.0, x.min()), x.max() + 2])
+        ax.plot(xb * np.cos(phi), -xb * np.sin(phi), "k-", lw=1, label="base of the slope")
+        where = f"slope {np.degrees(phi):.1f} deg"
+    else:
+        h = np.asarray(fall_line, dtype=float)[:2]
+        h = h / np.linalg.norm(h)
+        X, Z = points[:, :2] @ h, points[:, 2]
+        where = f"along the terrain's mean fall line, mean slope {np.degrees(phi):.1f} deg"
+    s = _marker_size(len(X))
     ax.scatter(X[~mobile], Z[~mobile], s=s, c=REST, label="at rest")
     ax.scatter(X[mobile], Z[mobile], s=s, c=MOBILE, label="mobile")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("horizontal distance [model units]")
+    ax.set_xlabel("horizontal distance" + (" down the fall line" if fall_line is not None
+                                            else "") + " [model units]")
     ax.set_ylabel("elevation [model units]")
-    ax.set_title(
-        f"configuration at t = {t:.4g} in the real frame (slope {np.degrees(phi):.1f} deg)"
-    )
+    ax.set_title(f"configuration at t = {t:.4g} in the real frame ({where})")
     ax.legend(fontsize=8)
     return _save(fig, path)
 
@@ -340,6 +366,7 @@ def segregation(
     path: Path,
     selected: np.ndarray | None = None,
     totals: np.ndarray | None = None,
+    frame: str = "slope",
 ) -> Path:
     """Final configuration, large (blue) / small (green), and large counts per layer (Fig. 14)."""
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 8))
@@ -353,8 +380,8 @@ def segregation(
     a1.scatter(points[lg, 0], points[lg, 2], s=s, c=LARGE, label=f"large ({lg.sum()})")
     for e in edges:
         a1.axhline(e, color="gray", lw=0.6, ls=":")
-    a1.set_xlabel("x (down slope) [model units]")
-    a1.set_ylabel("z (normal to slope) [model units]")
+    a1.set_xlabel(axis_label(frame, 0))
+    a1.set_ylabel(axis_label(frame, 2))
     a1.set_title("final configuration, layers dotted")
     a1.legend(fontsize=8)
     idx = np.arange(1, len(counts) + 1)
@@ -383,7 +410,7 @@ def segregation(
 
 def factor_of_safety(xy: np.ndarray, t_fail: np.ndarray, t_trig: np.ndarray | None,
                      z: np.ndarray, t: np.ndarray, fs_col: np.ndarray, picks: Sequence[int],
-                     col_label: str, path: Path) -> Path:
+                     col_label: str, path: Path, frame: str = "slope") -> Path:
     """Left: the time at which each column's factor of safety first drops below 1, over (x, y)
     (grey: never); middle: the particles' first trigger per column against it; right: FS(z) of
     one column at a few times (coupling.safety, eqs. 7-9 at rest)."""
@@ -396,8 +423,8 @@ def factor_of_safety(xy: np.ndarray, t_fail: np.ndarray, t_trig: np.ndarray | No
         sc = a1.scatter(xy[fails, 0], xy[fails, 1], c=t_fail[fails], cmap="viridis_r",
                         marker="s", s=30)
         fig.colorbar(sc, ax=a1, label="first FS < 1 [model units]")
-    a1.set_xlabel("x (down slope) [model units]")
-    a1.set_ylabel("y (across slope) [model units]")
+    a1.set_xlabel(axis_label(frame, 0))
+    a1.set_ylabel(axis_label(frame, 1))
     a1.set_title("time of FS < 1 per column")
     a1.set_aspect("equal", adjustable="datalim")
     if (~fails).any():
