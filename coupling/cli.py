@@ -183,11 +183,142 @@ def _cmd_verify(args) -> int:
     return EXIT_OK
 
 
-def _cmd_scenes(args) -> int:
-    from .scene import SceneError, key_reference, packaged_scenes, scene_text
+KEYS_MAX_WIDTH = 100  # columns of the terminal view of the scene keys, at most
 
-    if args.keys:
-        print(key_reference(), end="")
+
+def _terminal_width() -> int:
+    import shutil
+
+    return max(60, min(shutil.get_terminal_size((KEYS_MAX_WIDTH, 24)).columns, KEYS_MAX_WIDTH))
+
+
+def _keys_view(tables, width: int) -> str:
+    """The scene keys as a terminal table: key, type, default and range columns wrapped to
+    ``width``, each key's meaning wrapped and indented below it."""
+    import itertools
+    import textwrap
+
+    rows = [r for _, _, rr in tables for r in rr]
+    wk = min(max(len(r[0]) for r in rows), 28)
+    wt = max(len(r[1]) for r in rows)
+    wd = min(max(len(r[2]) for r in rows), 18)
+    short = max(24 - (width - wk - wt - wd - 6), 0)  # a narrow terminal: the range keeps 24
+    wd -= min(short, wd - 10)
+    short = max(24 - (width - wk - wt - wd - 6), 0)
+    wk -= min(short, wk - 20)
+    wr = max(width - wk - wt - wd - 6, 16)
+    out = []
+    for _, heading, rr in tables:
+        if not rr:
+            continue
+        out += ["", *textwrap.wrap(heading, width),
+                f"{'key':<{wk}}  {'type':<{wt}}  {'default':<{wd}}  range",
+                "-" * min(width, wk + wt + wd + wr + 6)]
+        for key, typ, default, allowed, doc in rr:
+            cols = [textwrap.wrap(c, w, break_on_hyphens=False) or [""]
+                    for c, w in ((key, wk), (typ, wt), (default, wd), (allowed, wr))]
+            for k, t, d, a in itertools.zip_longest(*cols, fillvalue=""):
+                out.append(f"{k:<{wk}}  {t:<{wt}}  {d:<{wd}}  {a}".rstrip())
+            out += textwrap.wrap(doc, width, initial_indent="    ", subsequent_indent="    ")
+    return "\n".join(out[1:]) + "\n"
+
+
+def _scene_summary(text: str, limit: int = 160) -> str:
+    """One line on what a scene shows: the first clause of its leading comment (up to the
+    first sentence end or top-level semicolon; cut at its first top-level colon too when
+    longer than ``limit`` characters)."""
+    import re
+
+    words = []
+    for line in text.splitlines():
+        line = line.strip()
+        if not line.startswith("#"):
+            if words or line:
+                break
+            continue
+        body = line.lstrip("#").strip()
+        if not body:
+            if words:
+                break
+            continue
+        words.append(body)
+    lead = " ".join(words)
+    m = re.search(r"[.!?](?=\s+[A-Z])", lead)  # "Sec. 3.1" and "eq. (2)" do not end it
+    first = lead[: m.end()] if m else lead
+
+    def cut(text: str, marks: str) -> str:
+        depth = 0
+        for i, ch in enumerate(text):
+            depth += {"(": 1, ")": -1}.get(ch, 0)
+            if depth == 0 and ch in marks and i >= 20:
+                return text[:i]
+        return text
+
+    first = cut(first, ";")
+    if len(first) > limit:
+        first = cut(first, ":")
+    return first.rstrip(".:;, ") or "(no description)"
+
+
+def _scene_list(width: int) -> str:
+    """The packaged scenes and the examples of a source checkout, one line on what each
+    shows, wrapped to ``width``."""
+    import textwrap
+
+    from .scene import example_scenes, packaged_scenes, scene_text
+
+    packaged = {name: scene_text(name)[0] for name in packaged_scenes()}
+    examples = {}
+    for name, path in example_scenes().items():
+        try:
+            text = scene_text(path)[0]
+        except Exception:  # noqa: BLE001 - an unreadable example is listed without its line
+            text = ""
+        if packaged.get(name) != text:  # (examples/simulation1.toml is the packaged one)
+            examples[name] = (path, text)
+    w = max(len(n) for n in [*packaged, *examples]) + 2
+    out = textwrap.wrap("packaged scenes (rainslide run NAME --out DIR; rainslide scenes NAME "
+                        "prints one):", width)
+
+    def item(name: str, text: str) -> None:
+        out.extend(textwrap.wrap(_scene_summary(text), width, initial_indent=f"  {name:<{w}}",
+                                 subsequent_indent=" " * (w + 2)) or [f"  {name}"])
+
+    for name, text in packaged.items():
+        item(name, text)
+    if examples:
+        folder = next(iter(examples.values()))[0].parent
+        out += ["", *textwrap.wrap(f"examples in {folder} (found by name from this source "
+                                   "checkout):", width)]
+        for name, (path, text) in examples.items():
+            item(name if name not in packaged else f"{path.name}", text)
+    return "\n".join(out) + "\n"
+
+
+def _cmd_scenes(args) -> int:
+    from .scene import SCHEMA, SceneError, key_reference, key_tables, scene_text
+
+    if args.keys is not None or args.markdown:
+        section = args.keys or None
+        if section is not None and section.strip("[]") not in SCHEMA:
+            _fail("scenes", SceneError(f"--keys {section!r} is invalid: not a section (sections:"
+                                       f" {', '.join(SCHEMA)})"))
+            return EXIT_USAGE
+        section = section.strip("[]") if section else None
+        if args.markdown and section is None:
+            print(key_reference(), end="")
+            return EXIT_OK
+        tables = [t for t in key_tables() if section in (None, t[0])]
+        if args.markdown:  # one section's tables, as docs/scenes.md has them
+            for _, heading, rows in tables:
+                print(f"## {heading}\n\n| key | type | default | allowed | meaning |\n"
+                      "|---|---|---|---|---|")
+                for key, *cells in rows:
+                    print(f"| `{key}` | " + " | ".join(c.replace("|", "\\|") for c in cells)
+                          + " |")
+                print()
+            return EXIT_OK
+        print(_keys_view(tables, _terminal_width()), end="")
         return EXIT_OK
     if args.name:
         try:
@@ -196,8 +327,7 @@ def _cmd_scenes(args) -> int:
             _fail("scenes", err)
             return EXIT_USAGE
         return EXIT_OK
-    for name in packaged_scenes():
-        print(name)
+    print(_scene_list(_terminal_width()), end="")
     return EXIT_OK
 
 
@@ -291,11 +421,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "scene) instead of the paper's cases")
     v.set_defaults(func=_cmd_verify)
 
-    s = sub.add_parser("scenes", help="list the packaged scenes, print one, or every scene key")
+    s = sub.add_parser("scenes", help="list the packaged scenes and the examples, print one, "
+                       "or the scene keys")
     s.add_argument("name", nargs="?", default=None)
-    s.add_argument("--keys", action="store_true",
-                   help="the reference of every scene key: type, default, range, meaning "
-                        "(the same as docs/scenes.md)")
+    s.add_argument("--keys", nargs="?", const="", default=None, metavar="SECTION",
+                   help="the scene keys (of one SECTION, e.g. --keys dem): key, type, default, "
+                        "range and meaning, wrapped to the terminal")
+    s.add_argument("--markdown", action="store_true",
+                   help="the keys as Markdown tables (without SECTION: docs/scenes.md)")
     s.set_defaults(func=_cmd_scenes)
 
     w = sub.add_parser("sweep", help="run a parameter sweep of a scene (on dask.distributed)")

@@ -1578,13 +1578,37 @@ _TOML_TYPE = {"int": "integer", "float": "float", "str": "string", "bool": "bool
               "list": "array", "any": "value"}
 
 
+def _key_row(section: str, name: str, k: Key) -> tuple[str, str, str, str, str]:
+    return (f"{section}.{name}", _TOML_TYPE[k.kind], _default_text(k), _allowed_text(k), k.doc)
+
+
 def _table(section: str, keys: dict[str, Key]) -> list[str]:
     rows = ["| key | type | default | allowed | meaning |", "|---|---|---|---|---|"]
     for name, k in keys.items():
-        cells = [f"`{section}.{name}`", _TOML_TYPE[k.kind], _default_text(k), _allowed_text(k),
-                 k.doc]
+        key, *cells = _key_row(section, name, k)
+        cells = [f"`{key}`", *cells]
         rows.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
     return rows
+
+
+def key_tables() -> list[tuple[str, str, list[tuple[str, str, str, str, str]]]]:
+    """The tables of :func:`key_reference` as data: (section, heading, rows), each row
+    (dotted key, TOML type, default, allowed, meaning); ``[particles]`` has one table of its
+    common keys and one per ``particles.kind`` (heading ``particles.kind = "..."``)."""
+    out = []
+    for sec in SCHEMA:
+        if sec == "particles":
+            keys = dict(SCHEMA["particles"])
+            out.append((sec, f"[{sec}]", [_key_row(sec, n, k) for n, k in keys.items()]))
+            for kind in SCHEMA["particles"]["kind"].choices:
+                extra = {n: k for n, k in particle_keys(kind).items() if n not in keys}
+                out.append((sec, f"[{sec}] with particles.kind = \"{kind}\" "
+                            f"(dem.initial.{kind})", [_key_row(sec, n, k)
+                                                      for n, k in extra.items()]))
+        else:
+            keys = dem_keys() if sec == "dem" else SCHEMA[sec]
+            out.append((sec, f"[{sec}]", [_key_row(sec, n, k) for n, k in keys.items()]))
+    return out
 
 
 def key_reference() -> str:
@@ -1655,6 +1679,17 @@ def packaged_scenes() -> list[str]:
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
 
 
+def example_scenes() -> dict[str, Path]:
+    """The scenes ``examples/*.toml`` of a source checkout (the folder beside the package), by
+    name; empty where the package is installed without them. A name is looked up among the
+    packaged scenes first, then here (:func:`scene_bytes`)."""
+    root = Path(__file__).resolve().parent.parent / "examples"
+    try:
+        return {p.stem: p for p in sorted(root.glob("*.toml")) if p.is_file()}
+    except OSError:
+        return {}
+
+
 def _decode(data: bytes, source: str) -> str:
     """Strict UTF-8 (a leading byte-order mark is dropped); refuses anything else."""
     if len(data) > MAX_SCENE_BYTES:
@@ -1697,8 +1732,12 @@ def scene_bytes(path_or_name: str | Path) -> tuple[bytes, str]:
     if name in packaged_scenes():
         f = resources.files("coupling") / "scenes" / f"{name}.toml"
         return f.read_bytes(), f"{name}.toml"
+    examples = example_scenes()
+    if name in examples and Path(name).name == name:  # by its path: its grids resolve beside it
+        return scene_bytes(examples[name])
+    more = f", examples: {sorted(examples)}" if examples else ""
     raise SceneError(f"scene={str(path_or_name)!r} is invalid: no such file, and not a packaged "
-                     f"scene (packaged: {packaged_scenes()})")
+                     f"scene (packaged: {packaged_scenes()}{more})")
 
 
 def scene_text(path_or_name: str | Path) -> tuple[str, str]:

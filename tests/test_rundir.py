@@ -402,7 +402,7 @@ def test_columns_xdmf_reads_from_any_working_directory(reference, tmp_path, monk
 def test_scenes_keys_is_the_key_reference(capsys):
     from coupling.scene import key_reference
 
-    assert main(["scenes", "--keys"]) == EXIT_OK
+    assert main(["scenes", "--keys", "--markdown"]) == EXIT_OK
     out = capsys.readouterr().out
     assert out == key_reference()
     for key in ("hydro.method", "hydro.corrector", "dem.dt", "scene.mode", "output.write",
