@@ -407,7 +407,19 @@ class RunData:
     n_particles: int
     const: dict[str, Any]
     windows: Windows
+    #: the archives (columns.npz, terrain.npz) that exist but cannot be read: name -> reason
+    unreadable: dict[str, str] = field(default_factory=dict)
     _cache: dict[int, aio.Snapshot] = field(default_factory=dict)
+
+    @property
+    def frame(self) -> str:
+        """The particles' frame: "terrain" (map coordinates, x east, y north, z the elevation)
+        for a run on a terrain (its scene has [terrain], or the folder a terrain.npz), else
+        "slope" (the plane frame, x down slope, z normal to it)."""
+        scene = self.summary.get("scene")
+        on = (isinstance(scene, dict) and isinstance(scene.get("terrain"), dict)) \
+            or (self.run_dir / "terrain.npz").is_file()
+        return "terrain" if on else "slope"
 
     def snapshot(self, i: int) -> aio.Snapshot:
         """The i-th snapshot (read once)."""
@@ -441,7 +453,35 @@ def load_run(run_dir: str | Path) -> RunData:
             n = int(trig["trigger_time"].size)
     tt = trig["trigger_time"] if trig is not None else None
     w = triggering_windows(ts, tt, n)
-    return RunData(run_dir, summary, ts, trig, snaps, int(n), dem_constants(summary), w)
+    unreadable = {}
+    for name in NPZ_FILES:
+        why = _npz_problem(run_dir / name)
+        if why is not None:
+            unreadable[name] = why
+            log.warning("cannot read %s: %s; the sections that need it are skipped",
+                        run_dir / name, why)
+    return RunData(run_dir, summary, ts, trig, snaps, int(n), dem_constants(summary), w,
+                   unreadable)
+
+
+NPZ_FILES = ("columns.npz", "terrain.npz")
+
+
+def _npz_problem(path: Path) -> str | None:
+    """Why the .npz archive ``path`` cannot be read (not a zip, cut short, a member's CRC
+    wrong), or ``None`` if it is readable or absent. Reads it in chunks: no array is loaded."""
+    import zipfile
+
+    if not path.is_file():
+        return None
+    try:
+        with zipfile.ZipFile(path) as z:
+            bad = z.testzip()
+        if bad is not None:
+            return f"its member {bad!r} is corrupt (CRC mismatch)"
+    except (OSError, EOFError, ValueError, zipfile.BadZipFile, zipfile.LargeZipFile) as exc:
+        return f"{type(exc).__name__}: {exc}"
+    return None
 
 
 def _fmt(x: Any, spec: str = ".4g") -> str:
@@ -603,17 +643,30 @@ def section_configurations(run: RunData, out: Path) -> Section:
         mob = sn.get("mobile")
         mob = np.zeros(len(sn.points), bool) if mob is None else np.asarray(mob).ravel() > 0
         snaps.append((sn.time, sn.points, mob))
-    s.figures.append(figures.configurations(snaps, out / "configurations.png"))
+    frame = run.frame
+    s.figures.append(figures.configurations(snaps, out / "configurations.png", frame=frame))
     t, p, mob = snaps[-1]
-    s.figures.append(
-        figures.world_frame(p, mob, run.const["phi"], out / "final_configuration.png", t)
-    )
-    s.lines.append(
-        "Side view (x along the slope, z normal to it) and top view (x, y) of the snapshots at "
-        + ", ".join(f"t = {_fmt(tt)} ({int(m.sum())} of {m.size} mobile)" for tt, _, m in snaps)
-        + "; the final configuration is also drawn in the real frame (slope rotated by phi = "
-        + f"{math.degrees(run.const['phi']):.1f} deg)."
-    )
+    when = ", ".join(f"t = {_fmt(tt)} ({int(m.sum())} of {m.size} mobile)" for tt, _, m in snaps)
+    if frame == "slope":
+        s.figures.append(
+            figures.world_frame(p, mob, run.const["phi"], out / "final_configuration.png", t)
+        )
+        s.lines.append(
+            "Side view (x along the slope, z normal to it) and top view (x, y) of the snapshots "
+            f"at {when}; the final configuration is also drawn in the real frame (slope rotated "
+            f"by phi = {math.degrees(run.const['phi']):.1f} deg)."
+        )
+    else:
+        s.lines.append(f"Side view (x east, z the elevation) and map view (x east, y north) of "
+                       f"the snapshots at {when}.")
+        terrain = None if "terrain.npz" in run.unreadable else read_terrain(run.run_dir)
+        if terrain is not None:
+            e, phi = mean_fall_line(terrain)
+            s.figures.append(figures.world_frame(p, mob, phi, out / "final_configuration.png",
+                                                 t, fall_line=e))
+            s.lines[-1] = s.lines[-1][:-1] + (
+                "; the final configuration is also drawn along the terrain's mean fall line "
+                f"(mean slope {math.degrees(phi):.1f} deg).")
     s.numbers["snapshots"] = [
         {"time": tt, "n_mobile": int(m.sum()), "n": int(m.size)} for tt, _, m in snaps
     ]
@@ -1201,7 +1254,8 @@ def section_segregation(run: RunData, out: Path) -> Section:
         err = str(exc)
     s.figures.append(
         figures.segregation(
-            sn.points, large, edges, n_large, fit, out / "segregation.png", sel, n_all
+            sn.points, large, edges, n_large, fit, out / "segregation.png", sel, n_all,
+            frame=run.frame,
         )
     )
     s.lines.append(
@@ -1262,6 +1316,8 @@ def section_water_content(run: RunData, out: Path) -> Section:
     path = run.run_dir / "columns.npz"
     if not path.is_file():
         return s.skip("no columns.npz")
+    if "columns.npz" in run.unreadable:
+        return s.skip(f"columns.npz is unreadable ({run.unreadable['columns.npz']})")
     with np.load(path) as f:
         theta, t, z, k = f["theta"], f["t"], f["z"], f["k"]
     if t.size < 2:
@@ -1293,6 +1349,8 @@ def section_factor_of_safety(run: RunData, out: Path) -> Section:
     path = run.run_dir / "columns.npz"
     if not path.is_file():
         return s.skip("no columns.npz")
+    if "columns.npz" in run.unreadable:
+        return s.skip(f"columns.npz is unreadable ({run.unreadable['columns.npz']})")
     with np.load(path) as f:
         if "fs" not in f.files:
             return s.skip("columns.npz has no factor of safety (a hydrology-only run)")
@@ -1314,7 +1372,7 @@ def section_factor_of_safety(run: RunData, out: Path) -> Section:
     picks = sorted(set(np.linspace(0, t.size - 1, 5).round().astype(int).tolist()))
     s.figures.append(figures.factor_of_safety(xy, t_fail, t_trig, z, t, fs[:, i_col, :],
                                               picks, f"column {i_col}",
-                                              out / "factor_of_safety.png"))
+                                              out / "factor_of_safety.png", frame=run.frame))
     s.lines.append(f"{int(fails.sum())} of {fails.size} columns drop below FS = 1"
                    + (f", the first at t = {_fmt(np.nanmin(t_fail))}, the median at t = "
                       f"{_fmt(np.nanmedian(t_fail))}" if fails.any() else "") + ".")
@@ -1345,6 +1403,8 @@ def section_runout(run: RunData, out: Path) -> Section:
     from .terrain_output import read_terrain
 
     s = Section("runout", "Runout maps on the terrain", "issue 14; r.avaflow-style maps")
+    if "terrain.npz" in run.unreadable:
+        return s.skip(f"terrain.npz is unreadable ({run.unreadable['terrain.npz']})")
     t = read_terrain(run.run_dir)
     if t is None:
         return s.skip("not a run on a terrain (no terrain.npz)")
@@ -1462,9 +1522,16 @@ def _analyze_into(run: RunData, out: Path) -> list[Path]:
         try:
             sections.append(fn(run, out))
         except Exception as exc:  # noqa: BLE001 - one broken section must not lose the others
-            log.exception("analysis section %s failed", fn.__name__)
-            sec = Section(fn.__name__.removeprefix("section_"), fn.__name__, "")
-            sections.append(sec.skip(f"failed with {type(exc).__name__}: {exc}"))
+            # one line (the traceback only at DEBUG); where an unreadable archive was already
+            # named by load_run, its other readers' failures are no news (INFO)
+            why = f"failed with {type(exc).__name__}: {exc}"
+            key = fn.__name__.removeprefix("section_")
+            log.log(logging.INFO if run.unreadable else logging.WARNING,
+                    "%s: analysis section %s skipped: %s", run.run_dir, key, why)
+            log.debug("analysis section %s failed", key, exc_info=True)
+            sec = Section(key, fn.__name__, "")
+            sections.append(sec.skip(why if not run.unreadable else
+                                     f"{why} ({', '.join(run.unreadable)} unreadable)"))
     lines = _header(run)
     for sec in sections:
         lines.append(f"## {sec.title} ({sec.paper})")
