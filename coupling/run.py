@@ -930,6 +930,9 @@ class Run:
             "mode": self.scene.mode,
             "resumed_from": getattr(self, "resumed_from", None),
             "warnings": self.warnings,
+            # the threads path's calls with all threads or one, as measured (dem.workers)
+            "dem_workers": (self.sim.workers.summary() if self.sim is not None
+                            and hasattr(self.sim, "workers") else None),
             "water_balance": water_balance.summary(self.hyd),
             **({"left_domain": getattr(self, "left_count", 0)}
                if self.scene.terrain is not None else {}),

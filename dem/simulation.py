@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 
 import numpy as np
 import taichi as ti
@@ -16,6 +17,7 @@ from dem.neighbours import PAD_BELOW, NeighbourList
 from dem.params import kernel_params
 from dem.state import STATE_ARRAYS, Params, State, nbytes
 from dem.terrain import B_LEFT, B_NONE
+from dem.workers import ALL, ONE, WorkerChooser
 
 log = logging.getLogger(__name__)
 
@@ -236,6 +238,12 @@ class Simulation:
         self._ticket_init[K.T_CHUNKS] = threads * min(max(n // 20000, 1), 8)  # per phase
         self._ticket_init[K.T_ENTRIES] = 1024 * threads
         self._ticket_init[K.T_GATE] = 1  # phase 0 (step 0's first phase, T_PLAN + 0) is open
+        # the threads path with one worker: the same phases in order, the same bits
+        self._ticket_one = self._ticket_init.copy()
+        self._ticket_one[K.T_CHUNKS] = 1
+        self._ticket_one[K.T_ENTRIES] = 1
+        #: all threads or one per call, whichever is faster now (dem.workers)
+        self.workers = WorkerChooser("auto" if path == "threads" and threads > 1 else "all")
 
         self._pos.from_numpy(np.stack([x, x]))
         zeros = np.zeros((2, n, 3))
@@ -371,12 +379,17 @@ class Simulation:
             self._pending = False
         many = self._path != K.PARALLEL
         run = K.RUNS[self._path]
+        chooser = self.workers if self._path == K.THREADS else None
         while remaining > 0:
             nl = self._nl
+            way = chooser.pick() if chooser is not None else ALL
             if many:
-                self._tickets.from_numpy(self._ticket_init)
+                self._tickets.from_numpy(self._ticket_one if way == ONE else self._ticket_init)
+            t0 = time.perf_counter()
             ret = run(self._st, nl.pack, self._pm, self._wstep, self._slot, self._steps,
                       remaining if many else 1, self.seed, self._kind, self._int, self._half)
+            if chooser is not None:
+                chooser.record(way, ret // 2, time.perf_counter() - t0)
             if many:  # lists the call rebuilt itself
                 nl.builds += int(self._tickets.to_numpy()[K.T_BUILDS])
             done = ret // 2

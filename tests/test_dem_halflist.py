@@ -122,6 +122,7 @@ def test_large_n_picks_threads_path_with_same_bits(monkeypatch):
     assert auto.path == "threads"
     one = _scene(half=None, path="threads")
     one._ticket_init[2:4] = (1, 1)  # one chunk per step, one worker
+    one.workers.policy = "all"  # (every call with these tickets)
     for s in (auto, one):
         s.step(400)
     assert auto.neighbour_builds > 1 and auto.mobile.any()

@@ -135,10 +135,32 @@ def test_threads_path_any_worker_count_and_chunking(integrator, entries, chunks)
     a = _active_scene(integrator=integrator, path="threads")
     b = _active_scene(integrator=integrator, path="threads")
     b._ticket_init[2:4] = (chunks, entries)
+    b.workers.policy = "all"  # every call with these tickets
     for s in (a, b):
         s.step(300)
     assert a.neighbour_builds > 1
     assert all(np.array_equal(x, y) for x, y in zip(_arrays(a), _arrays(b), strict=True))
+
+
+@pytest.mark.parametrize("integrator", ["euler", "heun"])
+def test_threads_path_same_bits_whichever_way_each_call_runs(integrator):
+    """A call of the threads path runs with all threads or with one (dem.workers, chosen by
+    measured speed as the run goes): 60 calls of 5 steps with the choice measured, always
+    all, always one, or alternating give the same arrays bit for bit."""
+    sims = {way: _active_scene(integrator=integrator, path="threads")
+            for way in ("auto", "all", "one", "alternate")}
+    for way, s in sims.items():
+        if way != "auto":
+            s.workers.policy = "all" if way == "alternate" else way
+    for k in range(60):
+        sims["alternate"].workers.policy = "one" if k % 2 else "all"
+        for s in sims.values():
+            s.step(5)
+    ref = _arrays(sims["all"])
+    assert sims["all"].neighbour_builds > 1
+    assert sims["one"].workers.steps == {"all": 0, "one": 300}
+    for way, s in sims.items():
+        assert all(np.array_equal(x, y) for x, y in zip(ref, _arrays(s), strict=True)), way
 
 
 @pytest.mark.parametrize("integrator,path,half", [("euler", "threads", None),
