@@ -320,23 +320,25 @@ def write_asc(path: str | Path, grid: Grid, nodata: float | None = None) -> Path
 
 
 # ------------------------------------------------------------------------------------------
-def check_same_grid(terrain: Grid, other: Grid, what: str = "grid") -> None:
+def check_same_grid(terrain: Grid, other: Grid, what: str = "grid",
+                    reference: str = "terrain") -> None:
     """Refuse ``other`` (a ``what``: "release mask", "thickness grid") unless it lies on
     ``terrain``'s grid: same nrows, ncols, cellsize and lower-left corner (to 1e-6 of a
-    cell)."""
+    cell). ``reference`` names ``terrain`` in the message ("terrain", "slope grid")."""
     problems = []
     if other.shape != terrain.shape:
-        problems.append(f"{other.nrows} x {other.ncols} cells (nrows x ncols), the terrain has "
-                        f"{terrain.nrows} x {terrain.ncols}")
+        problems.append(f"{other.nrows} x {other.ncols} cells (nrows x ncols), the {reference} "
+                        f"has {terrain.nrows} x {terrain.ncols}")
     tol = 1e-6 * terrain.cellsize
     if abs(other.cellsize - terrain.cellsize) > tol:
-        problems.append(f"cellsize {other.cellsize:g}, the terrain's is {terrain.cellsize:g}")
+        problems.append(f"cellsize {other.cellsize:g}, the {reference}'s is "
+                        f"{terrain.cellsize:g}")
     if abs(other.xll - terrain.xll) > tol or abs(other.yll - terrain.yll) > tol:
-        problems.append(f"lower-left corner ({other.xll:g}, {other.yll:g}), the terrain's is "
-                        f"({terrain.xll:g}, {terrain.yll:g})")
+        problems.append(f"lower-left corner ({other.xll:g}, {other.yll:g}), the {reference}'s "
+                        f"is ({terrain.xll:g}, {terrain.yll:g})")
     if problems:
-        raise GridError(f"{other.name}: the {what} does not match the terrain {terrain.name}: "
-                        + "; ".join(problems))
+        raise GridError(f"{other.name}: the {what} does not match the {reference} "
+                        f"{terrain.name}: " + "; ".join(problems))
 
 
 def height_field(grid: Grid, scale: float = 1.0, nodata: str = "wall", origin: Any = None):
