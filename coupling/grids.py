@@ -44,7 +44,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 __all__ = ["Grid", "GridError", "check_same_grid", "height_field", "read_asc", "read_geotiff",
-           "read_grid", "write_asc"]
+           "read_grid", "write_asc", "write_geotiff"]
 
 DEFAULT_NODATA = -9999.0
 """NODATA_value written for NaN cells when the grid has none of its own."""
@@ -287,6 +287,37 @@ def read_grid(path: str | Path) -> Grid:
     if Path(path).suffix.lower() in GEOTIFF_SUFFIXES:
         return read_geotiff(path)
     return read_asc(path)
+
+
+def write_geotiff(path: str | Path, grid: Grid, crs: Any = None,
+                  nodata: float | None = None) -> Path:
+    """Write ``grid`` as a single-band float64 north-up GeoTIFF through ``rasterio`` (the
+    ``geotiff`` extra), NaN as ``nodata`` (default: the grid's own NODATA_value, else -9999),
+    tagged with ``crs`` (anything rasterio takes: "EPSG:32610", WKT; None: untagged).
+    Atomic (``coupling.output.atomic_path``); :func:`read_geotiff` reads it back."""
+    from .output import atomic_path
+
+    path = Path(path)
+    try:
+        import rasterio
+        from rasterio.transform import from_origin
+    except ImportError:
+        raise GridError(f"{path}: writing GeoTIFF needs rasterio (pip install "
+                        "'rainslide[geotiff]')") from None
+    nd = nodata if nodata is not None else (grid.nodata if grid.nodata is not None
+                                            else DEFAULT_NODATA)
+    if not math.isfinite(nd) or np.any(grid.values == nd):
+        raise ValueError(f"nodata={nd!r} is invalid: nodata must be a finite number that is "
+                         "not a value of the grid")
+    band = np.where(np.isnan(grid.values), nd, grid.values)[::-1]  # row 0 = north
+    transform = from_origin(grid.xll, grid.yll + grid.cellsize * grid.nrows, grid.cellsize,
+                            grid.cellsize)
+    with atomic_path(path) as tmp:
+        with rasterio.open(tmp, "w", driver="GTiff", height=grid.nrows, width=grid.ncols,
+                           count=1, dtype="float64", crs=crs, transform=transform,
+                           nodata=nd) as dst:
+            dst.write(np.ascontiguousarray(band), 1)
+    return path
 
 
 def _fmt(v: float) -> str:
