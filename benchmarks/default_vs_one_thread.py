@@ -1,0 +1,117 @@
+"""The default execution path against one thread, idle and under a load this script starts.
+
+Runs ``rainslide run SCENE --steps N`` as fresh processes, alternating:
+
+* ``default``: the CPU default (the threads path, each call with all threads or one as
+  measured, ``dem.workers``);
+* ``one thread``: ``RAINSLIDE_THREADS=1`` (Taichi's pool of one thread);
+* optionally ``first release``: the same command run from another checkout (``--first DIR``,
+  e.g. a ``git worktree`` of the first release's commit), the peer of "faster than it was";
+
+each ``--repeat`` times at each load: 0 (whatever else runs on the machine) and ``--load L``
+extra CPU-bound processes that this script starts and stops (``python -c 'while 1: pass'``).
+It prints a table (wall seconds, best and median, and the ratio to one thread in the same
+round) and writes ``benchmarks/results/default_vs_one_thread.json``. The results of every
+configuration are the same bits (``benchmarks/bit_identity.py``); only the time differs.
+
+    python benchmarks/default_vs_one_thread.py --steps 20000 --repeat 2 --load 2
+    python benchmarks/default_vs_one_thread.py --steps 100000 --load 0 --first /tmp/first
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results"
+
+
+@contextlib.contextmanager
+def load(n: int):
+    """``n`` CPU-bound processes for the length of the block."""
+    procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+    try:
+        time.sleep(0.5 if n else 0.0)
+        yield
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait()
+
+
+def one_run(cwd: Path, scene: str, steps: int, env: dict, out: Path) -> float:
+    cmd = [sys.executable, "-m", "coupling", "run", scene, "--out", str(out), "--overwrite",
+           "-q", "--steps", str(steps)]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} (in {cwd}) failed:\n{proc.stderr[-2000:]}")
+    return wall
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="simulation1")
+    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--load", type=int, default=2, help="extra CPU-bound processes (0: none)")
+    ap.add_argument("--first", type=Path, default=None,
+                    help="a checkout of the first release to time beside this one")
+    args = ap.parse_args(argv)
+
+    base = dict(os.environ)
+    base.pop("RAINSLIDE_THREADS", None)
+    here = dict(base, PYTHONPATH=str(ROOT))
+    configs = {"default": (ROOT, here), "one thread": (ROOT, dict(here, RAINSLIDE_THREADS="1"))}
+    if args.first is not None:
+        first = dict(base, PYTHONPATH=str(args.first.resolve()))
+        configs["first release"] = (args.first.resolve(), first)
+        configs["first release, one thread"] = (args.first.resolve(),
+                                                dict(first, RAINSLIDE_THREADS="1"))
+    loads = sorted({0, args.load})
+    times: dict[str, dict[str, list[float]]] = {str(n): {c: [] for c in configs} for n in loads}
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in loads:
+            with load(n):
+                for _ in range(args.repeat):
+                    for name, (cwd, env) in configs.items():  # alternating
+                        out = Path(tmp) / name.replace(" ", "_").replace(",", "")
+                        times[str(n)][name].append(
+                            one_run(cwd, args.scene, args.steps, env, out))
+    rows = []
+    for n in loads:
+        one = statistics.median(times[str(n)]["one thread"])
+        for name in configs:
+            t = times[str(n)][name]
+            rows.append({"load": n, "config": name, "best_s": min(t),
+                         "median_s": statistics.median(t), "vs_one_thread":
+                         statistics.median(t) / one, "all_s": t})
+    print(f"{args.scene}, {args.steps} steps, {args.repeat} runs each, alternating; "
+          f"{os.cpu_count()} CPUs; load: extra CPU-bound processes started here")
+    print(f"{'load':>4}  {'config':<28} {'best s':>8} {'median s':>9} {'/ one thread':>13}")
+    for r in rows:
+        print(f"{r['load']:>4}  {r['config']:<28} {r['best_s']:>8.1f} {r['median_s']:>9.1f} "
+              f"{r['vs_one_thread']:>13.2f}")
+    doc = {"scene": args.scene, "steps": args.steps, "repeat": args.repeat,
+           "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
+                       "loadavg_at_end": os.getloadavg()},
+           "rows": rows}
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "default_vs_one_thread.json").write_text(json.dumps(doc, indent=1) + "\n")
+    return doc
+
+
+if __name__ == "__main__":
+    main()
