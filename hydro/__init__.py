@@ -4,12 +4,13 @@ from .problems import FractalProblem, FractionalProblem, Noise, PowerLaw, Soil
 from .rain import Rainfall, read_rainfall_csv
 from .result import Solution
 from .richards_problem import Gardner, RichardsProblem, VanGenuchten
+from .slope_problem import SlopeProblem
 from .solve import METHODS, methods, solve
 from .stepper import Stepper
 
 __all__ = ["FractalProblem", "FractionalProblem", "Noise", "PowerLaw", "Solution", "METHODS",
            "methods", "solve", "Stepper", "ColumnBatch", "RichardsProblem", "VanGenuchten",
-           "Gardner", "Soil", "Rainfall", "read_rainfall_csv"]
+           "Gardner", "Soil", "Rainfall", "read_rainfall_csv", "SlopeProblem"]
 
 
 def __getattr__(name: str):

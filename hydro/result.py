@@ -40,7 +40,9 @@ class Solution:
 
     ``z`` (nz+1,) physical depths, ``t`` (nt,) output times, ``theta`` (nt, nz+1),
     ``method`` the backend name, ``stats`` at least ``{"steps": int, "wall_time": float}``,
-    ``problem`` the problem solved (sets the interpolation variable of :meth:`at`).
+    ``problem`` the problem solved (sets the interpolation variable of :meth:`at`),
+    ``pressure_head`` (nt, nz+1) the pressure head [m] where the backend computes one (the
+    infinite-slope methods ``"iverson"`` and ``"srivastava-yeh"``), else None.
     """
 
     z: np.ndarray
@@ -49,6 +51,7 @@ class Solution:
     method: str
     stats: dict = field(default_factory=dict)
     problem: object = None
+    pressure_head: np.ndarray | None = None
 
     def at(self, z, t) -> np.ndarray:
         """theta at depths ``z`` and times ``t`` (broadcast together), see the module docstring.

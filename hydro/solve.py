@@ -31,6 +31,7 @@ METHODS: dict[str, str] = {
     "skfem-p2": "hydro.skfem_p2",
     "caputo-abm": "hydro.caputo",
     "richards": "hydro.richards",
+    "iverson": "hydro.iverson",
 }
 
 
@@ -126,7 +127,10 @@ def _check_arguments(t_end: object, nz: object, dt: object, t_eval: object) -> N
 
 
 def _drive(backend, problem, grid, t_end: float, dt: float, options: dict):
-    """The one loop: the backend's core stepped through every node of ``grid``."""
+    """The one loop: the backend's core stepped through every node of ``grid``. Returns theta
+    at the output times, the backend's stats, the pressure head at the output times (None
+    unless the core has ``psi``) and the core's own node depths of its first column (None
+    unless it has ``nodes``)."""
     noise = getattr(problem, "noise", None)
     noises = [noise] if noise is not None and noise.amplitude > 0 else None
     steps = np.diff(grid.tstar)
@@ -141,6 +145,10 @@ def _drive(backend, problem, grid, t_end: float, dt: float, options: dict):
         check(float(np.max(steps)), float(grid.t[-1]) / max(n_uniform, 1))
     rec = Recorder(problem, grid)
     rec.push(0.0, core.theta[:, 0])
+    has_psi = getattr(core, "psi", None) is not None
+    rec_psi = Recorder(problem, grid) if has_psi else None
+    if has_psi:
+        rec_psi.push(0.0, core.psi[:, 0])
     nodes = grid.tstar[1:]
     if getattr(backend, "EXACT", False):
         # no stepping error: step straight to every output time (the rain end kept as a node,
@@ -157,8 +165,12 @@ def _drive(backend, problem, grid, t_end: float, dt: float, options: dict):
             break
         core.step(float(t1s))
         rec.push(float(t1s), core.theta[:, 0])
+        if has_psi:
+            rec_psi.push(float(t1s), core.psi[:, 0])
     stats = getattr(core, "stats", None)
-    return rec.out, (stats() if stats is not None else {})
+    nodes = getattr(core, "nodes", None)
+    return (rec.out, (stats() if stats is not None else {}),
+            rec_psi.out if has_psi else None, None if nodes is None else np.array(nodes[0]))
 
 
 def solve(problem: FractalProblem | FractionalProblem, t_end: float, method: str = "abm",
@@ -171,10 +183,16 @@ def solve(problem: FractalProblem | FractionalProblem, t_end: float, method: str
     apply or would be too costly at these output times (``refuses``).
     """
     from .richards_problem import RichardsProblem
+    from .slope_problem import SlopeProblem
 
-    if not isinstance(problem, (FractalProblem, FractionalProblem, RichardsProblem)):
+    if not isinstance(problem, (FractalProblem, FractionalProblem, RichardsProblem,
+                                SlopeProblem)):
         raise ValueError(f"problem={problem!r} is invalid: expected FractalProblem, "
-                         "FractionalProblem or RichardsProblem")
+                         "FractionalProblem, RichardsProblem or SlopeProblem")
+    if isinstance(problem, SlopeProblem) and problem.ncell != 1:
+        raise ValueError(f"problem with ncell={problem.ncell} is invalid: solve() solves one "
+                         "column; step many with hydro.Stepper(method, problem, "
+                         "ncol=problem.ncell)")
     backend = _backend(method)
     _check_arguments(t_end, nz, dt, t_eval)
     why = why_not(backend, problem)
@@ -187,7 +205,7 @@ def solve(problem: FractalProblem | FractionalProblem, t_end: float, method: str
         raise ValueError(f"method={method!r} is invalid for this problem: {why}; "
                          f"applicable methods: {methods(problem, t_end, grid.t_eval)}")
     t0 = time.perf_counter()
-    theta, stats = _drive(backend, problem, grid, t_end, dt, options)
+    theta, stats, psi, nodes = _drive(backend, problem, grid, t_end, dt, options)
     wall = time.perf_counter() - t0
     theta = np.asarray(theta, dtype=float)
     if not np.all(np.isfinite(theta)):
@@ -195,5 +213,6 @@ def solve(problem: FractalProblem | FractionalProblem, t_end: float, method: str
                                  f"(nz={nz}, dt={dt}); this is a backend bug, please report it")
     stats = {"steps": grid.tstar.size - 1, **stats, "wall_time": wall}
     log.debug("solve %s nz=%d dt=%g: %.3fs", method, nz, dt, wall)
-    return Solution(z=grid.z, t=grid.t_eval, theta=theta, method=method, stats=stats,
-                    problem=problem)
+    return Solution(z=grid.z if nodes is None else nodes, t=grid.t_eval, theta=theta,
+                    method=method, stats=stats, problem=problem,
+                    pressure_head=None if psi is None else np.asarray(psi, dtype=float))

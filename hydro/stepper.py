@@ -197,6 +197,17 @@ class Stepper:
         """(ncol, nz+1) current water content k * theta (eq. (8))."""
         return self.problem.clip(self.k[:, None] * self.base_theta.T)  # <= soil capacity
 
+    @property
+    def pressure_head(self) -> np.ndarray | None:
+        """(ncol, nz+1) current pressure head [m] where the backend computes one (its core's
+        ``psi``, one column per cell: the infinite-slope methods), else None."""
+        parts = [getattr(c, "psi", None) for c in self._cores]
+        if any(p is None for p in parts):
+            return None
+        psi = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
+        return np.array(psi.T if psi.shape[1] == self.ncol else
+                        np.repeat(psi[:, :1], self.ncol, axis=1).T)
+
     def stats(self) -> dict:
         """The backend's own statistics (first core's) and the step count."""
         s = getattr(self._cores[0], "stats", None)
@@ -280,7 +291,9 @@ class Stepper:
                              f"[0, {self.ncol - 1}]")
         pb = self.problem
         exact_at = getattr(self._cores[0], "theta_at", None)
-        if exact_at is not None and not self.noisy:
+        th = self.base_theta
+        per_column = self.noisy or th.shape[1] > 1  # one stepped column per column
+        if exact_at is not None and not per_column:
             # an exact backend sums its series at the depths asked: no interpolation error
             return self.problem.clip(self.k[column] * exact_at(depth))
         zs = np.power(np.clip(depth, 0.0, pb.L), self.power)
@@ -288,8 +301,7 @@ class Stepper:
         pos = np.clip(zs / self._h, 0.0, nz)
         j = np.minimum(pos.astype(np.intp), nz - 1)
         w = pos - j
-        th = self.base_theta
-        c = column if self.noisy else np.zeros_like(column)
+        c = column if per_column else np.zeros_like(column)
         val = (1.0 - w) * th[j, c] + w * th[j + 1, c]
         return self.problem.clip(self.k[column] * val)  # k theta <= soil capacity (eq. 8)
 
