@@ -32,6 +32,7 @@ METHODS: dict[str, str] = {
     "caputo-abm": "hydro.caputo",
     "richards": "hydro.richards",
     "iverson": "hydro.iverson",
+    "srivastava-yeh": "hydro.srivastava_yeh",
 }
 
 

@@ -1,0 +1,170 @@
+"""Method "srivastava-yeh": TRIGRS 2.1's unsaturated model (Srivastava & Yeh 1991 above the
+water table, its rise from the basal flux, Iverson's diffusion below).
+
+Facts checked: the superposed unit responses equal the ``richards`` backend (Gardner soil,
+fine grid) for a two-period storm; splitting a period changes nothing; the basal flux and the
+analytic depth integral close the water balance of the unsaturated layer; the water table's
+rise fills exactly the excess volume; the head-step response's image and Fourier sums agree;
+cells whose capillary fringe reaches the surface and cells without a Gardner soil take the
+saturated solution; the stepper contract.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import hydro
+from hydro import iverson
+from hydro import srivastava_yeh as sy
+
+DEG = math.pi / 180
+KS = 2e-5
+BASE = dict(slope=35 * DEG, z_max=2.5, water_table=2.0, Ks=KS, D0=5e-5, theta_s=0.4,
+            theta_r=0.05, alpha=3.5, Iz=2e-7, base="finite",
+            rain=[(0.0, 1e-5), (3600.0, 3e-5), (5400.0, 0.0)])
+
+
+def problem(**kw) -> hydro.SlopeProblem:
+    return hydro.SlopeProblem(**{**BASE, **kw})
+
+
+def test_unsaturated_zone_equals_the_richards_backend_on_a_fine_grid():
+    """Flat cell (alpha1 = alpha, psi = ln(K/Ks)/alpha): a storm of two rates on the steady
+    background profile; the richards backend (Gardner soil, fixed head 0 at the water table)
+    on 200 cells agrees with the series to 2e-4 in theta."""
+    a, d, thr, ths = 2.0, 1.0, 0.05, 0.40
+    ks, iz = 1e-5, 1e-6
+    rain = [(0.0, 4e-6), (1800.0, 8e-6)]
+    pb = problem(slope=0.0, z_max=1.5, water_table=d, Ks=ks, theta_s=ths, theta_r=thr,
+                 alpha=a, Iz=iz, rain=rain)
+    core = sy.Core(pb, 20)
+    soil = hydro.Gardner(theta_r=thr, theta_s=ths, alpha=a, Ks=ks)
+
+    def h0(z):
+        return np.log((iz + (ks - iz) * np.exp(-a * (d - z))) / ks) / a
+
+    rp = hydro.RichardsProblem(L=d, soil=soil, h0=h0, rain=[(0.0, 4e-6 + iz),
+                                                             (1800.0, 8e-6 + iz)], bottom=0.0)
+    t_out = [900.0, 1800.0, 3600.0]
+    sol = hydro.solve(rp, 3600.0, method="richards", nz=200, dt=5.0, t_eval=t_out)
+    zc = sol.z[::10]
+    for k, t in enumerate(t_out):
+        K = core.conductivity(0, zc, t)
+        theta = thr + (ths - thr) * K / ks
+        err = np.max(np.abs(theta - sol.theta[k][::10]))
+        assert err < 2e-4, (t, err)
+        assert np.max(np.abs(theta - thr - (ths - thr) * np.exp(a * h0(zc)))) > 0.02  # wetted
+
+
+def test_splitting_a_period_changes_nothing():
+    z = np.linspace(0.0, 2.0, 21)
+    one = sy.Core(problem(), 25)
+    two = sy.Core(problem(rain=[(0.0, 1e-5), (2000.0, 1e-5), (3600.0, 3e-5), (5400.0, 0.0)]),
+                  25)
+    for t in [1000.0, 3000.0, 6000.0, 12000.0]:
+        np.testing.assert_allclose(two.conductivity(0, z, t), one.conductivity(0, z, t),
+                                   rtol=1e-12, atol=1e-20)
+
+
+def test_basal_flux_and_depth_integral_close_the_water_balance():
+    """int_0^t q_b ds = int_0^t q_top ds - int_0^d (K - K_A) dZ / Ks * Delta theta ... in K
+    units: the storage is Delta theta / Ks int (K - K_A) dZ."""
+    core = sy.Core(problem(), 25)
+    u = core._units[0]
+    t = 12000.0
+    s = np.linspace(0.0, t, 24001)
+    qb = core.base_flux(0, s)
+    out = np.sum(0.5 * (qb[1:] + qb[:-1]) * np.diff(s))
+    q_in = 2e-7 * t + 1e-5 * 3600.0 + KS * 1800.0  # q_n = I_n + Iz (rain above Ks capped)
+    z = np.array([0.0])
+    kint = core._superpose(lambda x: u.integral(z, x), 0, np.array([t]))[0, 0]
+    stored = 0.35 * kint / KS  # Delta theta int (K - K_A) dZ / Ks
+    assert abs(q_in - out - stored) < 1e-6 * q_in
+    assert stored > 0.5 * q_in  # most of the rain is still above the water table
+
+
+def test_water_table_rise_fills_the_excess_volume():
+    pb = problem(flow="hydro", base="infinite")  # no drainage: the rise is large
+    core = sy.Core(pb, 25)
+    u = core._units[0]
+    s = np.linspace(0.0, 14400.0, 801)
+    h = core.water_table_rise(0, s)
+    ex = np.maximum(core.base_flux(0, s), 0.0)
+    vol = np.sum(0.5 * (ex[1:] + ex[:-1]) * np.diff(s)) - 2e-7 * 14400.0
+    zw = np.array([2.0 - h[-1]])
+    kint = core._superpose(lambda x: u.integral(zw, x), 0, s[-1:])[0, 0]
+    ka = 2e-7 * h[-1] + (KS - 2e-7) * (1 - math.exp(-u.a * h[-1])) / u.a
+    filled = 0.35 * (h[-1] - (ka + kint) / KS)
+    assert h[-1] > 0.05 and np.all(np.diff(h) >= -1e-12)
+    assert abs(filled - vol) < 1e-2 * vol
+
+
+def test_head_step_response_images_and_modes_agree():
+    Z = np.linspace(2.0, 2.5, 11)
+    D1, d, zb = 7e-5, 2.0, 2.5
+    for tau in [0.3, 0.9, 1.0 + 1e-9, 3.0]:
+        s = tau * 0.25 / D1
+        lo = sy.head_step_response(Z, np.array([s * (1 - 1e-12)]), D1, d, zb)[0]
+        np.testing.assert_allclose(lo[0], 1.0, atol=1e-12)
+        hi = sy.head_step_response(Z, np.array([s]), D1, d, zb)[0]
+        np.testing.assert_allclose(lo, hi, atol=1e-9)
+    # s around tau = 1 crosses the switch between the two sums
+    a = sy.head_step_response(Z, np.array([0.25 / D1 * (1 - 1e-9)]), D1, d, zb)
+    b = sy.head_step_response(Z, np.array([0.25 / D1 * (1 + 1e-9)]), D1, d, zb)
+    np.testing.assert_allclose(a, b, atol=1e-8)
+    inf = sy.head_step_response(Z, np.array([100.0]), D1, d, None)[0]
+    np.testing.assert_allclose(sy.head_step_response(Z, np.array([100.0]), D1, d, 10.0)[0],
+                               inf, atol=1e-12)
+
+
+def test_heads_water_table_and_beta_line():
+    pb = problem(flow="hydro", base="infinite")
+    core = sy.Core(pb, 25)
+    z = core.nodes[0]
+    np.testing.assert_allclose(core.psi[:, 0][z >= 2.0], (z - 2.0)[z >= 2.0], atol=1e-15)
+    core.step(14400.0)
+    h = core.rise[0]
+    zw = 2.0 - h
+    psi = core.psi[:, 0]
+    sel = (z >= zw) & (z <= 2.0)
+    np.testing.assert_allclose(psi[sel], z[sel] - zw)
+    assert np.all(psi <= z + 1e-15) and np.all(psi[z < zw] <= 0)
+    assert np.all(core.theta[:, 0][z >= zw] == 0.4) and np.all(core.theta[:, 0][z < zw] < 0.4)
+    quirk = sy.Core(pb, 25, trigrs_quirks=True)
+    quirk.step(14400.0)
+    deep = z > 2.0
+    assert np.all(quirk.psi[deep, 0] >= psi[deep] - 1e-12)  # the whole rise at t = 0: more
+
+
+def test_fringe_and_saturated_cells_take_iverson():
+    pb = problem(water_table=np.array([0.2, 2.0, 2.0]), alpha=np.array([3.5, 3.5, 0.0]))
+    core = sy.Core(pb, 25)
+    core.step(3000.0)
+    sat = hydro.SlopeProblem(**{**BASE, "theta_r": None, "alpha": None,
+                                "water_table": np.array([0.2, 2.0, 2.0])})
+    np.testing.assert_array_equal(core.psi[:, 2], iverson.pressure_head(sat, core.nodes,
+                                                                        3000.0)[2])
+    # the fringe cell: Iverson with the surface flux ratio (I_1 + Iz) / Ks
+    ratio = hydro.SlopeProblem(**{**BASE, "theta_r": None, "alpha": None, "water_table": 0.2,
+                                  "rain": [(0.0, 1e-5 + 2e-7)]})
+    np.testing.assert_allclose(core.psi[:, 0], iverson.pressure_head(
+        ratio, core.nodes[0], 3000.0)[0], atol=1e-14)
+    assert np.any(core.psi[:, 1] < 0)
+
+
+def test_stepper_and_solve_carry_the_head():
+    pb = problem()
+    sol = hydro.solve(pb, 9000.0, method="srivastava-yeh", nz=25, t_eval=[0.0, 3600.0, 9000.0])
+    assert sol.pressure_head.shape == (3, 26) and sol.theta.shape == (3, 26)
+    st = hydro.Stepper("srivastava-yeh", pb, nz=25)
+    st.advance(9000.0)
+    np.testing.assert_array_equal(st.pressure_head, sol.pressure_head[-1:])
+    assert "srivastava-yeh" in hydro.methods(pb, 10.0)
+    assert "srivastava-yeh" not in hydro.methods(problem(theta_r=None, alpha=None), 10.0)
+    with pytest.raises(ValueError, match="Iz < 0"):
+        hydro.Stepper("srivastava-yeh", problem(Iz=-1e-7), nz=10)
+    with pytest.raises(ValueError, match="^background_offset="):
+        hydro.Stepper("srivastava-yeh", pb, nz=10, background_offset="yes")
