@@ -41,6 +41,8 @@ from typing import Any
 
 import numpy as np
 
+from hydro.files import InputFileError, check_regular, read_regular
+
 log = logging.getLogger(__name__)
 
 __all__ = ["Grid", "GridError", "check_same_grid", "height_field", "read_asc", "read_geotiff",
@@ -50,6 +52,13 @@ DEFAULT_NODATA = -9999.0
 """NODATA_value written for NaN cells when the grid has none of its own."""
 MAX_CELLS = 50_000_000
 """Largest grid read (ncols x nrows): 400 MB of float64, far beyond a particle scene."""
+MAX_GRID_BYTES = 1 << 30
+"""Largest grid file read (1 GiB: MAX_CELLS values of about 20 characters); a path that is
+not a regular file (a FIFO, /dev/zero) is refused before it is opened."""
+SENTINELS = (-9999.0, -99999.0, -999999.0, -32767.0, -32768.0, -3.4028234663852886e38,
+             -3.4028235e38)
+"""Values that GIS tools write for a missing cell (and any value <= -1e30, a float fill): in a
+grid that declares no NODATA_value they are refused, not read as heights."""
 _KEYS = ("ncols", "nrows", "xllcorner", "xllcenter", "yllcorner", "yllcenter", "cellsize",
          "nodata_value")
 
@@ -130,6 +139,17 @@ def _number(text: str, where: str) -> float:
         raise GridError(f"{where}: {text!r} is not a number") from None
 
 
+def _sentinels(values: np.ndarray) -> np.ndarray:
+    """Where ``values`` holds a NODATA sentinel of :data:`SENTINELS` (or a value <= -1e30)."""
+    return np.isin(values, SENTINELS) | (values <= -1e30)
+
+
+def _sentinel_refusal(where: str, cell: str, fix: str | None = None) -> str:
+    fix = fix or f"the header line 'NODATA_value {cell}'"
+    return (f"{where}: {cell} looks like a NODATA sentinel but the file declares no NODATA "
+            f"value, so it would be read as data; add {fix}, or replace the value")
+
+
 def _header(lines: list[str], name: str) -> tuple[dict[str, float], int]:
     """The header keys (lower case) -> value and the index of the first data line."""
     head: dict[str, float] = {}
@@ -186,12 +206,12 @@ def read_asc(path: str | Path) -> Grid:
     path = Path(path)
     name = str(path)
     try:
-        text = path.read_text(encoding="ascii", errors="strict")
+        text = read_regular(path, MAX_GRID_BYTES).decode("ascii", errors="strict")
+    except InputFileError as err:
+        raise GridError(f"{name}: {err}") from None
     except UnicodeDecodeError as err:
         raise GridError(f"{name}: not an ASCII grid (byte 0x{err.object[err.start]:02x} at "
                         f"offset {err.start})") from None
-    except OSError as err:
-        raise GridError(f"{name}: cannot be read ({err.strerror or err})") from None
     lines = text.splitlines()
     head, first = _header(lines, name)
     ncols, nrows = int(head["ncols"]), int(head["nrows"])
@@ -200,6 +220,7 @@ def read_asc(path: str | Path) -> Grid:
     yll = head["yllcorner"] if "yllcorner" in head else head["yllcenter"] - 0.5 * cs
     nodata = head.get("nodata_value")
     rows: list[np.ndarray] = []
+    row_lines: list[int] = []
     for i in range(first, len(lines)):
         cells = lines[i].split()
         if not cells:
@@ -221,9 +242,18 @@ def read_asc(path: str | Path) -> Grid:
                                    "file's header does not give)"))
             row[c] = v
         rows.append(row)
+        row_lines.append(i + 1)
     if len(rows) != nrows:
         raise GridError(f"{name}: {len(rows)} data rows, nrows is {nrows}")
-    values = np.stack(rows)[::-1].copy()  # row 0 = south
+    values = np.stack(rows)
+    if nodata is None:
+        sent = _sentinels(values)
+        if sent.any():
+            r, c = (int(v[0]) for v in np.nonzero(sent))
+            raise GridError(_sentinel_refusal(f"{name}: line {row_lines[r]} (row {r + 1}, "
+                                              f"column {c + 1})", lines[row_lines[r] - 1]
+                                              .split()[c]))
+    values = values[::-1].copy()  # row 0 = south
     if nodata is not None:
         values[values == nodata] = np.nan
     log.info("read %s: %d x %d cells of %g, lower-left corner (%g, %g), %d NODATA", name,
@@ -240,6 +270,11 @@ def read_geotiff(path: str | Path) -> Grid:
     rotated, not north-up or without square cells, and says how to install rasterio."""
     path = Path(path)
     name = str(path)
+    try:
+        check_regular(path, MAX_GRID_BYTES)
+    except InputFileError as err:
+        raise GridError(f"{name}: " + str(err).replace("cannot be read", "cannot be read as a "
+                                                       "GeoTIFF", 1)) from None
     try:
         import rasterio
     except ImportError:
@@ -271,6 +306,14 @@ def read_geotiff(path: str | Path) -> Grid:
         iy, ix = (int(v[0]) for v in np.nonzero(bad))
         raise GridError(f"{name}: row {nrows - iy} (from the north), column {ix + 1}: "
                         f"{values[iy, ix]!r} is not a finite number")
+    if nodata is None:
+        sent = _sentinels(values)
+        if sent.any():
+            iy, ix = (int(v[0]) for v in np.nonzero(sent))
+            raise GridError(_sentinel_refusal(f"{name}: row {nrows - iy} (from the north), "
+                                              f"column {ix + 1}", repr(float(values[iy, ix])),
+                                              f"a nodata value (gdal_edit.py -a_nodata "
+                                              f"{float(values[iy, ix]):g} FILE)"))
     if np.isnan(values).any() and nodata is None:
         iy, ix = (int(v[0]) for v in np.nonzero(np.isnan(values)))
         raise GridError(f"{name}: row {nrows - iy} (from the north), column {ix + 1}: NaN, "

@@ -51,6 +51,8 @@ import numpy as np
 import hydro
 import hydro.rain
 
+from .terrain_input import LAYERS_MAX
+
 try:
     import tomllib
 except ModuleNotFoundError:  # Python 3.10
@@ -338,11 +340,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "at the start of a last zero-intensity period (then no-flux). "
                            "The resolved scene records the periods used"),
         "file": Key("str", None, lambda v: 0 < len(v) <= 4096, "a path of 1 to 4096 characters",
-                    doc="a rainfall series from a CSV file (path relative to the scene file): a "
-                        "header row naming the columns rain.time_column (period start, model "
-                        "time units) and rain.intensity_column (water content per model time "
-                        "unit), one row per period; read into rain.periods (the resolved scene "
-                        "holds the periods, not the file)"),
+                    doc="a rainfall series from a CSV file (path relative to the scene file; "
+                        "a regular file of at most 64 MiB): a header row naming the columns "
+                        "rain.time_column (period start, model time units) and "
+                        "rain.intensity_column (water content per model time unit), one row "
+                        "per period; read into rain.periods (the resolved scene holds the "
+                        "periods, not the file)"),
         "time_column": Key("str", "time", lambda v: 0 < len(v) <= 200,
                            "a string of 1 to 200 characters",
                            doc="the CSV column of the period starts (rain.file)"),
@@ -388,6 +391,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                     default_doc="none (required with hydro.method = 'richards')"),
         "h0": _num("float", None, -1e9, 1e6, "initial pressure head of a richards column "
                    "(uniform; negative: unsaturated), in length units",
+                   note="and < 0 with hydro.bottom = 'free'",
                    default_doc="none (required with hydro.method = 'richards')"),
         "ponding_depth": _num("float", 0.0, 0.0, 1e6, "surface head of a ponded richards column "
                               "(where the soil cannot take the rain; the excess runs off)"),
@@ -483,8 +487,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                     doc="the terrain: an ESRI ASCII grid (.asc: ncols, nrows, xllcorner or "
                         "xllcenter, yllcorner or yllcenter, cellsize, NODATA_value; as TRIGRS "
                         "reads) or a GeoTIFF (.tif, .tiff: band 1, north-up, square cells; "
-                        "needs the geotiff extra, rasterio), heights in metres, path relative "
-                        "to the scene file. With "
+                        "needs the geotiff extra, rasterio), heights in metres within "
+                        "+-1e5, path relative to the scene file; a regular file of at most "
+                        "1 GiB; a grid that declares no NODATA_value must hold no NODATA "
+                        "sentinel (-9999, -32768, -3.4e38, ... <= -1e30). With "
                         "[terrain] the base is this surface in a global frame with vertical "
                         "gravity (dem.slope_deg is not used), the particles fill the soil layer "
                         "of the release area (dem.initial.on_terrain: particles.nx, ny, nz are "
@@ -492,7 +498,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "thickness": Key("any", 1.0, lambda v: (isinstance(v, str) and 0 < len(v) <= 4096) or (
             isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v <= 1e6),
             "a number in (0, 1e6] (metres) or the path of a thickness grid (.asc on the "
-            "terrain's grid)",
+            f"terrain's grid); at most {LAYERS_MAX} particle layers (of terrain.scale x the "
+            "lattice spacing metres each) and thick enough for the release area to hold a particle",
             doc="vertical thickness of the soil layer above the bedrock (metres): one number, "
                 "or a grid on the terrain's grid (finite and > 0 on every release cell); the "
                 "particles fill z_b .. z_b + thickness; a particle's depth (eqs. 2, 8) is "
@@ -999,6 +1006,8 @@ def resolve(raw: dict, source: str = "") -> Scene:
             h["t_end"] = 2.0 * end if math.isfinite(end) else 1.0
     _check_steps(res, mode)
     _check_memory(res, mode, tin)
+    if tin is not None:  # (after the memory check: it walks the lattice's first layers)
+        _check_terrain_particles(tin, res["terrain"], kind, res["particles"])
     if h["L"] is None and tin is not None:  # the thickest soil of the release area
         h["L"] = tin.column_length()
     if h["L"] is None:  # (after the memory check: particles.nz is bounded now)
@@ -1235,6 +1244,17 @@ def _resolve_terrain(raw: dict, p: dict, kind: str, source: str):
                     f"{radius:g}) with NODATA walls: a wall is felt from the 8 neighbour cells "
                     "only, so a particle's radius must not exceed a cell")
     return t, tin
+
+
+def _check_terrain_particles(tin, t: dict, kind: str, p: dict) -> None:
+    """The release area holds at least one particle (refused naming terrain.thickness)."""
+    from .terrain_input import TerrainKeyError, check_holds_a_particle
+
+    radius = p.get("radius") if p.get("radius") is not None else 0.5
+    try:
+        check_holds_a_particle(tin, t, _lattice_spacing(kind, p), radius)
+    except TerrainKeyError as err:
+        raise _fail(err.key, err.value, err.allowed) from None
 
 
 def _build_dem_config(d: dict, dem_fields: dict, terrain=None):
@@ -1492,6 +1512,12 @@ def _build_richards(scene: Scene) -> None:
     if h["bottom"] == "free" and _given(scene, "hydro", "bottom_head"):
         raise _fail("hydro.bottom_head", h["bottom_head"], "left out with hydro.bottom = "
                     "'free' (or set hydro.bottom = 'head')")
+    if h["bottom"] == "free" and s["h0"] >= 0:
+        # saturated everywhere and draining freely at the base: no unsaturated storage
+        # anywhere, so the first sub-step has no solution and the run would stop at t = 0
+        raise _fail("soil.h0", s["h0"], "< 0 with hydro.bottom = 'free' (a column saturated "
+                    "from top to base has no storage to start from; give a negative, "
+                    "unsaturated head, or set hydro.bottom = 'head' for a water table)")
     if h["dt_min"] is not None and h["dt_min"] > h["dt"]:
         raise _fail("hydro.dt_min", h["dt_min"], f"<= hydro.dt = {h['dt']!r} (the first "
                     "sub-step)")

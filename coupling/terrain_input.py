@@ -35,10 +35,21 @@ from .grids import Grid, GridError, check_same_grid, height_field, read_grid
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TerrainInput", "TerrainKeyError", "load_terrain", "resolve_path"]
+__all__ = ["TerrainInput", "TerrainKeyError", "check_holds_a_particle", "load_terrain",
+           "resolve_path"]
 
 THICKNESS_MAX = 1e6
 """Largest soil thickness in metres (terrain.thickness)."""
+HEIGHT_MAX = 1e5
+"""Largest |height| of a terrain in metres (100 km: beyond any terrain on Earth; a grid in
+other units, or a fill value such as 1e300, is refused naming terrain.file)."""
+LAYERS_MAX = 2_000
+"""Most lattice layers ``dem.initial.on_terrain`` walks (the soil's thickness plus the release
+area's relief off its mean plane, in particle spacings): thicker is refused at load."""
+LAYER_NODES_MAX = 10_000_000
+"""Most nodes of one layer of that lattice (the release area's bounding box on its plane)."""
+LATTICE_NODES_MAX = 200_000_000
+"""Most nodes of the lattice box ``dem.initial.on_terrain`` walks (layers x nodes per layer)."""
 
 
 class TerrainKeyError(ValueError):
@@ -150,10 +161,59 @@ def _where(grid: Grid, iy: int, ix: int) -> str:
     return f"row {grid.nrows - iy} (from the north), column {ix + 1}"
 
 
+def _check_lattice(t: dict, field, thick: np.ndarray, release: np.ndarray, scale: float,
+                   spacing: float) -> None:
+    """The lattice ``dem.initial.on_terrain`` will walk is bounded (:data:`LAYERS_MAX`,
+    :data:`LAYER_NODES_MAX`, :data:`LATTICE_NODES_MAX`; from the release cells' corners,
+    nothing of the lattice's size is built); refused naming the key."""
+    import dem.initial
+
+    th = np.nan_to_num(thick, nan=0.0)
+    per_layer, layers = dem.initial.terrain_lattice(field, th, release, spacing=spacing)
+    if layers > LAYERS_MAX:
+        raise TerrainKeyError("terrain.file", t["file"], f"a terrain whose release area lies "
+                              f"within {LAYERS_MAX} particle layers of its mean plane (with the "
+                              f"soil, the lattice spans {layers} layers of "
+                              f"{spacing * scale:g} m; shrink terrain.release or raise "
+                              "terrain.scale)")
+    if per_layer > LAYER_NODES_MAX or per_layer * layers > LATTICE_NODES_MAX:
+        raise TerrainKeyError("terrain.release", t["release"], f"a release area whose lattice "
+                              f"box has at most {LAYER_NODES_MAX} nodes per layer and "
+                              f"{LATTICE_NODES_MAX} in all (it has {per_layer} x {layers} "
+                              "layers; shrink the release area or raise "
+                              "terrain.scale)")
+
+
+def check_holds_a_particle(tin: TerrainInput, t: dict, spacing: float, radius: float) -> None:
+    """Refuse (naming terrain.thickness) a release area whose lattice holds no particle
+    (``dem.initial.on_terrain`` would fail in the run); walks the lattice up to its first
+    kept layer, so call it after the memory check."""
+    import dem.initial
+
+    th = np.nan_to_num(tin.thickness, nan=0.0)
+    release = tin.release & tin.field.valid
+    if dem.initial.terrain_holds_a_particle(tin.field, th, release, spacing=spacing,
+                                            radius=radius):
+        return
+    field, scale = tin.field, tin.scale
+    xy = np.argwhere(release)
+    n_z = field.normal(field.x0 + xy[:, 1] * field.cellsize,
+                       field.y0 + xy[:, 0] * field.cellsize)[:, 2]
+    normal = float(np.max(th[release] * n_z)) * scale
+    raise TerrainKeyError("terrain.thickness", t["thickness"], f"thick enough to hold a "
+                          f"particle in the release area (it holds none: the soil is at most "
+                          f"{normal:.3g} m thick normal to the slope, a particle "
+                          f"{2 * radius * scale:.3g} m across: 2 x particles.radius x "
+                          f"terrain.scale {scale:g} m; a thicker soil or a smaller "
+                          "terrain.scale holds some)")
+
+
 def load_terrain(t: dict, source: str, spacing: float) -> TerrainInput:
     """Read and check the resolved ``[terrain]`` table ``t`` (keys file, thickness, release,
     scale, nodata) of the scene file ``source``; ``spacing`` is the particle lattice's
-    (model units, for :attr:`TerrainInput.n_estimate`)."""
+    (model units, for :attr:`TerrainInput.n_estimate` and the check that the lattice
+    ``dem.initial.on_terrain`` walks is bounded; :func:`check_holds_a_particle` checks that
+    it holds a particle)."""
     terrain = _read("terrain.file", t["file"], source)
     if terrain.nrows < 2 or terrain.ncols < 2:
         raise TerrainKeyError("terrain.file", t["file"], f"a grid of at least 2 x 2 cells (it "
@@ -162,6 +222,12 @@ def load_terrain(t: dict, source: str, spacing: float) -> TerrainInput:
     if not data.any():
         raise TerrainKeyError("terrain.file", t["file"], "a grid with data (every cell is "
                               "NODATA)")
+    high = data & ~(np.abs(np.nan_to_num(terrain.values)) <= HEIGHT_MAX)
+    if high.any():
+        iy, ix = (int(k) for k in np.argwhere(high)[0])
+        raise TerrainKeyError("terrain.file", t["file"], f"a grid of heights in metres within "
+                              f"+-{HEIGHT_MAX:.0e} ({int(high.sum())} are not, the first "
+                              f"{float(terrain.values[iy, ix])!r} at {_where(terrain, iy, ix)})")
     scale = float(t["scale"])
     # the release area
     if t["release"] is None:
@@ -204,10 +270,17 @@ def load_terrain(t: dict, source: str, spacing: float) -> TerrainInput:
     else:
         thick = np.full(terrain.shape, float(th))
     thick = np.where(release, thick, np.nan) / scale
+    thickest = float(np.nanmax(thick))  # model units
+    if thickest / spacing > LAYERS_MAX:
+        raise TerrainKeyError("terrain.thickness", th, f"at most {LAYERS_MAX} particle layers "
+                              f"thick, {LAYERS_MAX * spacing * scale:g} m (the lattice spacing "
+                              f"{spacing:g} x terrain.scale {scale:g} m per layer; the soil is "
+                              f"{thickest / spacing:.3g} layers thick)")
     try:
         field = height_field(terrain, scale, t["nodata"])
     except ValueError as err:
         raise TerrainKeyError("terrain.file", t["file"], f"a usable terrain ({err})") from None
+    _check_lattice(t, field, thick, release & field.valid, scale, spacing)
     volume = float(np.nansum(thick)) * field.cellsize ** 2
     n_est = int(math.ceil(volume / spacing ** 3))
     cells = np.flatnonzero(release.ravel())

@@ -206,6 +206,75 @@ def _foot(field, p: np.ndarray, nrm: np.ndarray, iterations: int = 8) -> np.ndar
     return p - s[:, None] * nrm
 
 
+def _lattice_box(field, rel: np.ndarray, thk: np.ndarray, spacing: float):
+    """(layer (ni * nj, 3), nrm, k_lo, k_hi): :func:`on_terrain`'s lattice in the release
+    area's mean-plane frame, one layer of nodes and the range of layers it walks."""
+    t1, t2, nrm = _release_frame(field, rel)
+    h = field.cellsize
+    xc, yc = field.centres()
+    iy, ix = np.nonzero(rel)
+    corners = np.array([(sx, sy) for sx in (-0.5, 0.5) for sy in (-0.5, 0.5)]) * h
+    cx = (xc[ix][:, None] + corners[None, :, 0]).ravel()
+    cy = (yc[iy][:, None] + corners[None, :, 1]).ravel()
+    ref = np.array([xc[ix].mean(), yc[iy].mean(), 0.0])
+    ref[2] = float(field.height(ref[0], ref[1]))
+    pts = np.stack([cx, cy, field.height(cx, cy)], axis=1) - ref
+    u, v, w = pts @ t1, pts @ t2, pts @ nrm
+    origin = ref + u.min() * t1 + v.min() * t2
+    ni = max(int(math.ceil((u.max() - u.min()) / spacing - 1e-9)), 1)
+    nj = max(int(math.ceil((v.max() - v.min()) / spacing - 1e-9)), 1)
+    w_lo = float(w.min()) - spacing
+    w_hi = float(w.max()) + float(thk[rel].max()) + spacing
+    k_lo = int(math.floor(w_lo / spacing))
+    k_hi = int(math.ceil(w_hi / spacing))
+    return (origin, t1, t2, ni, nj), nrm, k_lo, k_hi
+
+
+def _lattice_layers(field, rel: np.ndarray, thk: np.ndarray, spacing: float, radius: float):
+    """The kept nodes (M, 3) of each layer of :func:`on_terrain`'s lattice that keeps any,
+    lowest layer first."""
+    from dem.terrain import CELL_OUT
+
+    (origin, t1, t2, ni, nj), nrm, k_lo, k_hi = _lattice_box(field, rel, thk, spacing)
+    jj, ii = np.meshgrid(np.arange(nj), np.arange(ni), indexing="ij")
+    layer = origin + ((ii.ravel() + 0.5) * spacing)[:, None] * t1 + (
+        (jj.ravel() + 0.5) * spacing)[:, None] * t2
+    tol = 1e-9 * spacing
+    for k in range(k_lo, k_hi + 1):
+        p = layer + ((k + 0.5) * spacing) * nrm
+        foot = _foot(field, p, nrm)
+        cix, ciy = field.cell_index(foot[:, 0], foot[:, 1])
+        inside = (cix >= 0) & (cix < field.nx) & (ciy >= 0) & (ciy < field.ny)
+        ok = np.zeros(len(p), dtype=bool)
+        ok[inside] = rel[ciy[inside], cix[inside]]
+        if not ok.any():
+            continue
+        p = p[ok]
+        nz = field.normal(p[:, 0], p[:, 1])[:, 2]
+        above = p[:, 2] - field.height(p[:, 0], p[:, 1])
+        top = thk[ciy[ok], cix[ok]] - radius / nz
+        sel = (above * nz >= radius - tol) & (above <= top + tol) & (
+            field.code_at(p[:, 0], p[:, 1]) != CELL_OUT)
+        if sel.any():
+            yield p[sel]
+
+
+def terrain_lattice(field, thickness: np.ndarray, release: np.ndarray, *, spacing: float = 1.0
+                    ) -> tuple[int, int]:
+    """(nodes per layer, layers): the size of the lattice box :func:`on_terrain` walks for a
+    bool ``release`` on valid cells and a finite ``thickness`` (ny, nx) >= 0 there (for a
+    check before building)."""
+    (_, _, _, ni, nj), _, k_lo, k_hi = _lattice_box(field, release, thickness, spacing)
+    return ni * nj, k_hi - k_lo + 1
+
+
+def terrain_holds_a_particle(field, thickness: np.ndarray, release: np.ndarray, *,
+                             spacing: float = 1.0, radius: float = 0.5) -> bool:
+    """True when :func:`on_terrain` would place at least one particle (same arguments as
+    :func:`terrain_lattice`; walks the lattice up to the first layer that keeps a node)."""
+    return next(_lattice_layers(field, release, thickness, spacing, radius), None) is not None
+
+
 def on_terrain(field, thickness, release, *, spacing: float = 1.0, jitter: float = 0.2,
                radius: float = 0.5, m0: float = 0.007, mass_range: float = 0.4,
                min_fraction: float = 0.7, seed: int = 0, max_particles: int = MAX_PARTICLES
@@ -273,51 +342,15 @@ def on_terrain(field, thickness, release, *, spacing: float = 1.0, jitter: float
                          "is outside the valid range [0, inf)")
 
     t1, t2, nrm = _release_frame(field, rel)
-    h = field.cellsize
-    xc, yc = field.centres()
-    iy, ix = np.nonzero(rel)
-    corners = np.array([(sx, sy) for sx in (-0.5, 0.5) for sy in (-0.5, 0.5)]) * h
-    cx = (xc[ix][:, None] + corners[None, :, 0]).ravel()
-    cy = (yc[iy][:, None] + corners[None, :, 1]).ravel()
-    ref = np.array([xc[ix].mean(), yc[iy].mean(), 0.0])
-    ref[2] = float(field.height(ref[0], ref[1]))
-    pts = np.stack([cx, cy, field.height(cx, cy)], axis=1) - ref
-    u, v, w = pts @ t1, pts @ t2, pts @ nrm
-    origin = ref + u.min() * t1 + v.min() * t2
-    ni = max(int(math.ceil((u.max() - u.min()) / spacing - 1e-9)), 1)
-    nj = max(int(math.ceil((v.max() - v.min()) / spacing - 1e-9)), 1)
-    w_lo = float(w.min()) - spacing
-    w_hi = float(w.max()) + float(thk[rel].max()) + spacing
-    k_lo = int(math.floor(w_lo / spacing))
-    k_hi = int(math.ceil(w_hi / spacing))
-    jj, ii = np.meshgrid(np.arange(nj), np.arange(ni), indexing="ij")
-    layer = origin + ((ii.ravel() + 0.5) * spacing)[:, None] * t1 + (
-        (jj.ravel() + 0.5) * spacing)[:, None] * t2
-    tol = 1e-9 * spacing
     kept: list[np.ndarray] = []
     count = 0
-    for k in range(k_lo, k_hi + 1):
-        p = layer + ((k + 0.5) * spacing) * nrm
-        foot = _foot(field, p, nrm)
-        cix, ciy = field.cell_index(foot[:, 0], foot[:, 1])
-        inside = (cix >= 0) & (cix < field.nx) & (ciy >= 0) & (ciy < field.ny)
-        ok = np.zeros(len(p), dtype=bool)
-        ok[inside] = rel[ciy[inside], cix[inside]]
-        if not ok.any():
-            continue
-        p = p[ok]
-        nz = field.normal(p[:, 0], p[:, 1])[:, 2]
-        above = p[:, 2] - field.height(p[:, 0], p[:, 1])
-        top = thk[ciy[ok], cix[ok]] - radius / nz
-        sel = (above * nz >= radius - tol) & (above <= top + tol) & (
-            field.code_at(p[:, 0], p[:, 1]) != CELL_OUT)
-        if sel.any():
-            kept.append(p[sel])
-            count += int(sel.sum())
-            if count > max_particles:
-                raise ValueError(f"the release area would hold more than max_particles="
-                                 f"{max_particles} particles (at least {count}); raise "
-                                 "max_particles or the spacing, or shrink the release area")
+    for p in _lattice_layers(field, rel, thk, spacing, radius):
+        kept.append(p)
+        count += len(p)
+        if count > max_particles:
+            raise ValueError(f"the release area would hold more than max_particles="
+                             f"{max_particles} particles (at least {count}); raise "
+                             "max_particles or the spacing, or shrink the release area")
     if not count:
         raise ValueError("the release area holds no particle: thickness below a diameter "
                          f"(2 radius = {2 * radius}) everywhere in it")

@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .files import InputFileError, read_regular
+
 log = logging.getLogger(__name__)
 
 __all__ = ["Rainfall", "read_rainfall_csv"]
@@ -152,6 +154,10 @@ class Rainfall:
         return [[s, i] for s, i in self.periods]
 
 
+MAX_RAIN_BYTES = 1 << 26
+"""Largest rainfall CSV file read (64 MiB: 100 000 periods of a few hundred bytes each)."""
+
+
 def read_rainfall_csv(path: str | Path, time_column: str = "time",
                       intensity_column: str = "intensity") -> Rainfall:
     """A :class:`Rainfall` from a CSV file with a header row.
@@ -159,15 +165,18 @@ def read_rainfall_csv(path: str | Path, time_column: str = "time",
     Each row is a period: its start in the column ``time_column`` (model time units) and its
     intensity in ``intensity_column`` (water content per model time unit); other columns are
     ignored. Refuses (``ValueError`` naming the file, the row as the file numbers it, the
-    header being row 1, and the column) a missing file, a missing or unnamed column, no data
-    rows, an unreadable number, unsorted or duplicate times, a first time other than 0, and
-    negative or NaN intensities.
+    header being row 1, and the column) a missing file, a path that is not a regular file
+    (a FIFO, a device: refused before it is opened) or a file over :data:`MAX_RAIN_BYTES`, a
+    missing or unnamed column, no data rows, an unreadable number, unsorted or duplicate
+    times, a first time other than 0, and negative or NaN intensities.
     """
     path = Path(path)
     name = str(path)
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as err:
+        text = read_regular(path, MAX_RAIN_BYTES).decode("utf-8-sig")
+    except InputFileError as err:
+        raise ValueError(f"rainfall file {name!r} is invalid: {err}") from None
+    except UnicodeDecodeError as err:
         raise ValueError(f"rainfall file {name!r} is invalid: cannot be read ({err})") from None
     rows = list(csv.reader(text.splitlines()))
     if not rows or not any(c.strip() for c in rows[0]):

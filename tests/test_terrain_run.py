@@ -165,10 +165,11 @@ def test_lattice_beyond_memory_is_refused_by_terrain_release(tmp_path, monkeypat
     import coupling.scene as S
 
     monkeypatch.setattr(S, "available_memory", lambda: 10**6)
-    # 2 cells x (2 x 2 m^2 / 2^2 per model unit^2) x 2e4 model units deep: 4e4 particles
+    # 2 cells x (2 x 2 m^2 / 2^2 per model unit^2) x 1950 model units deep (within the 2000
+    # layers of terrain.thickness): 3900 particles
     with pytest.raises(SceneError, match=r"terrain\.release='release\.asc' is invalid: "
                        r"terrain\.release must be smaller: the run needs an estimated"):
-        load_scene(_scene(tmp_path, terrain="thickness = 40000.0"))
+        load_scene(_scene(tmp_path, terrain="thickness = 3900.0"))
 
 
 def test_terrain_needs_particles(tmp_path):
