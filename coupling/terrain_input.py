@@ -46,9 +46,9 @@ other units, or a fill value such as 1e300, is refused naming terrain.file)."""
 LAYERS_MAX = 2_000
 """Most lattice layers ``dem.initial.on_terrain`` walks (the soil's thickness plus the release
 area's relief off its mean plane, in particle spacings): thicker is refused at load."""
-LAYER_NODES_MAX = 10_000_000
+LAYER_NODES_MAX = 5_000_000
 """Most nodes of one layer of that lattice (the release area's bounding box on its plane)."""
-LATTICE_NODES_MAX = 200_000_000
+LATTICE_NODES_MAX = 20_000_000
 """Most nodes of the lattice box ``dem.initial.on_terrain`` walks (layers x nodes per layer)."""
 
 

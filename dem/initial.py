@@ -240,8 +240,18 @@ def _lattice_layers(field, rel: np.ndarray, thk: np.ndarray, spacing: float, rad
     layer = origin + ((ii.ravel() + 0.5) * spacing)[:, None] * t1 + (
         (jj.ravel() + 0.5) * spacing)[:, None] * t2
     tol = 1e-9 * spacing
+    thk_max = float(thk[rel].max())
     for k in range(k_lo, k_hi + 1):
         p = layer + ((k + 0.5) * spacing) * nrm
+        # the nodes that can lie in the layer (the test below, with the thickest cell's
+        # thickness): only these need their foot, the costly part (each value is the same
+        # on any subset, so the nodes kept are the same)
+        nz = field.normal(p[:, 0], p[:, 1])[:, 2]
+        above = p[:, 2] - field.height(p[:, 0], p[:, 1])
+        maybe = (above * nz >= radius - tol) & (above <= thk_max - radius / nz + tol)
+        if not maybe.any():
+            continue
+        p = p[maybe]
         foot = _foot(field, p, nrm)
         cix, ciy = field.cell_index(foot[:, 0], foot[:, 1])
         inside = (cix >= 0) & (cix < field.nx) & (ciy >= 0) & (ciy < field.ny)

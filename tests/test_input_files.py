@@ -276,3 +276,25 @@ def test_saturated_h0_with_free_drainage_is_refused_naming_soil_h0(tmp_path, h0)
     assert load_scene(p).problem.h0 == float(h0)
     p.write_text(RICHARDS.format(h0="-0.001", bottom="free"))
     assert load_scene(p).problem.h0 == -0.001
+
+
+def test_a_pit_with_no_particle_is_refused_quickly(tmp_path):
+    """Found by the fuzz: -9999 as data (NODATA_value is -32768) tilts the release area's mean
+    plane, so the lattice box has ~2e5 nodes a layer; the walk that finds no particle took
+    11 s (now the nodes outside the soil layer skip their foot: about 2 s)."""
+    import time
+
+    rows = ["99.42264973081038 -9999 97.11324865405187 95.95854811567261 94.80384757729337"]
+    rows += ["99.42264973081038 98.26794919243112 97.11324865405187 95.95854811567261 "
+             "94.80384757729337"] * 3
+    (tmp_path / "terrain.asc").write_text("ncols 5\nnrows 4\nxllcorner 1000.0\nyllcorner "
+                                          "2000.0\ncellsize 2.0\nNODATA_value -32768\n"
+                                          + "\n".join(rows) + "\n")
+    p = tmp_path / "scene.toml"
+    p.write_text(TERRAIN_SCENE.replace('release = "release.asc"\n', "")
+                 .replace("scale = 2.0", "scale = 1.0").format(terrain=""))
+    t0 = time.perf_counter()
+    with pytest.raises(SceneError, match=r"^terrain\.thickness=1\.0 is invalid: .*it holds "
+                       "none"):
+        load_scene(p)
+    assert time.perf_counter() - t0 < 8.0
