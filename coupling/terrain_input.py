@@ -17,8 +17,14 @@ unit) and ``terrain.nodata`` ("wall" | "hole"). Paths are relative to the scene 
 - ``n_estimate``: the particles the lattice will hold, sum(thickness x cell area) /
   spacing^3 (for the memory check before anything is built).
 
-A refusal is a :class:`TerrainKeyError` (a ``ValueError``) with the dotted key, the value and
-what is allowed; :mod:`coupling.scene` turns it into its ``SceneError``.
+Beyond the grids' own checks (:mod:`coupling.grids`: regular files under a size bound, no
+NODATA sentinel without NODATA_value), heights must lie within +-:data:`HEIGHT_MAX` m, the soil
+at most :data:`LAYERS_MAX` particle layers thick, and the lattice ``dem.initial.on_terrain``
+walks within :data:`LAYERS_MAX` layers and :data:`LATTICE_NODES_MAX` nodes;
+:func:`check_holds_a_particle` (after the scene's memory check) refuses a release area that
+would hold no particle. A refusal is a :class:`TerrainKeyError` (a ``ValueError``) with the
+dotted key, the value and what is allowed; :mod:`coupling.scene` turns it into its
+``SceneError``.
 """
 
 from __future__ import annotations
