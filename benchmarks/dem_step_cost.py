@@ -62,7 +62,8 @@ def main(argv=None) -> None:
         w, c = time.perf_counter(), time.process_time()
         sim.step(n)
         w, c = (time.perf_counter() - w) / n, (time.process_time() - c) / n
-        print(f"| {name} | {len(m)} | {sim.path} | {w * 1e6:.0f} | {c * 1e6:.0f} | "
+        path = getattr(sim, "path", "?")  # (the first release's Simulation has none)
+        print(f"| {name} | {len(m)} | {path} | {w * 1e6:.0f} | {c * 1e6:.0f} | "
               f"{len(m) / c:.2e} |", flush=True)
 
 

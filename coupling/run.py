@@ -332,11 +332,17 @@ class Run:
             self.fs_watch.t[:], self.fs_watch.z[:] = held["fs_t_fail"], held["fs_z_fail"]
 
     def _watch_failure(self, step: int) -> None:
+        """FS of the columns that have not failed yet (none left: nothing to compute)."""
         from . import safety
 
-        fs = safety.factor_of_safety(column_theta(self.hyd), self.hyd.z, self.sim.config,
-                                     *self._fs_args, slope=self._fs_slope)
-        self.fs_watch.update(step * self.dt, fs, self.hyd.z)
+        cols = self.fs_watch.pending()
+        if cols.size == 0:
+            return
+        mass, rn1 = self._fs_args
+        slope = None if self._fs_slope is None else self._fs_slope[cols]
+        fs = safety.factor_of_safety(column_theta(self.hyd)[cols], self.hyd.z, self.sim.config,
+                                     mass[cols], rn1[cols], slope=slope)
+        self.fs_watch.update(step * self.dt, fs, self.hyd.z, cols)
 
     def _factor_of_safety(self, t: np.ndarray, theta: np.ndarray,
                           z: np.ndarray) -> dict[str, np.ndarray]:

@@ -85,10 +85,17 @@ class FirstFailure:
         self.t = np.full(ncol, np.nan)
         self.z = np.full(ncol, np.nan)
 
-    def update(self, t: float, fs: np.ndarray, depth: np.ndarray) -> None:
-        """``fs`` (ncol, nz+1) the factor of safety at time ``t``."""
+    def pending(self) -> np.ndarray:
+        """The columns that have not failed yet (the only ones :meth:`update` needs)."""
+        return np.flatnonzero(np.isnan(self.t))
+
+    def update(self, t: float, fs: np.ndarray, depth: np.ndarray,
+               cols: np.ndarray | None = None) -> None:
+        """``fs`` (ncol, nz+1) the factor of safety at time ``t``; with ``cols``, the rows of
+        ``fs`` are those columns only (:meth:`pending`)."""
         fs = np.asarray(fs, dtype=float)
-        new = np.isnan(self.t) & (fs.min(axis=1) < 1.0)
+        cols = np.arange(self.t.size) if cols is None else np.asarray(cols)
+        new = np.isnan(self.t[cols]) & (fs.min(axis=1) < 1.0)
         if new.any():
-            self.t[new] = t
-            self.z[new] = np.asarray(depth, dtype=float)[np.argmin(fs[new], axis=1)]
+            self.t[cols[new]] = t
+            self.z[cols[new]] = np.asarray(depth, dtype=float)[np.argmin(fs[new], axis=1)]
