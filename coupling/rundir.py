@@ -45,6 +45,8 @@ _WRITTEN = (
     "analysis/*.png", "analysis/report.md", "analysis/analysis.json",
     # a run on a terrain (coupling.terrain_output, coupling.runout)
     "terrain.vtu", "terrain.npz", "runout/*.asc", "analysis/runout/*.asc",
+    # a TRIGRS project (coupling.trigrs_run, coupling.slope_outputs)
+    "columns.nc", "maps/*.asc", "maps/*.tif",
 )
 
 
@@ -57,7 +59,8 @@ def _temporary(pattern: str) -> str:
 
 #: What a run owns: the files it writes and the temporaries of their atomic writes.
 OWN_FILES = _WRITTEN + tuple(_temporary(p) for p in _WRITTEN if not p.startswith("."))
-OWN_DIRS = ("snapshots", "checkpoints", "runout", "analysis/runout", "analysis")  # subfolders 1st
+OWN_DIRS = ("snapshots", "checkpoints", "runout", "analysis/runout", "analysis",  # subfolders
+            "maps")  # first
 
 
 class RunDirError(ValueError):
