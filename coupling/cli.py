@@ -1,4 +1,4 @@
-"""The ``rainslide`` command: ``run``, ``analyze``, ``verify`` (and ``scenes``).
+"""The ``rainslide`` command: ``run``, ``analyze``, ``verify``, ``trigrs`` (and ``scenes``).
 
 Only this module prints; everything below it logs.
 """
@@ -132,6 +132,58 @@ def _cmd_run(args) -> int:
     if summary["status"] == "diverged":
         return EXIT_DIVERGED
     if summary["status"] == "interrupted":
+        return EXIT_INTERRUPTED
+    return EXIT_OK
+
+
+class _TrigrsProgress(_Progress):
+    """Progress of ``rainslide trigrs`` over its output times (cells with FS < 1 shown)."""
+
+    unit = "output"
+
+    def postfix(self, info: dict) -> dict:
+        return {"FS<1": info.get("n_below_1", 0)}
+
+    def line(self, n: int, total: int, info: dict, rate: float) -> str:
+        left = f", about {(total - n) / rate:.0f} s left" if rate > 0 and n < total else ""
+        return (f"rainslide trigrs: output time {n}/{total} (t = {info.get('time', 0):g} s), "
+                f"{info.get('n_below_1', 0)} cells with FS < 1{left}")
+
+
+def _cmd_trigrs(args) -> int:
+    from .grids import GridError
+    from .rundir import RunDirError
+    from .trigrs_input import TrigrsInputError
+    from .trigrs_run import run_trigrs
+
+    progress = _TrigrsProgress(0, disable=args.quiet)
+
+    def tick(n: int, total: int, info: dict) -> None:
+        if progress.bar is not None and progress.bar.total != total:
+            progress.bar.total = total
+        progress(n, total, info)
+
+    try:
+        summary = run_trigrs(Path(args.tr_in), Path(args.out), overwrite=args.overwrite,
+                             progress=tick, trigrs_quirks=not args.exact)
+    except (TrigrsInputError, GridError, RunDirError, OSError) as err:
+        progress.close()
+        _fail("trigrs", err)
+        return EXIT_USAGE
+    progress.close()
+    for line in summary.get("warnings", []):
+        print(f"rainslide trigrs: warning: {line}", file=sys.stderr)
+    if summary["status"] == "failed":
+        _fail("trigrs", RuntimeError(summary["message"]))
+        return EXIT_IO
+    below = summary["cells_fs_below_1"]
+    print(summary["message"])
+    print(f"  method {summary['method']}, {summary['project']['cells']} cells x "
+          f"{summary['nodes_per_cell']} nodes, wall {summary['wall_time']:.1f} s")
+    print(f"  cells with FS < 1 per output time: {', '.join(map(str, below)) or 'none'}")
+    print(f"  run directory: {args.out}")
+    if summary["status"] == "interrupted":
+        print("rainslide trigrs: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     return EXIT_OK
 
@@ -446,6 +498,18 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
+
+    t = sub.add_parser("trigrs", help="run a TRIGRS 2.x project (tr_in file) into a run "
+                       "directory: columns.nc, maps/, summary.json")
+    t.add_argument("tr_in", help="the TRIGRS initialization file (tr_in.txt); the files it "
+                   "names are resolved from its folder")
+    t.add_argument("--out", required=True, help="run directory")
+    t.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
+    t.add_argument("--exact", action="store_true",
+                   help="exact solutions instead of TRIGRS's own approximations "
+                        "(trigrs_quirks off; docs/model.md)")
+    t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=_cmd_trigrs)
 
     a = sub.add_parser("analyze", help="figures and statistics of a run directory")
     a.add_argument("run_dir")

@@ -93,6 +93,7 @@ class TrigrsModel:
     unsaturated_fs: np.ndarray     # (ncell,) bool: chi = S_e, depth-averaged weight
     infiltration: np.ndarray       # (nper, ncell) what enters each cell [m/s]
     runoff: np.ndarray | None      # (nper, ncell) routed runoff [m/s], None without routing
+    notes: tuple[str, ...] = ()    # TRIGRS switches not modelled (warnings)
 
 
 def _zone_field(project: TrigrsProject, zone: np.ndarray, name: str) -> np.ndarray:
@@ -171,9 +172,21 @@ def build_problem(inputs: TrigrsInputs, *, trigrs_quirks: bool = True) -> Trigrs
         np.zeros(inputs.ncell, dtype=bool)
     soil = {k: f[k] for k in ("cohesion", "phi", "unit_weight", "theta_sat", "theta_res",
                               "alpha")}
+    notes = []
+    if unsat and pj.psi0_air_entry:
+        notes.append("psi0 = -1/alpha (tr_in lps0 = T) is not modelled: the run uses psi0 = 0")
+    if unsat and not pj.analytic_fillable_porosity:
+        notes.append("the numerical fillable porosity (tr_in lany = F) is not modelled: the "
+                     "run uses the analytic one")
+    if ts.at_t_only and any(t != lab for t, lab in zip(times, labels, strict=True)):
+        notes.append(f"TRIGRS's one-step {pj.model} driver computes at t = {times[0]:g} s and "
+                     f"labels it {labels[0]:g} s; the outputs hold t = {times[0]:g} s")
+    for line in notes:  # in summary.json's warnings (the CLI prints them)
+        log.info("%s: %s", pj.source, line)
     return TrigrsModel(problem=problem, method=method, options=options, nz=int(pj.nzs),
                        times=times, labels=labels, skipped=skipped, soil=soil,
-                       unsaturated_fs=ufs, infiltration=infil, runoff=runoff)
+                       unsaturated_fs=ufs, infiltration=infil, runoff=runoff,
+                       notes=tuple(notes))
 
 
 def factor_of_safety(model: TrigrsModel, inputs: TrigrsInputs, z: np.ndarray,
@@ -257,7 +270,11 @@ def run_trigrs(tr_in: str | Path, out_dir: str | Path, *, overwrite: bool = Fals
     model = build_problem(inputs, trigrs_quirks=trigrs_quirks)
     out = rundir.check_out_dir(Path(out_dir))
     with rundir.RunDirLock(out, "trigrs"):
-        rundir.prepare(out, overwrite=overwrite)
+        try:
+            rundir.prepare(out, overwrite=overwrite)
+        except rundir.RunDirError as err:  # (no --resume here)
+            raise rundir.RunDirError(str(err).replace(" or --resume to continue it", "")
+                                     ) from None
         reserve = rundir.SpaceReserve(out)
         reserve.take()
         try:
@@ -360,6 +377,7 @@ def _results(project, inputs, model, out, psi, theta, fs, z, done) -> dict:
         "output_times": times,
         "trigrs_output_times": list(model.labels[:done]),
         "cells_fs_below_1": below,
+        "warnings": [*project.warnings, *model.notes],
         "versions": output.versions(),
         "out": str(out),
     }
