@@ -106,10 +106,12 @@ shown by a progress bar; 100 000 took about 5 minutes, silently."""
 SUMMARY_KEYS = ("scene", "versions", "first_trigger_time", "triggered_fraction",
                 "final_mean_velocity", "steps", "time", "wall_time", "hydro_wall_time",
                 "exchanges", "n_particles", "status", "message", "dem_config", "mode",
-                "resumed_from", "water_balance", "left_domain")
+                "resumed_from", "warnings", "dem_workers", "water_balance", "left_domain")
 """The keys of a run's ``summary.json`` (what ``sweep.collect`` may name; dotted paths reach
 into ``scene``, ``versions``, ``dem_config`` and ``water_balance``, e.g.
-``water_balance.totals.runoff``; ``left_domain`` only in terrain runs)."""
+``water_balance.totals.runoff``; ``left_domain`` only in terrain runs; ``warnings`` the
+run's one-line warnings, ``dem_workers`` the steps the threads path ran with all threads or
+one, ``dem.workers``)."""
 BALANCE_TERMS = ("offered", "infiltrated", "runoff", "drained", "source", "clipped",
                  "nonconservative", "storage", "storage_change", "closure",
                  "storage_physical_change", "physical_departure")
