@@ -1520,7 +1520,7 @@ def _check_method(scene: Scene) -> None:
     """hydro.method must be one of hydro.methods(problem) for this scene's problem (its noise
     included) and run length; the refusal lists those and says why each other one does not
     apply."""
-    from hydro.stepper import backend, why_not
+    from hydro.registry import backend, refuses, why_not
 
     h = scene.resolved["hydro"]
     pb = scene.problem
@@ -1537,8 +1537,8 @@ def _check_method(scene: Scene) -> None:
             continue
         mod = backend(m)
         reason = why_not(mod, pb)
-        if reason is None and getattr(mod, "refuses", None) is not None:
-            reason = mod.refuses(pb, t_eval)
+        if reason is None:
+            reason = refuses(mod, pb, t_eval)
         why.append(f"{m}: {reason}")
     raise _fail("hydro.method", h["method"],
                 f"one of {ok} for this scene ({'; '.join(why)})")

@@ -2,10 +2,11 @@
 
 from .problems import FractalProblem, FractionalProblem, Noise, PowerLaw, Soil
 from .rain import Rainfall, read_rainfall_csv
+from .registry import METHODS
 from .result import Solution
 from .richards_problem import Gardner, RichardsProblem, VanGenuchten
 from .slope_problem import SlopeProblem
-from .solve import METHODS, methods, solve
+from .solve import methods, solve
 from .stepper import Stepper
 
 __all__ = ["FractalProblem", "FractionalProblem", "Noise", "PowerLaw", "Solution", "METHODS",

@@ -581,6 +581,7 @@ def applies(problem) -> str | None:
 
 
 BATCHED = True  # one Core steps every column as one (nz+1, ncol) array
+EXACT = False  # stepping error: the driver steps on its lattice
 FLUX_SURFACE = True  # the flux surface with ponding (surface_condition="flux")
 
 

@@ -531,6 +531,7 @@ def _after_rain(pb: FractalProblem) -> _AfterRain:
 # the stepper core (hydro.stepper): the series evaluated exactly at every time asked
 # --------------------------------------------------------------------------------------------
 BATCHED = True  # one base column (no noise: every column is it scaled by k)
+FLUX_SURFACE = False  # no flux surface (surface_condition="flux")
 EXACT = True  # no stepping error: a step to any t* evaluates the series there exactly
 
 

@@ -74,6 +74,7 @@ log = logging.getLogger(__name__)
 
 HISTORIES = ("fast", "direct")
 BATCHED = True  # one base column serves every column (no noise in eq. (1))
+EXACT = False  # stepping error: the driver steps on its lattice
 FLUX_SURFACE = True  # the flux surface with ponding (surface_condition="flux")
 # the scalar series of the water balance (Core._bx): the cumulative rain, the bottom value,
 # then the amounts (the discrete I^alpha of their rates)

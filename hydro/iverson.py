@@ -60,6 +60,7 @@ from .slope_problem import SlopeProblem
 
 NAME = "iverson"
 BATCHED = True
+FLUX_SURFACE = False  # no flux surface (surface_condition="flux")
 EXACT = True
 LATE_TIME = 5.0  # D1 t / Z_max^2 above which the finite column is summed by Fourier modes
 _SQRT_PI = math.sqrt(math.pi)

@@ -74,6 +74,8 @@ log = logging.getLogger(__name__)
 
 NAME = "richards"
 BATCHED = True
+EXACT = False  # stepping error: the driver steps on its lattice
+FLUX_SURFACE = False  # no flux surface (surface_condition="flux")
 ITERATIONS = ("newton", "picard")
 ITER_EASY = 4  # at most this many iterations (to tol = 1e-13): the next step grows
 ITER_HARD = 10  # at least this many: the next step shrinks

@@ -57,6 +57,8 @@ log = logging.getLogger(__name__)
 
 NAME = "skfem"
 BATCHED = True  # one Core steps every column as one (nz+1, ncol) block (module docstring)
+EXACT = False  # stepping error: the driver steps on its lattice
+FLUX_SURFACE = False  # no flux surface (surface_condition="flux")
 MAX_CACHED_SYSTEMS = 16  # factored (h, boundary set) systems kept; more: all are dropped
 
 

@@ -64,6 +64,8 @@ log = logging.getLogger(__name__)
 
 NAME = "skfem-p2"
 BATCHED = True  # one Core steps every column as one block (module docstring)
+EXACT = False  # stepping error: the driver steps on its lattice
+FLUX_SURFACE = False  # no flux surface (surface_condition="flux")
 MAX_CACHED_SYSTEMS = 16  # factored (h, w, boundary set) systems kept; more: all are dropped
 OMEGA_MAX = 2.0  # variable-step BDF2 is zero-stable for w < 1 + sqrt(2); longer: restart
 INTORDER = 6  # Gauss rule exact for degree 7 (4 points per element)

@@ -1,15 +1,13 @@
-"""The front end: ``solve(problem, t_end, method=...)`` and the backend registry.
+"""The front end: ``solve(problem, t_end, method=...)`` and ``methods(problem)``.
 
-A backend is a module implementing the stepper contract of :mod:`hydro.stepper` (``applies``,
-optionally ``refuses``, ``BATCHED``, ``make_core``) and one line in ``METHODS`` below. The front
-end validates the arguments, builds the shared :class:`~hydro.grid.Grid`, steps the backend's
-core through its nodes (the one loop), records theta at ``t_eval`` and wraps the output in a
-:class:`Solution`.
+A backend is a module implementing the backend contract (:class:`hydro.contract.Backend`) and
+one line in :data:`hydro.registry.METHODS`. The front end validates the arguments, builds the
+shared :class:`~hydro.grid.Grid`, steps the backend's core through its nodes (the one loop),
+records theta at ``t_eval`` and wraps the output in a :class:`Solution`.
 """
 
 from __future__ import annotations
 
-import importlib
 import logging
 import math
 import time
@@ -18,39 +16,16 @@ import numpy as np
 
 from .grid import MAX_STEPS, Recorder, make_grid, to_tstar
 from .problems import FractalProblem, FractionalProblem
+from .registry import METHODS, backend, refuses, why_not
 from .result import Solution
-from .stepper import why_not
 
 log = logging.getLogger(__name__)
 
-METHODS: dict[str, str] = {
-    "analytic": "hydro.analytic",
-    "abm": "hydro.abm",
-    "fipy": "hydro.fipy_fv",
-    "skfem": "hydro.skfem_fe",
-    "skfem-p2": "hydro.skfem_p2",
-    "caputo-abm": "hydro.caputo",
-    "richards": "hydro.richards",
-    "iverson": "hydro.iverson",
-    "srivastava-yeh": "hydro.srivastava_yeh",
-}
-
-
-def _backend(method: str):
-    if method not in METHODS:
-        raise ValueError(f"method={method!r} is invalid: method must be one of {sorted(METHODS)}")
-    return importlib.import_module(METHODS[method])
-
+__all__ = ["METHODS", "methods", "solve"]  # METHODS: hydro.registry's, kept importable here
 
 #: output times on which :func:`methods` judges a backend's cost when no t_end is given
 #: (``solve``'s default outputs for t_end = 1, the model's time unit)
 REFERENCE_T_END = 1.0
-
-
-def _cost_reason(backend, problem, t_eval: np.ndarray) -> str | None:
-    """The backend's refusal for these output times (``refuses(problem, t_eval)``, optional)."""
-    refuses = getattr(backend, "refuses", None)
-    return None if refuses is None else refuses(problem, t_eval)
 
 
 def methods(problem: FractalProblem | FractionalProblem, t_end: float | None = None,
@@ -69,8 +44,8 @@ def methods(problem: FractalProblem | FractionalProblem, t_end: float | None = N
         times = _check_t_eval(t_eval, _check_t_end(t_end) if t_end is not None else math.inf)
     out = []
     for m in METHODS:
-        backend = _backend(m)
-        if why_not(backend, problem) is None and _cost_reason(backend, problem, times) is None:
+        mod = backend(m)
+        if why_not(mod, problem) is None and refuses(mod, problem, times) is None:
             out.append(m)
     return out
 
@@ -127,7 +102,7 @@ def _check_arguments(t_end: object, nz: object, dt: object, t_eval: object) -> N
         _check_t_eval(t_eval, t_end)
 
 
-def _drive(backend, problem, grid, t_end: float, dt: float, options: dict):
+def _drive(mod, problem, grid, t_end: float, dt: float, options: dict):
     """The one loop: the backend's core stepped through every node of ``grid``. Returns theta
     at the output times, the backend's stats, the pressure head at the output times (None
     unless the core has ``psi``) and the core's own node depths of its first column (None
@@ -136,8 +111,8 @@ def _drive(backend, problem, grid, t_end: float, dt: float, options: dict):
     noises = [noise] if noise is not None and noise.amplitude > 0 else None
     steps = np.diff(grid.tstar)
     # the nominal step in t* (two steps next to the rain end are 0.5..1.5 of it)
-    core = backend.make_core(problem, grid.zstar, grid.z, noises, dt=float(np.median(steps)),
-                             t_end=t_end, **options)
+    core = mod.make_core(problem, grid.zstar, grid.z, noises, dt=float(np.median(steps)),
+                         t_end=t_end, **options)
     check = getattr(core, "check_stability", None)
     if check is not None:
         # the user's dt: make_grid takes n = ceil(t_end/dt) steps (one more if the rain end
@@ -151,7 +126,7 @@ def _drive(backend, problem, grid, t_end: float, dt: float, options: dict):
     if has_psi:
         rec_psi.push(0.0, core.psi[:, 0])
     nodes = grid.tstar[1:]
-    if getattr(backend, "EXACT", False):
+    if mod.EXACT:
         # no stepping error: step straight to every output time (the rain end kept as a node,
         # as Stepper does), so the Recorder stores the exact values instead of interpolating
         # between grid nodes, and the core evaluates only where asked
@@ -194,19 +169,19 @@ def solve(problem: FractalProblem | FractionalProblem, t_end: float, method: str
         raise ValueError(f"problem with ncell={problem.ncell} is invalid: solve() solves one "
                          "column; step many with hydro.Stepper(method, problem, "
                          "ncol=problem.ncell)")
-    backend = _backend(method)
+    mod = backend(method)
     _check_arguments(t_end, nz, dt, t_eval)
-    why = why_not(backend, problem)
+    why = why_not(mod, problem)
     if why is not None:
         raise ValueError(f"method={method!r} does not apply to this problem: {why}; "
                          f"applicable methods: {methods(problem, t_end, t_eval)}")
     grid = make_grid(problem, t_end, nz, dt, t_eval)
-    why = _cost_reason(backend, problem, grid.t_eval)
+    why = refuses(mod, problem, grid.t_eval)
     if why is not None:
         raise ValueError(f"method={method!r} is invalid for this problem: {why}; "
                          f"applicable methods: {methods(problem, t_end, grid.t_eval)}")
     t0 = time.perf_counter()
-    theta, stats, psi, nodes = _drive(backend, problem, grid, t_end, dt, options)
+    theta, stats, psi, nodes = _drive(mod, problem, grid, t_end, dt, options)
     wall = time.perf_counter() - t0
     theta = np.asarray(theta, dtype=float)
     if not np.all(np.isfinite(theta)):

@@ -75,6 +75,7 @@ from .slope_problem import SlopeProblem
 
 NAME = "srivastava-yeh"
 BATCHED = True
+FLUX_SURFACE = False  # no flux surface (surface_condition="flux")
 EXACT = True
 DRAINAGE = {"infinite": 1.0, "finite": 0.1}  # TRIGRS's c_d
 _OPTIONS = ("trigrs_quirks", "background_offset", "time_nodes", "terms")

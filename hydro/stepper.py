@@ -1,7 +1,7 @@
 """The stepper contract: every hydrology backend steps; :func:`hydro.solve` and the coupled run
 are the only loops (SciPy's ``OdeSolver`` in spirit: the solver steps, one driver loops).
 
-Adding a backend is one module plus one line in ``hydro.solve.METHODS``. The module provides::
+Adding a backend is one module plus one line in ``hydro.registry.METHODS``. The module provides::
 
     applies(problem) -> str | None          # None if it can solve this problem, else why not
     refuses(problem, t_eval) -> str | None  # optional: too costly / inaccurate at these times
@@ -38,35 +38,15 @@ the lattice of multiples of ``dt`` in t* (the node nearest the end of the rain m
 
 from __future__ import annotations
 
-import importlib
 import math
 from typing import Any
 
 import numpy as np
 
 from .problems import FractalProblem, FractionalProblem, Noise
+from .registry import backend, why_not
 
 _EPS_STEP = 1e-9  # a step node closer than this fraction of dt* to the current time is merged
-
-
-def backend(method: str):
-    """The backend module registered under ``method`` in ``hydro.solve.METHODS``."""
-    from .solve import METHODS
-
-    if method not in METHODS:
-        raise ValueError(f"method={method!r} is invalid: method must be one of {sorted(METHODS)}")
-    return importlib.import_module(METHODS[method])
-
-
-def why_not(mod, problem) -> str | None:
-    """None if the backend module ``mod`` solves ``problem``, else the reason: its own
-    ``applies(problem)``, or that it has no flux surface (``FLUX_SURFACE``)."""
-    why = mod.applies(problem)
-    if why is None and getattr(problem, "surface_condition", "value") == "flux" \
-            and not getattr(mod, "FLUX_SURFACE", False):
-        why = ("it has no flux surface condition (surface_condition='flux'; 'abm' and "
-               "'caputo-abm' have one)")
-    return why
 
 
 def space_power(problem: FractalProblem | FractionalProblem) -> float:
@@ -125,7 +105,7 @@ class Stepper:
         self.ncol = int(ncol)
         self.dt = float(dt)
         self.batched = bool(mod.BATCHED)
-        self.exact = bool(getattr(mod, "EXACT", False))
+        self.exact = bool(mod.EXACT)
         if k is None:
             self.k = np.ones(self.ncol)
         else:

@@ -47,8 +47,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .problems import FractalProblem, FractionalProblem, Noise, PowerLaw
+from .registry import METHODS, backend, refuses
 from .result import Solution
-from .solve import METHODS, solve
+from .solve import solve
 
 log = logging.getLogger(__name__)
 
@@ -78,7 +79,7 @@ VARIANTS: dict[str, tuple[str, dict]] = {"abm": ("abm", {"corrector": "solve"})}
 
 
 def available_methods(problem: FractalProblem | FractionalProblem) -> list[str]:
-    """Backends of the registry (``hydro.solve.METHODS``) that are installed and apply.
+    """Backends of the registry (``hydro.registry.METHODS``) that are installed and apply.
 
     Same as :func:`hydro.methods` except that a backend whose own module is absent (not yet
     written) is left out instead of raising; an ImportError *inside* a backend still raises.
@@ -86,13 +87,13 @@ def available_methods(problem: FractalProblem | FractionalProblem) -> list[str]:
     out = []
     for name, module in METHODS.items():
         try:
-            backend = importlib.import_module(module)
+            mod = importlib.import_module(module)
         except ModuleNotFoundError as err:
             if err.name == module:
                 log.debug("backend %s (%s) is not installed", name, module)
                 continue
             raise
-        if backend.applies(problem) is None:
+        if mod.applies(problem) is None:
             out.append(name)
     return out
 
@@ -247,9 +248,7 @@ def _solve(problem, method, nz, dt, t_eval, options, t_end: float = T_END):
 
 def _refused(method: str, problem, t_eval) -> str | None:
     """The backend's own cost refusal at these output times (``refuses``), if any."""
-    backend = importlib.import_module(METHODS[method])
-    refuses = getattr(backend, "refuses", None)
-    return None if refuses is None else refuses(problem, np.asarray(t_eval, dtype=float))
+    return refuses(backend(method), problem, np.asarray(t_eval, dtype=float))
 
 
 def _variants(problem, t_eval=None) -> list[tuple[str, str, dict]]:

@@ -28,7 +28,8 @@ def lattice_problem(**kw) -> FractalProblem:
 
 def core_for(method: str, problem: FractalProblem, nz: int, noises, **options):
     """A fresh stepper core of ``method`` on the uniform z* nodes (hydro.stepper.column_nodes)."""
-    from hydro.stepper import backend, column_nodes
+    from hydro.registry import backend
+    from hydro.stepper import column_nodes
 
     zstar, z = column_nodes(problem, nz)
     return backend(method).make_core(problem, zstar, z, noises, dt=0.01, **options)

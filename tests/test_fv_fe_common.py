@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 from hydro import FractalProblem, FractionalProblem, PowerLaw, solve
 from hydro.grid import make_grid
-from hydro.solve import _backend
+from hydro.registry import backend
 
 # per backend: variants (options), then (nz pair, dt, tolerance) of each study
 SETTINGS = {
@@ -61,7 +61,7 @@ def series_reference(z, t, *, L, D, alpha, beta, a, d=0.0, d_rate=0.0, modes=200
 
 @pytest.mark.parametrize("method", BACKENDS)
 def test_applies_only_to_the_fractal_problem(method):
-    be = _backend(method)
+    be = backend(method)
     assert be.applies(FractalProblem(L=1, D=1, alpha=1, beta=2, a=1)) is None
     frac = FractionalProblem(L=1, D=1, alpha=1, beta=2, a=1)
     assert "fractal" in be.applies(frac)
