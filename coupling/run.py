@@ -39,8 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hydro import Stepper
-from hydro.richards import RichardsConvergenceError
+from hydro import StepFailed, Stepper
 
 from . import events as ev
 from . import output, rundir, water_balance
@@ -474,12 +473,12 @@ class Run:
         t0 = time.perf_counter()
         try:
             self.hyd.advance(t)
-        except RichardsConvergenceError as err:
+        except StepFailed as err:
             raise HydrologyFailed(self._convergence_failure(err)) from err
         finally:
             self.hydro_wall += time.perf_counter() - t0
 
-    def _convergence_failure(self, err: RichardsConvergenceError) -> str:
+    def _convergence_failure(self, err: StepFailed) -> str:
         """The one-line message of a richards sub-step that failed at hydro.dt_min."""
         nx, ny = self.scene.ncol_xy
         c = err.column

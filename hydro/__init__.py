@@ -1,5 +1,6 @@
 """1D infiltration of rain into a soil column: eq. (1) (fractional) and eq. (2) (fractal)."""
 
+from .errors import StepFailed
 from .problems import FractalProblem, FractionalProblem, Noise, PowerLaw, Soil
 from .rain import Rainfall, read_rainfall_csv
 from .registry import METHODS
@@ -11,7 +12,7 @@ from .stepper import Stepper
 
 __all__ = ["FractalProblem", "FractionalProblem", "Noise", "PowerLaw", "Solution", "METHODS",
            "methods", "solve", "Stepper", "ColumnBatch", "RichardsProblem", "VanGenuchten",
-           "Gardner", "Soil", "Rainfall", "read_rainfall_csv", "SlopeProblem"]
+           "Gardner", "Soil", "Rainfall", "read_rainfall_csv", "SlopeProblem", "StepFailed"]
 
 
 def __getattr__(name: str):

@@ -35,6 +35,7 @@ import numpy as np
 from scipy.linalg.lapack import dgttrf, dgttrs
 
 from .balance import Balance, trapezoid_weights
+from .errors import StepFailed
 from .problems import FractalProblem, Noise
 
 log = logging.getLogger(__name__)
@@ -50,6 +51,11 @@ ITER_TOL = 1e-13  # relative tolerance of the "iterate" corrector
 ITER_MAX = 200
 AB2_MAX_RATIO = 2.0  # largest step ratio dt_n/dt_{n-1} for which AB2 is used as predictor
 _THOMAS_MIN_COLUMNS = 8  # from this many columns the vectorised Thomas sweep beats gttrs
+
+
+class ABMStepFailed(StepFailed, FloatingPointError):
+    """A step of the ABM core failed (the corrector did not converge, or a tridiagonal solve
+    failed): a :class:`hydro.StepFailed`, and a ``FloatingPointError`` as it was before."""
 
 
 class NoiseBank:
@@ -273,7 +279,7 @@ class Core:
         if kind == "lapack":
             x, info = dgttrs(*f, b)
             if info != 0:
-                raise FloatingPointError(f"tridiagonal solve failed (info={info})")
+                raise ABMStepFailed(f"tridiagonal solve failed (info={info})", method="abm")
             return x
         mult, piv, up = f
         y = np.array(b, dtype=float, copy=True)
@@ -374,9 +380,9 @@ class Core:
                     if diff <= ITER_TOL * scale:
                         break
                 else:
-                    raise FloatingPointError(
+                    raise ABMStepFailed(
                         f"corrector='iterate' did not converge in {ITER_MAX} iterations at "
-                        f"dt*={dt:.4g}; use corrector='solve'")
+                        f"dt*={dt:.4g}; use corrector='solve'", time=t0s, method="abm")
             stages.append((dt, 0.5 * (theta + seen), self._noise_mean(t0s, t1s, top, cols), q))
             startup = 0
         return new, stages, f0, startup

@@ -12,6 +12,11 @@ message text.
 a parameter must lie in, readable by documentation generators so the text and the check come
 from one place.
 
+:class:`StepFailed` is the ``RuntimeError`` every hydrology backend's core raises when a step
+cannot be taken (richards' sub-step did not converge at ``dt_min``, abm's corrector did not
+converge or its tridiagonal solve failed); the core's state is its last good one. Drivers
+(``coupling``) catch this one class, never a backend's own.
+
 ``dem`` has a class of the same shape in ``dem.errors`` (``hydro`` and ``dem`` never import
 each other); code that handles both treats any exception with ``owner``, ``name``, ``value``
 and ``allowed`` alike.
@@ -56,3 +61,22 @@ class Range(NamedTuple):
         ok_lo = v > self.lo if self.lo_open else v >= self.lo
         ok_hi = v < self.hi if self.hi_open else v <= self.hi
         return bool(ok_lo and ok_hi)
+
+
+class StepFailed(RuntimeError):
+    """A backend's step could not be taken; the core keeps its last good state.
+
+    ``time``: the time (t*) the failed step started from, NaN if unknown; ``column``: the base
+    column that failed (-1 if none in particular); ``method``: the backend's registry name.
+    A backend may raise a subclass carrying more (``hydro.richards.RichardsConvergenceError``).
+    """
+
+    def __init__(self, message: str, time: float = math.nan, column: int = -1,
+                 method: str = ""):
+        super().__init__(message)
+        self.time = float(time)
+        self.column = int(column)
+        self.method = method
+
+    def __reduce__(self):  # picklable (errors cross process boundaries in sweeps)
+        return (type(self), (str(self), self.time, self.column, self.method))

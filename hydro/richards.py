@@ -67,6 +67,7 @@ import numpy as np
 from scipy.linalg.lapack import dgtsv
 
 from .balance import closure
+from .errors import StepFailed
 from .problems import Noise
 from .richards_problem import RichardsProblem
 
@@ -85,20 +86,17 @@ _SNAP = 1e-12  # relative: rain switches this close to a time are taken as at it
 _BALANCE_KEYS = ("offered", "infiltrated", "runoff", "drained", "source", "storage0")
 
 
-class RichardsConvergenceError(RuntimeError):
-    """A sub-step of the Richards solver did not converge even at the minimum step.
+class RichardsConvergenceError(StepFailed):
+    """A sub-step of the Richards solver did not converge even at the minimum step (a
+    :class:`hydro.StepFailed`, so a ``RuntimeError`` as before).
 
     ``time``: the start of the failed sub-step (the state is the last converged one, there);
     ``column``: the base column with the largest residual (with noise, the run's column; without,
     the one unforced column every column scales by k)."""
 
-    def __init__(self, message: str, time: float = math.nan, column: int = -1):
-        super().__init__(message)
-        self.time = float(time)
-        self.column = int(column)
-
-    def __reduce__(self):  # picklable (errors cross process boundaries in sweeps)
-        return (type(self), (str(self), self.time, self.column))
+    def __init__(self, message: str, time: float = math.nan, column: int = -1,
+                 method: str = NAME):
+        super().__init__(message, time, column, method)
 
 
 def applies(problem: object) -> str | None:

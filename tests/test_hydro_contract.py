@@ -1,17 +1,19 @@
 """Every registered hydrology backend against the backend contract (hydro.contract): the module's
-attributes and a core it builds on a small problem it applies to; the one registry."""
+attributes and a core it builds on a small problem it applies to; the one registry; StepFailed."""
 
 from __future__ import annotations
 
 import importlib
 import inspect
 import math
+import pickle
 
 import numpy as np
 import pytest
 
 import hydro
 from hydro import contract, registry
+from hydro.richards import RichardsConvergenceError
 from hydro.stepper import column_nodes
 
 DEG = math.pi / 180
@@ -120,3 +122,29 @@ def test_core_satisfies_the_core_protocol(method):
     if hasattr(core, "balance"):
         b = core.balance()
         assert all(np.shape(v) == (theta.shape[1],) for v in b.values())
+
+
+def test_step_failed_is_the_one_class_drivers_catch():
+    """richards' error is a StepFailed (and still a RuntimeError), picklable with its fields."""
+    assert issubclass(RichardsConvergenceError, hydro.StepFailed)
+    assert issubclass(hydro.StepFailed, RuntimeError)
+    err = RichardsConvergenceError("no convergence", time=0.5, column=3)
+    back = pickle.loads(pickle.dumps(err))
+    assert (type(back), str(back), back.time, back.column, back.method) == (
+        RichardsConvergenceError, "no convergence", 0.5, 3, "richards")
+
+
+def test_richards_raises_step_failed_at_dt_min():
+    problem = hydro.RichardsProblem(L=1.0, soil=GARDNER, h0=-1.0, rain=[(0.0, 3.0)])
+    st = hydro.Stepper("richards", problem, nz=8, dt=0.1, max_iter=1, dt_min=0.05,
+                       dt_init=0.1)
+    with pytest.raises(hydro.StepFailed, match=r"richards: no convergence at t=0 ") as info:
+        st.advance(0.1)
+    assert info.value.method == "richards" and info.value.time == 0.0
+
+
+def test_abm_iterate_failure_is_step_failed_and_floating_point_error():
+    from hydro import abm
+
+    assert issubclass(abm.ABMStepFailed, hydro.StepFailed)
+    assert issubclass(abm.ABMStepFailed, FloatingPointError)  # what callers caught before
