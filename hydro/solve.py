@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from typing import TypeGuard
 
 import numpy as np
 
@@ -18,6 +19,7 @@ from .grid import MAX_STEPS, Recorder, make_grid, to_tstar
 from .problems import FractalProblem, FractionalProblem
 from .registry import METHODS, backend, refuses, why_not
 from .result import Solution
+from .stepper import drive
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +52,7 @@ def methods(problem: FractalProblem | FractionalProblem, t_end: float | None = N
     return out
 
 
-def _is_number(x: object) -> bool:
+def _is_number(x: object) -> TypeGuard[int | float | np.integer | np.floating]:
     return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(
         x, (bool, np.bool_))
 
@@ -103,10 +105,10 @@ def _check_arguments(t_end: object, nz: object, dt: object, t_eval: object) -> N
 
 
 def _drive(mod, problem, grid, t_end: float, dt: float, options: dict):
-    """The one loop: the backend's core stepped through every node of ``grid``. Returns theta
-    at the output times, the backend's stats, the pressure head at the output times (None
-    unless the core has ``psi``) and the core's own node depths of its first column (None
-    unless it has ``nodes``)."""
+    """The backend's core built and stepped by :func:`hydro.stepper.drive` through every node
+    of ``grid``. Returns theta at the output times, the backend's stats, the pressure head at
+    the output times (None unless the core has ``psi``) and the core's own node depths of its
+    first column (None unless it has ``nodes``)."""
     noise = getattr(problem, "noise", None)
     noises = [noise] if noise is not None and noise.amplitude > 0 else None
     steps = np.diff(grid.tstar)
@@ -121,9 +123,9 @@ def _drive(mod, problem, grid, t_end: float, dt: float, options: dict):
         check(float(np.max(steps)), float(grid.t[-1]) / max(n_uniform, 1))
     rec = Recorder(problem, grid)
     rec.push(0.0, core.theta[:, 0])
-    has_psi = getattr(core, "psi", None) is not None
-    rec_psi = Recorder(problem, grid) if has_psi else None
-    if has_psi:
+    psi = getattr(core, "psi", None)
+    rec_psi = Recorder(problem, grid) if psi is not None else None
+    if rec_psi is not None:
         rec_psi.push(0.0, core.psi[:, 0])
     nodes = grid.tstar[1:]
     if mod.EXACT:
@@ -136,17 +138,16 @@ def _drive(mod, problem, grid, t_end: float, dt: float, options: dict):
         if ts_rain < ts[-1]:
             ts = np.append(ts, ts_rain)
         nodes = np.unique(ts[ts > 0])
-    for t1s in nodes:
-        if rec.done:
-            break
-        core.step(float(t1s))
-        rec.push(float(t1s), core.theta[:, 0])
-        if has_psi:
-            rec_psi.push(float(t1s), core.psi[:, 0])
-    stats = getattr(core, "stats", None)
-    nodes = getattr(core, "nodes", None)
-    return (rec.out, (stats() if stats is not None else {}),
-            rec_psi.out if has_psi else None, None if nodes is None else np.array(nodes[0]))
+
+    def record(t1s: float) -> None:
+        rec.push(t1s, core.theta[:, 0])
+        if rec_psi is not None:
+            rec_psi.push(t1s, core.psi[:, 0])
+
+    drive(core, (float(t1s) for t1s in nodes), after=record, done=lambda: rec.done)
+    own_nodes = getattr(core, "nodes", None)
+    return (rec.out, core.stats(), None if rec_psi is None else rec_psi.out,
+            None if own_nodes is None else np.array(own_nodes[0]))
 
 
 def solve(problem: FractalProblem | FractionalProblem, t_end: float, method: str = "abm",

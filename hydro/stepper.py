@@ -1,15 +1,18 @@
-"""The stepper contract: every hydrology backend steps; :func:`hydro.solve` and the coupled run
-are the only loops (SciPy's ``OdeSolver`` in spirit: the solver steps, one driver loops).
+"""The stepper contract: every hydrology backend steps; :func:`drive` is the one loop that
+steps a core, for :func:`hydro.solve` and for :class:`Stepper` (SciPy's ``OdeSolver`` in
+spirit: the solver steps, one driver loops).
 
-Adding a backend is one module plus one line in ``hydro.registry.METHODS``. The module provides::
+Adding a backend is one module plus one line in ``hydro.registry.METHODS``. The module
+satisfies :class:`hydro.contract.Backend` (the types; ``tests/test_hydro_contract.py`` checks
+every registered one)::
 
     applies(problem) -> str | None          # None if it can solve this problem, else why not
     refuses(problem, t_eval) -> str | None  # optional: too costly / inaccurate at these times
-    BATCHED: bool                           # its core steps many columns as one array
-    FLUX_SURFACE: bool                      # optional (default False): it takes the flux
-                                            #   surface (surface_condition="flux")
-    EXACT: bool                             # optional (default False): no stepping error, the
-                                            #   core may jump to any time in one step
+    BATCHED = True                          # its core steps every column as one array
+    FLUX_SURFACE: bool                      # it takes the flux surface
+                                            #   (surface_condition="flux")
+    EXACT: bool                             # no stepping error, the core may jump to any
+                                            #   time in one step
     make_core(problem, zstar, z, noises, *, dt, t_end, **options) -> core
 
 ``zstar`` (nz+1,) are the uniform nodes in the backend's transformed depth (z* = z^{beta/2}
@@ -18,18 +21,18 @@ for eq. 2, z for eq. 1), ``z`` the same nodes in physical depth, ``noises`` one
 column, scaled by k), ``dt`` the nominal step in t* (t* = t^alpha for eq. 2, t for eq. 1; the
 shortest step is dt/2, next to the end of the rain), ``t_end`` the last time a run will ask for
 (caputo-abm sizes its memory kernel with it; others ignore it), ``options`` the backend's own
-keywords (``corrector=`` for abm, ...). A non-batched module's core holds one column; the driver
-builds one per base column.
+keywords (``corrector=`` for abm, ...).
 
-The core: ``tstar`` (float, current t*), ``theta`` ((nz+1, nbase) array, the base columns),
-``step(t1s)`` (advance from ``tstar`` to ``t1s`` in one step), ``state()`` / ``load_state(s)``
-(a dict of numpy arrays and Python scalars, no pickle: what a checkpoint holds to continue
-bit-identically; the keys ``time``, ``steps`` and ``k`` are the driver's), optionally
-``check_stability(dtstar, dt)`` (raise ValueError past a stability
-limit), ``stats()`` (a dict for :attr:`hydro.Solution.stats`) and ``theta_at(z)`` (theta of
-its single column at any physical depths: an exact core's, used by :meth:`Stepper.at_depth`)
-and ``balance()`` (the running water balance of its columns, a dict of (ncol,) arrays with the
-keys of :data:`hydro.balance.REPORTED`; :meth:`Stepper.balance`).
+The core (:class:`hydro.contract.Core`): ``tstar`` (float, current t*), ``theta`` ((nz+1,
+nbase) array, the base columns), ``step(t1s)`` (advance from ``tstar`` to ``t1s`` in one step;
+:class:`hydro.StepFailed` if it cannot), ``state()`` / ``load_state(s)`` (a dict of numpy
+arrays and Python scalars, no pickle: what a checkpoint holds to continue bit-identically; the
+keys ``time``, ``steps`` and ``k`` are the driver's), ``stats()`` (a dict for
+:attr:`hydro.Solution.stats`); optionally ``check_stability(dtstar, dt)`` (raise ValueError
+past a stability limit), ``theta_at(z)`` (theta of its single column at any physical depths:
+an exact core's, used by :meth:`Stepper.at_depth`), ``balance()`` (the running water balance
+of its columns, a dict of (ncol,) arrays with the keys of :data:`hydro.balance.REPORTED`;
+:meth:`Stepper.balance`) and ``psi`` / ``nodes`` (the pressure head and its depths).
 
 :class:`Stepper` is the driver: ``ncol`` columns with their multipliers k of eq. (8), stepped on
 the lattice of multiples of ``dt`` in t* (the node nearest the end of the rain moved onto it, as
@@ -39,14 +42,35 @@ the lattice of multiples of ``dt`` in t* (the node nearest the end of the rain m
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Callable, Iterable, Iterator
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .problems import FractalProblem, FractionalProblem, Noise
 from .registry import backend, why_not
 
+if TYPE_CHECKING:
+    from .contract import Core
+
 _EPS_STEP = 1e-9  # a step node closer than this fraction of dt* to the current time is merged
+
+
+def drive(core: Core, nodes: Iterable[float], *, after: Callable[[float], None] | None = None,
+          done: Callable[[], bool] | None = None) -> int:
+    """The one loop: ``core`` stepped to each of ``nodes`` in turn (an iterable that may read
+    ``core.tstar`` as it goes: :meth:`Stepper._nodes`), ``after(t1s)`` called after each step,
+    stopping early once ``done()`` is true. Returns the number of steps taken.
+    :func:`hydro.solve` and :class:`Stepper` both drive their core here."""
+    n = 0
+    for t1s in nodes:
+        if done is not None and done():
+            break
+        core.step(t1s)
+        n += 1
+        if after is not None:
+            after(t1s)
+    return n
 
 
 def space_power(problem: FractalProblem | FractionalProblem) -> float:
@@ -104,7 +128,6 @@ class Stepper:
         self.problem = problem
         self.ncol = int(ncol)
         self.dt = float(dt)
-        self.batched = bool(mod.BATCHED)
         self.exact = bool(mod.EXACT)
         if k is None:
             self.k = np.ones(self.ncol)
@@ -121,12 +144,10 @@ class Stepper:
         zstar, self._z = column_nodes(problem, nz)
         self._h = float(zstar[1] - zstar[0])
         t_end = float(t_end) if t_end is not None else None
-        kw = dict(dt=self.dt, t_end=t_end, **options)
-        if self.batched or not self.noisy:
-            self._cores = [mod.make_core(problem, zstar, self._z, noises, **kw)]
-        else:
-            self._cores = [mod.make_core(problem, zstar, self._z, [n], **kw) for n in noises]
-        check = getattr(self._cores[0], "check_stability", None)
+        # one core steps every column (BATCHED: the contract, hydro.contract)
+        self._core = mod.make_core(problem, zstar, self._z, noises, dt=self.dt, t_end=t_end,
+                                   **options)
+        check = getattr(self._core, "check_stability", None)
         if check is not None:
             check(self.dt, self.dt)
         rd = problem.rain_duration
@@ -168,9 +189,7 @@ class Stepper:
     @property
     def base_theta(self) -> np.ndarray:
         """(nz+1, nbase) the stepped columns, before the k of eq. (8)."""
-        if len(self._cores) == 1:
-            return self._cores[0].theta
-        return np.concatenate([c.theta for c in self._cores], axis=1)
+        return self._core.theta
 
     @property
     def theta(self) -> np.ndarray:
@@ -181,17 +200,15 @@ class Stepper:
     def pressure_head(self) -> np.ndarray | None:
         """(ncol, nz+1) current pressure head [m] where the backend computes one (its core's
         ``psi``, one column per cell: the infinite-slope methods), else None."""
-        parts = [getattr(c, "psi", None) for c in self._cores]
-        if any(p is None for p in parts):
+        psi = getattr(self._core, "psi", None)
+        if psi is None:
             return None
-        psi = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
         return np.array(psi.T if psi.shape[1] == self.ncol else
                         np.repeat(psi[:, :1], self.ncol, axis=1).T)
 
     def stats(self) -> dict:
-        """The backend's own statistics (first core's) and the step count."""
-        s = getattr(self._cores[0], "stats", None)
-        return {**(s() if s is not None else {}), "steps": self._steps}
+        """The backend's own statistics and the step count."""
+        return {**self._core.stats(), "steps": self._steps}
 
     def balance(self) -> dict[str, np.ndarray] | None:
         """The running water balance of every column ((ncol,) arrays, the keys of
@@ -200,21 +217,15 @@ class Stepper:
         z* and t* (docs/model.md, "Flux surface and water balance")."""
         from .balance import scaled
 
-        parts = [getattr(c, "balance", None) for c in self._cores]
-        if any(p is None for p in parts):
+        own = getattr(self._core, "balance", None)
+        if own is None:
             return None
-        got = [p() for p in parts]
-        b = {key: np.concatenate([g[key] for g in got]) for key in got[0]}
+        b = own()
         if not self.noisy:  # one base column serves every column
             b = {key: np.repeat(v[:1], self.ncol) for key, v in b.items()}
         return scaled(b, self.k)
 
     # --- stepping ----------------------------------------------------------------------------
-    def _step_all(self, t1s: float) -> None:
-        for c in self._cores:
-            c.step(t1s)
-        self._steps += 1
-
     def advance(self, t: float) -> None:
         """Step every column until physical time ``t`` exactly (never backwards)."""
         if isinstance(t, (bool, np.bool_)) or not (
@@ -229,14 +240,19 @@ class Stepper:
         self._time = float(t)
 
     def _advance_star(self, target: float) -> None:
-        core = self._cores[0]
+        self._steps += drive(self._core, self._nodes(target))
+
+    def _nodes(self, target: float) -> Iterator[float]:
+        """The step nodes in t* from the core's time to ``target``, each computed from the
+        core's ``tstar`` after the step before (a generator for :func:`drive`)."""
+        core = self._core
         dts = self.dt
         eps = _EPS_STEP * dts
         if self.exact:
             # no stepping error: one step to the target (the rain end stays a node)
             if core.tstar < self.ts_rain < target - eps:
-                self._step_all(self.ts_rain)
-            self._step_all(target)
+                yield self.ts_rain
+            yield target
             return
         # As in hydro.grid.make_grid, the lattice node nearest to the end of the rain is moved
         # onto it (no sliver step); a rain end within dt*/2 of t* = 0 is inserted instead.
@@ -252,7 +268,7 @@ class Stepper:
                 nxt = self.ts_rain
             if nxt >= target - eps:
                 nxt = target
-            self._step_all(nxt)
+            yield nxt
 
     def at_depth(self, depth: np.ndarray, column: np.ndarray) -> np.ndarray:
         """theta (k * theta) at each depth in its column (eq. (8)): linear in z* between the
@@ -270,7 +286,7 @@ class Stepper:
             raise ValueError(f"column={column!r} is invalid: indices must be integers in "
                              f"[0, {self.ncol - 1}]")
         pb = self.problem
-        exact_at = getattr(self._cores[0], "theta_at", None)
+        exact_at = getattr(self._core, "theta_at", None)
         th = self.base_theta
         per_column = self.noisy or th.shape[1] > 1  # one stepped column per column
         if exact_at is not None and not per_column:
@@ -289,20 +305,12 @@ class Stepper:
     def state(self) -> dict:
         """Everything needed to continue bit-identically (numpy arrays and Python scalars)."""
         s: dict[str, Any] = {"time": self._time, "steps": self._steps, "k": self.k.copy()}
-        if len(self._cores) == 1:
-            s.update(self._cores[0].state())
-        else:
-            for i, c in enumerate(self._cores):
-                s[f"column{i}"] = c.state()
+        s.update(self._core.state())
         return s
 
     def load_state(self, state: dict) -> None:
         """Restore a :meth:`state` of a stepper built with the same arguments."""
-        if len(self._cores) == 1:
-            self._cores[0].load_state(state)
-        else:
-            for i, c in enumerate(self._cores):
-                c.load_state(state[f"column{i}"])
+        self._core.load_state(state)
         self._time = float(state["time"])
         self._steps = int(state["steps"])
         self.k = np.array(state["k"], dtype=float)

@@ -104,7 +104,7 @@ def test_physical_storage_is_the_transformed_one_for_beta_2_and_departs_otherwis
         st.advance(20.0)
         b = st.balance()
         assert np.allclose(st.theta, d, atol=1e-9)
-        core = st._cores[0]
+        core = st._core
         exact_star = d * (L ** (beta / 2) - core.w[-1])
         exact_phys = d * (L - core.w_phys[-1])
         assert b["storage_change"][0] == pytest.approx(exact_star, rel=1e-8)

@@ -120,7 +120,7 @@ def test_ponding_switches_off_between_bursts_and_on_again():
     states = {}
     for t in (0.09, 0.3, 0.49, 0.8):
         st.advance(t)
-        states[t] = st._cores[0].ponded.copy()
+        states[t] = st._core.ponded.copy()
         assert np.max(st.theta) <= 0.4 + 1e-15
     assert states[0.09].all() and not states[0.3].any() and states[0.49].all()
     assert not states[0.8].any()  # the rain has ended: no-flux

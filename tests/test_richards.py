@@ -149,7 +149,7 @@ def test_adaptive_default_is_accurate_and_lands_on_every_exchange():
     st = Stepper("richards", ex.problem(), nz=40, dt=0.01)
     for j in range(1, 26):
         st.advance(0.01 * j)
-        assert st._cores[0].tstar == st.time
+        assert st._core.tstar == st.time
     assert np.max(np.abs(st.theta[0] - ex.theta(st.z, T))) < 5e-3
     assert st.stats()["closure_relative_max"] < 1e-10
 
@@ -166,7 +166,7 @@ def _dry_burst(h0: float, soil=LOAM, nz: int = 40):
 def test_very_dry_soil_sharp_front_ponding_on_and_off(h0):
     pb = _dry_burst(h0)
     st = Stepper("richards", pb, nz=40, dt=0.01)
-    core = st._cores[0]
+    core = st._core
     seen = []
     for j in range(1, 31):
         st.advance(0.01 * j)
@@ -193,7 +193,7 @@ def test_ponding_infiltration_is_below_the_rain_and_fixed_head_bottom_balance():
                                bottom=0.0, ponding_depth=0.01)
     st = Stepper("richards", pb, nz=20, dt=0.05)
     st.advance(2.0)
-    core = st._cores[0]
+    core = st._core
     assert core.ponded[0] and core.h[0, 0] == 0.01
     b = st.stats()["balance"]
     # late on the column is saturated: the infiltration is the saturated flow Ks (1 + hp/L)
@@ -263,7 +263,7 @@ def test_noise_on_dry_soil_stays_within_the_bounds_and_the_balance_closes(monkey
     for j in range(1, 21):
         st.advance(0.02 * j)
         assert np.all(st.theta >= LOAM.theta_r) and np.all(st.theta <= LOAM.theta_s)
-    b = st._cores[0].balance()
+    b = st._core.balance()
     assert np.all(np.abs(b["source"]) > 1e-4) and np.all(b["closure_relative"] < 1e-10), b
     monkeypatch.setattr(richards.Core, "_bounded_source", lambda self, d, th: d)
     raw = Stepper("richards", pb, **kw)
