@@ -30,3 +30,15 @@ def test_readme_python_snippets_run(tmp_path, monkeypatch):
     assert s["scene"]["hydro"]["method"] == "skfem"
     assert s["first_trigger_time"] is not None and 0.1 < s["first_trigger_time"] < 0.3
     assert np.isfinite(env["sim"].kinetic_energy())
+
+
+def test_readme_test_command_is_what_ci_runs():
+    """The README's second command runs, after the install, exactly what .ci/run runs:
+    ruff, then mypy on hydro and dem, then the tests."""
+    readme = re.search(r"```bash\n.*?\n(pip install -e '\.\[test\]' && .*?)\n", README.read_text(),
+                       flags=re.S)
+    assert readme is not None
+    ci = (README.parent / ".ci" / "run").read_text().strip().splitlines()[-1]
+    after = "ruff check . && mypy hydro dem && python -m pytest -q"
+    assert readme.group(1) == "pip install -e '.[test]' && " + after
+    assert ci == "pip install -q -e '.[test]' && " + after
