@@ -33,6 +33,7 @@ bounds) and the key reference states the two together. The class refuses with a 
 
 from __future__ import annotations
 
+import contextvars
 import copy
 import dataclasses
 import functools
@@ -51,6 +52,7 @@ import numpy as np
 import hydro
 import hydro.rain
 
+from . import units
 from .terrain_input import LAYERS_MAX
 
 try:
@@ -105,6 +107,7 @@ class Key:
     required: bool = False
     default_doc: str = ""
     owner: tuple[str, str] | None = None  # (class, parameter) that checks the value's range
+    dim: Any = None  # coupling.units.Dim: the physical dimension in the model (numbers)
 
 
 def _type_ok(kind: str, v: Any) -> bool:
@@ -153,7 +156,10 @@ def key_path(*parts: object) -> str:
 
 
 def _fail(path: str, value: Any, allowed: str) -> SceneError:
-    return SceneError(f"{path}={_show(value)} is invalid: {path} must be {allowed}")
+    shown = (_SHOWN_AS.get() or {}).get(path)  # a unit string converted to this number
+    text = _show(value) if shown is None or isinstance(value, str) else \
+        f"{_show(value)} (given as {_show(shown)})"
+    return SceneError(f"{path}={text} is invalid: {path} must be {allowed}")
 
 
 def _fmt(x: float) -> str:
@@ -167,8 +173,9 @@ def _fmt(x: float) -> str:
 
 def _num(kind: str, default: Any, lo: float, hi: float | None, doc: str, *,
          lo_open: bool = False, hi_open: bool = False, inf: bool = False, note: str = "",
-         default_doc: str = "") -> Key:
-    """A number key with the range lo..hi (``hi=None``: bounded by the machine checks)."""
+         default_doc: str = "", dim: Any = None) -> Key:
+    """A number key with the range lo..hi (``hi=None``: bounded by the machine checks) and
+    its physical dimension ``dim`` (:mod:`coupling.units`; integers: a count)."""
     word = "an integer" if kind == "int" else "a number"
     if hi is None:
         allowed = f"{word} {'>' if lo_open else '>='} {_fmt(lo)}"
@@ -187,12 +194,16 @@ def _num(kind: str, default: Any, lo: float, hi: float | None, doc: str, *,
         ok_hi = hi is None or (v < hi if hi_open else v <= hi)
         return bool(ok_lo and ok_hi)
 
-    return Key(kind, default, check, allowed, doc=doc, default_doc=default_doc)
+    if dim is None:
+        if kind != "int":
+            raise AssertionError(f"a number key needs its dimension: {doc[:40]!r}")
+        dim = units.COUNT
+    return Key(kind, default, check, allowed, doc=doc, default_doc=default_doc, dim=dim)
 
 
 def _owned(kind: str, default: Any, owner: tuple[str, str], doc: str, lo: float | None = None,
            hi: float | None = None, *, inf: bool = False, note: str = "",
-           default_doc: str = "") -> Key:
+           default_doc: str = "", dim: Any = None) -> Key:
     """A number key whose range the class ``owner = (class, parameter)`` checks (its
     ``RANGES`` entry), narrowed by the scene's own limits ``lo`` / ``hi`` (closed; ``None``:
     the class's end; an infinite end becomes the generic bound) so that every documented range
@@ -206,7 +217,7 @@ def _owned(kind: str, default: Any, owner: tuple[str, str], doc: str, lo: float 
     if math.isinf(d_hi):
         d_hi, d_hi_open = _GENERIC_BOUND, False
     key = _num(kind, default, d_lo, d_hi, doc, lo_open=d_lo_open, hi_open=d_hi_open, inf=inf,
-               note=note, default_doc=default_doc)
+               note=note, default_doc=default_doc, dim=dim)
     scene_lo = d_lo if (d_lo, d_lo_open) != (r.lo, r.lo_open) else None
     scene_hi = d_hi if (d_hi, d_hi_open) != (r.hi, r.hi_open) else None
 
@@ -296,6 +307,11 @@ def _int_ge(n):
 
 
 _MEM = "bounded by the memory check"
+_RAIN_DIM = units.Dim("1 / time with rain.surface = 'value' (water content per time unit), "
+                      "length / time with rain.surface = 'flux' or hydro.method = 'richards' "
+                      "(a water depth per time unit)")
+"""rain.a and the intensities of rain.periods (the dimension depends on the scene:
+:func:`_scene_dims`)."""
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "scene": {
@@ -307,7 +323,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "name": Key("str", None, lambda v: 0 < len(v) <= 200, "a string of 1 to 200 characters",
                     doc="name of the run", default_doc="the file name without .toml"),
         "seed": _num("int", 0, 0, 2**32 - 1, "seed of every random draw (initial state, "
-                     "parameter variations, noise, k(x, y))"),
+                     "parameter variations, noise, k(x, y))",
+                     dim=units.model_only("none (an integer seed)")),
         "arch": Key("str", "cpu", choices=("cpu", "cuda", "vulkan", "gpu"),
                     allowed="an architecture available here",
                     doc="Taichi backend of the particles; 'cuda' needs a loadable libcuda and a "
@@ -318,15 +335,39 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "usable cores (CPU affinity and cgroup quota): the threads path's "
                            "workers spin-wait for each other, so more threads than cores only "
                            "slow it down"),
+        "length_scale": _num("float", None, 0.0, 1e12, "metres per model length unit (the "
+                             "paper's model: per particle diameter, D = 1): a value given with "
+                             "a unit that has a length ('1.5 m', '2.8e-6 m/s') is converted "
+                             "with it; a number is metres, a string a length ('0.01 m'). "
+                             "docs/model.md, Physical units", lo_open=True,
+                             default_doc="none (values with a length unit are refused)",
+                             dim=units.Dim("metres per model length unit")),
+        "time_scale": _num("float", None, 0.0, 1e12, "seconds per model time unit: a value "
+                           "given with a unit that has a time ('6 h', '20 mm/h') is converted "
+                           "with it; a number is seconds, a string a time ('1 s')",
+                           lo_open=True,
+                           default_doc="none (values with a time unit are refused)",
+                           dim=units.Dim("seconds per model time unit")),
+        "given_units": Key("any", None, lambda v: isinstance(v, dict) and all(
+            isinstance(k, str) and re.fullmatch(r"[a-z_]+\.[A-Za-z0-9_]+", k)
+            and isinstance(x, (str, list)) for k, x in v.items()),
+                           "a table of dotted keys (SECTION.KEY) and the values as written "
+                           "(strings, or rain.periods' array)",
+                           doc="recorded by the loader: the values the scene gave with units, "
+                               "as written (dotted key -> text); the resolved scene holds "
+                               "their model-unit numbers (an entry whose text no longer "
+                               "converts to its key's number is dropped)",
+                           default_doc="none (only where a value has a unit)"),
     },
     "rain": {
         "a": _owned("float", 1.0, ("FractalProblem", "a"), "rain rate: the surface water "
                     "content grows as theta(0, t) = a t while it rains (eq. 3); the shorthand "
                     "for one period (not with rain.periods / rain.file)", hi=RAIN_MAX,
+                    dim=_RAIN_DIM,
                     default_doc="1.0 (none with rain.periods / rain.file)"),
         "duration": _owned("float", 1.0, ("FractalProblem", "rain_duration"), "rain duration; "
                            "afterwards the surface is a no-flux boundary (not with "
-                           "rain.periods / rain.file)", 1e-9, 1e9, inf=True,
+                           "rain.periods / rain.file)", 1e-9, 1e9, inf=True, dim=units.TIME,
                            default_doc="1.0 (none with rain.periods / rain.file)"),
         "periods": Key("list", None, item="list",
                        allowed=f"an array of 1 to {RAIN_PERIODS_MAX} [start, intensity] pairs: "
@@ -338,7 +379,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "the surface value is the cumulative rain R(t) (eq. 3 read as "
                            "R(t) = a t), capped at soil.theta_s - soil.theta_r; the rain ends "
                            "at the start of a last zero-intensity period (then no-flux). "
-                           "The resolved scene records the periods used"),
+                           "The resolved scene records the periods used. unit: starts time, "
+                           "intensities as rain.a (either may be a string with a unit, "
+                           "['6 h', '20 mm/h'])"),
         "file": Key("str", None, lambda v: 0 < len(v) <= 4096, "a path of 1 to 4096 characters",
                     doc="a rainfall series from a CSV file (path relative to the scene file; "
                         "a regular file of at most 64 MiB): a header row naming the columns "
@@ -364,13 +407,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "soil": {
         "theta_r": _owned("float", 0.0, ("Soil", "theta_r"), "residual water content theta_r; "
                           "the column's theta is the water content above it (theta(z, 0) = 0), "
-                          "so theta <= theta_s - theta_r"),
+                          "so theta <= theta_s - theta_r", dim=units.DIMENSIONLESS),
         "theta_s": _owned("float", None, ("Soil", "theta_s"), "saturated water content "
                           "theta_s > theta_r: the surface (rain) and bottom values are capped at "
                           "theta_s - theta_r and the noise never drives theta out of "
                           "[0, theta_s - theta_r]; none or inf: no bound (the paper's model)",
                           inf=True, default_doc="none (no bound; hydro.method = 'richards' "
-                          "needs it)"),
+                          "needs it)", dim=units.DIMENSIONLESS),
         # the soil model of hydro.method = "richards" (hydro.richards_problem)
         "model": Key("str", "van_genuchten", choices=("van_genuchten", "gardner"),
                      doc="soil model of hydro.method = 'richards' (not used by the others): "
@@ -380,21 +423,24 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "alpha": _num("float", None, 0.0, 1e6, "the soil model's alpha, 1 / length (van "
                       "Genuchten's inverse air-entry head, Gardner's exponent); lengths are the "
                       "model's (particle diameters, as hydro.L)", lo_open=True,
+                      dim=units.PER_LENGTH,
                       default_doc="none (required with hydro.method = 'richards')"),
         "n": _num("float", None, 1.0, 100.0, "van Genuchten's n (m = 1 - 1/n)", lo_open=True,
+                  dim=units.DIMENSIONLESS,
                   default_doc="none (required with soil.model = 'van_genuchten')"),
         "l": _num("float", 0.5, -100.0, 100.0, "Mualem's pore-connectivity exponent of the van "
-                  "Genuchten conductivity"),
+                  "Genuchten conductivity", dim=units.DIMENSIONLESS),
         "K_s": _num("float", None, 0.0, 1e6, "saturated hydraulic conductivity, length per model "
                     "time unit (the rain intensities of a richards column are surface fluxes in "
-                    "the same units)", lo_open=True,
+                    "the same units)", lo_open=True, dim=units.VELOCITY,
                     default_doc="none (required with hydro.method = 'richards')"),
         "h0": _num("float", None, -1e9, 1e6, "initial pressure head of a richards column "
                    "(uniform; negative: unsaturated), in length units",
-                   note="and < 0 with hydro.bottom = 'free'",
+                   note="and < 0 with hydro.bottom = 'free'", dim=units.LENGTH,
                    default_doc="none (required with hydro.method = 'richards')"),
         "ponding_depth": _num("float", 0.0, 0.0, 1e6, "surface head of a ponded richards column "
-                              "(where the soil cannot take the rain; the excess runs off)"),
+                              "(where the soil cannot take the rain; the excess runs off)",
+                              dim=units.LENGTH),
     },
     "hydro": {
         "equation": Key("str", "fractal", choices=("fractal", "fractional"),
@@ -409,26 +455,31 @@ SCHEMA: dict[str, dict[str, Key]] = {
                           "hydro.d_rate are then not used; the particles get the water content "
                           "above soil.theta_r; model time and length units, docs/model.md)",
                       default_doc="'abm' (fractal), 'caputo-abm' (fractional)"),
-        "alpha": _owned("float", 1.0, ("FractalProblem", "alpha"), "time order alpha"),
+        "alpha": _owned("float", 1.0, ("FractalProblem", "alpha"), "time order alpha",
+                        dim=units.DIMENSIONLESS),
         "beta": _owned("float", 2.0, ("FractalProblem", "beta"), "space order beta (z* = "
                        "z^(beta/2))", 0.1, 4.0, note="fractional: in "
-                       + _interval(hydro.FractionalProblem.RANGES["beta"])),
+                       + _interval(hydro.FractionalProblem.RANGES["beta"]),
+                       dim=units.DIMENSIONLESS),
         "D": _owned("float", None, ("FractalProblem", "D"), "constant diffusivity D", hi=1e6,
+                    dim=units.Dim("length^beta / time^alpha (z* = z^(beta/2), t* = t^alpha)"),
                     default_doc="100 unless hydro.D0 / hydro.gamma are given"),
         "D0": _owned("float", None, ("PowerLaw", "D0"), "D(z) = D0 z^-gamma (give with "
-                     "hydro.gamma, not with hydro.D)", hi=1e6, default_doc="none"),
+                     "hydro.gamma, not with hydro.D)", hi=1e6, default_doc="none",
+                     dim=units.Dim("length^(beta + gamma) / time^alpha")),
         "gamma": _owned("float", None, ("PowerLaw", "gamma"), "exponent of D(z) = D0 z^-gamma",
-                        default_doc="none"),
+                        default_doc="none", dim=units.DIMENSIONLESS),
         "d": _owned("float", 0.0, ("FractalProblem", "d"), "bottom water content theta(L, t) = "
-                    "d + d_rate t", hi=1e3),
+                    "d + d_rate t", hi=1e3, dim=units.DIMENSIONLESS),
         "d_rate": _owned("float", 0.0, ("FractalProblem", "d_rate"), "growth rate of the "
-                         "bottom water content", hi=1e3),
+                         "bottom water content", hi=1e3, dim=units.PER_TIME),
         "L": _owned("float", None, ("FractalProblem", "L"), "column length (depth of the soil "
-                    "column)", 1e-3, 1e6,
+                    "column)", 1e-3, 1e6, dim=units.LENGTH,
                     default_doc="the deposit's thickness particles.nz x lattice spacing "
                                 "(coupled / first_trigger), 10 (hydro)"),
         "nz": _num("int", 50, 2, None, "cells of each column", note=_MEM),
         "dt": _num("float", None, 1e-12, 1e6, "step of the hydrology in t* = t^alpha",
+                   dim=units.Dim("time^alpha (t* = t^alpha; time with hydro.alpha = 1)"),
                    note=f"and at most {STEP_LIMIT} steps; 'pece' / 'iterate': within the "
                         "corrector's stability limit",
                    default_doc="dem.dt (coupled / first_trigger; richards: "
@@ -436,18 +487,18 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                "inside), 1e-3 (hydro)"),
         "noise": _owned("float", 0.0, ("Noise", "amplitude"), "amplitude of the stochastic "
                         "forcing delta(z, t) of eq. (2), one independent field per column",
-                        hi=100.0),
+                        hi=100.0, dim=units.Dim("1 / time^alpha (water content per t*)")),
         "noise_modes": _owned("int", 8, ("Noise", "modes"), "sine modes of the noise",
                               hi=10_000),
         "noise_frequency": _owned("float", 1.0, ("Noise", "frequency"), "largest temporal "
-                                  "frequency of the noise", hi=1e6),
+                                  "frequency of the noise", hi=1e6, dim=units.PER_TIME),
         "k_sigma": _num("float", 0.0, 0.0, 10.0, "spread of k(x, y) = max(0, 1 + k_sigma N(0, 1)) "
-                        "of eq. (8)"),
+                        "of eq. (8)", dim=units.DIMENSIONLESS),
         "corrector": Key("str", "solve", choices=("solve", "pece", "iterate"),
                          doc="corrector of the abm scheme: 'solve' (implicit, unconditionally "
                              "stable), 'pece' / 'iterate' (explicit, step-limited); "
                              "'solve' only for hydro.equation='fractional'"),
-        "t_end": _num("float", None, 1e-12, 1e9, "end time of a hydrology-only run",
+        "t_end": _num("float", None, 1e-12, 1e9, "end time of a hydrology-only run", dim=units.TIME,
                       note=f"and at most {STEP_LIMIT} steps of hydro.dt",
                       default_doc="dem.steps x dem.dt (coupled / first_trigger; any other "
                                   "value is refused), 2 x rain.duration or 1 (hydro)"),
@@ -462,7 +513,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                       doc="bottom of a richards column: 'free' drainage (unit gradient, q = "
                           "K(h)) or a fixed 'head' hydro.bottom_head (the others use hydro.d)"),
         "bottom_head": _num("float", 0.0, -1e6, 1e6, "the pressure head at the bottom with "
-                            "hydro.bottom = 'head' (0: a water table there)"),
+                            "hydro.bottom = 'head' (0: a water table there)",
+                            dim=units.LENGTH),
         "iteration": Key("str", "newton", choices=("newton", "picard"),
                          doc="richards: the nonlinear iteration of each sub-step (Newton, or "
                              "Celia's modified Picard)"),
@@ -470,7 +522,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          "cut to a quarter"),
         "dt_min": _num("float", None, 1e-300, 1e6, "richards: the smallest sub-step; a sub-step "
                        "that does not converge there stops the run (status 'failed')",
-                       lo_open=True, note="and at most hydro.dt",
+                       lo_open=True, note="and at most hydro.dt", dim=units.TIME,
                        default_doc="1e-9 x hydro.dt"),
     },
     "particles": {
@@ -511,7 +563,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "release cell, where particles are placed; it must hold one on a "
                            "data cell", default_doc="none (every data cell of the terrain)"),
         "scale": _num("float", 1.0, 1e-6, 1e6, "metres per model unit (the grids are in "
-                      "metres; the model's unit is the particle diameter D = 1)"),
+                      "metres; the model's unit is the particle diameter D = 1)",
+                      dim=units.Dim("metres per model length unit")),
         "nodata": Key("str", "wall", choices=("wall", "hole"),
                       doc="a NODATA cell of the terrain is a vertical 'wall' (particles bounce "
                           "off its edge with dem.wall_stiffness) or a 'hole' (a particle over "
@@ -522,12 +575,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "integrator": Key("str", None, choices=("euler", "heun", "verlet"),
                           doc="'euler' (eq. 14), 'heun' (eq. 15) or velocity 'verlet'",
                           default_doc="euler for simulation1, heun for simulation2"),
-        "dt": _num("float", 1e-3, 1e-12, 1.0, "time step of the particles",
+        "dt": _num("float", 1e-3, 1e-12, 1.0, "time step of the particles", dim=units.TIME,
                    note="and at most the stability bound of dem.stability"),
         "steps": _num("int", 1000, 1, STEP_LIMIT, "steps of the run (checkpoint names have 9 "
                       "digits)"),
         "max_kinetic_energy": _num("float", 1e3, 0.0, 1e12, "the run stops as diverged when "
-                                   "the mean kinetic energy exceeds this", lo_open=True),
+                                   "the mean kinetic energy exceeds this", lo_open=True,
+                                   dim=units.model_only("energy (model: mass length^2 / time^2)")),
     },
     "coupling": {
         "exchange_interval": _num("int", 10, 1, STEP_LIMIT, "DEM steps between two exchanges "
@@ -570,6 +624,14 @@ _INITIAL_SPECS: dict[str, tuple[str, float | None, float | None]] = {
     "r_min": ("smallest radius, R ~ U[r_min, r_max] (simulation2)", 1e-3, 10.0),
 }
 _R_MAX = (1e-3, 10.0, "largest radius (>= r_min; simulation2)")  # a scene-only range
+_MASS = units.model_only("mass (model: a particle of diameter 1 weighs ~0.007)")
+_PARTICLE_DIMS = {"spacing": units.LENGTH, "m0": _MASS, "radius": units.LENGTH,
+                  "jitter": units.DIMENSIONLESS, "mass_range": units.DIMENSIONLESS,
+                  "min_fraction": units.DIMENSIONLESS, "r_min": units.LENGTH,
+                  "r_max": units.LENGTH,
+                  "density": units.model_only("mass / length^3 (model)")}
+"""The physical dimension of each dem.initial parameter (others: model units, no unit)."""
+_MODEL = units.model_only("model units")
 
 # The DEMConfig fields' scene limits: name -> (lo, hi, note). Their ranges are
 # dem.config.RANGES (checked by DEMConfig); lo / hi (None: the class's end) narrow them to a
@@ -592,6 +654,22 @@ _DEM_LIMITS: dict[str, tuple[float | None, float | None, str]] = {
     "container_width": (None, 1e6, "and >= the particle block's max(y + R)"),
     "skin": (None, 100.0, "and <= diameter"),
 }
+_DEM_DIMS = {
+    **{name: units.DEGREES for name in ("slope_deg", "friction_angle_deg")},
+    **{name: units.LENGTH for name in ("diameter", "interaction_range", "column_spacing",
+                                       "base_contact_gap", "container_length",
+                                       "container_width", "skin")},
+    **{name: units.DIMENSIONLESS for name in ("mu_d0", "mu_dlow0", "k_c", "k_theta", "k_p",
+                                              "cohesion_variation", "friction_variation",
+                                              "gaussian_clip")},
+    "g": units.dim(1, -2), "v_d": units.VELOCITY, "cohesion_depth_gradient": units.PER_LENGTH,
+    **{name: units.model_only("force constant (model: mass length / time^2)")
+       for name in ("k1", "k2")},
+    "c_k0": units.model_only("cohesion (model)"),
+    "gamma": units.model_only("viscosity (model: mass / time)"),
+    "wall_stiffness": units.model_only("force / length (model: mass / time^2)"),
+}
+"""The physical dimension of each DEMConfig field (others: model units, no unit)."""
 _DEM_DOCS = {
     "gravity": "gravity on", "base": "the base z = 0 on", "walls": "the container walls on",
     "triggering": "the Mohr-Coulomb triggering of eq. (9) on (off: every particle moves)",
@@ -681,10 +759,12 @@ def _plain(v: Any) -> Any:
     return v
 
 
-def _generic_key(default: Any, doc: str) -> Key:
+def _generic_key(default: Any, doc: str, dim: Any = None) -> Key:
     kind = _kind_of_default(default)
     if kind in ("int", "float"):
-        return _num(kind, _plain(default), -_GENERIC_BOUND, _GENERIC_BOUND, doc)
+        return _num(kind, _plain(default), -_GENERIC_BOUND, _GENERIC_BOUND, doc,
+                    dim=dim if kind == "float" and dim is not None else
+                    units.COUNT if kind == "int" else _MODEL)
     return Key(kind if kind != "any" else "float", _plain(default), doc=doc)
 
 
@@ -704,12 +784,14 @@ def _particle_keys(kind: str) -> dict[str, Key]:
             doc, lo, hi = _INITIAL_SPECS.get(name, (f"parameter {name} of dem.initial.{kind}",
                                                     None, None))
             keys[name] = _owned("float", _plain(default), (kind, name), doc, lo, hi,
-                                default_doc=default_doc)
+                                default_doc=default_doc,
+                                dim=_PARTICLE_DIMS.get(name, _MODEL))
         elif name == "r_max":
             lo, hi, doc = _R_MAX
-            keys[name] = _num("float", _plain(default), lo, hi, doc)
+            keys[name] = _num("float", _plain(default), lo, hi, doc, dim=units.LENGTH)
         else:
-            keys[name] = _generic_key(default, f"parameter {name} of dem.initial.{kind}")
+            keys[name] = _generic_key(default, f"parameter {name} of dem.initial.{kind}",
+                                      _PARTICLE_DIMS.get(name))
     return keys
 
 
@@ -736,13 +818,15 @@ def _dem_keys() -> dict[str, Key]:
                              default_doc="eq10 for simulation1, eq11 for simulation2")
         elif name in RANGES:
             lo, hi, note = _DEM_LIMITS.get(name, (None, None, ""))
-            keys[name] = _owned("int" if RANGES[name].integer else "float", _plain(default),
+            integer = RANGES[name].integer
+            keys[name] = _owned("int" if integer else "float", _plain(default),
                                 ("DEMConfig", name), doc, lo, hi, note=note,
-                                default_doc="inferred" if default is None else "")
+                                default_doc="inferred" if default is None else "",
+                                dim=units.COUNT if integer else _DEM_DIMS.get(name, _MODEL))
         elif isinstance(default, bool):
             keys[name] = Key("bool", default, doc=doc)
         else:
-            keys[name] = _generic_key(default, doc)
+            keys[name] = _generic_key(default, doc, _DEM_DIMS.get(name))
     return keys
 
 
@@ -932,6 +1016,133 @@ def _section(raw: dict, name: str, spec: dict[str, Key] | None = None) -> dict:
     return out
 
 
+# ------------------------------------------------------------------------------------------
+# physical units (coupling.units): converted once, before validation
+# ------------------------------------------------------------------------------------------
+_SCALE_KEYS = {"scene.length_scale": "m", "scene.time_scale": "s", "terrain.scale": "m"}
+_SCENE_DIM_KEYS = ("rain.a", "rain.periods", "hydro.D", "hydro.D0", "hydro.dt", "hydro.noise")
+_SHOWN_AS: contextvars.ContextVar[dict | None] = contextvars.ContextVar("_SHOWN_AS",
+                                                                        default=None)
+"""The unit strings of the scene being resolved (a refusal shows them beside the number)."""
+
+
+def _number_of(table: Any, key: str, default: float) -> float:
+    v = table.get(key) if isinstance(table, dict) else None
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    return float(v) if ok else default
+
+
+def _scene_dims(raw: dict) -> dict[str, units.Dim]:
+    """The dimensions that depend on other keys: the rain intensity (rain.surface,
+    hydro.method) and the keys in t* = t^alpha, z* = z^(beta/2) (hydro.alpha, hydro.beta,
+    hydro.gamma; already converted numbers)."""
+    h, r = raw.get("hydro"), raw.get("rain")
+    h = h if isinstance(h, dict) else {}
+    r = r if isinstance(r, dict) else {}
+    richards = h.get("method") == "richards"
+    alpha = 1.0 if richards else _number_of(h, "alpha", 1.0)
+    beta = _number_of(h, "beta", 2.0)
+    gamma = _number_of(h, "gamma", 0.0)
+    if richards or r.get("surface") == "flux":
+        why = "hydro.method = 'richards'" if richards else "rain.surface = 'flux'"
+        rain = units.dim(1, -1, f"length / time (a water depth per time unit, {why})")
+    else:
+        rain = units.dim(0, -1, "1 / time (water content per time unit, rain.surface = "
+                                "'value'; length / time with rain.surface = 'flux')")
+    return {"rain.a": rain, "rain.periods": rain,
+            "hydro.D": units.dim(beta, -alpha), "hydro.D0": units.dim(beta + gamma, -alpha),
+            "hydro.dt": units.dim(0, alpha), "hydro.noise": units.dim(0, -alpha)}
+
+
+def _to_model(path: str, v: str, d: units.Dim, scales: dict) -> float:
+    try:
+        return units.to_model(v, d, scales)
+    except units.UnitError as err:
+        raise _fail(path, v, err.allowed) from None
+
+
+def _section_keys(raw: dict, sec: str) -> dict[str, Key] | None:
+    if sec == "dem":
+        return dem_keys()
+    if sec == "particles":
+        p = raw.get("particles")
+        kind = p.get("kind", "simulation1") if isinstance(p, dict) else "simulation1"
+        return particle_keys(kind) if kind in _BUILDERS else None
+    return SCHEMA.get(sec)
+
+
+def _convert_units(raw: dict) -> tuple[dict, dict[str, Any]]:
+    """``raw`` with every unit string of a number key converted to model units (a copy;
+    ``raw`` itself is returned where it has none) and the strings as given (dotted key ->
+    value as written). The scales first (scene.length_scale in metres, scene.time_scale in
+    seconds), then the keys of a fixed dimension, then those whose dimension depends on
+    other keys (:func:`_scene_dims`). A unit that does not convert, a missing scale, an
+    unknown unit are refused naming the key and the value."""
+    sc = raw.get("scene")
+    carried = sc.get("given_units") if isinstance(sc, dict) else None
+    todo = [(sec, k) for sec, t in raw.items() if isinstance(t, dict)
+            for k, v in t.items() if isinstance(v, str) or (sec, k) == ("rain", "periods")]
+    if not todo and carried is None:
+        return raw, {}
+    out = copy.deepcopy(raw)
+    given: dict[str, Any] = {}
+    for path, unit in _SCALE_KEYS.items():
+        sec, k = path.split(".")
+        v = out.get(sec, {}).get(k) if isinstance(out.get(sec), dict) else None
+        if isinstance(v, str):
+            try:
+                out[sec][k] = units.scale(v, unit)
+            except units.UnitError as err:
+                raise _fail(path, v, err.allowed) from None
+            given[path] = v
+    sc_out = out.get("scene") if isinstance(out.get("scene"), dict) else {}
+    scales = {units.LENGTH_SCALE: sc_out.get("length_scale"),
+              units.TIME_SCALE: sc_out.get("time_scale")}
+    scales = {k: (float(v) if isinstance(v, (int, float)) and not isinstance(v, bool)
+                  and 0 < v < math.inf else None) for k, v in scales.items()}
+    for late in (False, True):
+        dims = _scene_dims(out) if late else {}
+        for sec, k in todo:
+            path = f"{sec}.{k}"
+            if path in _SCALE_KEYS or (path in _SCENE_DIM_KEYS) != late:
+                continue
+            spec = _section_keys(out, sec)
+            key = spec.get(k) if spec else None
+            v = out[sec][k]
+            if path == "rain.periods":
+                if isinstance(v, list) and any(isinstance(x, str) for p in v
+                                               if isinstance(p, list) for x in p):
+                    given[path] = copy.deepcopy(v)
+                    out[sec][k] = [[_to_model(f"{path}[{i}]", x, units.TIME if j == 0
+                                              else dims[path], scales)
+                                    if isinstance(x, str) else x for j, x in enumerate(p)]
+                                   if isinstance(p, list) and len(p) == 2 else p
+                                   for i, p in enumerate(v)]
+                continue
+            if key is None or key.kind != "float" or not isinstance(v, str):
+                continue  # (refused by the schema as today)
+            out[sec][k] = _to_model(path, v, dims.get(path, key.dim), scales)
+            given[path] = v
+    if isinstance(carried, dict):  # a resolved scene's record: kept where it still holds
+        for path, v in carried.items():
+            if path in given or not isinstance(path, str) or path.count(".") != 1:
+                continue
+            sec, k = path.split(".")
+            now = out.get(sec, {}).get(k) if isinstance(out.get(sec), dict) else None
+            try:
+                again, _ = _convert_units({**out, sec: {**out[sec], k: v},
+                                           "scene": {**out.get("scene", {}),
+                                                     "given_units": None}})
+            except (SceneError, KeyError, TypeError):
+                continue
+            if again.get(sec, {}).get(k) == now:
+                given[path] = v
+        out["scene"].pop("given_units", None)
+    if not given and carried is None:
+        return raw, {}
+    return out, given
+
+
 def resolve(raw: dict, source: str = "") -> Scene:
     """Validate a parsed scene dict and fill its defaults (see the module docstring).
 
@@ -946,6 +1157,28 @@ def resolve(raw: dict, source: str = "") -> Scene:
         u = key_path(unknown[0])
         raise SceneError(f"{u}={_show(raw[unknown[0]])} is invalid: unknown section "
                          f"[{u}]; allowed sections: {list(SCHEMA)}")
+    sc = raw.get("scene")
+    if isinstance(sc, dict) and sc.get("given_units") is not None:
+        _validate_key("scene.given_units", SCHEMA["scene"]["given_units"], sc["given_units"])
+    converted, given = _convert_units(raw)
+    token = _SHOWN_AS.set(given)
+    try:
+        scene = _resolve(converted, source)
+    finally:
+        _SHOWN_AS.reset(token)
+    sc = scene.resolved["scene"]
+    for k in ("length_scale", "time_scale"):  # (a bare-number scene resolves as before)
+        if sc[k] is None:
+            del sc[k]
+    del sc["given_units"]
+    if given:
+        sc["given_units"] = given
+    scene.extra["raw"] = copy.deepcopy(raw)  # as given: --set and --steps convert it again
+    return scene
+
+
+def _resolve(raw: dict, source: str) -> Scene:
+    """:func:`resolve` of a scene whose numbers are in model units."""
     res: dict[str, Any] = {}
     sc = res["scene"] = _section(raw, "scene")
     mode = sc["mode"]
@@ -1522,6 +1755,7 @@ def _build_richards(scene: Scene) -> None:
         raise _fail("hydro.dt_min", h["dt_min"], f"<= hydro.dt = {h['dt']!r} (the first "
                     "sub-step)")
     rain = _rainfall(scene.resolved["rain"])
+    _warn_rain_above_ks(scene, rain)
     try:
         if vg:
             soil = hydro.VanGenuchten(theta_r=s["theta_r"], theta_s=s["theta_s"],
@@ -1540,6 +1774,29 @@ def _build_richards(scene: Scene) -> None:
         scene.noise = hydro.Noise(h["noise"], seed=scene.seed, modes=h["noise_modes"],
                                   frequency=h["noise_frequency"])
     _check_method(scene)
+
+
+RAIN_KS_WARN = 10.0
+"""A richards scene whose largest rain intensity exceeds this many times soil.K_s without
+ponding (soil.ponding_depth = 0) is warned about at load: most of the rain runs off, often a
+storm in mm/h read as model units."""
+
+
+def _warn_rain_above_ks(scene: Scene, rain) -> None:
+    s = scene.resolved["soil"]
+    peak = max(i for _, i in rain.periods)
+    if not (peak > RAIN_KS_WARN * s["K_s"] and s["ponding_depth"] == 0):
+        return
+    key = "rain.a" if scene.resolved["rain"]["periods"] is None else "rain.periods"
+    shown = (_SHOWN_AS.get() or {}).get(key)
+    shown = f" (given as {_show(shown)})" if shown is not None else ""
+    msg = (f"{key}: the largest rain intensity {peak:g}{shown} is {peak / s['K_s']:.3g} x "
+           f"soil.K_s = {s['K_s']:g} with soil.ponding_depth = 0: most of the rain runs off "
+           "at the surface; check the units (a bare number is in model units: "
+           "scene.length_scale, scene.time_scale convert SI)")
+    if ("rain_ks", msg) not in _WARNED:  # (a scene resolves again per --set/--steps)
+        _WARNED.add(("rain_ks", msg))
+        log.warning("%s", msg)
 
 
 def _check_method(scene: Scene) -> None:
@@ -1605,7 +1862,8 @@ _TOML_TYPE = {"int": "integer", "float": "float", "str": "string", "bool": "bool
 
 
 def _key_row(section: str, name: str, k: Key) -> tuple[str, str, str, str, str]:
-    return (f"{section}.{name}", _TOML_TYPE[k.kind], _default_text(k), _allowed_text(k), k.doc)
+    doc = k.doc if k.dim is None else f"unit: {k.dim.text}. {k.doc}"
+    return (f"{section}.{name}", _TOML_TYPE[k.kind], _default_text(k), _allowed_text(k), doc)
 
 
 def _table(section: str, keys: dict[str, Key]) -> list[str]:
@@ -1678,7 +1936,16 @@ def key_reference() -> str:
         "the memory check (named `terrain.release`).",
         "",
         "Units are the model's: the particle diameter D = 1, gravity g = 1, particle masses "
-        "~0.007 (Table 1).",
+        "~0.007 (Table 1). Each number's meaning starts with its physical dimension in the "
+        "model (\"unit: length / time\"). A number may also be given as a string with a "
+        "unit (`rain.a = \"20 mm/h\"`, `soil.K_s = \"2.8e-6 m/s\"`, `rain.duration = "
+        "\"6 h\"`, `hydro.L = \"1.5 m\"`; read by pint) where its dimension has only "
+        "lengths and times (or degrees): it is converted once, at load, with the scene's "
+        "`scene.length_scale` (metres per model length unit) and `scene.time_scale` (seconds "
+        "per model time unit), which the scene must then give; a dimensionless quantity "
+        "(`\"45 %\"`) needs neither. The resolved scene holds the model-unit numbers and, "
+        "in `scene.given_units`, the strings as written. A bare number is in model units, as "
+        "before. See docs/model.md, Physical units.",
     ]
     for sec in SCHEMA:
         lines += ["", f"## [{sec}]", ""]
