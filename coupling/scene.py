@@ -331,6 +331,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         "/dev/nvidia* device, 'vulkan' a loadable libvulkan and a GPU device "
                         "node, 'gpu' either (refused on a machine without)"),
         "threads": Key("int", 0, _int_ge(0), "an integer in [0, the usable cores]",
+                       dim=units.COUNT,
                        doc="size of the CPU thread pool, 0: one per usable core; at most the "
                            "usable cores (CPU affinity and cgroup quota): the threads path's "
                            "workers spin-wait for each other, so more threads than cores only "
@@ -765,7 +766,8 @@ def _generic_key(default: Any, doc: str, dim: Any = None) -> Key:
         return _num(kind, _plain(default), -_GENERIC_BOUND, _GENERIC_BOUND, doc,
                     dim=dim if kind == "float" and dim is not None else
                     units.COUNT if kind == "int" else _MODEL)
-    return Key(kind if kind != "any" else "float", _plain(default), doc=doc)
+    return Key(kind if kind != "any" else "float", _plain(default), doc=doc,
+               dim=_MODEL if kind in ("any", "float") else None)
 
 
 def particle_keys(kind: str) -> dict[str, Key]:
