@@ -389,7 +389,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         "rain.time_column (period start, model time units) and "
                         "rain.intensity_column (water content per model time unit), one row "
                         "per period; read into rain.periods (the resolved scene holds the "
-                        "periods, not the file)"),
+                        "periods, not the file). A header name may carry the column's unit "
+                        "in brackets, 'time [h]', 'intensity [mm/h]' (converted as a scene "
+                        "value with a unit; scene.given_units records the file and columns)"),
         "time_column": Key("str", "time", lambda v: 0 < len(v) <= 200,
                            "a string of 1 to 200 characters",
                            doc="the CSV column of the period starts (rain.file)"),
@@ -1129,6 +1131,10 @@ def _convert_units(raw: dict) -> tuple[dict, dict[str, Any]]:
         for path, v in carried.items():
             if path in given or not isinstance(path, str) or path.count(".") != 1:
                 continue
+            if path == "rain.file":  # the columns of a CSV file read with units
+                if isinstance(out.get("rain"), dict) and out["rain"].get("periods"):
+                    given[path] = v
+                continue
             sec, k = path.split(".")
             now = out.get(sec, {}).get(k) if isinstance(out.get(sec), dict) else None
             try:
@@ -1188,7 +1194,7 @@ def _resolve(raw: dict, source: str) -> Scene:
         sc["name"] = (Path(source).stem if source else "scene") or "scene"
     _check_machine(sc)
     res["rain"] = _section(raw, "rain")
-    _resolve_rain(res["rain"], raw.get("rain", {}), source)
+    _resolve_rain(res["rain"], raw.get("rain", {}), source, raw)
     res["soil"] = _section(raw, "soil")
     if res["soil"]["theta_s"] == math.inf:  # no bound: recorded as none (JSON has no inf)
         res["soil"]["theta_s"] = None
@@ -1554,7 +1560,7 @@ def _check_container(cfg, kind: str, p: dict, seed: int) -> None:
                         f"particles would start {side})")
 
 
-def _resolve_rain(rain: dict, given: Any, source: str) -> None:
+def _resolve_rain(rain: dict, given: Any, source: str, raw: dict | None = None) -> None:
     """``[rain]``: either the paper's shorthand (rain.a, rain.duration) or a series
     (rain.periods, or rain.file read into rain.periods); a series leaves rain.a and
     rain.duration None and rain.file None (the resolved scene holds the periods it used)."""
@@ -1574,13 +1580,15 @@ def _resolve_rain(rain: dict, given: Any, source: str) -> None:
         path = Path(rain["file"])
         if not path.is_absolute() and source and Path(source).exists():
             path = Path(source).parent / path
+        columns = _csv_unit_columns(path, rain["time_column"], rain["intensity_column"])
         try:
-            series_ = hydro.rain.read_rainfall_csv(path, rain["time_column"],
-                                                   rain["intensity_column"])
+            series_ = hydro.rain.read_rainfall_csv(path, columns[0][0], columns[1][0])
         except ValueError as err:
             raise _fail("rain.file", rain["file"], f"a readable rainfall CSV file ({err})") \
                 from None
         periods = series_.as_lists()
+        if columns[0][1] is not None or columns[1][1] is not None:
+            periods = _csv_to_model(periods, columns, raw or {}, rain["file"])
         if len(periods) > RAIN_PERIODS_MAX:
             raise _fail("rain.file", rain["file"], f"a CSV file of at most "
                         f"{RAIN_PERIODS_MAX} periods (it has {len(periods)})")
@@ -1589,6 +1597,60 @@ def _resolve_rain(rain: dict, given: Any, source: str) -> None:
     rain["periods"] = _check_periods(periods, "rain.file" if series == "file" else
                                      "rain.periods")
     rain["a"] = rain["duration"] = rain["file"] = None
+
+
+_CSV_UNIT = re.compile(r"^(.*?)\s*\[([^\[\]]+)\]$")
+
+
+def _csv_unit_columns(path: Path, tcol: str, icol: str) -> list[tuple[str, str | None]]:
+    """(header name, unit or None) of the time and intensity columns of a rainfall CSV file:
+    the column named as rain.time_column / rain.intensity_column, or one named
+    ``"<that> [<unit>]"`` (``time [h]``, ``intensity [mm/h]``). Anything unreadable is left
+    to :func:`hydro.rain.read_rainfall_csv`, which refuses it."""
+    import csv
+
+    from hydro.files import read_regular
+
+    try:
+        text = read_regular(path, hydro.rain.MAX_RAIN_BYTES)[:65536].decode("utf-8-sig",
+                                                                           "replace")
+        header = [c.strip() for c in next(csv.reader(text.splitlines()[:1]), [])]
+    except (OSError, ValueError, csv.Error):
+        header = []
+    out = []
+    for want in (tcol, icol):
+        found = (want, None)
+        if want not in header:
+            for c in header:
+                m = _CSV_UNIT.match(c)
+                if m and m.group(1) == want:
+                    found = (c, m.group(2).strip())
+                    break
+        out.append(found)
+    return out
+
+
+def _csv_to_model(periods: list, columns: list, raw: dict, file: str) -> list:
+    """The periods of a CSV file whose header gives units, in model units (the factor of
+    one unit of each column, as :func:`_convert_units` converts a scene value)."""
+    sc = raw.get("scene") if isinstance(raw.get("scene"), dict) else {}
+    scales = {units.LENGTH_SCALE: sc.get("length_scale"), units.TIME_SCALE: sc.get("time_scale")}
+    dims = (units.TIME, _scene_dims(raw)["rain.periods"])
+    factors = []
+    for (name, unit), d in zip(columns, dims, strict=True):
+        if unit is None:
+            factors.append(None)
+            continue
+        try:
+            factors.append(units.to_model(f"1 {unit}", d, scales))
+        except units.UnitError as err:
+            raise _fail("rain.file", file, f"a rainfall CSV file whose column {name!r} has a "
+                        f"unit that converts: {err.allowed}") from None
+    shown = _SHOWN_AS.get()
+    if shown is not None:
+        shown["rain.file"] = [file, *(name for name, _ in columns)]
+    return [[x * f if f is not None else x for x, f in zip(p, factors, strict=True)]
+            for p in periods]
 
 
 def _check_periods(periods: list, key: str) -> list[list[float]]:

@@ -32,7 +32,8 @@ MAX_TEXT = 200
 # before pint parses it (no 9**9**9)
 _NUM = r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d{1,3})?"
 _NAME = r"(?:[^\W\d]\w*|%)(?:\s*(?:\^|\*\*)\s*[+-]?\d{1,2}(?:\.\d{1,3})?)?"
-_QUANTITY = re.compile(rf"^\s*({_NUM})\s*((?:(?:1\s*)?/\s*)?{_NAME}(?:\s*[*/]?\s*{_NAME})*)?\s*$")
+_SEP = r"(?:\s*[*/]\s*|\s+)"  # a name ends at a non-word character: one way to split
+_QUANTITY = re.compile(rf"^\s*({_NUM})\s*((?:(?:1\s*)?/\s*)?{_NAME}(?:{_SEP}{_NAME})*)?\s*$")
 
 
 class UnitError(ValueError):
@@ -144,18 +145,24 @@ def to_model(text: str, d: Dim, scales: dict[str, float | None]) -> float:
                                          ureg.arcsecond, ureg.turn):
             raise UnitError(f"a number of degrees or an angle such as '30 deg' (not "
                             f"{str(q.units)!r})")
-        return float(q.to(ureg.degree).magnitude)
+        return _finite(float(q.to(ureg.degree).magnitude), text)
     target = ureg.meter ** d.length * ureg.second ** d.time
     if q.dimensionality != target.dimensionality:
         raise UnitError(f"a number or a quantity of dimension {d.text} ({text!r} is "
                         f"{_dimension_text(q)})")
     if q.unitless or not d.needs:
-        return float(q.to(target).magnitude)
+        return _finite(float(q.to(target).magnitude), text)
     missing = [k for k in d.needs if scales.get(k) is None]
     if missing:
         raise MissingScale(missing)
     ls, ts = scales[LENGTH_SCALE] or 1.0, scales[TIME_SCALE] or 1.0
-    return float(q.to(target).magnitude) / (ls ** d.length * ts ** d.time)
+    return _finite(float(q.to(target).magnitude) / (ls ** d.length * ts ** d.time), text)
+
+
+def _finite(x: float, text: str) -> float:
+    if not math.isfinite(x):
+        raise UnitError(f"a quantity whose value in model units is finite ({text!r} is {x})")
+    return x
 
 
 class MissingScale(UnitError):
@@ -181,4 +188,4 @@ def scale(text_or_number, unit: str) -> float:
         raise UnitError(f"a number of {'metres' if unit == 'm' else 'seconds'} or a {word} "
                         f"such as {'0.01 m' if unit == 'm' else '1 s'!r} ({text_or_number!r} "
                         f"is {_dimension_text(q)})")
-    return float(q.to(target).magnitude)
+    return _finite(float(q.to(target).magnitude), text_or_number)

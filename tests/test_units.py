@@ -244,3 +244,44 @@ def test_units_via_set_on_the_cli(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "rain.a='20 mm' is invalid" in err
     assert "length / time" in err and not bad.exists()
+
+
+def test_rain_csv_header_units(tmp_path):
+    (tmp_path / "r.csv").write_text("time [h],intensity [mm/h],note\n0,20,a\n0.5,0,b\n")
+    text = FLUX.replace('a = "20 mm/h"\nduration = "6 h"', 'file = "r.csv"')
+    s = load_scene_text(tmp_path, text)
+    assert s.resolved["rain"]["periods"] == [
+        [0.0, pytest.approx((20e-3 / 3600) / (0.01 / 60), abs=1e-12)],
+        [pytest.approx(30.0, abs=1e-12), 0.0]]
+    assert s.resolved["scene"]["given_units"]["rain.file"] == ["r.csv", "time [h]",
+                                                               "intensity [mm/h]"]
+    assert resolve(copy.deepcopy(s.resolved)).resolved == s.resolved
+    (tmp_path / "r.csv").write_text("time [h],intensity [mm]\n0,20\n")
+    with pytest.raises(SceneError) as err:
+        load_scene_text(tmp_path, text)
+    msg = str(err.value)
+    assert msg.startswith("rain.file='r.csv' is invalid") and "'intensity [mm]'" in msg
+    assert "length / time" in msg and "\n" not in msg
+    # without the scales a header unit is refused naming the scale key
+    with pytest.raises(SceneError, match=r"rain\.file='r\.csv'.*scene\.time_scale"):
+        (tmp_path / "r.csv").write_text("time [h],intensity\n0,1\n")
+        load_scene_text(tmp_path, '[scene]\nmode = "hydro"\n[rain]\nfile = "r.csv"\n')
+
+
+def load_scene_text(tmp_path, text):
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    return load_scene(p)
+
+
+def test_unit_strings_are_bounded_before_pint_reads_them():
+    import time
+
+    for text in ("1 " + "a" * 190 + "!", "1 " + "a " * 95 + "!", "1 m" + "**9" * 60):
+        t0 = time.perf_counter()
+        with pytest.raises(SceneError, match=r"^rain\.duration="):
+            loads_scene(FLUX.replace('duration = "6 h"', f"duration = {json.dumps(text)}"))
+        assert time.perf_counter() - t0 < 0.5
+    # a value that overflows in model units (rain.duration may be inf, a unit string not)
+    with pytest.raises(SceneError, match=r"rain\.duration='1e308 yr' .*finite"):
+        loads_scene(FLUX.replace('duration = "6 h"', 'duration = "1e308 yr"'))
