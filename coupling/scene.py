@@ -566,7 +566,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "release cell, where particles are placed; it must hold one on a "
                            "data cell", default_doc="none (every data cell of the terrain)"),
         "scale": _num("float", 1.0, 1e-6, 1e6, "metres per model unit (the grids are in "
-                      "metres; the model's unit is the particle diameter D = 1)",
+                      "metres; the model's unit is the particle diameter D = 1); with "
+                      "scene.length_scale: that value (another one is refused)",
                       dim=units.Dim("metres per model length unit")),
         "nodata": Key("str", "wall", choices=("wall", "hole"),
                       doc="a NODATA cell of the terrain is a vertical 'wall' (particles bounce "
@@ -1075,6 +1076,21 @@ def _section_keys(raw: dict, sec: str) -> dict[str, Key] | None:
     return SCHEMA.get(sec)
 
 
+def _terrain_scale(out: dict, length_scale: float | None) -> None:
+    """terrain.scale is the scene's length scale (metres per model unit): with
+    scene.length_scale it defaults to it, and another value is refused."""
+    t = out.get("terrain")
+    if length_scale is None or not isinstance(t, dict):
+        return
+    v = t.get("scale")
+    if v is None:
+        t["scale"] = length_scale
+    elif not (isinstance(v, (int, float)) and not isinstance(v, bool)
+              and abs(v - length_scale) <= 1e-12 * length_scale):
+        raise _fail("terrain.scale", v, f"scene.length_scale = {length_scale!r} m or left out "
+                    "(both are metres per model length unit)")
+
+
 def _convert_units(raw: dict) -> tuple[dict, dict[str, Any]]:
     """``raw`` with every unit string of a number key converted to model units (a copy;
     ``raw`` itself is returned where it has none) and the strings as given (dotted key ->
@@ -1086,7 +1102,8 @@ def _convert_units(raw: dict) -> tuple[dict, dict[str, Any]]:
     carried = sc.get("given_units") if isinstance(sc, dict) else None
     todo = [(sec, k) for sec, t in raw.items() if isinstance(t, dict)
             for k, v in t.items() if isinstance(v, str) or (sec, k) == ("rain", "periods")]
-    if not todo and carried is None:
+    if not todo and carried is None and not (isinstance(sc, dict) and "terrain" in raw
+                                             and sc.get("length_scale") is not None):
         return raw, {}
     out = copy.deepcopy(raw)
     given: dict[str, Any] = {}
@@ -1104,6 +1121,7 @@ def _convert_units(raw: dict) -> tuple[dict, dict[str, Any]]:
               units.TIME_SCALE: sc_out.get("time_scale")}
     scales = {k: (float(v) if isinstance(v, (int, float)) and not isinstance(v, bool)
                   and 0 < v < math.inf else None) for k, v in scales.items()}
+    _terrain_scale(out, scales[units.LENGTH_SCALE])
     for late in (False, True):
         dims = _scene_dims(out) if late else {}
         for sec, k in todo:
@@ -1146,7 +1164,7 @@ def _convert_units(raw: dict) -> tuple[dict, dict[str, Any]]:
             if again.get(sec, {}).get(k) == now:
                 given[path] = v
         out["scene"].pop("given_units", None)
-    if not given and carried is None:
+    if not given and carried is None and out == raw:
         return raw, {}
     return out, given
 

@@ -285,3 +285,16 @@ def test_unit_strings_are_bounded_before_pint_reads_them():
     # a value that overflows in model units (rain.duration may be inf, a unit string not)
     with pytest.raises(SceneError, match=r"rain\.duration='1e308 yr' .*finite"):
         loads_scene(FLUX.replace('duration = "6 h"', 'duration = "1e308 yr"'))
+
+
+def test_terrain_scale_is_the_length_scale():
+    hill = cs.example_scenes()["hillslope"]
+    s = load_scene(hill, {"scene.length_scale": "1 m"})
+    assert s.resolved["terrain"]["scale"] == 1.0 and s.resolved["scene"]["length_scale"] == 1.0
+    raw = copy.deepcopy(s.extra["raw"])
+    del raw["terrain"]["scale"]
+    raw["scene"]["length_scale"] = 2.0  # a bare number: metres
+    assert resolve(raw, source=s.source).resolved["terrain"]["scale"] == 2.0
+    with pytest.raises(SceneError, match=r"^terrain\.scale=1\.0 is invalid: terrain\.scale "
+                                         r"must be scene\.length_scale = 0\.5 m or left out"):
+        load_scene(hill, {"scene.length_scale": 0.5, "terrain.scale": 1.0})
