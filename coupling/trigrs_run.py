@@ -32,6 +32,8 @@ zmin, nzs              ``zmin`` and nz = nzs: nodes zmin + j (zmax - zmin)/nzs
 unsat0 (a zone with    method ``"srivastava-yeh"`` with ``background_offset`` = capt_{nper+1}
 alpha > 0)             when bkgrof is on (TRIGRS adds Iz to its nper periods), else off;
                        otherwise method ``"iverson"``
+llus                   ``water_table_rise`` of ``"srivastava-yeh"`` (F: the water table
+                       does not rise)
 tsav                   the output times of :func:`coupling.trigrs_input.time_steps` (each
                        moved to the step it falls in); the one-step drivers (``iverson`` /
                        ``savage``: tx = 1 and one output time) compute at t, as TRIGRS does
@@ -162,7 +164,8 @@ def build_problem(inputs: TrigrsInputs, *, trigrs_quirks: bool = True) -> Trigrs
     if unsat:
         method = "srivastava-yeh"
         options = {"trigrs_quirks": bool(trigrs_quirks),
-                   "background_offset": float(capt[pj.nper]) if pj.background_flux else False}
+                   "background_offset": float(capt[pj.nper]) if pj.background_flux else False,
+                   "water_table_rise": bool(pj.water_table_rise)}
     else:
         method, options = "iverson", {"trigrs_quirks": bool(trigrs_quirks)}
     ts = time_steps(pj)

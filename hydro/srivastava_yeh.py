@@ -36,7 +36,10 @@ below the ground surface; the columns of a :class:`hydro.SlopeProblem` with ``th
 
    and fills the pore space above the water table: the water table stands at the depth Z_w
    where the fillable porosity ``Delta theta int_{Z_w}^d (1 - K/Ks) dZ`` (analytic) equals V
-   (the surface if V exceeds it all); the rise is h(t) = d - Z_w.
+   (the surface if V exceeds it all); the rise is h(t) = d - Z_w. ``water_table_rise=False``
+   (TRIGRS's ``llus = F``: "estimate positive pressure head in rising water table zone" off)
+   keeps h = 0: the basal flux leaves the column and the water table stays at d (TRIGRS's
+   ``unsth`` sets its rise ``delh`` only when llus is on).
 
 3. The saturated zone. Between Z_w and d the head is beta (Z - Z_w). Below d the rise loads
    the saturated zone as a head step at its top (Iverson's diffusion, D1 = D0/cos^2(delta))::
@@ -77,7 +80,7 @@ NAME = "srivastava-yeh"
 BATCHED = True
 EXACT = True
 DRAINAGE = {"infinite": 1.0, "finite": 0.1}  # TRIGRS's c_d
-_OPTIONS = ("trigrs_quirks", "background_offset", "time_nodes", "terms")
+_OPTIONS = ("trigrs_quirks", "background_offset", "time_nodes", "terms", "water_table_rise")
 
 
 class UnitResponse:
@@ -187,9 +190,11 @@ class Core:
     ``theta`` (nz+1, ncell) on :meth:`hydro.SlopeProblem.nodes`."""
 
     def __init__(self, problem: SlopeProblem, nz: int, trigrs_quirks: bool = False,
-                 background_offset: bool = True, time_nodes: int = 400, terms: int = 200):
+                 background_offset: bool = True, time_nodes: int = 400, terms: int = 200,
+                 water_table_rise: bool = True):
         self.pb = problem
         self.quirks = bool(trigrs_quirks)
+        self.rises = bool(water_table_rise)
         self.offset = background_offset is not False
         self.offset_end = (math.inf if isinstance(background_offset, (bool, np.bool_))
                            else float(background_offset))
@@ -291,7 +296,7 @@ class Core:
                          ths)
         psi = np.where(Z < d, psi_u, beta * (Z - d))
         h = 0.0
-        if t > 0:
+        if t > 0 and self.rises:
             s = np.union1d(np.linspace(0.0, t, self.time_nodes + 1),
                            [x for x in pb.starts if 0 < x < t])
             hs = self.water_table_rise(i, s)
@@ -375,7 +380,8 @@ class Core:
         """The model, its switches and the number of evaluations."""
         return {"scheme": f"Srivastava-Yeh (1991) unsaturated + Iverson (2000) saturated, "
                           f"{self.pb.base} depth", "trigrs_quirks": self.quirks,
-                "background_offset": self.offset, "time_nodes": self.time_nodes,
+                "background_offset": self.offset, "water_table_rise": self.rises,
+                "time_nodes": self.time_nodes,
                 "evaluations": self.evaluations}
 
 
@@ -384,7 +390,8 @@ def make_core(problem: SlopeProblem, zstar: np.ndarray, z: np.ndarray, noises: l
     """The stepper core (module docstring) on ``len(z) - 1`` cells per column. Options:
     ``trigrs_quirks`` (False), ``background_offset`` (True: TRIGRS's ``bkgrof``; or the
     time it ends),
-    ``time_nodes`` (400: the steps of [0, t] of the water-table rise), ``terms`` (200)."""
+    ``time_nodes`` (400: the steps of [0, t] of the water-table rise), ``terms`` (200),
+    ``water_table_rise`` (True; False: TRIGRS's llus = F, no rise)."""
     why = applies(problem)
     if why is not None:
         raise ValueError(f"problem={problem!r} is invalid: {why}")
@@ -395,9 +402,10 @@ def make_core(problem: SlopeProblem, zstar: np.ndarray, z: np.ndarray, noises: l
     if bad:
         raise ValueError(f"options={bad!r} are invalid: method 'srivastava-yeh' accepts "
                          f"{list(_OPTIONS)}")
-    q = options.get("trigrs_quirks", False)
-    if not isinstance(q, (bool, np.bool_)):
-        raise ValueError(f"trigrs_quirks={q!r} is invalid: trigrs_quirks must be True or False")
+    for k in ("trigrs_quirks", "water_table_rise"):
+        q = options.get(k, False)
+        if not isinstance(q, (bool, np.bool_)):
+            raise ValueError(f"{k}={q!r} is invalid: {k} must be True or False")
     b = options.get("background_offset", True)
     if not (isinstance(b, (bool, np.bool_)) or (isinstance(b, (int, float, np.floating))
                                                 and math.isfinite(b) and b >= 0)):

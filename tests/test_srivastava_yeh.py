@@ -168,3 +168,21 @@ def test_stepper_and_solve_carry_the_head():
         hydro.Stepper("srivastava-yeh", problem(Iz=-1e-7), nz=10)
     with pytest.raises(ValueError, match="^background_offset="):
         hydro.Stepper("srivastava-yeh", pb, nz=10, background_offset="yes")
+
+
+def test_without_the_water_table_rise_the_table_stays_and_the_unsaturated_zone_is_the_same():
+    """water_table_rise=False (TRIGRS's llus = F): no rise, hydrostatic below the initial
+    table, and above it the same heads as with the rise where the rise has not reached."""
+    pb = problem()
+    on, off = sy.Core(pb, 25), sy.Core(pb, 25, water_table_rise=False)
+    for c in (on, off):
+        c.step(14400.0)
+    assert on.rise[0] > 1e-2 and off.rise[0] == 0.0
+    z = off.nodes[0]
+    d = pb.cells("water_table")[0]
+    below = z >= d
+    np.testing.assert_allclose(off.psi[below, 0], pb.beta[0] * (z[below] - d), atol=1e-14)
+    above = z < d - on.rise[0]
+    np.testing.assert_array_equal(off.psi[above, 0], on.psi[above, 0])
+    with pytest.raises(ValueError, match="^water_table_rise="):
+        hydro.Stepper("srivastava-yeh", pb, nz=10, water_table_rise=1)

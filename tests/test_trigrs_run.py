@@ -85,6 +85,16 @@ def test_unsaturated_infinite_depth_matches_trigrs(tmp_path):
     np.testing.assert_allclose(ours["time"], ref.time)  # 2000 s moved to its step, 1800 s
 
 
+def test_without_water_table_rise_unsaturated_finite_depth_matches_trigrs(tmp_path):
+    """uf_nollus (llus = F: TRIGRS raises no water table) agrees at every node and output
+    time to the list's print precision (before llus was passed on: 2.5e-2 m at the base)."""
+    rc, summary = _run("column/uf_nollus", tmp_path / "out")
+    assert rc == 0 and summary["options"]["water_table_rise"] is False
+    ours, ref, ok = _against_ref("column/uf_nollus", tmp_path / "out")
+    assert np.abs(ours["p"] - ref["p"])[ok].max() <= 1e-4
+    assert np.abs(ours["fs"] - ref["fs"])[ok].max() <= 1e-4
+
+
 def test_unsaturated_finite_depth_matches_trigrs_above_the_water_table(tmp_path):
     """uf: the unsaturated zone agrees to print precision; the water-table rise does not
     (docs/model.md: up to 0.025 m of head at the base at the last output)."""
