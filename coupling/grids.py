@@ -386,8 +386,11 @@ def write_asc(path: str | Path, grid: Grid, nodata: float | None = None) -> Path
              f"yllcorner {_fmt(grid.yll)}", f"cellsize {_fmt(grid.cellsize)}"]
     if has_nan or grid.nodata is not None or nodata is not None:
         lines.append(f"NODATA_value {_fmt(nd)}")
-    for row in v[::-1]:
-        lines.append(" ".join(_fmt(nd) if math.isnan(x) else _fmt(x) for x in row))
+    # repr of Python floats (what _fmt writes), a row at a time; NaN written as nd (no value
+    # of the grid equals nd: checked above)
+    filled = np.where(np.isnan(v), float(nd), v).astype(np.float64, copy=False)
+    for row in filled[::-1].tolist():
+        lines.append(" ".join(map(repr, row)))
     path = Path(path)
     atomic_write_bytes(path, ("\n".join(lines) + "\n").encode("ascii"))
     return path

@@ -120,9 +120,12 @@ def columns_dataset(*, time, depth, pressure_head, row, col, theta=None,
 
 def write_columns_nc(path: str | Path, **kwargs) -> Path:
     """Write :func:`columns_dataset` (same keywords) to ``path`` through xarray's h5netcdf
-    engine, atomically, NaN as the fill value, compressed."""
+    engine, atomically, NaN as the fill value, compressed (zlib level 4 after HDF5's byte
+    shuffle: on a 500 x 500 TRIGRS grid 2.9 s and 66 MB per variable instead of 4.6 s and
+    79 MB without the shuffle)."""
     ds = columns_dataset(**kwargs)
-    enc = {name: {"zlib": True, "complevel": 4, "_FillValue": np.nan} for name in ds.data_vars}
+    enc = {name: {"zlib": True, "complevel": 4, "shuffle": True, "_FillValue": np.nan}
+           for name in ds.data_vars}
     path = Path(path)
     with atomic_path(path) as tmp:
         ds.to_netcdf(tmp, engine="h5netcdf", encoding=enc)

@@ -25,8 +25,9 @@ the height above the base)::
                                      cos(m pi x / Z_max)                             finite, late
 
 with ierfc(x) = exp(-x^2)/sqrt(pi) - x erfc(x) (u(0, t) = 2 sqrt(D1 t / pi)); the finite
-forms are the same function, summed by images while D1 t / Z_max^2 <= 5 and by Fourier modes
-after (TRIGRS's switch), each to round-off. Rain periods superpose (Iverson eq. 27)::
+forms are the same function, each summed to round-off: by images while D1 t / Z_max^2 <= 0.15
+(``MODES_FROM``) and by Fourier modes after (TRIGRS switches at 5, ``LATE_TIME``, which
+decides only its kept steady term below). Rain periods superpose (Iverson eq. 27)::
 
     psi1 = sum_n (I_n / Ks) [u(Z, t - t_n) H(t - t_n) - u(Z, t - t_{n+1}) H(t - t_{n+1})]
 
@@ -61,7 +62,8 @@ from .slope_problem import SlopeProblem
 NAME = "iverson"
 BATCHED = True
 EXACT = True
-LATE_TIME = 5.0  # D1 t / Z_max^2 above which the finite column is summed by Fourier modes
+LATE_TIME = 5.0  # TRIGRS's switch to Fourier modes (D1 t / Z_max^2), for its kept steady term
+MODES_FROM = 0.15  # D1 t / Z_max^2 above which unit_response sums by modes (fewer, cheaper terms)
 _SQRT_PI = math.sqrt(math.pi)
 
 
@@ -78,7 +80,10 @@ def unit_response(Z: np.ndarray, s: float, D1: np.ndarray, z_max: np.ndarray | N
     unit flux ratio I/Ks = 1 was switched on (module docstring), for diffusivities ``D1``
     (ncell,) [m^2/s]; ``z_max`` (ncell,) the impermeable base (None: infinite depth). Zero for
     s <= 0. ``form`` (finite base): ``"images"`` or ``"modes"`` forces one series (both sum
-    the same function; None: images while D1 s / z_max^2 <= LATE_TIME)."""
+    the same function to round-off; None: per cell images while D1 s / z_max^2 <=
+    MODES_FROM, modes after: from there the modes need fewer terms, each an exp per cell and
+    a cosine recurrence per node, where each image term costs an exp and an erfc per
+    node)."""
     Z = np.asarray(Z, dtype=float)
     if not s > 0:
         return np.zeros(Z.shape)
@@ -92,7 +97,7 @@ def unit_response(Z: np.ndarray, s: float, D1: np.ndarray, z_max: np.ndarray | N
     out = np.empty(np.broadcast_shapes(Z.shape, tau.shape))
     if form not in (None, "images", "modes"):
         raise ValueError(f"form={form!r} is invalid: form must be None, 'images' or 'modes'")
-    lt = tau > LATE_TIME if form is None else np.full(tau.shape, form == "modes")
+    lt = tau > MODES_FROM if form is None else np.full(tau.shape, form == "modes")
     late = np.broadcast_to(lt, out.shape)
     early = ~late
     if np.any(early):
@@ -110,9 +115,14 @@ def unit_response(Z: np.ndarray, s: float, D1: np.ndarray, z_max: np.ndarray | N
         tau_l, L_l, x_l = tau[g], L[g], x[g]
         terms = int(math.ceil(2.0 / math.sqrt(float(np.min(tau_l))))) + 1
         acc = np.zeros(x_l.shape)
+        # cos(m a) by the recurrence c_m = 2 cos(a) c_{m-1} - c_{m-2} (Chebyshev)
+        c1 = np.cos(math.pi * x_l / L_l)
+        two_c1 = 2.0 * c1
+        c_prev, c_m = np.ones(c1.shape), c1
         for m in range(1, terms + 1):
-            acc += ((-1.0) ** m / (m * m)) * np.exp(-(m * m * math.pi ** 2) * tau_l) * np.cos(
-                m * math.pi * x_l / L_l)
+            if m > 1:
+                c_prev, c_m = c_m, two_c1 * c_m - c_prev
+            acc += (((-1.0) ** m / (m * m)) * np.exp(-(m * m * math.pi ** 2) * tau_l)) * c_m
         out[g] = (L_l * tau_l + (3.0 * x_l ** 2 - L_l ** 2) / (6.0 * L_l)
                   - (2.0 * L_l / math.pi ** 2) * acc)
     return out
