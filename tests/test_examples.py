@@ -23,6 +23,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from coupling.run import run
@@ -156,3 +157,30 @@ def test_example_sweep_resolves_every_point(path):
         sec, name = key.split(".")
         got = {(s.resolved["dem"]["slope_deg"], s.resolved[sec][name]) for s in scenes}
         assert got == set(itertools.product(mod.SLOPES, xs))
+
+
+def test_trigrs_synthetic_example_is_generated_and_runs(tmp_path):
+    """examples/trigrs_synthetic/ is what examples/make_trigrs_synthetic.py writes (byte for
+    byte), and ``rainslide trigrs`` runs it (the README's command) to its maps."""
+    from coupling import cli
+    from coupling.grids import read_asc
+
+    spec = importlib.util.spec_from_file_location(
+        "make_trigrs_synthetic", EXAMPLES / "make_trigrs_synthetic.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.write(tmp_path / "gen")
+    here = EXAMPLES / "trigrs_synthetic"
+    names = sorted(p.name for p in here.iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "gen").iterdir())
+    for n in names:
+        assert (here / n).read_bytes() == (tmp_path / "gen" / n).read_bytes(), n
+    out = tmp_path / "runs" / "trigrs"
+    assert cli.main(["trigrs", str(here / "tr_in.txt"), "--out", str(out), "-q"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "done" and summary["method"] == "iverson"
+    assert summary["output_times"] == [21600.0, 43200.0, 86400.0]
+    below = summary["cells_fs_below_1"]
+    assert below[0] == 0 < below[1] < below[2] < 30 * 40  # the storm's 30 mm/h fails cells
+    fs = read_asc(out / "maps" / "fs_min_3.asc").values
+    assert fs.shape == (30, 40) and int(np.sum(fs < 1)) == below[2]
