@@ -39,6 +39,8 @@ def test_readme_test_command_is_what_ci_runs():
                        flags=re.S)
     assert readme is not None
     ci = (README.parent / ".ci" / "run").read_text().strip().splitlines()[-1]
-    after = "ruff check . && mypy hydro dem && python -m pytest -q"
-    assert readme.group(1) == "pip install -e '.[test]' && " + after
+    after = readme.group(1).removeprefix("pip install -e '.[test]' && ")
     assert ci == "pip install -q -e '.[test]' && " + after
+    steps = after.split(" && ")
+    assert steps[:2] == ["ruff check .", "mypy hydro dem"], steps
+    assert steps[2].startswith("python -m pytest -q") and len(steps) == 3, steps
