@@ -8,14 +8,15 @@ Runs ``rainslide run SCENE --steps N`` as fresh processes, alternating:
 * optionally ``first release``: the same command run from another checkout (``--first DIR``,
   e.g. a ``git worktree`` of the first release's commit), the peer of "faster than it was";
 
-each ``--repeat`` times at each load: 0 (whatever else runs on the machine) and ``--load L``
-extra CPU-bound processes that this script starts and stops (``python -c 'while 1: pass'``).
+each ``--repeat`` times at each load of ``--load`` (default 0 and 2): 0 is whatever else runs
+on the machine, L adds L CPU-bound processes that this script starts and stops
+(``python -c 'while 1: pass'``).
 It prints a table (wall seconds, best and median, and the ratio to one thread in the same
 round) and writes ``benchmarks/results/default_vs_one_thread.json``. The results of every
 configuration are the same bits (``benchmarks/bit_identity.py``); only the time differs.
 
-    python benchmarks/default_vs_one_thread.py --steps 20000 --repeat 2 --load 2
-    python benchmarks/default_vs_one_thread.py --steps 100000 --load 0 --first /tmp/first
+    python benchmarks/default_vs_one_thread.py --steps 20000 --repeat 2 --load 0 2
+    python benchmarks/default_vs_one_thread.py --steps 100000 --repeat 1 --load 0 --first DIR
 """
 
 from __future__ import annotations
@@ -66,7 +67,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--scene", default="simulation1")
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--repeat", type=int, default=2)
-    ap.add_argument("--load", type=int, default=2, help="extra CPU-bound processes (0: none)")
+    ap.add_argument("--load", type=int, nargs="+", default=[0, 2],
+                    help="the loads to run at: extra CPU-bound processes (0: none)")
     ap.add_argument("--first", type=Path, default=None,
                     help="a checkout of the first release to time beside this one")
     args = ap.parse_args(argv)
@@ -80,7 +82,7 @@ def main(argv: list[str] | None = None) -> dict:
         configs["first release"] = (args.first.resolve(), first)
         configs["first release, one thread"] = (args.first.resolve(),
                                                 dict(first, RAINSLIDE_THREADS="1"))
-    loads = sorted({0, args.load})
+    loads = sorted(set(args.load))
     times: dict[str, dict[str, list[float]]] = {str(n): {c: [] for c in configs} for n in loads}
     with tempfile.TemporaryDirectory() as tmp:
         for n in loads:
