@@ -222,7 +222,41 @@ def applies(problem: object) -> str | None:
     return None
 
 
-class Core:
+class TimeCore:
+    """A core whose state is the time alone (the heads are a function of it): :meth:`step`
+    jumps, :meth:`state` / :meth:`load_state` carry the time and the evaluation count; a
+    subclass sets ``psi`` and ``theta`` in ``_set(t)``. Methods ``"iverson"`` and
+    ``"srivastava-yeh"``."""
+
+    tstar: float
+    evaluations: int
+
+    def _set(self, t: float) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def step(self, t1s: float) -> None:
+        """Jump to time ``t1s`` [s] (t* = t here)."""
+        t1s = float(t1s)
+        if not (math.isfinite(t1s) and t1s >= self.tstar):
+            raise ValueError(f"t1s={t1s!r} is invalid: t1s must be a finite number >= the "
+                             f"current time {self.tstar!r}")
+        self._set(t1s)
+        self.evaluations += 1
+
+    def state(self) -> dict[str, Any]:
+        """The time and the evaluation count (the heads are a function of the time)."""
+        return {"tstar": self.tstar, "evaluations": self.evaluations}
+
+    def load_state(self, s: dict) -> None:
+        """Restore a :meth:`state`."""
+        t = float(s["tstar"])
+        if not (math.isfinite(t) and t >= 0):
+            raise ValueError(f"state tstar={t!r} is invalid: tstar must be a finite number >= 0")
+        self._set(t)
+        self.evaluations = int(s["evaluations"])
+
+
+class Core(TimeCore):
     """The stepper core of method ``"iverson"`` (module docstring). The state is the time:
     the heads are a function of it."""
 
@@ -238,27 +272,6 @@ class Core:
         self.psi = pressure_head(self.pb, self.nodes, self.tstar,
                                  trigrs_quirks=self.quirks).T.copy()
         self.theta = np.broadcast_to(self.pb.cells("theta_s"), self.psi.shape).copy()
-
-    def step(self, t1s: float) -> None:
-        """Jump to time ``t1s`` [s] (t* = t here)."""
-        t1s = float(t1s)
-        if not (math.isfinite(t1s) and t1s >= self.tstar):
-            raise ValueError(f"t1s={t1s!r} is invalid: t1s must be a finite number >= the "
-                             f"current time {self.tstar!r}")
-        self._set(t1s)
-        self.evaluations += 1
-
-    def state(self) -> dict[str, Any]:
-        """The time and the evaluation count (the heads are recomputed from the time)."""
-        return {"tstar": self.tstar, "evaluations": self.evaluations}
-
-    def load_state(self, s: dict) -> None:
-        """Restore a :meth:`state`."""
-        t = float(s["tstar"])
-        if not (math.isfinite(t) and t >= 0):
-            raise ValueError(f"state tstar={t!r} is invalid: tstar must be a finite number >= 0")
-        self._set(t)
-        self.evaluations = int(s["evaluations"])
 
     def stats(self) -> dict[str, Any]:
         """The model and the number of evaluations."""

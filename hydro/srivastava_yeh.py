@@ -186,7 +186,7 @@ def applies(problem: object) -> str | None:
     return None
 
 
-class Core:
+class Core(iverson.TimeCore):
     """The stepper core of method ``"srivastava-yeh"`` (module docstring); ``psi`` and
     ``theta`` (nz+1, ncell) on :meth:`hydro.SlopeProblem.nodes`."""
 
@@ -355,27 +355,6 @@ class Core:
             psi[i], theta[i], self.rise[i] = self._cell(i, t)
         self.psi = psi.T.copy()
         self.theta = theta.T.copy()
-
-    def step(self, t1s: float) -> None:
-        """Jump to time ``t1s`` [s]."""
-        t1s = float(t1s)
-        if not (math.isfinite(t1s) and t1s >= self.tstar):
-            raise ValueError(f"t1s={t1s!r} is invalid: t1s must be a finite number >= the "
-                             f"current time {self.tstar!r}")
-        self._set(t1s)
-        self.evaluations += 1
-
-    def state(self) -> dict[str, Any]:
-        """The time and the evaluation count (the heads are a function of the time)."""
-        return {"tstar": self.tstar, "evaluations": self.evaluations}
-
-    def load_state(self, s: dict) -> None:
-        """Restore a :meth:`state`."""
-        t = float(s["tstar"])
-        if not (math.isfinite(t) and t >= 0):
-            raise ValueError(f"state tstar={t!r} is invalid: tstar must be a finite number >= 0")
-        self._set(t)
-        self.evaluations = int(s["evaluations"])
 
     def stats(self) -> dict[str, Any]:
         """The model, its switches and the number of evaluations."""
