@@ -150,12 +150,36 @@ class _TrigrsProgress(_Progress):
                 f"{info.get('n_below_1', 0)} cells with FS < 1{left}")
 
 
+def _trigrs_to_toml(args) -> int:
+    from .grids import GridError
+    from .trigrs_input import TrigrsInputError
+    from .trigrs_run import load_project
+    from .trigrs_scene import write_toml
+
+    try:
+        project, _inputs = load_project(Path(args.tr_in))  # the grids are checked too
+        path = write_toml(project, Path(args.to_toml), overwrite=args.overwrite)
+    except (TrigrsInputError, GridError, OSError) as err:
+        _fail("trigrs", err)
+        return EXIT_USAGE
+    for line in project.warnings:
+        print(f"rainslide trigrs: warning: {line}", file=sys.stderr)
+    print(f"wrote {path} ({project.nzon} zones, {project.nper} rain periods, "
+          f"{len(project.output_times)} output times)")
+    return EXIT_OK
+
+
 def _cmd_trigrs(args) -> int:
     from .grids import GridError
     from .rundir import RunDirError
     from .trigrs_input import TrigrsInputError
     from .trigrs_run import run_trigrs
 
+    if args.to_toml is not None:
+        return _trigrs_to_toml(args)
+    if args.out is None:
+        _fail("trigrs", ValueError("--out is required (or --to-toml FILE)"))
+        return EXIT_USAGE
     progress = _TrigrsProgress(0, disable=args.quiet)
 
     def tick(n: int, total: int, info: dict) -> None:
@@ -501,9 +525,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("trigrs", help="run a TRIGRS 2.x project (tr_in file) into a run "
                        "directory: columns.nc, maps/, summary.json")
-    t.add_argument("tr_in", help="the TRIGRS initialization file (tr_in.txt); the files it "
-                   "names are resolved from its folder")
-    t.add_argument("--out", required=True, help="run directory")
+    t.add_argument("tr_in", help="the TRIGRS initialization file (tr_in.txt; the files it "
+                   "names are resolved from its folder) or a TOML scene of it (FILE.toml)")
+    t.add_argument("--out", help="run directory")
+    t.add_argument("--to-toml", metavar="FILE", help="write the project as a TOML scene with "
+                   "units (docs/trigrs.md) instead of running it")
     t.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
     t.add_argument("--exact", action="store_true",
                    help="exact solutions instead of TRIGRS's own approximations "

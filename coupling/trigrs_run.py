@@ -73,7 +73,7 @@ from .trigrs_input import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TrigrsModel", "build_problem", "run_trigrs", "SKIP_BASE"]
+__all__ = ["TrigrsModel", "build_problem", "load_project", "run_trigrs", "SKIP_BASE"]
 
 SKIP_BASE = 1.0e-4
 """Cells whose base is at most this deep [m] are skipped (TRIGRS: ``zmax(i)<=0.0001``)."""
@@ -257,6 +257,19 @@ def _plain(v):
     return v
 
 
+def load_project(path: str | Path, *, workdir: str | Path | None = None
+                 ) -> tuple[TrigrsProject, TrigrsInputs]:
+    """The project and its grids of a tr_in file or of a TOML scene
+    (:mod:`coupling.trigrs_scene`, by the ``.toml`` name; ``workdir`` does not apply)."""
+    from . import trigrs_scene
+
+    path = Path(path)
+    if trigrs_scene.is_scene(path):
+        return trigrs_scene.load(path)
+    project = read_tr_in(path, workdir=workdir)
+    return project, load_inputs(project)
+
+
 def run_trigrs(tr_in: str | Path, out_dir: str | Path, *, overwrite: bool = False,
                progress: Callable[[int, int, dict], None] | None = None,
                trigrs_quirks: bool = True, workdir: str | Path | None = None) -> dict:
@@ -268,8 +281,7 @@ def run_trigrs(tr_in: str | Path, out_dir: str | Path, *, overwrite: bool = Fals
     :class:`coupling.rundir.RunDirError`."""
     t0 = time.perf_counter()
     tr_in = Path(tr_in)
-    project = read_tr_in(tr_in, workdir=workdir)
-    inputs = load_inputs(project)
+    project, inputs = load_project(tr_in, workdir=workdir)
     model = build_problem(inputs, trigrs_quirks=trigrs_quirks)
     out = rundir.check_out_dir(Path(out_dir))
     with rundir.RunDirLock(out, "trigrs"):
