@@ -189,7 +189,8 @@ def _cmd_trigrs(args) -> int:
 
     try:
         summary = run_trigrs(Path(args.tr_in), Path(args.out), overwrite=args.overwrite,
-                             progress=tick, trigrs_quirks=not args.exact)
+                             progress=tick, trigrs_quirks=not args.exact,
+                             resume=args.resume)
     except (TrigrsInputError, GridError, RunDirError, OSError) as err:
         progress.close()
         _fail("trigrs", err)
@@ -200,6 +201,11 @@ def _cmd_trigrs(args) -> int:
     if summary["status"] == "failed":
         _fail("trigrs", RuntimeError(summary["message"]))
         return EXIT_IO
+    res = summary.get("resumed_from")
+    if res:
+        skipped = res["skipped"]
+        print(f"resumed from checkpoints/{res['checkpoint']}"
+              + (f" (skipped {len(skipped)} invalid: {'; '.join(skipped)})" if skipped else ""))
     below = summary["cells_fs_below_1"]
     print(summary["message"])
     print(f"  method {summary['method']}, {summary['project']['cells']} cells x "
@@ -207,7 +213,8 @@ def _cmd_trigrs(args) -> int:
     print(f"  cells with FS < 1 per output time: {', '.join(map(str, below)) or 'none'}")
     print(f"  run directory: {args.out}")
     if summary["status"] == "interrupted":
-        print("rainslide trigrs: interrupted", file=sys.stderr)
+        print(f"rainslide trigrs: interrupted; continue with: rainslide trigrs {args.tr_in} "
+              f"--out {args.out} --resume", file=sys.stderr)
         return EXIT_INTERRUPTED
     return EXIT_OK
 
@@ -530,7 +537,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", help="run directory")
     t.add_argument("--to-toml", metavar="FILE", help="write the project as a TOML scene with "
                    "units (docs/trigrs.md) instead of running it")
-    t.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
+    tg = t.add_mutually_exclusive_group()
+    tg.add_argument("--overwrite", action="store_true", help="replace an existing run directory "
+                    "(with --to-toml: the TOML file)")
+    tg.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     t.add_argument("--exact", action="store_true",
                    help="exact solutions instead of TRIGRS's own approximations "
                         "(trigrs_quirks off; docs/model.md)")

@@ -53,6 +53,7 @@ exactly. Library code: it logs, raises :class:`coupling.trigrs_input.TrigrsInput
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import time
 from collections.abc import Callable
@@ -272,33 +273,73 @@ def load_project(path: str | Path, *, workdir: str | Path | None = None
 
 def run_trigrs(tr_in: str | Path, out_dir: str | Path, *, overwrite: bool = False,
                progress: Callable[[int, int, dict], None] | None = None,
-               trigrs_quirks: bool = True, workdir: str | Path | None = None) -> dict:
+               trigrs_quirks: bool = True, workdir: str | Path | None = None,
+               resume: bool = False) -> dict:
     """Run the TRIGRS project ``tr_in`` into ``out_dir`` (module docstring) and return the
     summary (the dict of ``summary.json``): ``status`` "done", "interrupted" (Ctrl-C: the
     output times computed so far are written) or "failed" (an output could not be written;
     ``message`` says which). ``progress(k, nt, info)`` is called after each output time k.
     Bad input raises before anything is written; an unusable ``out_dir`` raises
-    :class:`coupling.rundir.RunDirError`."""
+    :class:`coupling.rundir.RunDirError`.
+
+    After each output time a checkpoint (``checkpoints/step_NNNNNNNNN.npz``, k = the output
+    time, atomic with its SHA-256: :func:`coupling.output.save_checkpoint`) holds the
+    stepper's state and the profiles computed so far; ``resume=True`` continues from the
+    newest valid one (a project, its grids or ``trigrs_quirks`` that differ from the
+    checkpoint's are refused before anything is written) and gives the outputs of a straight
+    run, bit for bit."""
     t0 = time.perf_counter()
     tr_in = Path(tr_in)
     project, inputs = load_project(tr_in, workdir=workdir)
     model = build_problem(inputs, trigrs_quirks=trigrs_quirks)
-    out = rundir.check_out_dir(Path(out_dir))
+    out = rundir.check_out_dir(Path(out_dir), create=not resume)
+    key = _project_key(project, inputs, model)
     with rundir.RunDirLock(out, "trigrs"):
-        try:
-            rundir.prepare(out, overwrite=overwrite)
-        except rundir.RunDirError as err:  # (no --resume here)
-            raise rundir.RunDirError(str(err).replace(" or --resume to continue it", "")
-                                     ) from None
+        found = None
+        if resume:
+            try:
+                found = output.latest_valid_checkpoint(out)
+            except output.CheckpointError as err:
+                raise rundir.RunDirError(f"out={str(out)!r} is invalid for --resume: {err}"
+                                         ) from err
+            meta = found[1][2]
+            if meta.get("project") != key:
+                raise rundir.RunDirError(
+                    f"{tr_in} is invalid for --resume: the project (its values, grids or "
+                    f"--exact) differs from the one of the run in {str(out)!r}")
+        rundir.prepare(out, overwrite=overwrite, resume=resume)
         reserve = rundir.SpaceReserve(out)
         reserve.take()
         try:
-            return _execute(project, inputs, model, out, progress, reserve, t0, tr_in)
+            return _execute(project, inputs, model, out, progress, reserve, t0, tr_in,
+                            key, found)
         finally:
             reserve.release()
 
 
-def _execute(project, inputs, model, out, progress, reserve, t0, tr_in) -> dict:
+def _project_key(project: TrigrsProject, inputs: TrigrsInputs, model: TrigrsModel) -> dict:
+    """What a checkpoint must match to be resumed: the project's values (not where its files
+    lie), a digest of every per-cell input, the method and its options."""
+    import hashlib
+
+    rec = _project_record(project, inputs)
+    for k in ("source", "workdir", "warnings", "lines", "output_folder"):
+        rec.pop(k, None)
+    for k in list(rec):
+        if k.endswith("_file") or k.endswith("_files"):
+            rec.pop(k)
+    h = hashlib.sha256()
+    for a in (inputs.rows, inputs.cols, inputs.slope, inputs.elevation, inputs.zone,
+              inputs.zmax, inputs.depth, inputs.rizero, inputs.rain, model.infiltration):
+        h.update(np.ascontiguousarray(a).tobytes())
+    rec = output._json_safe(rec)
+    return json.loads(json.dumps({"project": rec, "inputs_sha256": h.hexdigest(),
+                                  "method": model.method,
+                                  "options": output._json_safe(dict(model.options))}))
+
+
+def _execute(project, inputs, model, out, progress, reserve, t0, tr_in, key,
+             found) -> dict:
     import hydro
 
     nt, ncell, nz1 = len(model.times), inputs.ncell, model.nz + 1
@@ -312,9 +353,26 @@ def _execute(project, inputs, model, out, progress, reserve, t0, tr_in) -> dict:
                             **model.options)
     z = model.problem.nodes(model.nz)
     keep = ~model.skipped[:, None]
-    hydro_wall = 0.0
+    hydro_wall, wall_before, resumed = 0.0, 0.0, None
+    if found is not None:
+        path, (_dem, hyd_state, meta), skipped = found
+        try:
+            stepper.load_state(hyd_state)
+            done = int(meta["step"])
+            for name, a in (("psi", psi), ("theta", theta), ("fs", fs)):
+                a[:done] = np.asarray(meta["arrays"][name], dtype=np.float64)
+        except (ValueError, KeyError, TypeError) as err:
+            raise rundir.RunDirError(f"out={str(out)!r} is invalid for --resume: checkpoint "
+                                     f"{path.name} does not fit this project ({err})") from None
+        hydro_wall = float(meta.get("hydro_wall_time", 0.0))
+        wall_before = float(meta.get("wall_time", 0.0))
+        resumed = {"checkpoint": path.name, "skipped": skipped}
+        log.info("resumed from %s (output time %d of %d)", path.name, done, nt)
+    t_start = time.perf_counter()
     try:
         for k, t in enumerate(model.times):
+            if k < done:
+                continue
             h0 = time.perf_counter()
             stepper.advance(max(t, stepper.time))
             hydro_wall += time.perf_counter() - h0
@@ -327,6 +385,11 @@ def _execute(project, inputs, model, out, progress, reserve, t0, tr_in) -> dict:
             theta[k] = np.where(keep, th, np.nan)
             fs[k] = np.where(keep, f, np.nan)
             done = k + 1
+            output.save_checkpoint(
+                out, done, None, stepper.state(),
+                {"step": done, "project": key, "hydro_wall_time": hydro_wall,
+                 "wall_time": wall_before + time.perf_counter() - t_start},
+                arrays={"psi": psi[:done], "theta": theta[:done], "fs": fs[:done]})
             if progress is not None:
                 fm = np.where(model.skipped, isl.FS_SKIPPED, np.nanmin(
                     np.where(keep, f, np.inf), axis=1))
@@ -335,6 +398,9 @@ def _execute(project, inputs, model, out, progress, reserve, t0, tr_in) -> dict:
         status = "interrupted"
         message = (f"interrupted after {done} of {nt} output times; the outputs hold those "
                    "computed")
+    except OSError as err:
+        status = "failed"
+        message = f"{rundir.describe_os_error(err, out)} (a checkpoint); the run stopped"
     summary = _results(project, inputs, model, out, psi[:done], theta[:done], fs[:done],
                        z, done)
     summary.update(status=status, message=message or
@@ -351,7 +417,9 @@ def _execute(project, inputs, model, out, progress, reserve, t0, tr_in) -> dict:
         summary["status"] = "interrupted"
         summary["message"] = "interrupted while writing the outputs"
     summary["hydro_wall_time"] = hydro_wall
-    summary["wall_time"] = time.perf_counter() - t0
+    summary["wall_time"] = wall_before + time.perf_counter() - t0
+    if resumed is not None:
+        summary["resumed_from"] = resumed
     try:
         output.write_summary(out / "summary.json", summary)
     except OSError as err:

@@ -198,7 +198,7 @@ def test_run_directory_refuses_a_non_empty_dir_without_overwrite(tmp_path, capsy
     rc, _ = _run("column/sf", out)
     err = capsys.readouterr().err.strip()
     assert rc == cli.EXIT_USAGE and len(err.splitlines()) == 1
-    assert "not empty" in err and "--overwrite" in err and "--resume" not in err
+    assert "not empty" in err and "--overwrite" in err and "--resume" in err
     rc, _ = _run("column/sf", out, "--overwrite")  # a file no run writes: refused, kept
     err = capsys.readouterr().err.strip()
     assert rc == cli.EXIT_USAGE and "notes.txt" in err
