@@ -150,12 +150,36 @@ class _TrigrsProgress(_Progress):
                 f"{info.get('n_below_1', 0)} cells with FS < 1{left}")
 
 
+def _trigrs_to_toml(args) -> int:
+    from .grids import GridError
+    from .trigrs_input import TrigrsInputError
+    from .trigrs_run import load_project
+    from .trigrs_scene import write_toml
+
+    try:
+        project, _inputs = load_project(Path(args.tr_in))  # the grids are checked too
+        path = write_toml(project, Path(args.to_toml), overwrite=args.overwrite)
+    except (TrigrsInputError, GridError, OSError) as err:
+        _fail("trigrs", err)
+        return EXIT_USAGE
+    for line in project.warnings:
+        print(f"rainslide trigrs: warning: {line}", file=sys.stderr)
+    print(f"wrote {path} ({project.nzon} zones, {project.nper} rain periods, "
+          f"{len(project.output_times)} output times)")
+    return EXIT_OK
+
+
 def _cmd_trigrs(args) -> int:
     from .grids import GridError
     from .rundir import RunDirError
     from .trigrs_input import TrigrsInputError
     from .trigrs_run import run_trigrs
 
+    if args.to_toml is not None:
+        return _trigrs_to_toml(args)
+    if args.out is None:
+        _fail("trigrs", ValueError("--out is required (or --to-toml FILE)"))
+        return EXIT_USAGE
     progress = _TrigrsProgress(0, disable=args.quiet)
 
     def tick(n: int, total: int, info: dict) -> None:
@@ -165,7 +189,8 @@ def _cmd_trigrs(args) -> int:
 
     try:
         summary = run_trigrs(Path(args.tr_in), Path(args.out), overwrite=args.overwrite,
-                             progress=tick, trigrs_quirks=not args.exact)
+                             progress=tick, trigrs_quirks=not args.exact,
+                             resume=args.resume)
     except (TrigrsInputError, GridError, RunDirError, OSError) as err:
         progress.close()
         _fail("trigrs", err)
@@ -176,6 +201,11 @@ def _cmd_trigrs(args) -> int:
     if summary["status"] == "failed":
         _fail("trigrs", RuntimeError(summary["message"]))
         return EXIT_IO
+    res = summary.get("resumed_from")
+    if res:
+        skipped = res["skipped"]
+        print(f"resumed from checkpoints/{res['checkpoint']}"
+              + (f" (skipped {len(skipped)} invalid: {'; '.join(skipped)})" if skipped else ""))
     below = summary["cells_fs_below_1"]
     print(summary["message"])
     print(f"  method {summary['method']}, {summary['project']['cells']} cells x "
@@ -183,7 +213,8 @@ def _cmd_trigrs(args) -> int:
     print(f"  cells with FS < 1 per output time: {', '.join(map(str, below)) or 'none'}")
     print(f"  run directory: {args.out}")
     if summary["status"] == "interrupted":
-        print("rainslide trigrs: interrupted", file=sys.stderr)
+        print(f"rainslide trigrs: interrupted; continue with: rainslide trigrs {args.tr_in} "
+              f"--out {args.out} --resume", file=sys.stderr)
         return EXIT_INTERRUPTED
     return EXIT_OK
 
@@ -501,10 +532,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("trigrs", help="run a TRIGRS 2.x project (tr_in file) into a run "
                        "directory: columns.nc, maps/, summary.json")
-    t.add_argument("tr_in", help="the TRIGRS initialization file (tr_in.txt); the files it "
-                   "names are resolved from its folder")
-    t.add_argument("--out", required=True, help="run directory")
-    t.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
+    t.add_argument("tr_in", help="the TRIGRS initialization file (tr_in.txt; the files it "
+                   "names are resolved from its folder) or a TOML scene of it (FILE.toml)")
+    t.add_argument("--out", help="run directory")
+    t.add_argument("--to-toml", metavar="FILE", help="write the project as a TOML scene with "
+                   "units (docs/trigrs.md) instead of running it")
+    tg = t.add_mutually_exclusive_group()
+    tg.add_argument("--overwrite", action="store_true", help="replace an existing run directory "
+                    "(with --to-toml: the TOML file)")
+    tg.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     t.add_argument("--exact", action="store_true",
                    help="exact solutions instead of TRIGRS's own approximations "
                         "(trigrs_quirks off; docs/model.md)")
