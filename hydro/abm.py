@@ -34,7 +34,8 @@ import math
 import numpy as np
 from scipy.linalg.lapack import dgttrf, dgttrs
 
-from .balance import Balance, trapezoid_weights
+from .balance import ROW as _ROW
+from .balance import TERMS, Balance, trapezoid_weights
 from .errors import StepFailed
 from .problems import FractalProblem, Noise
 
@@ -122,6 +123,12 @@ class Core:
         self.cap = problem.capacity
         self.w = trapezoid_weights(self.zstar)  # the balance's storage weights (z*)
         self.w_phys = trapezoid_weights(self.z)  # the same integral in physical depth
+        # the balance's face diffusivities (rows 1, nz-1) and end weights (rows 0, nz)
+        self._face_D = np.array([[self.Dn[1]], [self.Dn[-2]]])
+        self._w_ends = np.array([[self.w[0]], [self.w[-1]]])
+        self._face_one = (float(self.Dn[1]), float(self.Dn[-2]))  # the same, Python floats
+        self._w_one = (float(self.w[0]), float(self.w[-1]))
+        self._coef_in = self.coef[1:-1, None]  # D_j / h^2 of the interior rows
         self._qbar = 0.0  # the flux surface's flux of the stage being stepped
         self._lu: dict[tuple, tuple] = {}
         self.reset()
@@ -211,9 +218,10 @@ class Core:
     def _apply(self, theta: np.ndarray, raining: bool) -> np.ndarray:
         """A theta: central differences, zero rows for the Dirichlet nodes (the surface row
         is Dirichlet if ``raining``: the value surface, or a ponded flux surface)."""
-        out = np.zeros_like(theta)
-        c = self.coef[1:-1, None]
-        out[1:-1] = c * (theta[:-2] - 2 * theta[1:-1] + theta[2:])
+        out = np.zeros_like(theta)  # theta's memory order: the balance's wA @ theta sums in it
+        lap = theta[:-2] - 2 * theta[1:-1]
+        lap += theta[2:]
+        np.multiply(self._coef_in, lap, out=out[1:-1])
         if not raining:
             out[0] = 2 * self.coef[0] * (theta[1] - theta[0])
         return out
@@ -396,38 +404,108 @@ class Core:
         return cache[top]
 
     def _amounts(self, old: np.ndarray, new: np.ndarray, stages: list, top: bool,
-                 offered: float) -> dict[str, np.ndarray]:
-        """The water balance of one step of a block of columns (hydro.balance.TERMS but
-        ``clipped``), from the scheme's own stages: eq. (2) in z*, t*. The surface and
-        bottom face fluxes are the ones rows 1 and nz-1 see; a Dirichlet node's own half
-        cell is balanced by its face flux (the reaction flux)."""
-        h, w = self.h, self.w
-        d1, dm = self.Dn[1], self.Dn[-2]
+                 offered: float) -> np.ndarray:
+        """The water balance of one step of a block of columns (hydro.balance.TERMS, in
+        their order, as rows of a (len(TERMS), m) array; ``clipped`` 0), from the scheme's
+        own stages: eq. (2) in z*, t*. The surface and bottom face fluxes are the ones rows 1
+        and nz-1 see; a Dirichlet node's own half cell is balanced by its face flux (the
+        reaction flux).
+
+        Few numpy calls on the small block: the two face fluxes of a stage are one (2, m)
+        difference of rows (0, nz-1) and (1, nz), the two end storages one (2, m) product;
+        each term is computed as ``sum_stages`` of the same products as a term-by-term
+        evaluation would, so the totals are the same bits."""
+        if old.shape[1] == 1:
+            return self._amounts_one(old, new, stages, top, offered)
+        return self._amounts_block(old, new, stages, top, offered)
+
+    def _amounts_block(self, old: np.ndarray, new: np.ndarray, stages: list, top: bool,
+                       offered: float) -> np.ndarray:
+        """:meth:`_amounts` of a block of columns in numpy rows."""
+        n, h = self.n, self.h
         wA = self._weighted_rows(top)
-        transport = ftop = fbot = noise = flux_in = 0.0
+        transport = faces = noise = None
+        flux_in = 0.0
         for dts, thb, src, q in stages:
-            transport = transport + dts * (wA @ thb)
-            ftop = ftop + dts * d1 * (thb[0] - thb[1]) / h
-            fbot = fbot + dts * dm * (thb[-2] - thb[-1]) / h
+            tr = dts * (wA @ thb)
+            # rows (0, n-2) less rows (1, n-1): (theta_0 - theta_1, theta_{nz-1} - theta_nz)
+            fc = (dts * self._face_D) * (thb[0:n - 1:n - 2] - thb[1::n - 2]) / h
+            if transport is None:
+                transport, faces = tr, fc
+            else:
+                transport = transport + tr
+                faces = faces + fc
             if src is not None:
-                noise = noise + dts * src
+                noise = dts * src if noise is None else noise + dts * src
             flux_in += dts * q
-        dth = new - old
-        zero = np.zeros(old.shape[1])
+        ftop, fbot = faces
+        ends = self._w_ends * (new[0:n:n - 1] - old[0:n:n - 1])  # w_0 dth_0, w_nz dth_nz
+        out = np.zeros((len(TERMS), old.shape[1]))
+        inf, nc = out[_ROW["infiltrated"]], out[_ROW["nonconservative"]]
         if top:
-            infiltrated = w[0] * dth[0] + ftop
+            np.add(ends[0], ftop, out=inf)
+            np.subtract(transport, ftop, out=nc)
+            nc += fbot
+        else:
+            inf[:] = flux_in
+            np.add(transport, fbot, out=nc)
+        np.subtract(fbot, ends[1], out=out[_ROW["drained"]])
+        if noise is not None:
+            out[_ROW["source"]] = noise
+        if self.flux:
+            out[_ROW["offered"]] = offered
+            if top:
+                np.subtract(offered, inf, out=out[_ROW["runoff"]])
+        else:
+            out[_ROW["offered"]] = inf  # the value surface takes what its value draws
+        return out
+
+    def _amounts_one(self, old: np.ndarray, new: np.ndarray, stages: list, top: bool,
+                     offered: float) -> np.ndarray:
+        """:meth:`_amounts` of one column (the unforced column of a scene): the same
+        operations in Python floats (IEEE double like numpy's), the storage integral of each
+        stage still numpy's ``wA @ theta``, so the same bits at a fraction of the calls."""
+        n, h = self.n, self.h
+        wA = self._weighted_rows(top)
+        d1, dm = self._face_one
+        transport = ftop = fbot = noise = None
+        flux_in = 0.0
+        for dts, thb, src, q in stages:
+            tr = dts * (wA @ thb).item()
+            t0, t1 = thb[0:2, 0].tolist()
+            tm, tn = thb[n - 2:, 0].tolist()
+            ft = dts * d1 * (t0 - t1) / h
+            fb = dts * dm * (tm - tn) / h
+            if transport is None:
+                transport, ftop, fbot = tr, ft, fb
+            else:
+                transport, ftop, fbot = transport + tr, ftop + ft, fbot + fb
+            if src is not None:
+                ns = dts * src.item()
+                noise = ns if noise is None else noise + ns
+            flux_in += dts * q
+        n0, nn = new[0:n:n - 1, 0].tolist()
+        o0, on = old[0:n:n - 1, 0].tolist()
+        w0, wn = self._w_one
+        if top:
+            infiltrated = w0 * (n0 - o0) + ftop
             nonconservative = transport - ftop + fbot
         else:
-            infiltrated = zero + flux_in
+            infiltrated = flux_in
             nonconservative = transport + fbot
-        out = {"infiltrated": infiltrated, "drained": fbot - w[-1] * dth[-1],
-               "source": zero + noise, "nonconservative": nonconservative}
+        drained = fbot - wn * (nn - on)
+        runoff = 0.0
         if self.flux:
-            out["offered"] = zero + offered
-            out["runoff"] = (offered - infiltrated) if top else zero
+            if top:
+                runoff = offered - infiltrated
         else:
-            out["offered"] = infiltrated  # the value surface takes what its value draws
-        return out
+            offered = infiltrated  # the value surface takes what its value draws
+        row = [0.0] * len(TERMS)
+        row[_ROW["offered"]], row[_ROW["infiltrated"]] = offered, infiltrated
+        row[_ROW["runoff"]], row[_ROW["drained"]] = runoff, drained
+        row[_ROW["source"]] = 0.0 if noise is None else noise
+        row[_ROW["nonconservative"]] = nonconservative
+        return np.array(row)[:, None]
 
     def step(self, t1s: float) -> None:
         """Advance from self.tstar to t1s (t* units)."""
@@ -444,8 +522,7 @@ class Core:
             top = raining and not self.flux
             new, stages, f0, startup = self._try(old, t0s, t1s, top, slice(None),
                                                  self.startup, self.f_prev)
-            amounts = self._amounts(old, new, stages, top, offered)
-            self.bal.add(amounts)
+            self.bal.add_rows(self._amounts(old, new, stages, top, offered))
         else:
             new, f0, startup, switched = self._flux_step(old, t0s, t1s, offered)
         clipped = self.pb.clip(new)  # saturation bounds (problems.Soil), if any
@@ -487,7 +564,7 @@ class Core:
             to_pond = cols[th[0] > cap * (1.0 + 1e-12)]
         if True in results:
             cols, _, am, _, _ = results[True]
-            to_flux = cols[am["infiltrated"] > offered * (1.0 + 1e-12) + 1e-300]
+            to_flux = cols[am[_ROW["infiltrated"]] > offered * (1.0 + 1e-12) + 1e-300]
         redo = {}
         if to_pond.size:
             redo[True] = self._try_cols(old, t0s, t1s, True, to_pond, offered)
@@ -495,7 +572,7 @@ class Core:
             cols, th, am, f0, su = self._try_cols(old, t0s, t1s, False, to_flux, offered)
             ok = th[0] <= cap * (1.0 + 1e-12)
             if np.any(ok):
-                redo[False] = (cols[ok], th[:, ok], {k: v[ok] for k, v in am.items()},
+                redo[False] = (cols[ok], th[:, ok], am[:, ok],
                                None if f0 is None else f0[:, ok], su)
         for mode, block in list(results.items()) + list(redo.items()):
             cols, th, am, f0, su = block
@@ -508,7 +585,7 @@ class Core:
         done = np.zeros(self.ncol, dtype=bool)
         for cols, _, am, _, _ in list(redo.values()) + list(results.values()):
             keep = ~done[cols]
-            self.bal.add({k: v[keep] for k, v in am.items()}, cols[keep])
+            self.bal.add_rows(am[:, keep], cols[keep])
             done[cols] = True
         switched = bool(np.any(ponded != self.ponded))
         self.switches += int(np.count_nonzero(ponded != self.ponded))
@@ -527,6 +604,8 @@ class Core:
 
     def _noise_rows(self, tstar: float, top: bool, cols) -> np.ndarray | None:
         """delta on the unknown rows (0 on the Dirichlet rows) of ``cols``, or None."""
+        if self.noise is None:
+            return None
         src = self._source(tstar)
         if np.isscalar(src):
             return None
@@ -539,6 +618,8 @@ class Core:
     def _noise_sum(self, tstar: float, top: bool, cols) -> np.ndarray | None:
         """sum_j w_j delta_j over the unknown rows of ``cols`` (the noise the step adds to
         the storage, per unit t*), or None without noise."""
+        if self.noise is None:
+            return None
         src = self._source(tstar)
         if np.isscalar(src):
             return None
@@ -547,6 +628,8 @@ class Core:
 
     def _noise_mean(self, t0s: float, t1s: float, top: bool, cols) -> np.ndarray | None:
         """The trapezoid mean of :meth:`_noise_sum` over a step (what the corrector uses)."""
+        if self.noise is None:
+            return None
         a = self._noise_sum(t0s, top, cols)
         if a is None:
             return None

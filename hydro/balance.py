@@ -34,6 +34,9 @@ TERMS = ("offered", "infiltrated", "runoff", "drained", "source", "clipped", "no
 REPORTED = TERMS + ("storage", "storage_change", "closure", "closure_relative")
 """The keys of :meth:`Balance.report` (Stepper.balance adds the physical-space ones)."""
 
+ROW = {k: i for i, k in enumerate(TERMS)}
+"""The row of each term in :attr:`Balance.stacked` and in the rows of :meth:`Balance.add_rows`."""
+
 
 def trapezoid_weights(x: np.ndarray) -> np.ndarray:
     """w_j with sum_j w_j f_j the trapezoid rule of f over the nodes ``x`` (half cells at the
@@ -68,14 +71,23 @@ class Balance:
     step's amounts (to a subset of columns), :meth:`report` gives the balance for the current
     columns, :meth:`state` / :meth:`load_state` carry it through a checkpoint (keys
     ``balance_<term>`` and ``balance_storage0``).
+
+    The totals are one (len(TERMS), ncol) array, :attr:`stacked` (row :data:`ROW` [term]), so
+    that a step's amounts are added with one in-place add (:meth:`add_rows`); :attr:`totals`
+    are its rows by name.
     """
 
     def __init__(self, w: np.ndarray, theta0: np.ndarray):
         self.w = np.asarray(w, dtype=float)
         theta0 = np.asarray(theta0, dtype=float)
         self.ncol = theta0.shape[1]
-        self.totals = {k: np.zeros(self.ncol) for k in TERMS}
+        self.stacked = np.zeros((len(TERMS), self.ncol))
         self.storage0 = self.storage(theta0)
+
+    @property
+    def totals(self) -> dict[str, np.ndarray]:
+        """The running totals by term (views of the rows of :attr:`stacked`)."""
+        return dict(zip(TERMS, self.stacked, strict=True))
 
     def storage(self, theta: np.ndarray) -> np.ndarray:
         """S = sum_j w_j theta_j per column, (ncol,)."""
@@ -83,8 +95,21 @@ class Balance:
 
     def add(self, amounts: dict[str, Any], cols: Any = slice(None)) -> None:
         """Add one step's amounts (a number or an array over ``cols``) to the totals."""
+        whole = isinstance(cols, slice) and cols == slice(None)
         for k, v in amounts.items():
-            self.totals[k][cols] += v
+            row = self.stacked[ROW[k]]
+            if whole:
+                row += v
+            else:
+                row[cols] += v
+
+    def add_rows(self, rows: np.ndarray, cols: np.ndarray | None = None) -> None:
+        """Add one step's amounts of every term, ``rows`` (len(TERMS), m) in the order of
+        :data:`TERMS`, to the columns ``cols`` (m distinct indices; None: all columns)."""
+        if cols is None:
+            self.stacked += rows
+        else:
+            self.stacked[:, cols] += rows
 
     def report(self, theta: np.ndarray) -> dict[str, np.ndarray]:
         """The balance of the columns ``theta`` (n, ncol): :data:`REPORTED`, each (ncol,)."""
@@ -113,7 +138,7 @@ class Balance:
             if k == "storage0":
                 self.storage0 = v
             else:
-                self.totals[k] = v
+                self.stacked[ROW[k]] = v
 
 
 def scaled(balance: dict[str, np.ndarray], k: np.ndarray) -> dict[str, np.ndarray]:

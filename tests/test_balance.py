@@ -205,3 +205,25 @@ def test_analyze_draws_the_water_balance_without_overlapping_text(tmp_path, monk
     assert not bad, bad
     assert sec.numbers["runoff"] > 0 and sec.numbers["closure_abs_max"] < 1e-12
     assert "runoff" in sec.lines[0] and "departs" in sec.lines[-1]  # beta = 2.5
+
+
+@pytest.mark.parametrize("surface", ["value", "flux"])
+def test_abm_one_column_amounts_are_the_block_amounts_bit_for_bit(surface):
+    # the unforced column's balance in Python floats is the numpy rows' one, bit for bit
+    from hydro.abm import Core
+    from hydro.stepper import column_nodes
+
+    pb = FractalProblem(L=1.5, D=PowerLaw(1.0, 0.3), alpha=0.7, beta=2.4, a=0.5,
+                        rain_duration=0.3, d=0.1, d_rate=0.2, surface_condition=surface)
+    zstar, z = column_nodes(pb, 20)
+    core = Core(pb, zstar, z)
+    for i, t1 in enumerate(np.linspace(1e-3, 0.6, 40)):
+        old = core.theta
+        for top in (True, False):
+            new, stages, _, _ = core._try(old, core.tstar, t1, top, slice(None), i % 3, None)
+            assert len(stages) == (2 if i % 3 else 1)
+            one = core._amounts_one(old, new, stages, top, 0.25)
+            block = core._amounts_block(old, new, stages, top, 0.25)
+            assert one.shape == block.shape == (7, 1)
+            assert one.tobytes() == block.tobytes()
+        core.step(t1)
