@@ -121,6 +121,7 @@ class Core:
         self.ncol = len(noises) if noises else 1
         self.flux = problem.flux_surface
         self.cap = problem.capacity
+        self._bounded = problem.bounded  # pb.clip does something (a finite saturation)
         self.w = trapezoid_weights(self.zstar)  # the balance's storage weights (z*)
         self.w_phys = trapezoid_weights(self.z)  # the same integral in physical depth
         # the balance's face diffusivities (rows 1, nz-1) and end weights (rows 0, nz)
@@ -355,13 +356,16 @@ class Core:
                 startup -= 1
             else:
                 q = self._set_flux(t0s, t1s, top)
-                f0 = self.rhs(theta, t0s, top, cols)
-                b = theta + 0.5 * dt * (f0 + self._src_rows(t1s, top, cols))
+                # b = theta + 0.5 dt (f0 + src) and thb = 0.5 (theta + new), in place
+                b = self.rhs(theta, t0s, top, cols)
+                b += self._src_rows(t1s, top, cols)
+                b *= 0.5 * dt
+                np.add(theta, b, out=b)
                 self._dirichlet(b, t1s, top)
                 new = self._implicit(b, 0.5 * dt, top)
-                stages.append((dt, 0.5 * (theta + new), self._noise_mean(t0s, t1s, top, cols),
-                               q))
-                f0 = None
+                thb = theta + new
+                thb *= 0.5
+                stages.append((dt, thb, self._noise_mean(t0s, t1s, top, cols), q))
         else:
             q = self._set_flux(t0s, t1s, top)
             f0 = self.rhs(theta, t0s, top, cols)
@@ -525,7 +529,7 @@ class Core:
             self.bal.add_rows(self._amounts(old, new, stages, top, offered))
         else:
             new, f0, startup, switched = self._flux_step(old, t0s, t1s, offered)
-        clipped = self.pb.clip(new)  # saturation bounds (problems.Soil), if any
+        clipped = self.pb.clip(new) if self._bounded else new  # saturation bounds, if any
         if clipped is not new:
             self.bal.add({"clipped": self.w @ (clipped - new)})
         self.theta = clipped
