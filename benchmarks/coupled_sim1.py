@@ -13,7 +13,12 @@ Times, in one process and back to back:
    snapshots, checkpoints, columns output).
 
 The coupling overhead is (3) / (2): what the hydrology, the exchange bookkeeping and the
-outputs add to the DEM it drives.
+outputs add to the DEM it drives. The DEM's own time varies by 10 % from run to run on a
+shared machine, so (3) also reports the CPU time of its DEM calls and of the rest of its loop
+(the coupling's own work, the hydrology apart), summed inside the one run. Another checkout's
+coupling is measured with this script and its ``PYTHONPATH`` (run from outside the trees):
+
+    cd /tmp && PYTHONPATH=DIR python /path/to/benchmarks/coupled_sim1.py --steps 20000
 
     python benchmarks/coupled_sim1.py                  # 1e5 steps (Sec. 3.1)
     python benchmarks/coupled_sim1.py --steps 5000     # quicker
@@ -106,22 +111,51 @@ def dem_replay(scene, steps: int) -> dict:
 
 
 def coupled(scene, steps: int, out: Path) -> dict:
-    """The coupled run; the loop time is measured from the step-0 event to the end."""
-    from coupling.run import run
+    """The coupled run; the loop time is measured from the step-0 event to the end.
+
+    Inside it, the CPU time of the DEM calls (``Simulation.step`` and
+    ``set_water_content``) and of the hydrology (``Run._advance_hydrology``) is summed as it
+    goes, so ``outside_dem_cpu_s`` (the loop less the DEM calls: the hydrology, the exchange,
+    the observations and the outputs) is the coupling's own work, measured without the DEM's
+    run-to-run spread that the ratio to the replay carries."""
+    import dem.simulation
+    from coupling import run as run_mod
 
     marks: dict[str, float] = {}
+    spent = {"dem": 0.0, "hydro": 0.0}
+
+    def timed(fn, key):
+        def wrapper(*a, **k):
+            c = time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[key] += time.process_time() - c
+        return wrapper
 
     def progress(step, total, info):
         marks.setdefault("first", time.perf_counter())
         marks.setdefault("cpu", time.process_time())
 
-    t0 = time.perf_counter()
-    summary = run(scene.with_steps(steps), out, overwrite=True, progress=progress)
-    t2 = time.perf_counter()
-    cpu = time.process_time() - marks["cpu"]
+    patched = [(dem.simulation.Simulation, "step", "dem"),
+               (dem.simulation.Simulation, "set_water_content", "dem"),
+               (run_mod.Run, "_advance_hydrology", "hydro")]
+    patched = [p for p in patched if hasattr(p[0], p[1])]
+    saved = [(cls, name, getattr(cls, name)) for cls, name, _ in patched]
+    for cls, name, key in patched:
+        setattr(cls, name, timed(getattr(cls, name), key))
+    try:
+        t0 = time.perf_counter()
+        summary = run_mod.run(scene.with_steps(steps), out, overwrite=True, progress=progress)
+        t2 = time.perf_counter()
+        cpu = time.process_time() - marks["cpu"]
+    finally:
+        for cls, name, fn in saved:
+            setattr(cls, name, fn)
     last = (out / "timeseries.csv").read_text().splitlines()[-1].split(",")
     return {"setup_s": marks["first"] - t0, "loop_s": t2 - marks["first"], "total_s": t2 - t0,
-            "cpu_s": cpu, "n_mobile_end": int(last[6]),
+            "cpu_s": cpu, "dem_cpu_s": spent["dem"], "hydro_cpu_s": spent["hydro"],
+            "outside_dem_cpu_s": cpu - spent["dem"], "n_mobile_end": int(last[6]),
             "status": summary["status"], "first_trigger_time": summary["first_trigger_time"],
             "triggered_fraction": summary["triggered_fraction"]}
 
@@ -165,6 +199,10 @@ def main(argv=None) -> dict:
           f"wall) of the DEM loop it drives; coupled total {cpl['total_s']:.1f} s wall "
           f"(status {cpl['status']}, first trigger {cpl['first_trigger_time']}, triggered "
           f"fraction {cpl['triggered_fraction']:.3f})")
+    rest = cpl["outside_dem_cpu_s"]
+    print(f"inside the coupled loop: DEM calls {cpl['dem_cpu_s']:.2f} s CPU, the rest "
+          f"{rest:.2f} s ({100 * rest / cpl['dem_cpu_s']:.1f} % of the DEM calls), of which "
+          f"the hydrology {cpl['hydro_cpu_s']:.2f} s")
     result = {"scene": args.scene, "n_particles": n, "steps": args.steps,
               "exchange_interval": scene.resolved["coupling"]["exchange_interval"],
               "dem_dry": bare, "dem_replay": replay, "coupled": cpl, "overhead_ratio": ratio,
