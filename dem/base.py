@@ -1,14 +1,22 @@
 """The base under a particle as Taichi funcs: the local surface frame, the extent and NODATA
 cells of a height field (issue #14), the vertical NODATA walls.
 
-On the inclined plane (``terrain=None``, switch ``S.TERRAIN`` off) the frame is
-(n, h) = ((0, 0, 1), z) and no cell is looked up.  On a height field (:mod:`dem.terrain`) the
-patch of the bilinear interpolant under (x, y) gives z_b, grad z_b and n with the formulas of
-:mod:`dem.terrain` (``pm.surf[jy, jx]`` = (a, b, c, d)), and h = (z - z_b) n_z is the distance
-from the tangent plane at the surface point vertically below (exact on a planar patch).  The
-cell code (``pm.cell[iy, ix]``, :data:`dem.terrain.CELL_OK` / ``CELL_NEAR_WALL`` /
-``CELL_OUT``) says whether the particle is over a valid cell, next to a NODATA wall, or out of
-the domain (outside the extent, over a hole, inside a wall cell).
+On the inclined plane (``terrain=None``) the frame is (n, h) = ((0, 0, 1), z) and no cell is
+looked up.  On a height field (:mod:`dem.terrain`) the patch of the bilinear interpolant under
+(x, y) gives z_b, grad z_b and n with the formulas of :mod:`dem.terrain` (``pm.surf[jy, jx]``
+= (a, b, c, d)), and h = (z - z_b) n_z is the distance from the tangent plane at the surface
+point vertically below (exact on a planar patch).  The cell code (``pm.cell[iy, ix]``,
+:data:`dem.terrain.CELL_OK` / ``CELL_NEAR_WALL`` / ``CELL_OUT``) says whether the particle is
+over a valid cell, next to a NODATA wall, or out of the domain (outside the extent, over a
+hole, inside a wall cell).
+
+Whether the base is a terrain is the compile-time template argument ``terrain`` of these funcs
+(``ti.static``; :class:`dem.Simulation` passes ``config.terrain is not None``): a planar
+scene's kernels contain none of the terrain code and its constant frame folds into the
+callers' expressions, one compiled variant per scene.  Inside the terrain's branches the
+run-time switch ``S.TERRAIN`` (1 there) is still tested, as before the template argument: it
+keeps the terrain kernels' code as it was (without it LLVM fuses the frame into its callers
+differently, ``Simulation.material`` moved by an ulp), so a terrain scene's bits do not change.
 """
 
 import taichi as ti
@@ -58,13 +66,14 @@ def _grid_uv(x: vec3, pm: ti.template()) -> ti.math.vec2:
 
 
 @ti.func
-def surface(x: vec3, pm: ti.template()) -> vec4:
+def surface(x: vec3, pm: ti.template(), terrain: ti.template()) -> vec4:
     """(n_x, n_y, n_z, h): the upward unit normal of the base under x and the distance of x
     from the base along it; (0, 0, 1, z) on the plane."""
     out = vec4(0.0, 0.0, 1.0, x[2])
-    if pm.switch[S.TERRAIN] != 0:
-        uv = _grid_uv(x, pm)
-        out = _normal_frame(_patch(uv[0], uv[1], pm), x[2], pm)
+    if ti.static(terrain):
+        if pm.switch[S.TERRAIN] != 0:
+            uv = _grid_uv(x, pm)
+            out = _normal_frame(_patch(uv[0], uv[1], pm), x[2], pm)
     return out
 
 
@@ -92,21 +101,22 @@ def _wall(ix: ti.i32, iy: ti.i32, pm: ti.template()) -> ti.i32:
 
 
 @ti.func
-def cell_code(x: vec3, pm: ti.template()) -> ti.i32:
+def cell_code(x: vec3, pm: ti.template(), terrain: ti.template()) -> ti.i32:
     """The code of the cell under x (CELL_OUT outside the extent); CELL_OK on the plane."""
     code = CELL_OK
-    if pm.switch[S.TERRAIN] != 0:
-        c = _cell_of(x, pm)
-        cells = ti.static(pm.cell)
-        code = CELL_OUT
-        if 0 <= c[0] < cells.shape[1] and 0 <= c[1] < cells.shape[0]:
-            code = cells[c[1], c[0]]
+    if ti.static(terrain):
+        if pm.switch[S.TERRAIN] != 0:
+            c = _cell_of(x, pm)
+            cells = ti.static(pm.cell)
+            code = CELL_OUT
+            if 0 <= c[0] < cells.shape[1] and 0 <= c[1] < cells.shape[0]:
+                code = cells[c[1], c[0]]
     return code
 
 
 @ti.func
 def base_frame(i: ti.i32, x: vec3, r: ti.f64, v: vec3, known: ti.template(), step: ti.i64,
-               st: ti.template(), pm: ti.template()) -> vec4:
+               st: ti.template(), pm: ti.template(), terrain: ti.template()) -> vec4:
     """(n, h) of the base under particle i (radius r) at x (:func:`surface`); on a terrain
     also the cell code, kept in ``st.bstate[i]`` (code + 1, B_SEEN + code, or B_LEFT).
 
@@ -125,68 +135,75 @@ def base_frame(i: ti.i32, x: vec3, r: ti.f64, v: vec3, known: ti.template(), ste
     true distance > R + gap); :func:`full_frame` computes it where a later rest test needs it.
     """
     geo = vec4(0.0, 0.0, 1.0, x[2])
-    if pm.switch[S.TERRAIN] != 0:
-        b = st.bstate[i]
-        if b == B_OK or b == B_WALL:
-            geo = st.gcache[i]
-        elif b != B_LEFT:
-            uv = _grid_uv(x, pm)
-            cells = ti.static(pm.cell)
-            ix = ti.floor(uv[0] + 0.5, ti.i32)
-            iy = ti.floor(uv[1] + 0.5, ti.i32)
-            code = CELL_OUT
-            if 0 <= ix < cells.shape[1] and 0 <= iy < cells.shape[0]:
-                code = cells[iy, ix]
-            if code == CELL_OUT:
-                st.bstate[i] = B_LEFT
-                ti.atomic_min(st.flags[F_REBUILD], step)
-            else:
-                ptc = _patch(uv[0], uv[1], pm)
-                dz = x[2] - ptc[2]
-                slow = 0
-                if ti.static(known):  # (the condition of dem.physics.at_rest)
-                    slow = ti.select(pm.switch[S.TRIG] != 0 and v.norm() < pm.real[P.VD], 1, 0)
-                if slow == 0 and dz * pm.real[P.TNMIN] > r + pm.real[P.GAP]:
-                    geo = vec4(0.0, 0.0, 0.0, dz)
+    if ti.static(terrain):
+        if pm.switch[S.TERRAIN] != 0:
+            b = st.bstate[i]
+            if b == B_OK or b == B_WALL:
+                geo = st.gcache[i]
+            elif b != B_LEFT:
+                uv = _grid_uv(x, pm)
+                cells = ti.static(pm.cell)
+                ix = ti.floor(uv[0] + 0.5, ti.i32)
+                iy = ti.floor(uv[1] + 0.5, ti.i32)
+                code = CELL_OUT
+                if 0 <= ix < cells.shape[1] and 0 <= iy < cells.shape[0]:
+                    code = cells[iy, ix]
+                if code == CELL_OUT:
+                    st.bstate[i] = B_LEFT
+                    ti.atomic_min(st.flags[F_REBUILD], step)
                 else:
-                    geo = _normal_frame(ptc, x[2], pm)
-                st.bstate[i] = B_SEEN + code  # :func:`settle` keeps the frame if it rests
+                    ptc = _patch(uv[0], uv[1], pm)
+                    dz = x[2] - ptc[2]
+                    slow = 0
+                    if ti.static(known):  # (the condition of dem.physics.at_rest)
+                        slow = ti.select(
+                            pm.switch[S.TRIG] != 0 and v.norm() < pm.real[P.VD], 1, 0)
+                    if slow == 0 and dz * pm.real[P.TNMIN] > r + pm.real[P.GAP]:
+                        geo = vec4(0.0, 0.0, 0.0, dz)
+                    else:
+                        geo = _normal_frame(ptc, x[2], pm)
+                    st.bstate[i] = B_SEEN + code  # :func:`settle` keeps the frame if it rests
     return geo
 
 
 @ti.func
-def full_frame(geo: vec4, x: vec3, pm: ti.template()) -> vec4:
-    """``geo`` with its normal: computed at x where :func:`base_frame` skipped it."""
+def full_frame(geo: vec4, x: vec3, pm: ti.template(), terrain: ti.template()) -> vec4:
+    """``geo`` with its normal: computed at x where :func:`base_frame` skipped it (never on
+    the plane)."""
     out = geo
-    if geo[2] == 0.0:
-        out = surface(x, pm)
+    if ti.static(terrain):
+        if geo[2] == 0.0:
+            out = surface(x, pm, terrain)
     return out
 
 
 @ti.func
-def base_code(i: ti.i32, st: ti.template(), pm: ti.template()) -> ti.i32:
+def base_code(i: ti.i32, st: ti.template(), pm: ti.template(), terrain: ti.template()) -> ti.i32:
     """The cell code :func:`base_frame` found for particle i (CELL_OUT: it left the domain);
     CELL_OK on the plane."""
     code = CELL_OK
-    if pm.switch[S.TERRAIN] != 0:
-        b = st.bstate[i]
-        code = ti.select(b >= B_SEEN, b - B_SEEN, b - 1)
+    if ti.static(terrain):
+        if pm.switch[S.TERRAIN] != 0:
+            b = st.bstate[i]
+            code = ti.select(b >= B_SEEN, b - B_SEEN, b - 1)
     return code
 
 
 @ti.func
-def settle(i: ti.i32, geo: vec4, mob: ti.i32, st: ti.template(), pm: ti.template()):
+def settle(i: ti.i32, geo: vec4, mob: ti.i32, st: ti.template(), pm: ti.template(),
+           terrain: ti.template()):
     """After the rest test of particle i: a resting particle (``mob`` = 0) keeps its position,
     so its frame ``geo`` is stored for the next evaluation (B_OK / B_WALL); a moving one's
     stored frame is dropped (B_SEEN + code)."""
-    if pm.switch[S.TERRAIN] != 0:
-        b = st.bstate[i]
-        if mob == 0:
-            if b >= B_SEEN and geo[2] > 0.0:
-                st.gcache[i] = geo
-                st.bstate[i] = b - B_SEEN + 1
-        elif b == B_OK or b == B_WALL:
-            st.bstate[i] = B_SEEN + b - 1
+    if ti.static(terrain):
+        if pm.switch[S.TERRAIN] != 0:
+            b = st.bstate[i]
+            if mob == 0:
+                if b >= B_SEEN and geo[2] > 0.0:
+                    st.gcache[i] = geo
+                    st.bstate[i] = b - B_SEEN + 1
+            elif b == B_OK or b == B_WALL:
+                st.bstate[i] = B_SEEN + b - 1
 
 
 @ti.func

@@ -77,14 +77,15 @@ __all__ = ["EQ10", "EQ11", "EULER", "F_REBUILD", "HEUN", "N_FLAGS", "NO_REBUILD"
 # step paths
 SERIAL, THREADS, PARALLEL = 0, 1, 2
 #: the ``run`` kernel of each path: run(st, nl, pm, wstep, slot, step0, nsteps, seed, kind,
-#: integrator, half) -> 2 * steps done + rebuild flag
+#: integrator, half, terrain) -> 2 * steps done + rebuild flag (``terrain``: the base is a
+#: height field, a template argument like the others: one compiled variant per scene)
 RUNS = {SERIAL: path_serial.run, THREADS: path_threads.run, PARALLEL: path_parallel.run}
 
 
 @ti.kernel
 def refresh(st: State, nl: Neighbours, pm: Params, wstep: ti.i64, slot: ti.i32, step: ti.i64,
             seed: ti.u32, set_mobility: ti.i32, kind: ti.template(), serial: ti.template(),
-            half: ti.template()):
+            half: ti.template(), terrain: ti.template()):
     """Recompute a(t) (and, if ``set_mobility``, the eq. (9) state) at the current positions:
     the starting point of Heun/Verlet after construction or a change of theta.  ``st.fsum``
     is scratch for the pair sums of a half list."""
@@ -104,13 +105,14 @@ def refresh(st: State, nl: Neighbours, pm: Params, wstep: ti.i64, slot: ti.i32, 
             fp = st.fsum[i]
         else:
             fp = gather(i, x, r, slot, st, nl, pm, kind)
-        geo = surface(x, pm)
+        geo = surface(x, pm, terrain)
         n = vec3(geo[0], geo[1], geo[2])
         cosl = local_cos(n, pm)
-        code = cell_code(x, pm)
+        code = cell_code(x, pm, terrain)
         gone = 0
-        if pm.switch[S.TERRAIN] != 0:
-            gone = ti.select(st.bstate[i] == B_LEFT, 1, 0)
+        if ti.static(terrain):
+            if pm.switch[S.TERRAIN] != 0:  # (as dem.base: the terrain's code as before)
+                gone = ti.select(st.bstate[i] == B_LEFT, 1, 0)
         fi = m * g + fp
         mob = st.mobile[i]
         if set_mobility == 1 and gone == 0:
@@ -143,14 +145,14 @@ def pair_sums(st: State, nl: Neighbours, pm: Params, slot: ti.i32,
 
 @ti.kernel
 def material(st: State, pm: Params, step: ti.i64, wstep: ti.i64, slot: ti.i32,
-             out: ti.types.ndarray(dtype=vec3, ndim=1)):
+             out: ti.types.ndarray(dtype=vec3, ndim=1), terrain: ti.template()):
     """out_i = (M_i, F_s + C', exp(-k_theta theta_i)) at ``step`` as the step kernels compute
     them, F_s with the local slope at the positions of buffer ``slot`` (eqs. 7, 8, 13;
     diagnostics and tests)."""
     for i in range(out.shape[0]):
         th = theta_at(i, step, wstep, st.water, pm)
         m = wet_mass(i, th, st.const)
-        geo = surface(st.pos[slot, i], pm)
+        geo = surface(st.pos[slot, i], pm, terrain)
         cosl = local_cos(vec3(geo[0], geo[1], geo[2]), pm)
         out[i] = vec3(m, mc_threshold(i, th, m, cosl, st.const, pm),
                       ti.exp(-pm.real[P.KTH] * th))

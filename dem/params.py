@@ -7,7 +7,10 @@ kernels, never a float compared to 0.5).  The indices ``P.<NAME>`` and ``S.<NAME
 generated from the row order, so adding a parameter is one row here and its use in
 :mod:`dem.physics`.  Switches stay run-time values rather than ``ti.static`` ones: compile-time
 switches were measured at ~3 % per step for a compiled kernel per component combination
-(docs/model.md (dem), "Performance design and profile").
+(docs/model.md (dem), "Performance design and profile").  The one exception is the terrain:
+plane or height field is the kernels' template argument ``terrain`` (one variant per scene;
+the plane then pays nothing for the terrain code, docs/model/performance.md), ``S.TERRAIN``
+is only tested inside the terrain's code (:mod:`dem.base`).
 
 Plain NumPy: no Taichi import.
 """
@@ -93,7 +96,8 @@ SWITCHES: tuple[Param, ...] = (
     Param("WATER", lambda c, dt, r: c.water,
           "theta enters eqs. (7), (8), (13); off: dry (M = m, p = 0, C' = c_k, w = 1)"),
     Param("TERRAIN", lambda c, dt, r: c.terrain is not None,
-          "the base is a height field (dem.base): local frame, extent, NODATA cells"),
+          "the base is a height field (dem.base): local frame, extent, NODATA cells; the "
+          "kernels' template argument ``terrain`` selects the code, this is tested inside it"),
 )
 
 

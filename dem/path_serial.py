@@ -17,7 +17,7 @@ from dem.step import EULER, body, half_pair_pass, prepare
 @ti.kernel
 def run(st: State, nl: Neighbours, pm: Params, wstep: ti.i64, slot: ti.i32, step0: ti.i64,
         nsteps: ti.i32, seed: ti.u32, kind: ti.template(), integrator: ti.template(),
-        half: ti.template()) -> ti.i32:
+        half: ti.template(), terrain: ti.template()) -> ti.i32:
     """Advance up to ``nsteps`` steps from buffer ``slot``; returns 2 * done + rebuild flag.
 
     Before a step whose predecessor left the skin the list is rebuilt inside the call (the
@@ -65,6 +65,6 @@ def run(st: State, nl: Neighbours, pm: Params, wstep: ti.i64, slot: ti.i32, step
             else:
                 half_pair_pass(step0 + done + 1, 1 - p, st, nl, pm, kind)
         for i in range(n):
-            body(i, p, step0 + done, seed, wstep, st, nl, pm, kind, integrator, half)
+            body(i, p, step0 + done, seed, wstep, st, nl, pm, kind, integrator, half, terrain)
         done += 1
     return 2 * done + ti.select(flg[F_REBUILD] != ti.i64(NO_REBUILD), 1, 0)

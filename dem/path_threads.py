@@ -52,7 +52,7 @@ from dem.step import EULER, body, prepare
 @ti.func
 def phase_chunk(i0: ti.i32, i1: ti.i32, ph: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32,
                 wstep: ti.i64, st: ti.template(), nl: ti.template(), pm: ti.template(),
-                kind: ti.template(), integrator: ti.template()):
+                kind: ti.template(), integrator: ti.template(), terrain: ti.template()):
     """Particles i0 <= i < i1 of one phase of a step: Euler has one phase (the body),
     Heun/Verlet two (phase 0 writes r', phase 1 the body)."""
     first = 0  # the r' phase (Heun/Verlet only)
@@ -62,13 +62,13 @@ def phase_chunk(i0: ti.i32, i1: ti.i32, ph: ti.i32, p: ti.i32, step: ti.i64, see
         if first == 1:
             prepare(i, p, step, st, pm)
         else:
-            body(i, p, step, seed, wstep, st, nl, pm, kind, integrator, False)
+            body(i, p, step, seed, wstep, st, nl, pm, kind, integrator, False, terrain)
 
 
 @ti.kernel
 def run(st: State, nl: Neighbours, pm: Params, wstep: ti.i64, slot: ti.i32, step0: ti.i64,
         nsteps: ti.i32, seed: ti.u32, kind: ti.template(), integrator: ti.template(),
-        half: ti.template()) -> ti.i32:
+        half: ti.template(), terrain: ti.template()) -> ti.i32:
     """Advance up to ``nsteps`` steps from buffer ``slot``; returns 2 * done + rebuild flag
     (module docstring).  If the list outgrows its scratch rows or the flat array, the call
     stops before the step with the rebuild request standing and the host rebuilds."""
@@ -105,7 +105,7 @@ def run(st: State, nl: Neighbours, pm: Params, wstep: ti.i64, slot: ti.i32, step
             q = ti.cast((slot + s) % 2, ti.i32)
             if phk <= PH_STEP1:
                 phase_chunk(i0, i1, ti.cast(phk, ti.i32), q, step0 + s, seed, wstep, st, nl,
-                            pm, kind, integrator)
+                            pm, kind, integrator, terrain)
             elif phk == PH_CELLS:
                 for i in range(i0, i1):
                     rebuild_cell(i, st.pos[q, i], side, hmask, st, nl)

@@ -193,6 +193,9 @@ class Simulation:
         self._kind = K.EQ10 if config.force == "eq10" else K.EQ11
         self._int = INTEGRATORS[integrator]
         self._half = False if half_list is None else bool(half_list)
+        #: the kernels' ``terrain`` template argument (dem.base): a planar scene compiles none
+        #: of the terrain code
+        self._terrain = config.terrain is not None
         if path is None:
             if runtime.arch() != "cpu":
                 path = "parallel"
@@ -364,7 +367,8 @@ class Simulation:
     def _refresh(self, set_mobility: bool) -> None:
         self._cache.clear()
         K.refresh(self._st, self._nl.pack, self._pm, self._wstep, self._slot, self._steps,
-                  self.seed, int(set_mobility), self._kind, self._serial, self._half)
+                  self.seed, int(set_mobility), self._kind, self._serial, self._half,
+                  self._terrain)
 
     # ------------------------------------------------------------------ stepping
     def step(self, n: int = 1) -> None:
@@ -387,7 +391,8 @@ class Simulation:
                 self._tickets.from_numpy(self._ticket_one if way == ONE else self._ticket_init)
             t0 = time.perf_counter()
             ret = run(self._st, nl.pack, self._pm, self._wstep, self._slot, self._steps,
-                      remaining if many else 1, self.seed, self._kind, self._int, self._half)
+                      remaining if many else 1, self.seed, self._kind, self._int, self._half,
+                      self._terrain)
             if chooser is not None:
                 chooser.record(way, ret // 2, time.perf_counter() - t0)
             if many:  # lists the call rebuilt itself
@@ -516,7 +521,7 @@ class Simulation:
         the step kernels evaluate them (eqs. 7, 8, 13), shape (N, 3)."""
         s = self._steps if step is None else int(step)
         out = ti.ndarray(K.vec3, shape=(self.n,))
-        K.material(self._st, self._pm, s, self._wstep, self._slot, out)
+        K.material(self._st, self._pm, s, self._wstep, self._slot, out, self._terrain)
         return out.to_numpy()
 
     @property

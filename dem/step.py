@@ -18,6 +18,8 @@ new buffer and the gather reads it from there, so F_ij = -F_ji exactly even wher
 contracts multiply-adds (Taichi's fast math).
 
 ``st``, ``nl``, ``pm``: the packs of :mod:`dem.state`; the physics is :mod:`dem.physics`.
+Template arguments: ``kind`` (the pair law), ``integrator``, ``half`` (half list) and
+``terrain`` (the base is a height field, :mod:`dem.base`; False: the plane).
 """
 
 import taichi as ti
@@ -240,14 +242,14 @@ def freeze(i: ti.i32, q: ti.i32, x: vec3, st: ti.template()):
 @ti.func
 def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, wstep: ti.i64,
                st: ti.template(), nl: ti.template(), pm: ti.template(), kind: ti.template(),
-               half: ti.template()):
+               half: ti.template(), terrain: ti.template()):
     """Eq. (14): r' = r + v dt, v' = v + F(r, v) dt / M, everything at the old time."""
     q = 1 - p
     x = st.pos[p, i]
     v = st.vel[p, i]
     r = st.radius[i]
-    geo = base_frame(i, x, r, v, True, step, st, pm)
-    code = base_code(i, st, pm)
+    geo = base_frame(i, x, r, v, True, step, st, pm, terrain)
+    code = base_code(i, st, pm, terrain)
     if code == CELL_OUT:
         freeze(i, q, x, st)
     else:
@@ -261,7 +263,7 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, wstep: ti.i64,
         fi = m * g + fp
         mob = 1 - at_rest(fi, v, n, cosl, i, th, m, st.const, st.water, step, pm)
         mark_trigger(i, mob, ti.cast(step, ti.f64) * dt, st)
-        settle(i, geo, mob, st, pm)
+        settle(i, geo, mob, st, pm, terrain)
         if mob == 1:
             mu = friction_coefficient(geo[3], r, th, i, step, seed, pm)
             a = (fi + wall_force(x, r, geo, code, pm)) / m + velocity_forces(
@@ -281,7 +283,8 @@ def euler_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, wstep: ti.i64,
 @ti.func
 def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, wstep: ti.i64,
                      st: ti.template(), nl: ti.template(), pm: ti.template(),
-                     kind: ti.template(), integrator: ti.template(), half: ti.template()):
+                     kind: ti.template(), integrator: ti.template(), half: ti.template(),
+                     terrain: ti.template()):
     """Eq. (15) (Heun) or velocity Verlet from (r, v, a)(t) to (r, v, a)(t + dt).
 
     Heun: a1 = a(r', v + a dt), v^ = v + (a + a1) dt / 2, a2 = a(r', v^),
@@ -293,8 +296,8 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, wstep: ti
     q = 1 - p
     xn = st.pos[q, i]  # r' = r + v dt + a dt^2 / 2, written for every particle by prepare
     r = st.radius[i]
-    geo = base_frame(i, xn, r, vec3(0.0), False, step, st, pm)  # (v' is not known yet)
-    code = base_code(i, st, pm)
+    geo = base_frame(i, xn, r, vec3(0.0), False, step, st, pm, terrain)  # (v' not known yet)
+    code = base_code(i, st, pm, terrain)
     if code == CELL_OUT:
         freeze(i, q, xn, st)
     else:
@@ -325,14 +328,15 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, wstep: ti
                 vh = v + 0.5 * dt * a
                 vfric = velocity_forces(vh, mu, m, n, gn, pm) + pm.real[P.GAMMA] / m * vh
                 vn = (vh + 0.5 * dt * (apos + vfric)) / (1.0 + 0.5 * dt * pm.real[P.GAMMA] / m)
-        if geo[2] == 0.0:  # (terrain: base_frame skipped the normal; the rest test needs it)
-            if pm.switch[S.TRIG] != 0 and vn.norm() < pm.real[P.VD]:
-                geo = full_frame(geo, xn, pm)
+        if ti.static(terrain):
+            if geo[2] == 0.0:  # (base_frame skipped the normal; the rest test needs it)
+                if pm.switch[S.TRIG] != 0 and vn.norm() < pm.real[P.VD]:
+                    geo = full_frame(geo, xn, pm, terrain)
                 n = vec3(geo[0], geo[1], geo[2])
                 cosl = local_cos(n, pm)
         mob = 1 - at_rest(fi, vn, n, cosl, i, th, m, st.const, st.water, s1, pm)
         mark_trigger(i, mob, ti.cast(s1, ti.f64) * dt, st)
-        settle(i, geo, mob, st, pm)
+        settle(i, geo, mob, st, pm, terrain)
         if mob == 1:
             if was_mobile == 0:
                 mu = friction_coefficient(geo[3], r, th, i, s1, seed, pm)
@@ -348,13 +352,13 @@ def heun_verlet_body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, wstep: ti
 @ti.func
 def body(i: ti.i32, p: ti.i32, step: ti.i64, seed: ti.u32, wstep: ti.i64, st: ti.template(),
          nl: ti.template(), pm: ti.template(), kind: ti.template(), integrator: ti.template(),
-         half: ti.template()):
+         half: ti.template(), terrain: ti.template()):
     """The step of particle i from buffer p: :func:`euler_body` or :func:`heun_verlet_body`
     (after :func:`prepare` wrote every r')."""
     if ti.static(integrator == EULER):
-        euler_body(i, p, step, seed, wstep, st, nl, pm, kind, half)
+        euler_body(i, p, step, seed, wstep, st, nl, pm, kind, half, terrain)
     else:
-        heun_verlet_body(i, p, step, seed, wstep, st, nl, pm, kind, integrator, half)
+        heun_verlet_body(i, p, step, seed, wstep, st, nl, pm, kind, integrator, half, terrain)
 
 
 @ti.func
