@@ -91,14 +91,18 @@ def cached_pair_sum(i: ti.i32, xi: vec3, ri: ti.f64, level: ti.i64, src: ti.i32,
 
     The reuse never changes a bit: with unchanged positions and the same list the gather
     would repeat the same operations (a rebuild invalidates every cache).  So the decision
-    may even race on the parallel path.  It makes resting regions of a slope cheap.
+    may even race on the parallel path.  It makes resting regions of a slope cheap.  The check
+    reads the ``ncount[i]`` listed neighbours, not the padding after them (i itself, whose
+    ctime is checked first): a step only runs on a complete list, whose ``ncount`` is the
+    length of each packed list (:func:`dem.rebuild.pack_row`).
     """
     ctime = ti.static(st.ctime)
     tc = ctime[i, 0]
     ok = 0
     if pm.switch[S.REUSE] != 0 and tc >= 0 and ctime[i, 1] <= tc:
         ok = 1
-        for k in range(nl.noff[i], nl.noff[i + 1]):
+        k0 = nl.noff[i]
+        for k in range(k0, k0 + nl.ncount[i]):
             if ctime[nl.nbr[k], 1] > tc:
                 ok = 0
                 break
