@@ -112,16 +112,8 @@ def _cmd_run(args) -> int:
         _fail("run", err)
         return EXIT_USAGE
     progress.close()
-    for line in summary.get("warnings", []):
-        print(f"rainslide run: warning: {line}", file=sys.stderr)
-    if summary["status"] == "failed":
-        _fail("run", RuntimeError(summary["message"]))
+    if _report_start(summary, "run"):
         return EXIT_IO
-    res = summary.get("resumed_from")
-    if res:
-        skipped = res["skipped"]
-        print(f"resumed from checkpoints/{res['checkpoint']}"
-              + (f" (skipped {len(skipped)} invalid: {'; '.join(skipped)})" if skipped else ""))
     ft = summary["first_trigger_time"]
     print(f"{summary['message']}")
     print(f"  mode {summary['mode']}, {summary['steps']} steps, t = {summary['time']:g}, "
@@ -196,16 +188,8 @@ def _cmd_trigrs(args) -> int:
         _fail("trigrs", err)
         return EXIT_USAGE
     progress.close()
-    for line in summary.get("warnings", []):
-        print(f"rainslide trigrs: warning: {line}", file=sys.stderr)
-    if summary["status"] == "failed":
-        _fail("trigrs", RuntimeError(summary["message"]))
+    if _report_start(summary, "trigrs"):
         return EXIT_IO
-    res = summary.get("resumed_from")
-    if res:
-        skipped = res["skipped"]
-        print(f"resumed from checkpoints/{res['checkpoint']}"
-              + (f" (skipped {len(skipped)} invalid: {'; '.join(skipped)})" if skipped else ""))
     below = summary["cells_fs_below_1"]
     print(summary["message"])
     print(f"  method {summary['method']}, {summary['project']['cells']} cells x "
@@ -217,6 +201,22 @@ def _cmd_trigrs(args) -> int:
               f"--out {args.out} --resume", file=sys.stderr)
         return EXIT_INTERRUPTED
     return EXIT_OK
+
+
+def _report_start(summary: dict, command: str) -> bool:
+    """The run's warnings (stderr), its failure (one line; True: exit EXIT_IO) and where it
+    resumed from: what ``run`` and ``trigrs`` print first."""
+    for line in summary.get("warnings", []):
+        print(f"rainslide {command}: warning: {line}", file=sys.stderr)
+    if summary["status"] == "failed":
+        _fail(command, RuntimeError(summary["message"]))
+        return True
+    res = summary.get("resumed_from")
+    if res:
+        skipped = res["skipped"]
+        print(f"resumed from checkpoints/{res['checkpoint']}"
+              + (f" (skipped {len(skipped)} invalid: {'; '.join(skipped)})" if skipped else ""))
+    return False
 
 
 def _cmd_analyze(args) -> int:
