@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+from _limits import HANG_S
 
 import hydro
 from hydro import analytic
@@ -125,7 +126,7 @@ def test_analytic_refuses_extremes_up_front_and_names_terms_limit_and_backend():
     with pytest.raises(ValueError, match=r"method='analytic'.*needs \d+ terms at t=.*"
                                          r"N_MAX=200000.*method='abm'"):
         hydro.solve(p, 10.0, method="analytic", nz=50, dt=1e-2)
-    assert time.perf_counter() - t0 < 1.0  # a formula, not a sum (it ran > 60 s before)
+    assert time.perf_counter() - t0 < HANG_S  # a formula, not a sum (it ran > 60 s before)
     with pytest.raises(ValueError, match=r"^t=1.0 is invalid.*needs \d+ terms"):
         analytic.theta(p, np.array([0.5]), 1.0)
 

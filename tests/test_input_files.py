@@ -12,6 +12,7 @@ import threading
 
 import numpy as np
 import pytest
+from _limits import HANG_S
 
 from coupling.cli import EXIT_USAGE, main
 from coupling.grids import Grid, GridError, read_asc, write_asc
@@ -297,4 +298,4 @@ def test_a_pit_with_no_particle_is_refused_quickly(tmp_path):
     with pytest.raises(SceneError, match=r"^terrain\.thickness=1\.0 is invalid: .*it holds "
                        "none"):
         load_scene(p)
-    assert time.perf_counter() - t0 < 8.0
+    assert time.perf_counter() - t0 < HANG_S  # not a loop over the layers

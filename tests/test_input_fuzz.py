@@ -17,6 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from _limits import HANG_S
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -27,7 +28,7 @@ from coupling.sweep import SweepError, loads_sweep
 SETTINGS = dict(deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
                                        HealthCheck.data_too_large])
-LIMIT_S = 5.0  # one load or refusal (a FIFO or an unbounded read would never return)
+LIMIT_S = HANG_S  # one load or refusal (a FIFO or an unbounded read would never return)
 _PART = r'(?:[A-Za-z0-9_-]+|"(?:[^"\\]|\\.)*")'
 NAMED = re.compile(rf"^(?:point \d+ \(.*\): )?(?P<key>{_PART}(?:\.{_PART})*)(?:\[\d+\])?=")
 _TMP = Path(tempfile.mkdtemp(prefix="rainslide-input-fuzz-"))

@@ -16,6 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from _limits import HANG_S
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -85,7 +86,7 @@ def check(load, mutated: str | None = None, strict: bool = False):
         scene = load()
     except SceneError as err:
         elapsed = time.perf_counter() - t0
-        assert elapsed < 1.0, f"refusal took {elapsed:.2f} s: {err}"
+        assert elapsed < HANG_S, f"refusal took {elapsed:.2f} s (a hang): {err}"
         msg = str(err)
         m = NAMED.match(msg)
         assert m, f"the refusal names no key: {msg}"

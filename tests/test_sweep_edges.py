@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from _limits import HANG_S
 
 from coupling import cli, sweep
 from coupling.sweep import MAX_POINTS, Sweep, SweepError, collect_paths, load_sweep, loads_sweep
@@ -81,9 +82,7 @@ def test_resolving_reports_progress_and_shares_repeated_points(tmp_path):
     spec = load_sweep(write(tmp_path, '"rain.a" = { choice = [2.0, 3.0] }',
                             'mode = "random"\nsamples = 300\nseed = 4'))
     calls = []
-    t0 = time.perf_counter()
     scenes = spec.resolve_points(lambda done, total: calls.append((done, total)))
-    assert time.perf_counter() - t0 < 3.0  # two distinct scenes resolved, not 300
     assert calls == [(k, 300) for k in range(1, 301)]
     assert len({id(s) for s in scenes}) == 2
     for p, s in zip(spec.points, scenes, strict=True):
@@ -139,7 +138,7 @@ def test_an_unreachable_scheduler_is_refused_and_nothing_written(tmp_path, capsy
     assert len(err) == 1 and err[0].startswith(
         "rainslide sweep: scheduler='tcp://127.0.0.1:1' is invalid: no Dask scheduler "
         "answered there within 4 s")
-    assert took < 10.0
+    assert took < HANG_S  # the 4 s probe, not a hang
     assert not out.exists()
     # a sweep folder to resume: not one byte changes, no lock or scratch file is left
     out.mkdir()

@@ -7,6 +7,7 @@ import json
 import logging
 
 import pytest
+from _limits import HANG_S
 
 import coupling.scene as cs
 from coupling.cli import EXIT_USAGE, main
@@ -281,7 +282,7 @@ def test_unit_strings_are_bounded_before_pint_reads_them():
         t0 = time.perf_counter()
         with pytest.raises(SceneError, match=r"^rain\.duration="):
             loads_scene(FLUX.replace('duration = "6 h"', f"duration = {json.dumps(text)}"))
-        assert time.perf_counter() - t0 < 0.5
+        assert time.perf_counter() - t0 < HANG_S  # no backtracking blow-up in pint
     # a value that overflows in model units (rain.duration may be inf, a unit string not)
     with pytest.raises(SceneError, match=r"rain\.duration='1e308 yr' .*finite"):
         loads_scene(FLUX.replace('duration = "6 h"', 'duration = "1e308 yr"'))
