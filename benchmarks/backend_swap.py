@@ -55,7 +55,9 @@ RICHARDS = {"soil.model": "van_genuchten", "soil.theta_r": 0.05, "soil.theta_s":
 def _scene(name: str, steps: int, method: str, level: str):
     import copy
 
-    from coupling.scene import apply_overrides, load_scene, resolve
+    from coupling.scene.files import load_scene
+    from coupling.scene.overrides import apply_overrides
+    from coupling.scene.resolver import resolve
 
     base = load_scene("simulation1")
     h = base.resolved["hydro"]
@@ -93,7 +95,7 @@ def _final_theta(out: Path) -> np.ndarray:
 
 
 def one(name: str, steps: int, method: str, level: str, out: Path) -> dict:
-    from coupling.run import run
+    from coupling.run.driver import run
 
     sc = _scene(name, steps, method, level)
     t0 = time.perf_counter()
@@ -112,7 +114,7 @@ def richards_cost(exchanges: int = 30) -> list[dict]:
     """The hydrology alone of the noisy scene with richards (300 own columns, nz = 50): sub-steps,
     iterations and wall time per exchange (dt = 0.01) at hydro.dt = dem.dt and at the default,
     one exchange (docs/model.md, "The classical Richards equation")."""
-    from coupling.exchange import hydrology, k_field
+    from coupling.run.exchange import hydrology, k_field
 
     sc = _scene("sim1-Dz-noise", 2000, "richards", "default")
     E = sc.resolved["coupling"]["exchange_interval"] * sc.resolved["dem"]["dt"]

@@ -78,7 +78,10 @@ def dem_alone(scene, steps: int) -> dict:
 
 def dem_replay(scene, steps: int) -> dict:
     """The DEM fed the coupled run's water content; only set_water_content + step timed."""
-    from coupling.exchange import ParticleMap, hydrology, k_field
+    try:
+        from coupling.run.exchange import ParticleMap, hydrology, k_field
+    except ImportError:  # a checkout before coupling's rooms (issue 19)
+        from coupling.exchange import ParticleMap, hydrology, k_field
 
     t0 = time.perf_counter()
     sim, pos = _simulation(scene)
@@ -95,7 +98,7 @@ def dem_replay(scene, steps: int) -> dict:
     hyd.advance(0.0)
     theta = pmap.theta(hyd.theta)
     while step < steps:
-        hyd.advance((step + E) * dt)  # the look-ahead of coupling.run: one node ahead
+        hyd.advance((step + E) * dt)  # the look-ahead of coupling.run.driver: one node ahead
         theta_next = pmap.theta(hyd.theta)
         rate = (theta_next - theta) / (E * dt)
         n = min(E, steps - step)
@@ -119,7 +122,10 @@ def coupled(scene, steps: int, out: Path) -> dict:
     the observations and the outputs) is the coupling's own work, measured without the DEM's
     run-to-run spread that the ratio to the replay carries."""
     import dem.simulation
-    from coupling import run as run_mod
+    try:
+        from coupling.run import driver as run_mod
+    except ImportError:  # a checkout before coupling's rooms (issue 19)
+        from coupling import run as run_mod
 
     marks: dict[str, float] = {}
     spent = {"dem": 0.0, "hydro": 0.0}
@@ -168,7 +174,10 @@ def main(argv=None) -> dict:
     args = ap.parse_args(argv)
 
     import dem.runtime
-    from coupling.scene import load_scene
+    try:
+        from coupling.scene.files import load_scene
+    except ImportError:  # a checkout before coupling's rooms (issue 19)
+        from coupling.scene.files import load_scene
 
     scene = load_scene(args.scene)
     dem.runtime.init(scene.resolved["scene"]["arch"])

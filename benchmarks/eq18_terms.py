@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from coupling import analysis_io as aio
+from coupling.io import readers as aio
 from dem import forces
 from dem.config import DEMConfig
 

@@ -7,7 +7,8 @@ every DEM step) and larger intervals, and compares
 - the first trigger time (from ``summary.json``),
 - the mobile fraction at fixed times (from ``timeseries.csv``),
 - the fraction of the intervals between successive trigger events (sorted distinct trigger
-  times, positive differences, as ``coupling.analysis`` takes them for Figs. 8, 15) that are
+  times, positive differences, as ``coupling.analysis.sections`` takes them for Figs. 8, 15) that
+  are
   exact multiples of the exchange interval E (``mult_E``; E = 1 has every interval a
   multiple, so it is left out there): a lattice artifact when theta changes only at exchange
   steps; ``ref`` is the same fraction among the E = 1 run's intervals (no lattice),
@@ -39,8 +40,8 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def one_run(scene, interval: int, steps: int, out: Path) -> dict:
-    from coupling.run import run
-    from coupling.scene import resolve
+    from coupling.run.driver import run
+    from coupling.scene.resolver import resolve
 
     raw = copy.deepcopy(scene.extra["raw"])
     raw.setdefault("coupling", {})["exchange_interval"] = int(interval)
@@ -83,7 +84,7 @@ def main(argv=None) -> dict:
                     help="times at which the mobile fraction is compared (default: 4 times)")
     args = ap.parse_args(argv)
 
-    from coupling.scene import load_scene
+    from coupling.scene.files import load_scene
 
     scene = load_scene(args.scene)
     intervals = sorted(set([1] + args.intervals))

@@ -2,7 +2,8 @@
 checkouts of the package (peers) in the same invocation, alternating.
 
 Each measurement is a fresh process (``PYTHONPATH`` = the checkout, cwd outside it) that builds
-the scene's columns (``coupling.exchange.hydrology``, or the first release's ``Hydrology``) and
+the scene's columns (``coupling.run.exchange.hydrology``, or the first release's ``Hydrology``)
+and
 advances them node by node as ``rainslide run`` does (to t_k, then the look-ahead to t_{k+1},
 every exchange interval) for ``--steps`` DEM steps; only that loop is timed
 (``time.process_time``). The last column's theta and water balance are hashed: equal hashes
@@ -37,8 +38,12 @@ def worker(steps: int, scene_name: str) -> dict:
     """One measurement in this process (the package found on ``sys.path``)."""
     import numpy as np
 
-    from coupling import exchange
-    from coupling.scene import load_scene
+    try:
+        from coupling.run import exchange
+        from coupling.scene.files import load_scene
+    except ImportError:  # a checkout before coupling's rooms (issue 19)
+        from coupling import exchange
+        from coupling.scene.files import load_scene
 
     scene = load_scene(scene_name)
     h = scene.resolved["hydro"]

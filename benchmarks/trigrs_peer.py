@@ -39,9 +39,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from coupling.grids import read_asc  # noqa: E402
-from coupling.trigrs_input import read_tr_in  # noqa: E402
-from coupling.trigrs_output import read_list_file  # noqa: E402
+from coupling.io.grids import read_asc  # noqa: E402
+from coupling.trigrs.inputs import read_tr_in  # noqa: E402
+from coupling.trigrs.outputs import read_list_file  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "trigrs_peer.json"
 TOL_PSI, TOL_FS, TOL_CELLS = 2e-3, 2e-3, 0.95
@@ -76,7 +76,7 @@ def run_peer(trg: Path, work: Path, tr_in: str) -> float:
 
 
 def run_ours(tr_in: Path, out: Path) -> tuple[dict, float]:
-    from coupling.trigrs_run import run_trigrs
+    from coupling.trigrs.run import run_trigrs
 
     t0 = time.perf_counter()
     summary = run_trigrs(tr_in, out, workdir=tr_in.parent)

@@ -10,12 +10,20 @@ __all__ = ["load_scene", "resolve", "Scene", "SceneError", "run_scene"]
 
 
 def __getattr__(name: str):
-    if name in ("load_scene", "resolve", "Scene", "SceneError"):
-        from . import scene
+    if name == "load_scene":
+        from coupling.scene.files import load_scene
 
-        return getattr(scene, name)
+        return load_scene
+    if name in ("resolve", "Scene"):
+        from coupling.scene import resolver
+
+        return getattr(resolver, name)
+    if name == "SceneError":
+        from coupling.scene.keys import SceneError
+
+        return SceneError
     if name == "run_scene":
-        from .run import run
+        from coupling.run.driver import run
 
         return run
     raise AttributeError(f"module 'coupling' has no attribute {name!r}")

@@ -82,15 +82,17 @@ class _Progress:
 
 
 def _fail(cmd: str, err: BaseException) -> None:
-    from .rundir import describe_os_error
+    from coupling.io.rundir import describe_os_error
 
     text = describe_os_error(err) if isinstance(err, OSError) else str(err)
     print(f"rainslide {cmd}: {text}", file=sys.stderr)
 
 
 def _cmd_run(args) -> int:
-    from .run import RunDirError, run
-    from .scene import SceneError, load_scene, parse_override
+    from coupling.run.driver import RunDirError, run
+    from coupling.scene.files import load_scene
+    from coupling.scene.keys import SceneError
+    from coupling.scene.overrides import parse_override
 
     try:
         overrides = dict(parse_override(x) for x in args.set or ())
@@ -143,10 +145,10 @@ class _TrigrsProgress(_Progress):
 
 
 def _trigrs_to_toml(args) -> int:
-    from .grids import GridError
-    from .trigrs_input import TrigrsInputError
-    from .trigrs_run import load_project
-    from .trigrs_scene import write_toml
+    from coupling.io.grids import GridError
+    from coupling.trigrs.inputs import TrigrsInputError
+    from coupling.trigrs.run import load_project
+    from coupling.trigrs.scene import write_toml
 
     try:
         project, _inputs = load_project(Path(args.tr_in))  # the grids are checked too
@@ -162,10 +164,10 @@ def _trigrs_to_toml(args) -> int:
 
 
 def _cmd_trigrs(args) -> int:
-    from .grids import GridError
-    from .rundir import RunDirError
-    from .trigrs_input import TrigrsInputError
-    from .trigrs_run import run_trigrs
+    from coupling.io.grids import GridError
+    from coupling.io.rundir import RunDirError
+    from coupling.trigrs.inputs import TrigrsInputError
+    from coupling.trigrs.run import run_trigrs
 
     if args.to_toml is not None:
         return _trigrs_to_toml(args)
@@ -220,12 +222,16 @@ def _report_start(summary: dict, command: str) -> bool:
 
 
 def _cmd_analyze(args) -> int:
-    from . import analysis  # written by coupling-analysis; imported only when asked for
-    from .rundir import RunDirError
+    from coupling.analysis.sections import analyze  # matplotlib: imported only when asked for
+    from coupling.io.rundir import RunDirError
+    from coupling.sweep.analysis import analyze_sweep, is_sweep_dir
 
     try:
-        paths = analysis.analyze(Path(args.run_dir),
-                                 out_dir=Path(args.out) if args.out else None)
+        out = Path(args.out) if args.out else None
+        if is_sweep_dir(args.run_dir):  # a sweep folder (rainslide sweep): Figs. 19-23
+            paths = analyze_sweep(args.run_dir, out)
+        else:
+            paths = analyze(Path(args.run_dir), out_dir=out)
     except (RunDirError, OSError) as err:
         _fail("analyze", err)
         return EXIT_USAGE
@@ -244,7 +250,8 @@ def _cmd_verify(args) -> int:
         else:
             import dataclasses
 
-            from .scene import SceneError, load_scene
+            from coupling.scene.files import load_scene
+            from coupling.scene.keys import SceneError
 
             try:
                 scene = load_scene(Path(args.problem))
@@ -350,7 +357,7 @@ def _scene_list(width: int) -> str:
     shows, wrapped to ``width``."""
     import textwrap
 
-    from .scene import example_scenes, packaged_scenes, scene_text
+    from coupling.scene.files import example_scenes, packaged_scenes, scene_text
 
     packaged = {name: scene_text(name)[0] for name in packaged_scenes()}
     examples = {}
@@ -381,7 +388,9 @@ def _scene_list(width: int) -> str:
 
 
 def _cmd_scenes(args) -> int:
-    from .scene import SCHEMA, SceneError, key_reference, key_tables, scene_text
+    from coupling.scene.files import scene_text
+    from coupling.scene.keys import SCHEMA, SceneError
+    from coupling.scene.reference import key_reference, key_tables
 
     if args.keys is not None or args.markdown:
         section = args.keys or None
@@ -466,9 +475,9 @@ class _ResolveProgress(_Progress):
 
 
 def _cmd_sweep(args) -> int:
-    from .rundir import RunDirError
-    from .scene import SceneError
-    from .sweep import Sweep, load_sweep
+    from coupling.io.rundir import RunDirError
+    from coupling.scene.keys import SceneError
+    from coupling.sweep.spec import Sweep, load_sweep
 
     try:
         spec = load_sweep(Path(args.sweep))

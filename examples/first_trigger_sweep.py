@@ -27,8 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from coupling.run import run
-from coupling.scene import load_scene, resolve
+from coupling.run.driver import run
+from coupling.scene.files import load_scene
+from coupling.scene.resolver import resolve
 
 SLOPES = (40.0, 50.0, 60.0, 70.0)
 ALPHAS = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5)

@@ -67,7 +67,7 @@ def grids() -> tuple[np.ndarray, np.ndarray]:
 def main(argv: list[str] | None = None) -> int:
     here = Path(__file__).resolve().parent
     sys.path.insert(0, str(here.parent))
-    from coupling.grids import Grid, write_asc
+    from coupling.io.grids import Grid, write_asc
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=here / "hillslope")

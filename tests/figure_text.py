@@ -52,11 +52,11 @@ def overlapping_texts(fig, pad: float = 0.0) -> list[tuple[str, str]]:
 
 
 def watch_saved_figures(monkeypatch) -> list[tuple[str, str, str]]:
-    """Check every figure ``coupling.figures`` saves from now on: returns the list that
+    """Check every figure ``coupling.analysis.figures`` saves from now on: returns the list that
     collects ``(file name, text, text)`` for each overlapping pair (empty when none)."""
     from pathlib import Path
 
-    from coupling import figures
+    from coupling.analysis import figures
 
     bad: list[tuple[str, str, str]] = []
     save = figures._save

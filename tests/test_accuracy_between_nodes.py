@@ -154,12 +154,12 @@ def _theta_tstar(pb: hydro.FractalProblem, z: np.ndarray, t: float, dts: float =
 
 @pytest.mark.parametrize("alpha, beta", [(1.0, 2.5), (1.0, 2.2), (0.75, 1.7)])
 def test_particle_map_on_the_analytic_stepper(alpha, beta):
-    """coupling.exchange.ParticleMap on hydro.Stepper('analytic'): at the nodes' depths each
+    """coupling.run.exchange.ParticleMap on hydro.Stepper('analytic'): at the nodes' depths each
     particle reads the series exactly (k theta of eq. (8)); between them it reads the series'
     nodal values interpolated linearly in z* (depth_weights, power = beta/2), so its error is
     the interpolation's, h*^2/8 max|theta_z*z*|: 1e-5..1e-4 at nz = 50, second order in h*, not
     the 1e-6 of the series itself (the map holds only the nodes)."""
-    from coupling.exchange import ParticleMap
+    from coupling.run.exchange import ParticleMap
 
     pb = (hydro.FractalProblem(L=10.0, D=100.0, alpha=1.0, beta=2.5, a=1.0, rain_duration=1.0)
           if beta == 2.5 else problem(alpha, beta))  # Simulation 1's column, and two others
@@ -195,7 +195,7 @@ def test_particle_map_reads_an_exact_backend_at_the_particles_depths(alpha, beta
     at its own depth (k theta of eq. (8)), within 1e-6 anywhere in the column (the gather of
     the nodes above misses by up to 1e-4), while a numeric backend's particles read the
     nodes (the same numbers as the gather) within 1e-3 of the series at nz = 50."""
-    from coupling.exchange import ParticleMap
+    from coupling.run.exchange import ParticleMap
 
     pb = (hydro.FractalProblem(L=10.0, D=100.0, alpha=1.0, beta=2.5, a=1.0, rain_duration=1.0)
           if beta == 2.5 else problem(alpha, beta))

@@ -17,8 +17,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from coupling import analysis
-from coupling.analysis_io import list_snapshots, read_snapshot, read_timeseries
+from coupling.analysis import physics
+from coupling.analysis import sections as analysis
+from coupling.io.readers import list_snapshots, read_snapshot, read_timeseries
 
 DT = 1e-3
 EVERY = 10
@@ -28,7 +29,7 @@ EVERY = 10
 def _cheap_outputs(monkeypatch: pytest.MonkeyPatch) -> None:
     """Low-resolution PNGs and a short bootstrap: these tests check files and numbers that do
     not depend on either (the bootstrap itself is tested in test_fits.py)."""
-    from coupling import figures
+    from coupling.analysis import figures
 
     monkeypatch.setattr(figures, "DPI", 40)
     monkeypatch.setattr(analysis, "N_BOOT", 40)
@@ -288,17 +289,17 @@ def test_segregation_test_separates_fraction_from_population() -> None:
 def test_windows_follow_mobile_fraction() -> None:
     t = np.arange(0, 10.0)
     ts = {"time": t, "n_mobile": np.array([0, 0, 5, 10, 30, 60, 90, 96, 100, 100.0])}
-    w = analysis.triggering_windows(ts, np.array([2.0, 3.0, 8.0, np.inf]), 100)
+    w = physics.triggering_windows(ts, np.array([2.0, 3.0, 8.0, np.inf]), 100)
     assert (w.t_first, w.t_10, w.t_95, w.t_last) == (2.0, 3.0, 7.0, 8.0)
     assert w.t_end == 7.0  # the earlier of the last trigger and 95 % mobile
     assert w.t_failure == 5.0 and "50 %" in w.failure_rule
 
 
 def test_dem_constants_units_and_fallback() -> None:
-    c = analysis.dem_constants({"dem_config": {"slope_deg": 45.0, "gamma": 0.02, "gravity": True}})
+    c = physics.dem_constants({"dem_config": {"slope_deg": 45.0, "gamma": 0.02, "gravity": True}})
     assert c["phi"] == pytest.approx(math.pi / 4) and c["gamma"] == 0.02
     assert c["g"] == 1.0 and "g" in c["defaults"]  # bool switch "gravity" is not g
-    c = analysis.dem_constants({"dem_config": {"slope": 0.5}})
+    c = physics.dem_constants({"dem_config": {"slope": 0.5}})
     assert c["phi"] == 0.5  # <= pi/2 without a unit suffix: radians
 
 
@@ -405,17 +406,17 @@ def test_snapshot_roundtrip(tmp_path: Path) -> None:
 
 
 def test_contract_with_coupling_output_writers(tmp_path: Path) -> None:
-    """A run directory written by coupling.output's own writers is read and analysed.
+    """A run directory written by coupling.io.output's own writers is read and analysed.
 
     Guards the run-directory contract from both sides: if the writers change what they write,
     this fails here rather than on a real run.
     """
-    output = pytest.importorskip("coupling.output")
+    output = pytest.importorskip("coupling.io.output")
     needed = ("TimeSeries", "write_triggers", "write_vtu", "snapshot_point_data", "write_pvd",
               "write_summary")  # fmt: skip
     missing = [n for n in needed if not hasattr(output, n)]
     if missing:
-        pytest.skip(f"coupling.output lacks {missing}")
+        pytest.skip(f"coupling.io.output lacks {missing}")
     rng = np.random.default_rng(3)
     n = 120
     pos0 = rng.uniform(0, 5, (n, 3))
@@ -477,7 +478,7 @@ def test_read_table_leaves_out_a_cut_row_with_one_warning(tmp_path: Path, caplog
     """A CSV cut short (a run killed while writing, a copy cut off) loses its last row only:
     cut between cells (too few cells) or inside the last cell (no line end); one warning names
     the file and the line."""
-    from coupling.analysis_io import read_table
+    from coupling.io.readers import read_table
 
     p = tmp_path / "t.csv"
     whole = "a,b,c\n1,2,3\n4,5,6\n7,8,9\n"

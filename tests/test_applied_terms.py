@@ -9,9 +9,9 @@ import meshio
 import numpy as np
 from test_run import tiny
 
-from coupling import output
-from coupling.run import Run
-from coupling.scene import loads_scene
+from coupling.io import output
+from coupling.run.driver import Run
+from coupling.scene.files import loads_scene
 
 
 def test_sliding_columns_equal_the_particle_arrays(tmp_path):

@@ -14,8 +14,8 @@ from test_run import FRACTIONAL_HYDRO as FRACTIONAL_HYDRO_RUN
 from test_run import _files_equal, tiny
 
 import hydro
-from coupling.run import run
-from coupling.scene import loads_scene
+from coupling.run.driver import run
+from coupling.scene.files import loads_scene
 
 FRACTIONAL_HYDRO = FRACTIONAL_HYDRO_RUN + "checkpoint_interval = 20\n"
 

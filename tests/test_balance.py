@@ -151,8 +151,8 @@ checkpoint_interval = 20
 
 
 def _run(tmp_path, name, **kw):
-    from coupling.run import run
-    from coupling.scene import loads_scene
+    from coupling.run.driver import run
+    from coupling.scene.files import loads_scene
 
     return run(loads_scene(FLUX_HYDRO, "flux.toml"), tmp_path / name, **kw)
 
@@ -194,7 +194,8 @@ def test_run_writes_the_balance_and_resumes_it_bit_identically(tmp_path):
 def test_analyze_draws_the_water_balance_without_overlapping_text(tmp_path, monkeypatch):
     from figure_text import watch_saved_figures
 
-    from coupling import analysis, water_balance
+    from coupling.analysis import balance as water_balance
+    from coupling.analysis import sections as analysis
 
     assert _run(tmp_path, "r")["status"] == "completed"
     assert water_balance.section_water_balance in analysis.SECTIONS  # rainslide analyze

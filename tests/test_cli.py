@@ -118,12 +118,13 @@ def test_analyze_and_verify_call_their_libraries(tmp_path, monkeypatch, capsys):
         (tmp_path / "verify.md").write_text("| method | order |\n")
         return [tmp_path / "verify.md"]
 
-    import coupling
+    import coupling.analysis
     import hydro
 
-    monkeypatch.setitem(sys.modules, "coupling.analysis",
+    monkeypatch.setitem(sys.modules, "coupling.analysis.sections",
                         types.SimpleNamespace(analyze=analyze))
-    monkeypatch.setattr(coupling, "analysis", sys.modules["coupling.analysis"], raising=False)
+    monkeypatch.setattr(coupling.analysis, "sections", sys.modules["coupling.analysis.sections"],
+                        raising=False)
     monkeypatch.setitem(sys.modules, "hydro.verify", types.SimpleNamespace(run_study=run_study))
     monkeypatch.setattr(hydro, "verify", sys.modules["hydro.verify"], raising=False)
     assert main(["analyze", str(tmp_path / "run"), "--out", str(tmp_path / "a")]) == 0

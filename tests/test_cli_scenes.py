@@ -12,7 +12,9 @@ from pathlib import Path
 import pytest
 
 from coupling.cli import EXIT_OK, EXIT_USAGE, _scene_summary, main
-from coupling.scene import SCHEMA, example_scenes, key_reference, key_tables
+from coupling.scene.files import example_scenes
+from coupling.scene.keys import SCHEMA
+from coupling.scene.reference import key_reference, key_tables
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

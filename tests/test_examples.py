@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.run import run
-from coupling.scene import load_scene
+from coupling.run.driver import run
+from coupling.scene.files import load_scene
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 SCENES = sorted(EXAMPLES.glob("*.toml"))
@@ -136,7 +136,7 @@ def test_example_scene_runs(path, tmp_path):
 @pytest.mark.skipif(not SWEEPS, reason="no examples/sweeps/*.toml")
 @pytest.mark.parametrize("path", SWEEPS, ids=[p.name for p in SWEEPS])
 def test_example_sweep_resolves_every_point(path):
-    from coupling.sweep import load_sweep
+    from coupling.sweep.spec import load_sweep
 
     spec = load_sweep(path)
     scenes = spec.resolve_points()
@@ -163,7 +163,7 @@ def test_trigrs_synthetic_example_is_generated_and_runs(tmp_path):
     """examples/trigrs_synthetic/ is what examples/make_trigrs_synthetic.py writes (byte for
     byte), and ``rainslide trigrs`` runs it (the README's command) to its maps."""
     from coupling import cli
-    from coupling.grids import read_asc
+    from coupling.io.grids import read_asc
 
     spec = importlib.util.spec_from_file_location(
         "make_trigrs_synthetic", EXAMPLES / "make_trigrs_synthetic.py")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import hydro
-from coupling.exchange import ParticleMap, column_index, depth_weights, k_field, particle_theta
+from coupling.run.exchange import ParticleMap, column_index, depth_weights, k_field, particle_theta
 
 
 def test_column_index_2x2():
@@ -46,7 +46,7 @@ def test_particle_theta_hand_computed_columns():
 
 def test_map_agrees_with_the_steppers_at_depth():
     """The gather (linear in z* = z^(beta/2)) equals hydro's own Stepper.at_depth."""
-    from coupling.exchange import hydrology
+    from coupling.run.exchange import hydrology
 
     prob = hydro.FractalProblem(L=3.0, D=5.0, alpha=0.8, beta=2.5, a=1.0)
     k = k_field(6, 0.3, seed=2)

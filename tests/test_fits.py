@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coupling import fits
+from coupling.analysis import fits
 
 ALPHA = 2.5  # pdf p(x) ~ x^-2.5 for x >= 1: numpy's pareto(a) + 1 has a = alpha - 1
 

@@ -1,4 +1,4 @@
-"""coupling.grids: ESRI ASCII grids read back what was written, and every bad file is refused
+"""coupling.io.grids: ESRI ASCII grids read back what was written, and every bad file is refused
 naming the file, the line / row / column and what is wrong."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coupling.grids import Grid, GridError, check_same_grid, read_asc, write_asc
+from coupling.io.grids import Grid, GridError, check_same_grid, read_asc, write_asc
 
 # a 3 x 4 grid as ArcGIS writes it: north row first, mixed-case keys
 ASC = """NCOLS 4
@@ -139,7 +139,7 @@ def test_mask_on_another_grid_is_refused(tmp_path):
 
 def test_height_field_is_in_model_units(tmp_path):
     terrain = pytest.importorskip("dem.terrain")
-    from coupling.grids import height_field
+    from coupling.io.grids import height_field
 
     g = read_asc(_write(tmp_path, ASC))
     f = height_field(g, scale=2.0, nodata="hole")
@@ -185,7 +185,7 @@ def test_geotiff_reads_as_the_same_grid_as_its_ascii_twin(tmp_path):
     pytest.importorskip("rasterio")
     from affine import Affine
 
-    from coupling.grids import read_grid
+    from coupling.io.grids import read_grid
 
     rng = np.random.default_rng(5)
     north_first = rng.uniform(100.0, 200.0, (4, 6))
@@ -207,7 +207,7 @@ def test_geotiff_without_square_north_up_cells_is_refused_naming_the_file(tmp_pa
     pytest.importorskip("rasterio")
     from affine import Affine
 
-    from coupling.grids import read_geotiff
+    from coupling.io.grids import read_geotiff
 
     v = np.ones((3, 3))
     cases = {

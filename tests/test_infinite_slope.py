@@ -1,11 +1,12 @@
-"""coupling.infinite_slope: TRIGRS 2.1's infinite-slope factor of safety, against hand numbers."""
+"""coupling.slope.infinite_slope: TRIGRS 2.1's infinite-slope factor of safety, against hand
+numbers."""
 
 import math
 
 import numpy as np
 import pytest
 
-from coupling import infinite_slope as isl
+from coupling.slope import infinite_slope as isl
 
 # c = 4000 Pa, phi = 32 deg, delta = 35 deg, gamma_s = 20000 N/m^3, gamma_w = 9810 N/m^3
 # tan 32 = 0.6248693519093275, tan 35 = 0.7002075382097097, ff = tan32/tan35 = 0.8924059194035

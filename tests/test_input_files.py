@@ -15,8 +15,9 @@ import pytest
 from _limits import HANG_S
 
 from coupling.cli import EXIT_USAGE, main
-from coupling.grids import Grid, GridError, read_asc, write_asc
-from coupling.scene import SceneError, load_scene
+from coupling.io.grids import Grid, GridError, read_asc, write_asc
+from coupling.scene.files import load_scene
+from coupling.scene.keys import SceneError
 
 TERRAIN_SCENE = """
 [scene]
@@ -126,12 +127,12 @@ def test_rain_file_must_be_a_regular_file(tmp_path, what):
 
 
 def test_oversize_grid_and_rain_files_are_refused_by_size(tmp_path, monkeypatch):
-    import coupling.grids
+    import coupling.io.grids
     import hydro.rain
 
     p = _terrain_scene(tmp_path)
     size = (tmp_path / "terrain.asc").stat().st_size
-    monkeypatch.setattr(coupling.grids, "MAX_GRID_BYTES", size - 1)
+    monkeypatch.setattr(coupling.io.grids, "MAX_GRID_BYTES", size - 1)
     with pytest.raises(SceneError, match=rf"^terrain\.file='terrain\.asc' is invalid: .*"
                        rf"terrain\.asc: {size} bytes, more than the {size - 1} bytes"):
         load_scene(p)

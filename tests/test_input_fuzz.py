@@ -22,8 +22,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from coupling.cli import EXIT_USAGE, main
-from coupling.scene import SceneError, load_scene, resolve
-from coupling.sweep import SweepError, loads_sweep
+from coupling.scene.files import load_scene
+from coupling.scene.keys import SceneError
+from coupling.scene.resolver import resolve
+from coupling.sweep.spec import SweepError, loads_sweep
 
 SETTINGS = dict(deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,

@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 import hydro
-from coupling.scene import SceneError, loads_scene, resolve
+from coupling.scene.files import loads_scene
+from coupling.scene.keys import SceneError
+from coupling.scene.resolver import resolve
 from hydro import analytic
 from hydro.errors import ParameterError
 from hydro.problems import Soil
@@ -279,7 +281,7 @@ def test_scene_rain_file_refusal_names_row_and_column(tmp_path):
 
 
 def test_the_example_loads_with_its_storm():
-    from coupling.scene import load_scene
+    from coupling.scene.files import load_scene
 
     path = Path(__file__).resolve().parents[1] / "examples" / "hyetograph.toml"
     s = load_scene(str(path))

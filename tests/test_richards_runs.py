@@ -16,11 +16,12 @@ import pytest
 from test_run import _files_equal, tiny
 
 import hydro
-from coupling import output
 from coupling.cli import EXIT_IO, main
-from coupling.exchange import column_theta, hydrology
-from coupling.run import run
-from coupling.scene import SceneError, load_scene, loads_scene
+from coupling.io import output
+from coupling.run.driver import run
+from coupling.run.exchange import column_theta, hydrology
+from coupling.scene.files import load_scene, loads_scene
+from coupling.scene.keys import SceneError
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "richards.toml"
 
@@ -81,7 +82,8 @@ def test_bad_soil_and_richards_keys_are_refused_by_dotted_key(over, key):
 
 
 def loads_scene_raw(raw: dict, over: dict):
-    from coupling.scene import apply_overrides, resolve
+    from coupling.scene.overrides import apply_overrides
+    from coupling.scene.resolver import resolve
 
     return resolve(apply_overrides(raw, over), source="tiny.toml")
 

@@ -13,9 +13,10 @@ import pytest
 from scipy.optimize import brentq
 
 import hydro
-from coupling import output
-from coupling.run import Run, run
-from coupling.scene import loads_scene
+from coupling.cli import EXIT_OK
+from coupling.io import output
+from coupling.run.driver import Run, run
+from coupling.scene.files import loads_scene
 
 TINY = """
 [scene]
@@ -187,7 +188,7 @@ def test_run_directory_files(tmp_path):
 
     # end to end, eq. (8): the theta each particle carries in the step-100 snapshot is its
     # initial column's profile (columns.npz frame at step 100) at its initial depth
-    from coupling.exchange import column_index, depth_weights
+    from coupling.run.exchange import column_index, depth_weights
     from dem.columns import depth_below_surface
 
     first = meshio.read(out / entries[0][1])
@@ -354,7 +355,7 @@ def test_resuming_a_finished_run_changes_nothing(tmp_path):
 def test_non_finite_state_is_a_divergence_naming_the_step(tmp_path):
     from types import SimpleNamespace
 
-    from coupling.run import Diverged
+    from coupling.run.errors import Diverged
 
     r = Run(loads_scene(tiny(), "tiny.toml"), tmp_path / "nan")
     r.masses = np.full(2, 0.007)
@@ -468,7 +469,7 @@ def test_a_hydrology_only_run_records_its_last_frame_at_t_end(tmp_path):
 def test_theta_past_one_without_soil_is_warned_once(tmp_path, capsys):
     """Nothing bounds theta without [soil]: when it passes 1 the run warns once (summary,
     run.log, the CLI's stderr) naming soil.theta_s; with soil.theta_s set, no warning."""
-    from coupling.cli import EXIT_OK, main
+    from coupling.cli import main
 
     wet = HYDRO_ONLY.format(every=50) + "[rain]\na = 5.0\nduration = 1.05\n"
     s = run(loads_scene(wet, "wet.toml"), tmp_path / "wet")

@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 from test_run import _files_equal, tiny
 
-from coupling import output, rundir
-from coupling.analysis_io import list_snapshots
 from coupling.cli import EXIT_IO, EXIT_OK, EXIT_USAGE, _Progress, main
-from coupling.run import RunDirError, run
-from coupling.scene import loads_scene
+from coupling.io import output, rundir
+from coupling.io.readers import list_snapshots
+from coupling.run.driver import RunDirError, run
+from coupling.scene.files import loads_scene
 
 FILES = ("timeseries.csv", "triggers.csv", "particles.pvd")
 
@@ -202,7 +202,7 @@ def test_a_second_run_is_refused_with_the_holders_pid(tmp_path, scene):
     holder = subprocess.Popen(
         [sys.executable, "-c", textwrap.dedent(f"""
             import sys, time
-            from coupling.rundir import RunDirLock
+            from coupling.io.rundir import RunDirLock
             with RunDirLock({str(out)!r}):
                 print("locked", flush=True)
                 time.sleep(60)
@@ -356,7 +356,7 @@ def test_a_second_ctrl_c_while_closing_loses_nothing(tmp_path, scene, reference,
 
 
 def test_ctrl_c_before_the_first_checkpoint_advises_a_fresh_run(tmp_path, scene, monkeypatch):
-    from coupling import run as run_module
+    from coupling.run import driver as run_module
 
     def interrupted(self, *a, **k):
         raise KeyboardInterrupt
@@ -545,7 +545,7 @@ def test_columns_xdmf_reads_from_any_working_directory(reference, tmp_path, monk
 
 
 def test_scenes_keys_is_the_key_reference(capsys):
-    from coupling.scene import key_reference
+    from coupling.scene.reference import key_reference
 
     assert main(["scenes", "--keys", "--markdown"]) == EXIT_OK
     out = capsys.readouterr().out

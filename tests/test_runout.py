@@ -1,4 +1,4 @@
-"""coupling.runout: maps of hand-built particle sets whose maps are known exactly, and the
+"""coupling.terrain.runout: maps of hand-built particle sets whose maps are known exactly, and the
 volume balance sum(h x cell area) = volume of the particles inside the extent."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from coupling.grids import Grid, read_asc
-from coupling.runout import CellGrid, Frame, deposit_thickness, runout_maps, write_maps
+from coupling.io.grids import Grid, read_asc
+from coupling.terrain.runout import CellGrid, Frame, deposit_thickness, runout_maps, write_maps
 
 # 3 rows x 4 columns of 2 x 2 cells, lower-left corner (0, 0): cell (iy, ix) = [2ix, 2ix+2) x
 # [2iy, 2iy+2)
@@ -140,7 +140,7 @@ def _bowl():
 def test_terrain_vtu_is_the_surface_through_the_cell_centres(tmp_path):
     import meshio
 
-    from coupling.terrain_output import read_terrain, write_terrain
+    from coupling.terrain.outputs import read_terrain, write_terrain
 
     f = _bowl()
     write_terrain(tmp_path, f, scale=10.0, xll=300.0, yll=400.0)
@@ -166,8 +166,8 @@ def test_terrain_vtu_is_the_surface_through_the_cell_centres(tmp_path):
 def _terrain_run_dir(tmp_path):
     """A run directory of a terrain run: terrain, summary and two snapshots of 3 grains, one
     moving from cell (0, 0) to (2, 3), one resting in (1, 1), one leaving the domain."""
-    from coupling import output
-    from coupling.terrain_output import write_terrain
+    from coupling.io import output
+    from coupling.terrain.outputs import write_terrain
 
     d = tmp_path / "run"
     d.mkdir()
@@ -196,8 +196,8 @@ def _terrain_run_dir(tmp_path):
 def test_runout_from_run_writes_maps_and_the_analysis_draws_them(tmp_path, monkeypatch):
     from figure_text import watch_saved_figures
 
-    from coupling import analysis
-    from coupling.terrain_output import runout_from_run
+    from coupling.analysis import sections as analysis
+    from coupling.terrain.outputs import runout_from_run
 
     d = _terrain_run_dir(tmp_path)
     m = runout_from_run(d)
@@ -224,7 +224,7 @@ def test_runout_from_run_writes_maps_and_the_analysis_draws_them(tmp_path, monke
 
 
 def test_hillshade_lights_the_slope_facing_the_sun():
-    from coupling.figures import hillshade
+    from coupling.analysis.figures import hillshade
 
     # a plane rising to the east (z = x) faces west: brighter lit from the west than the east
     z = np.tile(np.arange(5.0), (4, 1))
@@ -241,7 +241,7 @@ def test_hillshade_lights_the_slope_facing_the_sun():
 def test_mean_fall_line_of_a_planar_dem_is_its_steepest_descent(azimuth):
     from types import SimpleNamespace
 
-    from coupling.terrain_output import mean_fall_line
+    from coupling.terrain.outputs import mean_fall_line
 
     phi, az = math.radians(35.0), math.radians(azimuth)
     iy, ix = np.indices((7, 9))

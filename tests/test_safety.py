@@ -1,4 +1,4 @@
-"""The factor of safety per column and depth (coupling.safety): eqs. (7)-(9) for a particle at
+"""The factor of safety per column and depth (coupling.run.safety): eqs. (7)-(9) for a particle at
 rest under gravity and water, checked by hand and against the particle model's own trigger."""
 
 from __future__ import annotations
@@ -8,9 +8,9 @@ import math
 import numpy as np
 from scipy.optimize import brentq
 
-from coupling import safety
-from coupling.run import run
-from coupling.scene import loads_scene
+from coupling.run import safety
+from coupling.run.driver import run
+from coupling.scene.files import loads_scene
 from dem import DEMConfig
 
 ONE = """
@@ -84,7 +84,7 @@ def test_factor_of_safety_crosses_one_when_the_particle_triggers(tmp_path):
 def test_analyze_draws_the_factor_of_safety(tmp_path, monkeypatch):
     from figure_text import watch_saved_figures
 
-    from coupling import analysis
+    from coupling.analysis import sections as analysis
 
     run(loads_scene(ONE.replace("steps = 600", "steps = 300"), "one.toml"), tmp_path / "r")
     bad = watch_saved_figures(monkeypatch)

@@ -6,7 +6,8 @@ import math
 
 import pytest
 
-from coupling.scene import SceneError, load_scene, loads_scene, packaged_scenes
+from coupling.scene.files import load_scene, loads_scene, packaged_scenes
+from coupling.scene.keys import SceneError
 
 
 def hydro_scene(text: str) -> str:
@@ -247,7 +248,7 @@ def test_grid_sizes_beyond_the_memory_are_refused(section, line, key):
 
 
 def test_memory_estimate_counts_the_column_record_and_the_particles(monkeypatch):
-    import coupling.scene as S
+    import coupling.scene.machine as S
 
     text = hydro_scene("[hydro]\nnz = 99\ncolumns = [100, 100]\nt_end = 1.0\n"
                        "[output]\ncolumns_every = 1\n")
@@ -262,7 +263,7 @@ def test_memory_estimate_counts_the_column_record_and_the_particles(monkeypatch)
 
 
 def test_available_memory_reads_meminfo():
-    from coupling.scene import available_memory
+    from coupling.scene.machine import available_memory
 
     with open("/proc/meminfo") as f:
         kb = next(int(ln.split()[1]) for ln in f if ln.startswith("MemAvailable:"))
@@ -368,7 +369,7 @@ def test_scene_mode_is_required_and_matches_the_sections():
 
 
 def scene_text_of(name):
-    from coupling.scene import scene_text
+    from coupling.scene.files import scene_text
 
     return scene_text(name)
 
@@ -388,7 +389,7 @@ def test_hydro_column_length_follows_the_particle_block():
 
 
 def test_resolved_scene_resolves_to_itself():
-    from coupling.scene import resolve
+    from coupling.scene.resolver import resolve
 
     for s in (load_scene("simulation1"), load_scene("simulation2"), loads_scene(COUPLED),
               loads_scene(HYDRO_ONLY, "x.toml")):
@@ -463,12 +464,13 @@ def test_non_regular_and_unreadable_files_are_refused(tmp_path):
 def test_key_reference_is_docs_scenes_md():
     from pathlib import Path
 
-    from coupling.scene import SCHEMA, dem_keys, key_reference, particle_keys
+    from coupling.scene.keys import SCHEMA, dem_keys, particle_keys
+    from coupling.scene.reference import key_reference
 
     ref = key_reference()
     path = Path(__file__).resolve().parents[1] / "docs" / "scenes.md"
     assert path.exists() and path.read_text() == ref, (
-        "docs/scenes.md is out of date; regenerate it with: python -c \"from coupling.scene "
+        "docs/scenes.md is out of date; regenerate it with: python -c \"from coupling.scene.keys "
         "import key_reference; print(key_reference(), end='')\" > docs/scenes.md")
     keys = [f"{s}.{k}" for s in SCHEMA for k in SCHEMA[s]]
     keys += [f"dem.{k}" for k in dem_keys()]
@@ -489,7 +491,8 @@ def test_key_reference_is_docs_scenes_md():
 
 
 def test_overrides_are_validated_like_the_file_and_recorded():
-    from coupling.scene import load_scene, parse_override
+    from coupling.scene.files import load_scene
+    from coupling.scene.overrides import parse_override
 
     assert parse_override("hydro.method=skfem") == ("hydro.method", "skfem")
     assert parse_override("rain.a=0.5") == ("rain.a", 0.5)
@@ -511,7 +514,7 @@ def test_overrides_are_validated_like_the_file_and_recorded():
 
 
 def test_method_must_apply_to_the_scene_and_the_refusal_says_why():
-    from coupling.scene import load_scene
+    from coupling.scene.files import load_scene
 
     # noise rules out the analytic series: refused naming the methods that apply and why
     with pytest.raises(SceneError, match=r"hydro\.method='analytic' is invalid.*one of "
@@ -631,7 +634,7 @@ def test_class_refusals_map_to_the_dotted_key_whatever_their_wording(
     every class message is reworded to something no pattern could read."""
     import dem.errors
     import hydro.errors
-    from coupling.scene import dem_keys, parameter_keys, particle_keys
+    from coupling.scene.keys import dem_keys, parameter_keys, particle_keys
 
     with pytest.raises(ValueError) as err:
         provoke()
@@ -641,7 +644,7 @@ def test_class_refusals_map_to_the_dotted_key_whatever_their_wording(
     sec, k = key.split(".")
     known = {"dem": dem_keys(), "particles": {**particle_keys("simulation1"),
                                               **particle_keys("simulation2")}}
-    from coupling.scene import SCHEMA
+    from coupling.scene.keys import SCHEMA
 
     assert k in known.get(sec, SCHEMA[sec]), key
     if reworded:

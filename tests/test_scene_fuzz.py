@@ -20,17 +20,9 @@ from _limits import HANG_S
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from coupling.scene import (
-    SCHEMA,
-    SceneError,
-    dem_keys,
-    key_path,
-    load_scene,
-    loads_scene,
-    particle_keys,
-    resolve,
-    scene_text,
-)
+from coupling.scene.files import load_scene, loads_scene, scene_text
+from coupling.scene.keys import SCHEMA, SceneError, dem_keys, key_path, particle_keys
+from coupling.scene.resolver import resolve
 
 SIM1_TEXT, _ = scene_text("simulation1")
 SIM2_TEXT, _ = scene_text("simulation2")

@@ -1,4 +1,4 @@
-"""coupling.slope_outputs: columns.nc (CF-NetCDF through xarray) and the maps/ rasters."""
+"""coupling.slope.outputs: columns.nc (CF-NetCDF through xarray) and the maps/ rasters."""
 
 import sys
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from coupling import slope_outputs as so
-from coupling.grids import Grid, GridError, read_asc, read_geotiff
+from coupling.io.grids import Grid, GridError, read_asc, read_geotiff
+from coupling.slope import outputs as so
 
 # a 3 x 4 grid, cell (row 0 from the top, col 3) NODATA: 11 data cells
 GRID = Grid(np.where(np.arange(12).reshape(3, 4) == 11, np.nan, 1.0), xll=500000.0,

@@ -1,6 +1,6 @@
 """rainslide sweep: the sweep file (every spec form, refusals by name), the point list, and real
 sweeps on an embedded LocalCluster, on a `dask scheduler` + `dask worker` started here, and in
-one process: each point's result equals coupling.run.run of that point, bit for bit."""
+one process: each point's result equals coupling.run.driver.run of that point, bit for bit."""
 
 from __future__ import annotations
 
@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from coupling import cli
-from coupling.run import run
-from coupling.rundir import RunDirError
-from coupling.scene import load_scene
-from coupling.sweep import (
+from coupling.io.rundir import RunDirError
+from coupling.run.driver import run
+from coupling.scene.files import load_scene
+from coupling.sweep.spec import (
     RESULT_COLUMNS,
     SUMMARY_KEYS,
     SweepError,
@@ -29,7 +29,7 @@ from coupling.sweep import (
     read_results,
     run_sweep,
 )
-from coupling.sweep_worker import run_point
+from coupling.sweep.worker import run_point
 
 TINY = """
 [scene]
@@ -236,7 +236,7 @@ def test_every_point_is_resolved_before_anything_runs(tmp_path):
 # real sweeps
 # ------------------------------------------------------------------------------------------
 def _serial(sweep_file: Path, tmp: Path) -> list[dict]:
-    """Each point run on its own with coupling.run.run, in this process."""
+    """Each point run on its own with coupling.run.driver.run, in this process."""
     spec = load_sweep(sweep_file)
     out = []
     for i in range(len(spec.points)):

@@ -1,4 +1,4 @@
-"""``rainslide analyze`` on a sweep folder (coupling.sweep_analysis): power-law fits per curve.
+"""``rainslide analyze`` on a sweep folder (coupling.sweep.analysis): power-law fits per curve.
 
 A synthetic sweep folder, written with the sweep module's own results.csv writer, holds
 ``first_trigger_time = c x^-1.5`` (c = 3 and 5 for two slope angles) and
@@ -16,9 +16,11 @@ import numpy as np
 import pytest
 from figure_text import overlapping_texts
 
-from coupling import cli, figures, fits
-from coupling.sweep import RESULT_COLUMNS, load_sweep, point_row, results_csv
-from coupling.sweep_analysis import analyze_sweep, is_sweep_dir, loglog_band
+from coupling import cli
+from coupling.analysis import figures, fits
+from coupling.analysis.fits import loglog_band
+from coupling.sweep.analysis import analyze_sweep, is_sweep_dir
+from coupling.sweep.spec import RESULT_COLUMNS, load_sweep, point_row, results_csv
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "sweeps"
 XS = np.geomspace(0.5, 8.0, 8)
@@ -133,7 +135,7 @@ def test_band_covers_the_true_line_95_percent_of_the_time():
 
 def _trigger_times(d: Path) -> dict[int, float]:
     """point -> first_trigger_time of the completed points, read back from results.csv."""
-    from coupling.sweep import read_results
+    from coupling.sweep.spec import read_results
 
     return {int(r["point"]): float(r["first_trigger_time"])
             for r in read_results(d / "results.csv") if r["status"] == "completed"}
@@ -199,7 +201,7 @@ def test_many_curves_fitted_one_by_one_not_pooled(tmp_path):
     combinations) still gets one fit per curve: y = c_j x^p_j with its own exponent
     p_j = -0.3 - 0.1 j for each of 10 values of k_c, recovered to 1e-9 with R^2 = 1; a single
     power law through all 60 points (what the analysis did before) mixes them."""
-    from coupling.sweep_analysis import MAX_GROUPS
+    from coupling.sweep.analysis import MAX_GROUPS
 
     kcs = [10.0 + j for j in range(MAX_GROUPS + 2)]
     xs = np.geomspace(0.5, 1.0, 6)

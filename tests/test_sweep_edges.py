@@ -17,8 +17,16 @@ from pathlib import Path
 import pytest
 from _limits import HANG_S
 
-from coupling import cli, sweep
-from coupling.sweep import MAX_POINTS, Sweep, SweepError, collect_paths, load_sweep, loads_sweep
+from coupling import cli
+from coupling.sweep import spec as sweep
+from coupling.sweep.spec import (
+    MAX_POINTS,
+    Sweep,
+    SweepError,
+    collect_paths,
+    load_sweep,
+    loads_sweep,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -111,13 +119,13 @@ def test_cli_shows_the_resolving_progress(tmp_path, capsys, monkeypatch):
 def test_workers_are_capped_at_the_usable_cores(tmp_path, monkeypatch, caplog):
     spec = load_sweep(write(tmp_path, '"rain.a" = [2.0]'))
     monkeypatch.setattr(sweep, "_usable_cores", lambda: 3)
-    with caplog.at_level(logging.WARNING, logger="coupling.sweep"):
+    with caplog.at_level(logging.WARNING, logger="coupling.sweep.spec"):
         assert Sweep(spec, tmp_path / "o", workers=1000).workers == 3
     msgs = [r.getMessage() for r in caplog.records]
     assert msgs == ["workers=1000 is capped at 3, the usable cores of this machine (one worker "
                     "process each; a --scheduler's cluster sets its own size)"]
     caplog.clear()
-    with caplog.at_level(logging.WARNING, logger="coupling.sweep"):
+    with caplog.at_level(logging.WARNING, logger="coupling.sweep.spec"):
         assert Sweep(spec, tmp_path / "o", workers=3).workers == 3
         assert Sweep(spec, tmp_path / "o", workers=0).workers == 0
         assert Sweep(spec, tmp_path / "o", scheduler="tcp://127.0.0.1:1").workers is None

@@ -11,7 +11,7 @@ import pytest
 from figure_text import watch_saved_figures
 
 import dem.initial
-from coupling.grids import Grid, write_asc
+from coupling.io.grids import Grid, write_asc
 
 pytestmark = pytest.mark.skipif(not hasattr(dem.initial, "on_terrain"),
                                 reason="dem.initial.on_terrain not there yet")
@@ -44,8 +44,9 @@ scale = 1.0
 
 
 def _labels(monkeypatch) -> dict[str, list[tuple[str, str]]]:
-    """(x label, y label) of every axes of each figure coupling.figures saves, by file name."""
-    from coupling import figures
+    """(x label, y label) of every axes of each figure coupling.analysis.figures saves, by file
+    name."""
+    from coupling.analysis import figures
 
     seen: dict[str, list[tuple[str, str]]] = {}
     save = figures._save
@@ -60,9 +61,9 @@ def _labels(monkeypatch) -> dict[str, list[tuple[str, str]]]:
 
 
 def test_terrain_run_figures_label_map_coordinates(tmp_path, monkeypatch):
-    from coupling import analysis
-    from coupling.run import run
-    from coupling.scene import load_scene
+    from coupling.analysis import sections as analysis
+    from coupling.run.driver import run
+    from coupling.scene.files import load_scene
 
     # a plane falling towards +y (north) at 40 degrees: down slope is not x
     c, phi = 0.5, math.radians(40.0)
@@ -94,7 +95,7 @@ def test_terrain_run_figures_label_map_coordinates(tmp_path, monkeypatch):
 
 
 def test_plane_run_figures_keep_the_plane_frame_labels(tmp_path, monkeypatch):
-    from coupling import figures
+    from coupling.analysis import figures
 
     seen = _labels(monkeypatch)
     p = np.random.default_rng(0).uniform(0, 3, (20, 3))

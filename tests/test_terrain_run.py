@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 import dem.config  # noqa: E402
-from coupling.grids import Grid, write_asc
-from coupling.scene import SceneError, load_scene
+from coupling.io.grids import Grid, write_asc
+from coupling.scene.files import load_scene
+from coupling.scene.keys import SceneError
 
 if "terrain" not in {f.name for f in dataclasses.fields(dem.config.DEMConfig)}:
     pytest.skip("dem.DEMConfig has no terrain field yet (issue 14, particle side)",
@@ -162,7 +163,7 @@ def test_release_on_nodata_and_bad_thickness_named_by_cell(tmp_path):
 
 
 def test_lattice_beyond_memory_is_refused_by_terrain_release(tmp_path, monkeypatch):
-    import coupling.scene as S
+    import coupling.scene.machine as S
 
     monkeypatch.setattr(S, "available_memory", lambda: 10**6)
     # 2 cells x (2 x 2 m^2 / 2^2 per model unit^2) x 1950 model units deep (within the 2000
@@ -230,8 +231,8 @@ write = ["timeseries", "triggers", "snapshots", "columns"]
 
 
 def _plane_run(tmp_path):
-    from coupling.run import run
-    from coupling.scene import loads_scene
+    from coupling.run.driver import run
+    from coupling.scene.files import loads_scene
 
     nx, ny, nz = BLOCK
     text = RUN.format(L=float(nz), particles=f"nx = {nx}\nny = {ny}\nnz = {nz}",
@@ -244,7 +245,7 @@ def _terrain_run(tmp_path, turns: int = 0):
     degrees): horizontal cells of 0.5 (1 x 0.5 on the slope), a NODATA wall column up-slope
     and wall rows at the sides standing in for Simulation 1's container, the release area the
     block's footprint, 2 nx cells of run-out below it."""
-    from coupling.run import run
+    from coupling.run.driver import run
 
     nx, ny, nz = BLOCK
     c, phi = 0.5, math.radians(60.0)
@@ -267,7 +268,7 @@ def _terrain_run(tmp_path, turns: int = 0):
 
 @needs_on_terrain
 def test_planar_dem_reproduces_the_plane_frame_and_turns_with_azimuth(tmp_path):
-    from coupling.terrain_output import runout_from_run
+    from coupling.terrain.outputs import runout_from_run
 
     plane = _plane_run(tmp_path)
     flat, run0 = _terrain_run(tmp_path, 0)
@@ -300,7 +301,7 @@ def test_planar_dem_reproduces_the_plane_frame_and_turns_with_azimuth(tmp_path):
     iy, ix = np.indices(h0.shape)
     for w in (iy, ix):
         assert (w * h1).sum() / h1.sum() == pytest.approx((w * h0).sum() / h0.sum(), abs=0.5)
-    # the factor of safety per column (coupling.safety at each release cell's local slope):
+    # the factor of safety per column (coupling.run.safety at each release cell's local slope):
     # the same when turned; near the plane frame's first FS < 1 (0.26 there, 0.24 here, frames
     # every 0.02): its columns average the grains of 1 x 1 bins, the DEM's release cells
     # 1 x 0.5 on the slope (every other one empty across), so the column means differ
@@ -315,7 +316,7 @@ def test_planar_dem_reproduces_the_plane_frame_and_turns_with_azimuth(tmp_path):
     assert both.sum() >= 0.9 * max(np.isfinite(a0).sum(), np.isfinite(a1).sum())
     # analyze's eq. 19 section reads the DEM runs along their fall line at their slope angle:
     # the plane frame's velocity and model, not the global v_x (half of it at 60 degrees)
-    from coupling.analysis import analyze
+    from coupling.analysis.sections import analyze
 
     mv = []
     for d in (tmp_path / "plane", run0, run1):
@@ -335,7 +336,7 @@ def test_a_terrain_run_resumes_bit_identically(tmp_path):
     import os
     import signal
 
-    from coupling.run import run
+    from coupling.run.driver import run
 
     nx, ny, nz = 4, 2, 2
     c, phi = 0.5, math.radians(60.0)
@@ -363,8 +364,8 @@ def test_a_terrain_run_resumes_bit_identically(tmp_path):
     a = run(scene, tmp_path / "a")
     # a refused --resume (another rain, another scene) touches nothing: terrain.vtu keeps its
     # runout fields, no scratch file or log line appears (it used to rewrite terrain.vtu first)
-    from coupling.run import RunDirError
-    from coupling.scene import loads_scene
+    from coupling.run.driver import RunDirError
+    from coupling.scene.files import loads_scene
 
     def tree(d):
         return {p.relative_to(d).as_posix(): p.read_bytes() for p in sorted(d.rglob("*"))

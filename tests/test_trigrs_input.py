@@ -1,4 +1,4 @@
-"""coupling.trigrs_input / trigrs_output: TRIGRS 2.1 projects read back what make_projects.py
+"""coupling.trigrs.inputs / trigrs_output: TRIGRS 2.1 projects read back what make_projects.py
 wrote, every malformed tr_in line, grid or routing list is refused in one line naming the file
 and the line, and the time steps, depth nodes and outputs line up with what TRIGRS 2.1.00c
 itself wrote for our synthetic projects (tests/data/trigrs/*/ref, see PROVENANCE.md)."""
@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.grids import GridError
-from coupling.trigrs_input import (
+from coupling.io.grids import GridError
+from coupling.trigrs.inputs import (
     TrigrsInputError,
     depth_nodes,
     load_inputs,
@@ -24,7 +24,7 @@ from coupling.trigrs_input import (
     read_tr_in,
     time_steps,
 )
-from coupling.trigrs_output import read_list_file, read_log_output_times, read_output_grids
+from coupling.trigrs.outputs import read_list_file, read_log_output_times, read_output_grids
 
 DATA = Path(__file__).parent / "data" / "trigrs"
 _spec = importlib.util.spec_from_file_location("trigrs_make_projects", DATA / "make_projects.py")
@@ -153,7 +153,7 @@ def test_routing_lists_are_the_written_topoindex_lists():
 def test_routing_file_missing_is_skipped_as_trigrs_does_with_a_warning(tmp_path, caplog):
     d = shutil.copytree(DATA / "routing", tmp_path / "routing", ignore=_no_ref)
     (d / "TIwfactorList_synth.txt").unlink()
-    with caplog.at_level(logging.WARNING, logger="coupling.trigrs_input"):
+    with caplog.at_level(logging.WARNING, logger="coupling.trigrs.inputs"):
         inp = load_inputs(read_tr_in(d / "tr_in_r_sf.txt"))
     assert inp.routing is None and "TIwfactorList_synth.txt" in inp.routing_note
     assert sum("TRIGRS skips runoff routing" in r.message for r in caplog.records) == 1
@@ -406,7 +406,7 @@ def test_file_names_in_other_case_get_a_hint(tmp_path):
 def test_corrections_trigrs_makes_are_logged_once(tmp_path, caplog):
     f = _copy(tmp_path) / "tr_in_uf.txt"
     n = _edit(f, "tx, nmax", "0, 1, 100, 1")
-    with caplog.at_level(logging.WARNING, logger="coupling.trigrs_input"):
+    with caplog.at_level(logging.WARNING, logger="coupling.trigrs.inputs"):
         pr = read_tr_in(f)
     assert (pr.tx, pr.nmax) == (1, 2)
     assert pr.warnings == (f"{f}: line {n}: tx=0 < 1; TRIGRS uses tx=1",

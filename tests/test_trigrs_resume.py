@@ -11,7 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling import cli, output, rundir, trigrs_run
+from coupling import cli
+from coupling.io import output, rundir
+from coupling.trigrs import run as trigrs_run
 
 DATA = Path(__file__).parent / "data" / "trigrs"
 

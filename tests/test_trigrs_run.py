@@ -11,10 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling import cli, trigrs_run
-from coupling.grids import read_asc
-from coupling.trigrs_input import load_inputs, read_tr_in
-from coupling.trigrs_output import read_list_file
+from coupling import cli
+from coupling.io.grids import read_asc
+from coupling.trigrs import run as trigrs_run
+from coupling.trigrs.inputs import load_inputs, read_tr_in
+from coupling.trigrs.outputs import read_list_file
 
 DATA = Path(__file__).parent / "data" / "trigrs"
 TOL_PSI, TOL_FS = 2e-3, 2e-3

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling import cli, trigrs_scene
+from coupling import cli
+from coupling.trigrs import scene as trigrs_scene
 
 DATA = Path(__file__).parent / "data" / "trigrs"
 # one of each kind: saturated finite / infinite, unsaturated finite / infinite, grids of

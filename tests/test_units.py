@@ -1,4 +1,4 @@
-"""Physical units in scenes (coupling.units): conversion at load, refusals, bare numbers."""
+"""Physical units in scenes (coupling.scene.units): conversion at load, refusals, bare numbers."""
 
 from __future__ import annotations
 
@@ -9,9 +9,14 @@ import logging
 import pytest
 from _limits import HANG_S
 
-import coupling.scene as cs
+import coupling.scene.files as files
+import coupling.scene.hydrology as hydrology
+import coupling.scene.reference as reference
+import coupling.scene.resolver as resolver
 from coupling.cli import EXIT_USAGE, main
-from coupling.scene import SceneError, load_scene, loads_scene, resolve
+from coupling.scene.files import load_scene, loads_scene
+from coupling.scene.keys import SceneError
+from coupling.scene.resolver import resolve
 
 FLUX = """
 [scene]
@@ -117,8 +122,8 @@ def test_units_that_do_not_convert_are_refused_in_one_line(key, value, words):
     text = FLUX if sec in ("scene", "rain", "hydro") else RICHARDS
     if sec == "dem":
         text = "[scene]\nmode = 'coupled'\n[dem]\n"
-    raw = cs.tomllib.loads(text)
-    raw.setdefault(sec, {})[name] = cs.tomllib.loads(f"v = {value}")["v"]
+    raw = files.tomllib.loads(text)
+    raw.setdefault(sec, {})[name] = files.tomllib.loads(f"v = {value}")["v"]
     with pytest.raises(SceneError) as err:
         resolve(raw)
     msg = str(err.value)
@@ -160,13 +165,13 @@ def test_bare_numbers_resolve_exactly_as_without_the_unit_pass(monkeypatch):
     """A bare-number scene never enters the conversion: the resolved scene is the one the
     loader gave before units existed (no new keys, the same JSON bytes)."""
     scenes = [load_scene(n) for n in ("simulation1", "simulation2")]
-    scenes += [load_scene(p) for p in cs.example_scenes().values()]
+    scenes += [load_scene(p) for p in files.example_scenes().values()]
     for s in scenes:
         raw = s.extra["raw"]
-        assert cs._convert_units(raw)[0] is raw  # the very dict: nothing converted or copied
+        assert resolver._convert_units(raw)[0] is raw  # the very dict: nothing converted or copied
         sc = s.resolved["scene"]
         assert not {"length_scale", "time_scale", "given_units"} & set(sc)
-    monkeypatch.setattr(cs, "_convert_units", lambda raw: (raw, {}))
+    monkeypatch.setattr(resolver, "_convert_units", lambda raw: (raw, {}))
     for s in scenes:
         before = resolve(copy.deepcopy(s.extra["raw"]), source=s.source)
         for k in ("length_scale", "time_scale", "given_units"):
@@ -176,8 +181,8 @@ def test_bare_numbers_resolve_exactly_as_without_the_unit_pass(monkeypatch):
 
 def test_rain_far_above_k_s_without_ponding_is_warned_once(caplog):
     text = RICHARDS.replace('"20 mm/h"', '"200 mm/h"')
-    cs._WARNED.clear()
-    with caplog.at_level(logging.WARNING, logger="coupling.scene"):
+    hydrology._WARNED.clear()
+    with caplog.at_level(logging.WARNING, logger="coupling.scene.keys"):
         loads_scene(text)
         loads_scene(text)
     msgs = [r.getMessage() for r in caplog.records if "soil.K_s" in r.getMessage()]
@@ -185,7 +190,7 @@ def test_rain_far_above_k_s_without_ponding_is_warned_once(caplog):
     assert msgs[0].startswith("rain.periods: the largest rain intensity")
     assert "given as" in msgs[0] and "soil.ponding_depth = 0" in msgs[0]
     caplog.clear()
-    with caplog.at_level(logging.WARNING, logger="coupling.scene"):
+    with caplog.at_level(logging.WARNING, logger="coupling.scene.keys"):
         loads_scene(RICHARDS)  # 20 mm/h on 2.8e-6 m/s: ~2 x K_s, no warning
         # ponding (the [soil] table precedes [hydro]): no warning
         loads_scene(text.replace("[hydro]", "ponding_depth = 1.0\n[hydro]"))
@@ -193,7 +198,7 @@ def test_rain_far_above_k_s_without_ponding_is_warned_once(caplog):
 
 
 def test_every_number_key_states_its_unit():
-    for _sec, _head, rows in cs.key_tables():
+    for _sec, _head, rows in reference.key_tables():
         for key, kind, _default, _allowed, doc in rows:
             if kind in ("integer", "float"):
                 assert doc.startswith("unit: "), key
@@ -289,7 +294,7 @@ def test_unit_strings_are_bounded_before_pint_reads_them():
 
 
 def test_terrain_scale_is_the_length_scale():
-    hill = cs.example_scenes()["hillslope"]
+    hill = files.example_scenes()["hillslope"]
     s = load_scene(hill, {"scene.length_scale": "1 m"})
     assert s.resolved["terrain"]["scale"] == 1.0 and s.resolved["scene"]["length_scale"] == 1.0
     raw = copy.deepcopy(s.extra["raw"])

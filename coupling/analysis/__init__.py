@@ -1,0 +1,1 @@
+"""A run's analysis: report sections, fits, figures."""

@@ -1,0 +1,1 @@
+"""Files: the run directory (lock, manifest, space), outputs and checkpoints, grids, readers."""

@@ -1,0 +1,1 @@
+"""Scenes: the key table, units, cross-key and machine checks, resolution, files."""

@@ -1,0 +1,1 @@
+"""The infinite-slope factor of safety and its per-cell outputs (columns.nc, maps/)."""

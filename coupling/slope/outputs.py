@@ -1,0 +1,189 @@
+"""TRIGRS-grade outputs of a run on a grid (issue 20): ``columns.nc`` and the ``maps/`` rasters.
+
+::
+
+    DIR/columns.nc                 CF-1.8 NetCDF-4 (xarray, h5netcdf engine)
+        pressure_head    (time, cell, depth)  [m]
+        theta            (time, cell, depth)  [1]   volumetric water content
+        factor_of_safety (time, cell, depth)  [1]   infinite slope (coupling.slope.infinite_slope)
+        time  (time)   [s] since the start of the run
+        depth (depth)  [m] vertical, positive down, below the surface (when every cell has
+                       the same nodes; else the 2-D node_depth (cell, depth) only)
+        node_depth (cell, depth) [m] the depth of every node of every cell (always)
+        row, col (cell) 0-based, row 0 = the grid's top (northern) row as in ESRI ASCII
+        global attributes: Conventions = "CF-1.8", title, source, history, and the grid's
+                       ncols, nrows, xllcorner, yllcorner, cellsize where one is given
+    DIR/maps/fs_min_<k>.asc        least FS over depth at output time k = 1, 2, ...
+    DIR/maps/z_fs_min_<k>.asc      its depth [m]
+    DIR/maps/psi_fs_min_<k>.asc    the pressure head there [m]
+    DIR/maps/time_of_failure.asc   first output time with least FS < 1 [s]; NODATA where
+                                   it never is (and outside the grid's data)
+    DIR/maps/*.tif                 the same as GeoTIFF when rasterio is installed, with the
+                                   input's CRS when one is given
+
+The maps lie on the input grid (its corner, cell size, NODATA value) and are written with
+:func:`coupling.io.grids.write_asc`; every file is written atomically
+(:func:`coupling.io.output.atomic_path`).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from coupling.io.grids import Grid, write_asc, write_geotiff
+from coupling.io.output import atomic_path
+from coupling.slope.infinite_slope import time_of_failure
+
+log = logging.getLogger(__name__)
+
+__all__ = ["COLUMNS_NC", "MAPS_DIR", "columns_dataset", "write_columns_nc", "cells_to_grid",
+           "write_maps"]
+
+COLUMNS_NC = "columns.nc"
+MAPS_DIR = "maps"
+
+_VARS = {
+    "pressure_head": {"units": "m", "long_name": "pressure head"},
+    "theta": {"units": "1", "long_name": "volumetric water content",
+              "standard_name": "volume_fraction_of_condensed_water_in_soil"},
+    "factor_of_safety": {"units": "1", "long_name": "infinite-slope factor of safety"},
+}
+_DEPTH = {"units": "m", "long_name": "depth below the surface (vertical)",
+          "standard_name": "depth", "positive": "down", "axis": "Z"}
+
+
+def _profiles(name: str, values, shape: tuple[int, int, int] | None) -> np.ndarray:
+    v = np.asarray(values, dtype=np.float64)
+    if v.ndim != 3 or (shape is not None and v.shape != shape):
+        raise ValueError(f"{name}.shape={v.shape!r} is invalid: {name} must be (time, cell, "
+                         f"depth)" + (f" = {shape!r} like pressure_head" if shape else ""))
+    return v
+
+
+def columns_dataset(*, time, depth, pressure_head, row, col, theta=None,
+                    factor_of_safety=None, grid: Grid | None = None,
+                    attrs: dict | None = None):
+    """The :mod:`xarray` Dataset of ``columns.nc`` (see the module docstring).
+
+    ``pressure_head``, ``theta``, ``factor_of_safety``: (nt, ncell, nz) (``theta`` and
+    ``factor_of_safety`` may be None: left out); ``time`` (nt,) [s]; ``depth`` (nz,) or
+    (ncell, nz) [m]; ``row``, ``col`` (ncell,) 0-based, row 0 the top row; ``grid`` the
+    input grid (its geometry goes into the global attributes and bounds row and col);
+    ``attrs`` more global attributes."""
+    import xarray as xr
+
+    p = _profiles("pressure_head", pressure_head, None)
+    nt, ncell, nz = p.shape
+    t = np.asarray(time, dtype=np.float64)
+    if t.shape != (nt,):
+        raise ValueError(f"time.shape={t.shape!r} is invalid: one time per profile ({nt},)")
+    z = np.asarray(depth, dtype=np.float64)
+    if z.shape not in ((nz,), (ncell, nz)):
+        raise ValueError(f"depth.shape={z.shape!r} is invalid: depth must be ({nz},) or "
+                         f"({ncell}, {nz})")
+    r, c = (np.asarray(a) for a in (row, col))
+    for name, a in (("row", r), ("col", c)):
+        if a.shape != (ncell,) or not np.issubdtype(a.dtype, np.integer) or (a < 0).any():
+            raise ValueError(f"{name} is invalid: {name} must be {ncell} integers >= 0")
+    if grid is not None and ((r >= grid.nrows).any() or (c >= grid.ncols).any()):
+        raise ValueError(f"row/col is invalid: a cell lies outside the {grid.nrows} x "
+                         f"{grid.ncols} grid")
+    dims = ("time", "cell", "depth")
+    data = {"pressure_head": (dims, p, _VARS["pressure_head"])}
+    for name, v in (("theta", theta), ("factor_of_safety", factor_of_safety)):
+        if v is not None:
+            data[name] = (dims, _profiles(name, v, p.shape), _VARS[name])
+    node_depth = np.broadcast_to(z, (ncell, nz))
+    coords = {
+        "time": ("time", t, {"units": "s", "long_name": "time since the start of the run",
+                             "axis": "T"}),
+        "row": ("cell", r.astype(np.int32),
+                {"units": "1", "long_name": "grid row, 0 = the top (northern) row"}),
+        "col": ("cell", c.astype(np.int32),
+                {"units": "1", "long_name": "grid column, 0 = the western column"}),
+        "node_depth": (("cell", "depth"), np.array(node_depth), _DEPTH),
+    }
+    if z.ndim == 1 or bool((z == z[:1]).all()):
+        coords["depth"] = ("depth", np.array(node_depth[0]), _DEPTH)
+    gattrs = {"Conventions": "CF-1.8", "title": "rainslide soil columns",
+              "source": "rainslide (coupling.slope.outputs)"}
+    if grid is not None:
+        gattrs.update(ncols=grid.ncols, nrows=grid.nrows, xllcorner=grid.xll,
+                      yllcorner=grid.yll, cellsize=grid.cellsize)
+    gattrs.update(attrs or {})
+    return xr.Dataset(data, coords=coords, attrs=gattrs)
+
+
+def write_columns_nc(path: str | Path, **kwargs) -> Path:
+    """Write :func:`columns_dataset` (same keywords) to ``path`` through xarray's h5netcdf
+    engine, atomically, NaN as the fill value, compressed (zlib level 4 after HDF5's byte
+    shuffle: on a 500 x 500 TRIGRS grid 2.9 s and 66 MB per variable instead of 4.6 s and
+    79 MB without the shuffle)."""
+    ds = columns_dataset(**kwargs)
+    enc = {name: {"zlib": True, "complevel": 4, "shuffle": True, "_FillValue": np.nan}
+           for name in ds.data_vars}
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp, engine="h5netcdf", encoding=enc)
+    log.info("wrote %s: %d times x %d cells x %d nodes", path, ds.sizes["time"],
+             ds.sizes["cell"], ds.sizes["depth"])
+    return path
+
+
+def cells_to_grid(values, rows, cols, grid: Grid, source: str = "") -> Grid:
+    """Per-cell ``values`` (ncell,) at ``rows`` (0 = the top row) and ``cols`` as a
+    :class:`Grid` on ``grid``'s geometry (NaN elsewhere)."""
+    v = np.asarray(values, dtype=np.float64)
+    r, c = np.asarray(rows), np.asarray(cols)
+    if v.shape != r.shape or v.shape != c.shape or v.ndim != 1:
+        raise ValueError(f"values.shape={v.shape!r} is invalid: one value per cell "
+                         f"({r.shape[0] if r.ndim else 0},) is expected")
+    out = np.full(grid.shape, np.nan)
+    out[grid.nrows - 1 - r, c] = v
+    return Grid(out, grid.xll, grid.yll, grid.cellsize, grid.nodata, source=source)
+
+
+def write_maps(out_dir: str | Path, grid: Grid, rows, cols, times: Sequence[float], fs_min,
+               z_fs_min, psi_fs_min, *, crs=None, geotiff: bool | None = None) -> list[Path]:
+    """Write ``DIR/maps/`` (see the module docstring): ``fs_min``, ``z_fs_min``,
+    ``psi_fs_min`` are (nt, ncell) at ``times`` (nt,) [s]; ``rows``/``cols`` place the
+    cells on ``grid`` (the input grid). ``geotiff``: None writes .tif files too when rasterio
+    is importable, True requires it, False never; ``crs`` (anything rasterio takes: "EPSG:32610",
+    WKT) tags them. Returns the files written."""
+    fields = {"fs_min": fs_min, "z_fs_min": z_fs_min, "psi_fs_min": psi_fs_min}
+    t = np.asarray(times, dtype=np.float64)
+    arrays = {}
+    for name, v in fields.items():
+        a = np.asarray(v, dtype=np.float64)
+        if a.ndim != 2 or a.shape[0] != t.shape[0]:
+            raise ValueError(f"{name}.shape={a.shape!r} is invalid: {name} must be (nt, ncell) "
+                             f"with nt = len(times) = {t.shape[0]}")
+        arrays[name] = a
+    if geotiff is None:
+        try:
+            import rasterio  # noqa: F401
+        except ImportError:
+            geotiff = False
+        else:
+            geotiff = True
+    maps = Path(out_dir) / MAPS_DIR
+    maps.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+
+    def put(stem: str, values: np.ndarray) -> None:
+        g = cells_to_grid(values, rows, cols, grid, source=stem)
+        written.append(write_asc(maps / f"{stem}.asc", g))
+        if geotiff:
+            written.append(write_geotiff(maps / f"{stem}.tif", g, crs=crs))
+
+    for k in range(t.shape[0]):
+        for name, a in arrays.items():
+            put(f"{name}_{k + 1}", a[k])
+    put("time_of_failure", time_of_failure(arrays["fs_min"], t))
+    log.info("wrote %d maps in %s", len(written), maps)
+    return written
+

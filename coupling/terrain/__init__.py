@@ -1,0 +1,1 @@
+"""The digital terrain: grids in, terrain.vtu and runout maps out."""
