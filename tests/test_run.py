@@ -363,12 +363,12 @@ def test_non_finite_state_is_a_divergence_naming_the_step(tmp_path):
     r.sim = SimpleNamespace(velocities=vel, positions=np.zeros((2, 3)),
                             mobile=np.array([0, 1]))
     with pytest.raises(Diverged, match="diverged at step 42 .*non-finite"):
-        r._observe(42)
+        r.observe(42)
     r.sim.velocities = np.zeros((2, 3))
     r.sim.positions = np.array([[0.0, 0.0, np.inf], [0.0, 0.0, 0.0]])
-    r._observe(43)  # positions are only checked when they are copied (snapshot/checkpoint)
+    r.observe(43)  # positions are only checked when they are copied (snapshot/checkpoint)
     with pytest.raises(Diverged, match="diverged at step 44 .*non-finite"):
-        r._observe(44, positions=True)
+        r.observe(44, positions=True)
 
 
 def test_resume_mid_exchange_interval_is_bit_identical(tmp_path):

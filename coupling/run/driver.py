@@ -34,7 +34,7 @@ import logging
 import math
 import signal
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +46,7 @@ from coupling.run import events as ev
 from coupling.run import safety
 from coupling.run.errors import Diverged, HydrologyFailed
 from coupling.run.exchange import ParticleMap, column_theta, hydrology, k_field
+from coupling.run.result import RunResult
 from coupling.scene.keys import PARTICLE_BYTES
 from coupling.scene.machine import available_memory
 from coupling.scene.resolver import Scene
@@ -157,8 +158,10 @@ class Run:
 
     def __init__(self, scene: Scene, out_dir: Path, *, resume: bool = False,
                  overwrite: bool = False,
-                 progress: Callable[[int, int, dict], None] | None = None):
+                 progress: Callable[[int, int, dict], None] | None = None,
+                 events: Sequence[ev.Event] = ()):
         self.scene = scene
+        self.user_events = list(events)  # called after the mode's own, at their multiples
         self.out = Path(out_dir)
         self.overwrite = overwrite
         self.resume = resume
@@ -177,6 +180,7 @@ class Run:
         self.ts: output.TimeSeries | None = None
         self.rec: output.ColumnsRecorder | None = None
         self.obs: dict | None = None  # the last observation of the particles
+        self.radii = self.masses = np.zeros(0)  # the particles' (set when they are built)
         self.hydro_wall = 0.0  # seconds spent advancing the hydrology (this process)
         self.exchanges = 0
         self.first_trigger_time: float | None = None
@@ -186,7 +190,7 @@ class Run:
         self.unbounded = not getattr(scene.problem, "bounded", True)
 
     # --------------------------------------------------------------------------------------
-    def execute(self) -> dict:
+    def execute(self) -> RunResult:
         """Run to the end (or interruption / divergence / a failed write); returns the summary
         dict. Raises :class:`RunDirError` when the run directory cannot be used as asked."""
         rundir.check_out_dir(self.out, create=not self.resume)
@@ -242,7 +246,7 @@ class Run:
                               rundir.describe_os_error(err, self.out))
                 log.info("%s at step %d (t=%g): %s", self.status, self.step,
                          self.step * self.dt, self.message)
-                return summary
+                return RunResult(summary)
             finally:
                 if self._unshield is not None:
                     self._unshield()
@@ -467,6 +471,37 @@ class Run:
             raise RuntimeError(f"hydrology at t={hyd.time!r} is ahead of step {step}")
         self._advance_hydrology(t)
 
+    # --------------------------------------------------------------------------------------
+    # the run as its events see it (coupling.run.context.RunContext)
+    # --------------------------------------------------------------------------------------
+    def advance_hydrology(self, step: int) -> None:
+        """Advance the columns to ``step`` (never backwards)."""
+        self._hyd_at(self.hyd, step)
+
+    def watch_water(self, step: int) -> None:
+        """Warn once when theta passes 1 in a scene that does not bound it."""
+        if self.unbounded:
+            self._check_water_bound(step)
+
+    def record_columns(self, step: int, always: bool = False) -> None:
+        """Record a frame of the columns where one is due (what the particles read, eq. 8)."""
+        if self.rec is not None and (always or self.rec.due(step)):
+            self.rec.record(step, column_theta(self.hyd))
+
+    def watch_failure(self, step: int) -> None:
+        """The per-column factor of safety at the columns that have not failed yet."""
+        if self.fs_watch is not None:
+            self._watch_failure(step)
+
+    def exchange(self, step: int) -> None:
+        """Eq. (8) at this node (:meth:`_exchange`)."""
+        self._exchange(self.hyd, self.pmap, step)
+
+    def checkpoint(self, step: int) -> None:
+        """A checkpoint at ``step`` (the time series and triggers flushed first)."""
+        self.step = step
+        self._checkpoint(self.hyd, self.ts)
+
     def _advance_hydrology(self, t: float) -> None:
         t0 = time.perf_counter()
         try:
@@ -531,7 +566,7 @@ class Run:
         rate = (theta_next - self.theta_p) / ((nxt - step) * self.dt)
         self.sim.set_water_content(self.theta_p, rate, until=nxt - step)
 
-    def _theta_now(self) -> np.ndarray:
+    def theta_now(self) -> np.ndarray:
         """Per-particle theta the DEM uses at its current step (interpolated), cached per
         step."""
         cached = getattr(self, "_theta_cache", None)
@@ -539,7 +574,7 @@ class Run:
             self._theta_cache = (self.sim.steps, np.asarray(self.sim.theta, dtype=float))
         return self._theta_cache[1]
 
-    def _mu_d(self, mobile: np.ndarray) -> float:
+    def mu_d(self, mobile: np.ndarray) -> float:
         """Mean eq. (13) friction coefficient over the mobile particles (NaN if none).
 
         mu_D(theta) with the mean mu_d0, mu_dlow0 (the Section 3 Gaussian variations have
@@ -549,9 +584,9 @@ class Run:
             return math.nan
         from dem import forces
 
-        return float(np.mean(forces.mu_dynamic(self._theta_now()[mobile], self.sim.config)))
+        return float(np.mean(forces.mu_dynamic(self.theta_now()[mobile], self.sim.config)))
 
-    def _observe(self, step: int, positions: bool = False) -> dict:
+    def observe(self, step: int, positions: bool = False) -> dict:
         """Copy the particle state once and check it (raises Diverged).
 
         Velocities and mobility are copied at every observation; positions only when a
@@ -577,15 +612,18 @@ class Run:
         if mean_ke > bound:
             raise Diverged(f"diverged at step {step} (t={t:g}): mean kinetic energy "
                            f"{mean_ke:.6g} exceeds dem.max_kinetic_energy={bound:g}")
-        return {"pos": pos, "vel": vel, "mobile": mobile, "mean_ke": mean_ke,
-                "mean_v": v_in.mean(axis=0) if len(v_in) else np.zeros(3),
-                "n_mobile": int(mobile.sum()),
-                "n_left": None if left is None else int(left.sum())}
+        self.obs = {"pos": pos, "vel": vel, "mobile": mobile, "mean_ke": mean_ke,
+                    "mean_v": v_in.mean(axis=0) if len(v_in) else np.zeros(3),
+                    "n_mobile": int(mobile.sum()),
+                    "n_left": None if left is None else int(left.sum())}
+        return self.obs
 
-    def _snapshot(self, step: int, obs: dict) -> None:
+    def snapshot(self, step: int) -> None:
+        """A VTU snapshot of the particles (the last observation's) and the ``.pvd`` index."""
+        obs = self.obs
         name = output.snapshot_name(step)
         (self.out / "snapshots").mkdir(exist_ok=True)
-        data = output.snapshot_point_data(obs["vel"], obs["mobile"], self._theta_now(),
+        data = output.snapshot_point_data(obs["vel"], obs["mobile"], self.theta_now(),
                                           self.radii,
                                           self.masses, np.asarray(self.sim.trigger_times))
         left = self._left_domain()
@@ -694,7 +732,8 @@ class Run:
                 f.unlink()
         self._write_pvd()
 
-    def _report(self, step: int, info: dict) -> None:
+    def report(self, step: int, info: dict) -> None:
+        """Progress (counts only) to the caller's ``progress``."""
         if self.obs is not None and self.obs.get("n_left") is not None and "n_mobile" in info:
             info = {**info, "n_left": self.obs["n_left"]}
         if self.progress is not None:
@@ -728,7 +767,8 @@ class Run:
                     return
                 if sig.set:
                     raise KeyboardInterrupt
-                nxt = min([ev.next_multiple(step, e) for e in stops if e > 0] + [self.total])
+                every = stops + [e.every for e in self.user_events]
+                nxt = min([ev.next_multiple(step, e) for e in every if e > 0] + [self.total])
                 advance(step, nxt)
                 step = nxt
 
@@ -763,7 +803,7 @@ class Run:
                   snap, ckpt]
         stops = [E, TS, CK] + [x for x in (SN, o["columns_every"]) if x > 0]
         try:
-            self._drive(stops, [e for e in events if e is not None],
+            self._drive(stops, [e for e in events if e is not None] + self.user_events,
                         lambda step, nxt: self.sim.step(nxt - step))
             self.status, self.message = "completed", f"completed {self.step} steps"
             self._checkpoint(self.hyd, self.ts)
@@ -795,7 +835,7 @@ class Run:
         obs = self.obs
         if obs is None:  # e.g. a resume of a finished run: no event ran in this process
             with contextlib.suppress(Diverged):
-                obs = self._observe(self.step)
+                obs = self.observe(self.step)
         self.final_mean_velocity = (None if obs is None else
                                     [float(x) for x in obs["mean_v"]])
         left = self._left_domain()
@@ -820,7 +860,7 @@ class Run:
         events = [ev.Columns(self.rec.every, at_end=True) if self.rec is not None else None,
                   ev.FiniteWater(1), ev.Checkpoint(CK, at_start=True), ev.Progress(1)]
         try:
-            self._drive([chunk, CK], [e for e in events if e is not None],
+            self._drive([chunk, CK], [e for e in events if e is not None] + self.user_events,
                         lambda step, nxt: self._advance_hydrology(nxt * self.dt))
             self.status, self.message = "completed", f"completed {self.step} hydro steps"
             self._checkpoint(self.hyd, None)
@@ -861,21 +901,22 @@ class Run:
         self._open_outputs(self.nxy[0] * self.nxy[1])
         self._start_failure_watch(self.nxy[0] * self.nxy[1])
         self.theta_p = np.zeros(self.n)
-        self.failing = np.zeros(self.n, dtype=bool)
-        self.tt = np.full(self.n, np.inf)
-        events = [ev.Node(intervals=self._node_every()), ev.FirstTrigger(1), ev.TriggerRow(1)]
+        trig = ev.FirstTrigger(1, failing=np.zeros(self.n, dtype=bool),
+                               trigger_times=np.full(self.n, np.inf))
+        events = [ev.Node(intervals=self._node_every()), trig, ev.TriggerRow(1, trigger=trig)]
         interrupted = False
         failed = None
         try:
-            self._drive(self._node_every(), events,
+            self._drive(self._node_every(), events + self.user_events,
                         lambda step, nxt: self.sim.step(nxt - step))
         except KeyboardInterrupt:
             self._closing()
             interrupted = True
         except HydrologyFailed as err:
             failed = err
-        tt = np.where(self.failing, self.tt, np.inf)
-        n_fail = int(self.failing.sum())
+        self.first_trigger_time = trig.time
+        tt = np.where(trig.failing, trig.trigger_times, np.inf)
+        n_fail = int(trig.failing.sum())
         if self.first_trigger_time is not None:
             self.status = "completed"
             self.message = (f"first trigger at t={self.first_trigger_time:g} (found in the "
@@ -895,7 +936,7 @@ class Run:
         if "triggers" in self.write:
             output.write_triggers(self.out / "triggers.csv", tt, self.positions0, self.radii,
                                   self.masses)
-        self.triggered_fraction = float(self.failing.mean())
+        self.triggered_fraction = float(trig.failing.mean())
         self.final_mean_velocity = [0.0, 0.0, 0.0]
         self._finish_columns(self.rec, self.hyd, self.pmap.centres)
 
@@ -952,8 +993,10 @@ def static_failure(wet_masses: np.ndarray, pair_forces: np.ndarray, gvec: np.nda
 
 
 def run(scene: Scene, out_dir: Path | str, *, resume: bool = False, overwrite: bool = False,
-        progress: Callable[[int, int, dict], None] | None = None) -> dict:
-    """Run ``scene`` into ``out_dir`` and return its summary (the dict of ``summary.json``).
+        progress: Callable[[int, int, dict], None] | None = None,
+        events: Sequence[ev.Event] = ()) -> RunResult:
+    """Run ``scene`` into ``out_dir`` and return its :class:`coupling.run.result.RunResult`
+    (the dict of ``summary.json``, its fields as attributes).
 
     ``progress(step, total, info)`` is called at every observation (each
     ``output.timeseries_every`` steps) with counts only: ``info["n_mobile"]`` (and
@@ -961,6 +1004,11 @@ def run(scene: Scene, out_dir: Path | str, *, resume: bool = False, overwrite: b
     :class:`RunDirError` when ``out_dir`` cannot be used as asked; the run's own outcome is the
     summary's ``status``: ``"completed"``, ``"diverged"``, ``"interrupted"`` or ``"failed"``
     (an output could not be written) with its ``message``. Exposed as ``coupling.run_scene``.
+
+    ``events``: the user's own :class:`coupling.run.events.Event` objects, each called as
+    ``event(ctx, step)`` with the run's :class:`coupling.run.context.RunContext` at its
+    multiples (``every``, ``at_start``, ``at_end``), after the mode's events; a terminal one
+    that returns True ends the run (status ``"completed"``). They change no result of the run.
     """
     return Run(scene, Path(out_dir), resume=resume, overwrite=overwrite,
-               progress=progress).execute()
+               progress=progress, events=events).execute()

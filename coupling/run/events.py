@@ -1,10 +1,9 @@
 """What a run does at fixed step multiples: small event objects for the one run loop.
 
 In the manner of ``solve_ivp``'s events, each event says when it is due and what it does; a
-*terminal* event ends the run when it returns True. :func:`coupling.run.driver.Run._drive` is the
-only
-loop: at every step where it stops it calls the due events in order, then advances to the next
-stop. Which events a run has depends on its mode (``coupling.run.driver``):
+*terminal* event ends the run when it returns True. :meth:`coupling.run.driver.Run._drive` is
+the only loop: at every step where it stops it calls the due events in order, then advances to
+the next stop. Which events a run has depends on its mode (``coupling.run.driver``):
 
 =================  ==========================================================================
 coupled            Node (exchange + columns frame), Observe, TimeSeriesRow, Snapshot, Checkpoint
@@ -12,8 +11,11 @@ first_trigger      Node, FirstTrigger (terminal), TriggerRow
 hydro              Columns, FiniteWater, Checkpoint, Progress
 =================  ==========================================================================
 
-An event reads and writes the run's state (``run.sim``, ``run.hyd``, ``run.ts``, ``run.rec``,
-``run.obs``): the events are the run's steps spelled out one by one, not independent objects.
+An event is called as ``event(ctx, step)`` with the run's public face,
+:class:`coupling.run.context.RunContext` (the particles, the columns, the last observation,
+the time series; exchange, observe, snapshot, checkpoint, ...), and uses nothing else: a user's
+event is written the same way and given to :func:`coupling.run.driver.run` (``events=``),
+which calls it after the mode's own events at its multiples.
 """
 
 from __future__ import annotations
@@ -23,8 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from coupling.run.context import RunContext
 from coupling.run.errors import Diverged
-from coupling.run.exchange import column_theta
 
 
 def next_multiple(step: int, every: int) -> int:
@@ -46,7 +48,7 @@ class Event:
         return bool((self.every > 0 and step % self.every == 0) or (self.at_start and step == 0)
                     or (self.at_end and last))
 
-    def __call__(self, run, step: int) -> bool | None:  # pragma: no cover - abstract
+    def __call__(self, ctx: RunContext, step: int) -> bool | None:  # pragma: no cover
         raise NotImplementedError
 
 
@@ -64,15 +66,12 @@ class Node(Event):
     def due(self, step: int, last: bool) -> bool:
         return any(step % e == 0 for e in self.intervals)
 
-    def __call__(self, run, step: int) -> None:
-        run._hyd_at(run.hyd, step)
-        if run.unbounded:
-            run._check_water_bound(step)
-        if run.rec is not None and run.rec.due(step):
-            run.rec.record(step, column_theta(run.hyd))  # what the particles read (eq. 8)
-        if run.fs_watch is not None:
-            run._watch_failure(step)
-        run._exchange(run.hyd, run.pmap, step)
+    def __call__(self, ctx: RunContext, step: int) -> None:
+        ctx.advance_hydrology(step)
+        ctx.watch_water(step)
+        ctx.record_columns(step)
+        ctx.watch_failure(step)
+        ctx.exchange(step)
 
 
 @dataclass
@@ -89,9 +88,9 @@ class Observe(Event):
     def due(self, step: int, last: bool) -> bool:
         return super().due(step, last) or self._positions(step, last)
 
-    def __call__(self, run, step: int) -> None:
-        run.obs = run._observe(step, positions=self._positions(step, step >= run.total))
-        run._report(step, {"n_mobile": run.obs["n_mobile"], "mean_ke": run.obs["mean_ke"]})
+    def __call__(self, ctx: RunContext, step: int) -> None:
+        obs = ctx.observe(step, positions=self._positions(step, step >= ctx.total))
+        ctx.report(step, {"n_mobile": obs["n_mobile"], "mean_ke": obs["mean_ke"]})
 
 
 @dataclass
@@ -100,29 +99,29 @@ class TimeSeriesRow(Event):
     theta and mean mu_D of the mobile particles, then the eq. (18) terms of the mobile
     particles (``coupling.io.output.SLIDING_COLUMNS``)."""
 
-    def __call__(self, run, step: int) -> None:
-        obs = run.obs
-        run.ts.add(step, step * run.dt, obs["mean_ke"], obs["mean_v"], obs["n_mobile"],
-                   float(np.mean(run._theta_now())), run._mu_d(obs["mobile"]),
-                   self.sliding(run, obs))
+    def __call__(self, ctx: RunContext, step: int) -> None:
+        obs = ctx.obs
+        ctx.ts.add(step, step * ctx.dt, obs["mean_ke"], obs["mean_v"], obs["n_mobile"],
+                   float(np.mean(ctx.theta_now())), ctx.mu_d(obs["mobile"]),
+                   self.sliding(ctx, obs))
 
     @staticmethod
-    def sliding(run, obs: dict):
+    def sliding(ctx: RunContext, obs: dict):
         """The eq. (18) terms of the mobile particles as the DEM applies them
         (:func:`dem.effective.applied_terms`: <v_x>, wet mass, share on the base, mu_D there)."""
         from dem import effective
 
-        pos = obs["pos"] if obs["pos"] is not None else np.asarray(run.sim.positions)
-        return effective.applied_terms(pos, obs["vel"], run.radii, run.masses,
-                                       run._theta_now(), obs["mobile"], run.sim.config)
+        pos = obs["pos"] if obs["pos"] is not None else np.asarray(ctx.sim.positions)
+        return effective.applied_terms(pos, obs["vel"], ctx.radii, ctx.masses,
+                                       ctx.theta_now(), obs["mobile"], ctx.sim.config)
 
 
 @dataclass
 class Snapshot(Event):
     """A VTU snapshot of the particles and the ``.pvd`` index."""
 
-    def __call__(self, run, step: int) -> None:
-        run._snapshot(step, run.obs)
+    def __call__(self, ctx: RunContext, step: int) -> None:
+        ctx.snapshot(step)
 
 
 @dataclass
@@ -133,38 +132,46 @@ class Checkpoint(Event):
     def due(self, step: int, last: bool) -> bool:
         return not last and super().due(step, last)
 
-    def __call__(self, run, step: int) -> None:
-        run.step = step
-        run._checkpoint(run.hyd, run.ts)
+    def __call__(self, ctx: RunContext, step: int) -> None:
+        ctx.checkpoint(step)
 
 
 @dataclass
 class FirstTrigger(Event):
-    """Terminal: the first particle that fails eq. (9) (the DEM's trigger times)."""
+    """Terminal: the first particle that fails eq. (9) (the DEM's trigger times). Holds what
+    it found: ``time`` (None until then), ``failing`` (the particles triggered at that time),
+    ``trigger_times`` (the DEM's, as last read)."""
 
     terminal: bool = True
+    time: float | None = None
+    failing: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    trigger_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
-    def __call__(self, run, step: int) -> bool:
-        tt = np.asarray(run.sim.trigger_times, dtype=float)
-        run.tt = tt
+    def __call__(self, ctx: RunContext, step: int) -> bool:
+        tt = np.asarray(ctx.sim.trigger_times, dtype=float)
+        self.trigger_times = tt
+        if self.failing.shape != tt.shape:
+            self.failing = np.zeros(tt.shape, dtype=bool)
         fin = np.isfinite(tt)
         if fin.any():
-            run.first_trigger_time = float(tt[fin].min())
-            run.failing = tt == run.first_trigger_time
-        return bool(run.failing.any())
+            self.time = float(tt[fin].min())
+            self.failing = tt == self.time
+        return bool(self.failing.any())
 
 
 @dataclass
 class TriggerRow(Event):
     """The first-trigger run's time-series row (resting particles: no kinetic energy) and its
-    progress report."""
+    progress report; the count of failing particles is ``trigger``'s."""
 
-    def __call__(self, run, step: int) -> None:
-        n = int(run.failing.sum())
-        if run.ts is not None:
-            run.ts.add(step, step * run.dt, 0.0, np.zeros(3), n,
-                       float(np.mean(run._theta_now())), math.nan)
-        run._report(step, {"n_mobile": n})
+    trigger: FirstTrigger = field(default_factory=FirstTrigger)
+
+    def __call__(self, ctx: RunContext, step: int) -> None:
+        n = int(self.trigger.failing.sum())
+        if ctx.ts is not None:
+            ctx.ts.add(step, step * ctx.dt, 0.0, np.zeros(3), n,
+                       float(np.mean(ctx.theta_now())), math.nan)
+        ctx.report(step, {"n_mobile": n})
 
 
 # ------------------------------------------------------------------------------------------
@@ -175,25 +182,23 @@ class Columns(Event):
     """A columns frame of a hydrology-only run (the coupled runs' quantity: richards columns
     record the water content above theta_r, :func:`coupling.run.exchange.column_theta`)."""
 
-    def __call__(self, run, step: int) -> None:
-        run.rec.record(step, column_theta(run.hyd))
+    def __call__(self, ctx: RunContext, step: int) -> None:
+        ctx.record_columns(step, always=True)
 
 
 @dataclass
 class FiniteWater(Event):
     """Raises ``Diverged`` when a column holds a non-finite water content."""
 
-    def __call__(self, run, step: int) -> None:
-        if not np.all(np.isfinite(run.hyd.theta)):
-
+    def __call__(self, ctx: RunContext, step: int) -> None:
+        if not np.all(np.isfinite(ctx.hyd.theta)):
             raise Diverged(f"diverged at step {step}: non-finite water content")
-        if run.unbounded:
-            run._check_water_bound(step)
+        ctx.watch_water(step)
 
 
 @dataclass
 class Progress(Event):
     """The progress report of a hydrology-only run."""
 
-    def __call__(self, run, step: int) -> None:
-        run._report(step, {"n_mobile": 0})
+    def __call__(self, ctx: RunContext, step: int) -> None:
+        ctx.report(step, {"n_mobile": 0})
