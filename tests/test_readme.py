@@ -5,6 +5,11 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
 import numpy as np
 
 README = Path(__file__).resolve().parents[1] / "README.md"
@@ -34,7 +39,8 @@ def test_readme_python_snippets_run(tmp_path, monkeypatch):
 
 def test_readme_test_command_is_what_ci_runs():
     """The README's second command runs, after the install, exactly what .ci/run runs:
-    ruff, then mypy on hydro and dem, then the tests."""
+    ruff, then mypy on what pyproject names (hydro, dem and coupling's contract), then the
+    tests."""
     readme = re.search(r"```bash\n.*?\n(pip install -e '\.\[test\]' && .*?)\n", README.read_text(),
                        flags=re.S)
     assert readme is not None
@@ -42,5 +48,8 @@ def test_readme_test_command_is_what_ci_runs():
     after = readme.group(1).removeprefix("pip install -e '.[test]' && ")
     assert ci == "pip install -q -e '.[test]' && " + after
     steps = after.split(" && ")
-    assert steps[:2] == ["ruff check .", "mypy hydro dem"], steps
+    assert steps[:2] == ["ruff check .", "mypy"], steps
+    files = tomllib.loads((README.parent / "pyproject.toml").read_text())["tool"]["mypy"]["files"]
+    assert {"hydro", "dem", "coupling/run/context.py", "coupling/run/result.py",
+            "coupling/scene/sections.py"} <= set(files)
     assert steps[2].startswith("python -m pytest -q") and len(steps) == 3, steps

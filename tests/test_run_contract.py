@@ -4,18 +4,22 @@ event changes no result, and run() returns a RunResult that is the summary.json 
 from __future__ import annotations
 
 import ast
+import dataclasses
 import inspect
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from coupling.run import events as ev
 from coupling.run.context import RunContext
 from coupling.run.driver import Run, run
 from coupling.run.result import STATUSES, RunResult
-from coupling.scene.files import loads_scene
+from coupling.scene import sections as sections_module
+from coupling.scene.files import example_scenes, load_scene, loads_scene
+from coupling.scene.reference import section_keys, sections_source
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -146,3 +150,30 @@ def test_run_result_is_the_summary_it_wrote(tmp_path):
         assert getattr(res, key) == on_disk[key], key
     assert res.steps == 200 and res.exchanges == 21  # the nodes 0, 10, ..., 200
     assert "status" in dir(res)
+
+
+def test_typed_sections_are_generated_from_the_key_table():
+    assert (ROOT / "coupling" / "scene" / "sections.py").read_text() == sections_source()
+
+
+KIND = {"int": int, "float": (int, float), "str": str, "bool": bool, "list": list}
+
+
+def test_every_scene_resolves_into_its_typed_frozen_sections():
+    keys = section_keys()
+    for name in ["simulation1", "simulation2", *example_scenes()]:
+        scene = load_scene(name)
+        secs = scene.sections
+        for sec, table in scene.resolved.items():
+            typed = getattr(secs, sec)
+            for key, value in table.items():  # every resolved value, typed as the table says
+                assert getattr(typed, key) == value, (name, sec, key)
+                k = keys[sec][key]
+                if value is not None and k.kind in KIND:
+                    assert isinstance(value, KIND[k.kind]) and not (
+                        k.kind != "bool" and isinstance(value, bool)), (name, sec, key, value)
+        for sec in set(keys) - set(scene.resolved):
+            assert getattr(secs, sec) is None, (name, sec)
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            secs.output.timeseries_every = 1  # type: ignore[misc]
+    assert {f.name for f in dataclasses.fields(sections_module.Sections)} == set(keys)

@@ -169,7 +169,8 @@ class Run:
         self.res = scene.resolved
         self.total = scene.steps
         self.dt = scene.dt
-        self.write = set(self.res["output"]["write"])
+        self.cfg = scene.sections  # typed, frozen (coupling.scene.sections)
+        self.write = set(self.cfg.output.write or ())
         self.status = "running"
         self.message = ""
         self.step = 0
@@ -288,7 +289,7 @@ class Run:
         return hydrology(self.scene.problem, self.k, h, self.scene.noise, t_end=t_end)
 
     def _columns_recorder(self, ncol: int, nz1: int):
-        ce = self.res["output"]["columns_every"]
+        ce = self.cfg.output.columns_every
         if "columns" not in self.write or ce <= 0:
             return None
         # the column record with the water balance of every frame (coupling.run.balance)
@@ -375,8 +376,8 @@ class Run:
         import dem.initial
         import dem.runtime
 
-        sc = self.res["scene"]
-        dem.runtime.init(sc["arch"], threads=sc["threads"] or None)
+        sc = self.cfg.scene
+        dem.runtime.init(sc.arch, threads=sc.threads or None)
         p = dict(self.res["particles"])
         kind = p.pop("kind")
         nx, ny, nz = p.pop("nx"), p.pop("ny"), p.pop("nz")
@@ -386,10 +387,10 @@ class Run:
         else:
             pos, radii, masses = getattr(dem.initial, kind)(nx, ny, nz, seed=self.scene.seed,
                                                             **kwargs)
-        d = self.res["dem"]
+        d = self.cfg.dem
         self.sim = dem.Simulation(pos, radii, masses, self.scene.dem_config,
-                                  integrator=d["integrator"], dt=d["dt"], seed=self.scene.seed,
-                                  arch=sc["arch"])
+                                  integrator=d.integrator, dt=d.dt, seed=self.scene.seed,
+                                  arch=sc.arch)
         if self.scene.terrain is not None:  # eq. 8's depth is the hydrology map's
             self.sim.set_depth(self.terrain_depth)
         self.positions0 = np.asarray(pos, dtype=float).copy()
@@ -451,9 +452,9 @@ class Run:
 
     def _node_every(self) -> list[int]:
         """Intervals of the hydrology nodes: every exchange and every columns frame."""
-        ce = self.res["output"]["columns_every"]
+        ce = self.cfg.output.columns_every
         cols = "columns" in self.write and ce > 0
-        return [self.res["coupling"]["exchange_interval"]] + ([ce] if cols else [])
+        return [self.cfg.coupling.exchange_interval] + ([ce] if cols else [])
 
     def _next_node(self, step: int) -> int:
         """The hydrology node after ``step`` (not capped at the run's end: a run extended with
@@ -517,9 +518,9 @@ class Run:
         c = err.column
         where = (f"column {c} (cell ix={c // ny}, iy={c % ny} of {nx} x {ny})"
                  if self.hyd.noisy else "the unforced column (every column is k times it)")
-        h = self.res["hydro"]
         return (f"the hydrology (richards) did not converge at t={err.time:.10g} in {where}: "
-                f"a sub-step failed after max_iter={h['max_iter']} iterations even when cut "
+                f"a sub-step failed after max_iter={self.cfg.hydro.max_iter} iterations even "
+                f"when cut "
                 f"to hydro.dt_min; the water content stays at its last converged state, the "
                 f"last good checkpoint is kept ({self._newest_checkpoint()}). Continue with "
                 "--resume and --set hydro.max_iter=..., hydro.dt_min=... or "
@@ -604,7 +605,7 @@ class Run:
             v_in, m_in = vel[~left], self.masses[~left]
         ke = 0.5 * m_in * np.einsum("ij,ij->i", v_in, v_in)
         mean_ke = float(ke.mean()) if ke.size else 0.0
-        bound = self.res["dem"]["max_kinetic_energy"]
+        bound = self.cfg.dem.max_kinetic_energy
         t = step * self.dt
         if not (np.all(np.isfinite(vel)) and (pos is None or np.all(np.isfinite(pos)))):
             raise Diverged(f"diverged at step {step} (t={t:g}): non-finite particle "
@@ -667,7 +668,7 @@ class Run:
         if self.fs_watch is not None:
             arrays |= {"fs_t_fail": self.fs_watch.t, "fs_z_fail": self.fs_watch.z}
         output.save_checkpoint(self.out, self.step, dem_state, hyd.state(), self._meta(),
-                               keep=self.res["output"]["keep_checkpoints"], arrays=arrays)
+                               keep=self.cfg.output.keep_checkpoints, arrays=arrays)
 
     def _write_triggers(self) -> None:
         output.write_triggers(self.out / "triggers.csv", np.asarray(self.sim.trigger_times),
@@ -705,7 +706,7 @@ class Run:
         self.first_trigger_time = meta.get("first_trigger_time")
         self.exchanges = int(meta.get("exchanges", 0))  # the run's count, all segments
         self.hydro_wall = float(meta.get("hydro_wall_time", 0.0))
-        sn = self.res["output"]["snapshot_interval"]
+        sn = self.cfg.output.snapshot_interval
         self.snapshots = [s for s in meta["snapshots"]
                           if s <= self.step and sn and (s % sn == 0 or s == self.total)]
         if self.sim is not None and dem_state is not None:
@@ -719,7 +720,7 @@ class Run:
 
     def _restore_outputs(self, ts: output.TimeSeries | None) -> None:
         if ts is not None:
-            ts.truncate_after(self.step, self.res["output"]["timeseries_every"], self.total)
+            ts.truncate_after(self.step, self.cfg.output.timeseries_every, self.total)
         self._prune_snapshots()
 
     def _prune_snapshots(self) -> None:
@@ -784,9 +785,9 @@ class Run:
     # --------------------------------------------------------------------------------------
     def _run_coupled(self) -> None:
         self._build_particles()
-        o = self.res["output"]
-        E = self.res["coupling"]["exchange_interval"]
-        TS, SN, CK = o["timeseries_every"], o["snapshot_interval"], o["checkpoint_interval"]
+        o = self.cfg.output
+        E = self.cfg.coupling.exchange_interval
+        TS, SN, CK = o.timeseries_every, o.snapshot_interval, o.checkpoint_interval
         self.hyd = self._build_hydrology(self.nxy[0] * self.nxy[1], self._last_node_time())
         self.pmap = self._map(self.hyd)
         self.column_xy = self.pmap.centres
@@ -801,7 +802,7 @@ class Run:
                   ev.Observe(TS, at_end=True, positions_for=[e for e in (snap, ckpt) if e]),
                   ev.TimeSeriesRow(TS, at_end=True) if self.ts is not None else None,
                   snap, ckpt]
-        stops = [E, TS, CK] + [x for x in (SN, o["columns_every"]) if x > 0]
+        stops = [E, TS, CK] + [x for x in (SN, o.columns_every) if x > 0]
         try:
             self._drive(stops, [e for e in events if e is not None] + self.user_events,
                         lambda step, nxt: self.sim.step(nxt - step))
@@ -846,9 +847,9 @@ class Run:
     # --------------------------------------------------------------------------------------
     def _run_hydro(self) -> None:
         nx, ny = self.scene.ncol_xy
-        o = self.res["output"]
-        chunk = o["columns_every"] if o["columns_every"] > 0 else max(1, self.total // 100)
-        CK = o["checkpoint_interval"]
+        o = self.cfg.output
+        chunk = o.columns_every if o.columns_every > 0 else max(1, self.total // 100)
+        CK = o.checkpoint_interval
         self.hyd = self._build_hydrology(nx * ny, self.total * self.dt)
         cx = np.arange(nx) + 0.5
         cy = np.arange(ny) + 0.5

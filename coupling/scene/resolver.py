@@ -6,6 +6,7 @@ table, defaults filled, cross-key rules and machine checks run; the result is a
 from __future__ import annotations
 
 import copy
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +47,7 @@ from coupling.scene.keys import (
 from coupling.scene.machine import _check_machine, _check_memory, _check_steps, _lattice_spacing
 from coupling.scene.overrides import apply_overrides
 from coupling.scene.rain import _rainfall, _resolve_rain
+from coupling.scene.sections import Sections
 
 _SCALE_KEYS = {"scene.length_scale": "m", "scene.time_scale": "s", "terrain.scale": "m"}
 
@@ -302,6 +304,12 @@ class Scene:
     dem_config: Any = None  # dem.DEMConfig | None
     terrain: Any = None  # coupling.terrain.inputs.TerrainInput | None ([terrain])
     extra: dict = field(default_factory=dict)
+
+    @functools.cached_property
+    def sections(self) -> Sections:
+        """The resolved scene as typed, frozen sections (``scene.sections.output.
+        timeseries_every``), generated from the key table (:mod:`coupling.scene.sections`)."""
+        return Sections.of(self.resolved)
 
     @property
     def mode(self) -> str:
