@@ -34,6 +34,7 @@ alpha > 0)             when bkgrof is on (TRIGRS adds Iz to its nper periods), e
                        otherwise method ``"iverson"``
 llus                   ``water_table_rise`` of ``"srivastava-yeh"`` (F: the water table
                        does not rise)
+lany                   ``fillable_porosity`` (F: "numeric"), with ``trigrs_quirks`` only
 tsav                   the output times of :func:`coupling.trigrs_input.time_steps` (each
                        moved to the step it falls in); the one-step drivers (``iverson`` /
                        ``savage``: tx = 1 and one output time) compute at t, as TRIGRS does
@@ -44,10 +45,11 @@ zmax <= 1e-4 m         are NaN in columns.nc
 
 ``trigrs_quirks=True`` (the default of a TRIGRS run) passes TRIGRS's own choices to the
 hydrology methods (:mod:`hydro.iverson`: the kept steady term of ended periods summed by
-Fourier modes; :mod:`hydro.srivastava_yeh`: the rise applied as one step); False solves
-exactly. Library code: it logs, raises :class:`coupling.trigrs_input.TrigrsInputError` /
-:class:`coupling.grids.GridError` for bad input and
-:class:`coupling.rundir.RunDirError` for an unusable run directory.
+Fourier modes; :mod:`hydro.srivastava_yeh`: TRIGRS's basal flux, water-table rise, smoothing
+and water content, its item 4, with ``fillable_porosity`` from lany, ``run_time`` = t and
+``run_steps`` = nts); False solves exactly. Library code: it logs, raises
+:class:`coupling.trigrs_input.TrigrsInputError` / :class:`coupling.grids.GridError` for bad
+input and :class:`coupling.rundir.RunDirError` for an unusable run directory.
 """
 
 from __future__ import annotations
@@ -167,6 +169,10 @@ def build_problem(inputs: TrigrsInputs, *, trigrs_quirks: bool = True) -> Trigrs
         options = {"trigrs_quirks": bool(trigrs_quirks),
                    "background_offset": float(capt[pj.nper]) if pj.background_flux else False,
                    "water_table_rise": bool(pj.water_table_rise)}
+        if trigrs_quirks:
+            options.update(fillable_porosity="analytic" if pj.analytic_fillable_porosity
+                           else "numeric", run_time=float(np.float32(pj.t)),
+                           run_steps=int(time_steps(pj).nts))
     else:
         method, options = "iverson", {"trigrs_quirks": bool(trigrs_quirks)}
     ts = time_steps(pj)
@@ -179,9 +185,9 @@ def build_problem(inputs: TrigrsInputs, *, trigrs_quirks: bool = True) -> Trigrs
     notes = []
     if unsat and pj.psi0_air_entry:
         notes.append("psi0 = -1/alpha (tr_in lps0 = T) is not modelled: the run uses psi0 = 0")
-    if unsat and not pj.analytic_fillable_porosity:
-        notes.append("the numerical fillable porosity (tr_in lany = F) is not modelled: the "
-                     "run uses the analytic one")
+    if unsat and not pj.analytic_fillable_porosity and not trigrs_quirks:
+        notes.append("the numerical fillable porosity (tr_in lany = F) is TRIGRS's "
+                     "approximation: the exact run (--exact) uses the analytic one")
     if ts.at_t_only and any(t != lab for t, lab in zip(times, labels, strict=True)):
         notes.append(f"TRIGRS's one-step {pj.model} driver computes at t = {times[0]:g} s and "
                      f"labels it {labels[0]:g} s; the outputs hold t = {times[0]:g} s")
@@ -211,22 +217,6 @@ def factor_of_safety(model: TrigrsModel, inputs: TrigrsInputs, z: np.ndarray,
                                 cohesion=s["cohesion"], unit_weight=gam, gamma_w=pj.uww,
                                 chi=chi,
                                 ignore_negative_pressure=pj.ignore_negative_pressure & ~u)
-
-
-def trigrs_water_content(model: TrigrsModel, psi: np.ndarray,
-                         theta: np.ndarray) -> np.ndarray:
-    """The water content TRIGRS reports (and uses in FS) in its unsaturated cells:
-    theta_r + (theta_s - theta_r) exp(alpha1 psi) where psi < 0, alpha1 = alpha cos^2(delta)
-    (its Gardner curve in the transformed head; the conserved K/Ks of
-    :mod:`hydro.srivastava_yeh` is exp(alpha1 psi / cos(delta))); ``theta`` elsewhere."""
-    pb = model.problem
-    s = model.soil
-    c = np.cos(pb.cells("slope"))
-    a1 = (np.where(s["alpha"] > 0, s["alpha"], 0.0) * c * c)[:, None]
-    ths, thr = s["theta_sat"][:, None], s["theta_res"][:, None]
-    tr = thr + (ths - thr) * np.exp(a1 * np.minimum(psi, 0.0))
-    on = model.unsaturated_fs[:, None] & (psi < 0.0)
-    return np.where(on, np.minimum(tr, ths), theta)
 
 
 def _project_record(pj: TrigrsProject, inputs: TrigrsInputs) -> dict:
@@ -378,8 +368,6 @@ def _execute(project, inputs, model, out, progress, reserve, t0, tr_in, key,
             hydro_wall += time.perf_counter() - h0
             p = stepper.pressure_head
             th = stepper.theta
-            if model.options.get("trigrs_quirks") and model.method == "srivastava-yeh":
-                th = trigrs_water_content(model, p, th)
             f = factor_of_safety(model, inputs, z, p, th)
             psi[k] = np.where(keep, p, np.nan)
             theta[k] = np.where(keep, th, np.nan)

@@ -55,12 +55,42 @@ below the ground surface; the columns of a :class:`hydro.SlopeProblem` with ``th
    the current rise as one step at t = 0, beta h(t) R(Z, t) (``trigrs_quirks=True``). The head
    is capped by the beta line, psi <= beta Z.
 
+4. ``trigrs_quirks=True``: TRIGRS 2.1's own approximations of items 2 and 3 (read from its
+   ``unsfin``/``unsinf``, ``flux``, ``smallt``, ``unsth``, ``pstpf``/``pstpi`` at commit
+   9bb5ec2), so that a TRIGRS project gives TRIGRS's numbers:
+
+   - the basal flux (``flux``) on the run's half steps (``run_time`` / ``run_steps``: TRIGRS's
+     t and nts) is the sum over periods of F_n(t - t_n) - F_n(t - t_{n+1}), F_n(s) =
+     qa + (q_n - qa) G_b(s), but F_n = 0 while alpha1 Ks s / Delta theta < 0.1 (its early-time
+     formula, ``smallt``, evaluated at the water table, is 0 there); set to 0 where it leaves
+     [0, max q_n], raised to Iz, capped at Ks; V by Simpson's rule on the half steps, less
+     Iz t (without ``run_steps``: V of item 2);
+   - the rise (``unsth``) from a fillable porosity on the nodes only: vf_j =
+     |Delta theta ((d - z_j) - T_j/Ks)| with T_j the analytic int_{z_j}^d K (clamped as the
+     head is), replaced by trapezoids of K from the base (less (Z_max - d) Ks) when the last
+     period's series is early-time or with ``fillable_porosity="numeric"`` (``lany = F``);
+     but T = (Z_max - z) Ks at a node on or below the water table, so a node exactly at d
+     holds Delta theta (Z_max - d); then the deepest node pair bracketing V: linear
+     interpolation if the lower node lies above d, else d - h = d - dz V/(vf_j - vf_{j+1});
+     V above vf at the top fills the column (the uf column: rise 2.8e-4 m, the exact one
+     0.037 m);
+   - below d the current rise as one step at t = 0, beta h R(Z, t), R on a finite base past
+     sqrt(D1 t)/L^2 > 5 (sic) by 1 - 4/pi sum (-1)^(n-1) exp(-(2n-1)^2 pi^2 sqrt(D1 t)/(4 L^2))
+     cos((2n-1) pi (Z/L - 1)/2)/(2n-1) (``pstpf``, Z from the surface);
+   - the cap at the beta line, then from the last node above d up over int(1/(alpha dz))
+     nodes a transient head above the one of the node below takes that one (``pstpf``'s
+     smoothing); theta = theta_r + Delta theta exp(alpha1 psi) of the unsmoothed unsaturated
+     head where the head is negative, theta_s elsewhere;
+   - TRIGRS's tests on its single-precision inputs: the fringe test d - 1/alpha > 0, the
+     node depths as its loops accumulate them against the water table;
+   - the fringe cells' Iverson solution with the rain ratios I_n / Ks (``ivestp``/``svgstp``
+     ignore the background offset).
+
 A cell whose capillary fringe reaches the surface (d <= 1/alpha) and a cell without a Gardner
 soil take the surface flux straight into Iverson's saturated solution (TRIGRS's ``ivestp``:
 flux ratios q_n / Ks, resp. :mod:`hydro.iverson`). Not modelled: TRIGRS's psi0 = -1/alpha
-variant (``lps0``), its numerical fillable porosity (``lany = F``), its early-time
-approximations (this series is exact at all times), its smoothing of heads near the initial
-water table, and upward background seepage (Iz < 0) in an unsaturated cell (refused).
+variant (``lps0``), its early-time approximation of K above the water table (this series is
+exact at all times), and upward background seepage (Iz < 0) in an unsaturated cell (refused).
 """
 
 from __future__ import annotations
@@ -81,7 +111,10 @@ BATCHED = True
 FLUX_SURFACE = False  # no flux surface (surface_condition="flux")
 EXACT = True
 DRAINAGE = {"infinite": 1.0, "finite": 0.1}  # TRIGRS's c_d
-_OPTIONS = ("trigrs_quirks", "background_offset", "time_nodes", "terms", "water_table_rise")
+SMALL_TSTAR = 0.1  # TRIGRS's smt: its early-time switch of the unsaturated series
+TRIGRS_LATE = 5.0  # TRIGRS pstpf's switch to its late-time series, on sqrt(D1 s)/L^2
+_OPTIONS = ("trigrs_quirks", "background_offset", "time_nodes", "terms", "water_table_rise",
+            "fillable_porosity", "run_time", "run_steps")
 
 
 class UnitResponse:
@@ -133,9 +166,10 @@ class UnitResponse:
 
 
 def head_step_response(Z: np.ndarray, s: np.ndarray, D1: float, d: float,
-                       z_max: float | None) -> np.ndarray:
+                       z_max: float | None, trigrs: bool = False) -> np.ndarray:
     """R(Z, s) (ns, nz): the saturated zone below d after a unit head step at Z = d (module
-    docstring, item 3); 0 above d or for s <= 0. ``z_max`` None: infinite base."""
+    docstring, item 3); 0 above d or for s <= 0. ``z_max`` None: infinite base. ``trigrs``:
+    TRIGRS's late-time form on a finite base (module docstring, item 4)."""
     Z = np.asarray(Z, dtype=float)[None, :]
     s = np.asarray(s, dtype=float)[:, None]
     below = Z >= d
@@ -169,6 +203,16 @@ def head_step_response(Z: np.ndarray, s: np.ndarray, D1: float, d: float,
                 acc = acc + np.exp(-(k * math.pi / 2) ** 2 * tl) * np.sin(
                     k * math.pi * (Z - d) / (2 * L)) / k
             r[~early] = 1.0 - (4.0 / math.pi) * acc
+        if trigrs:
+            late = (np.sqrt(D1 * sv) / (L * L) > TRIGRS_LATE)[:, 0]
+            if np.any(late):
+                ts = np.sqrt(D1 * sv[late]) / (L * L)
+                acc = 0.0
+                for m in range(1, 4):
+                    k = 2 * m - 1
+                    acc = acc + (-1.0) ** (m - 1) * np.exp(-(k * math.pi) ** 2 * ts / 4) * np.cos(
+                        k * math.pi * (Z / L - 1.0) / 2) / k
+                r[late] = 1.0 - (4.0 / math.pi) * acc
     out[on] = np.where(below, r, 0.0)
     return out
 
@@ -186,14 +230,32 @@ def applies(problem: object) -> str | None:
     return None
 
 
+def _periods_before(starts: np.ndarray, run_time: float | None) -> int:
+    """TRIGRS's kper: how many of the periods ``starts`` its unsth sums in a run to
+    ``run_time`` (all after the last start, else up to the last one whose span holds it)."""
+    n = starts.size
+    if run_time is None or run_time > starts[-1]:
+        return n
+    k = n - 1
+    for j in range(n - 1):
+        if starts[j] <= run_time <= starts[j + 1]:
+            k = j + 1
+    return k
+
+
 class Core(iverson.TimeCore):
     """The stepper core of method ``"srivastava-yeh"`` (module docstring); ``psi`` and
     ``theta`` (nz+1, ncell) on :meth:`hydro.SlopeProblem.nodes`."""
 
     def __init__(self, problem: SlopeProblem, nz: int, trigrs_quirks: bool = False,
                  background_offset: bool = True, time_nodes: int = 400, terms: int = 200,
-                 water_table_rise: bool = True):
+                 water_table_rise: bool = True, fillable_porosity: str = "analytic",
+                 run_time: float | None = None, run_steps: int | None = None):
         self.pb = problem
+        self.run_time, self.run_steps = run_time, run_steps
+        self._trigrs_v: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.numeric_fill = fillable_porosity == "numeric"
+        self.run_periods = _periods_before(problem.starts, run_time)
         self.quirks = bool(trigrs_quirks)
         self.rises = bool(water_table_rise)
         self.offset = background_offset is not False
@@ -206,8 +268,15 @@ class Core(iverson.TimeCore):
         c = np.cos(pb.cells("slope"))
         self._alpha1 = pb.cells("alpha") * c * c
         d = pb.cells("water_table")
-        self._mode = np.where(~pb.unsaturated, "sat", np.where(
-            d <= 1.0 / np.where(pb.unsaturated, pb.cells("alpha"), 1.0), "fringe", "unsat"))
+        inv_alpha = 1.0 / np.where(pb.unsaturated, pb.cells("alpha"), 1.0)
+        if self.quirks:  # TRIGRS's test, on its single-precision depth and alpha
+            d32 = d.astype(np.float32).astype(float)
+            inv32 = 1.0 / np.where(pb.unsaturated, pb.cells("alpha"), 1.0).astype(
+                np.float32).astype(float)
+            fringe = ~(d32 - inv32 > 0)
+        else:
+            fringe = d <= inv_alpha
+        self._mode = np.where(~pb.unsaturated, "sat", np.where(fringe, "fringe", "unsat"))
         self._units: dict[int, UnitResponse] = {}
         for i in np.flatnonzero(self._mode == "unsat"):
             self._units[int(i)] = UnitResponse(
@@ -247,9 +316,9 @@ class Core(iverson.TimeCore):
         u = self._units[i]
         return float(self.pb.cells("Iz")[i]) + self._superpose(u.base_flux, i, s)
 
-    def water_table_rise(self, i: int, s: np.ndarray, fine: int = 400) -> np.ndarray:
-        """h(s) (ns,) of unsaturated cell i (module docstring, item 2) at the increasing times
-        ``s`` starting at 0 (the excess volume integrated by the trapezoid rule on ``s``)."""
+    def excess_volume(self, i: int, s: np.ndarray) -> np.ndarray:
+        """V(s) (ns,) of unsaturated cell i (module docstring, item 2) at the increasing times
+        ``s`` starting at 0 (the trapezoid rule on ``s``)."""
         pb, u = self.pb, self._units[i]
         iz = float(pb.cells("Iz")[i])
         beta = float(pb.beta[i])
@@ -259,7 +328,15 @@ class Core(iverson.TimeCore):
                  "hydro": 0.0}[pb.flow]
         ex = np.maximum(self.base_flux(i, s) - qzmax, 0.0)
         vol = np.concatenate([[0.0], np.cumsum(0.5 * (ex[1:] + ex[:-1]) * np.diff(s))])
-        vol = np.maximum(vol - iz * s, 0.0)
+        return np.maximum(vol - iz * s, 0.0)
+
+    def water_table_rise(self, i: int, s: np.ndarray, fine: int = 400) -> np.ndarray:
+        """h(s) (ns,) of unsaturated cell i (module docstring, item 2) at the increasing times
+        ``s`` starting at 0 (the excess volume integrated by the trapezoid rule on ``s``)."""
+        pb, u = self.pb, self._units[i]
+        iz = float(pb.cells("Iz")[i])
+        ks = u.Ks
+        vol = self.excess_volume(i, s)
         dth = float(pb.cells("theta_s")[i] - pb.cells("theta_r")[i])
         zf = np.linspace(0.0, u.d, fine + 1)
         qa = iz
@@ -275,6 +352,135 @@ class Core(iverson.TimeCore):
             zw = zf[j] + (zf[j + 1] - zf[j]) * (vf[j] - vol[k]) / (vf[j] - vf[j + 1])
             h[k] = u.d - zw
         return h
+
+    def _trigrs_nodes(self, i: int) -> tuple[np.ndarray, np.ndarray, float, float, float]:
+        """TRIGRS's node depths of cell i as its loops accumulate them: (z from the top,
+        z from the base up, the step, the water table, the base), from its single-precision
+        inputs (what its comparisons with the water table see)."""
+        f32 = lambda x: float(np.float32(x))  # noqa: E731
+        zmax, zmin, d = f32(self.pb.cells("z_max")[i]), f32(self.pb.zmin), f32(
+            self.pb.cells("water_table")[i])
+        nz = self.nodes.shape[1] - 1
+        zinc = f32(np.float32(zmax) - np.float32(zmin)) / nz
+        z_up = np.empty(nz + 1)
+        z_dn = np.empty(nz + 1)
+        z = zmin
+        for j in range(nz + 1):
+            z_up[j] = z
+            z += zinc
+        z = zmax - zinc
+        z_dn[nz] = zmax
+        for j in range(nz - 1, -1, -1):
+            z_dn[j] = z
+            z -= zinc
+        return z_up, z_dn, zinc, d, zmax
+
+    def trigrs_volume(self, i: int, t: float) -> float:
+        """TRIGRS's excess volume vqt of unsaturated cell i at its step time t
+        (``trigrs_quirks``; module docstring, item 4): its basal flux on half steps of the run
+        (zero while the response to a period is early-time, then clamped), less the drainage,
+        by Simpson's rule, less Iz t."""
+        if i not in self._trigrs_v:
+            pb, u = self.pb, self._units[i]
+            f32 = lambda x: float(np.float32(x))  # noqa: E731
+            nts = self.run_steps
+            tinc = self.run_time / nts
+            half = np.empty(2 * nts + 1)
+            ts = 0.0
+            for j in range(half.size):
+                half[j] = ts
+                ts += tinc / 2.0
+            qa = f32(pb.cells("Iz")[i])
+            ks = f32(u.Ks)
+            dth = f32(pb.cells("theta_s")[i]) - f32(pb.cells("theta_r")[i])
+            tf = u.a * ks / dth
+            dq = self._flux_steps(i)
+            q = dq + float(pb.cells("Iz")[i])
+            starts = pb.starts[: self.run_periods]
+            ends = np.append(starts[1:], self.run_time)
+            qt = np.zeros(half.size)
+            for n, (t0, t1) in enumerate(zip(starts, ends, strict=True)):
+                for tn, sign in ((t0, 1.0), (t1, -1.0)):
+                    sd = half - tn
+                    on = (sd > 0) & (tf * sd >= SMALL_TSTAR)
+                    g = u.base_flux(np.where(on, sd, 0.0))
+                    qt += sign * np.where(on, qa + dq[n] * g, 0.0)
+            qmax = max(float(np.max(np.float32(q[: self.run_periods]))), 0.0)
+            with np.errstate(divide="ignore"):
+                seep = ks / (f32(pb.cells("theta_s")[i]) * half)
+            qt = np.where(((qt > qmax) | (qt < 0)) & (seep < u.d), 0.0, qt)
+            qt = np.maximum(qt, qa)
+            cap = ks + (qa if self.offset else 0.0) + ks * 5e-7
+            qt = np.where(qt > cap, ks, qt)
+            beta = float(pb.beta[i])
+            cd = DRAINAGE[pb.base]
+            qzmax = {"gener": cd * ((1 - beta) * ks - qa), "slope": cd * (1 - beta) * ks,
+                     "hydro": 0.0}[pb.flow]
+            ex = np.maximum(qt - qzmax, 0.0)
+            simp = np.concatenate([[0.0], np.cumsum(ex[:-1:2] + 4 * ex[1::2] + ex[2::2])
+                                   * (tinc / 2.0) / 3.0])
+            steps = np.empty(nts + 1)
+            ts = 0.0
+            for j in range(nts + 1):
+                steps[j] = ts
+                ts += tinc
+            self._trigrs_v[i] = (steps, np.maximum(simp - steps * qa, 0.0))
+        steps, v = self._trigrs_v[i]
+        return float(v[int(np.argmin(np.abs(steps - t)))])
+
+    def trigrs_rise(self, i: int, t: float, K: np.ndarray, vol: float) -> float:
+        """TRIGRS's rise delh of unsaturated cell i at time t (``trigrs_quirks``; module
+        docstring, item 4) from the excess volume ``vol`` and K at the nodes (nz+1,)."""
+        pb, u = self.pb, self._units[i]
+        f32 = lambda x: float(np.float32(x))  # noqa: E731  (TRIGRS reads single precision)
+        z_up, z_dn, zinc, d, zmax = self._trigrs_nodes(i)
+        nz = z_up.size - 1
+        ks, a = u.Ks, u.a
+        c = math.cos(float(pb.cells("slope")[i]))
+        qa = float(pb.cells("Iz")[i])
+        sat = z_up >= d
+        zu = np.minimum(z_up, d)
+        ka_int = qa * (d - zu) + (ks - qa) * (1.0 - np.exp(-a * (d - zu))) / a
+        kz = np.where(sat, ks, K)
+        # the analytic transmissivity int_z^d K, TRIGRS's at the saturated nodes
+        trz = ka_int + self._superpose(lambda x: u.integral(zu, x), i, np.array([t]))[0]
+        ck0 = qa + (ks - qa) * np.exp(-a * (d - zu))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            raw = np.where(kz > 0, c * np.log(np.maximum(kz, 1e-300) / ks) / a, -c / a)
+        psi0 = c * np.log(ck0 / ks) / a
+        trz = np.where(raw < psi0, ka_int, np.where(raw > 0, (d - zu) * (qa - ks), trz))
+        trz = np.where(sat, (zmax - z_up) * ks, trz)
+        # the numerical one (trapezoids of K from the base up), in place of the analytic one
+        # when the last period's series is early-time
+        trv = -(zmax - d) * ks + np.concatenate(
+            [np.cumsum((zinc * 0.5 * (kz[1:] + kz[:-1]))[::-1])[::-1], [0.0]])
+        starts = self.pb.starts[: self.run_periods]
+        dth = float(pb.cells("theta_s")[i] - pb.cells("theta_r")[i])
+        m = np.flatnonzero(starts <= t)
+        dt = t - starts[m[-1]] if m.size else 0.0
+        if not (dt > 1e-10 and a * ks / dth * dt >= SMALL_TSTAR):
+            trz[:nz] = trv[:nz]
+        if self.numeric_fill:
+            vf = np.where(z_dn >= d, 0.0, np.abs(dth * ((d - z_dn) - trv / ks)))
+        else:
+            vf = np.where(z_dn > d, 0.0, np.abs(dth * ((d - z_dn) - trz / ks)))
+        vf[nz] = 0.0
+        if not vol > 0:
+            return 0.0
+        zhi, zlo, vhi, vlo = 0.0, zmax, f32(pb.cells("theta_s")[i]) * zmax, 0.0
+        for j in range(nz):  # the deepest node pair that brackets V
+            if vf[j] > 0:
+                if vf[j] == vol:
+                    break
+                if vf[j] > vol and vf[j + 1] < vol:
+                    vhi, zhi, vlo, zlo = vf[j], z_up[j], vf[j + 1], z_up[j] + zinc
+        if vol > vf[0]:
+            return float(d)
+        if zlo < d:
+            new = zhi + zinc * (vhi - vol) / (vhi - vlo)
+        else:
+            new = d - zinc * vol / (vhi - vlo)
+        return float(d - new) - max(d - zmax, 0.0)
 
     # --- the heads ----------------------------------------------------------------------------
     def _cell(self, i: int, t: float) -> tuple[np.ndarray, np.ndarray, float]:
@@ -300,25 +506,58 @@ class Core(iverson.TimeCore):
         if t > 0 and self.rises:
             s = np.union1d(np.linspace(0.0, t, self.time_nodes + 1),
                            [x for x in pb.starts if 0 < x < t])
-            hs = self.water_table_rise(i, s)
-            h = float(hs[-1])
+            if self.quirks:
+                vol = (self.trigrs_volume(i, t) if self.run_steps else
+                       float(self.excess_volume(i, s)[-1]))
+                h = self.trigrs_rise(i, t, K, vol)
+            else:
+                hs = self.water_table_rise(i, s)
+                h = float(hs[-1])
             D1 = float(iverson.diffusivity(pb)[i])
             zb = float(pb.cells("z_max")[i]) if pb.base == "finite" else None
             if d < float(pb.cells("z_max")[i]) and h > 0:
                 if self.quirks:
-                    load = h * head_step_response(Z, np.array([t]), D1, d, zb)[0]
+                    load = h * head_step_response(Z, np.array([t]), D1, d, zb, trigrs=True)[0]
                 else:
                     dh = np.diff(hs)
                     mid = t - 0.5 * (s[1:] + s[:-1])
                     nzr = dh != 0
                     load = dh[nzr] @ head_step_response(Z, mid[nzr], D1, d, zb)
                 psi = psi + beta * np.where(Z >= d, load, 0.0)
-            zw = d - h
+            # TRIGRS fills from its single-precision water table
+            zw = (float(np.float32(d)) if self.quirks else d) - h
             fill = (Z >= zw) & (Z < d)
             psi = np.where(fill, beta * (Z - zw), psi)
             theta = np.where(Z >= zw, ths, theta)
+        if self.quirks:
+            psi = self._trigrs_smoothed(i, psi, beta) if self.rises else np.minimum(psi, beta * Z)
+            # TRIGRS's water content: its Gardner curve in the transformed head, of the
+            # unsaturated head before the smoothing, where the head is negative
+            thr = float(pb.cells("theta_r")[i])
+            thz = np.minimum(thr + (ths - thr) * np.exp(u.a * psi_u), ths)
+            return psi, np.where((Z < d) & (psi < 0), thz, ths), h
         psi = np.minimum(psi, beta * Z)
         return psi, theta, h
+
+    def _trigrs_smoothed(self, i: int, psi: np.ndarray, beta: float) -> np.ndarray:
+        """TRIGRS's cap and its smoothing near the initial water table (``trigrs_quirks``;
+        module docstring, item 4): from the last node above the table up, over the 1/alpha
+        above it, a transient head above the one of the node below takes that one."""
+        z_up, _, zinc, d, zmax = self._trigrs_nodes(i)
+        Z = self.nodes[i]
+        pzero = np.where(z_up > d, beta * (Z - d), 0.0)
+        ptran = psi - pzero
+        out = np.minimum(psi, beta * Z)
+        if not zmax > d:
+            return out
+        above = np.flatnonzero(z_up < d)
+        jmark = int(above[-1]) if above.size else 0
+        nstp = int(float(np.float32(1.0) / np.float32(self.pb.cells("alpha")[i])) / zinc)
+        for j in range(jmark, max(jmark - nstp, 0) - 1, -1):
+            if ptran[j] > ptran[j + 1]:
+                ptran[j] = ptran[j + 1]
+                out[j] = ptran[j] + pzero[j]
+        return out
 
     def _fringe(self, t: float) -> np.ndarray:
         """Iverson's head with the surface flux ratios q_n/Ks in every cell (ivestp)."""
@@ -327,7 +566,9 @@ class Core(iverson.TimeCore):
         D1 = iverson.diffusivity(pb)
         L = pb.cells("z_max") if pb.base == "finite" else None
         ks = pb.cells("Ks")
-        on = (pb.starts < self.offset_end if self.offset else np.zeros(pb.starts.size, bool))
+        # TRIGRS's ivestp / svgstp take the rain ratios without the background offset
+        on = (pb.starts < self.offset_end if self.offset and not self.quirks
+              else np.zeros(pb.starts.size, bool))
         rik = (pb.infiltration + np.where(on[:, None], pb.cells("Iz"), 0.0)) / ks
         out = np.zeros(Z.shape)
         for n, (t0, t1) in enumerate(zip(pb.starts, pb.ends, strict=True)):
@@ -371,7 +612,10 @@ def make_core(problem: SlopeProblem, zstar: np.ndarray, z: np.ndarray, noises: l
     ``trigrs_quirks`` (False), ``background_offset`` (True: TRIGRS's ``bkgrof``; or the
     time it ends),
     ``time_nodes`` (400: the steps of [0, t] of the water-table rise), ``terms`` (200),
-    ``water_table_rise`` (True; False: TRIGRS's llus = F, no rise)."""
+    ``water_table_rise`` (True; False: TRIGRS's llus = F, no rise); with ``trigrs_quirks``
+    (module docstring, item 4): ``fillable_porosity`` ("analytic"; "numeric": TRIGRS's
+    lany = F), ``run_time`` (TRIGRS's t [s]: the periods its unsth sums) and ``run_steps``
+    (its nts: the half steps of its basal flux; None: V of item 2)."""
     why = applies(problem)
     if why is not None:
         raise ValueError(f"problem={problem!r} is invalid: {why}")
@@ -395,4 +639,17 @@ def make_core(problem: SlopeProblem, zstar: np.ndarray, z: np.ndarray, noises: l
         v = options.get(k, 2)
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 2:
             raise ValueError(f"{k}={v!r} is invalid: {k} must be an integer >= 2")
+    f = options.get("fillable_porosity", "analytic")
+    if f not in ("analytic", "numeric"):
+        raise ValueError(f"fillable_porosity={f!r} is invalid: fillable_porosity must be "
+                         "'analytic' or 'numeric'")
+    rt = options.get("run_time")
+    if rt is not None and (isinstance(rt, bool) or not isinstance(rt, (int, float, np.floating))
+                           or not (math.isfinite(rt) and rt > 0)):
+        raise ValueError(f"run_time={rt!r} is invalid: run_time must be a time > 0 [s] or None")
+    ns = options.get("run_steps")
+    if ns is not None and (isinstance(ns, bool) or not isinstance(ns, (int, np.integer))
+                           or ns < 1 or rt is None):
+        raise ValueError(f"run_steps={ns!r} is invalid: run_steps must be an integer >= 1, "
+                         "with run_time")
     return Core(problem, np.asarray(z).size - 1, **options)

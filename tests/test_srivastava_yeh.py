@@ -136,7 +136,12 @@ def test_heads_water_table_and_beta_line():
     quirk = sy.Core(pb, 25, trigrs_quirks=True)
     quirk.step(14400.0)
     deep = z > 2.0
-    assert np.all(quirk.psi[deep, 0] >= psi[deep] - 1e-12)  # the whole rise at t = 0: more
+    # TRIGRS's rise (item 4) is smaller, and applied whole as one step at t = 0
+    hq = quirk.rise[0]
+    assert 0 < hq < h / 10
+    R = sy.head_step_response(z, np.array([14400.0]), iverson.diffusivity(pb)[0], 2.0, None)[0]
+    np.testing.assert_allclose(quirk.psi[deep, 0], np.minimum(z[deep] - 2.0 + hq * R[deep],
+                                                              z[deep]), atol=1e-12)
 
 
 def test_fringe_and_saturated_cells_take_iverson():
@@ -153,6 +158,14 @@ def test_fringe_and_saturated_cells_take_iverson():
     np.testing.assert_allclose(core.psi[:, 0], iverson.pressure_head(
         ratio, core.nodes[0], 3000.0)[0], atol=1e-14)
     assert np.any(core.psi[:, 1] < 0)
+    # TRIGRS's ivestp / svgstp take the rain ratio I_1 / Ks, without the background offset
+    quirk = sy.Core(pb, 25, trigrs_quirks=True)
+    quirk.step(3000.0)
+    rain = hydro.SlopeProblem(**{**BASE, "theta_r": None, "alpha": None, "water_table": 0.2,
+                                 "rain": [(0.0, 1e-5)]})
+    np.testing.assert_allclose(quirk.psi[:, 0], iverson.pressure_head(
+        rain, core.nodes[0], 3000.0)[0], atol=1e-14)
+    assert np.all(quirk.psi[:, 0] <= core.psi[:, 0]) and np.any(quirk.psi[:, 0] < core.psi[:, 0])
 
 
 def test_stepper_and_solve_carry_the_head():
@@ -186,3 +199,68 @@ def test_without_the_water_table_rise_the_table_stays_and_the_unsaturated_zone_i
     np.testing.assert_array_equal(off.psi[above, 0], on.psi[above, 0])
     with pytest.raises(ValueError, match="^water_table_rise="):
         hydro.Stepper("srivastava-yeh", pb, nz=10, water_table_rise=1)
+
+
+# --- trigrs_quirks: TRIGRS 2.1's own approximations (module docstring, item 4) -----------------
+RUN = dict(trigrs_quirks=True, run_time=14400.0, run_steps=16)  # tr_in_uf.txt's steps
+
+
+def test_trigrs_rise_divides_the_volume_by_its_water_table_node():
+    """The uf column (d = 2.0 m on a node, 0.1 m steps, late-time last period at 14400 s):
+    TRIGRS's fillable porosity at the water-table node is Delta theta (Z_max - d) (its
+    transmissivity of the saturated zone there), so its rise is 0.1 V / (0.35 x 0.5); with
+    the numerical porosity (lany = F) it interpolates between the nodes 1.9 and 2.0 m."""
+    pb = problem()
+    q = sy.Core(pb, 25, **RUN)
+    q.step(14400.0)
+    v = q.trigrs_volume(0, 14400.0)
+    exact_v = q.excess_volume(0, np.linspace(0.0, 14400.0, 401))[-1]
+    assert 0.99 * exact_v < v < exact_v  # its basal flux on half steps, zero while early
+    np.testing.assert_allclose(q.rise[0], 0.1 * v / (0.35 * 0.5), rtol=1e-12)
+    n = sy.Core(pb, 25, fillable_porosity="numeric", **RUN)
+    n.step(14400.0)
+    k = n.conductivity(0, np.array([1.9]), 14400.0)[0]
+    vf = 0.35 * (0.1 - 0.1 * (k + KS) / (2 * KS))  # the trapezoid of K from 1.9 to 2.0 m
+    np.testing.assert_allclose(n.rise[0], 0.1 * v / vf, rtol=1e-12)
+    exact = sy.Core(pb, 25)
+    exact.step(14400.0)
+    assert q.rise[0] < n.rise[0] < exact.rise[0]
+    with pytest.raises(ValueError, match="^fillable_porosity="):
+        hydro.Stepper("srivastava-yeh", pb, nz=10, fillable_porosity="numerical")
+
+
+def test_trigrs_head_step_response_late_time_form():
+    """Past sqrt(D1 s)/L^2 > 5 TRIGRS's pstpf sums 1 - 4/pi sum (-1)^(n-1)
+    exp(-(2n-1)^2 pi^2 sqrt(D1 s)/(4 L^2)) cos((2n-1) pi (Z/L - 1)/2)/(2n-1); before it, the
+    image sum, as the exact response."""
+    D1, d, zb = 3.2e-5, 0.41, 0.67
+    L = zb - d
+    Z = np.linspace(d, zb, 6)
+    s_late = (5.5 * L * L) ** 2 / D1
+    late = sy.head_step_response(Z, np.array([s_late]), D1, d, zb, trigrs=True)[0]
+    ts = math.sqrt(D1 * s_late) / L**2
+    hand = 1 - 4 / math.pi * np.exp(-math.pi**2 * ts / 4) * np.cos(math.pi * (Z / L - 1) / 2)
+    np.testing.assert_allclose(late, hand, atol=1e-15)
+    s_early = (4.5 * L * L) ** 2 / D1
+    np.testing.assert_allclose(
+        sy.head_step_response(Z, np.array([s_early]), D1, d, zb, trigrs=True),
+        sy.head_step_response(Z, np.array([s_early]), D1, d, zb), atol=0)
+    exact = sy.head_step_response(Z, np.array([3600.0]), D1, d, zb)[0]
+    trg = sy.head_step_response(Z, np.array([3600.0]), D1, d, zb, trigrs=True)[0]
+    assert np.max(np.abs(trg - exact)) > 1e-2  # the grid cell where it mattered (g_uf, 3600 s)
+
+
+def test_trigrs_smoothing_near_the_initial_water_table():
+    """pstpf's smoothing: from the last node above the water table up over int(1/alpha/dz)
+    nodes, a head above the one of the node below takes it; the cap at the beta line first."""
+    pb = problem()
+    q = sy.Core(pb, 25, **RUN)
+    z = q.nodes[0]
+    beta = float(pb.beta[0])
+    psi = np.where(z < 2.0, -0.5 + 0.2 * z, beta * (z - 2.0))
+    psi[17] = -0.05  # z = 1.7 m: above the nodes below it
+    psi[15] = -0.01  # z = 1.5 m: beyond the 2 nodes (1/alpha = 0.29 m) above 1.9 m
+    out = q._trigrs_smoothed(0, psi.copy(), beta)
+    assert out[17] == psi[18] and out[15] == psi[15]
+    np.testing.assert_array_equal(np.delete(out, 17), np.minimum(np.delete(psi, 17),
+                                                                  beta * np.delete(z, 17)))

@@ -95,18 +95,35 @@ def test_without_water_table_rise_unsaturated_finite_depth_matches_trigrs(tmp_pa
     assert np.abs(ours["fs"] - ref["fs"])[ok].max() <= 1e-4
 
 
-def test_unsaturated_finite_depth_matches_trigrs_above_the_water_table(tmp_path):
-    """uf: the unsaturated zone agrees to print precision; the water-table rise does not
-    (docs/model.md: up to 0.025 m of head at the base at the last output)."""
-    rc, _ = _run("column/uf", tmp_path / "out")
-    assert rc == 0
-    ours, ref, ok = _against_ref("column/uf", tmp_path / "out")
-    above = ok[:, None, None] & (ref["p"] < 0) & (ours["p"] < 0)
-    assert above.sum() > 100
-    assert np.abs(ours["p"] - ref["p"])[above].max() <= 1e-4
-    assert np.abs(ours["fs"] - ref["fs"])[above].max() <= 1e-4
-    gap = np.abs(ours["p"] - ref["p"])[ok].max()
-    assert 1e-2 < gap < 3e-2  # the measured gap in the rise (fails when it is closed)
+UNSATURATED = ["column/uf", "column/uf_skip", "column/uf_slope", "column/uf_nobkg",
+               "column/uf_vfnum", "column/uf_hydro", "column/uf_shallow", "grid/g_uf",
+               "grid/g_ui"]
+
+
+@pytest.mark.parametrize("name", UNSATURATED)
+def test_unsaturated_runs_with_the_water_table_rise_match_trigrs(name, tmp_path):
+    """The finite-depth unsaturated runs with TRIGRS's water-table rise (and the grids, finite
+    and infinite) agree at every node and output time to the list's print precision, and
+    their minimum-FS grids in every cell (before TRIGRS's rise was modelled: 2.5e-2 m in uf,
+    0.13 m in uf_hydro, 0.16 m and FS 1.3 in g_uf / g_ui; docs/model/trigrs.md)."""
+    rc, summary = _run(name, tmp_path / "out")
+    assert rc == cli.EXIT_OK and summary["method"] == "srivastava-yeh"
+    ours, ref, ok = _against_ref(name, tmp_path / "out")
+    assert ok.sum() >= 1
+    for key in ("p", "fs", "theta"):
+        assert np.abs(ours[key] - ref[key])[ok].max() <= 1e-4, key
+    project, run = name.split("/")
+    suffix = summary["project"]["suffix"]
+    grids = sorted((DATA / project / "ref" / run).glob(f"TRfs_min_{suffix}_*.asc"))
+    assert (project == "grid") == bool(grids)
+    for g in grids:
+        k = g.stem.rsplit("_", 1)[1]
+        theirs = read_asc(g).values
+        mine = read_asc(tmp_path / "out" / "maps" / f"fs_min_{k}.asc").values
+        cells = ~np.isnan(theirs)
+        assert np.array_equal(cells, ~np.isnan(mine))
+        assert np.all(np.abs(mine[cells] - theirs[cells]) <= TOL_FS)
+        assert np.array_equal(mine[cells] < 1, theirs[cells] < 1)
 
 
 def test_route_runoff_matches_trigrs_grids():
