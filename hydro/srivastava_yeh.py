@@ -102,8 +102,6 @@ import numpy as np
 from scipy.special import erfc
 
 from . import iverson
-from .richards_exact import GardnerInfiltration
-from .richards_problem import Gardner
 from .slope_problem import SlopeProblem
 
 NAME = "srivastava-yeh"
@@ -117,19 +115,56 @@ _OPTIONS = ("trigrs_quirks", "background_offset", "time_nodes", "terms", "water_
             "fillable_porosity", "run_time", "run_steps")
 
 
+def unit_series(alpha1: np.ndarray, d: np.ndarray, terms: int) -> tuple[np.ndarray,
+                                                                       np.ndarray]:
+    """(lambda_n, c_n), each (ncell, terms), of :class:`UnitResponse` for many cells at once:
+    the series of :class:`hydro.richards_exact.GardnerInfiltration` with a fixed head 0 at
+    Z = d (its eigenvalues, roots of 2 lambda cos(lambda d) + alpha1 sin(lambda d) = 0, one in
+    each ((n - 1/2) pi, n pi)/d, by bisection; its coefficients of the unit flux step in
+    closed form, the integrals of exp(+-alpha1 z/2) Phi_n and Phi_n^2 over [0, d])."""
+    a = np.asarray(alpha1, dtype=float)[:, None]
+    L = np.asarray(d, dtype=float)[:, None]
+    b = 0.5 * a * L
+    n = np.arange(1, terms + 1)[None, :]
+    lo = np.broadcast_to((n - 0.5) * math.pi, (a.shape[0], terms)).copy()
+    hi = np.broadcast_to(n * math.pi + 0.0, lo.shape).copy()
+    sign = np.where(n % 2 == 1, 1.0, -1.0)
+    for _ in range(80):  # (-1)^(n-1) (x cos x + b sin x) > 0 at the left end, < 0 at the right
+        mid = 0.5 * (lo + hi)
+        pos = sign * (mid * np.cos(mid) + b * np.sin(mid)) > 0
+        lo = np.where(pos, mid, lo)
+        hi = np.where(pos, hi, mid)
+    lam = 0.5 * (lo + hi) / L
+    lL = lam * L
+    sn, cs = np.sin(lL), np.cos(lL)
+    r = 0.5 * a / lam  # Phi = cos + r sin
+
+    def ephi(g):  # int_0^L e^{g z} Phi dz
+        e = np.exp(g * L)
+        ic = (e * (g * cs + lam * sn) - g) / (g * g + lam * lam)
+        isn = (e * (g * sn - lam * cs) + lam) / (g * g + lam * lam)
+        return ic + r * isn
+
+    num = ephi(-0.5 * a) - np.exp(-a * L) * ephi(0.5 * a)  # int (1 - e^{a(z-L)}) e^{-az/2} Phi
+    s2 = np.sin(2 * lL) / (2 * lam)
+    den = 0.5 * (L + s2) + r * sn * sn / lam + r * r * 0.5 * (L - s2)
+    return lam, -num / den
+
+
 class UnitResponse:
     """G(Z, s): the unsaturated layer's response to a unit step of the surface flux (module
     docstring, item 1), from the series of :class:`hydro.richards_exact.GardnerInfiltration`
-    with a fixed head 0 at Z = d: G = (K - K_A) / (qB - qA) of any two fluxes qA, qB."""
+    with a fixed head 0 at Z = d: G = (K - K_A) / (qB - qA) of any two fluxes qA, qB
+    (:func:`unit_series`; ``series`` its (lambda_n, c_n) when computed for many cells)."""
 
     def __init__(self, alpha1: float, d: float, theta_r: float, theta_s: float, Ks: float,
-                 terms: int = 200):
-        soil = Gardner(theta_r=theta_r, theta_s=theta_s, alpha=alpha1, Ks=Ks)
-        qa, qb = 0.25 * Ks, 0.75 * Ks
-        g = GardnerInfiltration(soil, d, qa, qb, bottom=0.0, terms=terms)
-        self.a, self.d, self.Ks, self.Dk = alpha1, d, Ks, g.Dk
-        self.lam = g.lam
-        self.c = g.c / (qb - qa)
+                 terms: int = 200, series: tuple[np.ndarray, np.ndarray] | None = None):
+        self.a, self.d, self.Ks = alpha1, d, Ks
+        self.Dk = Ks / (alpha1 * (theta_s - theta_r))
+        if series is None:
+            lam, c = unit_series(np.array([alpha1]), np.array([d]), terms)
+            series = lam[0], c[0]
+        self.lam, self.c = series
 
     def _decay(self, s: np.ndarray) -> np.ndarray:
         s = np.asarray(s, dtype=float)
@@ -278,10 +313,13 @@ class Core(iverson.TimeCore):
             fringe = d <= inv_alpha
         self._mode = np.where(~pb.unsaturated, "sat", np.where(fringe, "fringe", "unsat"))
         self._units: dict[int, UnitResponse] = {}
-        for i in np.flatnonzero(self._mode == "unsat"):
+        cells = np.flatnonzero(self._mode == "unsat")
+        lam, coef = unit_series(self._alpha1[cells], d[cells], self.terms)
+        for k, i in enumerate(cells):
             self._units[int(i)] = UnitResponse(
                 float(self._alpha1[i]), float(d[i]), float(pb.cells("theta_r")[i]),
-                float(pb.cells("theta_s")[i]), float(pb.cells("Ks")[i]), self.terms)
+                float(pb.cells("theta_s")[i]), float(pb.cells("Ks")[i]), self.terms,
+                series=(lam[k], coef[k]))
         self.rise = np.zeros(pb.ncell)
         self._set(0.0)
 
@@ -342,9 +380,11 @@ class Core(iverson.TimeCore):
         qa = iz
         ka_int = qa * (u.d - zf) + (ks - qa) * (1.0 - np.exp(-u.a * (u.d - zf))) / u.a
         h = np.zeros(s.size)
-        for k in np.flatnonzero(vol > 0):
-            kint = ka_int + self._superpose(lambda x: u.integral(zf, x), i, s[k:k + 1])[0]
-            vf = dth * ((u.d - zf) - kint / ks)  # decreasing to 0 at d where K <= Ks
+        wet = np.flatnonzero(vol > 0)
+        if wet.size:  # all the times at once: int_z^d K (ns, nz)
+            kints = ka_int + self._superpose(lambda x: u.integral(zf, x), i, s[wet])
+        for n, k in enumerate(wet):
+            vf = dth * ((u.d - zf) - kints[n] / ks)  # decreasing to 0 at d where K <= Ks
             if vol[k] >= vf[0]:
                 h[k] = u.d
                 continue

@@ -264,3 +264,19 @@ def test_trigrs_smoothing_near_the_initial_water_table():
     assert out[17] == psi[18] and out[15] == psi[15]
     np.testing.assert_array_equal(np.delete(out, 17), np.minimum(np.delete(psi, 17),
                                                                   beta * np.delete(z, 17)))
+
+
+def test_unit_series_in_closed_form_equals_the_quadrature_of_richards_exact():
+    """unit_series (every cell at once: bisection roots, closed-form coefficients) equals the
+    GardnerInfiltration series (brentq roots, Gauss-Legendre coefficients) it replaces."""
+    from hydro.richards_exact import GardnerInfiltration
+    from hydro.richards_problem import Gardner
+
+    a = np.array([0.4, 2.35, 5.8])
+    d = np.array([3.9, 2.0, 0.35])
+    lam, c = sy.unit_series(a, d, 200)
+    for k in range(a.size):
+        soil = Gardner(theta_r=0.05, theta_s=0.4, alpha=a[k], Ks=KS)
+        g = GardnerInfiltration(soil, d[k], 0.25 * KS, 0.75 * KS, bottom=0.0, terms=200)
+        np.testing.assert_allclose(lam[k], g.lam, rtol=1e-14)
+        np.testing.assert_allclose(c[k], g.c / (0.5 * KS), rtol=0, atol=1e-13)
