@@ -3,7 +3,7 @@
 :func:`velocity` / :func:`position` are eq. (19) with constant coefficients;
 :func:`applied_terms` measures, on a particle state, the coefficients of eq. (18) as the step
 kernel applies them (wet mass, friction only on the base, resting particles still), which the
-run records in ``timeseries.csv`` and ``coupling.analysis`` integrates with time-varying
+run records in ``timeseries.csv`` and ``coupling.analysis.physics`` integrates with time-varying
 coefficients.
 """
 

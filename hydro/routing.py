@@ -40,7 +40,7 @@ def route_runoff(rain, ks, order, ptr, receptor, weight, *, water_table=None,
     ``water_table`` (ncell,) initial depths d [m] and ``background`` (ncell,) Iz [m/s] mark
     the exfiltrating cells (d = 0, Iz < 0; None: none). Returns ``(infiltration, runoff)``,
     both shaped like ``rain``. Runoff sent to a cell already visited does not infiltrate (as
-    in TRIGRS; :func:`coupling.trigrs_input.load_inputs` warns about such lists)."""
+    in TRIGRS; :func:`coupling.trigrs.inputs.load_inputs` warns about such lists)."""
     r = np.asarray(rain, dtype=np.float64)
     one = r.ndim == 1
     r = np.atleast_2d(r)
