@@ -36,6 +36,7 @@ import signal
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -189,6 +190,33 @@ class Run:
         self.warnings: list[str] = []  # one line each, in the summary (the CLI prints them)
         # theta has no upper bound without [soil]: watched until it passes 1 (warned once)
         self.unbounded = not getattr(scene.problem, "bounded", True)
+        # the particles and their columns (set when they are built)
+        self.positions0 = np.zeros((0, 3))
+        self.n = 0
+        self.nxy = scene.ncol_xy
+        self.k: np.ndarray | None = None  # k(x, y) of eq. 8 per column
+        self.pmap: ParticleMap | None = None
+        self.terrain_column: np.ndarray | None = None
+        self.terrain_depth: np.ndarray | None = None
+        # the exchange: theta(t_k) handed to the particles, the look-ahead, a per-step cache
+        self.theta_p: np.ndarray | None = None
+        self._ahead: tuple | None = None
+        self._theta_cache: tuple | None = None
+        # the per-column factor of safety: particle means, slopes, what a checkpoint held
+        self._fs_args: tuple | None = None
+        self._fs_slope: np.ndarray | None = None
+        self._fs_held: dict[str, np.ndarray] = {}
+        # the run directory: the checkpoint a resume continues, the log, the clock
+        self._checkpoint_found: tuple | None = None
+        self.resumed_from: dict | None = None
+        self._log: Any = None
+        self._t0 = 0.0
+        self._unshield: Callable[[], None] | None = None
+        self.wall = 0.0
+        # the summary's outcome of the particles
+        self.triggered_fraction = 0.0
+        self.final_mean_velocity: list[float] | None = None
+        self.left_count = 0
 
     # --------------------------------------------------------------------------------------
     def execute(self) -> RunResult:
@@ -196,7 +224,6 @@ class Run:
         dict. Raises :class:`RunDirError` when the run directory cannot be used as asked."""
         rundir.check_out_dir(self.out, create=not self.resume)
         with rundir.RunDirLock(self.out, "run"):
-            self._checkpoint_found = None
             if self.resume:
                 try:
                     self._checkpoint_found = output.latest_valid_checkpoint(self.out)
@@ -329,7 +356,7 @@ class Run:
             xy = self.scene.terrain.cell_centres()
             n_z = np.clip(self.sim.config.terrain.normal(xy[:, 0], xy[:, 1])[:, 2], -1.0, 1.0)
             self._fs_slope = np.radians(np.minimum(np.degrees(np.arccos(n_z)), 89.999))
-        held = getattr(self, "_fs_held", {})  # a resumed run: what its checkpoint had seen
+        held = self._fs_held  # a resumed run: what its checkpoint had seen
         if "fs_t_fail" in held and held["fs_t_fail"].shape == (ncol,):
             self.fs_watch.t[:], self.fs_watch.z[:] = held["fs_t_fail"], held["fs_z_fail"]
 
@@ -530,16 +557,6 @@ class Run:
         found = output.list_checkpoints(self.out)
         return f"checkpoints/{found[-1].name}" if found else "none was written yet"
 
-    def _hydrology_failed(self, err: HydrologyFailed) -> None:
-        """Status "failed" with the message; the time series and triggers are flushed as
-        far as they go, no checkpoint is written."""
-        self.status, self.message = "failed", str(err)
-        log.error("%s", err)
-        if self.ts is not None:
-            self.ts.flush()
-        if self.sim is not None and "triggers" in self.write:
-            self._write_triggers()
-
     def _exchange(self, hyd: Stepper, pmap: ParticleMap, step: int) -> None:
         """Hand the DEM theta(t_k) and the rate towards theta(t_{k+1}) (eq. 8 per particle).
 
@@ -549,7 +566,7 @@ class Run:
         (the columns are already there), so theta(t) is continuous and piecewise linear.
         """
         self._hyd_at(hyd, step)
-        ahead = getattr(self, "_ahead", None)  # theta(t_k) gathered by the last look-ahead
+        ahead = self._ahead  # theta(t_k) gathered by the last look-ahead
         if ahead is not None and ahead[0] == step and ahead[1] is hyd:
             self.theta_p = ahead[2]
         else:  # (same function of the same columns: the same bits)
@@ -570,7 +587,7 @@ class Run:
     def theta_now(self) -> np.ndarray:
         """Per-particle theta the DEM uses at its current step (interpolated), cached per
         step."""
-        cached = getattr(self, "_theta_cache", None)
+        cached = self._theta_cache
         if cached is None or cached[0] != self.sim.steps:
             self._theta_cache = (self.sim.steps, np.asarray(self.sim.theta, dtype=float))
         return self._theta_cache[1]
@@ -773,6 +790,38 @@ class Run:
                 advance(step, nxt)
                 step = nxt
 
+    def _drive_to_outcome(self, stops: list[int], events: list[ev.Event],
+                          advance: Callable[[int, int], None], unit: str) -> None:
+        """Drive the mode's events (then the user's) and turn how the loop ended into the
+        run's status and message: the one mapping of outcomes (completed: a last checkpoint;
+        diverged: outputs flushed, no checkpoint of the bad state; the hydrology failed: the
+        same; Ctrl-C: a checkpoint at the step reached)."""
+        try:
+            self._drive(stops, events + self.user_events, advance)
+            self.status, self.message = "completed", f"completed {self.step} {unit}"
+            self._checkpoint(self.hyd, self.ts)
+        except Diverged as err:
+            self.status, self.message = "diverged", str(err)
+            self._flush_outputs()
+        except HydrologyFailed as err:
+            self.status, self.message = "failed", str(err)
+            log.error("%s", err)
+            self._flush_outputs()
+        except KeyboardInterrupt:
+            self._closing()
+            if self.sim is not None:  # a second Ctrl-C may land inside sim.step: its counter
+                self.step = int(self.sim.steps)
+            self.status = "interrupted"
+            self._checkpoint(self.hyd, self.ts)
+            self.message = f"interrupted at step {self.step}; {self._how_to_continue()}"
+
+    def _flush_outputs(self) -> None:
+        """The time series and the triggers as far as the run went."""
+        if self.ts is not None:
+            self.ts.flush()
+        if self.sim is not None and "triggers" in self.write:
+            self._write_triggers()
+
     def _open_outputs(self, ncol: int) -> None:
         self.ts = output.TimeSeries(self.out / "timeseries.csv") if "timeseries" in self.write \
             else None
@@ -790,7 +839,6 @@ class Run:
         TS, SN, CK = o.timeseries_every, o.snapshot_interval, o.checkpoint_interval
         self.hyd = self._build_hydrology(self.nxy[0] * self.nxy[1], self._last_node_time())
         self.pmap = self._map(self.hyd)
-        self.column_xy = self.pmap.centres
         if self.resume:  # everything checked before the first file is written
             self._load_checkpoint(self.hyd)
         self._write_terrain()
@@ -804,25 +852,8 @@ class Run:
                   snap, ckpt]
         stops = [E, TS, CK] + [x for x in (SN, o.columns_every) if x > 0]
         try:
-            self._drive(stops, [e for e in events if e is not None] + self.user_events,
-                        lambda step, nxt: self.sim.step(nxt - step))
-            self.status, self.message = "completed", f"completed {self.step} steps"
-            self._checkpoint(self.hyd, self.ts)
-        except Diverged as err:
-            self.status, self.message = "diverged", str(err)
-            if self.ts is not None:
-                self.ts.flush()
-            if "triggers" in self.write:
-                self._write_triggers()
-        except HydrologyFailed as err:
-            self._hydrology_failed(err)
-        except KeyboardInterrupt:
-            self._closing()
-            # a second Ctrl-C may land inside sim.step: the DEM's own counter is the truth
-            self.step = int(self.sim.steps)
-            self.status = "interrupted"
-            self._checkpoint(self.hyd, self.ts)
-            self.message = f"interrupted at step {self.step}; {self._how_to_continue()}"
+            self._drive_to_outcome(stops, [e for e in events if e is not None],
+                                   lambda step, nxt: self.sim.step(nxt - step), "steps")
         finally:
             self._finish_columns(self.rec, self.hyd, self.pmap.centres)
             self._finalise_sim_summary()
@@ -861,19 +892,9 @@ class Run:
         events = [ev.Columns(self.rec.every, at_end=True) if self.rec is not None else None,
                   ev.FiniteWater(1), ev.Checkpoint(CK, at_start=True), ev.Progress(1)]
         try:
-            self._drive([chunk, CK], [e for e in events if e is not None] + self.user_events,
-                        lambda step, nxt: self._advance_hydrology(nxt * self.dt))
-            self.status, self.message = "completed", f"completed {self.step} hydro steps"
-            self._checkpoint(self.hyd, None)
-        except Diverged as err:
-            self.status, self.message = "diverged", str(err)
-        except HydrologyFailed as err:
-            self._hydrology_failed(err)
-        except KeyboardInterrupt:
-            self._closing()
-            self.status = "interrupted"
-            self._checkpoint(self.hyd, None)
-            self.message = f"interrupted at step {self.step}; {self._how_to_continue()}"
+            self._drive_to_outcome([chunk, CK], [e for e in events if e is not None],
+                                   lambda step, nxt: self._advance_hydrology(nxt * self.dt),
+                                   "hydro steps")
         finally:
             self._finish_columns(self.rec, self.hyd, xy)
         self.triggered_fraction = 0.0
@@ -955,25 +976,25 @@ class Run:
             "scene": self.res,
             "versions": output.versions(),
             "first_trigger_time": self.first_trigger_time,
-            "triggered_fraction": getattr(self, "triggered_fraction", 0.0),
-            "final_mean_velocity": getattr(self, "final_mean_velocity", None),
+            "triggered_fraction": self.triggered_fraction,
+            "final_mean_velocity": self.final_mean_velocity,
             "steps": self.step,
             "time": self.step * self.dt,
-            "wall_time": getattr(self, "wall", 0.0),
+            "wall_time": self.wall,
             "hydro_wall_time": self.hydro_wall,
             "exchanges": self.exchanges,
-            "n_particles": getattr(self, "n", 0),
+            "n_particles": self.n,
             "status": self.status,
             "message": self.message,
             "dem_config": dem_config,
             "mode": self.scene.mode,
-            "resumed_from": getattr(self, "resumed_from", None),
+            "resumed_from": self.resumed_from,
             "warnings": self.warnings,
             # the threads path's calls with all threads or one, as measured (dem.workers)
             "dem_workers": (self.sim.workers.summary() if self.sim is not None
                             and hasattr(self.sim, "workers") else None),
             "water_balance": water_balance.summary(self.hyd),
-            **({"left_domain": getattr(self, "left_count", 0)}
+            **({"left_domain": self.left_count}
                if self.scene.terrain is not None else {}),
         }
 
