@@ -10,12 +10,29 @@ range of every numeric field.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
 
 from dem.errors import ParameterError, Range
 from dem.terrain import HeightField
 
 FORCES = ("eq10", "eq11")
+
+_INF = math.inf
+_GE0 = Range(0.0, _INF, hi_open=True)
+_GT0 = Range(0.0, _INF, lo_open=True, hi_open=True)
+_FORCE_CONSTANT = "force constant (model: mass length / time^2)"
+
+
+def _p(default: Any, doc: str, unit: str | None = None, valid: Range | None = None,
+       scene: tuple | None = None) -> Any:
+    """A DEMConfig field with everything known about it, in one place: its ``default``, its
+    meaning ``doc``, its ``unit`` (a physical dimension such as "length", "degrees",
+    "length / time^2", or what a model-only quantity is), its valid range ``valid`` (checked
+    by ``__post_init__``: :data:`RANGES`) and ``scene`` = (lo, hi[, note]), the tighter bounds a
+    scene may ask for (None: the valid range's). Read by :func:`field_info`."""
+    info = {"doc": doc, "unit": unit, "range": valid, "scene": scene}
+    return field(default=default, metadata=info)
 
 
 @dataclass(frozen=True)
@@ -33,47 +50,77 @@ class DEMConfig:
     """
 
     # Table 1
-    slope_deg: float = 60.0  # phi, slope angle (eq. 7, 13, gravity)
-    friction_angle_deg: float = 40.0  # phi', friction angle (eq. 6, 7)
-    k1: float = 0.006  # repulsive coefficient (eq. 10, 11)
-    k2: float = 0.002  # attractive coefficient (eq. 10, 11)
-    g: float = 1.0  # gravity acceleration
-    c_k0: float = 0.5  # cohesion coefficient (Section 3)
-    mu_d0: float = 0.69  # upper dynamic friction (eq. 13)
-    mu_dlow0: float = 0.4  # lower dynamic friction (eq. 13)
-    gamma: float = 0.01  # viscosity (eq. 12)
+    slope_deg: float = _p(60.0, "phi, slope angle (eq. 7, 13, gravity)", "degrees",
+                          Range(0.0, 90.0, hi_open=True))
+    friction_angle_deg: float = _p(40.0, "phi', friction angle (eq. 6, 7)", "degrees",
+                                   Range(0.0, 90.0, hi_open=True))
+    k1: float = _p(0.006, "repulsive coefficient (eq. 10, 11)", _FORCE_CONSTANT, _GE0,
+                   scene=(None, 1e3))
+    k2: float = _p(0.002, "attractive coefficient (eq. 10, 11)", _FORCE_CONSTANT, _GE0,
+                   scene=(None, 1e3))
+    g: float = _p(1.0, "gravity acceleration", "length / time^2", _GE0, scene=(None, 1e3))
+    c_k0: float = _p(0.5, "cohesion coefficient (Section 3)", "cohesion (model)", _GE0,
+                     scene=(None, 1e3))
+    mu_d0: float = _p(0.69, "upper dynamic friction (eq. 13)", "dimensionless", _GE0,
+                      scene=(None, 10.0))
+    mu_dlow0: float = _p(0.4, "lower dynamic friction (eq. 13)", "dimensionless", _GE0,
+                         scene=(None, 10.0))
+    gamma: float = _p(0.01, "viscosity (eq. 12)", "viscosity (model: mass / time)", _GE0,
+                      scene=(None, 1e3))
     # pair force
-    force: str = "eq10"  # "eq10": one diameter D; "eq11": R_i + R_j
-    diameter: float = 1.0  # D of eq. (10)
-    interaction_range: float = math.sqrt(2.0)  # L_r of eq. (16); eq11 uses L_r (R_i+R_j)/D
+    force: str = _p("eq10", "pair force: 'eq10' (one diameter D) or 'eq11' (R_i + R_j)")
+    diameter: float = _p(1.0, "D of eq. (10)", "length", _GT0, scene=(1e-3, 100.0))
+    interaction_range: float = _p(
+        math.sqrt(2.0), "L_r of eq. (16); eq11 uses L_r (R_i+R_j)/D", "length", _GT0,
+        scene=(1e-3, 400.0, "and in [diameter, 4 diameter]: the neighbour grid stays finite"))
     # triggering and water (values the paper leaves open)
-    v_d: float = 1e-3  # velocity threshold of eq. (9)
-    k_c: float = 20.0  # cohesion decay C' = c_k exp(-k_c theta) (eq. 7)
-    k_theta: float = 5.0  # mu_D(theta) decay rate (eq. 13)
-    k_p: float = 0.1  # pore pressure normalisation (eq. 8)
-    cohesion_depth_gradient: float = 0.1  # c_k grows by this fraction per unit depth
-    cohesion_variation: float = 0.05  # c_k = c_k0 (1 + 0.05 rn1), rn1 ~ U[0, 1] (Section 3)
-    friction_variation: float = 0.1  # mu = mu0 (1 + 0.1 rgn), rgn ~ N(0, 1) (Section 3)
-    gaussian_clip: float = 4.0  # |rgn| is clipped here so mu never changes sign
-    column_spacing: float = 1.0  # (x, y) bin size for depth and rn1(x, y)
+    v_d: float = _p(1e-3, "velocity threshold of eq. (9)", "length / time", _GE0,
+                    scene=(None, 100.0))
+    k_c: float = _p(20.0, "cohesion decay C' = c_k exp(-k_c theta) (eq. 7)", "dimensionless",
+                    _GE0, scene=(None, 1e3))
+    k_theta: float = _p(5.0, "mu_D(theta) decay rate (eq. 13)", "dimensionless", _GE0,
+                        scene=(None, 1e3))
+    k_p: float = _p(0.1, "pore pressure normalisation (eq. 8)", "dimensionless", _GE0,
+                    scene=(None, 1e3))
+    cohesion_depth_gradient: float = _p(0.1, "c_k grows by this fraction per unit depth",
+                                        "1 / length", _GE0, scene=(None, 100.0))
+    cohesion_variation: float = _p(0.05, "c_k = c_k0 (1 + 0.05 rn1), rn1 ~ U[0, 1] (Section 3)",
+                                   "dimensionless", Range(0.0, 1.0))
+    friction_variation: float = _p(0.1, "mu = mu0 (1 + 0.1 rgn), rgn ~ N(0, 1) (Section 3)",
+                                   "dimensionless", Range(0.0, 0.25))
+    gaussian_clip: float = _p(4.0, "|rgn| is clipped here so mu never changes sign",
+                              "dimensionless", Range(0.0, 8.0, lo_open=True))
+    column_spacing: float = _p(1.0, "(x, y) bin size for depth and rn1(x, y)", "length", _GT0,
+                               scene=(1e-3, 1e3))
     # container and walls
-    wall_stiffness: float = 1.0  # linear wall spring, force per unit penetration
-    base_contact_gap: float = 0.05  # a particle touches the base when z <= R + gap (eq. 13)
-    container_length: float | None = None  # L_x; up-slope wall at x = 0, open front at x = L_x
-    container_width: float | None = None  # W; side walls at y = 0 and y = W (for x <= L_x)
-    open_front: bool = True  # False closes the box with a wall at x = L_x
+    wall_stiffness: float = _p(1.0, "linear wall spring, force per unit penetration",
+                               "force / length (model: mass / time^2)", _GE0,
+                               scene=(None, 1e6))
+    base_contact_gap: float = _p(0.05, "a particle touches the base when z <= R + gap (eq. 13)",
+                                 "length", _GE0, scene=(None, 10.0))
+    container_length: float | None = _p(
+        None, "L_x; up-slope wall at x = 0, open front at x = L_x (default: the particle "
+        "block's max(x + R))", "length", _GT0,
+        scene=(None, 1e6, "and >= the particle block's max(x + R)"))
+    container_width: float | None = _p(
+        None, "W; side walls at y = 0 and y = W (default: the particle block's max(y + R))",
+        "length", _GT0, scene=(None, 1e6, "and >= the particle block's max(y + R)"))
+    open_front: bool = _p(True, "False closes the box with a wall at x = L_x")
     # the base as a height field (issue #14); None: the inclined plane z = 0
-    terrain: HeightField | None = None  # height field base (global frame, vertical gravity)
+    terrain: HeightField | None = _p(None, "height field base (global frame, vertical gravity)")
     # component switches
-    gravity: bool = True
-    base: bool = True
-    walls: bool = True
-    triggering: bool = True
-    friction: bool = True
-    water: bool = True
+    gravity: bool = _p(True, "gravity on")
+    base: bool = _p(True, "the base z = 0 on")
+    walls: bool = _p(True, "the container walls on")
+    triggering: bool = _p(True, "the Mohr-Coulomb triggering of eq. (9) on (off: every "
+                          "particle moves)")
+    friction: bool = _p(True, "the dynamic friction of eq. (13) on")
+    water: bool = _p(True, "water content acts (eqs. 7, 8, 13)")
     # neighbour list
-    skin: float = 0.2  # Verlet skin; lists are rebuilt when a particle moved more than skin/2
-    max_neighbours: int = 48  # initial capacity per particle (grows automatically)
+    skin: float = _p(0.2, "Verlet skin; lists are rebuilt when a particle moved more than skin/2",
+                     "length", _GT0, scene=(None, 100.0, "and <= diameter"))
+    max_neighbours: int = _p(48, "initial capacity per particle (grows automatically)", None,
+                             Range(4, 4096, integer=True))
 
     def __post_init__(self) -> None:
         _check(self)
@@ -115,28 +162,16 @@ class DEMConfig:
         return d
 
 
-_INF = math.inf
-
-RANGES: dict[str, Range] = {
-    "slope_deg": Range(0.0, 90.0, hi_open=True),
-    "friction_angle_deg": Range(0.0, 90.0, hi_open=True),
-    **{name: Range(0.0, _INF, hi_open=True)
-       for name in ("k1", "k2", "g", "c_k0", "mu_d0", "mu_dlow0", "gamma", "k_c", "k_theta",
-                    "k_p", "cohesion_depth_gradient", "wall_stiffness", "base_contact_gap",
-                    "v_d")},
-    "diameter": Range(0.0, _INF, lo_open=True, hi_open=True),
-    "interaction_range": Range(0.0, _INF, lo_open=True, hi_open=True),  # and >= diameter
-    "cohesion_variation": Range(0.0, 1.0),
-    "friction_variation": Range(0.0, 0.25),
-    "gaussian_clip": Range(0.0, 8.0, lo_open=True),
-    "column_spacing": Range(0.0, _INF, lo_open=True, hi_open=True),
-    "skin": Range(0.0, _INF, lo_open=True, hi_open=True),
-    "container_length": Range(0.0, _INF, lo_open=True, hi_open=True),  # or None
-    "container_width": Range(0.0, _INF, lo_open=True, hi_open=True),  # or None
-    "max_neighbours": Range(4, 4096, integer=True),
-}
+RANGES: dict[str, Range] = {f.name: f.metadata["range"] for f in fields(DEMConfig)
+                            if f.metadata.get("range") is not None}
 """The range of every numeric DEMConfig field (what ``__post_init__`` checks; the scene key
 reference reads it from here). ``container_length`` / ``container_width`` may also be None."""
+
+
+def field_info(name: str) -> dict[str, Any]:
+    """What :func:`_p` holds about field ``name``: ``doc``, ``unit``, ``range``, ``scene``."""
+    return dict(next(f for f in fields(DEMConfig) if f.name == name).metadata)
+
 
 _OPTIONAL = ("container_length", "container_width")
 

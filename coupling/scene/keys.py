@@ -630,54 +630,19 @@ _PARTICLE_DIMS = {"spacing": units.LENGTH, "m0": _MASS, "radius": units.LENGTH,
 """The physical dimension of each dem.initial parameter (others: model units, no unit)."""
 _MODEL = units.model_only("model units")
 
-# The DEMConfig fields' scene limits: name -> (lo, hi, note). Their ranges are
-# dem.config.RANGES (checked by DEMConfig); lo / hi (None: the class's end) narrow them to a
-# finite documented range; the meaning is the field's comment in dem/config.py. Physical
-# scale: diameter D = 1, g = 1, m ~ 0.007.
-_DEM_LIMITS: dict[str, tuple[float | None, float | None, str]] = {
-    **{name: (None, 1e3, "") for name in ("k1", "k2", "g", "c_k0", "gamma", "k_c", "k_theta",
-                                          "k_p")},
-    "mu_d0": (None, 10.0, ""),
-    "mu_dlow0": (None, 10.0, ""),
-    "diameter": (1e-3, 100.0, ""),
-    "interaction_range": (1e-3, 400.0,
-                          "and in [diameter, 4 diameter]: the neighbour grid stays finite"),
-    "v_d": (None, 100.0, ""),
-    "cohesion_depth_gradient": (None, 100.0, ""),
-    "column_spacing": (1e-3, 1e3, ""),
-    "wall_stiffness": (None, 1e6, ""),
-    "base_contact_gap": (None, 10.0, ""),
-    "container_length": (None, 1e6, "and >= the particle block's max(x + R)"),
-    "container_width": (None, 1e6, "and >= the particle block's max(y + R)"),
-    "skin": (None, 100.0, "and <= diameter"),
-}
-_DEM_DIMS = {
-    **{name: units.DEGREES for name in ("slope_deg", "friction_angle_deg")},
-    **{name: units.LENGTH for name in ("diameter", "interaction_range", "column_spacing",
-                                       "base_contact_gap", "container_length",
-                                       "container_width", "skin")},
-    **{name: units.DIMENSIONLESS for name in ("mu_d0", "mu_dlow0", "k_c", "k_theta", "k_p",
-                                              "cohesion_variation", "friction_variation",
-                                              "gaussian_clip")},
-    "g": units.dim(1, -2), "v_d": units.VELOCITY, "cohesion_depth_gradient": units.PER_LENGTH,
-    **{name: units.model_only("force constant (model: mass length / time^2)")
-       for name in ("k1", "k2")},
-    "c_k0": units.model_only("cohesion (model)"),
-    "gamma": units.model_only("viscosity (model: mass / time)"),
-    "wall_stiffness": units.model_only("force / length (model: mass / time^2)"),
-}
-"""The physical dimension of each DEMConfig field (others: model units, no unit)."""
-_DEM_DOCS = {
-    "gravity": "gravity on", "base": "the base z = 0 on", "walls": "the container walls on",
-    "triggering": "the Mohr-Coulomb triggering of eq. (9) on (off: every particle moves)",
-    "friction": "the dynamic friction of eq. (13) on", "water": "water content acts (eqs. 7, 8, "
-    "13)",
-    "force": "pair force: 'eq10' (one diameter D) or 'eq11' (R_i + R_j)",
-    "container_length": "L_x; up-slope wall at x = 0, open front at x = L_x (default: the "
-                        "particle block's max(x + R))",
-    "container_width": "W; side walls at y = 0 and y = W (default: the particle block's "
-                       "max(y + R))",
-}
+# A DEMConfig field's default, meaning, unit, valid range and the scene's narrower bounds all
+# live in its one line of dem/config.py (dem.config.field_info); the unit text maps to a
+# dimension here. Physical scale: diameter D = 1, g = 1, m ~ 0.007.
+_DIMS_BY_TEXT = {d.text: d for d in (units.DEGREES, units.LENGTH, units.DIMENSIONLESS,
+                                      units.VELOCITY, units.PER_LENGTH, units.dim(1, -2))}
+
+
+def _dem_dim(unit: str | None) -> Any:
+    """The scene's dimension of a DEMConfig field from its unit text (dem.config.field_info):
+    a physical one the units convert, else a model-only quantity named by the text."""
+    if unit is None:
+        return None
+    return _DIMS_BY_TEXT.get(unit) or units.model_only(unit)
 
 
 # ------------------------------------------------------------------------------------------
@@ -704,18 +669,6 @@ def _dem_config_fields() -> dict[str, Any]:
         else:
             out[f.name] = None
     return out
-
-
-_FIELD_COMMENT = re.compile(r"^    (\w+): [^=\n]+= [^#\n]*#\s*(.*)$", re.M)
-
-
-def _dem_field_comments() -> dict[str, str]:
-    """DEMConfig field -> its comment in dem/config.py (the meaning in the key reference)."""
-    try:
-        src = inspect.getsource(demconfig_class())
-    except (OSError, TypeError):
-        return {}
-    return {m.group(1): m.group(2).strip() for m in _FIELD_COMMENT.finditer(src)}
 
 
 def _initial_params(kind: str) -> dict[str, Any]:
@@ -803,28 +756,30 @@ _NOT_DEM_KEYS = ("terrain",)  # DEMConfig fields set by another section ([terrai
 
 @functools.cache
 def _dem_keys() -> dict[str, Key]:
-    from dem.config import RANGES
+    from dem.config import RANGES, field_info
 
     keys = dict(SCHEMA["dem"])
-    comments = _dem_field_comments()
     for name, default in _dem_config_fields().items():
         if name in keys or name in _NOT_DEM_KEYS:
             continue
-        doc = _DEM_DOCS.get(name) or comments.get(name) or f"DEMConfig.{name}"
+        info = field_info(name)  # the field's doc, unit, ranges: dem.config, one place
+        doc = info.get("doc") or f"DEMConfig.{name}"
+        dim = _dem_dim(info.get("unit"))
         if name == "force":
             keys[name] = Key("str", default, choices=("eq10", "eq11"), doc=doc,
                              default_doc="eq10 for simulation1, eq11 for simulation2")
         elif name in RANGES:
-            lo, hi, note = _DEM_LIMITS.get(name, (None, None, ""))
+            scene = info.get("scene") or (None, None)
+            lo, hi, note = scene[0], scene[1], scene[2] if len(scene) > 2 else ""
             integer = RANGES[name].integer
             keys[name] = _owned("int" if integer else "float", _plain(default),
                                 ("DEMConfig", name), doc, lo, hi, note=note,
                                 default_doc="inferred" if default is None else "",
-                                dim=units.COUNT if integer else _DEM_DIMS.get(name, _MODEL))
+                                dim=units.COUNT if integer else dim or _MODEL)
         elif isinstance(default, bool):
             keys[name] = Key("bool", default, doc=doc)
         else:
-            keys[name] = _generic_key(default, doc, _DEM_DIMS.get(name))
+            keys[name] = _generic_key(default, doc, dim)
     return keys
 
 
