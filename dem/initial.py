@@ -17,6 +17,7 @@ pairs get both jitters redrawn until none is left (the r^-2 repulsion explodes o
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -285,6 +286,132 @@ def terrain_holds_a_particle(field, thickness: np.ndarray, release: np.ndarray, 
     return next(_lattice_layers(field, release, thickness, spacing, radius), None) is not None
 
 
+@dataclass(frozen=True)
+class _TerrainParticles:
+    """:func:`on_terrain`'s particle law: Simulation 1's lattice spacing, radius, masses and
+    jitter, with the seed of its random draws (masses first, then the jitter)."""
+
+    spacing: float
+    jitter: float
+    radius: float
+    m0: float
+    mass_range: float
+    min_fraction: float
+    seed: int
+
+    def check(self) -> None:
+        """Refuse (:class:`~dem.errors.ParameterError`) a number outside :data:`RANGES` or a
+        spacing below ``min_fraction`` diameters."""
+        for name in ("spacing", "m0", "radius", "jitter", "mass_range", "min_fraction"):
+            check_parameter("on_terrain", name, getattr(self, name))
+        if self.spacing < 2 * self.radius * self.min_fraction:
+            raise _below("on_terrain", "spacing", self.spacing,
+                         f"{2 * self.radius * self.min_fraction}", " (min_fraction x diameter)")
+
+
+def _check_max_particles(max_particles: object) -> None:
+    if isinstance(max_particles, bool) or not isinstance(max_particles, (int, np.integer)) \
+            or max_particles < 1:
+        raise ValueError(f"max_particles={max_particles!r} is outside the valid range [1, inf) "
+                         "(an integer)")
+
+
+def _release_mask(field, release) -> np.ndarray:
+    """``release`` as an (ny, nx) bool mask of valid cells; refuses a wrong shape, values other
+    than 0 / 1 and an empty area."""
+    shape = field.shape
+    rel = np.asarray(release)
+    if rel.shape != shape:
+        raise ValueError(f"release has shape {rel.shape}, expected the terrain's {shape} "
+                         "(ny, nx)")
+    if rel.dtype != bool:
+        if not np.all((rel == 0) | (rel == 1)):
+            raise ValueError("release must be a bool mask (or 0 / 1)")
+        rel = rel.astype(bool)
+    rel = rel & field.valid
+    if not rel.any():
+        raise ValueError("release has no cell on valid terrain (the release area is empty)")
+    return rel
+
+
+def _thickness_grid(field, thickness, rel: np.ndarray) -> np.ndarray:
+    """``thickness`` (a number or an (ny, nx) array) as (ny, nx) float64; refuses a wrong shape
+    and a non-finite or negative value in the release area ``rel``."""
+    shape = field.shape
+    thk = np.broadcast_to(np.asarray(thickness, dtype=np.float64), shape) \
+        if np.ndim(thickness) == 0 else np.asarray(thickness, dtype=np.float64)
+    if thk.shape != shape:
+        raise ValueError(f"thickness has shape {thk.shape}, expected a number or the terrain's "
+                         f"{shape} (ny, nx)")
+    bad = rel & ~(np.isfinite(thk) & (thk >= 0))
+    if bad.any():
+        iy, ix = (int(k) for k in np.argwhere(bad)[0])
+        raise ValueError(f"thickness[{iy}, {ix}]={float(thk[iy, ix])!r} in the release area "
+                         "is outside the valid range [0, inf)")
+    return thk
+
+
+def _release_nodes(field, rel: np.ndarray, thk: np.ndarray, spacing: float, radius: float,
+                   max_particles: int) -> np.ndarray:
+    """The lattice nodes (N, 3) kept in the soil layer of the release area, lowest layer
+    first; refuses more than ``max_particles`` of them and none."""
+    kept: list[np.ndarray] = []
+    count = 0
+    for p in _lattice_layers(field, rel, thk, spacing, radius):
+        kept.append(p)
+        count += len(p)
+        if count > max_particles:
+            raise ValueError(f"the release area would hold more than max_particles="
+                             f"{max_particles} particles (at least {count}); raise "
+                             "max_particles or the spacing, or shrink the release area")
+    if not count:
+        raise ValueError("the release area holds no particle: thickness below a diameter "
+                         f"(2 radius = {2 * radius}) everywhere in it")
+    return np.concatenate(kept)
+
+
+def _jittered_on_terrain(field, nodes: np.ndarray, frame: np.ndarray, law: _TerrainParticles,
+                         rng: np.random.Generator) -> np.ndarray:
+    """The nodes jittered by N(0, (jitter s / 4)^2) per lattice axis (the rows of ``frame``),
+    lifted vertically to R above the surface where closer, a node kept where its jitter
+    leaves the domain; pairs closer than ``min_fraction`` D are redrawn (both members) until
+    none is left. Raises RuntimeError after 200 rounds."""
+    from dem.terrain import CELL_OUT
+
+    radius, min_fraction = law.radius, law.min_fraction
+    sigma = law.jitter * law.spacing / 4.0
+
+    def place(idx: np.ndarray, out: np.ndarray) -> None:
+        p = nodes[idx] + _clipped_normal(rng, sigma, (len(idx), 3)) @ frame
+        nz = field.normal(p[:, 0], p[:, 1])[:, 2]
+        dist = (p[:, 2] - field.height(p[:, 0], p[:, 1])) * nz
+        low = dist < radius
+        p[low, 2] += (radius - dist[low]) / nz[low]
+        out_ = field.code_at(p[:, 0], p[:, 1]) == CELL_OUT
+        p[out_] = nodes[idx][out_]
+        out[idx] = p
+
+    n = len(nodes)
+    pos = np.empty((n, 3))
+    place(np.arange(n), pos)
+    for _ in range(200):
+        pairs = cKDTree(pos).query_pairs(min_fraction * 2.0 * radius, output_type="ndarray")
+        if not len(pairs):
+            return pos
+        place(np.unique(pairs.ravel()), pos)
+    raise RuntimeError(f"could not keep pairs >= {min_fraction} x contact apart in 200 "
+                       "rounds; lower jitter or min_fraction")
+
+
+def _column_and_depth(field, thk: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(column = iy * nx + ix of the cell under each centre, depth = z_b + thickness - z
+    clipped at 0)."""
+    cix, ciy = field.cell_index(pos[:, 0], pos[:, 1])
+    column = ciy * field.nx + cix
+    depth = np.maximum(field.height(pos[:, 0], pos[:, 1]) + thk[ciy, cix] - pos[:, 2], 0.0)
+    return column.astype(np.int64), depth
+
+
 def on_terrain(field, thickness, release, *, spacing: float = 1.0, jitter: float = 0.2,
                radius: float = 0.5, m0: float = 0.007, mass_range: float = 0.4,
                min_fraction: float = 0.7, seed: int = 0, max_particles: int = MAX_PARTICLES
@@ -314,85 +441,21 @@ def on_terrain(field, thickness, release, *, spacing: float = 1.0, jitter: float
     valid cell, shape mismatches, a non-finite or negative thickness in the release area and
     more than ``max_particles`` particles.
     """
-    from dem.terrain import CELL_OUT, HeightField
+    from dem.terrain import HeightField
 
     if not isinstance(field, HeightField):
         raise ValueError(f"field={field!r} is not a dem.terrain.HeightField")
-    for name, v in (("spacing", spacing), ("m0", m0), ("radius", radius), ("jitter", jitter),
-                    ("mass_range", mass_range), ("min_fraction", min_fraction)):
-        check_parameter("on_terrain", name, v)
-    if spacing < 2 * radius * min_fraction:
-        raise _below("on_terrain", "spacing", spacing, f"{2 * radius * min_fraction}",
-                     " (min_fraction x diameter)")
-    if isinstance(max_particles, bool) or not isinstance(max_particles, (int, np.integer)) \
-            or max_particles < 1:
-        raise ValueError(f"max_particles={max_particles!r} is outside the valid range [1, inf) "
-                         "(an integer)")
-    shape = field.shape
-    rel = np.asarray(release)
-    if rel.shape != shape:
-        raise ValueError(f"release has shape {rel.shape}, expected the terrain's {shape} "
-                         "(ny, nx)")
-    if rel.dtype != bool:
-        if not np.all((rel == 0) | (rel == 1)):
-            raise ValueError("release must be a bool mask (or 0 / 1)")
-        rel = rel.astype(bool)
-    rel = rel & field.valid
-    if not rel.any():
-        raise ValueError("release has no cell on valid terrain (the release area is empty)")
-    thk = np.broadcast_to(np.asarray(thickness, dtype=np.float64), shape) \
-        if np.ndim(thickness) == 0 else np.asarray(thickness, dtype=np.float64)
-    if thk.shape != shape:
-        raise ValueError(f"thickness has shape {thk.shape}, expected a number or the terrain's "
-                         f"{shape} (ny, nx)")
-    bad = rel & ~(np.isfinite(thk) & (thk >= 0))
-    if bad.any():
-        iy, ix = (int(k) for k in np.argwhere(bad)[0])
-        raise ValueError(f"thickness[{iy}, {ix}]={float(thk[iy, ix])!r} in the release area "
-                         "is outside the valid range [0, inf)")
-
-    t1, t2, nrm = _release_frame(field, rel)
-    kept: list[np.ndarray] = []
-    count = 0
-    for p in _lattice_layers(field, rel, thk, spacing, radius):
-        kept.append(p)
-        count += len(p)
-        if count > max_particles:
-            raise ValueError(f"the release area would hold more than max_particles="
-                             f"{max_particles} particles (at least {count}); raise "
-                             "max_particles or the spacing, or shrink the release area")
-    if not count:
-        raise ValueError("the release area holds no particle: thickness below a diameter "
-                         f"(2 radius = {2 * radius}) everywhere in it")
-    nodes = np.concatenate(kept)
+    law = _TerrainParticles(spacing, jitter, radius, m0, mass_range, min_fraction, seed)
+    law.check()
+    _check_max_particles(max_particles)
+    rel = _release_mask(field, release)
+    thk = _thickness_grid(field, thickness, rel)
+    frame = np.stack(_release_frame(field, rel))  # rows: the lattice axes t1, t2, n
+    nodes = _release_nodes(field, rel, thk, spacing, radius, max_particles)
     n = len(nodes)
     rng = np.random.default_rng(seed)
     radii = np.full(n, float(radius))
     masses = m0 * (1.0 + _clipped_normal(rng, mass_range / 4.0, (n,)))
-    frame = np.stack([t1, t2, nrm])  # rows: the lattice axes
-    sigma = jitter * spacing / 4.0
-
-    def place(idx: np.ndarray, out: np.ndarray) -> None:
-        p = nodes[idx] + _clipped_normal(rng, sigma, (len(idx), 3)) @ frame
-        nz = field.normal(p[:, 0], p[:, 1])[:, 2]
-        dist = (p[:, 2] - field.height(p[:, 0], p[:, 1])) * nz
-        low = dist < radius
-        p[low, 2] += (radius - dist[low]) / nz[low]
-        out_ = field.code_at(p[:, 0], p[:, 1]) == CELL_OUT
-        p[out_] = nodes[idx][out_]
-        out[idx] = p
-
-    pos = np.empty((n, 3))
-    place(np.arange(n), pos)
-    for _ in range(200):
-        pairs = cKDTree(pos).query_pairs(min_fraction * 2.0 * radius, output_type="ndarray")
-        if not len(pairs):
-            break
-        place(np.unique(pairs.ravel()), pos)
-    else:
-        raise RuntimeError(f"could not keep pairs >= {min_fraction} x contact apart in 200 "
-                           "rounds; lower jitter or min_fraction")
-    cix, ciy = field.cell_index(pos[:, 0], pos[:, 1])
-    column = ciy * field.nx + cix
-    depth = np.maximum(field.height(pos[:, 0], pos[:, 1]) + thk[ciy, cix] - pos[:, 2], 0.0)
-    return pos, radii, masses, column.astype(np.int64), depth
+    pos = _jittered_on_terrain(field, nodes, frame, law, rng)
+    column, depth = _column_and_depth(field, thk, pos)
+    return pos, radii, masses, column, depth
