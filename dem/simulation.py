@@ -104,6 +104,99 @@ def _as_array(name: str, a: object, shape: tuple[int, ...], positive: bool = Fal
     return arr.copy()
 
 
+def _use_host_arrays(host_arrays: bool | None) -> bool:
+    """Whether the kernel arrays are NumPy arrays (the default on CPU; refused elsewhere)."""
+    host = (runtime.arch() == "cpu") if host_arrays is None else bool(host_arrays)
+    if host and runtime.arch() != "cpu":
+        raise ValueError(f"host_arrays=True is invalid on arch={runtime.arch()!r} "
+                         "(valid: the cpu backend only)")
+    return host
+
+
+def _checked_config(config: DEMConfig | None) -> DEMConfig:
+    config = DEMConfig() if config is None else config
+    if not isinstance(config, DEMConfig):
+        raise ValueError(f"config={config!r} is not a DEMConfig")
+    return config
+
+
+def _check_run_options(integrator: str, dt: float, seed: int) -> None:
+    """Refuse an unknown integrator, a step outside (0, DT_MAX] and a seed outside [0, 2^32)."""
+    if not isinstance(integrator, str) or integrator not in INTEGRATORS:
+        raise ValueError(f"integrator={integrator!r} is not one of {sorted(INTEGRATORS)}")
+    if not (isinstance(dt, (int, float)) and not isinstance(dt, bool)
+            and 0 < dt <= DT_MAX):  # NaN fails the comparison
+        raise ValueError(f"dt={dt!r} is outside the valid range (0, {DT_MAX:g}] (a finite "
+                         "number; DT_MAX in model units, see dem.simulation.DT_MAX)")
+    if not (_is_integer(seed) and 0 <= seed < 2**32):
+        raise ValueError(f"seed={seed!r} is outside the valid range [0, 2**32) (an integer)")
+
+
+def _checked_particles(positions: object, radii: object, masses: object, config: DEMConfig
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x (N, 3), r (N,), m (N,)) as float64 copies; refuses wrong shapes, non-finite values,
+    radii or masses <= 0, coincident centres and, on a terrain with NODATA walls, radii
+    larger than a cell."""
+    x = np.asarray(positions, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != 3 or len(x) < 1:
+        raise ValueError(f"positions has shape {x.shape}, expected (N, 3) with N >= 1")
+    n = len(x)
+    x = _as_array("positions", x, (n, 3))
+    r = _as_array("radii", radii, (n,), positive=True)
+    m = _as_array("masses", masses, (n,), positive=True)
+    close = _coincident_pair(x, r, config)
+    if close is not None:
+        i, j, dist, limit = close
+        raise ValueError(
+            f"positions[{i}] and positions[{j}] are {dist!r} apart, outside the valid range "
+            f"[{limit:g}, inf) ({COINCIDENT_FRACTION:g} x their contact distance): the pair "
+            "force ~ r^-2 is singular for coincident particles")
+    t = config.terrain
+    if t is not None and t.has_walls and float(r.max()) > t.cellsize:
+        raise ValueError(f"radii has max {float(r.max())!r} > terrain cellsize "
+                         f"{t.cellsize!r}: NODATA walls are felt from the 8 neighbour cells "
+                         "only (valid: radii <= cellsize, or nodata='hole')")
+    return x, r, m
+
+
+def _with_container(config: DEMConfig, x: np.ndarray, r: np.ndarray) -> DEMConfig:
+    """``config`` with the container's length and width filled in where unset: a terrain's
+    extent, else the particles' reach in x and y."""
+    t = config.terrain
+    if t is not None and (config.container_length is None
+                          or config.container_width is None):
+        # (no container on a terrain: the extent bounds the domain; recorded as its size)
+        xmin, xmax, ymin, ymax = t.extent
+        config = config.replace(container_length=config.container_length or xmax - xmin,
+                                container_width=config.container_width or ymax - ymin)
+    if config.container_length is None or config.container_width is None:
+        config = config.replace(
+            container_length=config.container_length or float((x[:, 0] + r).max()),
+            container_width=config.container_width or float((x[:, 1] + r).max()))
+    return config
+
+
+def _chosen_path(path: str | None, half: bool, n: int) -> str:
+    """The step path: ``path``, or for None "parallel" off the CPU, "serial" for the half list
+    or below THREADS_FROM particles, "threads" else; refuses combinations that cannot run."""
+    if path is None:
+        if runtime.arch() != "cpu":
+            path = "parallel"
+        elif half or n < THREADS_FROM:
+            path = "serial"
+        else:
+            path = "threads"
+    if not isinstance(path, str) or path not in PATHS:
+        raise ValueError(f"path={path!r} is not one of {sorted(PATHS)}")
+    if path == "threads" and runtime.arch() != "cpu":  # spin-waits need CPU threads
+        raise ValueError(f"path='threads' is invalid on arch={runtime.arch()!r} "
+                         "(valid: 'parallel' or 'serial')")
+    if half and path != "serial":
+        raise ValueError(f"half_list=True is invalid with path={path!r} "
+                         "(valid: path='serial' or None)")
+    return path
+
+
 class Simulation:
     """Particles on the inclined plane (or a height field, ``DEMConfig.terrain``), advanced by
     eq. (14) ``euler``, eq. (15) ``heun`` or a velocity Verlet ``verlet``, with the triggering
@@ -141,50 +234,30 @@ class Simulation:
                  reuse_pair_sums: bool = True, host_arrays: bool | None = None,
                  half_list: bool | None = None) -> None:
         runtime.init(arch)
-        self._host = (runtime.arch() == "cpu") if host_arrays is None else bool(host_arrays)
-        if self._host and runtime.arch() != "cpu":
-            raise ValueError(f"host_arrays=True is invalid on arch={runtime.arch()!r} "
-                             "(valid: the cpu backend only)")
-        config = DEMConfig() if config is None else config
-        if not isinstance(config, DEMConfig):
-            raise ValueError(f"config={config!r} is not a DEMConfig")
-        if not isinstance(integrator, str) or integrator not in INTEGRATORS:
-            raise ValueError(f"integrator={integrator!r} is not one of {sorted(INTEGRATORS)}")
-        if not (isinstance(dt, (int, float)) and not isinstance(dt, bool)
-                and 0 < dt <= DT_MAX):  # NaN fails the comparison
-            raise ValueError(f"dt={dt!r} is outside the valid range (0, {DT_MAX:g}] (a finite "
-                             "number; DT_MAX in model units, see dem.simulation.DT_MAX)")
-        if not (_is_integer(seed) and 0 <= seed < 2**32):
-            raise ValueError(f"seed={seed!r} is outside the valid range [0, 2**32) (an integer)")
-        x = np.asarray(positions, dtype=np.float64)
-        if x.ndim != 2 or x.shape[1] != 3 or len(x) < 1:
-            raise ValueError(f"positions has shape {x.shape}, expected (N, 3) with N >= 1")
-        n = len(x)
-        x = _as_array("positions", x, (n, 3))
-        r = _as_array("radii", radii, (n,), positive=True)
-        m = _as_array("masses", masses, (n,), positive=True)
-        close = _coincident_pair(x, r, config)
-        if close is not None:
-            i, j, dist, limit = close
-            raise ValueError(
-                f"positions[{i}] and positions[{j}] are {dist!r} apart, outside the valid range "
-                f"[{limit:g}, inf) ({COINCIDENT_FRACTION:g} x their contact distance): the pair "
-                "force ~ r^-2 is singular for coincident particles")
-        t = config.terrain
-        if t is not None and t.has_walls and float(r.max()) > t.cellsize:
-            raise ValueError(f"radii has max {float(r.max())!r} > terrain cellsize "
-                             f"{t.cellsize!r}: NODATA walls are felt from the 8 neighbour cells "
-                             "only (valid: radii <= cellsize, or nodata='hole')")
-        if t is not None and (config.container_length is None
-                              or config.container_width is None):
-            # (no container on a terrain: the extent bounds the domain; recorded as its size)
-            xmin, xmax, ymin, ymax = t.extent
-            config = config.replace(container_length=config.container_length or xmax - xmin,
-                                    container_width=config.container_width or ymax - ymin)
-        if config.container_length is None or config.container_width is None:
-            config = config.replace(
-                container_length=config.container_length or float((x[:, 0] + r).max()),
-                container_width=config.container_width or float((x[:, 1] + r).max()))
+        self._host = _use_host_arrays(host_arrays)
+        config = _checked_config(config)
+        _check_run_options(integrator, dt, seed)
+        x, r, m = _checked_particles(positions, radii, masses, config)
+        config = _with_container(config, x, r)
+        self._set_options(config, integrator, dt, seed, len(x), half_list, reuse_pair_sums)
+        self.path = _chosen_path(path, self._half, self.n)
+        self._path = PATHS[self.path]
+        # the one-off kernels (refresh, pair sums, list scan) loop serially for small N on CPU
+        self._serial = self.path == "serial" or (self.path == "threads" and self.n < PARALLEL_FROM)
+        self._init_host_state(x, r, m)
+        self._allocate_state()
+        self._init_tickets()
+        self._upload_initial_state(x, r)
+        self._set_params()
+        self._nl = self._new_neighbour_list()
+        self._update_material()
+        self._nl.build(self._st, 0)
+        self._refresh(set_mobility=True)
+
+    # ------------------------------------------------------------------ construction
+    def _set_options(self, config: DEMConfig, integrator: str, dt: float, seed: int, n: int,
+                     half_list: bool | None, reuse_pair_sums: bool) -> None:
+        """The checked configuration and the kernels' template choices."""
         self.config = config
         self.integrator = integrator
         self.dt = float(dt)
@@ -196,26 +269,12 @@ class Simulation:
         #: the kernels' ``terrain`` template argument (dem.base): a planar scene compiles none
         #: of the terrain code
         self._terrain = config.terrain is not None
-        if path is None:
-            if runtime.arch() != "cpu":
-                path = "parallel"
-            elif self._half or n < THREADS_FROM:
-                path = "serial"
-            else:
-                path = "threads"
-        if not isinstance(path, str) or path not in PATHS:
-            raise ValueError(f"path={path!r} is not one of {sorted(PATHS)}")
-        if path == "threads" and runtime.arch() != "cpu":  # spin-waits need CPU threads
-            raise ValueError(f"path='threads' is invalid on arch={runtime.arch()!r} "
-                             "(valid: 'parallel' or 'serial')")
-        if self._half and path != "serial":
-            raise ValueError(f"half_list=True is invalid with path={path!r} "
-                             "(valid: path='serial' or None)")
-        self.path = path
-        self._path = PATHS[path]
-        # the one-off kernels (refresh, pair sums, list scan) loop serially for small N on CPU
-        self._serial = path == "serial" or (path == "threads" and n < PARALLEL_FROM)
         self._reuse = bool(reuse_pair_sums)
+
+    def _init_host_state(self, x: np.ndarray, r: np.ndarray, m: np.ndarray) -> None:
+        """The host-side state at step 0: counters, dry particles, the per-particle random
+        number of the cohesion law and the depth below the initial surface."""
+        n, config = self.n, self.config
         self._steps = 0
         self._slot = 0
         self._pending = False  # a neighbour rebuild is due before the next step
@@ -229,13 +288,19 @@ class Simulation:
         self._rn1 = columns.column_uniform(x, config.column_spacing, self.seed)
         self._depth = columns.depth_below_surface(x, r, config.column_spacing)
 
-        # every kernel array of dem.state.STATE_ARRAYS, as self._<name>, and their pack
+    def _allocate_state(self) -> None:
+        """Every kernel array of dem.state.STATE_ARRAYS, as self._<name>, and their pack."""
+        n = self.n
         nh = n if self._half else 1  # only the half list uses dirty and fsum
-        nt = n if config.terrain is not None else 1  # only a terrain uses gcache
+        nt = n if self.config.terrain is not None else 1  # only a terrain uses gcache
         self._arrays = {a.name: self._array(a.dtype, a.shape(n, nh, nt)) for a in STATE_ARRAYS}
         for name, a in self._arrays.items():
             setattr(self, "_" + name, a)
         self._st = State(**self._arrays)
+
+    def _init_tickets(self) -> None:
+        """The threads path's work tickets (all threads, and one worker) and its chooser."""
+        n = self.n
         threads = runtime.threads()
         self._ticket_init = np.zeros(K.N_TICKETS, dtype=np.int64)
         self._ticket_init[K.T_CHUNKS] = threads * min(max(n // 20000, 1), 8)  # per phase
@@ -246,8 +311,12 @@ class Simulation:
         self._ticket_one[K.T_CHUNKS] = 1
         self._ticket_one[K.T_ENTRIES] = 1
         #: all threads or one per call, whichever is faster now (dem.workers)
-        self.workers = WorkerChooser("auto" if path == "threads" and threads > 1 else "all")
+        self.workers = WorkerChooser("auto" if self.path == "threads" and threads > 1 else "all")
 
+    def _upload_initial_state(self, x: np.ndarray, r: np.ndarray) -> None:
+        """Both slots at rest at ``x``, nobody mobile or triggered, those out of the domain
+        marked left, no rebuild flagged, empty force and contact caches."""
+        n = self.n
         self._pos.from_numpy(np.stack([x, x]))
         zeros = np.zeros((2, n, 3))
         self._vel.from_numpy(zeros)
@@ -259,15 +328,15 @@ class Simulation:
         self._flags.from_numpy(np.full(K.N_FLAGS, K.NO_REBUILD, dtype=np.int64))
         self._fcache.from_numpy(np.zeros((n, 3)))
         self._ctime.from_numpy(np.full((n, 2), -1, dtype=np.int64))
-        self._set_params()
-        cap = config.max_neighbours // 2 + 4 if self._half else config.max_neighbours
+
+    def _new_neighbour_list(self) -> NeighbourList:
+        """The (empty) neighbour list: capacity halved for the half list, rows padded on the
+        CPU's full list below PAD_BELOW particles."""
+        cap = self.config.max_neighbours // 2 + 4 if self._half else self.config.max_neighbours
         # the list scan runs in parallel on the threads path (rebuild 1.25 -> 0.9 ms at N = 3000)
-        pad = 8 if runtime.arch() == "cpu" and not self._half and n < PAD_BELOW else 1
-        self._nl = NeighbourList(n, self._reach(), cap, serial=path == "serial", half=self._half,
-                                 pad=pad)
-        self._update_material()
-        self._nl.build(self._st, 0)
-        self._refresh(set_mobility=True)
+        pad = 8 if runtime.arch() == "cpu" and not self._half and self.n < PAD_BELOW else 1
+        return NeighbourList(self.n, self._reach(), cap, serial=self.path == "serial",
+                             half=self._half, pad=pad)
 
     # ------------------------------------------------------------------ setup helpers
     def _array(self, dtype: object, shape: tuple[int, ...]):
