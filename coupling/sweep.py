@@ -608,12 +608,7 @@ class Sweep:
             raise SweepError(f"workers={workers!r} is invalid: give either workers (the "
                              "embedded cluster) or scheduler (an existing one), not both")
         if scheduler is None and workers:
-            cores = _usable_cores()
-            if workers > cores:
-                log.warning("workers=%d is capped at %d, the usable cores of this machine "
-                            "(one worker process each; a --scheduler's cluster sets its own "
-                            "size)", workers, cores)
-                workers = cores
+            workers = capped_workers(workers)
         self.spec = spec
         self.out = Path(out_dir)
         self.workers = workers
@@ -785,48 +780,16 @@ class Sweep:
         return "completed"
 
     def _connect(self):
-        """A client of the existing scheduler, or :class:`RunDirError` naming its address if
-        none answers within :data:`CONNECT_TIMEOUT_S`."""
-        from distributed import Client
-
-        try:
-            return Client(self.scheduler, timeout=CONNECT_TIMEOUT_S)
-        except (OSError, TimeoutError, ValueError, TypeError) as err:
-            why = " ".join(str(err).split()) or type(err).__name__
-            raise RunDirError(f"scheduler={self.scheduler!r} is invalid: no Dask scheduler "
-                              f"answered there within {CONNECT_TIMEOUT_S:g} s ({why}); "
-                              "nothing was written") from None
+        """A client of the existing scheduler (:func:`connect`)."""
+        return connect(self.scheduler)
 
     @contextlib.contextmanager
     def _client(self):
-        from distributed import Client, LocalCluster
-
-        if self.scheduler is not None:
-            if self._external is not None:  # connected by execute
-                yield self._external
-                return
-            client = self._connect()
-            try:
-                yield client
-            finally:
-                client.close()
+        if self.scheduler is not None and self._external is not None:  # connected by execute
+            yield self._external
             return
-        n = self.workers or _usable_cores()
-        env = {"RAINSLIDE_THREADS": os.environ.get("RAINSLIDE_THREADS", "1")}
-        # no dashboard: the scheduler's HTTP server (health routes only) on a free local port,
-        # not distributed's default 8787 (taken by any other cluster: a warning every sweep)
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address="127.0.0.1:0",
-                               scheduler_kwargs={"dashboard": False}, env=env,
-                               silence_logs=logging.ERROR, preload=["coupling.sweep_worker"])
-        try:
-            client = Client(cluster)
-            try:
-                yield client
-            finally:
-                client.close()
-        finally:
-            cluster.close()
+        with dask_client(self.workers, self.scheduler) as client:
+            yield client
 
     def _run_dask(self, todo: list[int]) -> str:
         from .sweep_worker import run_point
@@ -878,6 +841,67 @@ class Sweep:
         else:
             msg = f"the task was {f.status} by the cluster"
         return {"summary": {"status": ERROR, "message": msg}, "worker": None}
+
+
+def capped_workers(workers: int) -> int:
+    """``workers`` capped at the usable cores of this machine (a warning when capped): the
+    size of an embedded ``LocalCluster``, one single-threaded worker process each."""
+    cores = _usable_cores()
+    if workers > cores:
+        log.warning("workers=%d is capped at %d, the usable cores of this machine "
+                    "(one worker process each; a --scheduler's cluster sets its own "
+                    "size)", workers, cores)
+        return cores
+    return workers
+
+
+def connect(scheduler: str):
+    """A ``distributed.Client`` of the existing scheduler at ``scheduler``, or
+    :class:`RunDirError` naming its address if none answers within
+    :data:`CONNECT_TIMEOUT_S`."""
+    from distributed import Client
+
+    try:
+        return Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError, TypeError) as err:
+        why = " ".join(str(err).split()) or type(err).__name__
+        raise RunDirError(f"scheduler={scheduler!r} is invalid: no Dask scheduler "
+                          f"answered there within {CONNECT_TIMEOUT_S:g} s ({why}); "
+                          "nothing was written") from None
+
+
+@contextlib.contextmanager
+def dask_client(workers: int | None = None, scheduler: str | None = None):
+    """A ``distributed.Client``: of the existing scheduler ``scheduler`` (:func:`connect`),
+    else of an embedded ``LocalCluster`` of ``workers`` single-threaded worker processes
+    (default: the usable cores; no dashboard; the workers ignore SIGINT, so Ctrl-C reaches
+    only this process), closed (cluster and all) on exit. Used by sweeps and by the chunked
+    ``rainslide trigrs`` (:mod:`coupling.trigrs_run`)."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        client = connect(scheduler)
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    n = workers or _usable_cores()
+    env = {"RAINSLIDE_THREADS": os.environ.get("RAINSLIDE_THREADS", "1")}
+    # no dashboard: the scheduler's HTTP server (health routes only) on a free local port,
+    # not distributed's default 8787 (taken by any other cluster: a warning every sweep)
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                           dashboard_address="127.0.0.1:0",
+                           scheduler_kwargs={"dashboard": False}, env=env,
+                           silence_logs=logging.ERROR, preload=["coupling.sweep_worker"])
+    try:
+        client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+    finally:
+        cluster.close()
 
 
 def _usable_cores() -> int:
