@@ -138,6 +138,9 @@ class _TrigrsProgress(_Progress):
 
     def line(self, n: int, total: int, info: dict, rate: float) -> str:
         left = f", about {(total - n) / rate:.0f} s left" if rate > 0 and n < total else ""
+        if info.get("unit") == "chunk":  # the chunked run (--workers, --scheduler)
+            return (f"rainslide trigrs: chunk {n}/{total}, {info.get('n_below_1', 0)} cells "
+                    f"with FS < 1 at t = {info.get('time', 0):g} s so far{left}")
         return (f"rainslide trigrs: output time {n}/{total} (t = {info.get('time', 0):g} s), "
                 f"{info.get('n_below_1', 0)} cells with FS < 1{left}")
 
@@ -182,7 +185,8 @@ def _cmd_trigrs(args) -> int:
     try:
         summary = run_trigrs(Path(args.tr_in), Path(args.out), overwrite=args.overwrite,
                              progress=tick, trigrs_quirks=not args.exact,
-                             resume=args.resume)
+                             resume=args.resume, workers=args.workers,
+                             scheduler=args.scheduler, chunk=args.chunk)
     except (TrigrsInputError, GridError, RunDirError, OSError) as err:
         progress.close()
         _fail("trigrs", err)
@@ -544,6 +548,13 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--exact", action="store_true",
                    help="exact solutions instead of TRIGRS's own approximations "
                         "(trigrs_quirks off; docs/model.md)")
+    t.add_argument("--workers", type=int, default=None,
+                   help="run the cells in chunks on an embedded Dask cluster of this many "
+                        "worker processes (at most the usable cores; default: serial, no Dask)")
+    t.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the chunks on an existing Dask scheduler (e.g. tcp://host:8786)")
+    t.add_argument("--chunk", type=int, default=None, metavar="CELLS",
+                   help="cells per Dask task with --workers/--scheduler (default 50000)")
     t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_trigrs)
 

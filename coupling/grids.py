@@ -46,7 +46,7 @@ from hydro.files import InputFileError, check_regular, read_regular
 log = logging.getLogger(__name__)
 
 __all__ = ["Grid", "GridError", "check_same_grid", "height_field", "read_asc", "read_geotiff",
-           "read_grid", "write_asc", "write_geotiff"]
+           "read_grid", "read_prj", "write_asc", "write_geotiff"]
 
 DEFAULT_NODATA = -9999.0
 """NODATA_value written for NaN cells when the grid has none of its own."""
@@ -361,6 +361,37 @@ def write_geotiff(path: str | Path, grid: Grid, crs: Any = None,
                            nodata=nd) as dst:
             dst.write(np.ascontiguousarray(band), 1)
     return path
+
+
+def read_prj(grid_path: str | Path) -> str | None:
+    """The coordinate system of an ESRI ASCII grid: the text of its ``.prj`` sidecar (same
+    name, ``.prj`` or ``.PRJ``; ESRI WKT, as ArcGIS and GDAL write it), None without one.
+    With rasterio installed the text is checked (``rasterio.crs.CRS.from_wkt``, which takes
+    ESRI's WKT too): one that is no CRS is refused (:class:`GridError` naming the file);
+    without it the text is kept as it is."""
+    p = Path(grid_path)
+    found = next((q for q in (p.with_suffix(".prj"), p.with_suffix(".PRJ")) if q.is_file()),
+                 None)
+    if found is None:
+        return None
+    try:
+        text = found.read_text(encoding="utf-8", errors="replace").strip()
+    except OSError as err:
+        raise GridError(f"{found}: cannot be read ({err.strerror or err})") from None
+    if not text:
+        raise GridError(f"{found}: line 1: empty (expected a coordinate system in WKT)")
+    try:
+        import rasterio
+        from rasterio.crs import CRS
+    except ImportError:
+        return text
+    try:
+        with rasterio.Env():  # GDAL's own message goes to logging, not stderr
+            CRS.from_wkt(text)
+    except Exception as err:  # noqa: BLE001 - rasterio's CRSError and friends
+        why = " ".join(str(err).split())
+        raise GridError(f"{found}: line 1: not a coordinate system in WKT ({why})") from None
+    return text
 
 
 def _fmt(v: float) -> str:

@@ -46,7 +46,8 @@ _WRITTEN = (
     # a run on a terrain (coupling.terrain_output, coupling.runout)
     "terrain.vtu", "terrain.npz", "runout/*.asc", "analysis/runout/*.asc",
     # a TRIGRS project (coupling.trigrs_run, coupling.slope_outputs)
-    "columns.nc", "maps/*.asc", "maps/*.tif",
+    "columns.nc", "maps/*.asc", "maps/*.tif", "maps/*.prj",
+    "checkpoints/chunk_*.npz",  # the chunked run on dask (coupling.trigrs_chunks)
 )
 
 

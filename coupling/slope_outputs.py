@@ -20,6 +20,8 @@
                                    it never is (and outside the grid's data)
     DIR/maps/*.tif                 the same as GeoTIFF when rasterio is installed, with the
                                    input's CRS when one is given
+    DIR/maps/*.prj                 that CRS (ESRI WKT, the input's .prj copied) beside each
+                                   .asc map, when one is given
 
 The maps lie on the input grid (its corner, cell size, NODATA value) and are written with
 :func:`coupling.grids.write_asc`; every file is written atomically
@@ -41,7 +43,7 @@ from .output import atomic_path
 log = logging.getLogger(__name__)
 
 __all__ = ["COLUMNS_NC", "MAPS_DIR", "columns_dataset", "write_columns_nc", "cells_to_grid",
-           "write_maps"]
+           "write_maps", "write_prj"]
 
 COLUMNS_NC = "columns.nc"
 MAPS_DIR = "maps"
@@ -56,8 +58,14 @@ _DEPTH = {"units": "m", "long_name": "depth below the surface (vertical)",
           "standard_name": "depth", "positive": "down", "axis": "Z"}
 
 
+def _lazy(v) -> bool:
+    """A Dask array (written chunk by chunk, never loaded whole)."""
+    return hasattr(v, "dask") and hasattr(v, "chunks")
+
+
 def _profiles(name: str, values, shape: tuple[int, int, int] | None) -> np.ndarray:
-    v = np.asarray(values, dtype=np.float64)
+    v = values if _lazy(values) and values.dtype == np.float64 else \
+        np.asarray(values, dtype=np.float64)
     if v.ndim != 3 or (shape is not None and v.shape != shape):
         raise ValueError(f"{name}.shape={v.shape!r} is invalid: {name} must be (time, cell, "
                          f"depth)" + (f" = {shape!r} like pressure_head" if shape else ""))
@@ -73,7 +81,9 @@ def columns_dataset(*, time, depth, pressure_head, row, col, theta=None,
     ``factor_of_safety`` may be None: left out); ``time`` (nt,) [s]; ``depth`` (nz,) or
     (ncell, nz) [m]; ``row``, ``col`` (ncell,) 0-based, row 0 the top row; ``grid`` the
     input grid (its geometry goes into the global attributes and bounds row and col);
-    ``attrs`` more global attributes."""
+    ``attrs`` more global attributes. The profiles and a 2-D ``depth`` may be Dask arrays
+    (then kept lazy: written chunk by chunk; a lazy 2-D ``depth`` gives no ``depth``
+    coordinate, so pass the nodes as 1-D where every cell has the same)."""
     import xarray as xr
 
     p = _profiles("pressure_head", pressure_head, None)
@@ -81,7 +91,7 @@ def columns_dataset(*, time, depth, pressure_head, row, col, theta=None,
     t = np.asarray(time, dtype=np.float64)
     if t.shape != (nt,):
         raise ValueError(f"time.shape={t.shape!r} is invalid: one time per profile ({nt},)")
-    z = np.asarray(depth, dtype=np.float64)
+    z = depth if _lazy(depth) else np.asarray(depth, dtype=np.float64)
     if z.shape not in ((nz,), (ncell, nz)):
         raise ValueError(f"depth.shape={z.shape!r} is invalid: depth must be ({nz},) or "
                          f"({ncell}, {nz})")
@@ -97,7 +107,15 @@ def columns_dataset(*, time, depth, pressure_head, row, col, theta=None,
     for name, v in (("theta", theta), ("factor_of_safety", factor_of_safety)):
         if v is not None:
             data[name] = (dims, _profiles(name, v, p.shape), _VARS[name])
-    node_depth = np.broadcast_to(z, (ncell, nz))
+    if _lazy(p) or _lazy(z):  # the chunked run (coupling.trigrs_chunks): kept lazy
+        import dask.array as da
+
+        node_depth = z if z.ndim == 2 else da.broadcast_to(
+            z, (ncell, nz), chunks=(p.chunks[1] if _lazy(p) else ncell, nz))
+        common = z if z.ndim == 1 else None
+    else:
+        node_depth = np.array(np.broadcast_to(z, (ncell, nz)))
+        common = node_depth[0] if z.ndim == 1 or bool((z == z[:1]).all()) else None
     coords = {
         "time": ("time", t, {"units": "s", "long_name": "time since the start of the run",
                              "axis": "T"}),
@@ -105,10 +123,10 @@ def columns_dataset(*, time, depth, pressure_head, row, col, theta=None,
                 {"units": "1", "long_name": "grid row, 0 = the top (northern) row"}),
         "col": ("cell", c.astype(np.int32),
                 {"units": "1", "long_name": "grid column, 0 = the western column"}),
-        "node_depth": (("cell", "depth"), np.array(node_depth), _DEPTH),
+        "node_depth": (("cell", "depth"), node_depth, _DEPTH),
     }
-    if z.ndim == 1 or bool((z == z[:1]).all()):
-        coords["depth"] = ("depth", np.array(node_depth[0]), _DEPTH)
+    if common is not None:
+        coords["depth"] = ("depth", np.array(common), _DEPTH)
     gattrs = {"Conventions": "CF-1.8", "title": "rainslide soil columns",
               "source": "rainslide (coupling.slope_outputs)"}
     if grid is not None:
@@ -147,13 +165,25 @@ def cells_to_grid(values, rows, cols, grid: Grid, source: str = "") -> Grid:
     return Grid(out, grid.xll, grid.yll, grid.cellsize, grid.nodata, source=source)
 
 
+def write_prj(path: str | Path, text: str) -> Path:
+    """Write the ``.prj`` sidecar ``path`` of an ESRI ASCII map (``text``: its CRS as ESRI
+    WKT, as read by :func:`coupling.grids.read_prj`), atomically."""
+    from .output import atomic_write_bytes
+
+    path = Path(path)
+    atomic_write_bytes(path, (text.rstrip("\n") + "\n").encode())
+    return path
+
+
 def write_maps(out_dir: str | Path, grid: Grid, rows, cols, times: Sequence[float], fs_min,
-               z_fs_min, psi_fs_min, *, crs=None, geotiff: bool | None = None) -> list[Path]:
+               z_fs_min, psi_fs_min, *, crs=None, geotiff: bool | None = None,
+               prj: str | None = None) -> list[Path]:
     """Write ``DIR/maps/`` (see the module docstring): ``fs_min``, ``z_fs_min``,
     ``psi_fs_min`` are (nt, ncell) at ``times`` (nt,) [s]; ``rows``/``cols`` place the
     cells on ``grid`` (the input grid). ``geotiff``: None writes .tif files too when rasterio
     is importable, True requires it, False never; ``crs`` (anything rasterio takes: "EPSG:32610",
-    WKT) tags them. Returns the files written."""
+    WKT) tags them; ``prj`` (the input's .prj text) is written beside every .asc map as
+    ``<name>.prj``. Returns the files written."""
     fields = {"fs_min": fs_min, "z_fs_min": z_fs_min, "psi_fs_min": psi_fs_min}
     t = np.asarray(times, dtype=np.float64)
     arrays = {}
@@ -177,6 +207,8 @@ def write_maps(out_dir: str | Path, grid: Grid, rows, cols, times: Sequence[floa
     def put(stem: str, values: np.ndarray) -> None:
         g = cells_to_grid(values, rows, cols, grid, source=stem)
         written.append(write_asc(maps / f"{stem}.asc", g))
+        if prj is not None:
+            written.append(write_prj(maps / f"{stem}.prj", prj))
         if geotiff:
             written.append(write_geotiff(maps / f"{stem}.tif", g, crs=crs))
 

@@ -50,7 +50,7 @@ from pathlib import Path, PureWindowsPath
 
 import numpy as np
 
-from .grids import Grid, GridError, check_same_grid, read_asc
+from .grids import Grid, GridError, check_same_grid, read_asc, read_prj
 
 log = logging.getLogger(__name__)
 
@@ -237,6 +237,7 @@ class TrigrsInputs:
     zmin: float             # [m]
     routing: TrigrsRouting | None
     routing_note: str       # why routing is off (empty when on)
+    prj: str | None = None  # the slope grid's .prj (its CRS as ESRI WKT), None without one
 
     @property
     def ncell(self) -> int:
@@ -770,7 +771,8 @@ def load_inputs(project: TrigrsProject) -> TrigrsInputs:
     _check_size_files(project, slope, ncell)
     return TrigrsInputs(project=project, grid=slope, rows=rows, cols=cols, slope=slo,
                         elevation=elev, zone=zone, zmax=zmax, depth=depth, rizero=rizero,
-                        rain=rain, zmin=zmin, routing=routing, routing_note=why)
+                        rain=rain, zmin=zmin, routing=routing, routing_note=why,
+                        prj=read_prj(project.slope_file))
 
 
 def _size_file(path: Path) -> tuple[int, int, int, int]:

@@ -97,6 +97,7 @@ class TrigrsModel:
     infiltration: np.ndarray       # (nper, ncell) what enters each cell [m/s]
     runoff: np.ndarray | None      # (nper, ncell) routed runoff [m/s], None without routing
     notes: tuple[str, ...] = ()    # TRIGRS switches not modelled (warnings)
+    columns: dict = dataclasses.field(default_factory=dict, repr=False)  # SlopeProblem kw
 
 
 def _zone_field(project: TrigrsProject, zone: np.ndarray, name: str) -> np.ndarray:
@@ -190,7 +191,7 @@ def build_problem(inputs: TrigrsInputs, *, trigrs_quirks: bool = True) -> Trigrs
     return TrigrsModel(problem=problem, method=method, options=options, nz=int(pj.nzs),
                        times=times, labels=labels, skipped=skipped, soil=soil,
                        unsaturated_fs=ufs, infiltration=infil, runoff=runoff,
-                       notes=tuple(notes))
+                       notes=tuple(notes), columns=kw)
 
 
 def factor_of_safety(model: TrigrsModel, inputs: TrigrsInputs, z: np.ndarray,
@@ -227,6 +228,23 @@ def trigrs_water_content(model: TrigrsModel, psi: np.ndarray,
     tr = thr + (ths - thr) * np.exp(a1 * np.minimum(psi, 0.0))
     on = model.unsaturated_fs[:, None] & (psi < 0.0)
     return np.where(on, np.minimum(tr, ths), theta)
+
+
+def solve_time(model: TrigrsModel, inputs, stepper, z: np.ndarray, t: float):
+    """Advance ``stepper`` (over the cells of ``model``) to ``t`` and return ``(psi, theta,
+    fs, fs_all)`` (ncell, nz+1) there: the profiles with NaN in the skipped cells, and FS in
+    every cell. The one computation of an output time, for the whole grid (the serial run) or
+    one chunk of it (:mod:`coupling.trigrs_chunks`): every step is per cell, so a chunk gets
+    the grid's numbers bit for bit."""
+    stepper.advance(max(t, stepper.time))
+    p = stepper.pressure_head
+    th = stepper.theta
+    if model.options.get("trigrs_quirks") and model.method == "srivastava-yeh":
+        th = trigrs_water_content(model, p, th)
+    f = factor_of_safety(model, inputs, z, p, th)
+    keep = ~model.skipped[:, None]
+    return (np.where(keep, p, np.nan), np.where(keep, th, np.nan), np.where(keep, f, np.nan),
+            f)
 
 
 def _project_record(pj: TrigrsProject, inputs: TrigrsInputs) -> dict:
@@ -274,7 +292,8 @@ def load_project(path: str | Path, *, workdir: str | Path | None = None
 def run_trigrs(tr_in: str | Path, out_dir: str | Path, *, overwrite: bool = False,
                progress: Callable[[int, int, dict], None] | None = None,
                trigrs_quirks: bool = True, workdir: str | Path | None = None,
-               resume: bool = False) -> dict:
+               resume: bool = False, workers: int | None = None,
+               scheduler: str | None = None, chunk: int | None = None) -> dict:
     """Run the TRIGRS project ``tr_in`` into ``out_dir`` (module docstring) and return the
     summary (the dict of ``summary.json``): ``status`` "done", "interrupted" (Ctrl-C: the
     output times computed so far are written) or "failed" (an output could not be written;
@@ -287,13 +306,30 @@ def run_trigrs(tr_in: str | Path, out_dir: str | Path, *, overwrite: bool = Fals
     stepper's state and the profiles computed so far; ``resume=True`` continues from the
     newest valid one (a project, its grids or ``trigrs_quirks`` that differ from the
     checkpoint's are refused before anything is written) and gives the outputs of a straight
-    run, bit for bit."""
+    run, bit for bit.
+
+    ``workers`` (an embedded ``LocalCluster`` of that many worker processes, capped at the
+    usable cores) or ``scheduler`` (the address of an existing Dask scheduler) run the cells
+    in chunks of ``chunk`` cells (default :data:`coupling.trigrs_chunks.DEFAULT_CHUNK`) on
+    ``dask.distributed`` instead (:mod:`coupling.trigrs_chunks`: the same outputs bit for
+    bit, memory bounded by the chunk, checkpoints and ``resume`` per chunk); without either
+    the run is serial and starts no Dask. ``progress`` then counts chunks
+    (``info["unit"] == "chunk"``)."""
+    from . import trigrs_chunks
+
     t0 = time.perf_counter()
     tr_in = Path(tr_in)
+    chunked = workers is not None or scheduler is not None
+    chunk = trigrs_chunks.DEFAULT_CHUNK if chunk is None else chunk
+    trigrs_chunks.check_options(workers, scheduler, chunk)
     project, inputs = load_project(tr_in, workdir=workdir)
     model = build_problem(inputs, trigrs_quirks=trigrs_quirks)
-    out = rundir.check_out_dir(Path(out_dir), create=not resume)
     key = _project_key(project, inputs, model)
+    if chunked:
+        return _run_chunked(project, inputs, model, Path(out_dir), progress, t0, tr_in, key,
+                            overwrite=overwrite, resume=resume, workers=workers,
+                            scheduler=scheduler, chunk=chunk)
+    out = rundir.check_out_dir(Path(out_dir), create=not resume)
     with rundir.RunDirLock(out, "trigrs"):
         found = None
         if resume:
@@ -315,6 +351,37 @@ def run_trigrs(tr_in: str | Path, out_dir: str | Path, *, overwrite: bool = Fals
                             key, found)
         finally:
             reserve.release()
+
+
+def _run_chunked(project, inputs, model, out_dir, progress, t0, tr_in, key, *, overwrite,
+                 resume, workers, scheduler, chunk) -> dict:
+    """:func:`run_trigrs` on dask.distributed (:mod:`coupling.trigrs_chunks`)."""
+    import contextlib
+
+    from . import sweep, trigrs_chunks
+
+    if workers is not None:
+        workers = sweep.capped_workers(workers)
+    # an existing scheduler answers before anything is written (as a sweep's)
+    external = sweep.connect(scheduler) if scheduler is not None else None
+    try:
+        out = rundir.check_out_dir(out_dir, create=not resume)
+        with rundir.RunDirLock(out, "trigrs"):
+            bounds = trigrs_chunks.chunk_bounds(inputs.ncell, chunk)
+            found = trigrs_chunks.find_chunks(out, key, bounds, resume=resume)
+            rundir.prepare(out, overwrite=overwrite, resume=resume)
+            with (contextlib.nullcontext(external) if external is not None
+                  else sweep.dask_client(workers)) as client:
+                reserve = rundir.SpaceReserve(out)
+                reserve.take()
+                try:
+                    return trigrs_chunks.execute(project, inputs, model, out, progress,
+                                                 reserve, t0, tr_in, key, found, client, chunk)
+                finally:
+                    reserve.release()
+    finally:
+        if external is not None:
+            external.close()
 
 
 def _project_key(project: TrigrsProject, inputs: TrigrsInputs, model: TrigrsModel) -> dict:
@@ -374,16 +441,8 @@ def _execute(project, inputs, model, out, progress, reserve, t0, tr_in, key,
             if k < done:
                 continue
             h0 = time.perf_counter()
-            stepper.advance(max(t, stepper.time))
+            psi[k], theta[k], fs[k], f = solve_time(model, inputs, stepper, z, t)
             hydro_wall += time.perf_counter() - h0
-            p = stepper.pressure_head
-            th = stepper.theta
-            if model.options.get("trigrs_quirks") and model.method == "srivastava-yeh":
-                th = trigrs_water_content(model, p, th)
-            f = factor_of_safety(model, inputs, z, p, th)
-            psi[k] = np.where(keep, p, np.nan)
-            theta[k] = np.where(keep, th, np.nan)
-            fs[k] = np.where(keep, f, np.nan)
             done = k + 1
             output.save_checkpoint(
                 out, done, None, stepper.state(),
@@ -401,13 +460,13 @@ def _execute(project, inputs, model, out, progress, reserve, t0, tr_in, key,
     except OSError as err:
         status = "failed"
         message = f"{rundir.describe_os_error(err, out)} (a checkpoint); the run stopped"
-    summary = _results(project, inputs, model, out, psi[:done], theta[:done], fs[:done],
-                       z, done)
+    mins = _minimum(model, inputs, fs[:done], z, psi[:done]) if done else None
+    summary = _results(project, inputs, model, out, mins[0] if done else None, done)
     summary.update(status=status, message=message or
                    f"{project.model} project {tr_in.name}: {ncell} cells, {done} output times")
     try:
         if done:
-            _write(inputs, model, out, psi[:done], theta[:done], fs[:done], z, summary)
+            _write(inputs, model, out, psi[:done], theta[:done], fs[:done], z, summary, mins)
     except OSError as err:
         reserve.release()
         summary["status"] = "failed"
@@ -443,12 +502,11 @@ def _minimum(model, inputs, fs, z, psi):
     return fm, zm, pm
 
 
-def _results(project, inputs, model, out, psi, theta, fs, z, done) -> dict:
+def _results(project, inputs, model, out, fm, done) -> dict:
+    """The summary of a run of ``done`` output times whose least FS over depth is ``fm``
+    (done, ncell) (None: nothing computed)."""
     times = list(model.times[:done])
-    below = []
-    if done:
-        fm, _, _ = _minimum(model, inputs, fs, z, psi)
-        below = [int(np.sum(fm[k] < 1.0)) for k in range(done)]
+    below = [int(np.sum(fm[k] < 1.0)) for k in range(done)] if done else []
     return {
         "command": "trigrs",
         "tr_in": str(project.source),
@@ -466,21 +524,33 @@ def _results(project, inputs, model, out, psi, theta, fs, z, done) -> dict:
     }
 
 
-def _write(inputs, model, out, psi, theta, fs, z, summary) -> None:
+def _columns_attrs(inputs) -> dict:
+    return {"title": f"rainslide trigrs: {inputs.project.title}",
+            "source": f"rainslide trigrs {inputs.project.source}"}
+
+
+def _write(inputs, model, out, psi, theta, fs, z, summary, mins) -> None:
     t = np.asarray(summary["output_times"], dtype=np.float64)
     slope_outputs.write_columns_nc(
         out / slope_outputs.COLUMNS_NC, time=t, depth=z, pressure_head=psi, theta=theta,
         factor_of_safety=fs, row=inputs.rows, col=inputs.cols, grid=inputs.grid,
-        attrs={"title": f"rainslide trigrs: {inputs.project.title}",
-               "source": f"rainslide trigrs {inputs.project.source}"})
-    fm, zm, pm = _minimum(model, inputs, fs, z, psi)
-    slope_outputs.write_maps(out, inputs.grid, inputs.rows, inputs.cols, t, fm, zm, pm)
+        attrs=_columns_attrs(inputs))
+    _write_maps(inputs, model, out, t, *mins)
+
+
+def _write_maps(inputs, model, out, t, fm, zm, pm) -> None:
+    """maps/ (:func:`coupling.slope_outputs.write_maps`; with routing also the infiltration
+    and runoff per rain period), tagged with the slope grid's CRS (its ``.prj``) if it has
+    one."""
+    slope_outputs.write_maps(out, inputs.grid, inputs.rows, inputs.cols, t, fm, zm, pm,
+                             crs=inputs.prj, prj=inputs.prj)
     if model.runoff is not None:
         from .grids import write_asc
 
         maps = out / slope_outputs.MAPS_DIR
         for n in range(model.infiltration.shape[0]):
-            write_asc(maps / f"infiltration_{n + 1}.asc",
-                      inputs.to_grid(model.infiltration[n], f"infiltration_{n + 1}"))
-            write_asc(maps / f"runoff_{n + 1}.asc",
-                      inputs.to_grid(model.runoff[n], f"runoff_{n + 1}"))
+            for name, v in (("infiltration", model.infiltration[n]),
+                            ("runoff", model.runoff[n])):
+                write_asc(maps / f"{name}_{n + 1}.asc", inputs.to_grid(v, f"{name}_{n + 1}"))
+                if inputs.prj is not None:
+                    slope_outputs.write_prj(maps / f"{name}_{n + 1}.prj", inputs.prj)
