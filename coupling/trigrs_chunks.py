@@ -332,8 +332,8 @@ def _write_columns(inputs, model, out: Path, t: np.ndarray,
 
 
 def check_options(workers, scheduler, chunk) -> None:
-    """Refuse (:class:`TrigrsInputError`, one line) workers < 1, workers with a scheduler
-    and chunk < 1."""
+    """Refuse (:class:`TrigrsInputError`, one line) workers < 1, workers with a scheduler,
+    chunk < 1 and a chunk without either (None: the default)."""
     if workers is not None and scheduler is not None:
         raise TrigrsInputError(f"workers={workers!r} is invalid: give either workers (the "
                                "embedded cluster) or scheduler (an existing one), not both")
@@ -341,6 +341,11 @@ def check_options(workers, scheduler, chunk) -> None:
                                 or workers < 1):
         raise TrigrsInputError(f"workers={workers!r} is invalid: workers must be an integer "
                                ">= 1 (leave it out for the serial run)")
+    if chunk is None:
+        return
+    if workers is None and scheduler is None:
+        raise TrigrsInputError(f"chunk={chunk!r} is invalid: chunk applies only to a run "
+                               "on Dask (give workers or scheduler too)")
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise TrigrsInputError(f"chunk={chunk!r} is invalid: chunk must be an integer >= 1 "
                                "(cells per task)")

@@ -320,8 +320,8 @@ def run_trigrs(tr_in: str | Path, out_dir: str | Path, *, overwrite: bool = Fals
     t0 = time.perf_counter()
     tr_in = Path(tr_in)
     chunked = workers is not None or scheduler is not None
-    chunk = trigrs_chunks.DEFAULT_CHUNK if chunk is None else chunk
     trigrs_chunks.check_options(workers, scheduler, chunk)
+    chunk = trigrs_chunks.DEFAULT_CHUNK if chunk is None else chunk
     project, inputs = load_project(tr_in, workdir=workdir)
     model = build_problem(inputs, trigrs_quirks=trigrs_quirks)
     key = _project_key(project, inputs, model)

@@ -124,7 +124,8 @@ def test_resume_without_chunk_files_and_bad_options_are_refused(tmp_path, capsys
     for extra, word in ((["--resume", "--workers", "1"], "chunk checkpoint"),
                         (["--workers", "0"], "workers=0"),
                         (["--workers", "1", "--scheduler", "tcp://127.0.0.1:1"], "not both"),
-                        (["--workers", "1", "--chunk", "0"], "chunk=0")):
+                        (["--workers", "1", "--chunk", "0"], "chunk=0"),
+                        (["--chunk", "10"], "only to a run on Dask")):
         rc = cli.main(["trigrs", str(DATA / "column" / "tr_in_uf.txt"), "--out",
                        str(tmp_path / ("x" if "--resume" in extra else "y")), *extra, "-q"])
         err = capsys.readouterr().err.strip()
@@ -186,3 +187,23 @@ def test_chunk_bounds_cover_every_cell_once():
     b = trigrs_chunks.chunk_bounds(1200, 499)
     assert b == [(0, 499), (499, 998), (998, 1200)]
     assert trigrs_chunks.chunk_bounds(3, 50_000) == [(0, 3)]
+
+
+def test_series_terms_set_by_a_chunk_change_no_bit():
+    """hydro.iverson's finite-depth series takes its number of terms from the extreme
+    D1 s / Z_max^2 of the cells it sums: a chunk of them gives the grid's values bit for bit
+    (the terms beyond a cell's own need are below half an ulp of its sum)."""
+    from hydro.iverson import unit_response
+
+    rng = np.random.default_rng(20)
+    n, nz = 1500, 11
+    for _ in range(8):
+        d1 = 10 ** rng.uniform(-6, -3, n)
+        zmax = rng.uniform(0.3, 6.0, n)
+        z = zmax[:, None] * np.linspace(0.0, 1.0, nz)[None, :]
+        s = 10 ** rng.uniform(2, 5.5)
+        full = unit_response(z, s, d1, zmax)
+        for lo in range(0, n, 37):
+            np.testing.assert_array_equal(
+                unit_response(z[lo:lo + 37], s, d1[lo:lo + 37], zmax[lo:lo + 37]),
+                full[lo:lo + 37])
