@@ -15,7 +15,7 @@ import pytest
 
 from coupling.run import events as ev
 from coupling.run.context import RunContext
-from coupling.run.driver import Run, run
+from coupling.run.driver import Run, build, drive, run
 from coupling.run.result import STATUSES, RunResult
 from coupling.scene import sections as sections_module
 from coupling.scene.files import example_scenes, load_scene, loads_scene
@@ -177,3 +177,18 @@ def test_every_scene_resolves_into_its_typed_frozen_sections():
         with pytest.raises(dataclasses.FrozenInstanceError):
             secs.output.timeseries_every = 1  # type: ignore[misc]
     assert {f.name for f in dataclasses.fields(sections_module.Sections)} == set(keys)
+
+
+def test_build_then_drive_is_the_run(tmp_path):
+    scene = loads_scene(SCENE)
+    straight = run(scene, tmp_path / "run")
+    state = build(scene, tmp_path / "split")
+    assert not (tmp_path / "split").exists()  # built: particles, columns, map; nothing written
+    assert isinstance(state, RunContext) and state.sim is not None
+    assert state.radii.shape == (36,) and state.hyd.theta.shape[0] == 12  # 4 x 3 columns
+    assert state.hyd.time == 0.0
+    res = drive(state, [MeanTheta(every=50)])
+    assert res.status == "completed" and res.steps == straight.steps
+    for name in ("timeseries.csv", "triggers.csv", "columns.npz"):
+        assert (tmp_path / "run" / name).read_bytes() == (tmp_path / "split" / name).read_bytes()
+    assert state.hyd.time >= 0.2  # the same state, driven to the end (and its look-ahead)

@@ -56,7 +56,7 @@ from hydro import StepFailed, Stepper
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Diverged", "Run", "RunDirError", "run", "static_failure"]
+__all__ = ["Diverged", "Run", "RunDirError", "build", "drive", "run", "static_failure"]
 
 
 
@@ -190,7 +190,8 @@ class Run:
         self.warnings: list[str] = []  # one line each, in the summary (the CLI prints them)
         # theta has no upper bound without [soil]: watched until it passes 1 (warned once)
         self.unbounded = not getattr(scene.problem, "bounded", True)
-        # the particles and their columns (set when they are built)
+        # the particles and their columns (set when they are built: build())
+        self.built = False
         self.positions0 = np.zeros((0, 3))
         self.n = 0
         self.nxy = scene.ncol_xy
@@ -832,13 +833,28 @@ class Run:
             output.write_summary(self.out / "summary.json", self._summary())
 
     # --------------------------------------------------------------------------------------
+    def build(self) -> Run:
+        """Build the run's pieces from the scene: the particles (``sim``), the columns
+        (``hyd``) and the map between them (``pmap``); writes nothing. :meth:`execute` builds
+        what is not built yet; :func:`build` / :func:`drive` split the two for a caller who
+        looks at (or changes) the state in between."""
+        if self.built:
+            return self
+        if self.scene.mode == "hydro":
+            nx, ny = self.scene.ncol_xy
+            self.hyd = self._build_hydrology(nx * ny, self.total * self.dt)
+        else:
+            self._build_particles()
+            self.hyd = self._build_hydrology(self.nxy[0] * self.nxy[1], self._last_node_time())
+            self.pmap = self._map(self.hyd)
+        self.built = True
+        return self
+
     def _run_coupled(self) -> None:
-        self._build_particles()
+        self.build()
         o = self.cfg.output
         E = self.cfg.coupling.exchange_interval
         TS, SN, CK = o.timeseries_every, o.snapshot_interval, o.checkpoint_interval
-        self.hyd = self._build_hydrology(self.nxy[0] * self.nxy[1], self._last_node_time())
-        self.pmap = self._map(self.hyd)
         if self.resume:  # everything checked before the first file is written
             self._load_checkpoint(self.hyd)
         self._write_terrain()
@@ -881,7 +897,7 @@ class Run:
         o = self.cfg.output
         chunk = o.columns_every if o.columns_every > 0 else max(1, self.total // 100)
         CK = o.checkpoint_interval
-        self.hyd = self._build_hydrology(nx * ny, self.total * self.dt)
+        self.build()
         cx = np.arange(nx) + 0.5
         cy = np.arange(ny) + 0.5
         xy = np.stack(np.meshgrid(cx, cy, indexing="ij"), axis=-1).reshape(-1, 2)
@@ -915,9 +931,7 @@ class Run:
         Heun / Verlet, which decide mobility at t + dt). No outputs beyond the time series
         (one row per exchange), triggers and columns are written.
         """
-        self._build_particles()
-        self.hyd = self._build_hydrology(self.nxy[0] * self.nxy[1], self._last_node_time())
-        self.pmap = self._map(self.hyd)
+        self.build()
         self.resume = False  # nothing to resume: a first-trigger run keeps no checkpoints
         self._log.write_held()
         self._open_outputs(self.nxy[0] * self.nxy[1])
@@ -1012,6 +1026,26 @@ def static_failure(wet_masses: np.ndarray, pair_forces: np.ndarray, gvec: np.nda
     fx = wet_masses * gvec[0] + pair_forces[:, 0]
     fy = wet_masses * gvec[1] + pair_forces[:, 1]
     return ~(np.sqrt(fx * fx + fy * fy) < threshold)
+
+
+def build(scene: Scene, out_dir: Path | str, *, resume: bool = False, overwrite: bool = False,
+          progress: Callable[[int, int, dict], None] | None = None) -> Run:
+    """The state of a run of ``scene`` into ``out_dir``: the particles, the columns and their
+    map built (:meth:`Run.build`), no file touched yet; :func:`drive` runs it. The state is the
+    run's :class:`coupling.run.context.RunContext` (``state.sim``, ``state.hyd``, ...).
+    ``drive(build(scene, out))`` gives the outputs of :func:`run`, bit for bit (which builds
+    inside the run directory's lock, so its refusals come before any building and run.log
+    holds the building's log lines)."""
+    return Run(scene, Path(out_dir), resume=resume, overwrite=overwrite,
+               progress=progress).build()
+
+
+def drive(state: Run, events: Sequence[ev.Event] = ()) -> RunResult:
+    """Run a built state (:func:`build`) to its end with the user's ``events`` (as
+    :func:`run`'s) and return its :class:`coupling.run.result.RunResult`. Raises
+    :class:`RunDirError` when the run directory cannot be used as asked."""
+    state.user_events = list(events)
+    return state.execute()
 
 
 def run(scene: Scene, out_dir: Path | str, *, resume: bool = False, overwrite: bool = False,
