@@ -162,6 +162,208 @@ def _is_numeric(rows: list[dict[str, str]], key: str) -> bool:
     return bool(rows) and all(v is not None and math.isfinite(v) for v in vals)
 
 
+def _skipped_points(rows: list[dict[str, str]], varied: list[str]) -> list[dict[str, Any]]:
+    """The points whose status is not ``completed``: point, status, message, varied values."""
+    return [{"point": int(_num(r.get("point")) or 0), "status": r.get("status") or "pending",
+             "message": r.get("message", ""), "values": {k: r.get(k) for k in varied}}
+            for r in rows if r.get("status") != COMPLETED]
+
+
+def _add_speed(done: list[dict[str, str]]) -> None:
+    """Add ``final_mean_speed`` |v| = sqrt(v_x^2 + v_y^2 + v_z^2) to every completed row."""
+    for r in done:
+        v = [_num(r.get(f"final_mean_velocity_{c}")) for c in "xyz"]
+        r[SPEED] = "" if None in v else repr(math.sqrt(sum(c * c for c in v)))
+
+
+def _quantities(header: list[str], varied: list[str]) -> list[str]:
+    """The results drawn: :data:`QUANTITIES`, then the ``collect`` columns, less the varied."""
+    extra = [c for c in header if c not in RESULT_COLUMNS and c not in varied
+             and c not in NOT_DRAWN]
+    return [q for q in (*QUANTITIES, *extra) if q not in varied]
+
+
+def _numeric_params(varied: list[str],
+                    done: list[dict[str, str]]) -> tuple[list[str], list[str]]:
+    """(the varied keys numeric in every completed point, a note for each other one)."""
+    params = [k for k in varied if _is_numeric(done, k)]
+    notes = [f"{k}: not numeric in every completed point, used only to group"
+             for k in varied if k not in params]
+    return params, notes
+
+
+@dataclass
+class _Grouping:
+    """How the points are split into curves against one varied key ``x_key``."""
+
+    others: list[str]
+    combos: list[tuple[str, ...]]
+    grouped: bool
+    per_combo: bool
+
+    def key(self, row: dict[str, str]) -> tuple[str, ...]:
+        """The values of the other varied keys in ``row``."""
+        return tuple(row.get(k, "") for k in self.others)
+
+
+def _grouping(x_key: str, varied: list[str], done: list[dict[str, str]]) -> _Grouping:
+    """One curve per combination of the other varied keys, drawn (at most ``MAX_GROUPS``) or
+    only fitted, or one curve through all."""
+    others = [k for k in varied if k != x_key]
+    combos = sorted({tuple(r.get(k, "") for k in others) for r in done},
+                    key=lambda c: [(_num(v) is None, _num(v) or 0.0, v) for v in c])
+    grouped = bool(others) and len(combos) <= MAX_GROUPS and len(combos) * 2 <= len(done)
+    # a grid of the other keys (3 points per combination or more): one fit per
+    # combination even where too many to draw (a power law through points of different
+    # curves would mix them); the other keys varying with every point (a random sweep):
+    # one curve through all
+    per_combo = grouped or (bool(others) and len(combos) * 3 <= len(done))
+    return _Grouping(others, combos, grouped, per_combo)
+
+
+def _grouping_note(g: _Grouping, n_done: int) -> list[str]:
+    """The report's lines on curves not drawn one by one (none when they are)."""
+    if g.per_combo and not g.grouped:
+        return [f"{len(g.combos)} combinations of {', '.join(g.others)} for "
+                f"{n_done} points: the figures show every point, the table one "
+                "fit per combination.", ""]
+    if g.others and not g.grouped:
+        return [f"Not grouped by {', '.join(g.others)}: {len(g.combos)} combinations of "
+                f"their values for {n_done} points; one curve through all.", ""]
+    return []
+
+
+_Point = tuple[float | None, float, dict[str, str]]
+
+
+def _points(done: list[dict[str, str]], x_key: str, q: str) -> list[_Point]:
+    """(x, y, row) of the completed points with a finite ``q``."""
+    vals = [(_num(r.get(x_key)), _num(r.get(q)), r) for r in done]
+    return [(x, y, r) for x, y, r in vals if y is not None and math.isfinite(y)]
+
+
+def _not_drawn(q: str, vals: list[_Point]) -> str | None:
+    """Why ``q`` is not drawn (no finite values, a constant), or ``None``."""
+    if not vals:
+        return f"- {q}: no finite values, not drawn."
+    ys = {y for _, y, _ in vals}
+    if len(ys) == 1:
+        return f"- {q}: constant ({_fmt(ys.pop())}), not drawn."
+    return None
+
+
+def _curve(label: str, group: dict[str, Any], sel: list[_Point]) -> Curve:
+    """A curve through the points ``sel``, sorted by x."""
+    sel = sorted(sel, key=lambda t: t[0])
+    return Curve(label, group, np.array([t[0] for t in sel]), np.array([t[1] for t in sel]),
+                 [int(_num(t[2].get("point")) or 0) for t in sel])
+
+
+def _fitted_curves(vals: list[_Point], g: _Grouping) -> list[Curve]:
+    """One fitted curve per combination of the other keys (or one through all)."""
+    curves: list[Curve] = []
+    for c in (g.combos if g.per_combo else [None]):
+        sel = [(x, y, r) for x, y, r in vals if c is None or g.key(r) == c]
+        if not sel:
+            continue
+        group = ({k: (_num(v) if _num(v) is not None else v)
+                  for k, v in zip(g.others, c, strict=True)} if c is not None else {})
+        label = (", ".join(f"{k.split('.')[-1]} = {_fmt(v)}" for k, v in group.items())
+                 or "all points")
+        curve = _curve(label, group, sel)
+        _fit(curve)
+        curves.append(curve)
+    return curves
+
+
+def _figure(q: str, x_key: str, vals: list[_Point], curves: list[Curve], g: _Grouping,
+            out: Path) -> Path:
+    """Draw ``q`` against ``x_key``: the curves, or every point where too many to draw."""
+    name = f"{_safe_name(q)}_vs_{_safe_name(x_key)}.png"
+    title = f"{q} vs {x_key}"
+    drawn = curves
+    if g.grouped:
+        title += f" (one curve per {', '.join(k.split('.')[-1] for k in g.others)})"
+    if g.per_combo and not g.grouped:
+        drawn = [_curve(f"all points ({len(curves)} curves, fits in report.md)", {}, vals)]
+    return figures.sweep_curves(drawn, out / name, x_key, LABELS.get(q, q), title)
+
+
+def _fit_row(q: str, cv: Curve, s: dict[str, Any]) -> str:
+    """The report's table row of one curve's fit (its summary ``s``)."""
+    if cv.line is None:
+        return f"| {q} | {cv.label} | {cv.x.size} | not fitted: {cv.note} | | |"
+    return (f"| {q} | {cv.label} | {cv.x.size} | {s['exponent']:.4g} "
+            f"± {s['exponent_err']:.2g} | {s['prefactor']:.4g} | {s['r2']:.4f} |")
+
+
+@dataclass
+class _Section:
+    """What the analysis against one varied key gives: report lines, figures, fits."""
+
+    lines: list[str] = field(default_factory=list)
+    paths: list[Path] = field(default_factory=list)
+    fits: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _section(x_key: str, varied: list[str], quantities: list[str],
+             done: list[dict[str, str]], out: Path) -> _Section:
+    """Every quantity against ``x_key``: figures, fits, the report's section."""
+    g = _grouping(x_key, varied, done)
+    sec = _Section(lines=_grouping_note(g, len(done)))
+    table = ["| quantity | curve | n | exponent p | c | R^2 |", "|---|---|---|---|---|---|"]
+    not_drawn: list[str] = []
+    for q in quantities:
+        vals = _points(done, x_key, q)
+        why = _not_drawn(q, vals)
+        if why is not None:
+            not_drawn.append(why)
+            continue
+        curves = _fitted_curves(vals, g)
+        path = _figure(q, x_key, vals, curves, g, out)
+        sec.paths.append(path)
+        sec.lines += [f"![{path.stem}]({path.name})", ""]
+        for cv in curves:
+            s = cv.summary(x_key, q)
+            sec.fits.append(s)
+            table.append(_fit_row(q, cv, s))
+    if not_drawn:
+        sec.lines += [*not_drawn, ""]
+    if len(table) > 2:
+        sec.lines += ["Least-squares power-law fits y = c x^p on log-log axes (exponent ± its "
+                      "standard error; the shaded band: 95 % confidence band of the fit).", "",
+                      *table]
+    return sec
+
+
+def _skipped_table(skipped: list[dict[str, Any]]) -> list[str]:
+    """The report's table of the skipped points (or a line saying every point completed)."""
+    if not skipped:
+        return ["None: every point completed."]
+    lines = ["| point | values | status | message |", "|---|---|---|---|"]
+    for s in skipped:
+        vals = ", ".join(f"{k}={v}" for k, v in s["values"].items())
+        msg = str(s["message"]).replace("|", "\\|").replace("\n", " ")
+        lines.append(f"| {s['point']} | {vals} | {s['status']} | {msg} |")
+    return lines
+
+
+def _report(sd: Path, rows: list[dict[str, str]], done: list[dict[str, str]],
+            skipped: list[dict[str, Any]], varied: list[str], params: list[str],
+            notes: list[str], sections: list[tuple[str, _Section]]) -> list[str]:
+    """The lines of ``report.md``."""
+    report = [f"# Sweep analysis: {sd}", "",
+              f"{len(rows)} points, {len(done)} completed, {len(skipped)} skipped; varied: "
+              f"{', '.join(varied) or 'nothing'}.", ""]
+    report += [f"- {n}" for n in notes] + ([""] if notes else [])
+    if not params:
+        report += ["**Skipped:** no varied key is numeric in every completed point"
+                   + (" (no completed points)" if not done else "") + ".", ""]
+    for x_key, sec in sections:
+        report += [f"## vs {x_key}", "", *sec.lines, ""]
+    return [*report, "## Skipped points", "", *_skipped_table(skipped)]
+
+
 def analyze_sweep(sweep_dir: str | Path, out_dir: str | Path | None = None) -> list[Path]:
     """Figures, ``report.md`` and ``analysis.json`` of a sweep folder; returns the paths.
 
@@ -177,123 +379,16 @@ def analyze_sweep(sweep_dir: str | Path, out_dir: str | Path | None = None) -> l
     out.mkdir(parents=True, exist_ok=True)
     varied, header, rows = _read(sd)
     done = [r for r in rows if r.get("status") == COMPLETED]
-    skipped = [{"point": int(_num(r.get("point")) or 0), "status": r.get("status") or "pending",
-                "message": r.get("message", ""), "values": {k: r.get(k) for k in varied}}
-               for r in rows if r.get("status") != COMPLETED]
-    for r in done:
-        v = [_num(r.get(f"final_mean_velocity_{c}")) for c in "xyz"]
-        r[SPEED] = "" if None in v else repr(math.sqrt(sum(c * c for c in v)))
-    extra = [c for c in header if c not in RESULT_COLUMNS and c not in varied
-             and c not in NOT_DRAWN]
-    quantities = [q for q in (*QUANTITIES, *extra) if q not in varied]
-    params = [k for k in varied if _is_numeric(done, k)]
-    notes: list[str] = []
-    for k in varied:
-        if k not in params:
-            notes.append(f"{k}: not numeric in every completed point, used only to group")
+    skipped = _skipped_points(rows, varied)
+    _add_speed(done)
+    quantities = _quantities(header, varied)
+    params, notes = _numeric_params(varied, done)
+    sections = [(x_key, _section(x_key, varied, quantities, done, out)) for x_key in params]
+    paths = [p for _, sec in sections for p in sec.paths]
+    fit_rows = [f for _, sec in sections for f in sec.fits]
 
-    paths: list[Path] = []
-    fit_rows: list[dict[str, Any]] = []
-    sections: list[tuple[str, list[str]]] = []
-    for x_key in params:
-        others = [k for k in varied if k != x_key]
-        combos = sorted({tuple(r.get(k, "") for k in others) for r in done},
-                        key=lambda c: [(_num(v) is None, _num(v) or 0.0, v) for v in c])
-        grouped = bool(others) and len(combos) <= MAX_GROUPS and len(combos) * 2 <= len(done)
-        # a grid of the other keys (3 points per combination or more): one fit per
-        # combination even where too many to draw (a power law through points of different
-        # curves would mix them); the other keys varying with every point (a random sweep):
-        # one curve through all
-        per_combo = grouped or (bool(others) and len(combos) * 3 <= len(done))
-        lines: list[str] = []
-        if per_combo and not grouped:
-            lines.append(f"{len(combos)} combinations of {', '.join(others)} for "
-                         f"{len(done)} points: the figures show every point, the table one "
-                         "fit per combination.")
-            lines.append("")
-        elif others and not grouped:
-            lines.append(f"Not grouped by {', '.join(others)}: {len(combos)} combinations of "
-                         f"their values for {len(done)} points; one curve through all.")
-            lines.append("")
-        table = ["| quantity | curve | n | exponent p | c | R^2 |", "|---|---|---|---|---|---|"]
-        not_drawn: list[str] = []
-        for q in quantities:
-            vals = [(_num(r.get(x_key)), _num(r.get(q)), r) for r in done]
-            vals = [(x, y, r) for x, y, r in vals if y is not None and math.isfinite(y)]
-            if not vals:
-                not_drawn.append(f"- {q}: no finite values, not drawn.")
-                continue
-            ys = {y for _, y, _ in vals}
-            if len(ys) == 1:
-                not_drawn.append(f"- {q}: constant ({_fmt(ys.pop())}), not drawn.")
-                continue
-            curves: list[Curve] = []
-            for c in (combos if per_combo else [None]):
-                sel = [(x, y, r) for x, y, r in vals
-                       if c is None or tuple(r.get(k, "") for k in others) == c]
-                if not sel:
-                    continue
-                sel.sort(key=lambda t: t[0])
-                group = ({k: (_num(v) if _num(v) is not None else v)
-                          for k, v in zip(others, c, strict=True)} if c is not None else {})
-                label = (", ".join(f"{k.split('.')[-1]} = {_fmt(v)}" for k, v in group.items())
-                         or "all points")
-                curve = Curve(label, group, np.array([t[0] for t in sel]),
-                              np.array([t[1] for t in sel]),
-                              [int(_num(t[2].get("point")) or 0) for t in sel])
-                _fit(curve)
-                curves.append(curve)
-            name = f"{_safe_name(q)}_vs_{_safe_name(x_key)}.png"
-            title = f"{q} vs {x_key}"
-            drawn = curves
-            if grouped:
-                title += f" (one curve per {', '.join(k.split('.')[-1] for k in others)})"
-            if per_combo and not grouped:
-                sel = sorted(((x, y, r) for x, y, r in vals), key=lambda t: t[0])
-                drawn = [Curve(f"all points ({len(curves)} curves, fits in report.md)", {},
-                               np.array([t[0] for t in sel]), np.array([t[1] for t in sel]),
-                               [int(_num(t[2].get("point")) or 0) for t in sel])]
-            paths.append(figures.sweep_curves(drawn, out / name, x_key,
-                                              LABELS.get(q, q), title))
-            lines.append(f"![{Path(name).stem}]({name})")
-            lines.append("")
-            for cv in curves:
-                s = cv.summary(x_key, q)
-                fit_rows.append(s)
-                if cv.line is None:
-                    table.append(f"| {q} | {cv.label} | {cv.x.size} | not fitted: {cv.note} "
-                                 "| | |")
-                else:
-                    table.append(f"| {q} | {cv.label} | {cv.x.size} | {s['exponent']:.4g} "
-                                 f"± {s['exponent_err']:.2g} | {s['prefactor']:.4g} | "
-                                 f"{s['r2']:.4f} |")
-        if not_drawn:
-            lines += [*not_drawn, ""]
-        if len(table) > 2:
-            lines += ["Least-squares power-law fits y = c x^p on log-log axes (exponent ± its "
-                      "standard error; the shaded band: 95 % confidence band of the fit).", "",
-                      *table]
-        sections.append((x_key, lines))
-
-    report = [f"# Sweep analysis: {sd}", "",
-              f"{len(rows)} points, {len(done)} completed, {len(skipped)} skipped; varied: "
-              f"{', '.join(varied) or 'nothing'}.", ""]
-    report += [f"- {n}" for n in notes] + ([""] if notes else [])
-    if not params:
-        report += ["**Skipped:** no varied key is numeric in every completed point"
-                   + (" (no completed points)" if not done else "") + ".", ""]
-    for x_key, lines in sections:
-        report += [f"## vs {x_key}", "", *lines, ""]
-    report += ["## Skipped points", ""]
-    if skipped:
-        report += ["| point | values | status | message |", "|---|---|---|---|"]
-        for s in skipped:
-            vals = ", ".join(f"{k}={v}" for k, v in s["values"].items())
-            msg = str(s["message"]).replace("|", "\\|").replace("\n", " ")
-            report.append(f"| {s['point']} | {vals} | {s['status']} | {msg} |")
-    else:
-        report.append("None: every point completed.")
     rpath = out / "report.md"
+    report = _report(sd, rows, done, skipped, varied, params, notes, sections)
     atomic_write_bytes(rpath, ("\n".join(report) + "\n").encode())
     doc = {"sweep": str(sd), "varied": varied, "parameters": params, "quantities": quantities,
            "points": len(rows), "completed": len(done), "skipped": skipped, "fits": fit_rows,
