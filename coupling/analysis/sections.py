@@ -24,6 +24,7 @@ import json
 import logging
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -560,6 +561,133 @@ def _rms(sim: np.ndarray, model: np.ndarray) -> float:
     return float(np.sqrt(np.mean((sim[ok] - model[ok]) ** 2))) if ok.any() else float("nan")
 
 
+def _along_fall_line(run: RunData) -> tuple[np.ndarray, dict[str, Any], np.ndarray | None]:
+    """(mean velocity along the slope, the constants, the fall line ``e`` or ``None``).
+
+    On a terrain the slope is the terrain's mean fall line e: v = e . <v>, and phi its angle.
+    """
+    vx, c = run.ts["mean_vx"], run.const
+    terrain = read_terrain(run.run_dir)
+    if terrain is None:
+        return vx, c, None
+    e, phi = mean_fall_line(terrain)
+    vx = e[0] * vx + e[1] * run.ts["mean_vy"] + e[2] * run.ts["mean_vz"]
+    return vx, dict(c, phi=phi), e
+
+
+@dataclass
+class _Eq19:
+    """Eq. 19 as printed from the failure instant t0 = t[i0]: its inputs and its curve."""
+
+    i0: int
+    m: float
+    m_rule: str
+    mu_m: float
+    v0: float
+    v_model: np.ndarray
+    v_inf: float
+
+
+def _eq19_printed(run: RunData, vx: np.ndarray, c: dict[str, Any], i0: int) -> _Eq19 | str:
+    """Eq. 19 with the dry mass <m> of the triggered particles and <mu_D> of every mobile
+    particle over t >= t0, or why it cannot be evaluated."""
+    t, mu = run.ts["time"], run.ts["mean_mu_D"]
+    m, m_rule = _mean_mass(run)
+    mu_after = mu[i0:]
+    mu_after = mu_after[np.isfinite(mu_after)]
+    if m is None:
+        return m_rule
+    if mu_after.size == 0:
+        return "mean_mu_D is NaN after the failure instant (no mobile particle data)"
+    mu_m = float(mu_after.mean())
+    v0 = float(vx[i0])
+    tm = t[i0:] - t[i0]
+    try:
+        v_model = effective_velocity(tm, v0, m, mu_m, c["phi"], c["gamma"], c["g"])
+        v_inf = effective_terminal_velocity(m, mu_m, c["phi"], c["gamma"], c["g"])
+    except ValueError as exc:
+        return f"eq. 19 not evaluable: {exc}"
+    return _Eq19(i0, m, m_rule, mu_m, v0, v_model, v_inf)
+
+
+def _percent_of_max(sim: np.ndarray) -> Callable[[float], str]:
+    """``r`` as a percentage of max |v_x| of the simulation, formatted."""
+    scale = float(np.nanmax(np.abs(sim))) if np.isfinite(sim).any() else float("nan")
+
+    def pct(r: float) -> str:
+        return _fmt(100 * r / scale if scale else float("nan"), ".1f")
+
+    return pct
+
+
+def _fall_line_lines(e: np.ndarray | None, c: dict[str, Any]) -> list[str]:
+    """On a terrain: the line saying v_x is along its mean fall line."""
+    if e is None:
+        return []
+    return [f"On a terrain: v_x is the mean velocity along the terrain's mean fall line "
+            f"(least-squares plane, e = ({e[0]:.3f}, {e[1]:.3f}, {e[2]:.3f})) and phi its "
+            f"slope angle, {math.degrees(c['phi']):.2f} deg."]
+
+
+def _eq19_lines(run: RunData, q: _Eq19, c: dict[str, Any], sim: np.ndarray, rms: float,
+                pct: Callable[[float], str]) -> list[str]:
+    """The report's lines of comparison (1), eq. 19 as printed."""
+    t0 = run.ts["time"][q.i0]
+    return [
+        f"Failure instant t0 = {_fmt(t0)} ({run.windows.failure_rule}); v0 = mean v_x there = "
+        f"{_fmt(q.v0)}.",
+        f"**(1) eq. 19 as printed** against the mean v_x over all particles: <m> = {_fmt(q.m)} "
+        f"({q.m_rule}); <mu_D> = {_fmt(q.mu_m)} (time mean of mean_mu_D, every mobile "
+        f"particle, over t >= t0); phi = {math.degrees(c['phi']):.2f} deg, gamma = "
+        f"{_fmt(c['gamma'])}, g = {_fmt(c['g'])}"
+        + (f" (Table 1 defaults for {c['defaults']})" if c["defaults"] else ""),
+        f"- model time constant <m>/gamma = {_fmt(q.m / c['gamma'])}, terminal velocity "
+        f"{_fmt(q.v_inf)}; simulation at the end {_fmt(sim[-1])}, model {_fmt(q.v_model[-1])}",
+        f"- RMS difference simulation - model over t >= t0: {_fmt(rms)} ({pct(rms)} % of max "
+        "|v_x|)",
+    ]
+
+
+def _eq19_numbers(run: RunData, q: _Eq19, c: dict[str, Any], sim: np.ndarray,
+                  rms: float) -> dict[str, Any]:
+    """The numbers of comparison (1) (analysis.json)."""
+    return dict(
+        t0=float(run.ts["time"][q.i0]),
+        v0=q.v0,
+        mean_mass=q.m,
+        mean_mu_D=q.mu_m,
+        v_inf=q.v_inf,
+        rms=rms,
+        final_sim=float(sim[-1]),
+        final_model=float(q.v_model[-1]),
+        constants={k: c[k] for k in ("phi", "gamma", "g")},
+        defaults=c["defaults"],
+    )
+
+
+def _applied_skipped(run: RunData, on_terrain: bool) -> str | None:
+    """Why comparisons (2) and (3) are skipped (a terrain, columns not recorded), or ``None``."""
+    if on_terrain:
+        return ("- eqs. 18-19 with the coefficients the particle model applies: skipped on a "
+                "terrain (base_fraction and mean_vx_mobile are recorded in the plane frame only).")
+    # mean_mu_D_base is NaN throughout when no mobile particle ever touches the base
+    cols = [_col(run.ts, k) for k in ("mean_vx_mobile", "mobile_wet_mass", "base_fraction")]
+    if any(v is None for v in cols) or "mean_mu_D_base" not in run.ts or run.n_particles <= 0:
+        return ("- eqs. 18-19 with the coefficients the particle model applies: skipped, the "
+                "run did not record the columns mean_vx_mobile, mobile_wet_mass, base_fraction, "
+                "mean_mu_D_base (runs before they were added).")
+    return None
+
+
+_MEAN_VELOCITY_INTERPRETATION = (
+    "- interpretation: the printed eq. 19 takes the dry mass and lets mu_D act on every "
+    "mobile particle, while the particle model has the wet mass in its viscous term, "
+    "friction only on the base and particles at rest; (2) and (3) put those back, and what "
+    "is left is the internal forces (pair forces between mobile and resting particles, the "
+    "walls)."
+)
+
+
 def section_mean_velocity(run: RunData, out: Path) -> Section:
     """Mean velocity along the slope vs the effective model of eqs. 18-19 (Figs. 11, 18).
 
@@ -580,101 +708,36 @@ def section_mean_velocity(run: RunData, out: Path) -> Section:
     w = run.windows
     if w.t_failure is None:
         return s.skip("no particle ever triggered: no failure instant")
-    t, vx, mu = run.ts["time"], run.ts["mean_vx"], run.ts["mean_mu_D"]
-    c = run.const
-    terrain = read_terrain(run.run_dir)
-    if terrain is not None:  # global frame: along the terrain's mean fall line and its angle
-        e, phi = mean_fall_line(terrain)
-        vx = e[0] * vx + e[1] * run.ts["mean_vy"] + e[2] * run.ts["mean_vz"]
-        c = dict(c, phi=phi)
-    i0 = int(np.searchsorted(t, w.t_failure))
-    i0 = min(i0, t.size - 1)
+    t = run.ts["time"]
+    vx, c, e = _along_fall_line(run)
+    i0 = min(int(np.searchsorted(t, w.t_failure)), t.size - 1)
     if t.size - i0 < 3:
         return s.skip(
             f"fewer than 3 timeseries rows after the failure instant t0 = {_fmt(w.t_failure)}"
         )
-    m, m_rule = _mean_mass(run)
-    mu_after = mu[i0:]
-    mu_after = mu_after[np.isfinite(mu_after)]
-    if m is None:
-        return s.skip(m_rule)
-    if mu_after.size == 0:
-        return s.skip("mean_mu_D is NaN after the failure instant (no mobile particle data)")
-    mu_m = float(mu_after.mean())
-    v0 = float(vx[i0])
-    tm = t[i0:] - t[i0]
-    try:
-        v_model = effective_velocity(tm, v0, m, mu_m, c["phi"], c["gamma"], c["g"])
-        v_inf = effective_terminal_velocity(m, mu_m, c["phi"], c["gamma"], c["g"])
-    except ValueError as exc:
-        return s.skip(f"eq. 19 not evaluable: {exc}")
+    q = _eq19_printed(run, vx, c, i0)
+    if isinstance(q, str):
+        return s.skip(q)
     label = (
-        f"(1) eq. 19 as printed: <m> = {m:.3g} dry, <mu_D> = {mu_m:.3g}, gamma = "
+        f"(1) eq. 19 as printed: <m> = {q.m:.3g} dry, <mu_D> = {q.mu_m:.3g}, gamma = "
         f"{c['gamma']:.3g}, phi = {math.degrees(c['phi']):.0f} deg"
     )
     sim = vx[i0:]
-    rms = _rms(sim, v_model)
-    scale = float(np.nanmax(np.abs(sim))) if np.isfinite(sim).any() else float("nan")
-
-    def pct(r: float) -> str:
-        return _fmt(100 * r / scale if scale else float("nan"), ".1f")
-
-    if terrain is not None:
-        s.lines.append(
-            f"On a terrain: v_x is the mean velocity along the terrain's mean fall line "
-            f"(least-squares plane, e = ({e[0]:.3f}, {e[1]:.3f}, {e[2]:.3f})) and phi its "
-            f"slope angle, {math.degrees(phi):.2f} deg."
-        )
-    s.lines += [
-        f"Failure instant t0 = {_fmt(t[i0])} ({w.failure_rule}); v0 = mean v_x there = {_fmt(v0)}.",
-        f"**(1) eq. 19 as printed** against the mean v_x over all particles: <m> = {_fmt(m)} "
-        f"({m_rule}); <mu_D> = {_fmt(mu_m)} (time mean of mean_mu_D, every mobile particle, "
-        f"over t >= t0); phi = {math.degrees(c['phi']):.2f} deg, gamma = {_fmt(c['gamma'])}, "
-        f"g = {_fmt(c['g'])}"
-        + (f" (Table 1 defaults for {c['defaults']})" if c["defaults"] else ""),
-        f"- model time constant <m>/gamma = {_fmt(m / c['gamma'])}, terminal velocity "
-        f"{_fmt(v_inf)}; simulation at the end {_fmt(sim[-1])}, model {_fmt(v_model[-1])}",
-        f"- RMS difference simulation - model over t >= t0: {_fmt(rms)} ({pct(rms)} % of max "
-        "|v_x|)",
-    ]
-    s.numbers.update(
-        t0=float(t[i0]),
-        v0=v0,
-        mean_mass=m,
-        mean_mu_D=mu_m,
-        v_inf=v_inf,
-        rms=rms,
-        final_sim=float(sim[-1]),
-        final_model=float(v_model[-1]),
-        constants={k: c[k] for k in ("phi", "gamma", "g")},
-        defaults=c["defaults"],
-    )
+    rms = _rms(sim, q.v_model)
+    pct = _percent_of_max(sim)
+    s.lines += _fall_line_lines(e, c)
+    s.lines += _eq19_lines(run, q, c, sim, rms, pct)
+    s.numbers.update(_eq19_numbers(run, q, c, sim, rms))
     extra: list[tuple[np.ndarray, np.ndarray, str, str]] = []
-    # mean_mu_D_base is NaN throughout when no mobile particle ever touches the base
-    cols = [_col(run.ts, k) for k in ("mean_vx_mobile", "mobile_wet_mass", "base_fraction")]
-    if terrain is not None:
-        s.lines.append(
-            "- eqs. 18-19 with the coefficients the particle model applies: skipped on a "
-            "terrain (base_fraction and mean_vx_mobile are recorded in the plane frame only)."
-        )
-    elif any(v is None for v in cols) or "mean_mu_D_base" not in run.ts or run.n_particles <= 0:
-        s.lines.append(
-            "- eqs. 18-19 with the coefficients the particle model applies: skipped, the run "
-            "did not record the columns mean_vx_mobile, mobile_wet_mass, base_fraction, "
-            "mean_mu_D_base (runs before they were added)."
-        )
+    why = _applied_skipped(run, e is not None)
+    if why is not None:
+        s.lines.append(why)
     else:
         extra = _applied_comparisons(run, s, i0, pct)
-    s.lines.append(
-        "- interpretation: the printed eq. 19 takes the dry mass and lets mu_D act on every "
-        "mobile particle, while the particle model has the wet mass in its viscous term, "
-        "friction only on the base and particles at rest; (2) and (3) put those back, and what "
-        "is left is the internal forces (pair forces between mobile and resting particles, the "
-        "walls)."
-    )
+    s.lines.append(_MEAN_VELOCITY_INTERPRETATION)
     s.figures.append(
         figures.mean_velocity(
-            t, vx, t[i0:], v_model, out / "mean_velocity.png", label, float(t[i0]), extra
+            t, vx, t[i0:], q.v_model, out / "mean_velocity.png", label, float(t[i0]), extra
         )
     )
     return s
@@ -750,67 +813,85 @@ def _applied_comparisons(run: RunData, s: Section, i0: int, pct) -> list:
 
 
 # --- velocity components -----------------------------------------------------------------------
+def _first_mobile_snapshot(run: RunData) -> int | None:
+    """The first snapshot with ``fits.MIN_SAMPLES`` or more mobile particles, or ``None``."""
+    for i in range(len(run.snapshot_list)):
+        mob = run.snapshot(i).get("mobile")
+        if mob is not None and np.sum(np.asarray(mob) > 0) >= fits.MIN_SAMPLES:
+            return i
+    return None
+
+
+def _mobile_velocities(sn: Any) -> np.ndarray | None:
+    """The velocities (n, 3) of a snapshot's mobile particles, ``None`` without velocities."""
+    v = sn.get("velocity")
+    mob = np.asarray(sn.get("mobile")).ravel() > 0
+    if v is None:
+        return None
+    return np.asarray(v, dtype=float).reshape(len(sn.points), -1)[mob]
+
+
+def _gaussian_or_none(x: np.ndarray) -> fits.GaussianFit | None:
+    """The Gaussian fit of a sample's histogram, ``None`` for too few / degenerate values."""
+    try:
+        return fits.fit_gaussian(x)
+    except ValueError:
+        return None
+
+
+def _power_law_or_error(x: np.ndarray) -> tuple[fits.PowerLawML | None, str | None]:
+    """(the maximum-likelihood power law of ``x``, ``None``) or (``None``, why not)."""
+    try:
+        return fits.fit_power_law_ml(x, n_boot=N_BOOT), None
+    except ValueError as exc:
+        return None, str(exc)
+
+
+def _gauss_table(rows: list[tuple[str, str, int, fits.GaussianFit | None]]) -> list[str]:
+    """The report's table of the Gaussian fits, one row per snapshot and component."""
+    lines = ["| snapshot | component | n | mu | sigma | R^2 | normality p |",
+             "|---|---|---|---|---|---|---|"]
+    for row, comp, n, g in rows:
+        if g is None:
+            lines.append(f"| {row} | {comp} | {n} | - | - | too few / degenerate | - |")
+        else:
+            lines.append(
+                f"| {row} | {comp} | {n} | {_fmt(g.mu)} | {_fmt(g.sigma)} | "
+                f"{_fmt(g.r2, '.4f')} | {_fmt(g.normal_p, '.3g')} |"
+            )
+    return lines
+
+
 def section_velocity_components(run: RunData, out: Path) -> Section:
     """Distributions of v_x, v_y, v_z of mobile particles, early and late snapshot (Sec. 3.1)."""
 
     s = Section("velocity_components", "Velocity component distributions", "Sec. 3.1 (not shown)")
     if not run.snapshot_list:
         return s.skip("no snapshots")
-    chosen = []
-    for i in range(len(run.snapshot_list)):
-        sn = run.snapshot(i)
-        mob = sn.get("mobile")
-        if mob is not None and np.sum(np.asarray(mob) > 0) >= fits.MIN_SAMPLES:
-            chosen.append(i)
-            break
-    last = len(run.snapshot_list) - 1
-    if not chosen:
+    first = _first_mobile_snapshot(run)
+    if first is None:
         return s.skip(f"no snapshot has {fits.MIN_SAMPLES} or more mobile particles")
-    if last != chosen[0]:
-        chosen.append(last)
+    last = len(run.snapshot_list) - 1
+    chosen = [first] if first == last else [first, last]
     panels = []
     rows = []
     for i in chosen:
         sn = run.snapshot(i)
-        v = sn.get("velocity")
-        mob = np.asarray(sn.get("mobile")).ravel() > 0
+        v = _mobile_velocities(sn)
         if v is None:
             return s.skip("snapshots carry no velocity")
-        v = np.asarray(v, dtype=float).reshape(len(sn.points), -1)[mob]
         row = f"t = {sn.time:.4g}"
         for k, comp in enumerate(("v_x", "v_y", "v_z")):
-            try:
-                g = fits.fit_gaussian(v[:, k])
-            except ValueError:
-                g = None
+            g = _gaussian_or_none(v[:, k])
             panels.append((row, comp, v[:, k], g))
-            rows.append((row, comp, int(mob.sum()), g))
+            rows.append((row, comp, len(v), g))
         if i == last:
-            try:
-                ml = fits.fit_power_law_ml(np.abs(v[:, 2]), n_boot=N_BOOT)
-            except ValueError as exc:
-                ml, err = None, str(exc)
-            else:
-                err = None
-            s.numbers["late_vz_ml"] = ml and ml.summary()
-            late_vz = (ml, err)
+            late_vz = _power_law_or_error(np.abs(v[:, 2]))
+            s.numbers["late_vz_ml"] = late_vz[0] and late_vz[0].summary()
     s.figures.append(figures.velocity_components(panels, out / "velocity_components.png"))
-    s.lines.append(
+    s.lines += [
         "Velocities of the mobile particles only (resting particles have v = 0 exactly), "
-        "Gaussian least-squares fits on the histogram:"
-    )
-    s.lines.append("")
-    s.lines.append("| snapshot | component | n | mu | sigma | R^2 | normality p |")
-    s.lines.append("|---|---|---|---|---|---|---|")
-    for row, comp, n, g in rows:
-        if g is None:
-            s.lines.append(f"| {row} | {comp} | {n} | - | - | too few / degenerate | - |")
-        else:
-            s.lines.append(
-                f"| {row} | {comp} | {n} | {_fmt(g.mu)} | {_fmt(g.sigma)} | "
-                f"{_fmt(g.r2, '.4f')} | {_fmt(g.normal_p, '.3g')} |"
-            )
-    s.lines.append("")
+        "Gaussian least-squares fits on the histogram:", "", *_gauss_table(rows), ""]
     if len(chosen) > 1:
         s.lines.append("Power law on |v_z| at the late snapshot (the paper's v_z transition):")
         s.lines += _ml_lines(*late_vz)
@@ -824,6 +905,67 @@ def section_velocity_components(run: RunData, out: Path) -> Section:
 
 
 # --- Fig. 14 -----------------------------------------------------------------------------------
+def _varied_radii(sn: Any) -> np.ndarray | str:
+    """The radii of a snapshot's particles, or why there is no segregation to measure."""
+    r = sn.get("radius")
+    if r is None:
+        return "snapshots carry no radius"
+    r = np.asarray(r, dtype=float).ravel()
+    if np.ptp(r) <= 1e-9 * max(float(np.max(np.abs(r))), 1.0):
+        return "all radii equal (Simulation 1 type run): no segregation statistic"
+    return r
+
+
+def _landslide(sn: Any, n: int) -> tuple[np.ndarray, str]:
+    """(mask of the particles that ever moved, who they are); all ``n`` when too few moved or
+    the snapshot has no trigger times."""
+    tt = sn.get("trigger_time")
+    if tt is None:
+        return np.ones(n, bool), f"all {n} particles (no trigger_time in the snapshot)"
+    moved = np.asarray(tt, dtype=float).ravel() >= 0
+    if moved.sum() >= fits.MIN_SAMPLES:
+        return moved, f"the landslide: the {int(moved.sum())} of {n} particles that ever moved"
+    return np.ones(n, bool), f"all {n} particles (fewer than {fits.MIN_SAMPLES} ever moved)"
+
+
+def _layer_table(edges: np.ndarray, n_large: np.ndarray, n_all: np.ndarray) -> list[str]:
+    """The report's table of large particles per layer."""
+    lines = ["| layer | z range | large | all | large fraction |", "|---|---|---|---|---|"]
+    for k in range(N_LAYERS):
+        frac = n_large[k] / n_all[k] if n_all[k] else float("nan")
+        lines.append(
+            f"| {k + 1} | {_fmt(edges[k], '.3g')} - {_fmt(edges[k + 1], '.3g')} | "
+            f"{n_large[k]} | {n_all[k]} | {_fmt(frac, '.3f')} |"
+        )
+    return lines
+
+
+def _layer_fit_lines(fit: fits.LineFit | None, err: str | None) -> list[str]:
+    """The report's lines on the least-squares power law N_large(k) ~ k^b."""
+    if fit is None:
+        return [f"- power-law fit skipped: {err}"]
+    trend = "decreases" if fit.slope < 0 else "increases"
+    return [
+        f"- least-squares power law N_large(k) ~ k^b: b = {fit.slope:.3f} +- "
+        f"{fit.slope_err:.3f}, R^2 = {fit.r2:.4f} (from {fit.x.size} layers; with 3-4 points "
+        "R^2 says little and no ML / goodness-of-fit test is meaningful)",
+        f"- the number of large particles {trend} upwards",
+    ]
+
+
+def _front_test(s: Section, x: np.ndarray, rs: np.ndarray) -> None:
+    """The same chi-square test along the slope: are the large particles "to the front"?"""
+    xe, xl, xa = count_large_by_layer(x, rs)
+    p_x, verdict_x = segregation_test(xl, xa, low="at the rear", high="at the front")
+    s.lines.append(
+        "- along the slope (4 equal-length slabs in x, rear to front): large "
+        + ", ".join(f"{a}/{b}" for a, b in zip(xl.tolist(), xa.tolist(), strict=True))
+        + f"; chi-square p = {_fmt(p_x, '.3g')}"
+    )
+    s.lines.append(f"- interpretation (front): {verdict_x}")
+    s.numbers.update(x_edges=xe.tolist(), x_large=xl.tolist(), x_all=xa.tolist(), p_x=p_x)
+
+
 def section_segregation(run: RunData, out: Path) -> Section:
     """Large particles per horizontal layer of the final configuration (Fig. 14, Simulation 2)."""
 
@@ -831,22 +973,10 @@ def section_segregation(run: RunData, out: Path) -> Section:
     if not run.snapshot_list:
         return s.skip("no snapshots")
     sn = run.snapshot(-1)
-    r = sn.get("radius")
-    if r is None:
-        return s.skip("snapshots carry no radius")
-    r = np.asarray(r, dtype=float).ravel()
-    if np.ptp(r) <= 1e-9 * max(float(np.max(np.abs(r))), 1.0):
-        return s.skip("all radii equal (Simulation 1 type run): no segregation statistic")
-    tt = sn.get("trigger_time")
-    sel = np.ones(r.size, bool)
-    who = f"all {r.size} particles (no trigger_time in the snapshot)"
-    if tt is not None:
-        moved = np.asarray(tt, dtype=float).ravel() >= 0
-        if moved.sum() >= fits.MIN_SAMPLES:
-            sel = moved
-            who = f"the landslide: the {int(moved.sum())} of {r.size} particles that ever moved"
-        else:
-            who = f"all {r.size} particles (fewer than {fits.MIN_SAMPLES} ever moved)"
+    r = _varied_radii(sn)
+    if isinstance(r, str):
+        return s.skip(r)
+    sel, who = _landslide(sn, r.size)
     pts, rs = sn.points[sel], r[sel]
     edges, n_large, n_all = count_large_by_layer(pts[:, 2], rs)
     large = (r >= LARGE_RADIUS[0]) & (r <= LARGE_RADIUS[1])
@@ -861,31 +991,11 @@ def section_segregation(run: RunData, out: Path) -> Section:
             frame=run.frame,
         )
     )
-    s.lines.append(
+    s.lines += [
         f"Final snapshot t = {_fmt(sn.time)}, {who}: {int(large[sel].sum())} large (radius in "
         f"[{LARGE_RADIUS[0]}, {LARGE_RADIUS[1]}]); {N_LAYERS} equal-thickness layers "
-        f"in z from {_fmt(edges[0])} to {_fmt(edges[-1])}, layer 1 at the bottom."
-    )
-    s.lines.append("")
-    s.lines.append("| layer | z range | large | all | large fraction |")
-    s.lines.append("|---|---|---|---|---|")
-    for k in range(N_LAYERS):
-        frac = n_large[k] / n_all[k] if n_all[k] else float("nan")
-        s.lines.append(
-            f"| {k + 1} | {_fmt(edges[k], '.3g')} - {_fmt(edges[k + 1], '.3g')} | "
-            f"{n_large[k]} | {n_all[k]} | {_fmt(frac, '.3f')} |"
-        )
-    s.lines.append("")
-    if fit is not None:
-        s.lines.append(
-            f"- least-squares power law N_large(k) ~ k^b: b = {fit.slope:.3f} +- "
-            f"{fit.slope_err:.3f}, R^2 = {fit.r2:.4f} (from {fit.x.size} layers; with 3-4 points "
-            "R^2 says little and no ML / goodness-of-fit test is meaningful)"
-        )
-        trend = "decreases" if fit.slope < 0 else "increases"
-        s.lines.append(f"- the number of large particles {trend} upwards")
-    else:
-        s.lines.append(f"- power-law fit skipped: {err}")
+        f"in z from {_fmt(edges[0])} to {_fmt(edges[-1])}, layer 1 at the bottom.",
+        "", *_layer_table(edges, n_large, n_all), "", *_layer_fit_lines(fit, err)]
     p_hom, verdict = segregation_test(n_large, n_all)
     s.lines.append(
         f"- chi-square test that the large fraction is the same in every layer: p = "
@@ -894,15 +1004,7 @@ def section_segregation(run: RunData, out: Path) -> Section:
     s.lines.append(f"- interpretation (height): {verdict}")
     s.numbers["p_homogeneous"] = p_hom
     # the paper also sees large particles "to the front": the same test along the slope
-    xe, xl, xa = count_large_by_layer(pts[:, 0], rs)
-    p_x, verdict_x = segregation_test(xl, xa, low="at the rear", high="at the front")
-    s.lines.append(
-        "- along the slope (4 equal-length slabs in x, rear to front): large "
-        + ", ".join(f"{a}/{b}" for a, b in zip(xl.tolist(), xa.tolist(), strict=True))
-        + f"; chi-square p = {_fmt(p_x, '.3g')}"
-    )
-    s.lines.append(f"- interpretation (front): {verdict_x}")
-    s.numbers.update(x_edges=xe.tolist(), x_large=xl.tolist(), x_all=xa.tolist(), p_x=p_x)
+    _front_test(s, pts[:, 0], rs)
     s.numbers.update(edges=edges.tolist(), n_large=n_large.tolist(), n_all=n_all.tolist())
     if fit is not None:
         s.numbers.update(slope=fit.slope, slope_err=fit.slope_err, r2=fit.r2)
