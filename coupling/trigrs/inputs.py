@@ -375,6 +375,363 @@ def _other_case(p: Path) -> Path | None:
     return cur if cur.is_file() else None
 
 
+class _TrIn:
+    """The state of one tr_in read: its reader, working folder, the line of each field and
+    the corrections TRIGRS makes (logged once, kept as warnings)."""
+
+    def __init__(self, path: Path, text: str, wd: Path):
+        self.path = path
+        self.wd = wd
+        self.rd = _Reader(path, text)
+        self.lines: dict[str, int] = {}
+        self.warn: list[str] = []
+        self.nper = 0  # set by the header
+
+    def note(self, msg: str) -> None:
+        """A correction TRIGRS makes (and logs): logged as a warning and kept."""
+        self.warn.append(msg)
+        log.warning("%s", msg)
+
+    def filename(self, key: str, what: str) -> str:
+        """A heading line, then a file name (not empty, not the next heading)."""
+        rd = self.rd
+        rd.text(f"the heading line of the {what}")
+        n, name = rd.text(f"the file name of the {what}")
+        self.lines[key] = n
+        if not name:
+            raise rd.error(n, f"the file name of the {what} is empty")
+        if re.match(r"(?i)(file name|list of|folder where)\b", name):
+            raise rd.error(n, f"expected the file name of the {what}, found the heading "
+                           f"{name[:40]!r}... (does the list of rain grids above hold more "
+                           f"or fewer than nper={self.nper} names?)")
+        return name
+
+    def existing(self, key: str, name: str, what: str) -> Path:
+        """The file ``name`` (named on the line of ``key``) resolved; refused where missing."""
+        p = _resolve(name, self.wd)
+        if not p.is_file():
+            other = _other_case(p)
+            hint = (f"; {other} exists: names are case-sensitive here, as for TRIGRS on this "
+                    "system" if other else "")
+            raise self.rd.error(self.lines[key], f"the {what} {name!r} does not exist ({p}{hint})")
+        return p
+
+    def flag(self, key: str, what: str, kinds: str = "l") -> list:
+        """A heading line, then the values of one option line."""
+        self.rd.text(f"the heading line before {what}")
+        n, v = self.rd.values(kinds, what)
+        self.lines[key] = n
+        return v
+
+
+def _read_sizes(p: _TrIn) -> tuple[dict, int]:
+    """Lines 1-4: the title; tx, nmax, mmax (TRIGRS's corrections of tx and nmax) and the
+    number of zones (returned apart)."""
+    rd = p.rd
+    rd.text("the heading line 'Name of project'")
+    _, title = rd.text("the project name")
+    rd.text("the heading line 'tx, nmax, mmax, zones'")
+    n, (tx, nmax, mmax, nzon) = rd.values("iiii", "tx, nmax, mmax, zones (4 integers)")
+    p.lines["tx"] = n
+    if tx < 1:
+        p.note(f"{p.path}: line {n}: tx={tx} < 1; TRIGRS uses tx=1")
+        tx = 1
+    if nmax < 2:
+        p.note(f"{p.path}: line {n}: nmax={nmax} < 2; TRIGRS uses nmax=2")
+        nmax = 2
+    if mmax == 0:
+        raise rd.error(n, "mmax=0 is ambiguous (TRIGRS's saturated driver reads it as infinite "
+                       "depth, its unsaturated one as finite depth with no series terms): "
+                       "mmax > 0 is a finite depth with mmax series terms, mmax < 0 an "
+                       "infinite depth")
+    if nzon < 1:
+        raise rd.error(n, f"zones={nzon}: at least one property zone is expected")
+    return dict(title=title, tx=tx, nmax=nmax, mmax=mmax), nzon
+
+
+def _read_depths_and_time(p: _TrIn) -> dict:
+    """Lines 5-6: nzs, zmin, uww, nper, t (nper kept in ``p``)."""
+    rd = p.rd
+    rd.text("the heading line 'nzs, zmin, uww, nper, t'")
+    n, (nzs, zmin, uww, nper, t) = rd.values("irrir", "nzs, zmin, uww, nper, t "
+                                             "(integer, 2 numbers, integer, number)")
+    p.lines["nzs"] = n
+    for bad, msg in ((nzs < 1, f"nzs={nzs}: at least 1 depth interval is expected"),
+                     (not zmin >= 0, f"zmin={zmin:g} must be >= 0 (a depth below the ground)"),
+                     (not uww > 0, f"uww={uww:g} must be > 0 (the unit weight of water)"),
+                     (nper < 1, f"nper={nper}: at least one rain period is expected"),
+                     (not t > 0, f"t={t:g} must be > 0 (the duration of the run)")):
+        if bad:
+            raise rd.error(n, msg)
+    p.nper = nper
+    return dict(nzs=nzs, zmin=zmin, uww=uww, t=t)
+
+
+def _read_constants(p: _TrIn) -> tuple[float, float, float, dict]:
+    """Lines 7-8: zmax, depth, rizero as written (negative: read the grid) and the slope
+    limits as TRIGRS corrects them."""
+    p.rd.text("the heading line 'zmax, depth, rizero, Min_Slope_Angle, Max_Slope_Angle'")
+    n, (czmax, dep, crizero, slomin, slomax) = p.rd.values(
+        "rrrrr", "zmax, depth, rizero, Min_Slope_Angle, Max_Slope_Angle (5 numbers; a "
+        "negative zmax, depth or rizero reads its grid)")
+    p.lines["zmax"] = n
+    s0, s1 = slomin, slomax
+    if slomax < 0 or slomax > 90:
+        slomax = 90.0
+    if slomin < 0 or slomin >= slomax:
+        slomin = 0.0
+    if (slomin, slomax) != (s0, s1):
+        p.note(f"{p.path}: line {n}: slope limits ({s0:g}, {s1:g}) degrees; TRIGRS uses "
+               f"({slomin:g}, {slomax:g})")
+    return czmax, dep, crizero, dict(slope_min=slomin, slope_max=slomax)
+
+
+def _zone_number(p: _TrIn, k: int, nzon: int, zones: dict[int, Zone]) -> int:
+    """The heading 'zone, N' of the k-th zone block: N in 1..nzon, not given before."""
+    rd = p.rd
+    n, head = rd.text(f"the heading 'zone, {k}' of zone {k} of zones={nzon}")
+    toks = _tokens(head)
+    if len(toks) != 2 or not _INT.match(toks[1]):
+        raise rd.error(n, f"expected 'zone, N' (a word and the zone number; zone {k} of "
+                       f"zones={nzon} on line {p.lines['tx']}), found {head!r}")
+    iz = int(toks[1])
+    if not 1 <= iz <= nzon:
+        raise rd.error(n, f"zone number {iz} is not in 1..{nzon} (zones={nzon} on line "
+                       f"{p.lines['tx']})")
+    if iz in zones:
+        raise rd.error(n, f"zone {iz} is given twice (first on line {zones[iz].line - 2})")
+    return iz
+
+
+def _check_zone_values(p: _TrIn, n: int, iz: int, vals: list[float]) -> None:
+    """The 8 property values of zone ``iz``: not negative, the unit weight, diffusivity and
+    conductivity positive, phi < 90 degrees, the water contents fractions."""
+    c, phi, uws, dif, ks, ths, thr, alp = vals
+    names = ("cohesion", "phi", "uws", "diffus", "K-sat", "Theta-sat", "Theta-res")
+    for name, v in zip(names, vals[:7], strict=True):
+        if v < 0:
+            raise p.rd.error(n, f"zone {iz}: {name}={v:g} is negative")
+    for name, v in (("uws", uws), ("diffus", dif), ("K-sat", ks)):
+        if not v > 0:
+            raise p.rd.error(n, f"zone {iz}: {name}={v:g} must be > 0")
+    if not phi < 90:
+        raise p.rd.error(n, f"zone {iz}: phi={phi:g} degrees must be < 90")
+    if ths > 1 or thr > 1:
+        raise p.rd.error(n, f"zone {iz}: Theta-sat={ths:g}, Theta-res={thr:g}: water "
+                         "contents are fractions <= 1")
+
+
+def _zone_unsaturated(p: _TrIn, n: int, iz: int, ths: float, thr: float, alp: float) -> bool:
+    """TRIGRS's ``unsat(iz)``: alpha > 0 and theta_s >= theta_r (trini.f95 lines 91-104);
+    theta_s = theta_r and theta_s >= 1 are refused for the unsaturated model."""
+    unsat = alp > 0
+    if unsat and ths < thr:
+        p.note(f"{p.path}: line {n}: zone {iz}: Theta-res={thr:g} > Theta-sat={ths:g}; TRIGRS "
+               "uses the saturated model in this zone")
+        unsat = False
+    elif unsat and ths == thr:
+        raise p.rd.error(n, f"zone {iz}: Theta-sat = Theta-res = {ths:g} with Alpha > 0 "
+                         "(the unsaturated model divides by Theta-sat - Theta-res)")
+    if unsat and ths >= 1:
+        raise p.rd.error(n, f"zone {iz}: Theta-sat={ths:g} must be < 1 for the unsaturated "
+                         "model (the specific gravity of the solids divides by 1 - Theta-sat)")
+    if ths > 0.95:
+        p.note(f"{p.path}: line {n}: zone {iz}: Theta-sat={ths:g} > 0.95 (TRIGRS 2.1.00c says "
+               "it will use 0.45, but keeps the value)")
+    return unsat
+
+
+def _read_zones(p: _TrIn, nzon: int) -> tuple[Zone, ...]:
+    """Lines 9-14 once per zone: 'zone, N', a heading, the 8 property values."""
+    zones: dict[int, Zone] = {}
+    for k in range(1, nzon + 1):
+        iz = _zone_number(p, k, nzon, zones)
+        p.rd.text("the heading line 'cohesion, phi, uws, diffus, K-sat, Theta-sat, Theta-res, "
+                  "Alpha'")
+        n, vals = p.rd.values("rrrrrrrr", "cohesion, phi, uws, diffus, K-sat, Theta-sat, "
+                              "Theta-res, Alpha (8 numbers)")
+        _check_zone_values(p, n, iz, vals)
+        c, phi, uws, dif, ks, ths, thr, alp = vals
+        unsat = _zone_unsaturated(p, n, iz, ths, thr, alp)
+        zones[iz] = Zone(iz, c, phi, uws, dif, ks, ths, thr, alp, unsat, line=n)
+    return tuple(zones[i] for i in range(1, nzon + 1))
+
+
+def _read_periods(p: _TrIn) -> tuple[list[float], list[float]]:
+    """The rain intensity cri of each period (negative: its grid) and the nper + 1 period
+    limits capt (>= 0, increasing)."""
+    rd, nper = p.rd, p.nper
+    rd.text("the heading line 'cri(1), cri(2), ..., cri(nper)'")
+    n, cri = rd.values("r" * nper, f"the rain intensity of each period, cri(1..nper) "
+                       f"(nper={nper} numbers)")
+    p.lines["cri"] = n
+    rd.text("the heading line 'capt(1), capt(2), ..., capt(n), capt(n+1)'")
+    n, capt = rd.values("r" * (nper + 1), f"the period limits capt(1..nper+1) (nper+1="
+                        f"{nper + 1} numbers)")
+    p.lines["capt"] = n
+    if any(c < 0 for c in capt):
+        raise rd.error(n, f"the period limits {capt} must be >= 0")
+    if any(b < a for a, b in zip(capt, capt[1:], strict=False)):
+        raise rd.error(n, f"the period limits {capt} are not in increasing order")
+    return cri, capt
+
+
+def _read_grid_files(p: _TrIn, nzon: int, czmax: float, dep: float, crizero: float) -> dict:
+    """The six grid names (slope, elevation, zones, zmax, depth, rizero); each grid the
+    project reads must exist (zones with more than one zone, the others where their
+    constant is negative)."""
+    names = {}
+    for key, what in (("slope", "slope angle grid (slofil)"),
+                      ("elevation", "digital elevation grid (elevfil)"),
+                      ("zone", "property zone grid (zonfil)"),
+                      ("zmax", "depth grid (zfil)"),
+                      ("depth", "initial water table depth grid (depfil)"),
+                      ("rizero", "initial infiltration rate grid (rizerofil)")):
+        names[key] = p.filename(key + "_file", what)
+    return dict(
+        slope_file=p.existing("slope_file", names["slope"], "slope angle grid"),
+        elevation_file=p.existing("elevation_file", names["elevation"], "elevation grid"),
+        zone_file=(p.existing("zone_file", names["zone"], "property zone grid") if nzon > 1
+                   else None),
+        zmax_file=p.existing("zmax_file", names["zmax"], "depth grid") if czmax < 0 else None,
+        depth_file=(p.existing("depth_file", names["depth"], "water table depth grid")
+                    if dep < 0 else None),
+        rizero_file=(p.existing("rizero_file", names["rizero"], "infiltration rate grid")
+                     if crizero < 0 else None))
+
+
+def _read_rain_files(p: _TrIn, cri: list[float]) -> tuple[Path | None, ...]:
+    """One rain grid name a period; the grid must exist where cri of the period is negative."""
+    rd, nper = p.rd, p.nper
+    rd.text("the heading line 'List of file name(s) of rainfall intensity for each period'")
+    rain_files: list[Path | None] = []
+    for j in range(nper):
+        n, name = rd.text(f"the rain grid of period {j + 1} of nper={nper} (one name a line)")
+        p.lines[f"rain_file_{j + 1}"] = n
+        if not name or _tokens(name)[0].lower().rstrip(",") in ("file", "list"):
+            raise rd.error(n, f"expected the rain grid of period {j + 1} of nper={nper} (one "
+                           f"file name or placeholder a line), found {name!r}")
+        if cri[j] < 0:
+            rain_files.append(p.existing(f"rain_file_{j + 1}", name, f"rain grid of period "
+                                         f"{j + 1}"))
+        else:
+            rain_files.append(None)
+    return tuple(rain_files)
+
+
+def _read_routing_files(p: _TrIn) -> tuple[Path, ...] | None:
+    """The four runoff routing names (nxtfil, ndxfil, dscfil, wffil); ``None`` where one is a
+    placeholder (no routing)."""
+    rnames = [p.filename(k, w) for k, w in (("nxt_file", "D8 runoff receptor grid (nxtfil)"),
+                                            ("ndx_file", "runoff computation order list "
+                                                         "(ndxfil)"),
+                                            ("dsc_file", "runoff receptor list (dscfil)"),
+                                            ("wf_file", "runoff weighting factor list (wffil)"))]
+    if any(r.lower() in PLACEHOLDERS for r in rnames):
+        return None
+    return tuple(_resolve(r, p.wd) for r in rnames)
+
+
+def _read_output_names(p: _TrIn) -> dict:
+    """The output folder (not empty) and the suffix of output names (cut to 8 characters,
+    as TRIGRS does)."""
+    rd = p.rd
+    rd.text("the heading line 'Folder where output grid files will be stored'")
+    n, folder = rd.text("the output folder")
+    p.lines["output_folder"] = n
+    if not folder:
+        raise rd.error(n, "the output folder is empty (TRIGRS writes into folder + name; "
+                       "write ./ for the working directory)")
+    rd.text("the heading line 'Identification code to be added to names of output files'")
+    n, suffix = rd.text("the identification code (suffix) of output files")
+    if len(suffix) > 8:
+        p.note(f"{p.path}: line {n}: suffix {suffix!r} is longer than 8 characters; TRIGRS uses "
+               f"{suffix[:8]!r}")
+        suffix = suffix[:8]
+    return dict(output_folder=_resolve(folder, p.wd), suffix=suffix)
+
+
+def _read_save_flags(p: _TrIn) -> dict:
+    """Which grids TRIGRS saves, and the list file flag and its down-sampling interval."""
+    flag = p.flag
+    (save_runoff,) = flag("save_runoff", "'Save grid files of runoff?' (T or F)")
+    (save_fs,) = flag("save_fs_min", "'Save grid of minimum factor of safety?' (T or F)")
+    (save_z,) = flag("save_z_fs_min", "'Save grid of depth of minimum factor of safety?' "
+                     "(T or F)")
+    (save_p,) = flag("save_p_fs_min", "'Save grid of pressure head at depth of minimum "
+                     "factor of safety?' (T or F)")
+    save_wt, wt_as = flag("save_water_table", "'Save grid of computed water table?' (T or F, "
+                          "then depth or eleva)", "lc")
+    if wt_as[:5] not in WATER_TABLE_AS:
+        raise p.rd.error(p.lines["save_water_table"], f"{wt_as!r} is neither 'depth' nor "
+                         "'eleva' (TRIGRS would silently save elevations)")
+    (save_inf,) = flag("save_infiltration", "'Save grid files of actual infiltration rate?' "
+                       "(T or F)")
+    (save_qb,) = flag("save_basal_flux", "'Save grid files of unsaturated zone basal flux?' "
+                      "(T or F)")
+    list_flag, spacing = flag("list_flag", "the list file flag and the down-sampling "
+                              "interval (2 integers)", "ii")
+    if not -9 <= list_flag <= 0:
+        raise p.rd.error(p.lines["list_flag"], f"list flag {list_flag} is not in -9..0")
+    return dict(save_runoff=save_runoff, save_fs_min=save_fs, save_z_fs_min=save_z,
+                save_p_fs_min=save_p, save_water_table=save_wt, water_table_as=wt_as[:5],
+                save_infiltration=save_inf, save_basal_flux=save_qb, list_flag=list_flag,
+                list_spacing=spacing)
+
+
+def _read_output_times(p: _TrIn) -> tuple[float, ...]:
+    """nout, then the nout output times (>= 0, strictly increasing)."""
+    (nout,) = p.flag("nout", "the number of output times (an integer)", "i")
+    if nout < 1:
+        raise p.rd.error(p.lines["nout"], f"{nout} output times: at least one is expected")
+    tsav = p.flag("output_times", f"the output times (nout={nout} numbers)", "r" * nout)
+    n = p.lines["output_times"]
+    if any(v < 0 for v in tsav):
+        raise p.rd.error(n, f"output times {tsav} must be >= 0")
+    if any(b <= a for a, b in zip(tsav, tsav[1:], strict=False)):
+        raise p.rd.error(n, f"output times {tsav} are not strictly increasing (TRIGRS's "
+                         "unsaturated time step search never ends on repeated or decreasing "
+                         "times)")
+    return tuple(tsav)
+
+
+def _read_model_flags(p: _TrIn) -> dict:
+    """The options of the model: skipped steps, fillable porosity, water-table rise, psi0,
+    mass balance, flow direction, background flux, output extension, negative pressure,
+    capillary fringe, the deep node."""
+    flag = p.flag
+    (lskip,) = flag("skip_other_steps", "'Skip other timesteps?' (T or F)")
+    (lany,) = flag("analytic_fillable_porosity", "'Use analytic solution for fillable "
+                   "porosity?' (T or F)")
+    (llus,) = flag("water_table_rise", "'Estimate positive pressure head in rising water "
+                   "table zone?' (T or F)")
+    (lps0,) = flag("psi0_air_entry", "'Use psi0=-1/alpha?' (T or F)")
+    (lmass,) = flag("log_mass_balance", "'Log mass balance results?' (T or F)")
+    (flowdir,) = flag("flow_direction", "the flow direction (gener, slope or hydro)", "c")
+    if flowdir[:5] not in FLOW_DIRECTIONS:
+        raise p.rd.error(p.lines["flow_direction"], f"flow direction {flowdir!r} is not one "
+                         "of gener, slope, hydro (TRIGRS would silently use 'gener'; write "
+                         "gener to keep its result)")
+    (bkgrof,) = flag("background_flux", "'Add steady background flux to transient "
+                     "infiltration rate?' (T or F)")
+    (lasc,) = flag("asc_extension", "'Specify file extension for output grids' (T for .asc, "
+                   "F for .txt)")
+    (lpge0,) = flag("ignore_negative_pressure", "'Ignore negative pressure head in computing "
+                    "factor of safety?' (T or F)")
+    (igcapf,) = flag("ignore_capillary_fringe", "'Ignore height of capillary fringe?' "
+                     "(T or F)")
+    deepz, deepwat = flag("deep", "the deep node's depth and pressure option (a number, then "
+                          "zero, flow, hydr or relh)", "rc")
+    if deepwat[:4] not in DEEP_OPTIONS:
+        raise p.rd.error(p.lines["deep"], f"deep pressure option {deepwat!r} is not one of "
+                         "zero, flow, hydr, relh")
+    return dict(skip_other_steps=lskip, analytic_fillable_porosity=lany,
+                water_table_rise=llus, psi0_air_entry=lps0, log_mass_balance=lmass,
+                flow_direction=flowdir[:5], background_flux=bkgrof, asc_extension=lasc,
+                ignore_negative_pressure=lpge0, ignore_capillary_fringe=igcapf, deep_z=deepz,
+                deep_option=deepwat[:4])
+
+
 # ------------------------------------------------------------------------------------------
 def read_tr_in(path: str | Path, workdir: str | Path | None = None) -> TrigrsProject:
     """Parse a TRIGRS 2.1 tr_in file (USER_GUIDE Table 1, trini.f95) into a
@@ -387,268 +744,26 @@ def read_tr_in(path: str | Path, workdir: str | Path | None = None) -> TrigrsPro
     except OSError as err:
         raise TrigrsInputError(f"{path}: cannot be read ({err.strerror or err})") from None
     wd = Path(workdir) if workdir is not None else path.resolve().parent
-    rd = _Reader(path, text)
-    warn: list[str] = []
-    lines: dict[str, int] = {}
-
-    def note(msg: str) -> None:
-        warn.append(msg)
-        log.warning("%s", msg)
-
-    rd.text("the heading line 'Name of project'")
-    _, title = rd.text("the project name")
-    rd.text("the heading line 'tx, nmax, mmax, zones'")
-    n, (tx, nmax, mmax, nzon) = rd.values("iiii", "tx, nmax, mmax, zones (4 integers)")
-    lines["tx"] = n
-    if tx < 1:
-        note(f"{path}: line {n}: tx={tx} < 1; TRIGRS uses tx=1")
-        tx = 1
-    if nmax < 2:
-        note(f"{path}: line {n}: nmax={nmax} < 2; TRIGRS uses nmax=2")
-        nmax = 2
-    if mmax == 0:
-        raise rd.error(n, "mmax=0 is ambiguous (TRIGRS's saturated driver reads it as infinite "
-                       "depth, its unsaturated one as finite depth with no series terms): "
-                       "mmax > 0 is a finite depth with mmax series terms, mmax < 0 an "
-                       "infinite depth")
-    if nzon < 1:
-        raise rd.error(n, f"zones={nzon}: at least one property zone is expected")
-    rd.text("the heading line 'nzs, zmin, uww, nper, t'")
-    n, (nzs, zmin, uww, nper, t) = rd.values("irrir", "nzs, zmin, uww, nper, t "
-                                             "(integer, 2 numbers, integer, number)")
-    lines["nzs"] = n
-    for bad, msg in ((nzs < 1, f"nzs={nzs}: at least 1 depth interval is expected"),
-                     (not zmin >= 0, f"zmin={zmin:g} must be >= 0 (a depth below the ground)"),
-                     (not uww > 0, f"uww={uww:g} must be > 0 (the unit weight of water)"),
-                     (nper < 1, f"nper={nper}: at least one rain period is expected"),
-                     (not t > 0, f"t={t:g} must be > 0 (the duration of the run)")):
-        if bad:
-            raise rd.error(n, msg)
-    rd.text("the heading line 'zmax, depth, rizero, Min_Slope_Angle, Max_Slope_Angle'")
-    n, (czmax, dep, crizero, slomin, slomax) = rd.values(
-        "rrrrr", "zmax, depth, rizero, Min_Slope_Angle, Max_Slope_Angle (5 numbers; a "
-        "negative zmax, depth or rizero reads its grid)")
-    lines["zmax"] = n
-    s0, s1 = slomin, slomax
-    if slomax < 0 or slomax > 90:
-        slomax = 90.0
-    if slomin < 0 or slomin >= slomax:
-        slomin = 0.0
-    if (slomin, slomax) != (s0, s1):
-        note(f"{path}: line {n}: slope limits ({s0:g}, {s1:g}) degrees; TRIGRS uses "
-             f"({slomin:g}, {slomax:g})")
-
-    zones: dict[int, Zone] = {}
-    for k in range(1, nzon + 1):
-        n, head = rd.text(f"the heading 'zone, {k}' of zone {k} of zones={nzon}")
-        toks = _tokens(head)
-        if len(toks) != 2 or not _INT.match(toks[1]):
-            raise rd.error(n, f"expected 'zone, N' (a word and the zone number; zone {k} of "
-                           f"zones={nzon} on line {lines['tx']}), found {head!r}")
-        iz = int(toks[1])
-        if not 1 <= iz <= nzon:
-            raise rd.error(n, f"zone number {iz} is not in 1..{nzon} (zones={nzon} on line "
-                           f"{lines['tx']})")
-        if iz in zones:
-            raise rd.error(n, f"zone {iz} is given twice (first on line {zones[iz].line - 2})")
-        rd.text("the heading line 'cohesion, phi, uws, diffus, K-sat, Theta-sat, Theta-res, "
-                "Alpha'")
-        n, vals = rd.values("rrrrrrrr", "cohesion, phi, uws, diffus, K-sat, Theta-sat, "
-                            "Theta-res, Alpha (8 numbers)")
-        c, phi, uws, dif, ks, ths, thr, alp = vals
-        names = ("cohesion", "phi", "uws", "diffus", "K-sat", "Theta-sat", "Theta-res")
-        for name, v in zip(names, vals[:7], strict=True):
-            if v < 0:
-                raise rd.error(n, f"zone {iz}: {name}={v:g} is negative")
-        for name, v in (("uws", uws), ("diffus", dif), ("K-sat", ks)):
-            if not v > 0:
-                raise rd.error(n, f"zone {iz}: {name}={v:g} must be > 0")
-        if not phi < 90:
-            raise rd.error(n, f"zone {iz}: phi={phi:g} degrees must be < 90")
-        if ths > 1 or thr > 1:
-            raise rd.error(n, f"zone {iz}: Theta-sat={ths:g}, Theta-res={thr:g}: water "
-                           "contents are fractions <= 1")
-        unsat = alp > 0
-        if unsat and ths < thr:
-            note(f"{path}: line {n}: zone {iz}: Theta-res={thr:g} > Theta-sat={ths:g}; TRIGRS "
-                 "uses the saturated model in this zone")
-            unsat = False
-        elif unsat and ths == thr:
-            raise rd.error(n, f"zone {iz}: Theta-sat = Theta-res = {ths:g} with Alpha > 0 "
-                           "(the unsaturated model divides by Theta-sat - Theta-res)")
-        if unsat and ths >= 1:
-            raise rd.error(n, f"zone {iz}: Theta-sat={ths:g} must be < 1 for the unsaturated "
-                           "model (the specific gravity of the solids divides by 1 - Theta-sat)")
-        if ths > 0.95:
-            note(f"{path}: line {n}: zone {iz}: Theta-sat={ths:g} > 0.95 (TRIGRS 2.1.00c says "
-                 "it will use 0.45, but keeps the value)")
-        zones[iz] = Zone(iz, c, phi, uws, dif, ks, ths, thr, alp, unsat, line=n)
-    zone_t = tuple(zones[i] for i in range(1, nzon + 1))
-
-    rd.text("the heading line 'cri(1), cri(2), ..., cri(nper)'")
-    n, cri = rd.values("r" * nper, f"the rain intensity of each period, cri(1..nper) "
-                       f"(nper={nper} numbers)")
-    lines["cri"] = n
-    rd.text("the heading line 'capt(1), capt(2), ..., capt(n), capt(n+1)'")
-    n, capt = rd.values("r" * (nper + 1), f"the period limits capt(1..nper+1) (nper+1="
-                        f"{nper + 1} numbers)")
-    lines["capt"] = n
-    if any(c < 0 for c in capt):
-        raise rd.error(n, f"the period limits {capt} must be >= 0")
-    if any(b < a for a, b in zip(capt, capt[1:], strict=False)):
-        raise rd.error(n, f"the period limits {capt} are not in increasing order")
-
-    def filename(key: str, what: str) -> str:
-        rd.text(f"the heading line of the {what}")
-        n, name = rd.text(f"the file name of the {what}")
-        lines[key] = n
-        if not name:
-            raise rd.error(n, f"the file name of the {what} is empty")
-        if re.match(r"(?i)(file name|list of|folder where)\b", name):
-            raise rd.error(n, f"expected the file name of the {what}, found the heading "
-                           f"{name[:40]!r}... (does the list of rain grids above hold more "
-                           f"or fewer than nper={nper} names?)")
-        return name
-
-    def existing(key: str, name: str, what: str) -> Path:
-        p = _resolve(name, wd)
-        if not p.is_file():
-            other = _other_case(p)
-            hint = (f"; {other} exists: names are case-sensitive here, as for TRIGRS on this "
-                    "system" if other else "")
-            raise rd.error(lines[key], f"the {what} {name!r} does not exist ({p}{hint})")
-        return p
-
-    names = {}
-    for key, what in (("slope", "slope angle grid (slofil)"),
-                      ("elevation", "digital elevation grid (elevfil)"),
-                      ("zone", "property zone grid (zonfil)"),
-                      ("zmax", "depth grid (zfil)"),
-                      ("depth", "initial water table depth grid (depfil)"),
-                      ("rizero", "initial infiltration rate grid (rizerofil)")):
-        names[key] = filename(key + "_file", what)
-    slope_file = existing("slope_file", names["slope"], "slope angle grid")
-    elev_file = existing("elevation_file", names["elevation"], "elevation grid")
-    zone_file = (existing("zone_file", names["zone"], "property zone grid") if nzon > 1
-                 else None)
-    zmax_file = existing("zmax_file", names["zmax"], "depth grid") if czmax < 0 else None
-    depth_file = (existing("depth_file", names["depth"], "water table depth grid") if dep < 0
-                  else None)
-    rizero_file = (existing("rizero_file", names["rizero"], "infiltration rate grid")
-                   if crizero < 0 else None)
-    rd.text("the heading line 'List of file name(s) of rainfall intensity for each period'")
-    rain_files: list[Path | None] = []
-    for j in range(nper):
-        n, name = rd.text(f"the rain grid of period {j + 1} of nper={nper} (one name a line)")
-        lines[f"rain_file_{j + 1}"] = n
-        if not name or _tokens(name)[0].lower().rstrip(",") in ("file", "list"):
-            raise rd.error(n, f"expected the rain grid of period {j + 1} of nper={nper} (one "
-                           f"file name or placeholder a line), found {name!r}")
-        if cri[j] < 0:
-            rain_files.append(existing(f"rain_file_{j + 1}", name, f"rain grid of period "
-                                       f"{j + 1}"))
-        else:
-            rain_files.append(None)
-    rnames = [filename(k, w) for k, w in (("nxt_file", "D8 runoff receptor grid (nxtfil)"),
-                                          ("ndx_file", "runoff computation order list "
-                                                       "(ndxfil)"),
-                                          ("dsc_file", "runoff receptor list (dscfil)"),
-                                          ("wf_file", "runoff weighting factor list (wffil)"))]
-    routing_files = None
-    if not any(r.lower() in PLACEHOLDERS for r in rnames):
-        routing_files = tuple(_resolve(r, wd) for r in rnames)
-    rd.text("the heading line 'Folder where output grid files will be stored'")
-    n, folder = rd.text("the output folder")
-    lines["output_folder"] = n
-    if not folder:
-        raise rd.error(n, "the output folder is empty (TRIGRS writes into folder + name; "
-                       "write ./ for the working directory)")
-    rd.text("the heading line 'Identification code to be added to names of output files'")
-    n, suffix = rd.text("the identification code (suffix) of output files")
-    if len(suffix) > 8:
-        note(f"{path}: line {n}: suffix {suffix!r} is longer than 8 characters; TRIGRS uses "
-             f"{suffix[:8]!r}")
-        suffix = suffix[:8]
-
-    def flag(key: str, what: str, kinds: str = "l") -> list:
-        rd.text(f"the heading line before {what}")
-        n, v = rd.values(kinds, what)
-        lines[key] = n
-        return v
-
-    (save_runoff,) = flag("save_runoff", "'Save grid files of runoff?' (T or F)")
-    (save_fs,) = flag("save_fs_min", "'Save grid of minimum factor of safety?' (T or F)")
-    (save_z,) = flag("save_z_fs_min", "'Save grid of depth of minimum factor of safety?' "
-                     "(T or F)")
-    (save_p,) = flag("save_p_fs_min", "'Save grid of pressure head at depth of minimum "
-                     "factor of safety?' (T or F)")
-    save_wt, wt_as = flag("save_water_table", "'Save grid of computed water table?' (T or F, "
-                          "then depth or eleva)", "lc")
-    if wt_as[:5] not in WATER_TABLE_AS:
-        raise rd.error(lines["save_water_table"], f"{wt_as!r} is neither 'depth' nor 'eleva' "
-                       "(TRIGRS would silently save elevations)")
-    (save_inf,) = flag("save_infiltration", "'Save grid files of actual infiltration rate?' "
-                       "(T or F)")
-    (save_qb,) = flag("save_basal_flux", "'Save grid files of unsaturated zone basal flux?' "
-                      "(T or F)")
-    list_flag, spacing = flag("list_flag", "the list file flag and the down-sampling "
-                              "interval (2 integers)", "ii")
-    if not -9 <= list_flag <= 0:
-        raise rd.error(lines["list_flag"], f"list flag {list_flag} is not in -9..0")
-    (nout,) = flag("nout", "the number of output times (an integer)", "i")
-    if nout < 1:
-        raise rd.error(lines["nout"], f"{nout} output times: at least one is expected")
-    tsav = flag("output_times", f"the output times (nout={nout} numbers)", "r" * nout)
-    n = lines["output_times"]
-    if any(v < 0 for v in tsav):
-        raise rd.error(n, f"output times {tsav} must be >= 0")
-    if any(b <= a for a, b in zip(tsav, tsav[1:], strict=False)):
-        raise rd.error(n, f"output times {tsav} are not strictly increasing (TRIGRS's "
-                       "unsaturated time step search never ends on repeated or decreasing "
-                       "times)")
-    (lskip,) = flag("skip_other_steps", "'Skip other timesteps?' (T or F)")
-    (lany,) = flag("analytic_fillable_porosity", "'Use analytic solution for fillable "
-                   "porosity?' (T or F)")
-    (llus,) = flag("water_table_rise", "'Estimate positive pressure head in rising water "
-                   "table zone?' (T or F)")
-    (lps0,) = flag("psi0_air_entry", "'Use psi0=-1/alpha?' (T or F)")
-    (lmass,) = flag("log_mass_balance", "'Log mass balance results?' (T or F)")
-    (flowdir,) = flag("flow_direction", "the flow direction (gener, slope or hydro)", "c")
-    if flowdir[:5] not in FLOW_DIRECTIONS:
-        raise rd.error(lines["flow_direction"], f"flow direction {flowdir!r} is not one of "
-                       "gener, slope, hydro (TRIGRS would silently use 'gener'; write gener "
-                       "to keep its result)")
-    (bkgrof,) = flag("background_flux", "'Add steady background flux to transient "
-                     "infiltration rate?' (T or F)")
-    (lasc,) = flag("asc_extension", "'Specify file extension for output grids' (T for .asc, "
-                   "F for .txt)")
-    (lpge0,) = flag("ignore_negative_pressure", "'Ignore negative pressure head in computing "
-                    "factor of safety?' (T or F)")
-    (igcapf,) = flag("ignore_capillary_fringe", "'Ignore height of capillary fringe?' "
-                     "(T or F)")
-    deepz, deepwat = flag("deep", "the deep node's depth and pressure option (a number, then "
-                          "zero, flow, hydr or relh)", "rc")
-    if deepwat[:4] not in DEEP_OPTIONS:
-        raise rd.error(lines["deep"], f"deep pressure option {deepwat!r} is not one of zero, "
-                       "flow, hydr, relh")
+    p = _TrIn(path, text, wd)
+    sizes, nzon = _read_sizes(p)
+    depths = _read_depths_and_time(p)
+    czmax, dep, crizero, slopes = _read_constants(p)
+    zones = _read_zones(p, nzon)
+    cri, capt = _read_periods(p)
+    grids = _read_grid_files(p, nzon, czmax, dep, crizero)
+    rain_files = _read_rain_files(p, cri)
+    routing_files = _read_routing_files(p)
+    outputs = _read_output_names(p)
+    saved = _read_save_flags(p)
+    output_times = _read_output_times(p)
+    options = _read_model_flags(p)
     return TrigrsProject(
-        source=path, workdir=wd, title=title, tx=tx, nmax=nmax, mmax=mmax, nzs=nzs,
-        zmin=zmin, uww=uww, t=t, zmax=None if czmax < 0 else czmax,
-        depth=None if dep < 0 else dep, rizero=None if crizero < 0 else crizero,
-        slope_min=slomin, slope_max=slomax, zones=zone_t,
-        rain=tuple(None if c < 0 else c for c in cri), capt=tuple(capt),
-        slope_file=slope_file, elevation_file=elev_file, zone_file=zone_file,
-        zmax_file=zmax_file, depth_file=depth_file, rizero_file=rizero_file,
-        rain_files=tuple(rain_files), routing_files=routing_files,
-        output_folder=_resolve(folder, wd), suffix=suffix, save_runoff=save_runoff,
-        save_fs_min=save_fs, save_z_fs_min=save_z, save_p_fs_min=save_p,
-        save_water_table=save_wt, water_table_as=wt_as[:5], save_infiltration=save_inf,
-        save_basal_flux=save_qb, list_flag=list_flag, list_spacing=spacing,
-        output_times=tuple(tsav), skip_other_steps=lskip, analytic_fillable_porosity=lany,
-        water_table_rise=llus, psi0_air_entry=lps0, log_mass_balance=lmass,
-        flow_direction=flowdir[:5], background_flux=bkgrof, asc_extension=lasc,
-        ignore_negative_pressure=lpge0, ignore_capillary_fringe=igcapf, deep_z=deepz,
-        deep_option=deepwat[:4], lines=lines, warnings=tuple(warn))
+        source=path, workdir=wd, **sizes, **depths,
+        zmax=None if czmax < 0 else czmax, depth=None if dep < 0 else dep,
+        rizero=None if crizero < 0 else crizero, **slopes, zones=zones,
+        rain=tuple(None if c < 0 else c for c in cri), capt=tuple(capt), **grids,
+        rain_files=rain_files, routing_files=routing_files, **outputs, **saved,
+        output_times=output_times, **options, lines=p.lines, warnings=tuple(p.warn))
 
 
 # ------------------------------------------------------------------------------------------
