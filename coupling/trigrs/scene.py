@@ -398,8 +398,12 @@ def _one_of(sc: _Scene, table: dict, section: str, const: str, grid: str,
     return None, sc.get(table, f"{section}.{grid}", f"{spec}.{grid}")
 
 
-def _read(path: Path) -> tuple[list[tuple[str, dict[str, str] | str]], Path]:
-    """The project as tr_in records: (line text, the TOML key(s) of its values)."""
+_Record = tuple[str, dict[str, str] | str]
+"""One tr_in record: (line text, the TOML key(s) of its values)."""
+
+
+def _parse(path: Path) -> tuple[_Scene, dict]:
+    """The TOML file parsed, its top-level keys and its format checked."""
     import tomllib
 
     try:
@@ -422,29 +426,24 @@ def _read(path: Path) -> tuple[list[tuple[str, dict[str, str] | str]], Path]:
     fmt = sc.get(raw, "format", "format")
     if fmt != FORMAT:
         raise sc.error("format", f"{fmt!r} is not {FORMAT!r}")
-    title = sc.get(raw, "title", "title")
-    t = sc.get(raw, "duration", "duration")
-    uww = sc.get(raw, "water_unit_weight", "water_unit_weight")
-    smin = sc.get(raw, "slope_min", "slope_min")
-    smax = sc.get(raw, "slope_max", "slope_max")
-    tsav = sc.get(raw, "output_times", "output_times")
+    return sc, raw
+
+
+def _read_model(sc: _Scene, raw: dict) -> tuple[dict, int]:
+    """[model], and TRIGRS's mmax: the series terms, negative for an infinite base."""
     m = _table(sc, raw, "model", _leaves("model"))
     g = {k: sc.get(m, f"model.{k}", f"model.{k}") for k in _leaves("model")}
     if g["series_terms"] < 1:
         raise sc.error("model.series_terms", f"{g['series_terms']} must be >= 1")
-    mmax = g["series_terms"] * (1 if g["base"] == "finite" else -1)
-    d = _table(sc, raw, "depth", _leaves("depth"))
-    nzs = sc.get(d, "depth.intervals", "depth.intervals")
-    zmin = sc.get(d, "depth.shallowest", "depth.shallowest")
-    zmax, zmax_file = _one_of(sc, d, "depth", "base", "base_grid")
-    ini = _table(sc, raw, "initial", _leaves("initial"))
-    dep, dep_file = _one_of(sc, ini, "initial", "water_table", "water_table_grid")
-    riz, riz_file = _one_of(sc, ini, "initial", "background_infiltration",
-                            "background_infiltration_grid")
-    gr = _table(sc, raw, "grids", _leaves("grids"))
-    slope = sc.get(gr, "grids.slope", "grids.slope")
-    elev = sc.get(gr, "grids.elevation", "grids.elevation")
-    zgrid = sc.get(gr, "grids.zones", "grids.zones")
+    return g, g["series_terms"] * (1 if g["base"] == "finite" else -1)
+
+
+_ZONE_FIELDS = ("cohesion", "friction_angle", "unit_weight", "diffusivity", "ks", "theta_sat",
+                "theta_res", "alpha")
+
+
+def _read_zone_tables(sc: _Scene, raw: dict, zgrid: Path | None) -> list[dict]:
+    """The [zones.N] tables, numbered 1..n (a zone grid with more than one)."""
     zt = _table(sc, raw, "zones", set(raw.get("zones", {}) if isinstance(raw.get("zones"),
                                                                          dict) else ()))
     if not zt:
@@ -462,14 +461,18 @@ def _read(path: Path) -> tuple[list[tuple[str, dict[str, str] | str]], Path]:
     for n in nums:
         key = f"zones.{n}"
         zd = _table(sc, zt, str(n), zleaves)
-        zones.append({f: sc.get(zd, f"{key}.{f}", f"zones.N.{f}") for f in
-                      ("cohesion", "friction_angle", "unit_weight", "diffusivity", "ks",
-                       "theta_sat", "theta_res", "alpha")})
+        zones.append({f: sc.get(zd, f"{key}.{f}", f"zones.N.{f}") for f in _ZONE_FIELDS})
+    return zones
+
+
+def _read_periods(sc: _Scene, raw: dict) -> list[tuple]:
+    """The [[rain]] periods: (start, end, intensity or None, grid or None), each starting
+    where the one before ends."""
     rain = raw.get("rain")
     if not isinstance(rain, list) or not rain or not all(isinstance(r, dict) for r in rain):
         raise sc.error("rain", "must be a list of periods ([[rain]] tables)")
     rleaves = {k.name.split(".", 1)[1] for k in KEYS if k.name.startswith("rain[n].")}
-    periods = []
+    periods: list[tuple] = []
     for i, r in enumerate(rain):
         key = f"rain[{i + 1}]"
         for k in r:
@@ -483,93 +486,197 @@ def _read(path: Path) -> tuple[list[tuple[str, dict[str, str] | str]], Path]:
                            f"({periods[-1][1]!r} s): the periods follow one another")
         inten, grid = _one_of(sc, r, key, "intensity", "grid", "rain[n]")
         periods.append((s, e, inten, grid))
+    return periods
+
+
+def _read_routing(sc: _Scene, raw: dict) -> list[Path] | None:
+    """The four [routing] files, ``None`` without the table (all four or none)."""
     ro = _table(sc, raw, "routing", _leaves("routing"), optional=True)
-    routing = None
-    if ro:
-        routing = [sc.get(ro, f"routing.{k}", f"routing.{k}", optional=False) or
-                   _missing(sc, f"routing.{k}") for k in ("receptor_grid", "order_list",
-                                                         "receptor_list", "weight_list")]
+    if not ro:
+        return None
+    return [sc.get(ro, f"routing.{k}", f"routing.{k}", optional=False) or
+            _missing(sc, f"routing.{k}") for k in ("receptor_grid", "order_list",
+                                                  "receptor_list", "weight_list")]
+
+
+@dataclass
+class _Values:
+    """The checked values of a TOML scene, in TRIGRS's terms where they differ."""
+
+    title: str
+    t: float
+    uww: float
+    smin: float
+    smax: float
+    tsav: list[float]
+    g: dict                       # [model]
+    mmax: int
+    nzs: int
+    zmin: float
+    zmax: float | None
+    zmax_file: Path | None
+    dep: float | None
+    dep_file: Path | None
+    riz: float | None
+    riz_file: Path | None
+    slope: Path
+    elev: Path
+    zgrid: Path | None
+    zones: list[dict]
+    periods: list[tuple]
+    routing: list[Path] | None
+    ov: dict                      # [trigrs_output]
+
+
+def _values(sc: _Scene, raw: dict) -> _Values:
+    """Every value of the scene, read table by table (the first wrong key refused)."""
+    title = sc.get(raw, "title", "title")
+    t = sc.get(raw, "duration", "duration")
+    uww = sc.get(raw, "water_unit_weight", "water_unit_weight")
+    smin = sc.get(raw, "slope_min", "slope_min")
+    smax = sc.get(raw, "slope_max", "slope_max")
+    tsav = sc.get(raw, "output_times", "output_times")
+    g, mmax = _read_model(sc, raw)
+    d = _table(sc, raw, "depth", _leaves("depth"))
+    nzs = sc.get(d, "depth.intervals", "depth.intervals")
+    zmin = sc.get(d, "depth.shallowest", "depth.shallowest")
+    zmax, zmax_file = _one_of(sc, d, "depth", "base", "base_grid")
+    ini = _table(sc, raw, "initial", _leaves("initial"))
+    dep, dep_file = _one_of(sc, ini, "initial", "water_table", "water_table_grid")
+    riz, riz_file = _one_of(sc, ini, "initial", "background_infiltration",
+                            "background_infiltration_grid")
+    gr = _table(sc, raw, "grids", _leaves("grids"))
+    slope = sc.get(gr, "grids.slope", "grids.slope")
+    elev = sc.get(gr, "grids.elevation", "grids.elevation")
+    zgrid = sc.get(gr, "grids.zones", "grids.zones")
+    zones = _read_zone_tables(sc, raw, zgrid)
+    periods = _read_periods(sc, raw)
+    routing = _read_routing(sc, raw)
     o = _table(sc, raw, "trigrs_output", _leaves("trigrs_output"))
     ov = {k: sc.get(o, f"trigrs_output.{k}", f"trigrs_output.{k}")
           for k in _leaves("trigrs_output")}
+    return _Values(title, t, uww, smin, smax, tsav, g, mmax, nzs, zmin, zmax, zmax_file, dep,
+                   dep_file, riz, riz_file, slope, elev, zgrid, zones, periods, routing, ov)
 
-    def name(p: Path | None) -> str:
-        return "none" if p is None else str(p)
 
-    def num(x: float) -> str:
-        return repr(float(x))
+def _name(p: Path | None) -> str:
+    return "none" if p is None else str(p)
 
-    def lg(v: bool) -> str:
-        return "T" if v else "F"
 
-    inv = {v: k for k, v in FLOW_WORDS.items()}
-    dinv = {v: k for k, v in DEEP_WORDS.items()}
-    winv = {v: k for k, v in WT_WORDS.items()}
-    R: list[tuple[str, dict[str, str] | str]] = [
-        ("Name of project", ""), (title, "title"), ("tx, nmax, mmax, zones", ""),
-        (f"{g['steps_per_period']}, {g['unsaturated_terms']}, {mmax}, {len(zones)}",
+def _num(x: float) -> str:
+    return repr(float(x))
+
+
+def _lg(v: bool) -> str:
+    return "T" if v else "F"
+
+
+def _header_records(v: _Values) -> list[_Record]:
+    """tr_in lines 1-8: title, sizes, depths and time, constants and slope limits."""
+    g = v.g
+    return [
+        ("Name of project", ""), (v.title, "title"), ("tx, nmax, mmax, zones", ""),
+        (f"{g['steps_per_period']}, {g['unsaturated_terms']}, {v.mmax}, {len(v.zones)}",
          {"tx": "model.steps_per_period", "nmax": "model.unsaturated_terms",
           "mmax": "model.series_terms", "zones": "zones"}),
         ("nzs, zmin, uww, nper, t", ""),
-        (f"{nzs}, {num(zmin)}, {num(uww)}, {len(periods)}, {num(t)}",
+        (f"{v.nzs}, {_num(v.zmin)}, {_num(v.uww)}, {len(v.periods)}, {_num(v.t)}",
          {"nzs": "depth.intervals", "zmin": "depth.shallowest", "uww": "water_unit_weight",
           "nper": "rain", "t": "duration"}),
         ("zmax, depth, rizero, Min_Slope_Angle, Max_Slope_Angle", ""),
-        (", ".join(num(-1.0 if v is None else v) for v in (zmax, dep, riz, smin, smax)),
+        (", ".join(_num(-1.0 if x is None else x) for x in (v.zmax, v.dep, v.riz, v.smin,
+                                                             v.smax)),
          {"zmax": "depth.base", "depth": "initial.water_table",
           "rizero": "initial.background_infiltration", "slope limits": "slope_min"}),
     ]
+
+
+def _zone_records(zones: list[dict]) -> list[_Record]:
+    """Three records a zone: 'zone, N', the heading, the 8 property values."""
+    R: list[_Record] = []
     for n, z in enumerate(zones, 1):
         R += [(f"zone, {n}", ""), ("cohesion, phi, uws, diffus, K-sat, Theta-sat, Theta-res, "
                                    "Alpha", ""),
-              (", ".join(num(z[f]) for f in ("cohesion", "friction_angle", "unit_weight",
-                                              "diffusivity", "ks", "theta_sat", "theta_res",
-                                              "alpha")),
+              (", ".join(_num(z[f]) for f in _ZONE_FIELDS),
                {f"zone {n}: ": "", "cohesion": f"zones.{n}.cohesion",
                 "phi": f"zones.{n}.friction_angle", "uws": f"zones.{n}.unit_weight",
                 "diffus": f"zones.{n}.diffusivity", "K-sat": f"zones.{n}.ks",
                 "Theta-sat": f"zones.{n}.theta_sat", "Theta-res": f"zones.{n}.theta_res",
                 "Alpha": f"zones.{n}.alpha", "": f"zones.{n}"})]
-    R += [("cri(1), ..., cri(nper)", ""),
-          (", ".join(num(-1.0 if p[2] is None else p[2]) for p in periods), "rain"),
-          ("capt(1), ..., capt(n+1)", ""),
-          (", ".join(num(x) for x in [p[0] for p in periods] + [periods[-1][1]]), "rain")]
-    for key, p in (("grids.slope", slope), ("grids.elevation", elev), ("grids.zones", zgrid),
-                   ("depth.base_grid", zmax_file), ("initial.water_table_grid", dep_file),
-                   ("initial.background_infiltration_grid", riz_file)):
-        R += [("File name of a grid", ""), (name(p), key)]
+    return R
+
+
+def _period_records(periods: list[tuple]) -> list[_Record]:
+    """The intensities cri (-1: the period's grid) and the period limits capt."""
+    return [("cri(1), ..., cri(nper)", ""),
+            (", ".join(_num(-1.0 if p[2] is None else p[2]) for p in periods), "rain"),
+            ("capt(1), ..., capt(n+1)", ""),
+            (", ".join(_num(x) for x in [p[0] for p in periods] + [periods[-1][1]]), "rain")]
+
+
+def _file_records(v: _Values) -> list[_Record]:
+    """The six grid names, the rain grids, the four routing names."""
+    R: list[_Record] = []
+    for key, p in (("grids.slope", v.slope), ("grids.elevation", v.elev),
+                   ("grids.zones", v.zgrid), ("depth.base_grid", v.zmax_file),
+                   ("initial.water_table_grid", v.dep_file),
+                   ("initial.background_infiltration_grid", v.riz_file)):
+        R += [("File name of a grid", ""), (_name(p), key)]
     R.append(("List of rain grids", ""))
-    for i, p in enumerate(periods):
-        R.append((name(p[3]), f"rain[{i + 1}].grid"))
+    for i, p in enumerate(v.periods):
+        R.append((_name(p[3]), f"rain[{i + 1}].grid"))
     for i, k in enumerate(("receptor_grid", "order_list", "receptor_list", "weight_list")):
         R += [("File name of a routing input", ""),
-              (name(routing[i] if routing else None), f"routing.{k}")]
-    R += [("Output folder", ""), (str(ov["folder"]), "trigrs_output.folder"),
-          ("Identification code", ""), (ov["suffix"], "trigrs_output.suffix")]
+              (_name(v.routing[i] if v.routing else None), f"routing.{k}")]
+    return R
+
+
+def _output_records(ov: dict, tsav: list[float]) -> list[_Record]:
+    """The output folder and suffix, the save flags, the list flag, the output times."""
+    winv = {v: k for k, v in WT_WORDS.items()}
+    R: list[_Record] = [("Output folder", ""), (str(ov["folder"]), "trigrs_output.folder"),
+                       ("Identification code", ""), (ov["suffix"], "trigrs_output.suffix")]
     for k in ("save_runoff", "save_fs_min", "save_z_fs_min", "save_p_fs_min"):
-        R += [("Save?", ""), (lg(ov[k]), f"trigrs_output.{k}")]
+        R += [("Save?", ""), (_lg(ov[k]), f"trigrs_output.{k}")]
     R += [("Save water table?", ""),
-          (f"{lg(ov['save_water_table'])}, {winv[ov['water_table_as']]}",
+          (f"{_lg(ov['save_water_table'])}, {winv[ov['water_table_as']]}",
            "trigrs_output.save_water_table")]
     for k in ("save_infiltration", "save_basal_flux"):
-        R += [("Save?", ""), (lg(ov[k]), f"trigrs_output.{k}")]
+        R += [("Save?", ""), (_lg(ov[k]), f"trigrs_output.{k}")]
     R += [("List flag", ""), (f"{ov['list_flag']}, {ov['list_spacing']}",
                               "trigrs_output.list_flag"),
           ("Number of output times", ""), (str(len(tsav)), "output_times"),
-          ("Output times", ""), (", ".join(num(x) for x in tsav), "output_times")]
+          ("Output times", ""), (", ".join(_num(x) for x in tsav), "output_times")]
+    return R
+
+
+def _option_records(g: dict, ov: dict) -> list[_Record]:
+    """The model options and the deep node."""
+    inv = {v: k for k, v in FLOW_WORDS.items()}
+    dinv = {v: k for k, v in DEEP_WORDS.items()}
+    R: list[_Record] = []
     for k in ("skip_other_steps", "analytic_fillable_porosity", "water_table_rise",
               "psi0_air_entry"):
-        R += [("Flag?", ""), (lg(g[k]), f"model.{k}")]
-    R += [("Flag?", ""), (lg(ov["log_mass_balance"]), "trigrs_output.log_mass_balance"),
+        R += [("Flag?", ""), (_lg(g[k]), f"model.{k}")]
+    R += [("Flag?", ""), (_lg(ov["log_mass_balance"]), "trigrs_output.log_mass_balance"),
           ("Flow direction", ""), (inv[g["flow_direction"]], "model.flow_direction"),
-          ("Flag?", ""), (lg(g["background_flux"]), "model.background_flux"),
-          ("Flag?", ""), (lg(ov["asc_extension"]), "trigrs_output.asc_extension"),
-          ("Flag?", ""), (lg(g["ignore_negative_pressure"]), "model.ignore_negative_pressure"),
-          ("Flag?", ""), (lg(g["ignore_capillary_fringe"]), "model.ignore_capillary_fringe"),
-          ("Deep node", ""), (f"{num(ov['deep_node_depth'])}, "
+          ("Flag?", ""), (_lg(g["background_flux"]), "model.background_flux"),
+          ("Flag?", ""), (_lg(ov["asc_extension"]), "trigrs_output.asc_extension"),
+          ("Flag?", ""), (_lg(g["ignore_negative_pressure"]), "model.ignore_negative_pressure"),
+          ("Flag?", ""), (_lg(g["ignore_capillary_fringe"]), "model.ignore_capillary_fringe"),
+          ("Deep node", ""), (f"{_num(ov['deep_node_depth'])}, "
                               f"{dinv[ov['deep_node_pressure']]}",
                               "trigrs_output.deep_node_depth")]
-    return R, sc.base
+    return R
+
+
+def _read(path: Path) -> tuple[list[_Record], Path]:
+    """The project as tr_in records: (line text, the TOML key(s) of its values)."""
+    sc, raw = _parse(path)
+    v = _values(sc, raw)
+    return [*_header_records(v), *_zone_records(v.zones), *_period_records(v.periods),
+            *_file_records(v), *_output_records(v.ov, v.tsav),
+            *_option_records(v.g, v.ov)], sc.base
 
 
 def _missing(sc: _Scene, key: str):
