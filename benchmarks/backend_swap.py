@@ -25,6 +25,7 @@ scene it names the cheapest run whose first trigger time is within 1 % of the re
     python benchmarks/backend_swap.py                     # both scenes, every backend
     python benchmarks/backend_swap.py --steps 1000 --scenes simulation1
     python benchmarks/backend_swap.py --richards-cost     # richards' cost per exchange only
+    python benchmarks/backend_swap.py --richards-cost --docs  # ... into docs/model/richards.md
 
 Writes ``benchmarks/results/backend_swap.json``. Wall times on a shared machine are noisy; the
 backends of one scene run back to back in one process (Taichi compiled once).
@@ -34,13 +35,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import doc_tables  # noqa: E402
+
 RESULTS = Path(__file__).resolve().parent / "results"
+RICHARDS_COST_HEADER = ["hydro.dt", "sub-steps / exchange", "iterations / exchange",
+                        "ms / exchange"]
 
 SCENES = {
     "simulation1": {},
@@ -127,7 +134,8 @@ def richards_cost(exchanges: int = 30) -> list[dict]:
             st.advance(E * j)
         wall = time.perf_counter() - t0
         s = st.stats()
-        out.append({"hydro_dt": dt, "substeps": s["substeps"] / exchanges,
+        out.append({"hydro_dt": dt, "label": f"{dt:g} (= dem.dt)" if dt < E else
+                    f"{dt:g} (one exchange, the default)", "substeps": s["substeps"] / exchanges,
                     "iterations": s["iterations"] / exchanges,
                     "ms_per_exchange": 1e3 * wall / exchanges})
     return out
@@ -141,14 +149,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tag", default="")
     ap.add_argument("--richards-cost", action="store_true",
                     help="only richards' hydrology cost per exchange (300 noisy columns)")
+    doc_tables.add_docs_option(ap)
     args = ap.parse_args(argv)
     if args.richards_cost:
-        print("| hydro.dt | sub-steps / exchange | iterations / exchange | ms / exchange |")
-        print("|---|---|---|---|")
-        for r in richards_cost():
-            print(f"| {r['hydro_dt']:g} | {r['substeps']:.1f} | {r['iterations']:.1f} | "
-                  f"{r['ms_per_exchange']:.0f} |")
+        load = doc_tables.load_average()
+        cells = [[r["label"], f"{r['substeps']:.1f}", f"{r['iterations']:.1f}",
+                  f"{r['ms_per_exchange']:.0f}"] for r in richards_cost()]
+        print(doc_tables.markdown_table(RICHARDS_COST_HEADER, cells))
+        if args.docs:
+            doc_tables.write_table(doc_tables.DOCS / "model" / "richards.md", "richards-cost",
+                                   cells, RICHARDS_COST_HEADER,
+                                   "python benchmarks/backend_swap.py --richards-cost --docs",
+                                   doc_tables.caption(load=load))
         return 0
+    if args.docs:
+        ap.error("--docs writes the --richards-cost table only (the full run's table is in "
+                 "benchmarks/results/backend_swap.json)")
     rows: list[dict] = []
     best: dict[str, str] = {}
     with tempfile.TemporaryDirectory() as tmp:

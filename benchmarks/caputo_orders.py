@@ -1,6 +1,7 @@
 """Observed orders of method "caputo-abm" (the fractional eq. 1) on manufactured solutions.
 
-Regenerates the two order tables of docs/model.md, "Fractional infiltration", "Measured":
+Regenerates the two order tables of docs/model/fractional.md, "Measured" (tables
+``caputo-space-orders`` and ``caputo-time-orders``; ``--docs`` writes them there):
 
 * space: theta = t (a + (d_rate - a) step(z)), step = (1 + erf((z - 1/2) / 0.08)) / 2, linear in
   t so the L1 rule is exact in time; the source is the Caputo derivative minus D times the Riesz
@@ -13,13 +14,15 @@ Regenerates the two order tables of docs/model.md, "Fractional infiltration", "M
 
 The source enters through ``hydro.solve(..., _source=f)`` (a test-only hook of the caputo core).
 
-    python benchmarks/caputo_orders.py         # ~5 s
+    python benchmarks/caputo_orders.py [--docs]  # ~5 s
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 from scipy.special import erf, gamma, hyp1f1
@@ -27,6 +30,13 @@ from scipy.special import erf, gamma, hyp1f1
 import hydro
 from hydro.problems import FractionalProblem
 from hydro.riesz import riesz_dirichlet
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import doc_tables  # noqa: E402
+
+COMMAND = "python benchmarks/caputo_orders.py --docs"
+BETAS = (1.1, 1.3, 1.5, 1.7, 1.9, 2.0)
+ALPHAS = (0.1, 0.25, 0.5, 0.75, 0.9, 1.0)
 
 WIDTH = 0.08
 
@@ -83,19 +93,24 @@ def time_orders(alpha: float, beta: float = 1.5, nz: int = 16):
 
 
 def main() -> None:
-    betas = (1.1, 1.3, 1.5, 1.7, 1.9, 2.0)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    doc_tables.add_docs_option(ap)
+    args = ap.parse_args()
+    load = doc_tables.load_average()
+    space_header = ["β", *(str(b) for b in BETAS)]
+    space = [["orders", *(", ".join(f"{o:.2f}" for o in space_orders(b)) for b in BETAS)]]
     print("Space (alpha 0.6, nz 20 -> 160), successive orders\n")
-    print("| beta | " + " | ".join(str(b) for b in betas) + " |")
-    print("|---" * (len(betas) + 1) + "|")
-    print("| orders | " + " | ".join(", ".join(f"{o:.2f}" for o in space_orders(b))
-                                   for b in betas) + " |")
-    alphas = (0.1, 0.25, 0.5, 0.75, 0.9, 1.0)
+    print(doc_tables.markdown_table(space_header, space))
+    time_header = ["α", *(str(a) for a in ALPHAS)]
+    times = [["last order", *(f"{time_orders(a)[-1]:.2f}" for a in ALPHAS)]]
     print("\nTime (beta 1.5, nz 16, dt 0.1 -> 0.00625), last successive order (2 - alpha)\n")
-    print("| alpha | " + " | ".join(str(a) for a in alphas) + " |")
-    print("|---" * (len(alphas) + 1) + "|")
-    print("| last order | " + " | ".join(f"{time_orders(a)[-1]:.2f}" for a in alphas) + " |")
+    print(doc_tables.markdown_table(time_header, times))
+    if args.docs:
+        doc = doc_tables.DOCS / "model" / "fractional.md"
+        cap = doc_tables.caption(load=load)
+        doc_tables.write_table(doc, "caputo-space-orders", space, space_header, COMMAND, cap)
+        doc_tables.write_table(doc, "caputo-time-orders", times, time_header, COMMAND, cap)
 
 
 if __name__ == "__main__":
-    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
     main()

@@ -17,6 +17,11 @@ configuration are the same bits (``benchmarks/bit_identity.py``); only the time 
 
     python benchmarks/default_vs_one_thread.py --steps 20000 --repeat 2 --load 0 2
     python benchmarks/default_vs_one_thread.py --steps 100000 --repeat 1 --load 0 --first DIR
+
+``--tag T`` writes ``default_vs_one_thread_T.json``. ``--docs`` writes table
+``default-vs-one-thread`` of docs/model/performance.md, one row per run and load, from this
+run's JSON, or with ``--from-json A.json [B.json ...]`` from stored ones without rerunning
+(the table of the docs combines an idle run of 10^5 steps and a loaded one of 2x10^4).
 """
 
 from __future__ import annotations
@@ -33,8 +38,14 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import doc_tables  # noqa: E402
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
+DOCS_COMMAND = ("python benchmarks/default_vs_one_thread.py --docs --from-json "
+                "benchmarks/results/default_vs_one_thread_idle.json "
+                "benchmarks/results/default_vs_one_thread_load2.json")
 
 
 @contextlib.contextmanager
@@ -71,7 +82,17 @@ def main(argv: list[str] | None = None) -> dict:
                     help="the loads to run at: extra CPU-bound processes (0: none)")
     ap.add_argument("--first", type=Path, default=None,
                     help="a checkout of the first release to time beside this one")
+    ap.add_argument("--tag", default="", help="suffix of the JSON file name")
+    ap.add_argument("--docs", action="store_true",
+                    help="write this benchmark's table into docs/model/performance.md")
+    ap.add_argument("--from-json", type=Path, nargs="+", default=None, metavar="JSON",
+                    help="with --docs: the table from these stored JSONs, not rerun")
     args = ap.parse_args(argv)
+    if args.from_json:
+        docs = [json.loads(p.read_text()) for p in args.from_json]
+        write_docs(docs, doc_tables.stored_caption(
+            list(args.from_json), load=", ".join(_load_at_end(d) for d in docs)))
+        return docs[0]
 
     base = dict(os.environ)
     base.pop("RAINSLIDE_THREADS", None)
@@ -111,8 +132,47 @@ def main(argv: list[str] | None = None) -> dict:
                        "loadavg_at_end": os.getloadavg()},
            "rows": rows}
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "default_vs_one_thread.json").write_text(json.dumps(doc, indent=1) + "\n")
+    (RESULTS / f"default_vs_one_thread{args.tag}.json").write_text(json.dumps(doc, indent=1)
+                                                                     + "\n")
+    if args.docs:
+        write_docs([doc], doc_tables.caption(load=_load_at_end(doc)))
     return doc
+
+
+DOCS_CONFIGS = {"default": "default", "one thread": "`RAINSLIDE_THREADS=1`",
+                "first release": "first release",
+                "first release, one thread": "first release, 1 thread"}
+
+
+def _steps(n: int) -> str:
+    """10⁵, 2·10⁴: a step count as the docs write it."""
+    k = len(str(n)) - 1
+    m = n / 10**k
+    sup = str(k).translate(str.maketrans("0123456789", "⁰¹²³⁴⁵⁶⁷⁸⁹"))
+    return (f"{m:g}·" if m != 1 else "") + f"10{sup}"
+
+
+def _load_at_end(doc: dict) -> str:
+    return ", ".join(f"{v:.2f}" for v in doc["machine"]["loadavg_at_end"]) + " at the end"
+
+
+def write_docs(docs: list[dict], caption: str) -> None:
+    """Table default-vs-one-thread: per run and load the median wall time of each
+    configuration and its ratio to one thread."""
+    configs = list(dict.fromkeys(r["config"] for d in docs for r in d["rows"]))
+    header = [docs[0]["scene"].replace("simulation", "Simulation "),
+              *(DOCS_CONFIGS.get(c, c) for c in configs)]
+    rows = []
+    for d in docs:
+        for n in dict.fromkeys(r["load"] for r in d["rows"]):
+            by = {r["config"]: r for r in d["rows"] if r["load"] == n}
+            what = "idle" if n == 0 else f"load {n}"
+            runs = "one run" if d["repeat"] == 1 else f"median of {d['repeat']}"
+            rows.append([f"{_steps(d['steps'])} steps, {what}, {runs}",
+                         *(f"{by[c]['median_s']:.1f} s ({by[c]['vs_one_thread']:.2f}×)"
+                           if c in by else "" for c in configs)])
+    doc_tables.write_table(doc_tables.DOCS / "model" / "performance.md",
+                           "default-vs-one-thread", rows, header, DOCS_COMMAND, caption)
 
 
 if __name__ == "__main__":

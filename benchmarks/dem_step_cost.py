@@ -1,6 +1,7 @@
 """Cost of one particle step of ``dem.Simulation`` in the configurations of the paper's scenes.
 
-Regenerates the table of docs/model.md, "Particle mechanics", "Performance design": wall and
+Regenerates the table ``dem-step-cost`` of docs/model/performance.md (``--docs`` writes it
+there; ``--large --docs`` for all its rows): wall and
 CPU microseconds per step (CPU = ``time.process_time``, all threads of the process) of
 ``sim.step(steps)`` after a warm-up (compilation) of 10 steps, for
 
@@ -15,15 +16,24 @@ CPU microseconds per step (CPU = ``time.process_time``, all threads of the proce
 The path (serial below 1500 particles, threads above on the CPU) is dem's default;
 ``RAINSLIDE_THREADS=1`` gives the per-core figure. Numbers move with the machine's load.
 
-    python benchmarks/dem_step_cost.py [--steps 2000] [--large]
+    python benchmarks/dem_step_cost.py [--steps 2000] [--large] [--docs]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
+from pathlib import Path
 
 import dem
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import doc_tables  # noqa: E402
+
+HEADER = ["case", "CPU µs / step", "particle-steps / CPU s"]
+COMMAND = "RAINSLIDE_THREADS=1 python benchmarks/dem_step_cost.py --large --docs"
 
 MINIMAL = dict(gravity=False, base=False, walls=False, triggering=False, friction=False,
                water=False, gamma=0.0)
@@ -52,7 +62,10 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2000, help="timed steps at N = 3000")
     ap.add_argument("--large", action="store_true", help="add N = 3e4 and 3e5")
+    doc_tables.add_docs_option(ap)
     args = ap.parse_args(argv)
+    load = doc_tables.load_average()
+    rows = []
     print("| case | N | path | wall µs / step | CPU µs / step | particle-steps / CPU s |")
     print("|---|---|---|---|---|---|")
     for name, (x, r, m), config, integ, div in cases(args.large):
@@ -65,6 +78,14 @@ def main(argv=None) -> None:
         path = getattr(sim, "path", "?")  # (the first release's Simulation has none)
         print(f"| {name} | {len(m)} | {path} | {w * 1e6:.0f} | {c * 1e6:.0f} | "
               f"{len(m) / c:.2e} |", flush=True)
+        label = name if name.startswith("N =") else f"N = {len(m)}, {name}"
+        rows.append([f"{label} ({path} path)", f"{c * 1e6:.0f}", f"{len(m) / c:.2e}"])
+    if args.docs:
+        threads = os.environ.get("RAINSLIDE_THREADS", "unset (dem's default)")
+        cap = doc_tables.caption(f"RAINSLIDE_THREADS={threads}; {args.steps} steps at N = 3000;"
+                                 " measured", load=load)
+        doc_tables.write_table(doc_tables.DOCS / "model" / "performance.md", "dem-step-cost",
+                               rows, HEADER, COMMAND, cap)
 
 
 if __name__ == "__main__":

@@ -52,6 +52,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
+import doc_tables  # noqa: E402
 from lammps_peer import lammps_available, run_lammps  # noqa: E402
 from numpy_peer import NumpyPeer, jittered_grid  # noqa: E402
 
@@ -317,6 +318,25 @@ def base_comparison(args) -> dict:
         out["cases"][case] = rec
     out["loadavg_end"] = os.getloadavg()
     return out
+
+
+BASE_COST_COMMAND = ("python benchmarks/dem_throughput.py --base planar-dem --steps 100 "
+                     "--rounds 41 --docs")
+BASE_CASES = {"sliding": "everything sliding (`triggering=False`)",
+              "resting": "Table 1 as is (dry: the block rests)"}
+
+
+def base_cost_table(res: dict) -> tuple[list[str], list[list[str]]]:
+    """The docs' table of the ``--base planar-dem`` mode: CPU µs per step of both, the ratio."""
+    header = [f"N = {res['n']} Simulation-1 block, Table 1, Euler", "plane µs/step (CPU)",
+              "planar DEM µs/step", f"ratio (median of {res['rounds']} rounds)",
+              "target ≤ 1.10"]
+    rows = [[BASE_CASES.get(case, case), f"{r['us_per_step_plane_cpu']:.0f}",
+             f"{r['us_per_step_dem_cpu']:.0f}",
+             f"{r['median_ratio_cpu']:.3f} (fastest rounds {r['best_ratio_cpu']:.3f})",
+             "met" if r["median_ratio_cpu"] <= 1.10 else "missed"]
+            for case, r in res["cases"].items()]
+    return header, rows
 
 
 def _spawn(args: list[str], timeout: float, threads: int = 0) -> dict:
@@ -657,6 +677,7 @@ def main(argv: list[str] | None = None) -> int:
                          "(Simulation-1 block, alternating rounds; --steps per round)")
     ap.add_argument("--azimuth", type=float, default=0.0,
                     help="--base planar-dem: down-slope azimuth of the planar DEM (degrees)")
+    doc_tables.add_docs_option(ap)  # --base planar-dem: table dem-base-cost of particles.md
     # internal: one engine in a fresh process
     ap.add_argument("--worker", choices=["numpy", "taichi"], help=argparse.SUPPRESS)
     ap.add_argument("--input", type=Path, help=argparse.SUPPRESS)
@@ -693,7 +714,16 @@ def main(argv: list[str] | None = None) -> int:
                   f"{'met' if r['median_ratio_cpu'] <= 1.10 else 'MISSED'}"
                   f"; mobile {r['mobile']}, builds {r['neighbour_builds']}")
         print(f"  written: {path}")
+        if args.docs:
+            header, rows = base_cost_table(res)
+            load = f"{res['loadavg_start'][0]:.2f} → {res['loadavg_end'][0]:.2f} (1 min)"
+            doc_tables.write_table(doc_tables.DOCS / "model" / "particles.md", "dem-base-cost",
+                                   rows, header, BASE_COST_COMMAND,
+                                   doc_tables.caption(f"{res['path']} path; measured",
+                                                      load=load))
         return 0
+    if args.docs:
+        ap.error("--docs writes the --base planar-dem table only")
     args.rounds = 3 if args.rounds is None else args.rounds
     grids, steps_tab = (QUICK_GRIDS, QUICK_STEPS) if args.quick else (GRIDS, DEFAULT_STEPS)
     sizes = args.sizes or list(grids)

@@ -22,7 +22,8 @@ triggers are not tied to exchange steps.
     python benchmarks/exchange_interval.py --steps 1500 --intervals 1 10 50
 
 Writes ``benchmarks/results/exchange_interval.json`` and ``exchange_interval.png``. Wall
-times on a shared machine are noisy.
+times on a shared machine are noisy. ``--docs`` writes table ``exchange-interval`` of
+docs/model/particles.md (``python benchmarks/exchange_interval.py --times 0.75 1.5 3 --docs``).
 """
 
 from __future__ import annotations
@@ -30,13 +31,18 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import doc_tables  # noqa: E402
+
 RESULTS = Path(__file__).resolve().parent / "results"
+COMMAND = "python benchmarks/exchange_interval.py --times 0.75 1.5 3 --docs"
 
 
 def one_run(scene, interval: int, steps: int, out: Path) -> dict:
@@ -82,7 +88,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--intervals", type=int, nargs="+", default=[1, 5, 10, 20, 50, 100])
     ap.add_argument("--times", type=float, nargs="+", default=None,
                     help="times at which the mobile fraction is compared (default: 4 times)")
+    doc_tables.add_docs_option(ap)
     args = ap.parse_args(argv)
+    load = doc_tables.load_average()
 
     from coupling.scene.files import load_scene
 
@@ -143,7 +151,32 @@ def main(argv=None) -> dict:
     png = RESULTS / "exchange_interval.png"
     _plot(runs, rows, times, png)
     print(f"wrote {path} and {png}")
+    if args.docs:
+        header, cells = docs_table(rows, times)
+        cap = doc_tables.caption(f"{args.scene}, {args.steps} steps; measured", load=load)
+        doc_tables.write_table(doc_tables.DOCS / "model" / "particles.md", "exchange-interval",
+                               cells, header, COMMAND, cap)
     return result
+
+
+def _signed(x: float | None, fmt: str = "+.4f") -> str:
+    return "–" if x is None else "0" if x == 0 else format(x, fmt)
+
+
+def docs_table(rows: list[dict], times: list[float]) -> tuple[list[str], list[list[str]]]:
+    """The docs' table: one row per interval E (the columns the script prints, but speed-up)."""
+    header = ["E", "wall [s]", "t_trig", "dt_trig", "n_gaps", "mult_E", "ref", "=E",
+              *(f"dmob@{t:g}" for t in times)]
+    cells = []
+    for r in rows:
+        ft = r["first_trigger_time"]
+        eq = r["interval_equal_E_fraction"] if r["interval"] > 1 else None
+        cells.append([str(r["interval"]), f"{r['wall_s']:.2f}",
+                      "–" if ft is None else f"{ft:.4f}", _signed(r["first_trigger_error"]),
+                      str(r["n_trigger_intervals"]), _pct(r["multiple_of_E_fraction"]),
+                      _pct(r["reference_multiple_of_E_fraction"]), _pct(eq),
+                      *(_signed(r["mobile_fraction_error"][str(t)]) for t in times)])
+    return header, cells
 
 
 def _mult(gaps: list[int], interval: int) -> float | None:
@@ -152,7 +185,7 @@ def _mult(gaps: list[int], interval: int) -> float | None:
 
 
 def _pct(x) -> str:
-    return "-" if x is None else f"{100 * x:.1f}%"
+    return "–" if x is None else f"{100 * x:.1f} %"
 
 
 def _plot(runs, rows, times, png: Path) -> None:

@@ -1,6 +1,8 @@
 """Orders and per-step cost of the FiPy ("fipy") and scikit-fem ("skfem") backends of eq. (2).
 
-Regenerates the tables of docs/model.md, "FiPy and scikit-fem backends", "Measured":
+Regenerates the tables of docs/model/hydrology.md, "Measured orders and cost" (``--docs`` writes
+tables 1 and 2 there, ``fv-fe-space-orders`` and ``fv-fe-time-orders``; 3 and 4 are quoted in
+its text):
 
 1. space order: PowerLaw D = z^-1/2, noise amplitude 2, alpha = 0.75, beta = 2.5, rain ends at
    t = 0.1, outputs t = 0.05, 0.1, 0.2, dt = 2e-3; error against the same backend at nz = 512
@@ -15,16 +17,23 @@ Regenerates the tables of docs/model.md, "FiPy and scikit-fem backends", "Measur
 Variants: fipy (cached system, the default), skfem (lumped mass, the default) and skfem with
 the consistent mass (``lumped=False``); abm for comparison. Prints markdown tables.
 
-    python benchmarks/fv_fe_orders.py          # ~30 s on 2 cores
+    python benchmarks/fv_fe_orders.py [--docs]  # ~30 s on 2 cores
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import numpy as np
 
 from hydro import FractalProblem, Noise, PowerLaw, solve
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import doc_tables  # noqa: E402
+
+COMMAND = "python benchmarks/fv_fe_orders.py --docs"
 
 VARIANTS = [("abm", {}), ("fipy", {}), ("skfem", {}), ("skfem", {"lumped": False})]
 
@@ -35,18 +44,22 @@ def order(ns, errs) -> float:
 
 
 def label(method: str, options: dict) -> str:
-    return method + "".join(f" {k}={v}" for k, v in options.items())
+    if method == "skfem" and not options:
+        return "skfem (lumped, default)"
+    return method + "".join(f" `{k}={v}`" for k, v in options.items())
 
 
-def table(title: str, head: str, ns, rows) -> None:
+def table(title: str, head: str, ns, rows) -> tuple[list[str], list[list[str]]]:
+    """Print the errors per backend and level with their order; return (header, rows)."""
+    header = ["backend", f"{head}={ns[0]}", *(str(n) for n in ns[1:]), "order"]
+    cells = [[name, *(f"{e:.2e}" for e in errs), f"{order(ns, errs):.2f}"]
+             for name, errs in rows]
     print(f"\n{title}\n")
-    print(f"| backend | {head}={ns[0]} | " + " | ".join(str(n) for n in ns[1:]) + " | order |")
-    print("|---" * (len(ns) + 2) + "|")
-    for name, errs in rows:
-        print(f"| {name} | " + " | ".join(f"{e:.2e}" for e in errs) + f" | {order(ns, errs):.2f} |")
+    print(doc_tables.markdown_table(header, cells))
+    return header, cells
 
 
-def space() -> None:
+def space() -> tuple[list[str], list[list[str]]]:
     p = FractalProblem(L=1.0, D=PowerLaw(1.0, 0.5), alpha=0.75, beta=2.5, a=1.0, d=0.2,
                        d_rate=0.5, noise=Noise(2.0, seed=3), rain_duration=0.1)
     ns = np.array([8, 16, 32, 64, 128])
@@ -57,10 +70,11 @@ def space() -> None:
         errs = [np.abs(solve(p, 0.2, method=m, nz=int(n), **kw).theta - ref[:, ::512 // n]).max()
                 for n in ns]
         rows.append((label(m, o), errs))
-    table("Space (PowerLaw D, noise, alpha 0.75, beta 2.5; reference nz = 512)", "nz", ns, rows)
+    return table("Space (PowerLaw D, noise, alpha 0.75, beta 2.5; reference nz = 512)", "nz", ns,
+                 rows)
 
 
-def time_order() -> None:
+def time_order() -> tuple[list[str], list[list[str]]]:
     p = FractalProblem(L=1.0, D=PowerLaw(1.0, 0.5), alpha=0.5, beta=2.0, a=1.0, d=0.2,
                        d_rate=0.5, noise=Noise(2.0, seed=3), rain_duration=0.13)
     ns = np.array([10, 20, 40, 80, 160])
@@ -70,8 +84,8 @@ def time_order() -> None:
         ref = solve(p, 0.3, method=m, dt=0.3 / 2560, **kw).theta
         errs = [np.abs(solve(p, 0.3, method=m, dt=0.3 / n, **kw).theta - ref).max() for n in ns]
         rows.append((label(m, o), errs))
-    table("Time (alpha 0.5, beta 2, rain ends at 0.13, nz = 20; reference n = 2560)", "n", ns,
-          rows)
+    return table("Time (alpha 0.5, beta 2, rain ends at 0.13, nz = 20; reference n = 2560)", "n",
+                 ns, rows)
 
 
 def against_analytic() -> None:
@@ -103,9 +117,23 @@ def cost() -> None:
         print(f"| {label(m, o)} | {best * 1e3:.3f} |")
 
 
-if __name__ == "__main__":
-    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
-    space()
-    time_order()
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    doc_tables.add_docs_option(ap)
+    args = ap.parse_args()
+    load = doc_tables.load_average()
+    space_table = space()
+    time_table = time_order()
     against_analytic()
     cost()
+    if args.docs:
+        doc = doc_tables.DOCS / "model" / "hydrology.md"
+        cap = doc_tables.caption(load=load)
+        doc_tables.write_table(doc, "fv-fe-space-orders", space_table[1], space_table[0],
+                               COMMAND, cap)
+        doc_tables.write_table(doc, "fv-fe-time-orders", time_table[1], time_table[0],
+                               COMMAND, cap)
+
+
+if __name__ == "__main__":
+    main()

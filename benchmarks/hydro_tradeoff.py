@@ -21,6 +21,10 @@ machine a multi-threaded BLAS makes the noisy batch superlinear in the column co
 
     python benchmarks/hydro_tradeoff.py            # full run (a few minutes)
     python benchmarks/hydro_tradeoff.py --quick    # smoke run (seconds)
+
+``--docs`` writes table ``hydro-tradeoff`` of docs/model/verification.md (wall time per variant
+at nz = 40 and nz = 320) and table ``exchange-cost`` of docs/model/hydrology.md (part 2);
+``--docs --from-json`` rebuilds them from the stored ``hydro_tradeoff.json`` without rerunning.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ import json
 import logging
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -37,6 +42,13 @@ import numpy as np
 
 import hydro
 from hydro.verify import available_methods, max_error
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import doc_tables  # noqa: E402
+
+COMMAND = "OPENBLAS_NUM_THREADS=1 python benchmarks/hydro_tradeoff.py --repeat 1 --docs"
+TRADEOFF_HEADER = ["variant", "nz = 40: wall (error)", "nz = 320: wall (error)"]
+EXCHANGE_HEADER = ["columns", "batch", "per column-step", "against the loop"]
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -170,12 +182,56 @@ def _plot(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def tradeoff_rows(pareto_rows: list[dict], coarse: int = 40, fine: int = 320) -> list[list[str]]:
+    """Per variant the wall time (and error) at nz = coarse and nz = fine (else its finest)."""
+    out = []
+    for label in dict.fromkeys(r["variant"] for r in pareto_rows):
+        by_nz = {r["nz"]: r for r in pareto_rows if r["variant"] == label}
+        cells = []
+        for nz in (coarse, fine):
+            r = by_nz.get(nz)
+            if r is not None:
+                cells.append(f"{r['wall_time']:.2g} s ({r['error']:.1e})")
+            else:
+                last = by_nz[max(by_nz)]
+                cells.append(f"(nz = {last['nz']}: {last['error']:.1e} in "
+                             f"{last['wall_time']:.2g} s)")
+        out.append([label, *cells])
+    return out
+
+
+def exchange_rows(ex: list[dict]) -> list[list[str]]:
+    """Per column count and noise: the batch's wall time, per column-step, and the speed-up."""
+    return [[f"{r['ncol']:,}" + (", no noise" if r["noise"] == "no noise" else ""),
+             f"{r['batch_s']:.2g} s", f"{r['batch_per_col_step_us']:.2g} µs",
+             f"{r['speedup']:.0f}× faster"] for r in ex]
+
+
+def write_docs(out: dict, caption: str) -> None:
+    """The two tables of this benchmark into docs/model/."""
+    model = doc_tables.DOCS / "model"
+    doc_tables.write_table(model / "verification.md", "hydro-tradeoff",
+                           tradeoff_rows(out["pareto"]), TRADEOFF_HEADER, COMMAND, caption)
+    if out["exchange"]:
+        doc_tables.write_table(model / "hydrology.md", "exchange-cost",
+                               exchange_rows(out["exchange"]), EXCHANGE_HEADER, COMMAND, caption)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="smoke run: coarse levels, 10^2 cols")
     ap.add_argument("--repeat", type=int, default=None, help="timing repeats (best is kept)")
+    doc_tables.add_docs_option(ap, from_json=True)
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
+    if args.from_json:
+        js = RESULTS / "hydro_tradeoff.json" if args.from_json is True else args.from_json
+        out = json.loads(Path(js).read_text())
+        loads = [r["load"] for r in out["pareto"] + out["exchange"]]
+        load = f"{min(loads):.1f}–{max(loads):.1f} (1 min)" if loads else None
+        write_docs(out, doc_tables.stored_caption(js, load=load))
+        return 0
+    load = doc_tables.load_average()
     repeat = args.repeat or (1 if args.quick else 3)
     levels = (10, 20, 40) if args.quick else (10, 20, 40, 80, 160, 320)
     ncols = (100,) if args.quick else (1_000, 10_000)
@@ -214,6 +270,9 @@ def main(argv=None) -> int:
     png = js.with_suffix(".png")
     _plot(rows, png)
     print(f"\nwrote {js} and {png}")
+    if args.docs and not args.quick:
+        blas = ", ".join(f"{k}={v}" for k, v in threads.items() if v) or "BLAS threads unset"
+        write_docs(out, doc_tables.caption(f"{blas}, best of {repeat}; measured", load=load))
     return 0
 
 

@@ -34,7 +34,9 @@ for bit, to the first's.
 
 Writes ``benchmarks/results/sweep_scaling.json``. Wall times on a shared machine are noisy:
 the table's last column is the machine's 1-minute load average before and after each
-configuration (above the core count, other processes took part of the time).
+configuration (above the core count, other processes took part of the time). ``--docs``
+writes table ``sweep-scaling`` of docs/model/sweeps.md; ``--docs --from-json`` rebuilds it
+from the stored JSON without rerunning (the full run takes ~10 min).
 """
 
 from __future__ import annotations
@@ -49,6 +51,9 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import doc_tables  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -179,10 +184,16 @@ def main(argv=None) -> dict:
     ap.add_argument("--child-out", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--workers", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--scheduler", default=None, help=argparse.SUPPRESS)
+    doc_tables.add_docs_option(ap, from_json=True)
     args = ap.parse_args(argv)
     if args.child:
         child(args.child, args.child_out, args.workers, args.scheduler)
         return {}
+    if args.from_json:
+        path = RESULTS / "sweep_scaling.json" if args.from_json is True else args.from_json
+        out = json.loads(Path(path).read_text())
+        write_docs(out, doc_tables.stored_caption(path, load=_load_span(out)))
+        return out
 
     from dem.runtime import usable_cores
 
@@ -241,7 +252,30 @@ def main(argv=None) -> dict:
     path = RESULTS / "sweep_scaling.json"
     path.write_text(json.dumps(out, indent=1) + "\n")
     print(f"wrote {path}")
+    if args.docs:
+        write_docs(out, doc_tables.caption(
+            f"{args.steps} steps a full-run point, load (1 min) {_load_span(out)} during the "
+            "run; measured"))
     return out
+
+
+DOCS_HEADER = ["sweep", "configuration", "wall s", "points/min", "× serial, 1 thread",
+               "× serial, default threads", "overhead/point s"]
+
+
+def _load_span(out: dict) -> str:
+    loads = [v for res in out["sweeps"].values() for r in res.values() for v in r["loadavg"]]
+    return f"{min(loads):.1f}–{max(loads):.1f}" if loads else "not recorded"
+
+
+def write_docs(out: dict, caption: str) -> None:
+    """Table sweep-scaling of docs/model/sweeps.md from this benchmark's JSON."""
+    rows = [[sname.replace(" x", " ×"), cname, f"{r['wall']:.1f}", f"{r['points_per_min']:.1f}",
+             f"{r['speedup_vs_serial_1thread']:.2f}", f"{r['speedup_vs_serial_default']:.2f}",
+             f"{r['overhead_per_point']:.2f}"]
+            for sname, res in out["sweeps"].items() for cname, r in res.items()]
+    doc_tables.write_table(doc_tables.DOCS / "model" / "sweeps.md", "sweep-scaling", rows,
+                           DOCS_HEADER, "python benchmarks/sweep_scaling.py --docs", caption)
 
 
 if __name__ == "__main__":
