@@ -49,7 +49,7 @@ def cost_rows() -> list[list[str]]:
             cells += [f"{us:.0f}", str(sol.stats["history_size"])]
         diff = (f"{np.abs(out['fast'] - out['direct']).max() / np.abs(out['direct']).max():.1e}"
                 if "direct" in out else "—")
-        rows.append([f"{n:.0e}", *cells, diff])
+        rows.append([f"1e{len(str(n)) - 1}", *cells, diff])
     return rows
 
 
