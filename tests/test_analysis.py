@@ -463,7 +463,7 @@ def test_contract_with_coupling_output_writers(tmp_path: Path) -> None:
 def test_no_figure_text_overlaps(tmp_path: Path, monkeypatch) -> None:
     """Every figure of analyze(): no two drawn texts (titles, axis and tick labels, legends,
     annotations) overlap (the window marks of kinetic_energy.png once printed on each other)."""
-    from figure_text import watch_saved_figures
+    from helpers.figures import watch_saved_figures
 
 
     run = make_run_dir(tmp_path / "run")

@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 import pytest
-from _limits import HANG_S
+from helpers.limits import HANG_S
 
 import hydro
 from hydro import analytic

@@ -192,7 +192,7 @@ def test_run_writes_the_balance_and_resumes_it_bit_identically(tmp_path):
 
 
 def test_analyze_draws_the_water_balance_without_overlapping_text(tmp_path, monkeypatch):
-    from figure_text import watch_saved_figures
+    from helpers.figures import watch_saved_figures
 
     from coupling.analysis import balance as water_balance
     from coupling.analysis import sections as analysis

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from _fvfe import (
+from helpers.fvfe import (
     batch_equals_single_columns,
     core_for,
     forced_problem,

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from _fvfe import forced_problem, order
+from helpers.fvfe import forced_problem, order
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

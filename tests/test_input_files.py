@@ -12,7 +12,7 @@ import threading
 
 import numpy as np
 import pytest
-from _limits import HANG_S
+from helpers.limits import HANG_S
 
 from coupling.cli import EXIT_USAGE, main
 from coupling.io.grids import Grid, GridError, read_asc, write_asc

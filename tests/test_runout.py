@@ -194,7 +194,7 @@ def _terrain_run_dir(tmp_path):
 
 
 def test_runout_from_run_writes_maps_and_the_analysis_draws_them(tmp_path, monkeypatch):
-    from figure_text import watch_saved_figures
+    from helpers.figures import watch_saved_figures
 
     from coupling.analysis import sections as analysis
     from coupling.terrain.outputs import runout_from_run

@@ -82,7 +82,7 @@ def test_factor_of_safety_crosses_one_when_the_particle_triggers(tmp_path):
 
 
 def test_analyze_draws_the_factor_of_safety(tmp_path, monkeypatch):
-    from figure_text import watch_saved_figures
+    from helpers.figures import watch_saved_figures
 
     from coupling.analysis import sections as analysis
 

@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _limits import HANG_S
+from helpers.limits import HANG_S
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from figure_text import overlapping_texts
+from helpers.figures import overlapping_texts
 
 from coupling import cli
 from coupling.analysis import figures, fits

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from _limits import HANG_S
+from helpers.limits import HANG_S
 
 from coupling import cli
 from coupling.sweep import spec as sweep

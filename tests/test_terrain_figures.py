@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from figure_text import watch_saved_figures
+from helpers.figures import watch_saved_figures
 
 import dem.initial
 from coupling.io.grids import Grid, write_asc

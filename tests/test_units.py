@@ -7,7 +7,7 @@ import json
 import logging
 
 import pytest
-from _limits import HANG_S
+from helpers.limits import HANG_S
 
 import coupling.scene.files as files
 import coupling.scene.hydrology as hydrology

@@ -1,4 +1,4 @@
-"""Helpers shared by the FiPy / scikit-fem test modules (not a test module itself)."""
+"""Helpers shared by the FiPy / scikit-fem test modules."""
 
 import numpy as np
 
