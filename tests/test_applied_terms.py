@@ -7,7 +7,7 @@ import math
 
 import meshio
 import numpy as np
-from test_run import tiny
+from helpers.scenes import tiny
 
 from coupling.io import output
 from coupling.run.driver import Run

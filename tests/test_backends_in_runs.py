@@ -10,8 +10,9 @@ import signal
 
 import numpy as np
 import pytest
-from test_run import FRACTIONAL_HYDRO as FRACTIONAL_HYDRO_RUN
-from test_run import _files_equal, tiny
+from helpers.outputs import files_equal
+from helpers.scenes import FRACTIONAL_HYDRO as FRACTIONAL_HYDRO_RUN
+from helpers.scenes import tiny
 
 import hydro
 from coupling.run.driver import run
@@ -55,7 +56,7 @@ def test_coupled_run_resumes_bit_identically_with_every_backend(tmp_path, method
     assert s["status"] == "interrupted" and s["steps"] == 150
     assert run(scene, tmp_path / "split", resume=True)["status"] == "completed"
     for name in ("timeseries.csv", "triggers.csv", "particles.pvd"):
-        _files_equal(tmp_path / "straight", tmp_path / "split", name)
+        files_equal(tmp_path / "straight", tmp_path / "split", name)
     _columns_equal(tmp_path / "straight", tmp_path / "split")
 
 
@@ -99,5 +100,5 @@ def test_coupled_fractional_scene_steps_and_resumes_bit_identically(tmp_path):
     assert run(scene, tmp_path / "split", progress=_stop_at(150))["status"] == "interrupted"
     assert run(scene, tmp_path / "split", resume=True)["status"] == "completed"
     for name in ("timeseries.csv", "triggers.csv", "particles.pvd"):
-        _files_equal(tmp_path / "straight", tmp_path / "split", name)
+        files_equal(tmp_path / "straight", tmp_path / "split", name)
     _columns_equal(tmp_path / "straight", tmp_path / "split")

@@ -8,36 +8,16 @@ import sys
 import types
 
 import pytest
+from helpers.scenes import SMALL
 
 from coupling.cli import EXIT_USAGE, main
 
-SCENE = """
-[scene]
-mode = "coupled"
-seed = 2
-[rain]
-a = 3.0
-[hydro]
-L = 3.0
-nz = 8
-[particles]
-nx = 3
-ny = 2
-nz = 2
-[dem]
-steps = 60
-[output]
-snapshot_interval = 30
-checkpoint_interval = 30
-columns_every = 30
-"""
+SCENE = SMALL
 
 
 @pytest.fixture
-def scene_file(tmp_path):
-    p = tmp_path / "s.toml"
-    p.write_text(SCENE)
-    return p
+def scene_file(write_scene):
+    return write_scene(SCENE, "s.toml")
 
 
 def test_run_refuses_to_overwrite_then_overwrites_and_resumes(tmp_path, scene_file, capsys):
@@ -70,21 +50,19 @@ def test_overwrite_never_deletes_a_foreign_directory(tmp_path, scene_file, capsy
     assert "the first: 'thesis.tex'" in capsys.readouterr().err
 
 
-def test_resume_needs_a_checkpoint_and_the_same_scene(tmp_path, scene_file, capsys):
+def test_resume_needs_a_checkpoint_and_the_same_scene(tmp_path, scene_file, write_scene, capsys):
     assert main(["run", str(scene_file), "--out", str(tmp_path / "none"), "-q",
                  "--resume"]) == EXIT_USAGE
     assert "checkpoints" in capsys.readouterr().err
     out = tmp_path / "r"
     assert main(["run", str(scene_file), "--out", str(out), "-q", "--steps", "30"]) == 0
-    other = tmp_path / "other.toml"
-    other.write_text(SCENE.replace("a = 3.0", "a = 2.0"))
+    other = write_scene(SCENE.replace("a = 3.0", "a = 2.0"), "other.toml")
     assert main(["run", str(other), "--out", str(out), "-q", "--resume"]) == EXIT_USAGE
     assert "differs" in capsys.readouterr().err
 
 
-def test_bad_scene_is_a_usage_error(tmp_path, capsys):
-    p = tmp_path / "bad.toml"
-    p.write_text(SCENE.replace("nz = 8", "nz = 8\nnzz = 3"))
+def test_bad_scene_is_a_usage_error(tmp_path, write_scene, capsys):
+    p = write_scene(SCENE.replace("nz = 8", "nz = 8\nnzz = 3"), "bad.toml")
     assert main(["run", str(p), "--out", str(tmp_path / "x")]) == EXIT_USAGE
     assert "hydro.nzz" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()

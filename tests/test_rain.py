@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.scenes import HYDRO
 
 import hydro
 from coupling.scene.files import loads_scene
@@ -209,15 +210,7 @@ def test_methods_and_the_analytic_reason():
 # ------------------------------------------------------------------------------------------
 # scenes
 # ------------------------------------------------------------------------------------------
-HYDRO_SCENE = """
-[scene]
-mode = "hydro"
-[hydro]
-L = 1.0
-D = 1.0
-nz = 10
-t_end = 1.0
-"""
+HYDRO_SCENE = HYDRO
 
 
 def _scene(rain: str, soil: str = "", source: str = ""):

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_run import _files_equal, tiny
+from helpers.outputs import files_equal
+from helpers.scenes import tiny
 
 import hydro
 from coupling.cli import EXIT_IO, main
@@ -39,7 +40,7 @@ RAIN = "[rain]\nperiods = [[0.0, 0.0], [0.15, 50.0], [0.25, 0.0]]\n"
 
 
 def richards_tiny(extra_hydro: str = "") -> str:
-    """tests/test_run.py's tiny coupled scene (36 particles, 300 steps) on a richards column."""
+    """helpers.scenes.tiny's coupled scene (36 particles, 300 steps) on a richards column."""
     return tiny().replace("[rain]\na = 3.0\nduration = 0.2\n", RAIN + SOIL).replace(
         "[hydro]\n", '[hydro]\nmethod = "richards"\n' + extra_hydro, 1)
 
@@ -139,21 +140,21 @@ def test_coupled_richards_run_triggers_after_the_rain_and_resumes_bit_identicall
     assert run(SCENE, split, progress=_stop_at(200))["status"] == "interrupted"
     assert run(SCENE, split, resume=True)["status"] == "completed"
     for name in ("timeseries.csv", "triggers.csv", "particles.pvd"):
-        _files_equal(out, split, name)
+        files_equal(out, split, name)
     with np.load(out / "columns.npz") as a, np.load(split / "columns.npz") as b:
         for k in a.files:
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
 def test_a_sub_step_that_fails_at_dt_min_stops_the_run_and_keeps_the_last_checkpoint(
-        straight, tmp_path, capsys):
+        straight, tmp_path, write_scene, capsys):
     """max_iter = 3 and dt_min = 1e-3 cannot take the burst at t = 0.15 on the dry soil: the run
     fails there (step 150), naming t and the column, exit code 4; checkpoint 100 stays the
     newest, loads, and holds finite water contents; every time-series row before the failure
     is the straight run's; --resume with the default controls continues past it."""
     out = tmp_path / "bad"
-    rc = main(["run", str(write(tmp_path, richards_tiny('max_iter = 3\ndt_min = 1e-3\n'))),
-               "--out", str(out), "-q"])
+    scene = write_scene(richards_tiny("max_iter = 3\ndt_min = 1e-3\n"), "tiny.toml")
+    rc = main(["run", str(scene), "--out", str(out), "-q"])
     err = capsys.readouterr().err.strip()
     assert rc == EXIT_IO and len(err.splitlines()) == 1, err
     assert "did not converge at t=0.15 in the unforced column" in err
@@ -172,13 +173,7 @@ def test_a_sub_step_that_fails_at_dt_min_stops_the_run_and_keeps_the_last_checkp
     # retraces the straight one (the failed controls took no other sub-step before 0.15)
     s = run(SCENE, out, resume=True)
     assert s["status"] == "completed" and s["resumed_from"]["checkpoint"] == "step_000000100.npz"
-    _files_equal(straight[0], out, "timeseries.csv")
-
-
-def write(tmp_path: Path, text: str) -> Path:
-    p = tmp_path / "tiny.toml"
-    p.write_text(text)
-    return p
+    files_equal(straight[0], out, "timeseries.csv")
 
 
 def test_a_hydrology_only_richards_run_fails_the_same_way(tmp_path):

@@ -10,6 +10,8 @@ import signal
 import meshio
 import numpy as np
 import pytest
+from helpers.outputs import files_equal
+from helpers.scenes import FRACTIONAL_HYDRO, HYDRO, ONE_PARTICLE, tiny, with_keys
 from scipy.optimize import brentq
 
 import hydro
@@ -17,67 +19,6 @@ from coupling.cli import EXIT_OK
 from coupling.io import output
 from coupling.run.driver import Run, run
 from coupling.scene.files import loads_scene
-
-TINY = """
-[scene]
-mode = "coupled"
-seed = 1
-[rain]
-a = 3.0
-duration = 0.2
-[hydro]
-L = 3.0
-nz = 12
-k_sigma = 0.2
-[particles]
-kind = "simulation1"
-nx = 4
-ny = 3
-nz = 3
-[dem]
-steps = 300
-{dem_extra}
-[coupling]
-exchange_interval = 10
-[output]
-timeseries_every = 10
-snapshot_interval = 100
-checkpoint_interval = 100
-columns_every = 50
-"""
-
-
-FRACTIONAL_HYDRO = """
-[scene]
-mode = "hydro"
-[rain]
-a = 1.0
-duration = 0.5
-[hydro]
-equation = "fractional"
-alpha = 0.8
-beta = 1.8
-D = 1.0
-L = 3.0
-nz = 16
-dt = 0.01
-t_end = 1.0
-k_sigma = 0.2
-columns = [2, 2]
-[output]
-columns_every = 10
-"""
-
-
-def tiny(dem_extra: str = "", **replace) -> str:
-    text = TINY.format(dem_extra=dem_extra)
-    for k, v in replace.items():
-        text = text.replace(k, v)
-    return text
-
-
-def _files_equal(a, b, name):
-    assert (a / name).read_bytes() == (b / name).read_bytes(), name
 
 
 def _checkpoint_arrays(path):
@@ -111,7 +52,7 @@ def test_resume_is_bit_identical(tmp_path):
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
     for name in ("timeseries.csv", "triggers.csv", "particles.pvd"):
-        _files_equal(straight, split, name)
+        files_equal(straight, split, name)
     ca, cb = np.load(straight / "columns.npz"), np.load(split / "columns.npz")
     for k in ca.files:
         np.testing.assert_array_equal(ca[k], cb[k], err_msg=k)
@@ -126,7 +67,7 @@ def test_resume_is_bit_identical(tmp_path):
     run(scene.with_steps(100), short)
     run(scene, short, resume=True)
     for name in ("timeseries.csv", "triggers.csv"):
-        _files_equal(straight, short, name)
+        files_equal(straight, short, name)
 
 
 def test_run_directory_files(tmp_path):
@@ -230,30 +171,7 @@ def test_divergence_stops_and_keeps_last_good_checkpoint(tmp_path):
 
 def test_first_trigger_single_particle_by_hand(tmp_path):
     """One particle, no neighbours: eq. (9) is solved by hand against eq. (5)."""
-    text = """
-[scene]
-mode = "first_trigger"
-[rain]
-a = 1.0
-duration = inf
-[hydro]
-L = 2.0
-nz = 40
-beta = 2.0
-D = 1.0
-[particles]
-nx = 1
-ny = 1
-nz = 1
-jitter = 0.0
-[dem]
-steps = 2000
-cohesion_variation = 0.0
-[coupling]
-exchange_interval = 1
-[output]
-columns_every = 0
-"""
+    text = with_keys(ONE_PARTICLE, dem="steps = 2000")  # dt = 1e-3: t = 2.0, solved to below
     scene = loads_scene(text, "one.toml")
     out = tmp_path / "one"
     s = run(scene, out)
@@ -400,7 +318,7 @@ def test_resume_mid_exchange_interval_is_bit_identical(tmp_path):
         for k in a:
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
         for name in ("timeseries.csv", "triggers.csv"):
-            _files_equal(straight, other, name)
+            files_equal(straight, other, name)
 
 
 def test_trigger_clock_independent_of_exchange_interval(tmp_path):
@@ -430,25 +348,15 @@ def test_fractional_run_extended_with_more_steps_equals_the_straight_run(tmp_pat
     s = run(scene, tmp_path / "short", resume=True)
     assert s["status"] == "completed" and s["steps"] == 300
     for name in ("timeseries.csv", "triggers.csv", "columns.npz", "particles.pvd"):
-        _files_equal(tmp_path / "straight", tmp_path / "short", name)
+        files_equal(tmp_path / "straight", tmp_path / "short", name)
     hyd = loads_scene(FRACTIONAL_HYDRO, "frac.toml")
     assert run(hyd, tmp_path / "h-straight")["status"] == "completed"
     assert run(hyd.with_steps(37), tmp_path / "h-short")["status"] == "completed"
     assert run(hyd, tmp_path / "h-short", resume=True)["status"] == "completed"
-    _files_equal(tmp_path / "h-straight", tmp_path / "h-short", "columns.npz")
+    files_equal(tmp_path / "h-straight", tmp_path / "h-short", "columns.npz")
 
 
-HYDRO_ONLY = """
-[scene]
-mode = "hydro"
-[hydro]
-L = 1.0
-D = 1.0
-nz = 10
-t_end = 1.05
-[output]
-columns_every = {every}
-"""
+HYDRO_ONLY = with_keys(HYDRO, hydro="t_end = 1.05", output="columns_every = {every}")
 
 
 def test_a_hydrology_only_run_records_its_last_frame_at_t_end(tmp_path):
@@ -466,7 +374,7 @@ def test_a_hydrology_only_run_records_its_last_frame_at_t_end(tmp_path):
         assert np.any(a["theta"][-1] != a["theta"][-2])  # a new state, not a repeated frame
 
 
-def test_theta_past_one_without_soil_is_warned_once(tmp_path, capsys):
+def test_theta_past_one_without_soil_is_warned_once(tmp_path, write_scene, capsys):
     """Nothing bounds theta without [soil]: when it passes 1 the run warns once (summary,
     run.log, the CLI's stderr) naming soil.theta_s; with soil.theta_s set, no warning."""
     from coupling.cli import main
@@ -479,8 +387,7 @@ def test_theta_past_one_without_soil_is_warned_once(tmp_path, capsys):
     assert (tmp_path / "wet" / "run.log").read_text().count("soil.theta_s") == 1
     capped = wet + "[soil]\ntheta_s = 0.45\n"
     assert run(loads_scene(capped, "capped.toml"), tmp_path / "capped")["warnings"] == []
-    path = tmp_path / "wet.toml"
-    path.write_text(wet)
+    path = write_scene(wet, "wet.toml")
     capsys.readouterr()
     assert main(["run", str(path), "--out", str(tmp_path / "cli"), "-q"]) == EXIT_OK
     err = capsys.readouterr().err.strip().splitlines()

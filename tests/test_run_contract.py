@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.scenes import TINY, with_keys
 
 from coupling.run import events as ev
 from coupling.run.context import RunContext
@@ -23,31 +24,9 @@ from coupling.scene.reference import section_keys, sections_source
 
 ROOT = Path(__file__).resolve().parents[1]
 
-SCENE = """
-[scene]
-mode = "coupled"
-seed = 3
-[rain]
-a = 3.0
-duration = 0.2
-[hydro]
-L = 3.0
-nz = 10
-k_sigma = 0.2
-[particles]
-nx = 4
-ny = 3
-nz = 3
-[dem]
-steps = 200
-[coupling]
-exchange_interval = 10
-[output]
-timeseries_every = 20
-snapshot_interval = 100
-checkpoint_interval = 100
-columns_every = 50
-"""
+# 200 steps and a time-series row every 20: the steps the event below must see
+SCENE = with_keys(TINY, scene="seed = 3", hydro="nz = 10", dem="steps = 200",
+                  output="timeseries_every = 20")
 
 
 def _members() -> set[str]:

@@ -14,7 +14,8 @@ import time
 
 import numpy as np
 import pytest
-from test_run import _files_equal, tiny
+from helpers.outputs import files_equal
+from helpers.scenes import tiny
 
 from coupling.cli import EXIT_IO, EXIT_OK, EXIT_USAGE, _Progress, main
 from coupling.io import output, rundir
@@ -41,9 +42,9 @@ def reference(scene, tmp_path_factory):
 
 def _same_as_reference(ref, out):
     for name in FILES:
-        _files_equal(ref, out, name)
+        files_equal(ref, out, name)
     for p in (ref / "snapshots").iterdir():
-        _files_equal(ref, out, f"snapshots/{p.name}")
+        files_equal(ref, out, f"snapshots/{p.name}")
     with np.load(ref / "columns.npz") as a, np.load(out / "columns.npz") as b:
         for k in a.files:
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
@@ -93,7 +94,7 @@ def test_overwrite_replaces_a_previous_run_completely(tmp_path, scene, reference
 @pytest.mark.parametrize("user_file", ["analysis/my_figure.png", "analysis/report.md",
                                        "runout/my_dem.asc", "snapshots/particles_user.vtu",
                                        "checkpoints/step_000000007.npz"])
-def test_overwrite_refuses_user_files_with_a_runs_names(tmp_path, scene_toml, reference,
+def test_overwrite_refuses_user_files_with_a_runs_names(tmp_path, tiny_toml, reference,
                                                          user_file, capsys):
     """--overwrite deletes only what the manifest says this tool wrote: a file of the user's
     under one of a run's names (or a run's file edited by hand) is refused, naming it, and
@@ -104,7 +105,7 @@ def test_overwrite_refuses_user_files_with_a_runs_names(tmp_path, scene_toml, re
     (out / user_file).write_text("the user's own")
     before = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*")
               if p.is_file()}
-    assert main(["run", str(scene_toml), "--out", str(out), "-q", "--overwrite"]) \
+    assert main(["run", str(tiny_toml), "--out", str(out), "-q", "--overwrite"]) \
         == EXIT_USAGE
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and f"the first: {user_file!r}" in err, err
@@ -166,15 +167,15 @@ def _wrong_shape_checkpoint(out):
 
 
 @pytest.mark.parametrize("how", ["another rain", "another scene", "wrong shapes"])
-def test_a_refused_resume_leaves_the_directory_byte_identical(tmp_path, reference, scene_toml,
+def test_a_refused_resume_leaves_the_directory_byte_identical(tmp_path, reference, tiny_toml,
                                                              how, capsys):
     out = tmp_path / "run"
     shutil.copytree(reference, out)
-    args = ["run", str(scene_toml), "--out", str(out), "-q", "--resume"]
+    args = ["run", str(tiny_toml), "--out", str(out), "-q", "--resume"]
     if how == "another rain":
         args += ["--set", "rain.a=2.0"]
     elif how == "another scene":
-        scene_toml.write_text(tiny(**{"nx = 4": "nx = 5"}))
+        tiny_toml.write_text(tiny(**{"nx = 4": "nx = 5"}))
     else:
         _wrong_shape_checkpoint(out)
     before = _tree(out)
@@ -186,9 +187,9 @@ def test_a_refused_resume_leaves_the_directory_byte_identical(tmp_path, referenc
     assert _tree(out) == before
 
 
-def test_resume_of_a_missing_directory_creates_nothing(tmp_path, scene_toml, capsys):
+def test_resume_of_a_missing_directory_creates_nothing(tmp_path, tiny_toml, capsys):
     out = tmp_path / "nothing" / "here"
-    assert main(["run", str(scene_toml), "--out", str(out), "-q", "--resume"]) == EXIT_USAGE
+    assert main(["run", str(tiny_toml), "--out", str(out), "-q", "--resume"]) == EXIT_USAGE
     assert "no such directory" in capsys.readouterr().err
     assert not (tmp_path / "nothing").exists()
 
@@ -220,9 +221,9 @@ def test_a_second_run_is_refused_with_the_holders_pid(tmp_path, scene):
     assert run(scene, out)["status"] == "completed"
 
 
-def test_two_cli_runs_into_one_directory_one_is_refused(tmp_path, scene_toml):
+def test_two_cli_runs_into_one_directory_one_is_refused(tmp_path, tiny_toml):
     out = tmp_path / "race"
-    cmd = [sys.executable, "-m", "coupling.cli", "run", str(scene_toml), "--out", str(out),
+    cmd = [sys.executable, "-m", "coupling.cli", "run", str(tiny_toml), "--out", str(out),
            "-q", "--steps", "200"]
     procs = [subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
              for _ in range(2)]
@@ -232,13 +233,6 @@ def test_two_cli_runs_into_one_directory_one_is_refused(tmp_path, scene_toml):
     err = next(e for rc, e in results if rc == EXIT_USAGE)
     assert ("in use by another rainslide process" in err or "is not empty" in err), err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
-
-
-@pytest.fixture
-def scene_toml(tmp_path):
-    p = tmp_path / "tiny.toml"
-    p.write_text(tiny())
-    return p
 
 
 # ------------------------------------------------------------------------------------------
@@ -258,7 +252,7 @@ def _tmpfs(path, size):
         subprocess.run(["umount", "-l", str(path)], check=False)
 
 
-def test_full_disk_fails_cleanly_and_resumes_bit_identically(tmp_path, scene, scene_toml,
+def test_full_disk_fails_cleanly_and_resumes_bit_identically(tmp_path, scene, tiny_toml,
                                                            reference, capsys):
     # the disk's use at step 150 of the same run, measured on a roomy tmpfs (deterministic:
     # the same files of the same sizes); a disk of that size fills up at the next checkpoint
@@ -274,7 +268,7 @@ def test_full_disk_fails_cleanly_and_resumes_bit_identically(tmp_path, scene, sc
     fs = tmp_path / "fs"
     with _tmpfs(fs, str(used["150"] + 8192)):
         out = fs / "run"
-        rc = main(["run", str(scene_toml), "--out", str(out), "-q"])
+        rc = main(["run", str(tiny_toml), "--out", str(out), "-q"])
         err = capsys.readouterr().err
         assert rc == EXIT_IO, err
         lines = err.strip().splitlines()
@@ -288,20 +282,20 @@ def test_full_disk_fails_cleanly_and_resumes_bit_identically(tmp_path, scene, sc
         assert output.list_checkpoints(out), "at least the first checkpoint was written"
         # free space, then resume: the uninterrupted run's files, bit for bit
         subprocess.run(["mount", "-o", "remount,size=64m", str(fs)], check=True)
-        assert main(["run", str(scene_toml), "--out", str(out), "-q", "--resume"]) == EXIT_OK
+        assert main(["run", str(tiny_toml), "--out", str(out), "-q", "--resume"]) == EXIT_OK
         capsys.readouterr()
         _same_as_reference(reference, out)
         _no_partial_files(out)
         assert not (out / rundir.RESERVE_NAME).exists()
 
 
-def test_disk_too_small_for_the_column_record_fails_up_front(tmp_path, scene_toml, capsys):
+def test_disk_too_small_for_the_column_record_fails_up_front(tmp_path, tiny_toml, capsys):
     text = tiny().replace("columns_every = 50", "columns_every = 1")
     text = text.replace("steps = 300", "steps = 3000")
-    scene_toml.write_text(text)
+    tiny_toml.write_text(text)
     fs = tmp_path / "fs"
     with _tmpfs(fs, "256k"):  # the record needs 3001 x 12 x 13 x 8 B = 3.7 MB
-        rc = main(["run", str(scene_toml), "--out", str(fs / "run"), "-q"])
+        rc = main(["run", str(tiny_toml), "--out", str(fs / "run"), "-q"])
         err = capsys.readouterr().err
         assert rc == EXIT_IO and "columns" in err and "No space left" in err, err
         assert len(err.strip().splitlines()) == 1
@@ -389,13 +383,13 @@ def _empty(p):
 @pytest.mark.parametrize("damage", [_truncate, _flip, _empty], ids=["truncated", "bitflip",
                                                                       "empty"])
 def test_corrupt_newest_checkpoint_resumes_from_the_previous(tmp_path, scene, reference, damage,
-                                                            capsys, scene_toml):
+                                                            capsys, tiny_toml):
     out = tmp_path / "run"
     shutil.copytree(reference, out)
     newest = output.list_checkpoints(out)[-1]
     assert newest.name == "step_000000300.npz"
     damage(newest)
-    assert main(["run", str(scene_toml), "--out", str(out), "-q", "--resume"]) == EXIT_OK
+    assert main(["run", str(tiny_toml), "--out", str(out), "-q", "--resume"]) == EXIT_OK
     said = capsys.readouterr().out
     assert "resumed from checkpoints/step_000000200.npz" in said
     assert "step_000000300.npz" in said  # the one skipped, and why
@@ -416,12 +410,12 @@ def test_bitflip_in_a_checkpoint_without_checksum_is_caught_by_the_zip_crc(tmp_p
         output.load_checkpoint(newest)
 
 
-def test_no_valid_checkpoint_is_one_clear_line(tmp_path, reference, scene_toml, capsys):
+def test_no_valid_checkpoint_is_one_clear_line(tmp_path, reference, tiny_toml, capsys):
     out = tmp_path / "run"
     shutil.copytree(reference, out)
     for p in output.list_checkpoints(out):
         _empty(p)
-    assert main(["run", str(scene_toml), "--out", str(out), "-q", "--resume"]) == EXIT_USAGE
+    assert main(["run", str(tiny_toml), "--out", str(out), "-q", "--resume"]) == EXIT_USAGE
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no valid checkpoint" in err[0] and "step_000000100.npz" in err[0]
 
@@ -429,16 +423,16 @@ def test_no_valid_checkpoint_is_one_clear_line(tmp_path, reference, scene_toml, 
 # ------------------------------------------------------------------------------------------
 # unwritable outputs, missing folders, a confined analysis
 # ------------------------------------------------------------------------------------------
-def test_out_naming_a_file_is_one_line(tmp_path, scene_toml, capsys):
+def test_out_naming_a_file_is_one_line(tmp_path, tiny_toml, capsys):
     f = tmp_path / "afile"
     f.write_text("x")
-    assert main(["run", str(scene_toml), "--out", str(f), "-q"]) == EXIT_USAGE
+    assert main(["run", str(tiny_toml), "--out", str(f), "-q"]) == EXIT_USAGE
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "is not a directory" in err[0]
     assert f.read_text() == "x"
 
 
-def test_read_only_mount_is_one_line(tmp_path, scene_toml, capsys):
+def test_read_only_mount_is_one_line(tmp_path, tiny_toml, capsys):
     ro = tmp_path / "ro"
     ro.mkdir()
     r = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(ro)],
@@ -447,7 +441,7 @@ def test_read_only_mount_is_one_line(tmp_path, scene_toml, capsys):
         pytest.skip(f"cannot mount a read-only tmpfs here ({r.stderr.strip()})")
     try:
         for out in (ro, ro / "sub"):
-            assert main(["run", str(scene_toml), "--out", str(out), "-q"]) == EXIT_USAGE
+            assert main(["run", str(tiny_toml), "--out", str(out), "-q"]) == EXIT_USAGE
             err = capsys.readouterr().err.strip().splitlines()
             assert len(err) == 1 and "Read-only file system" in err[0], err
     finally:
@@ -511,8 +505,8 @@ def test_version(capsys):
     assert capsys.readouterr().out.strip() == f"rainslide {md.version('rainslide')}"
 
 
-def test_completed_message_printed_once(tmp_path, scene_toml, capsys):
-    assert main(["run", str(scene_toml), "--out", str(tmp_path / "r"), "-q", "--steps",
+def test_completed_message_printed_once(tmp_path, tiny_toml, capsys):
+    assert main(["run", str(tiny_toml), "--out", str(tmp_path / "r"), "-q", "--steps",
                  "50"]) == EXIT_OK
     out = capsys.readouterr().out
     assert out.splitlines()[0] == "completed 50 steps"

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from helpers.scenes import ONE_PARTICLE, tiny, with_keys
 from scipy.optimize import brentq
 
 from coupling.run import safety
@@ -13,31 +14,8 @@ from coupling.run.driver import run
 from coupling.scene.files import loads_scene
 from dem import DEMConfig
 
-ONE = """
-[scene]
-mode = "coupled"
-[rain]
-a = 1.0
-duration = inf
-[hydro]
-L = 2.0
-nz = 40
-beta = 2.0
-D = 1.0
-[particles]
-nx = 1
-ny = 1
-nz = 1
-jitter = 0.0
-[dem]
-steps = 600
-cohesion_variation = 0.0
-[coupling]
-exchange_interval = 1
-[output]
-columns_every = 1
-snapshot_interval = 0
-"""
+ONE = with_keys(ONE_PARTICLE, scene='mode = "coupled"', dem="steps = 600",
+                output="columns_every = 1\nsnapshot_interval = 0")
 
 
 def test_factor_of_safety_by_hand():
@@ -99,7 +77,6 @@ def test_first_fs_below_one_is_watched_at_every_exchange(tmp_path):
     resolution), however sparse the column record: a run with a frame every 100 steps gives
     the same t_fs_below_1 and z_fs_min as one with a frame at every exchange (10 steps), and
     it falls between the sparse frames (it used to read the next frame's time)."""
-    from test_run import tiny
 
     def first(every, name):
         text = tiny().replace("columns_every = 50", f"columns_every = {every}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
+from helpers.scenes import with_keys
 
 from coupling.scene.files import load_scene, loads_scene, packaged_scenes
 from coupling.scene.keys import SceneError
@@ -176,18 +177,8 @@ steps = 10
 
 
 def coupled(section: str, line: str, text: str = COUPLED) -> str:
-    """``text`` with ``line`` (``key = value`` lines) set in its ``[section]`` (created if
-    missing; a key already there is replaced)."""
-    head = f"[{section}]\n"
-    if head not in text:
-        return text + head + line + "\n"
-    before, rest = text.split(head, 1)
-    body, sep, after = rest.partition("\n[")
-    lines = body.splitlines()
-    for ln in line.splitlines():
-        name = ln.split("=")[0].strip()
-        lines = [x for x in lines if x.split("=")[0].strip() != name] + [ln]
-    return before + head + "\n".join(lines) + "\n" + sep + after
+    """``text`` with ``line`` (``key = value`` lines) set in its ``[section]``."""
+    return with_keys(text, **{section: line})
 
 
 def refused(text: str, key: str) -> str:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.scenes import TINY
 
 from coupling import cli
 from coupling.io.rundir import RunDirError
@@ -30,33 +31,6 @@ from coupling.sweep.spec import (
     run_sweep,
 )
 from coupling.sweep.worker import run_point
-
-TINY = """
-[scene]
-mode = "coupled"
-seed = 1
-[rain]
-a = 3.0
-duration = 0.2
-[hydro]
-L = 3.0
-nz = 12
-k_sigma = 0.2
-[particles]
-kind = "simulation1"
-nx = 4
-ny = 3
-nz = 3
-[dem]
-steps = 300
-[coupling]
-exchange_interval = 10
-[output]
-timeseries_every = 10
-snapshot_interval = 100
-checkpoint_interval = 100
-columns_every = 50
-"""
 
 # six points in both modes, with different particle counts one after the other on a worker
 # (Taichi fields of one point must not leak into the next) and one diverging point (3)

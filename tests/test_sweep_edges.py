@@ -16,6 +16,8 @@ from pathlib import Path
 
 import pytest
 from helpers.limits import HANG_S
+from helpers.scenes import TINY as TINY_COUPLED
+from helpers.scenes import with_keys
 
 from coupling import cli
 from coupling.sweep import spec as sweep
@@ -30,32 +32,8 @@ from coupling.sweep.spec import (
 
 ROOT = Path(__file__).resolve().parents[1]
 
-TINY = """
-[scene]
-mode = "first_trigger"
-seed = 1
-[rain]
-a = 3.0
-duration = 0.2
-[hydro]
-L = 3.0
-nz = 12
-k_sigma = 0.2
-[particles]
-kind = "simulation1"
-nx = 3
-ny = 3
-nz = 3
-[dem]
-steps = 100
-[coupling]
-exchange_interval = 10
-[output]
-timeseries_every = 10
-snapshot_interval = 100
-checkpoint_interval = 100
-columns_every = 50
-"""
+TINY = with_keys(TINY_COUPLED, scene='mode = "first_trigger"', particles="nx = 3",
+                 dem="steps = 100")
 
 
 def write(d: Path, vary: str, sweep_extra: str = "") -> Path:

@@ -8,6 +8,7 @@ import logging
 
 import pytest
 from helpers.limits import HANG_S
+from helpers.scenes import SMALL, with_keys
 
 import coupling.scene.files as files
 import coupling.scene.hydrology as hydrology
@@ -204,31 +205,12 @@ def test_every_number_key_states_its_unit():
                 assert doc.startswith("unit: "), key
 
 
-CLI_SCENE = """
-[scene]
-mode = "coupled"
-seed = 2
-[rain]
-a = 3.0
-[hydro]
-L = 3.0
-nz = 8
-[particles]
-nx = 3
-ny = 2
-nz = 2
-[dem]
-steps = 40
-[output]
-snapshot_interval = 0
-checkpoint_interval = 20
-columns_every = 20
-"""
+CLI_SCENE = with_keys(SMALL, dem="steps = 40",
+                      output="snapshot_interval = 0\ncheckpoint_interval = 20\ncolumns_every = 20")
 
 
-def test_units_via_set_on_the_cli(tmp_path, capsys):
-    scene = tmp_path / "s.toml"
-    scene.write_text(CLI_SCENE)
+def test_units_via_set_on_the_cli(tmp_path, write_scene, capsys):
+    scene = write_scene(CLI_SCENE, "s.toml")
     out = tmp_path / "run"
     sets = ["--set", "scene.length_scale=0.01 m", "--set", 'scene.time_scale="1 s"',
             "--set", "rain.surface=flux", "--set", "rain.a=36 mm/s", "--set",
