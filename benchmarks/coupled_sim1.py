@@ -177,7 +177,7 @@ def main(argv=None) -> dict:
     try:
         from coupling.scene.files import load_scene
     except ImportError:  # a checkout before coupling's rooms (issue 19)
-        from coupling.scene.files import load_scene
+        from coupling.scene import load_scene
 
     scene = load_scene(args.scene)
     dem.runtime.init(scene.resolved["scene"]["arch"])

@@ -43,7 +43,7 @@ def worker(steps: int, scene_name: str) -> dict:
         from coupling.scene.files import load_scene
     except ImportError:  # a checkout before coupling's rooms (issue 19)
         from coupling import exchange
-        from coupling.scene.files import load_scene
+        from coupling.scene import load_scene
 
     scene = load_scene(scene_name)
     h = scene.resolved["hydro"]

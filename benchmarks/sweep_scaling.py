@@ -90,7 +90,10 @@ def first_trigger_sweep() -> str:
 
 def child(sweep: str, out: str, workers: int | None, scheduler: str | None) -> None:
     """One timed sweep in this process; prints its result as JSON on the last line."""
-    from coupling.sweep.spec import load_sweep, run_sweep
+    try:
+        from coupling.sweep.spec import load_sweep, run_sweep
+    except ImportError:  # a checkout before coupling's rooms (issue 19)
+        from coupling.sweep import load_sweep, run_sweep
 
     spec = load_sweep(sweep)
     spec.resolve_points()
