@@ -813,81 +813,112 @@ def load_inputs(project: TrigrsProject) -> TrigrsInputs:
     the four routing files and ``TIgrid_size.txt`` (in the elevation grid's folder) exist;
     otherwise ``routing`` is None and ``routing_note`` says why (logged as a warning when some
     of them exist)."""
-    slope = _grid(project, "slope_file", "slope angle grid")
-    mask = ~np.isnan(slope.values)
-    if not mask.any():
-        raise GridError(f"{slope.name}: the slope grid has no data cells")
-    top = mask[::-1]  # row 0 = north, as TRIGRS numbers cells
-    rows, cols = (a.astype(np.int64) for a in np.nonzero(top))
-    ncell = rows.size
+    cells = _SlopeCells(project)
+    slo = cells.slope_values
+    cells.check(slo, (slo >= 0) & (slo <= 90), cells.slope, "slope", "is not in 0..90 degrees")
+    elev = cells.on_grid(_grid(project, "elevation_file", "elevation grid"), "elevation grid")
+    zone = cells.zones()
+    zmax = cells.grid_or_const(project.zmax, "zmax_file", "depth grid", True)
+    depth = cells.grid_or_const(project.depth, "depth_file", "water table depth grid", True)
+    rizero = cells.grid_or_const(project.rizero, "rizero_file", "infiltration rate grid", False)
+    rain = cells.rain()
+    zmin = project.zmin
+    if zmin > zmax.min() or zmin > depth.min():
+        zmin = 0.0  # trigrs.f90 line 215
+    routing, why = cells.routing()
+    _check_size_files(project, cells.slope, cells.ncell)
+    return TrigrsInputs(project=project, grid=cells.slope, rows=cells.rows, cols=cells.cols,
+                        slope=slo, elevation=elev, zone=zone, zmax=zmax, depth=depth,
+                        rizero=rizero, rain=rain, zmin=zmin, routing=routing,
+                        routing_note=why, prj=read_prj(project.slope_file))
 
-    def cells(g: Grid, what: str) -> np.ndarray:
-        return _on_slope_grid(slope, g, what, mask)
 
-    slo = slope.values[::-1][top]
-    _check_range(slo, (slo >= 0) & (slo <= 90), slope, "slope", "is not in 0..90 degrees",
-                 rows, cols)
-    elev_g = _grid(project, "elevation_file", "elevation grid")
-    elev = cells(elev_g, "elevation grid")
-    if project.nzon > 1:
+class _SlopeCells:
+    """The data cells of a project's slope grid (``rows``, ``cols``: row 0 = north, as TRIGRS
+    numbers cells) and the reading of the project's other grids onto them."""
+
+    def __init__(self, project: TrigrsProject):
+        self.project = project
+        self.slope = _grid(project, "slope_file", "slope angle grid")
+        self.mask = ~np.isnan(self.slope.values)
+        if not self.mask.any():
+            raise GridError(f"{self.slope.name}: the slope grid has no data cells")
+        top = self.mask[::-1]
+        self.rows, self.cols = (a.astype(np.int64) for a in np.nonzero(top))
+        self.ncell = self.rows.size
+        self.slope_values = self.slope.values[::-1][top]
+
+    def on_grid(self, g: Grid, what: str) -> np.ndarray:
+        """The values of ``g`` at the cells (refused where it does not lie on the slope grid
+        or has other NODATA cells)."""
+        return _on_slope_grid(self.slope, g, what, self.mask)
+
+    def check(self, values: np.ndarray, ok: np.ndarray, g: Grid, what: str, rule: str) -> None:
+        """Refuse the first cell where ``ok`` is False, naming it and ``rule``."""
+        _check_range(values, ok, g, what, rule, self.rows, self.cols)
+
+    def zones(self) -> np.ndarray:
+        """The zone number of each cell: from the zone grid with more than one zone (each
+        1..nzon, the largest nzon, as TRIGRS asks), else 1."""
+        project = self.project
+        if project.nzon <= 1:
+            return np.ones(self.ncell, dtype=np.int64)
         zg = _grid(project, "zone_file", "property zone grid")
-        zv = cells(zg, "property zone grid")
+        zv = self.on_grid(zg, "property zone grid")
         ok = (zv == np.round(zv)) & (zv >= 1) & (zv <= project.nzon)
-        _check_range(zv, ok, zg, "zone number", f"has no properties in {project.source} "
-                     f"(zones 1..{project.nzon})", rows, cols)
+        self.check(zv, ok, zg, "zone number", f"has no properties in {project.source} "
+                   f"(zones 1..{project.nzon})")
         if int(zv.max()) != project.nzon:
             raise GridError(f"{zg.name}: the largest zone number is {int(zv.max())}, the "
                             f"project has {project.nzon} zones (TRIGRS stops: 'Maximum zone "
                             "number does not equal number of property zones')")
-        zone = zv.astype(np.int64)
-    else:
-        zone = np.ones(ncell, dtype=np.int64)
+        return zv.astype(np.int64)
 
-    def grid_or_const(const: float | None, key: str, what: str, nonneg: bool) -> np.ndarray:
+    def grid_or_const(self, const: float | None, key: str, what: str,
+                      nonneg: bool) -> np.ndarray:
+        """``const`` at every cell where the tr_in file gives one, else the grid ``key``
+        (refused where negative with ``nonneg``)."""
         if const is not None:
-            return np.full(ncell, float(const))
-        g = _grid(project, key, what)
-        v = cells(g, what)
+            return np.full(self.ncell, float(const))
+        g = _grid(self.project, key, what)
+        v = self.on_grid(g, what)
         if nonneg:
-            _check_range(v, v >= 0, g, what, "is negative", rows, cols)
+            self.check(v, v >= 0, g, what, "is negative")
         return v
 
-    zmax = grid_or_const(project.zmax, "zmax_file", "depth grid", True)
-    depth = grid_or_const(project.depth, "depth_file", "water table depth grid", True)
-    rizero = grid_or_const(project.rizero, "rizero_file", "infiltration rate grid", False)
-    rain = np.empty((project.nper, ncell))
-    for j, (c, f) in enumerate(zip(project.rain, project.rain_files, strict=True)):
-        if c is not None:
-            rain[j] = c
-        else:
+    def rain(self) -> np.ndarray:
+        """(nper, ncell) rain intensity of each period: the tr_in value or its rain grid
+        (refused where negative)."""
+        project = self.project
+        rain = np.empty((project.nper, self.ncell))
+        for j, (c, f) in enumerate(zip(project.rain, project.rain_files, strict=True)):
+            if c is not None:
+                rain[j] = c
+                continue
             try:
                 g = read_asc(f)
             except GridError as err:
                 raise GridError(f"{err} (the rain grid of period {j + 1}, line "
                                 f"{project.lines.get(f'rain_file_{j + 1}')} of "
                                 f"{project.source})") from None
-            rain[j] = cells(g, f"rain grid of period {j + 1}")
-            _check_range(rain[j], rain[j] >= 0, g, "rain intensity", "is negative", rows, cols)
-    zmin = project.zmin
-    if zmin > zmax.min() or zmin > depth.min():
-        zmin = 0.0  # trigrs.f90 line 215
-    routing, why = None, ""
-    if project.routing_files is None:
-        why = "the tr_in file names no routing files (none / no_input)"
-    else:
+            rain[j] = self.on_grid(g, f"rain grid of period {j + 1}")
+            self.check(rain[j], rain[j] >= 0, g, "rain intensity", "is negative")
+        return rain
+
+    def routing(self) -> tuple[TrigrsRouting | None, str]:
+        """The routing lists where the four routing files and TIgrid_size.txt exist (as
+        rnoff.f95), else None and why (a warning when some of them exist)."""
+        project = self.project
+        if project.routing_files is None:
+            return None, "the tr_in file names no routing files (none / no_input)"
         size_file = project.elevation_folder / "TIgrid_size.txt"
         missing = [str(p) for p in (*project.routing_files, size_file) if not p.is_file()]
         if missing:
             why = ("TRIGRS skips runoff routing when a routing file is missing: "
                    + ", ".join(missing))
             log.warning("%s: %s", project.source, why)
-        else:
-            routing = _routing(project, slope, mask, rows, cols, size_file)
-    _check_size_files(project, slope, ncell)
-    return TrigrsInputs(project=project, grid=slope, rows=rows, cols=cols, slope=slo,
-                        elevation=elev, zone=zone, zmax=zmax, depth=depth, rizero=rizero,
-                        rain=rain, zmin=zmin, routing=routing, routing_note=why,
-                        prj=read_prj(project.slope_file))
+            return None, why
+        return _routing(project, self.slope, self.mask, self.rows, self.cols, size_file), ""
 
 
 def _size_file(path: Path) -> tuple[int, int, int, int]:
@@ -931,6 +962,16 @@ def read_topoindex_lists(order_file: Path, receptor_file: Path, weight_file: Pat
     then its receptors / weights. Refuses (naming file and line) a short or malformed list,
     cells out of order or missing, receptor and weight lists that disagree, a receptor that is
     not a cell, weights outside (0, 1] or not summing to 1 within 0.005."""
+    order = _read_order_list(order_file, ncell)
+    receptors = _read_sawtooth(receptor_file, "i", float(marker), ncell)
+    weights = _read_sawtooth(weight_file, "r", -9999.0, ncell)
+    _check_receptors_weights(receptors, weights, ncell)
+    return order, receptors.ptr, receptors.values.astype(np.int64) - 1, weights.values
+
+
+def _read_order_list(order_file: Path | str, ncell: int) -> np.ndarray:
+    """The 0-based cell of each position 1..ncell of TIcelindxList (``position cell`` per
+    line, each position and each cell once)."""
     order = np.full(ncell, -1, dtype=np.int64)
     text = Path(order_file).read_text(encoding="latin-1").splitlines()
     seen = np.zeros(ncell, dtype=bool)
@@ -957,71 +998,91 @@ def read_topoindex_lists(order_file: Path, receptor_file: Path, weight_file: Pat
     if k < ncell:
         raise TrigrsInputError(f"{order_file}: {k} entries, imax={ncell} cells (TRIGRS stops: "
                                "'Attempt to read past end of file')")
+    return order
 
-    def sawtooth(path: Path, kind: str, mark: float):
-        ptr = np.zeros(ncell + 1, dtype=np.int64)
-        vals: list[float] = []
-        lines_of: list[int] = []
-        cell, expect, pending = 0, "marker", 0
-        for n, line in enumerate(Path(path).read_text(encoding="latin-1").splitlines(), 1):
-            toks = _tokens(line)
-            if not toks:
-                continue
-            tok = toks[0]
-            pat = _INT if kind == "i" else _REAL
-            if not pat.match(tok):
-                raise TrigrsInputError(f"{path}: line {n}: {tok!r} is not "
-                                       f"{'an integer' if kind == 'i' else 'a number'}")
-            v = float(re.sub("[dDqQ]", "e", tok))
-            if v == mark:
-                cell += 1
-                if cell > ncell:
-                    raise TrigrsInputError(f"{path}: line {n}: more than imax={ncell} cells")
-                ptr[cell - 1] = len(vals)
-                expect = "cell number"
-                pending = n
-                continue
-            if cell == 0:
-                raise TrigrsInputError(f"{path}: line {n}: expected the marker {mark:g} that "
-                                       "starts each cell's entries")
-            if expect == "cell number":
-                if v != cell:
-                    raise TrigrsInputError(f"{path}: line {n}: cell {v:g} where cell {cell} "
-                                           f"is expected (cells 1..{ncell} in order, each "
-                                           f"after the marker {mark:g} of line {pending})")
-                expect = "value"
-                continue
-            vals.append(v)
-            lines_of.append(n)
-        if cell < ncell:
-            raise TrigrsInputError(f"{path}: {cell} cells listed, imax={ncell}")
-        ptr[ncell] = len(vals)
-        return ptr, np.asarray(vals), lines_of
 
-    ptr, rec, rec_lines = sawtooth(Path(receptor_file), "i", float(marker))
-    wptr, w, w_lines = sawtooth(Path(weight_file), "r", -9999.0)
+@dataclass(frozen=True)
+class _Sawtooth:
+    """A sawtooth list read: cell i's values are ``values[ptr[i]:ptr[i + 1]]``, read from the
+    lines ``lines[ptr[i]:ptr[i + 1]]`` of the file ``name`` (as given)."""
+
+    name: Path | str
+    ptr: np.ndarray
+    values: np.ndarray
+    lines: list[int]
+
+
+def _read_sawtooth(name: Path | str, kind: str, mark: float, ncell: int) -> _Sawtooth:
+    """A TIdscelList (``kind`` "i": integers) or TIwfactorList ("r": numbers): for each cell
+    1..ncell in turn the marker ``mark``, the cell number, then its values."""
+    path = Path(name)
+    ptr = np.zeros(ncell + 1, dtype=np.int64)
+    vals: list[float] = []
+    lines_of: list[int] = []
+    cell, expect, pending = 0, "marker", 0
+    for n, line in enumerate(path.read_text(encoding="latin-1").splitlines(), 1):
+        toks = _tokens(line)
+        if not toks:
+            continue
+        tok = toks[0]
+        pat = _INT if kind == "i" else _REAL
+        if not pat.match(tok):
+            raise TrigrsInputError(f"{path}: line {n}: {tok!r} is not "
+                                   f"{'an integer' if kind == 'i' else 'a number'}")
+        v = float(re.sub("[dDqQ]", "e", tok))
+        if v == mark:
+            cell += 1
+            if cell > ncell:
+                raise TrigrsInputError(f"{path}: line {n}: more than imax={ncell} cells")
+            ptr[cell - 1] = len(vals)
+            expect = "cell number"
+            pending = n
+            continue
+        if cell == 0:
+            raise TrigrsInputError(f"{path}: line {n}: expected the marker {mark:g} that "
+                                   "starts each cell's entries")
+        if expect == "cell number":
+            if v != cell:
+                raise TrigrsInputError(f"{path}: line {n}: cell {v:g} where cell {cell} "
+                                       f"is expected (cells 1..{ncell} in order, each "
+                                       f"after the marker {mark:g} of line {pending})")
+            expect = "value"
+            continue
+        vals.append(v)
+        lines_of.append(n)
+    if cell < ncell:
+        raise TrigrsInputError(f"{path}: {cell} cells listed, imax={ncell}")
+    ptr[ncell] = len(vals)
+    return _Sawtooth(name, ptr, np.asarray(vals), lines_of)
+
+
+def _check_receptors_weights(receptors: _Sawtooth, weights: _Sawtooth, ncell: int) -> None:
+    """Refuse receptor and weight lists that disagree in their counts, a receptor that is not
+    a cell 1..ncell, a weight outside (0, 1] and a cell's weights not summing to 1 within
+    0.005."""
+    ptr, wptr, rec, w = receptors.ptr, weights.ptr, receptors.values, weights.values
     if not np.array_equal(ptr, wptr):
         c = int(np.nonzero(np.diff(ptr) != np.diff(wptr))[0][0])
-        raise TrigrsInputError(f"{weight_file}: cell {c + 1} has {wptr[c + 1] - wptr[c]} "
-                               f"weights, {receptor_file} lists {ptr[c + 1] - ptr[c]} receptors")
+        raise TrigrsInputError(f"{weights.name}: cell {c + 1} has {wptr[c + 1] - wptr[c]} "
+                               f"weights, {receptors.name} lists {ptr[c + 1] - ptr[c]} "
+                               "receptors")
     bad = (rec < 1) | (rec > ncell) | (rec != np.round(rec))
     if bad.any():
         i = int(np.nonzero(bad)[0][0])
-        raise TrigrsInputError(f"{receptor_file}: line {rec_lines[i]}: receptor {rec[i]:g} "
-                               f"is not a cell 1..{ncell}")
+        raise TrigrsInputError(f"{receptors.name}: line {receptors.lines[i]}: receptor "
+                               f"{rec[i]:g} is not a cell 1..{ncell}")
     bad = ~((w > 0) & (w <= 1))
     if bad.any():
         i = int(np.nonzero(bad)[0][0])
-        raise TrigrsInputError(f"{weight_file}: line {w_lines[i]}: weight {w[i]:g} is not in "
-                               "(0, 1]")
+        raise TrigrsInputError(f"{weights.name}: line {weights.lines[i]}: weight {w[i]:g} is "
+                               "not in (0, 1]")
     sums = np.add.reduceat(w, ptr[:-1]) if w.size else np.zeros(ncell)
     sums[np.diff(ptr) == 0] = 0.0
     bad = np.abs(sums - 1.0) > 0.005
     if bad.any():
         c = int(np.nonzero(bad)[0][0])
-        raise TrigrsInputError(f"{weight_file}: the weights of cell {c + 1} sum to "
+        raise TrigrsInputError(f"{weights.name}: the weights of cell {c + 1} sum to "
                                f"{sums[c]:.4g}, not 1 (runoff would not be conserved)")
-    return order, ptr, rec.astype(np.int64) - 1, w
 
 
 def _routing(project: TrigrsProject, slope: Grid, mask: np.ndarray, rows: np.ndarray,

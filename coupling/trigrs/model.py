@@ -59,75 +59,25 @@ def _zone_field(project: TrigrsProject, zone: np.ndarray, name: str) -> np.ndarr
     return vals[zone - 1]
 
 
+_ZONE_FIELDS = ("cohesion", "phi", "unit_weight", "diffusivity", "ks", "theta_sat",
+                "theta_res", "alpha")
+
+
 def build_problem(inputs: TrigrsInputs, *, trigrs_quirks: bool = True) -> TrigrsModel:
     """The :class:`hydro.SlopeProblem` and the run settings of a loaded project (module
     docstring). Raises :class:`TrigrsInputError` naming the tr_in file where the values make
     no column (e.g. rain periods that do not increase)."""
-    import hydro
-    from hydro.errors import ParameterError
-    from hydro.routing import route_runoff
-
     pj = inputs.project
-    zone = inputs.zone
-    f = {k: _zone_field(pj, zone, k) for k in ("cohesion", "phi", "unit_weight",
-                                                "diffusivity", "ks", "theta_sat",
-                                                "theta_res", "alpha")}
-    unsat_zone = np.array([pj.zones[k - 1].unsaturated for k in zone], dtype=bool)
-    slope = inputs.slope
-    skipped = (slope < pj.slope_min) | (slope > pj.slope_max) | (inputs.zmax <= SKIP_BASE) \
-        | (slope >= 90.0)
-    # skipped cells still need a valid column (their results are not used)
-    z_max = np.where(skipped, np.maximum(inputs.zmax, 1.0) + inputs.zmin, inputs.zmax)
-    slope_c = np.where(skipped, 30.0, slope)
-    if pj.routing_files is not None and inputs.routing is not None:
-        r = inputs.routing
-        infil, runoff = route_runoff(inputs.rain, f["ks"], r.order, r.ptr, r.receptor,
-                                     r.weight, water_table=inputs.depth,
-                                     background=inputs.rizero)
-    else:
-        infil, runoff = np.minimum(inputs.rain, f["ks"]), None
-    capt = pj.capt
-    rain = [(float(capt[n]), infil[n]) for n in range(pj.nper)]
-    rain.append((float(capt[pj.nper]), 0.0))
+    f = {k: _zone_field(pj, inputs.zone, k) for k in _ZONE_FIELDS}
+    unsat_zone = np.array([pj.zones[k - 1].unsaturated for k in inputs.zone], dtype=bool)
     unsat = pj.unsaturated
-    kw = dict(slope=np.deg2rad(slope_c), z_max=z_max, water_table=inputs.depth, Ks=f["ks"],
-              D0=f["diffusivity"], theta_s=f["theta_sat"], rain=rain, Iz=inputs.rizero,
-              base="infinite" if pj.infinite_depth else "finite", flow=pj.flow_direction,
-              zmin=float(inputs.zmin))
+    skipped = _skipped_cells(inputs)
+    infil, runoff = _infiltration(inputs, f["ks"])
+    kw = _column_kw(inputs, f, skipped, infil)
     if unsat:
-        # upward seepage (Iz < 0) where the fringe reaches the surface: TRIGRS solves such a
-        # cell as saturated; srivastava-yeh takes none in a Gardner cell, so it is one here
-        with np.errstate(divide="ignore"):
-            fringe = unsat_zone & (inputs.depth <= 1.0 / np.where(f["alpha"] > 0, f["alpha"],
-                                                                    np.inf))
-        up = unsat_zone & (inputs.rizero < 0) & ~skipped
-        if np.any(up & ~fringe):
-            k = int(np.flatnonzero(up & ~fringe)[0])
-            raise TrigrsInputError(
-                f"{pj.source}: cell {k + 1} (row {inputs.rows[k]}, col {inputs.cols[k]}) has "
-                f"upward background seepage (rizero = {inputs.rizero[k]:g} < 0) below an "
-                "unsaturated zone: not modelled by method 'srivastava-yeh'")
-        gardner = unsat_zone & ~(up & fringe)
-        if np.any(up & fringe):
-            log.info("%d cell(s) with upward seepage and the fringe at the surface are "
-                     "solved as saturated", int(np.sum(up & fringe)))
-        kw.update(theta_r=np.where(gardner, f["theta_res"], 0.0),
-                  alpha=np.where(gardner, f["alpha"], 0.0))
-    try:
-        problem = hydro.SlopeProblem(**kw)
-    except ParameterError as err:
-        raise TrigrsInputError(f"{pj.source}: the project makes no soil column: {err}") from None
-    if unsat:
-        method = "srivastava-yeh"
-        options = {"trigrs_quirks": bool(trigrs_quirks),
-                   "background_offset": float(capt[pj.nper]) if pj.background_flux else False,
-                   "water_table_rise": bool(pj.water_table_rise)}
-        if trigrs_quirks:
-            options.update(fillable_porosity="analytic" if pj.analytic_fillable_porosity
-                           else "numeric", run_time=float(np.float32(pj.t)),
-                           run_steps=int(time_steps(pj).nts))
-    else:
-        method, options = "iverson", {"trigrs_quirks": bool(trigrs_quirks)}
+        kw.update(_unsaturated_kw(inputs, f, unsat_zone, skipped))
+    problem = _slope_problem(pj, kw)
+    method, options = _method(pj, trigrs_quirks)
     ts = time_steps(pj)
     labels = tuple(float(t) for t in ts.output_times)
     times = tuple(float(np.float32(pj.t)) for _ in labels) if ts.at_t_only else labels
@@ -135,21 +85,120 @@ def build_problem(inputs: TrigrsInputs, *, trigrs_quirks: bool = True) -> Trigrs
         np.zeros(inputs.ncell, dtype=bool)
     soil = {k: f[k] for k in ("cohesion", "phi", "unit_weight", "theta_sat", "theta_res",
                               "alpha")}
+    notes = _notes(pj, trigrs_quirks, ts.at_t_only, times, labels)
+    return TrigrsModel(problem=problem, method=method, options=options, nz=int(pj.nzs),
+                       times=times, labels=labels, skipped=skipped, soil=soil,
+                       unsaturated_fs=ufs, infiltration=infil, runoff=runoff,
+                       notes=tuple(notes), columns=kw)
+
+
+def _skipped_cells(inputs: TrigrsInputs) -> np.ndarray:
+    """The cells TRIGRS skips: slope outside [slope_min, slope_max] or >= 90 degrees, or
+    zmax <= :data:`SKIP_BASE`."""
+    pj, slope = inputs.project, inputs.slope
+    return (slope < pj.slope_min) | (slope > pj.slope_max) | (inputs.zmax <= SKIP_BASE) \
+        | (slope >= 90.0)
+
+
+def _infiltration(inputs: TrigrsInputs, ks: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """What enters each cell per rain period and the runoff: routed
+    (:func:`hydro.routing.route_runoff`) with the routing lists, else I = min(rain, Ks) and
+    no runoff."""
+    from hydro.routing import route_runoff
+
+    if inputs.project.routing_files is not None and inputs.routing is not None:
+        r = inputs.routing
+        return route_runoff(inputs.rain, ks, r.order, r.ptr, r.receptor, r.weight,
+                            water_table=inputs.depth, background=inputs.rizero)
+    return np.minimum(inputs.rain, ks), None
+
+
+def _column_kw(inputs: TrigrsInputs, f: dict, skipped: np.ndarray, infil: np.ndarray) -> dict:
+    """The saturated :class:`hydro.SlopeProblem` arguments: the rain periods (capt_n, I_n) and
+    the dry period from capt_{nper+1}; skipped cells get a valid column (30 degrees, z_max at
+    least 1 m below zmin) whose results are not used."""
+    pj = inputs.project
+    z_max = np.where(skipped, np.maximum(inputs.zmax, 1.0) + inputs.zmin, inputs.zmax)
+    slope_c = np.where(skipped, 30.0, inputs.slope)
+    capt = pj.capt
+    rain = [(float(capt[n]), infil[n]) for n in range(pj.nper)]
+    rain.append((float(capt[pj.nper]), 0.0))
+    return dict(slope=np.deg2rad(slope_c), z_max=z_max, water_table=inputs.depth, Ks=f["ks"],
+                D0=f["diffusivity"], theta_s=f["theta_sat"], rain=rain, Iz=inputs.rizero,
+                base="infinite" if pj.infinite_depth else "finite", flow=pj.flow_direction,
+                zmin=float(inputs.zmin))
+
+
+def _unsaturated_kw(inputs: TrigrsInputs, f: dict, unsat_zone: np.ndarray,
+                    skipped: np.ndarray) -> dict:
+    """theta_r and alpha of the Gardner cells (0 elsewhere). Upward seepage (Iz < 0) where the
+    fringe 1/alpha reaches the surface: TRIGRS solves such a cell as saturated; srivastava-yeh
+    takes none in a Gardner cell, so it is one here; below the fringe it is refused."""
+    pj = inputs.project
+    with np.errstate(divide="ignore"):
+        fringe = unsat_zone & (inputs.depth <= 1.0 / np.where(f["alpha"] > 0, f["alpha"],
+                                                                np.inf))
+    up = unsat_zone & (inputs.rizero < 0) & ~skipped
+    if np.any(up & ~fringe):
+        k = int(np.flatnonzero(up & ~fringe)[0])
+        raise TrigrsInputError(
+            f"{pj.source}: cell {k + 1} (row {inputs.rows[k]}, col {inputs.cols[k]}) has "
+            f"upward background seepage (rizero = {inputs.rizero[k]:g} < 0) below an "
+            "unsaturated zone: not modelled by method 'srivastava-yeh'")
+    gardner = unsat_zone & ~(up & fringe)
+    if np.any(up & fringe):
+        log.info("%d cell(s) with upward seepage and the fringe at the surface are "
+                 "solved as saturated", int(np.sum(up & fringe)))
+    return dict(theta_r=np.where(gardner, f["theta_res"], 0.0),
+                alpha=np.where(gardner, f["alpha"], 0.0))
+
+
+def _slope_problem(pj: TrigrsProject, kw: dict):
+    """:class:`hydro.SlopeProblem` of ``kw``; its :class:`hydro.errors.ParameterError` is a
+    :class:`TrigrsInputError` naming the tr_in file."""
+    import hydro
+    from hydro.errors import ParameterError
+
+    try:
+        return hydro.SlopeProblem(**kw)
+    except ParameterError as err:
+        raise TrigrsInputError(f"{pj.source}: the project makes no soil column: {err}") from None
+
+
+def _method(pj: TrigrsProject, trigrs_quirks: bool) -> tuple[str, dict]:
+    """The hydrology method and its options (module docstring): "srivastava-yeh" with an
+    unsaturated zone (background offset from bkgrof, water-table rise from llus, with
+    ``trigrs_quirks`` the fillable porosity from lany, run_time = t, run_steps = nts), else
+    "iverson"."""
+    if not pj.unsaturated:
+        return "iverson", {"trigrs_quirks": bool(trigrs_quirks)}
+    options = {"trigrs_quirks": bool(trigrs_quirks),
+               "background_offset": float(pj.capt[pj.nper]) if pj.background_flux else False,
+               "water_table_rise": bool(pj.water_table_rise)}
+    if trigrs_quirks:
+        options.update(fillable_porosity="analytic" if pj.analytic_fillable_porosity
+                       else "numeric", run_time=float(np.float32(pj.t)),
+                       run_steps=int(time_steps(pj).nts))
+    return "srivastava-yeh", options
+
+
+def _notes(pj: TrigrsProject, trigrs_quirks: bool, at_t_only: bool, times: tuple,
+           labels: tuple) -> list[str]:
+    """The TRIGRS switches not modelled as TRIGRS has them, each logged (summary.json's
+    warnings; the CLI prints them)."""
+    unsat = pj.unsaturated
     notes = []
     if unsat and pj.psi0_air_entry:
         notes.append("psi0 = -1/alpha (tr_in lps0 = T) is not modelled: the run uses psi0 = 0")
     if unsat and not pj.analytic_fillable_porosity and not trigrs_quirks:
         notes.append("the numerical fillable porosity (tr_in lany = F) is TRIGRS's "
                      "approximation: the exact run (--exact) uses the analytic one")
-    if ts.at_t_only and any(t != lab for t, lab in zip(times, labels, strict=True)):
+    if at_t_only and any(t != lab for t, lab in zip(times, labels, strict=True)):
         notes.append(f"TRIGRS's one-step {pj.model} driver computes at t = {times[0]:g} s and "
                      f"labels it {labels[0]:g} s; the outputs hold t = {times[0]:g} s")
-    for line in notes:  # in summary.json's warnings (the CLI prints them)
+    for line in notes:
         log.info("%s: %s", pj.source, line)
-    return TrigrsModel(problem=problem, method=method, options=options, nz=int(pj.nzs),
-                       times=times, labels=labels, skipped=skipped, soil=soil,
-                       unsaturated_fs=ufs, infiltration=infil, runoff=runoff,
-                       notes=tuple(notes), columns=kw)
+    return notes
 
 
 def factor_of_safety(model: TrigrsModel, inputs: TrigrsInputs, z: np.ndarray,

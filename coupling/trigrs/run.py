@@ -55,6 +55,7 @@ bad input and :class:`coupling.io.rundir.RunDirError` for an unusable run direct
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import logging
 import time
@@ -87,23 +88,6 @@ from coupling.trigrs.model import (
 log = logging.getLogger(__name__)
 
 __all__ = ["TrigrsModel", "build_problem", "load_project", "run_trigrs"]
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
 
 
 def run_trigrs(tr_in: str | Path, out_dir: str | Path, *, overwrite: bool = False,
@@ -162,8 +146,8 @@ def run_trigrs(tr_in: str | Path, out_dir: str | Path, *, overwrite: bool = Fals
         reserve = rundir.SpaceReserve(out)
         reserve.take()
         try:
-            return _execute(project, inputs, model, out, progress, reserve, t0, tr_in,
-                            key, found)
+            return _execute(_Run(project, inputs, model, out, tr_in, key, t0, progress,
+                                 reserve), found)
         finally:
             reserve.release()
 
@@ -216,80 +200,153 @@ def _project_key(project: TrigrsProject, inputs: TrigrsInputs, model: TrigrsMode
                                   "options": output._json_safe(dict(model.options))}))
 
 
-def _execute(project, inputs, model, out, progress, reserve, t0, tr_in, key,
-             found) -> dict:
+@dataclasses.dataclass(frozen=True)
+class _Run:
+    """What a serial run works with: the loaded project, its model, where it writes, what a
+    checkpoint must match (``key``), when it started (``t0``) and whom it tells."""
+
+    project: TrigrsProject
+    inputs: TrigrsInputs
+    model: TrigrsModel
+    out: Path
+    tr_in: Path
+    key: dict
+    t0: float
+    progress: Callable[[int, int, dict], None] | None
+    reserve: rundir.SpaceReserve
+
+
+@dataclasses.dataclass
+class _Profiles:
+    """The profiles (output time, cell, depth) of the first ``done`` output times and the wall
+    times they took, those of the run resumed from (``wall_before``, ``resumed``) included."""
+
+    psi: np.ndarray
+    theta: np.ndarray
+    fs: np.ndarray
+    done: int = 0
+    hydro_wall: float = 0.0
+    wall_before: float = 0.0
+    resumed: dict | None = None
+
+    @classmethod
+    def empty(cls, nt: int, ncell: int, nz1: int) -> _Profiles:
+        """NaN profiles for nt output times, ncell cells and nz1 depth nodes."""
+        return cls(*(np.full((nt, ncell, nz1), np.nan) for _ in range(3)))
+
+    def computed(self) -> dict[str, np.ndarray]:
+        """psi, theta and fs of the output times computed so far."""
+        return {"psi": self.psi[:self.done], "theta": self.theta[:self.done],
+                "fs": self.fs[:self.done]}
+
+
+def _execute(run: _Run, found) -> dict:
+    """The serial run in the locked run directory: resume from ``found`` (a checkpoint) if
+    given, solve the output times left, write the outputs and the summary."""
     import hydro
 
-    nt, ncell, nz1 = len(model.times), inputs.ncell, model.nz + 1
-    psi = np.full((nt, ncell, nz1), np.nan)
-    theta = np.full((nt, ncell, nz1), np.nan)
-    fs = np.full((nt, ncell, nz1), np.nan)
-    status, message, done = "done", "", 0
-    log.info("TRIGRS project %s (%s): %d cells, %d output times, method %r %s", tr_in,
-             project.model, ncell, nt, model.method, model.options)
-    stepper = hydro.Stepper(model.method, model.problem, ncol=ncell, nz=model.nz, dt=1.0,
-                            **model.options)
+    model, inputs = run.model, run.inputs
+    prof = _Profiles.empty(len(model.times), inputs.ncell, model.nz + 1)
+    log.info("TRIGRS project %s (%s): %d cells, %d output times, method %r %s", run.tr_in,
+             run.project.model, inputs.ncell, len(model.times), model.method, model.options)
+    stepper = hydro.Stepper(model.method, model.problem, ncol=inputs.ncell, nz=model.nz,
+                            dt=1.0, **model.options)
     z = model.problem.nodes(model.nz)
-    keep = ~model.skipped[:, None]
-    hydro_wall, wall_before, resumed = 0.0, 0.0, None
     if found is not None:
-        path, (_dem, hyd_state, meta), skipped = found
-        try:
-            stepper.load_state(hyd_state)
-            done = int(meta["step"])
-            for name, a in (("psi", psi), ("theta", theta), ("fs", fs)):
-                a[:done] = np.asarray(meta["arrays"][name], dtype=np.float64)
-        except (ValueError, KeyError, TypeError) as err:
-            raise rundir.RunDirError(f"out={str(out)!r} is invalid for --resume: checkpoint "
-                                     f"{path.name} does not fit this project ({err})") from None
-        hydro_wall = float(meta.get("hydro_wall_time", 0.0))
-        wall_before = float(meta.get("wall_time", 0.0))
-        resumed = {"checkpoint": path.name, "skipped": skipped}
-        log.info("resumed from %s (output time %d of %d)", path.name, done, nt)
+        _resume(run, stepper, prof, found)
+    status, message = _solve_times(run, stepper, prof, z)
+    summary = _summarize(run, prof, z, status, message)
+    _write_summary(run.out, summary)
+    log.info("%s: %s", summary["status"], summary["message"])
+    return summary
+
+
+def _resume(run: _Run, stepper, prof: _Profiles, found) -> None:
+    """Load the stepper's state and the profiles computed so far from the checkpoint
+    ``found``; raise :class:`coupling.io.rundir.RunDirError` where it does not fit."""
+    path, (_dem, hyd_state, meta), skipped = found
+    try:
+        stepper.load_state(hyd_state)
+        prof.done = int(meta["step"])
+        for name, a in (("psi", prof.psi), ("theta", prof.theta), ("fs", prof.fs)):
+            a[:prof.done] = np.asarray(meta["arrays"][name], dtype=np.float64)
+    except (ValueError, KeyError, TypeError) as err:
+        raise rundir.RunDirError(f"out={str(run.out)!r} is invalid for --resume: checkpoint "
+                                 f"{path.name} does not fit this project ({err})") from None
+    prof.hydro_wall = float(meta.get("hydro_wall_time", 0.0))
+    prof.wall_before = float(meta.get("wall_time", 0.0))
+    prof.resumed = {"checkpoint": path.name, "skipped": skipped}
+    log.info("resumed from %s (output time %d of %d)", path.name, prof.done,
+             len(run.model.times))
+
+
+def _solve_times(run: _Run, stepper, prof: _Profiles, z: np.ndarray) -> tuple[str, str]:
+    """Solve the output times after ``prof.done``, a checkpoint and a progress report after
+    each; return the status and its message ("done", "" unless Ctrl-C or an OSError)."""
+    model, nt = run.model, len(run.model.times)
     t_start = time.perf_counter()
     try:
         for k, t in enumerate(model.times):
-            if k < done:
+            if k < prof.done:
                 continue
             h0 = time.perf_counter()
-            psi[k], theta[k], fs[k], f = solve_time(model, inputs, stepper, z, t)
-            hydro_wall += time.perf_counter() - h0
-            done = k + 1
+            prof.psi[k], prof.theta[k], prof.fs[k], f = solve_time(model, run.inputs, stepper,
+                                                                   z, t)
+            prof.hydro_wall += time.perf_counter() - h0
+            prof.done = k + 1
             output.save_checkpoint(
-                out, done, None, stepper.state(),
-                {"step": done, "project": key, "hydro_wall_time": hydro_wall,
-                 "wall_time": wall_before + time.perf_counter() - t_start},
-                arrays={"psi": psi[:done], "theta": theta[:done], "fs": fs[:done]})
-            if progress is not None:
-                fm = np.where(model.skipped, isl.FS_SKIPPED, np.nanmin(
-                    np.where(keep, f, np.inf), axis=1))
-                progress(done, nt, {"n_below_1": int(np.sum(fm < 1.0)), "time": t})
+                run.out, prof.done, None, stepper.state(),
+                {"step": prof.done, "project": run.key, "hydro_wall_time": prof.hydro_wall,
+                 "wall_time": prof.wall_before + time.perf_counter() - t_start},
+                arrays=prof.computed())
+            if run.progress is not None:
+                _report(run, prof.done, f, t)
     except KeyboardInterrupt:
-        status = "interrupted"
-        message = (f"interrupted after {done} of {nt} output times; the outputs hold those "
-                   "computed")
+        return "interrupted", (f"interrupted after {prof.done} of {nt} output times; the "
+                               "outputs hold those computed")
     except OSError as err:
-        status = "failed"
-        message = f"{rundir.describe_os_error(err, out)} (a checkpoint); the run stopped"
-    mins = _minimum(model, inputs, fs[:done], z, psi[:done]) if done else None
-    summary = _results(project, inputs, model, out, mins[0] if done else None, done)
-    summary.update(status=status, message=message or
-                   f"{project.model} project {tr_in.name}: {ncell} cells, {done} output times")
+        return "failed", (f"{rundir.describe_os_error(err, run.out)} (a checkpoint); the run "
+                          "stopped")
+    return "done", ""
+
+
+def _report(run: _Run, done: int, f: np.ndarray, t: float) -> None:
+    """Tell ``run.progress`` the cells with FS_min < 1 after ``done`` output times (f: the
+    factor of safety at time t per cell and node)."""
+    model = run.model
+    keep = ~model.skipped[:, None]
+    fm = np.where(model.skipped, isl.FS_SKIPPED, np.nanmin(np.where(keep, f, np.inf), axis=1))
+    run.progress(done, len(model.times), {"n_below_1": int(np.sum(fm < 1.0)), "time": t})
+
+
+def _summarize(run: _Run, prof: _Profiles, z: np.ndarray, status: str, message: str) -> dict:
+    """The summary of the run, with columns.nc and the maps of the output times computed
+    written (an OSError or Ctrl-C while writing them is the summary's status)."""
+    model, inputs, out, done = run.model, run.inputs, run.out, prof.done
+    mins = _minimum(model, inputs, prof.fs[:done], z, prof.psi[:done]) if done else None
+    summary = _results(run.project, inputs, model, out, mins[0] if done else None, done)
+    summary.update(status=status, message=message or f"{run.project.model} project "
+                   f"{run.tr_in.name}: {inputs.ncell} cells, {done} output times")
     try:
         if done:
-            _write(inputs, model, out, psi[:done], theta[:done], fs[:done], z, summary, mins)
+            _write(run, prof, z, summary, mins)
     except OSError as err:
-        reserve.release()
+        run.reserve.release()
         summary["status"] = "failed"
         summary["message"] = f"{rundir.describe_os_error(err, out)}; the run stopped"
         log.error("%s", summary["message"])
     except KeyboardInterrupt:
         summary["status"] = "interrupted"
         summary["message"] = "interrupted while writing the outputs"
-    summary["hydro_wall_time"] = hydro_wall
-    summary["wall_time"] = wall_before + time.perf_counter() - t0
-    if resumed is not None:
-        summary["resumed_from"] = resumed
+    summary["hydro_wall_time"] = prof.hydro_wall
+    summary["wall_time"] = prof.wall_before + time.perf_counter() - run.t0
+    if prof.resumed is not None:
+        summary["resumed_from"] = prof.resumed
+    return summary
+
+
+def _write_summary(out: Path, summary: dict) -> None:
+    """Write summary.json; where it cannot be written a "done" run is "failed"."""
     try:
         output.write_summary(out / "summary.json", summary)
     except OSError as err:
@@ -297,22 +354,15 @@ def _execute(project, inputs, model, out, progress, reserve, t0, tr_in, key,
         if summary["status"] == "done":
             summary["status"] = "failed"
             summary["message"] = rundir.describe_os_error(err, out)
-    log.info("%s: %s", summary["status"], summary["message"])
-    return summary
 
 
-
-
-
-
-
-
-def _write(inputs, model, out, psi, theta, fs, z, summary, mins) -> None:
+def _write(run: _Run, prof: _Profiles, z: np.ndarray, summary: dict, mins) -> None:
+    """columns.nc (the profiles computed) and the maps (``mins``: FS_min, its depth, psi)."""
+    inputs, out = run.inputs, run.out
+    c = prof.computed()
     t = np.asarray(summary["output_times"], dtype=np.float64)
     slope_outputs.write_columns_nc(
-        out / slope_outputs.COLUMNS_NC, time=t, depth=z, pressure_head=psi, theta=theta,
-        factor_of_safety=fs, row=inputs.rows, col=inputs.cols, grid=inputs.grid,
-        attrs=_columns_attrs(inputs))
-    _write_maps(inputs, model, out, t, *mins)
-
-
+        out / slope_outputs.COLUMNS_NC, time=t, depth=z, pressure_head=c["psi"],
+        theta=c["theta"], factor_of_safety=c["fs"], row=inputs.rows, col=inputs.cols,
+        grid=inputs.grid, attrs=_columns_attrs(inputs))
+    _write_maps(inputs, run.model, out, t, *mins)
