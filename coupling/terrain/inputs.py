@@ -220,6 +220,29 @@ def load_terrain(t: dict, source: str, spacing: float) -> TerrainInput:
     (model units, for :attr:`TerrainInput.n_estimate` and the check that the lattice
     ``dem.initial.on_terrain`` walks is bounded; :func:`check_holds_a_particle` checks that
     it holds a particle)."""
+    terrain, data = _heights(t, source)
+    scale = float(t["scale"])
+    release = _release(t, source, terrain, data)
+    thick = np.where(release, _thickness(t, source, terrain, release), np.nan) / scale
+    _check_layers(t["thickness"], thick, scale, spacing)
+    try:
+        field = height_field(terrain, scale, t["nodata"])
+    except ValueError as err:
+        raise TerrainKeyError("terrain.file", t["file"], f"a usable terrain ({err})") from None
+    _check_lattice(t, field, thick, release & field.valid, scale, spacing)
+    volume = float(np.nansum(thick)) * field.cellsize ** 2
+    n_est = int(math.ceil(volume / spacing ** 3))
+    cells = np.flatnonzero(release.ravel())
+    log.info("terrain %s: %d x %d cells of %g m, %d release cells, soil %g..%g m, about %d "
+             "particles", terrain.name, terrain.nrows, terrain.ncols, terrain.cellsize,
+             cells.size, float(np.nanmin(thick)) * scale, float(np.nanmax(thick)) * scale,
+             n_est)
+    return TerrainInput(terrain, field, thick, release, cells, scale, n_est)
+
+
+def _heights(t: dict, source: str) -> tuple[Grid, np.ndarray]:
+    """The terrain grid ``terrain.file`` and its data cells: at least 2 x 2 cells, some data,
+    every height within +-:data:`HEIGHT_MAX` m."""
     terrain = _read("terrain.file", t["file"], source)
     if terrain.nrows < 2 or terrain.ncols < 2:
         raise TerrainKeyError("terrain.file", t["file"], f"a grid of at least 2 x 2 cells (it "
@@ -234,8 +257,12 @@ def load_terrain(t: dict, source: str, spacing: float) -> TerrainInput:
         raise TerrainKeyError("terrain.file", t["file"], f"a grid of heights in metres within "
                               f"+-{HEIGHT_MAX:.0e} ({int(high.sum())} are not, the first "
                               f"{float(terrain.values[iy, ix])!r} at {_where(terrain, iy, ix)})")
-    scale = float(t["scale"])
-    # the release area
+    return terrain, data
+
+
+def _release(t: dict, source: str, terrain: Grid, data: np.ndarray) -> np.ndarray:
+    """The release cells: the nonzero cells of the mask ``terrain.release`` (on the terrain's
+    grid, on its data cells), every data cell without one; at least one."""
     if t["release"] is None:
         release = data.copy()
     else:
@@ -256,42 +283,38 @@ def load_terrain(t: dict, source: str, spacing: float) -> TerrainInput:
         raise TerrainKeyError("terrain.release", t["release"], "a mask with at least one "
                               "release cell (a nonzero value on a data cell of the terrain); "
                               "it has none")
-    # the soil thickness, metres
+    return release
+
+
+def _thickness(t: dict, source: str, terrain: Grid, release: np.ndarray) -> np.ndarray:
+    """The soil thickness per cell in metres: ``terrain.thickness`` a number, or a grid on
+    the terrain's grid in (0, :data:`THICKNESS_MAX`] m on every release cell."""
     th = t["thickness"]
-    if isinstance(th, str):
-        g = _read("terrain.thickness", th, source)
-        try:
-            check_same_grid(terrain, g, "thickness grid")
-        except GridError as err:
-            raise TerrainKeyError("terrain.thickness", th, f"a grid on the terrain's grid "
-                                  f"({err})") from None
-        thick = g.values
-        bad = release & ~((thick > 0) & (thick <= THICKNESS_MAX))
-        if bad.any():
-            iy, ix = (int(k) for k in np.argwhere(bad)[0])
-            raise TerrainKeyError("terrain.thickness", th, f"a grid of thicknesses in (0, "
-                                  f"{THICKNESS_MAX:.0e}] m on every release cell ({int(bad.sum())}"
-                                  f" are not, the first {float(thick[iy, ix])!r} at "
-                                  f"{_where(terrain, iy, ix)})")
-    else:
-        thick = np.full(terrain.shape, float(th))
-    thick = np.where(release, thick, np.nan) / scale
+    if not isinstance(th, str):
+        return np.full(terrain.shape, float(th))
+    g = _read("terrain.thickness", th, source)
+    try:
+        check_same_grid(terrain, g, "thickness grid")
+    except GridError as err:
+        raise TerrainKeyError("terrain.thickness", th, f"a grid on the terrain's grid "
+                              f"({err})") from None
+    thick = g.values
+    bad = release & ~((thick > 0) & (thick <= THICKNESS_MAX))
+    if bad.any():
+        iy, ix = (int(k) for k in np.argwhere(bad)[0])
+        raise TerrainKeyError("terrain.thickness", th, f"a grid of thicknesses in (0, "
+                              f"{THICKNESS_MAX:.0e}] m on every release cell ({int(bad.sum())}"
+                              f" are not, the first {float(thick[iy, ix])!r} at "
+                              f"{_where(terrain, iy, ix)})")
+    return thick
+
+
+def _check_layers(th, thick: np.ndarray, scale: float, spacing: float) -> None:
+    """Refuse a soil (``thick``, model units) more than :data:`LAYERS_MAX` lattice spacings
+    thick; ``th`` is the key's value, for the message."""
     thickest = float(np.nanmax(thick))  # model units
     if thickest / spacing > LAYERS_MAX:
         raise TerrainKeyError("terrain.thickness", th, f"at most {LAYERS_MAX} particle layers "
                               f"thick, {LAYERS_MAX * spacing * scale:g} m (the lattice spacing "
                               f"{spacing:g} x terrain.scale {scale:g} m per layer; the soil is "
                               f"{thickest / spacing:.3g} layers thick)")
-    try:
-        field = height_field(terrain, scale, t["nodata"])
-    except ValueError as err:
-        raise TerrainKeyError("terrain.file", t["file"], f"a usable terrain ({err})") from None
-    _check_lattice(t, field, thick, release & field.valid, scale, spacing)
-    volume = float(np.nansum(thick)) * field.cellsize ** 2
-    n_est = int(math.ceil(volume / spacing ** 3))
-    cells = np.flatnonzero(release.ravel())
-    log.info("terrain %s: %d x %d cells of %g m, %d release cells, soil %g..%g m, about %d "
-             "particles", terrain.name, terrain.nrows, terrain.ncols, terrain.cellsize,
-             cells.size, float(np.nanmin(thick)) * scale, float(np.nanmax(thick)) * scale,
-             n_est)
-    return TerrainInput(terrain, field, thick, release, cells, scale, n_est)
