@@ -53,38 +53,63 @@ def memory_estimate(res: dict, mode: str, terrain=None) -> dict[str, tuple[float
     """Estimated bytes of a run of the resolved scene ``res`` by part, each with the key
     that sets it: particles, column record, hydrology arrays, event times, time-series
     buffer. Exact integer arithmetic (sizes such as 2**62 do not overflow)."""
-    h, o, c = res["hydro"], res["output"], res["coupling"]
+    h, o = res["hydro"], res["output"]
     nz1 = h["nz"] + 1
+    ncol, total, col_key, particles = _extent(res, mode, terrain)
     parts: dict[str, tuple[float, str]] = {}
-    if mode == "hydro":
-        cx, cy = h["columns"]
-        total = math.ceil(h["t_end"] / h["dt"] - 1e-9)
-        col_key = "hydro.columns"
-        n = 0
-    elif terrain is not None:  # the lattice of the release area, one column per release cell
-        cx, cy = terrain.ncol, 1
-        n = terrain.n_estimate
-        total = res["dem"]["steps"]
-        col_key = "terrain.release"
-        parts["particles"] = (n * PARTICLE_BYTES, "terrain.release")
-    else:
-        p = res["particles"]
-        cx, cy = p["nx"], p["ny"]
-        n = p["nx"] * p["ny"] * p["nz"]
-        total = res["dem"]["steps"]
-        col_key = "particles." + max(("nx", "ny"), key=lambda k: p[k])
-        big = max(("nx", "ny", "nz"), key=lambda k: p[k])
-        parts["particles"] = (n * PARTICLE_BYTES, f"particles.{big}")
-    ncol = cx * cy
-    # the column record (columns.npz), read back into memory at the end of the run
+    if particles is not None:
+        parts["particles"] = particles
     ce = o["columns_every"]
     if "columns" in o["write"] and ce > 0:
-        frames = total // ce + 1
-        key = max((("output.columns_every", frames), ("hydro.nz", nz1), (col_key, ncol)),
-                  key=lambda kv: kv[1])[0]
-        parts["column record"] = (frames * ncol * nz1 * 8, key)
-    # hydrology: ~12 work arrays of the integrated columns (one without noise) plus the
-    # k-scaled (ncol, nz+1) profiles and their gathers
+        parts["column record"] = _column_record(ce, total, nz1, ncol, col_key)
+    hb, hkey = _hydrology_bytes(res, mode, ncol, col_key)
+    every = _event_intervals(res, mode, total)
+    events = sum(total // e + 1 for e in every.values() if e > 0)
+    if h["equation"] == "fractional":  # the one column's profile at every event time
+        hb = hb + 8 * nz1 * events
+    parts["hydrology"] = (hb, hkey)
+    parts["event times"] = (100 * events, min((k for k in every if every[k] > 0),
+                                              key=lambda k: every[k]))
+    if mode != "hydro" and "timeseries" in o["write"]:
+        parts["time series buffer"] = _timeseries_buffer(o, mode, total, every)
+    return parts
+
+
+def _extent(res: dict, mode: str, terrain=None) -> tuple[int, int, str, tuple | None]:
+    """The number of columns, the steps of the run, the key that sets the columns and the
+    particles' bytes with their key (None for a hydrology-only run). With a terrain: the
+    lattice of the release area, one column per release cell."""
+    h = res["hydro"]
+    if mode == "hydro":
+        cx, cy = h["columns"]
+        return cx * cy, math.ceil(h["t_end"] / h["dt"] - 1e-9), "hydro.columns", None
+    total = res["dem"]["steps"]
+    if terrain is not None:
+        return (terrain.ncol, total, "terrain.release",
+                (terrain.n_estimate * PARTICLE_BYTES, "terrain.release"))
+    p = res["particles"]
+    n = p["nx"] * p["ny"] * p["nz"]
+    col_key = "particles." + max(("nx", "ny"), key=lambda k: p[k])
+    big = max(("nx", "ny", "nz"), key=lambda k: p[k])
+    return p["nx"] * p["ny"], total, col_key, (n * PARTICLE_BYTES, f"particles.{big}")
+
+
+def _column_record(ce: int, total: int, nz1: int, ncol: int,
+                   col_key: str) -> tuple[float, str]:
+    """The column record (columns.npz, a frame every ``ce`` steps), read back into memory at
+    the end of the run: frames x ncol x (nz + 1) doubles."""
+    frames = total // ce + 1
+    key = max((("output.columns_every", frames), ("hydro.nz", nz1), (col_key, ncol)),
+              key=lambda kv: kv[1])[0]
+    return frames * ncol * nz1 * 8, key
+
+
+def _hydrology_bytes(res: dict, mode: str, ncol: int, col_key: str) -> tuple[int, str]:
+    """Hydrology: ~12 work arrays of the integrated columns (one without noise) plus the
+    k-scaled (ncol, nz+1) profiles and their gathers, the noise modes, the fractional
+    equation's time grid and its step sizes."""
+    h = res["hydro"]
+    nz1 = h["nz"] + 1
     noisy = h["equation"] == "fractal" and h["noise"] > 0
     nint = ncol if noisy else 1
     hb = 8 * nz1 * (12 * nint + 3 * ncol)
@@ -92,36 +117,35 @@ def memory_estimate(res: dict, mode: str, terrain=None) -> dict[str, tuple[float
         hb += 8 * h["noise_modes"] * (nz1 + 3 * ncol)
     if h["equation"] == "fractional":
         nsteps = math.ceil(_hydro_run_end(res, mode) / h["dt"])
-        hb += 32 * nsteps  # the shared time grid and its step sizes
+        hb += 32 * nsteps
     hkey = "hydro.nz" if nz1 >= max(ncol, 2) else col_key
     if noisy and h["noise_modes"] > nz1 and h["noise_modes"] > ncol:
         hkey = "hydro.noise_modes"
-    parts["hydrology"] = (hb, hkey)
-    # event times (a Python set and an array of every exchange / output step)
+    return hb, hkey
+
+
+def _event_intervals(res: dict, mode: str, total: int) -> dict[str, int]:
+    """The intervals (steps) of the event times, a Python set and an array of every
+    exchange / output step, by the key that sets each."""
+    o, c = res["output"], res["coupling"]
+    ce = o["columns_every"]
     if mode == "hydro":
         chunk = ce if ce > 0 else max(1, total // 100)
-        every = {"output.columns_every" if ce > 0 else "hydro.t_end": chunk,
-                 "output.checkpoint_interval": o["checkpoint_interval"]}
-    else:
-        every = {"coupling.exchange_interval": c["exchange_interval"]}
-        if "columns" in o["write"] and ce > 0:
-            every["output.columns_every"] = ce
-    events = sum(total // e + 1 for e in every.values() if e > 0)
-    parts["event times"] = (100 * events, min((k for k in every if every[k] > 0),
-                                              key=lambda k: every[k]))
-    # time-series rows, buffered between two checkpoints (first_trigger: the whole run)
-    if mode != "hydro" and "timeseries" in o["write"]:
-        ck = o["checkpoint_interval"]
-        if mode == "first_trigger":
-            rows = total // min(every.values()) + 1
-            tkey = "coupling.exchange_interval"
-        else:
-            rows = (ck if ck > 0 else total) // o["timeseries_every"] + 1
-            tkey = "output.timeseries_every"
-        parts["time series buffer"] = (200 * rows, tkey)
-    if h["equation"] == "fractional":  # the one column's profile at every event time
-        parts["hydrology"] = (parts["hydrology"][0] + 8 * nz1 * events, hkey)
-    return parts
+        return {"output.columns_every" if ce > 0 else "hydro.t_end": chunk,
+                "output.checkpoint_interval": o["checkpoint_interval"]}
+    every = {"coupling.exchange_interval": c["exchange_interval"]}
+    if "columns" in o["write"] and ce > 0:
+        every["output.columns_every"] = ce
+    return every
+
+
+def _timeseries_buffer(o: dict, mode: str, total: int, every: dict) -> tuple[float, str]:
+    """Time-series rows, buffered between two checkpoints (first_trigger: the whole run)."""
+    ck = o["checkpoint_interval"]
+    if mode == "first_trigger":
+        return 200 * (total // min(every.values()) + 1), "coupling.exchange_interval"
+    rows = (ck if ck > 0 else total) // o["timeseries_every"] + 1
+    return 200 * rows, "output.timeseries_every"
 
 
 def _check_memory(res: dict, mode: str, terrain=None) -> None:
