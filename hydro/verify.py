@@ -303,21 +303,48 @@ def _study(cases: dict[str, FractalProblem | FractionalProblem], nz_levels: tupl
     output times), else the run of the most accurate backend (:func:`_reference_backend`) at
     twice the finest nz -- the same reference for every backend of the case.
     """
-    from tqdm import tqdm
-
     setup = setup or Setup()
     t_eval = np.asarray(setup.times, dtype=float)
+    jobs = _jobs(cases, nz_levels, t_eval)
+    _warm_up(jobs)
+    sols, refused = _run_jobs(jobs, setup, t_eval, progress)
+    refs, ref_names = _references(cases, sols, nz_levels, setup, t_eval)
+    rows: list[Row] = []
+    for cname, p in cases.items():
+        for label, _m, _o in _variants(p, t_eval):
+            rows += refused.get((cname, label), [])
+            if cname in ref_names:
+                rows += _error_rows(cname, p, label, sols, refs, ref_names[cname], nz_levels,
+                                    setup)
+    analytic = {k: v for k, v in refs.items() if ref_names.get(k[0]) == "analytic"}
+    return rows, sols, analytic
+
+
+def _jobs(cases: dict, nz_levels: tuple[int, ...], t_eval: np.ndarray) -> list[tuple]:
+    """Every (case name, problem, backend label, method, options, nz) of the study."""
     jobs = []
     for cname, p in cases.items():
         for label, method, opts in _variants(p, t_eval):
             for nz in nz_levels:
                 jobs.append((cname, p, label, method, opts, nz))
-    rows: list[Row] = []
-    sols: dict[tuple[str, str, int], Solution] = {}
+    return jobs
+
+
+def _warm_up(jobs: list[tuple]) -> None:
+    """One tiny run of each backend label: imports and first-call caches are not timed."""
     warm = {}
-    for _c, p, label, method, opts, _nz in jobs:  # imports and first-call caches: not timed
+    for _c, p, label, method, opts, _nz in jobs:
         if label not in warm:
             warm[label] = solve(p, 1.0, method=method, nz=4, dt=0.5, t_eval=[1.0], **opts)
+
+
+def _run_jobs(jobs: list[tuple], setup: Setup, t_eval: np.ndarray, progress: bool
+              ) -> tuple[dict[tuple[str, str, int], Solution], dict[tuple[str, str], list[Row]]]:
+    """Solve every job: the solutions by (case, label, nz) and the rows of the resolutions a
+    backend refused (reported, not fatal) by (case, label)."""
+    from tqdm import tqdm
+
+    sols: dict[tuple[str, str, int], Solution] = {}
     bar = tqdm(jobs, desc="verify", unit="run", disable=not progress)
     refused: dict[tuple[str, str], list[Row]] = {}
     for cname, p, label, method, opts, nz in bar:
@@ -325,10 +352,18 @@ def _study(cases: dict[str, FractalProblem | FractionalProblem], nz_levels: tupl
         dt = setup.dt(nz)
         try:
             sols[(cname, label, nz)] = _solve(p, method, nz, dt, t_eval, opts, setup.t_end)
-        except ValueError as err:  # a backend refusing a resolution is reported, not fatal
+        except ValueError as err:
             log.warning("%s %s nz=%d refused: %s", cname, label, nz, err)
             refused.setdefault((cname, label), []).append(
                 Row(cname, label, nz, dt, "-", math.nan, note=f"refused: {err}"))
+    return sols, refused
+
+
+def _references(cases: dict, sols: dict, nz_levels: tuple[int, ...], setup: Setup,
+                t_eval: np.ndarray) -> tuple[dict[tuple[str, int], Solution], dict[str, str]]:
+    """The reference solutions by (case, nz) and each case's reference name: the analytic
+    solution at every nz where it applies, else the most accurate backend at twice the
+    finest nz (no reference where no backend has two runs)."""
     refs: dict[tuple[str, int], Solution] = {}
     ref_names: dict[str, str] = {}
     for cname, p in cases.items():
@@ -348,27 +383,28 @@ def _study(cases: dict[str, FractalProblem | FractionalProblem], nz_levels: tupl
         ref = _solve(p, m, nz_ref, setup.dt(nz_ref), t_eval, o, setup.t_end)
         refs[(cname, nz_ref)] = ref
         ref_names[cname] = f"{best} nz={nz_ref}"
-    for cname, p in cases.items():
-        for label, _m, _o in _variants(p, t_eval):
-            rows += refused.get((cname, label), [])
-            have = [nz for nz in nz_levels if (cname, label, nz) in sols]
-            if not have or cname not in ref_names:
-                continue
-            errs, hs = [], []
-            for nz in have:
-                s = sols[(cname, label, nz)]
-                ref = refs.get((cname, nz)) if ref_names[cname] == "analytic" else \
-                    refs[(cname, 2 * max(nz_levels))]
-                err = max_error(s, ref)
-                rows.append(Row(cname, label, nz, setup.dt(nz), ref_names[cname], err,
-                                wall_time=float(s.stats.get("wall_time", math.nan)),
-                                steps=int(s.stats.get("steps", 0))))
-                errs.append(err)
-                hs.append(_l_star(p) / nz)
-            if len(errs) >= 2 and min(errs) > 0:
-                rows[-1].order = fit_order(hs, errs)
-    analytic = {k: v for k, v in refs.items() if ref_names.get(k[0]) == "analytic"}
-    return rows, sols, analytic
+    return refs, ref_names
+
+
+def _error_rows(cname: str, p, label: str, sols: dict, refs: dict, ref_name: str,
+                nz_levels: tuple[int, ...], setup: Setup) -> list[Row]:
+    """The rows of one (case, backend): the max error against the reference at each nz it
+    ran, the order (least-squares slope of log error vs log dz*) on the finest row."""
+    rows: list[Row] = []
+    errs, hs = [], []
+    for nz in (nz for nz in nz_levels if (cname, label, nz) in sols):
+        s = sols[(cname, label, nz)]
+        ref = refs.get((cname, nz)) if ref_name == "analytic" else \
+            refs[(cname, 2 * max(nz_levels))]
+        err = max_error(s, ref)
+        rows.append(Row(cname, label, nz, setup.dt(nz), ref_name, err,
+                        wall_time=float(s.stats.get("wall_time", math.nan)),
+                        steps=int(s.stats.get("steps", 0))))
+        errs.append(err)
+        hs.append(_l_star(p) / nz)
+    if len(errs) >= 2 and min(errs) > 0:
+        rows[-1].order = fit_order(hs, errs)
+    return rows
 
 
 def _agreement(cases, sols) -> list[dict]:
@@ -571,37 +607,57 @@ def run_study(out_dir: str | os.PathLike, quick: bool = False, progress: bool = 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     nz_levels = NZ_LEVELS[:3] if quick else NZ_LEVELS
-    if problem is not None:
-        from .richards_problem import RichardsProblem
+    if problem is None:
+        return _paper_study(out, nz_levels, quick, progress)
+    from .richards_problem import RichardsProblem
 
-        if not isinstance(problem, (FractalProblem, FractionalProblem, RichardsProblem)):
-            raise ValueError(f"problem={problem!r} is invalid: expected a FractalProblem, "
-                             "FractionalProblem or RichardsProblem")
-        if t_end is None:
-            raise ValueError("t_end=None is invalid: a user problem needs its end time")
-        setup = problem_setup(problem, t_end)
-        cases = {name: problem}
-        rows, sols, _analytic = _study(cases, nz_levels, progress, setup)
-        if not any(math.isfinite(r.error) for r in rows):
-            raise ValueError(f"problem={problem!r} is invalid for the study: no backend "
-                             "produced a comparable run")
-        agreement = _agreement(cases, sols)
-        paths = [plot_convergence(rows, out / "convergence.png",
-                                  f"{name}: max error, dt = t_end/({setup.steps_per_cell:g} nz)")]
-        header = (f"Problem {name}: {problem}, t_end={setup.t_end}, output times "
-                  f"{setup.times}, dt = t_end/({setup.steps_per_cell:g} nz). Error: max over "
-                  "nodes and output times; order: least-squares slope of log error vs log "
-                  "dz*. Reference: the analytic solution where it applies, else the most "
-                  "accurate backend (smallest difference of its two finest runs) at twice the "
-                  "finest nz. Wall times are noisy."
-                  + (" richards: its sub-steps adapt inside each dt (its own control); a "
-                     "scene's hydro.noise is not part of this study."
-                     if isinstance(problem, RichardsProblem) else ""))
-        constants = {"problem": repr(problem), "t_end": setup.t_end, "times": setup.times,
-                     "steps_per_cell": setup.steps_per_cell, "nz_levels": list(nz_levels)}
-        paths += _write(out, rows, agreement, header, constants)
-        log.info("verification study of %s written to %s", name, out)
-        return paths
+    if not isinstance(problem, (FractalProblem, FractionalProblem, RichardsProblem)):
+        raise ValueError(f"problem={problem!r} is invalid: expected a FractalProblem, "
+                         "FractionalProblem or RichardsProblem")
+    if t_end is None:
+        raise ValueError("t_end=None is invalid: a user problem needs its end time")
+    return _user_study(out, nz_levels, progress, problem, t_end, name)
+
+
+def _user_study(out: Path, nz_levels: tuple[int, ...], progress: bool, problem,
+                t_end: float, name: str) -> list[Path]:
+    """:func:`run_study` of a user's problem: convergence.png, verify.md, verify.json."""
+    setup = problem_setup(problem, t_end)
+    cases = {name: problem}
+    rows, sols, _analytic = _study(cases, nz_levels, progress, setup)
+    if not any(math.isfinite(r.error) for r in rows):
+        raise ValueError(f"problem={problem!r} is invalid for the study: no backend "
+                         "produced a comparable run")
+    agreement = _agreement(cases, sols)
+    paths = [plot_convergence(rows, out / "convergence.png",
+                              f"{name}: max error, dt = t_end/({setup.steps_per_cell:g} nz)")]
+    header = _user_header(problem, setup, name)
+    constants = {"problem": repr(problem), "t_end": setup.t_end, "times": setup.times,
+                 "steps_per_cell": setup.steps_per_cell, "nz_levels": list(nz_levels)}
+    paths += _write(out, rows, agreement, header, constants)
+    log.info("verification study of %s written to %s", name, out)
+    return paths
+
+
+def _user_header(problem, setup: Setup, name: str) -> str:
+    """The text above a user problem's table: the problem, its times and how it is measured."""
+    from .richards_problem import RichardsProblem
+
+    return (f"Problem {name}: {problem}, t_end={setup.t_end}, output times "
+            f"{setup.times}, dt = t_end/({setup.steps_per_cell:g} nz). Error: max over "
+            "nodes and output times; order: least-squares slope of log error vs log "
+            "dz*. Reference: the analytic solution where it applies, else the most "
+            "accurate backend (smallest difference of its two finest runs) at twice the "
+            "finest nz. Wall times are noisy."
+            + (" richards: its sub-steps adapt inside each dt (its own control); a "
+               "scene's hydro.noise is not part of this study."
+               if isinstance(problem, RichardsProblem) else ""))
+
+
+def _paper_study(out: Path, nz_levels: tuple[int, ...], quick: bool,
+                 progress: bool) -> list[Path]:
+    """:func:`run_study` of the paper's cases: fig2.png, fig3.png, convergence.png,
+    verify.md, verify.json."""
     cases = study_cases()
     rows, sols, analytic = _study(cases, nz_levels, progress)
     agreement = _agreement(cases, sols)
@@ -619,17 +675,7 @@ def run_study(out_dir: str | os.PathLike, quick: bool = False, progress: bool = 
                          out / "convergence.png", f"max error, dt = {DT_PER_CELL}/nz "
                          "(richards: dt = T/(2 nz^2))"),
     ]
-    header = (f"Constants: L={L}, D={D}, a={A}, d=0, t_end={T_END}, output times {TIMES}, "
-              f"dt = {DT_PER_CELL}/nz, noise {NOISE}, power law {POWER_LAW}.\n"
-              "Error: max over nodes and output times; order: least-squares slope of "
-              "log error vs log dz* (on the finest row). Reference: the analytic solution "
-              "where it applies, else the most accurate backend (smallest difference of its "
-              "two finest runs) at twice the finest nz. Wall times are noisy.\n"
-              f"richards (the classical Richards equation): Gardner soil {RICHARDS_SOIL}, "
-              f"{RICHARDS_CASE}, free drainage, fixed sub-steps; against the exact solution "
-              "(hydro.richards_exact); space order against dz at dt = T/(2 nz^2), time order "
-              f"against dt at nz = {RICHARDS_NZ_TIME}; water balance closes to "
-              f"{closure:.1e} (relative, worst run).")
+    header = _paper_header(closure)
     rows = rows + rich
     constants = {"L": L, "D": D, "a": A, "t_end": T_END, "times": TIMES,
                  "richards": {"soil": RICHARDS_SOIL, **RICHARDS_CASE,
@@ -639,3 +685,19 @@ def run_study(out_dir: str | os.PathLike, quick: bool = False, progress: bool = 
     paths += _write(out, rows, agreement, header, constants)
     log.info("verification study written to %s", out)
     return paths
+
+
+def _paper_header(closure: float) -> str:
+    """The text above the paper study's table: the constants, how errors and orders are
+    measured, the Richards cases and their water balance ``closure``."""
+    return (f"Constants: L={L}, D={D}, a={A}, d=0, t_end={T_END}, output times {TIMES}, "
+            f"dt = {DT_PER_CELL}/nz, noise {NOISE}, power law {POWER_LAW}.\n"
+            "Error: max over nodes and output times; order: least-squares slope of "
+            "log error vs log dz* (on the finest row). Reference: the analytic solution "
+            "where it applies, else the most accurate backend (smallest difference of its "
+            "two finest runs) at twice the finest nz. Wall times are noisy.\n"
+            f"richards (the classical Richards equation): Gardner soil {RICHARDS_SOIL}, "
+            f"{RICHARDS_CASE}, free drainage, fixed sub-steps; against the exact solution "
+            "(hydro.richards_exact); space order against dz at dt = T/(2 nz^2), time order "
+            f"against dt at nz = {RICHARDS_NZ_TIME}; water balance closes to "
+            f"{closure:.1e} (relative, worst run).")
