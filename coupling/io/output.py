@@ -219,6 +219,10 @@ def read_pvd(path: Path) -> list[tuple[float, str]]:
 
 
 # ------------------------------------------------------------------------------------------
+_COLUMN_BASE = ("z", "t", "theta", "xy", "k")
+"""The arrays every ``columns.npz`` holds, in its order (the rest: a run's extras)."""
+
+
 class ColumnsRecorder:
     """Column profiles at fixed steps, kept in a memory-mapped scratch file until the end.
 
@@ -290,24 +294,37 @@ class ColumnsRecorder:
         n = self.count(last_step)
         return self.frame_steps[:n] * self.dt, np.array(self._mm[:n])
 
+    def arrays(self, last_step: int, z: np.ndarray, xy: np.ndarray, k: np.ndarray,
+               extra: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        """The arrays of ``columns.npz`` up to ``last_step``, in its order: z, t, theta, xy,
+        k and the ``extra`` arrays (what :meth:`write` writes, and ``columns.nc`` is made of)."""
+        t, theta = self.frames(last_step)
+        self._mm.flush()
+        return {"z": np.asarray(z, float), "t": t, "theta": theta,
+                "xy": np.asarray(xy, float), "k": np.asarray(k, float), **(extra or {})}
+
+    def write(self, run_dir: Path, arrays: dict[str, np.ndarray],
+              write_xdmf: bool = True) -> list[Path]:
+        """Write ``columns.npz`` (and the XDMF series) of :meth:`arrays`; the arrays after k
+        shaped like theta go into the XDMF too."""
+        out = Path(run_dir) / "columns.npz"
+        with atomic_path(out) as tmp:
+            np.savez_compressed(tmp, **arrays)
+        paths = [out]
+        if write_xdmf:
+            z, t, theta, xy = (arrays[n] for n in ("z", "t", "theta", "xy"))
+            fields = {name: a for name, a in arrays.items()
+                      if name not in _COLUMN_BASE and np.shape(a) == theta.shape}
+            paths += write_columns_xdmf(Path(run_dir) / "columns.xdmf", z, t, theta, xy,
+                                        fields)
+        return paths
+
     def finish(self, run_dir: Path, last_step: int, z: np.ndarray, xy: np.ndarray,
                k: np.ndarray, write_xdmf: bool = True,
                extra: dict[str, np.ndarray] | None = None) -> list[Path]:
         """Write ``columns.npz`` (and the XDMF series) of the frames up to ``last_step``;
         ``extra`` arrays go into the npz too, and those shaped like theta into the XDMF."""
-        t, theta = self.frames(last_step)
-        self._mm.flush()
-        extra = extra or {}
-        out = Path(run_dir) / "columns.npz"
-        with atomic_path(out) as tmp:
-            np.savez_compressed(tmp, z=np.asarray(z, float), t=t, theta=theta,
-                                xy=np.asarray(xy, float), k=np.asarray(k, float), **extra)
-        paths = [out]
-        if write_xdmf:
-            fields = {name: a for name, a in extra.items() if np.shape(a) == theta.shape}
-            paths += write_columns_xdmf(Path(run_dir) / "columns.xdmf", z, t, theta, xy,
-                                        fields)
-        return paths
+        return self.write(run_dir, self.arrays(last_step, z, xy, k, extra), write_xdmf)
 
     def close(self, delete: bool = False) -> None:
         if self._mm is None:

@@ -108,16 +108,16 @@ class BalanceColumnsRecorder(output.ColumnsRecorder):
             b = self.hyd.balance()
             self._bm[i] = np.stack([b[k] for k in self.terms])
 
-    def finish(self, run_dir: Path, last_step: int, z: np.ndarray, xy: np.ndarray,
-               k: np.ndarray, write_xdmf: bool = True,
-               extra: dict[str, np.ndarray] | None = None) -> list[Path]:
+    def arrays(self, last_step: int, z: np.ndarray, xy: np.ndarray, k: np.ndarray,
+               extra: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        """The column arrays with ``balance_<term>`` (nt, ncol) after the ``extra`` ones."""
         extra = dict(extra or {})
         if self._bm is not None:
             n = self.count(last_step)
             self._bm.flush()
             for j, name in enumerate(self.terms):
                 extra[f"balance_{name}"] = np.array(self._bm[:n, j, :])
-        return super().finish(run_dir, last_step, z, xy, k, write_xdmf, extra)
+        return super().arrays(last_step, z, xy, k, extra)
 
     def close(self, delete: bool = False) -> None:
         super().close(delete)

@@ -37,7 +37,15 @@ from pathlib import Path
 import numpy as np
 
 from coupling.io.grids import Grid, write_asc, write_geotiff
-from coupling.io.output import atomic_path, atomic_write_bytes
+from coupling.io.netcdf import (
+    COLUMNS_NC,
+    DEPTH_ATTRS,
+    VAR_ATTRS,
+    global_attrs,
+    time_attrs,
+    write_dataset,
+)
+from coupling.io.output import atomic_write_bytes
 from coupling.slope.infinite_slope import time_of_failure
 
 log = logging.getLogger(__name__)
@@ -45,17 +53,7 @@ log = logging.getLogger(__name__)
 __all__ = ["COLUMNS_NC", "MAPS_DIR", "columns_dataset", "write_columns_nc", "cells_to_grid",
            "write_maps", "write_prj"]
 
-COLUMNS_NC = "columns.nc"
 MAPS_DIR = "maps"
-
-_VARS = {
-    "pressure_head": {"units": "m", "long_name": "pressure head"},
-    "theta": {"units": "1", "long_name": "volumetric water content",
-              "standard_name": "volume_fraction_of_condensed_water_in_soil"},
-    "factor_of_safety": {"units": "1", "long_name": "infinite-slope factor of safety"},
-}
-_DEPTH = {"units": "m", "long_name": "depth below the surface (vertical)",
-          "standard_name": "depth", "positive": "down", "axis": "Z"}
 
 
 def _lazy(v) -> bool:
@@ -103,10 +101,10 @@ def columns_dataset(*, time, depth, pressure_head, row, col, theta=None,
         raise ValueError(f"row/col is invalid: a cell lies outside the {grid.nrows} x "
                          f"{grid.ncols} grid")
     dims = ("time", "cell", "depth")
-    data = {"pressure_head": (dims, p, _VARS["pressure_head"])}
+    data = {"pressure_head": (dims, p, VAR_ATTRS["pressure_head"])}
     for name, v in (("theta", theta), ("factor_of_safety", factor_of_safety)):
         if v is not None:
-            data[name] = (dims, _profiles(name, v, p.shape), _VARS[name])
+            data[name] = (dims, _profiles(name, v, p.shape), VAR_ATTRS[name])
     if _lazy(p) or _lazy(z):  # the chunked run (coupling.trigrs.chunks): kept lazy
         import dask.array as da
 
@@ -117,18 +115,16 @@ def columns_dataset(*, time, depth, pressure_head, row, col, theta=None,
         node_depth = np.array(np.broadcast_to(z, (ncell, nz)))
         common = node_depth[0] if z.ndim == 1 or bool((z == z[:1]).all()) else None
     coords = {
-        "time": ("time", t, {"units": "s", "long_name": "time since the start of the run",
-                             "axis": "T"}),
+        "time": ("time", t, time_attrs("s")),
         "row": ("cell", r.astype(np.int32),
                 {"units": "1", "long_name": "grid row, 0 = the top (northern) row"}),
         "col": ("cell", c.astype(np.int32),
                 {"units": "1", "long_name": "grid column, 0 = the western column"}),
-        "node_depth": (("cell", "depth"), node_depth, _DEPTH),
+        "node_depth": (("cell", "depth"), node_depth, DEPTH_ATTRS),
     }
     if common is not None:
-        coords["depth"] = ("depth", np.array(common), _DEPTH)
-    gattrs = {"Conventions": "CF-1.8", "title": "rainslide soil columns",
-              "source": "rainslide (coupling.slope.outputs)"}
+        coords["depth"] = ("depth", np.array(common), DEPTH_ATTRS)
+    gattrs = global_attrs("coupling.slope.outputs")
     if grid is not None:
         gattrs.update(ncols=grid.ncols, nrows=grid.nrows, xllcorner=grid.xll,
                       yllcorner=grid.yll, cellsize=grid.cellsize)
@@ -137,16 +133,10 @@ def columns_dataset(*, time, depth, pressure_head, row, col, theta=None,
 
 
 def write_columns_nc(path: str | Path, **kwargs) -> Path:
-    """Write :func:`columns_dataset` (same keywords) to ``path`` through xarray's h5netcdf
-    engine, atomically, NaN as the fill value, compressed (zlib level 4 after HDF5's byte
-    shuffle: on a 500 x 500 TRIGRS grid 2.9 s and 66 MB per variable instead of 4.6 s and
-    79 MB without the shuffle)."""
+    """Write :func:`columns_dataset` (same keywords) to ``path`` with the shared CF writer
+    (:func:`coupling.io.netcdf.write_dataset`: atomic, compressed, NaN as the fill value)."""
     ds = columns_dataset(**kwargs)
-    enc = {name: {"zlib": True, "complevel": 4, "shuffle": True, "_FillValue": np.nan}
-           for name in ds.data_vars}
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf", encoding=enc)
+    path = write_dataset(path, ds)
     log.info("wrote %s: %d times x %d cells x %d nodes", path, ds.sizes["time"],
              ds.sizes["cell"], ds.sizes["depth"])
     return path
