@@ -9,9 +9,9 @@ reference is ``DIR/manifest.json``: the SHA-256 of every output file (``timeseri
 ``triggers.csv``, ``columns.npz``, the VTU snapshots and ``.pvd``, ``terrain.vtu``, the
 runout maps) and the physical fields of ``summary.json`` (first trigger, triggered fraction,
 final velocity, steps, time, exchanges, status, the resolved scene). Wall times, versions,
-logs, checkpoints (they carry no extra result) and HDF5 files (their headers hold times) are
-left out. ``--full`` adds the whole Simulation 1 (10^5 steps, minutes). Prints a table and
-writes the comparison as JSON beside the run directories.
+logs, checkpoints (they carry no extra result) and HDF5 files (``.h5``, ``.nc``: their
+headers hold times) are left out. ``--full`` adds the whole Simulation 1 (10^5 steps,
+minutes). Prints a table and writes the comparison as JSON beside the run directories.
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ columns_every = 50
 """
 FULL = [("simulation1_full", "simulation1", None, [])]
 
-SKIP_SUFFIXES = (".h5", ".log", ".sha256", ".lock", ".reserve")
+SKIP_SUFFIXES = (".h5", ".nc", ".log", ".sha256", ".lock", ".reserve")  # .nc: HDF5 too
 SUMMARY_KEYS = ("first_trigger_time", "triggered_fraction", "final_mean_velocity", "steps",
                 "time", "exchanges", "status", "n_particles", "mode", "scene",
                 "water_balance", "left_domain")

@@ -13,6 +13,7 @@
                             runs with particles also fs (nt, ncol, nz+1), t_fs_below_1,
                             z_fs_min (ncol,): the factor of safety (coupling.run.safety)
     DIR/columns.xdmf + .h5  the same as a meshio XDMF time series (one polyline per column)
+    DIR/columns.nc          the same as CF-1.8 NetCDF (coupling.run.columns_nc)
     DIR/checkpoints/step_NNNNNNNNN.npz (+ .sha256, its checksum)
     DIR/run.log
 

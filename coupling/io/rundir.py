@@ -45,7 +45,8 @@ _WRITTEN = (
     "analysis/*.png", "analysis/report.md", "analysis/analysis.json",
     # a run on a terrain (coupling.terrain.outputs, coupling.terrain.runout)
     "terrain.vtu", "terrain.npz", "runout/*.asc", "analysis/runout/*.asc",
-    # a TRIGRS project (coupling.trigrs.run, coupling.slope.outputs)
+    # every run's and a TRIGRS project's columns.nc (coupling.run.columns_nc,
+    # coupling.slope.outputs); a TRIGRS project (coupling.trigrs.run)
     "columns.nc", "maps/*.asc", "maps/*.tif", "maps/*.prj",
     "checkpoints/chunk_*.npz",  # the chunked run on dask (coupling.trigrs.chunks)
 )

@@ -43,8 +43,8 @@ import numpy as np
 from coupling.io import output, rundir
 from coupling.io.rundir import RunDirError
 from coupling.run import balance as water_balance
+from coupling.run import columns_nc, safety
 from coupling.run import events as ev
-from coupling.run import safety
 from coupling.run.errors import Diverged, HydrologyFailed
 from coupling.run.exchange import ParticleMap, column_theta, hydrology, k_field
 from coupling.run.result import RunResult
@@ -333,7 +333,10 @@ class Run:
         if self.sim is not None:
             t, theta = rec.frames(last)
             extra = self._factor_of_safety(t, theta, hyd.z)
-        rec.finish(self.out, last, hyd.z, xy, self.k, extra=extra)
+        arrays = rec.arrays(last, hyd.z, xy, self.k, extra=extra)
+        rec.write(self.out, arrays)
+        columns_nc.write_columns_nc(self.out, arrays, self.scene,
+                                    balance_variables=water_balance.variables(hyd))
         rec.close(delete=self.status == "completed")
 
     def _column_particles(self, ncol: int) -> tuple[np.ndarray, np.ndarray]:
