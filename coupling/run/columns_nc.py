@@ -17,7 +17,8 @@ arrays`: nothing is computed twice), with the conventions of a TRIGRS project's 
     time  (time)   seconds with scene.time_scale (t x time_scale), else model time units
     depth (depth)  the hydrology's physical depth z below the surface (not the fractal z*),
                    positive down: metres with scene.length_scale (or a terrain's scale), else
-                   model length units; on a terrain measured along the local normal
+                   model length units; on a terrain measured along the local normal, else
+                   along the particle frame's z (normal to the slope plane)
     x, y  (cell)   the column centres: map coordinates in metres on a terrain (the grid's
                    xllcorner, yllcorner + the release cells' centres), else the npz xy x
                    length_scale (metres) or model length units
@@ -98,7 +99,8 @@ def columns_dataset(arrays: dict[str, np.ndarray], scene, *, balance_variables: 
     on_terrain = scene.terrain is not None
     depth = {**DEPTH_ATTRS, "units": lu,
              "long_name": "depth below the soil surface"
-             + (" (along the local normal)" if on_terrain else ""),
+             + (" (along the local normal)" if on_terrain else
+                " (along the particle frame's z, normal to the slope plane)"),
              "comment": "the hydrology's physical depth z (not the fractal z*)"}
     dims = ("time", "cell", "depth")
     data = {"theta": (dims, arrays["theta"], VAR_ATTRS["theta"])}
