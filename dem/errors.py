@@ -8,7 +8,8 @@ class or builder, e.g. ``"DEMConfig"``, ``"simulation1"``), ``name`` (the field 
 that re-address an error (the scene loader maps ``("DEMConfig", "k1")`` to ``dem.k1``) read
 these fields, never the message text.
 
-:class:`Range` is one entry of a range table (``dem.config.RANGES``, ``dem.initial.RANGES``):
+:class:`Range` is one entry of a range table (``dem.config.RANGES``, ``dem.initial.RANGES``,
+from ``dem.initial.PARAMETERS``):
 the interval a parameter must lie in, readable by documentation generators so the text and
 the check come from one place.
 

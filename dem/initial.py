@@ -36,12 +36,45 @@ _INF = float("inf")
 _POSITIVE = Range(0, _INF, lo_open=True, hi_open=True)
 _COUNT = Range(1, _INF, hi_open=True, integer=True)
 
-RANGES: dict[str, Range] = {
-    "nx": _COUNT, "ny": _COUNT, "nz": _COUNT,
-    "spacing": _POSITIVE,  # and >= min_fraction x the contact distance
-    "m0": _POSITIVE, "radius": _POSITIVE, "density": _POSITIVE, "r_min": _POSITIVE,
-    "jitter": Range(0, 0.5), "mass_range": Range(0, 1.0), "min_fraction": Range(0, 0.95),
+@dataclass(frozen=True)
+class Parameter:
+    """What is known about a parameter of the builders, in one place (its default is the
+    builder's keyword default): its meaning ``doc``, its ``unit`` (a dimension such as
+    "length", "dimensionless", or what a model-only quantity is), its valid ``range`` (checked
+    by the builders: :data:`RANGES`) and ``scene`` = (lo, hi), the tighter bounds a scene may
+    ask for (None: the range's ends)."""
+
+    doc: str
+    unit: str
+    range: Range | None = None
+    scene: tuple[float | None, float | None] | None = None
+
+
+_MASS = "mass (model: a particle of diameter 1 weighs ~0.007)"
+
+PARAMETERS: dict[str, Parameter] = {
+    "spacing": Parameter("lattice spacing of the initial grid (>= min_fraction x the contact "
+                         "distance)", "length", _POSITIVE, (1e-3, 100.0)),
+    "m0": Parameter("mean particle mass (simulation1)", _MASS, _POSITIVE, (None, 1e3)),
+    "radius": Parameter("particle radius (simulation1)", "length", _POSITIVE, (1e-3, 10.0)),
+    "jitter": Parameter("position jitter, a fraction of the spacing (normal, 95 % within it)",
+                        "dimensionless", Range(0, 0.5)),
+    "mass_range": Parameter("mass variation, a fraction of m0 (normal, 95 % within it, clipped "
+                            "at 3.5 sigma)", "dimensionless", Range(0, 1.0)),
+    "min_fraction": Parameter("no pair starts closer than this fraction of its contact "
+                              "distance", "dimensionless", Range(0, 0.95)),
+    "density": Parameter("mass density, m = density 4/3 pi R^3 (simulation2)",
+                         "mass / length^3 (model)", _POSITIVE, (None, 1e3)),
+    "r_min": Parameter("smallest radius, R ~ U[r_min, r_max] (simulation2)", "length",
+                       _POSITIVE, (1e-3, 10.0)),
+    # no range of its own (it must be >= r_min, checked by simulation2): the scene's bounds
+    "r_max": Parameter("largest radius (>= r_min; simulation2)", "length", None, (1e-3, 10.0)),
 }
+"""Every keyword parameter of :func:`simulation1` / :func:`simulation2` (and
+:func:`on_terrain`'s lattice): read by the scene key table."""
+
+RANGES: dict[str, Range] = {"nx": _COUNT, "ny": _COUNT, "nz": _COUNT,
+                            **{n: p.range for n, p in PARAMETERS.items() if p.range is not None}}
 """The range of each number of :func:`simulation1` / :func:`simulation2` (what they check;
 ``r_max`` has none of its own: it must be >= ``r_min``). The scene key reference reads it."""
 

@@ -603,31 +603,6 @@ SCHEMA: dict[str, dict[str, Key]] = {
 DEFAULT_INTEGRATOR = {"simulation1": "euler", "simulation2": "heun"}
 DEFAULT_FORCE = {"simulation1": "eq10", "simulation2": "eq11"}
 
-# The dem.initial.<kind> keyword parameters: name -> (doc, scene lo, scene hi). Their ranges
-# are dem.initial.RANGES (checked by the builders); lo / hi (None: the builder's end) narrow
-# them to a finite documented range. r_max has no range of its own there (>= r_min).
-_INITIAL_SPECS: dict[str, tuple[str, float | None, float | None]] = {
-    "spacing": ("lattice spacing of the initial grid (>= min_fraction x the contact distance)",
-                1e-3, 100.0),
-    "m0": ("mean particle mass (simulation1)", None, 1e3),
-    "radius": ("particle radius (simulation1)", 1e-3, 10.0),
-    "jitter": ("position jitter, a fraction of the spacing (normal, 95 % within it)", None,
-               None),
-    "mass_range": ("mass variation, a fraction of m0 (normal, 95 % within it, clipped at 3.5 "
-                   "sigma)", None, None),
-    "min_fraction": ("no pair starts closer than this fraction of its contact distance", None,
-                     None),
-    "density": ("mass density, m = density 4/3 pi R^3 (simulation2)", None, 1e3),
-    "r_min": ("smallest radius, R ~ U[r_min, r_max] (simulation2)", 1e-3, 10.0),
-}
-_R_MAX = (1e-3, 10.0, "largest radius (>= r_min; simulation2)")  # a scene-only range
-_MASS = units.model_only("mass (model: a particle of diameter 1 weighs ~0.007)")
-_PARTICLE_DIMS = {"spacing": units.LENGTH, "m0": _MASS, "radius": units.LENGTH,
-                  "jitter": units.DIMENSIONLESS, "mass_range": units.DIMENSIONLESS,
-                  "min_fraction": units.DIMENSIONLESS, "r_min": units.LENGTH,
-                  "r_max": units.LENGTH,
-                  "density": units.model_only("mass / length^3 (model)")}
-"""The physical dimension of each dem.initial parameter (others: model units, no unit)."""
 _MODEL = units.model_only("model units")
 
 # A DEMConfig field's default, meaning, unit, valid range and the scene's narrower bounds all
@@ -731,18 +706,16 @@ def _particle_keys(kind: str) -> dict[str, Key]:
     keys = dict(SCHEMA["particles"])
     for name, default in _initial_params(kind).items():
         default_doc = "2 r_max" if default is None else ""
-        if name in dem.initial.RANGES:
-            doc, lo, hi = _INITIAL_SPECS.get(name, (f"parameter {name} of dem.initial.{kind}",
-                                                    None, None))
-            keys[name] = _owned("float", _plain(default), (kind, name), doc, lo, hi,
-                                default_doc=default_doc,
-                                dim=_PARTICLE_DIMS.get(name, _MODEL))
-        elif name == "r_max":
-            lo, hi, doc = _R_MAX
-            keys[name] = _num("float", _plain(default), lo, hi, doc, dim=units.LENGTH)
+        info = dem.initial.PARAMETERS.get(name)  # doc, unit, ranges: dem.initial, one place
+        dim = _dem_dim(info.unit) if info is not None else None
+        lo, hi = info.scene if info is not None and info.scene is not None else (None, None)
+        if info is not None and info.range is not None:
+            keys[name] = _owned("float", _plain(default), (kind, name), info.doc, lo, hi,
+                                default_doc=default_doc, dim=dim or _MODEL)
+        elif info is not None:  # no range of its own (r_max >= r_min): the scene's bounds
+            keys[name] = _num("float", _plain(default), lo, hi, info.doc, dim=dim)
         else:
-            keys[name] = _generic_key(default, f"parameter {name} of dem.initial.{kind}",
-                                      _PARTICLE_DIMS.get(name))
+            keys[name] = _generic_key(default, f"parameter {name} of dem.initial.{kind}")
     return keys
 
 
