@@ -38,7 +38,14 @@ from coupling.io import output, rundir
 from coupling.slope import outputs as slope_outputs
 from coupling.sweep.worker import worker_name
 from coupling.trigrs.inputs import TrigrsInputError, TrigrsProject
-from coupling.trigrs.model import _columns_attrs, _minimum, _results, _write_maps, solve_time
+from coupling.trigrs.model import (
+    _columns_attrs,
+    _minimum,
+    _results,
+    _write_maps,
+    _write_summary,
+    solve_time,
+)
 
 log = logging.getLogger(__name__)
 
@@ -283,13 +290,7 @@ def execute(project, inputs, model, out: Path, progress, reserve, t0: float, tr_
     if found:
         summary["resumed_from"] = {"checkpoint": f"chunk_*.npz ({len(found)} chunks)",
                                    "skipped": []}
-    try:
-        output.write_summary(out / "summary.json", summary)
-    except OSError as err:
-        log.error("cannot write summary.json: %s", rundir.describe_os_error(err, out))
-        if summary["status"] == "done":
-            summary["status"] = "failed"
-            summary["message"] = rundir.describe_os_error(err, out)
+    _write_summary(out, summary)
     log.info("%s: %s", summary["status"], summary["message"])
     return summary
 

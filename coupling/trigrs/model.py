@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupling.io import output
+from coupling.io import output, rundir
 from coupling.io.grids import write_asc
 from coupling.slope import infinite_slope as isl
 from coupling.slope import outputs as slope_outputs
@@ -331,3 +331,14 @@ def load_project(path: str | Path, *, workdir: str | Path | None = None
         return trigrs_scene.load(path)
     project = read_tr_in(path, workdir=workdir)
     return project, load_inputs(project)
+
+
+def _write_summary(out: Path, summary: dict) -> None:
+    """Write summary.json; where it cannot be written a "done" run is "failed"."""
+    try:
+        output.write_summary(out / "summary.json", summary)
+    except OSError as err:
+        log.error("cannot write summary.json: %s", rundir.describe_os_error(err, out))
+        if summary["status"] == "done":
+            summary["status"] = "failed"
+            summary["message"] = rundir.describe_os_error(err, out)

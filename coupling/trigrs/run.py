@@ -80,6 +80,7 @@ from coupling.trigrs.model import (
     _project_record,
     _results,
     _write_maps,
+    _write_summary,
     build_problem,
     load_project,
     solve_time,
@@ -345,15 +346,6 @@ def _summarize(run: _Run, prof: _Profiles, z: np.ndarray, status: str, message: 
     return summary
 
 
-def _write_summary(out: Path, summary: dict) -> None:
-    """Write summary.json; where it cannot be written a "done" run is "failed"."""
-    try:
-        output.write_summary(out / "summary.json", summary)
-    except OSError as err:
-        log.error("cannot write summary.json: %s", rundir.describe_os_error(err, out))
-        if summary["status"] == "done":
-            summary["status"] = "failed"
-            summary["message"] = rundir.describe_os_error(err, out)
 
 
 def _write(run: _Run, prof: _Profiles, z: np.ndarray, summary: dict, mins) -> None:
