@@ -47,7 +47,7 @@ from hydro.files import InputFileError, check_regular, read_regular
 log = logging.getLogger(__name__)
 
 __all__ = ["Grid", "GridError", "check_same_grid", "height_field", "read_asc", "read_geotiff",
-           "read_grid", "read_prj", "write_asc", "write_geotiff"]
+           "read_crs", "read_grid", "read_prj", "write_asc", "write_geotiff", "write_prj"]
 
 DEFAULT_NODATA = -9999.0
 """NODATA_value written for NaN cells when the grid has none of its own."""
@@ -392,6 +392,34 @@ def read_prj(grid_path: str | Path) -> str | None:
         why = " ".join(str(err).split())
         raise GridError(f"{found}: line 1: not a coordinate system in WKT ({why})") from None
     return text
+
+
+def write_prj(path: str | Path, text: str) -> Path:
+    """Write the ``.prj`` sidecar ``path`` of an ESRI ASCII map (``text``: its CRS as ESRI
+    WKT, as read by :func:`read_prj`), atomically."""
+
+    path = Path(path)
+    atomic_write_bytes(path, (text.rstrip("\n") + "\n").encode())
+    return path
+
+
+def read_crs(grid_path: str | Path) -> str | None:
+    """The coordinate system of a grid file as WKT, None without one: its ``.prj`` sidecar's
+    text (:func:`read_prj`) when it has one, else a GeoTIFF's own CRS (through rasterio, as
+    ESRI WKT so that it can stand in a ``.prj``; None without rasterio)."""
+    text = read_prj(grid_path)
+    if text is not None or Path(grid_path).suffix.lower() not in GEOTIFF_SUFFIXES:
+        return text
+    try:
+        import rasterio
+    except ImportError:
+        return None
+    try:
+        with rasterio.open(grid_path) as src:
+            crs = src.crs
+    except (rasterio.errors.RasterioError, OSError) as err:
+        raise GridError(f"{grid_path}: cannot be read as a GeoTIFF ({err})") from None
+    return None if crs is None else crs.to_wkt(version="WKT1_ESRI")
 
 
 def _fmt(v: float) -> str:

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupling.io.grids import Grid, write_asc, write_geotiff
+from coupling.io.grids import Grid, write_asc, write_geotiff, write_prj
 from coupling.io.netcdf import (
     COLUMNS_NC,
     DEPTH_ATTRS,
@@ -45,7 +45,6 @@ from coupling.io.netcdf import (
     time_attrs,
     write_dataset,
 )
-from coupling.io.output import atomic_write_bytes
 from coupling.slope.infinite_slope import time_of_failure
 
 log = logging.getLogger(__name__)
@@ -153,15 +152,6 @@ def cells_to_grid(values, rows, cols, grid: Grid, source: str = "") -> Grid:
     out = np.full(grid.shape, np.nan)
     out[grid.nrows - 1 - r, c] = v
     return Grid(out, grid.xll, grid.yll, grid.cellsize, grid.nodata, source=source)
-
-
-def write_prj(path: str | Path, text: str) -> Path:
-    """Write the ``.prj`` sidecar ``path`` of an ESRI ASCII map (``text``: its CRS as ESRI
-    WKT, as read by :func:`coupling.io.grids.read_prj`), atomically."""
-
-    path = Path(path)
-    atomic_write_bytes(path, (text.rstrip("\n") + "\n").encode())
-    return path
 
 
 def write_maps(out_dir: str | Path, grid: Grid, rows, cols, times: Sequence[float], fs_min,
