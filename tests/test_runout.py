@@ -98,7 +98,7 @@ def test_write_maps_on_the_terrain_grid_in_metres(tmp_path):
     pos = np.array([[1.0, 1.0, 0.5]])
     m = runout_maps(GRID, [Frame(0.0, pos, np.array([0.5]), np.array([[0.0, 0.3, 0.4]]))])
     terrain = Grid(np.zeros((3, 4)), 500.0, 800.0, 20.0)  # scale 10 m per model unit
-    paths = write_maps(m, tmp_path, terrain, scale=10.0)
+    paths = write_maps(m, tmp_path, terrain, scale=10.0, geotiff=False)
     assert sorted(p.name for p in paths) == sorted(
         ["max_thickness.asc", "final_thickness.asc", "max_speed.asc", "arrival_time.asc"])
     h = read_asc(tmp_path / "final_thickness.asc")
@@ -108,6 +108,17 @@ def test_write_maps_on_the_terrain_grid_in_metres(tmp_path):
     assert read_asc(tmp_path / "max_speed.asc").values[0, 0] == pytest.approx(5.0)
     t = read_asc(tmp_path / "arrival_time.asc").values
     assert t[0, 0] == 0.0 and np.isnan(t).sum() == 11
+    # with a CRS: a .prj beside each .asc and (rasterio) GeoTIFFs of the same values
+    paths = write_maps(m, tmp_path, terrain, scale=10.0, crs="EPSG:32610", geotiff=None)
+    names = {p.name for p in paths}
+    assert {f"{n}.prj" for n in ("max_thickness", "final_thickness", "max_speed",
+                                 "arrival_time")} <= names
+    if "max_speed.tif" in names:
+        from coupling.io.grids import read_geotiff
+
+        g = read_geotiff(tmp_path / "max_speed.tif")
+        assert (g.xll, g.yll, g.cellsize) == (500.0, 800.0, 20.0)
+        np.testing.assert_array_equal(g.values, read_asc(tmp_path / "max_speed.asc").values)
     with pytest.raises(ValueError, match="terrain.shape"):
         write_maps(m, tmp_path, Grid(np.zeros((2, 2)), 0.0, 0.0, 1.0))
 

@@ -1100,7 +1100,8 @@ def section_runout(run: RunData, out: Path) -> Section:
     """Runout maps of a run on a terrain (issue 14, coupling.terrain.runout): maximum and final
     deposit
     thickness, maximum particle speed and arrival time per cell of the terrain's grid, drawn
-    over its hillshade and written as .asc (metres, on the terrain file's grid)."""
+    over its hillshade and written as .asc (metres, on the terrain file's grid; + .prj with its
+    CRS, + GeoTIFF with rasterio)."""
 
     s = Section("runout", "Runout maps on the terrain", "issue 14; r.avaflow-style maps")
     if "terrain.npz" in run.unreadable:
@@ -1114,7 +1115,7 @@ def section_runout(run: RunData, out: Path) -> Section:
     v_min = float(v_d) if isinstance(v_d, (int, float)) and v_d >= 0 else 1e-3
     maps = runout.runout_maps(runout.CellGrid.of(t), runout.snapshot_frames(run.run_dir), v_min)
     grid_m = Grid(np.zeros(t.z.shape), t.xll, t.yll, t.cellsize * t.scale)
-    runout.write_maps(maps, out / "runout", grid_m, t.scale)
+    runout.write_maps(maps, out / "runout", grid_m, t.scale, crs=t.crs)
     units = {"max_thickness": "thickness [model units]", "final_thickness": "thickness "
              "[model units]", "max_speed": "speed [model units]", "arrival_time": TIME_UNITS}
     titles = {name: (getattr(maps, name), title, units[name])

@@ -45,6 +45,9 @@ _WRITTEN = (
     "analysis/*.png", "analysis/report.md", "analysis/analysis.json",
     # a run on a terrain (coupling.terrain.outputs, coupling.terrain.runout)
     "terrain.vtu", "terrain.npz", "runout/*.asc", "analysis/runout/*.asc",
+    # ... and its map-frame copies, CRS and GeoTIFF maps (issue 21)
+    "terrain_map.vtu", "terrain.prj", "particles_map.pvd", "snapshots_map/particles_*.vtu",
+    "runout/*.prj", "runout/*.tif", "analysis/runout/*.prj", "analysis/runout/*.tif",
     # every run's and a TRIGRS project's columns.nc (coupling.run.columns_nc,
     # coupling.slope.outputs); a TRIGRS project (coupling.trigrs.run)
     "columns.nc", "maps/*.asc", "maps/*.tif", "maps/*.prj",
@@ -61,8 +64,8 @@ def _temporary(pattern: str) -> str:
 
 #: What a run owns: the files it writes and the temporaries of their atomic writes.
 OWN_FILES = _WRITTEN + tuple(_temporary(p) for p in _WRITTEN if not p.startswith("."))
-OWN_DIRS = ("snapshots", "checkpoints", "runout", "analysis/runout", "analysis",  # subfolders
-            "maps")  # first
+OWN_DIRS = ("snapshots", "snapshots_map", "checkpoints", "runout", "analysis/runout",
+            "analysis", "maps")  # subfolders first
 
 
 class RunDirError(ValueError):

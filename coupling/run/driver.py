@@ -459,15 +459,17 @@ class Run:
         return np.asarray(self.sim.left_domain).astype(bool)
 
     def _write_terrain(self) -> None:
-        """terrain.vtu / terrain.npz beside particles.pvd (coupling.terrain.outputs)."""
+        """terrain.vtu / terrain.npz / terrain_map.vtu (+ terrain.prj) beside particles.pvd
+        (coupling.terrain.outputs)."""
         if self.scene.terrain is None:
             return
 
         tin = self.scene.terrain
-        write_terrain(self.out, tin.field, tin.scale, tin.grid.xll, tin.grid.yll)
+        write_terrain(self.out, tin.field, tin.scale, tin.grid.xll, tin.grid.yll, tin.crs)
 
     def _finish_runout(self) -> None:
-        """The runout maps (runout/*.asc, point data of terrain.vtu) from the snapshots."""
+        """The runout maps (runout/*, point data of terrain.vtu and terrain_map.vtu) and the
+        map-frame snapshots (particles_map.pvd) from the snapshots."""
         if self.scene.terrain is None or not self.snapshots:
             return
 

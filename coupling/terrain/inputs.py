@@ -15,7 +15,9 @@ unit) and ``terrain.nodata`` ("wall" | "hole"). Paths are relative to the scene 
 - ``release`` (ny, nx) bool and ``cells``: the flat indices iy * nx + ix of the release cells,
   in that order the hydrology columns (one column per release cell, eq. 8);
 - ``n_estimate``: the particles the lattice will hold, sum(thickness x cell area) /
-  spacing^3 (for the memory check before anything is built).
+  spacing^3 (for the memory check before anything is built);
+- ``crs``: the terrain file's coordinate system as WKT (its ``.prj`` sidecar, or a GeoTIFF's
+  own; ``coupling.io.grids.read_crs``), None without one; the run's map-frame outputs carry it.
 
 Beyond the grids' own checks (:mod:`coupling.io.grids`: regular files under a size bound, no
 NODATA sentinel without NODATA_value), heights must lie within +-:data:`HEIGHT_MAX` m, the soil
@@ -37,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from coupling.io.grids import Grid, GridError, check_same_grid, height_field, read_grid
+from coupling.io.grids import Grid, GridError, check_same_grid, height_field, read_crs, read_grid
 
 log = logging.getLogger(__name__)
 
@@ -77,6 +79,7 @@ class TerrainInput:
     cells: np.ndarray  # flat indices of the release cells (the hydrology columns)
     scale: float
     n_estimate: int
+    crs: str | None = None  # the terrain file's coordinate system (WKT), None: none given
 
     @property
     def ncol(self) -> int:
@@ -237,7 +240,17 @@ def load_terrain(t: dict, source: str, spacing: float) -> TerrainInput:
              "particles", terrain.name, terrain.nrows, terrain.ncols, terrain.cellsize,
              cells.size, float(np.nanmin(thick)) * scale, float(np.nanmax(thick)) * scale,
              n_est)
-    return TerrainInput(terrain, field, thick, release, cells, scale, n_est)
+    return TerrainInput(terrain, field, thick, release, cells, scale, n_est,
+                        _crs(t, resolve_path(t["file"], source)))
+
+
+def _crs(t: dict, path: Path) -> str | None:
+    """The coordinate system of ``terrain.file`` (WKT or None), refused naming the key."""
+    try:
+        return read_crs(path)
+    except GridError as err:
+        raise TerrainKeyError("terrain.file", t["file"], f"a grid whose .prj is a coordinate "
+                              f"system ({err})") from None
 
 
 def _heights(t: dict, source: str) -> tuple[Grid, np.ndarray]:

@@ -20,7 +20,8 @@ The maps are sampled at the frames given: the run's snapshots (``output.snapshot
 so a map is as fine in time as the snapshots are. Everything here is NumPy; the grid is in model
 units (the particles' frame); :func:`write_maps` writes ``.asc`` files in the terrain file's
 units (metres: lengths x ``scale``; speeds in metres per model time unit, times in model time
-units) on the terrain's own grid, so they overlay it in a GIS.
+units) on the terrain's own grid, so they overlay it in a GIS: with the terrain's ``.prj``
+beside each and, with rasterio, as GeoTIFF tagged with its CRS too.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from coupling.io import readers as aio
-from coupling.io.grids import Grid, write_asc
+from coupling.io.grids import Grid, write_asc, write_geotiff, write_prj
 
 log = logging.getLogger(__name__)
 
@@ -125,6 +126,12 @@ class RunoutMaps:
     def as_dict(self) -> dict[str, np.ndarray]:
         return {name: getattr(self, name) for name in MAPS}
 
+    def in_metres(self, scale: float) -> dict[str, np.ndarray]:
+        """The maps in the units of :data:`MAPS` (the ``.asc`` files'): thicknesses and
+        speeds x ``scale`` (metres per model unit), arrival times as they are."""
+        return {name: v if name == "arrival_time" else v * scale
+                for name, v in self.as_dict().items()}
+
 
 def _inside(grid: CellGrid, positions: np.ndarray,
             left: np.ndarray | None) -> np.ndarray:
@@ -194,24 +201,38 @@ def snapshot_frames(run_dir: str | Path) -> Iterator[Frame]:
                     None if left is None else np.asarray(left).astype(bool))
 
 
-def write_maps(maps: RunoutMaps, out_dir: str | Path, terrain, scale: float = 1.0
-               ) -> list[Path]:
+def write_maps(maps: RunoutMaps, out_dir: str | Path, terrain, scale: float = 1.0, *,
+               crs: str | None = None, geotiff: bool | None = None) -> list[Path]:
     """``max_thickness.asc``, ``final_thickness.asc``, ``max_speed.asc``, ``arrival_time.asc``
     in ``out_dir`` on the grid of ``terrain`` (a :class:`coupling.io.grids.Grid` in metres, the
-    terrain file's): lengths and speeds x ``scale`` (metres per model unit), times as they
-    are; NaN (never reached) as NODATA."""
+    terrain file's): :meth:`RunoutMaps.in_metres`; NaN (never reached) as NODATA. ``crs`` (the
+    terrain's coordinate system as WKT, None: unknown) is written beside each ``.asc`` as its
+    ``.prj`` and tags the GeoTIFF copies ``<name>.tif``, written when ``geotiff`` is True, or
+    None and rasterio is importable (as ``coupling.slope.outputs.write_maps`` does)."""
 
     if terrain.shape != maps.grid.shape:
         raise ValueError(f"terrain.shape={terrain.shape!r} is invalid: the maps are on a "
                          f"{maps.grid.shape} grid")
+    if geotiff is None:
+        geotiff = _has_rasterio()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for name in MAPS:
-        v = getattr(maps, name)
-        v = v if name == "arrival_time" else v * scale
+    for name, v in maps.in_metres(scale).items():
         g = Grid(v, terrain.xll, terrain.yll, terrain.cellsize, None, name)
         paths.append(write_asc(out / f"{name}.asc", g, nodata=-9999.0))
+        if crs is not None:
+            paths.append(write_prj(out / f"{name}.prj", crs))
+        if geotiff:
+            paths.append(write_geotiff(out / f"{name}.tif", g, crs=crs, nodata=-9999.0))
     log.info("wrote the runout maps (%d frames, t = %g..%g) to %s", maps.times.size,
              maps.times[0], maps.times[-1], out)
     return paths
+
+
+def _has_rasterio() -> bool:
+    try:
+        import rasterio  # noqa: F401
+    except ImportError:
+        return False
+    return True
