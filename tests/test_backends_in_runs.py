@@ -5,7 +5,6 @@ bit; the backends agree on the physics they share."""
 from __future__ import annotations
 
 import dataclasses
-import os
 import signal
 
 import numpy as np
@@ -34,7 +33,7 @@ def _methods(scene) -> list[str]:
 def _stop_at(step_stop):
     def ctrl_c(step, total, info):
         if step == step_stop:
-            os.kill(os.getpid(), signal.SIGINT)
+            signal.raise_signal(signal.SIGINT)  # to this thread: handled at once
     return ctrl_c
 
 

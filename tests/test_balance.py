@@ -158,7 +158,6 @@ def _run(tmp_path, name, **kw):
 
 
 def test_run_writes_the_balance_and_resumes_it_bit_identically(tmp_path):
-    import os
     import signal
 
     a = _run(tmp_path, "a")
@@ -179,7 +178,7 @@ def test_run_writes_the_balance_and_resumes_it_bit_identically(tmp_path):
 
     def ctrl_c(step, total, info):
         if step == 40:
-            os.kill(os.getpid(), signal.SIGINT)
+            signal.raise_signal(signal.SIGINT)  # to this thread: handled at once
 
     assert _run(tmp_path, "b", progress=ctrl_c)["status"] == "interrupted"
     b = _run(tmp_path, "b", resume=True)

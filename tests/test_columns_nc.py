@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import signal
 
 import numpy as np
@@ -131,7 +130,7 @@ def test_resumed_and_overwritten_runs_write_the_straight_runs_content(tmp_path):
 
     def ctrl_c(step, total, info):
         if step == 100:
-            os.kill(os.getpid(), signal.SIGINT)
+            signal.raise_signal(signal.SIGINT)  # to this thread: handled at once
 
     assert run(scene, split, progress=ctrl_c)["status"] == "interrupted"
     assert _read(split).sizes["time"] < _read(straight).sizes["time"]

@@ -7,7 +7,6 @@ no NaN handed to the particles, --resume with other solver controls gets past it
 from __future__ import annotations
 
 import json
-import os
 import signal
 from pathlib import Path
 
@@ -114,7 +113,7 @@ def test_particles_read_the_water_content_above_theta_r():
 def _stop_at(step_stop):
     def ctrl_c(step, total, info):
         if step == step_stop:
-            os.kill(os.getpid(), signal.SIGINT)
+            signal.raise_signal(signal.SIGINT)  # to this thread: handled at once
     return ctrl_c
 
 

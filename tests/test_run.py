@@ -38,7 +38,7 @@ def test_resume_is_bit_identical(tmp_path):
 
     def ctrl_c(step, total, info):
         if step == 150:
-            os.kill(os.getpid(), signal.SIGINT)
+            signal.raise_signal(signal.SIGINT)  # to this thread: handled at once
 
     s2 = run(scene, split, progress=ctrl_c)
     assert s2["status"] == "interrupted" and s2["steps"] == 150
@@ -303,7 +303,7 @@ def test_resume_mid_exchange_interval_is_bit_identical(tmp_path):
 
     def ctrl_c(step, total, info):
         if step == 145:
-            os.kill(os.getpid(), signal.SIGINT)
+            signal.raise_signal(signal.SIGINT)  # to this thread: handled at once
 
     split = tmp_path / "split"
     assert run(scene, split, progress=ctrl_c)["steps"] == 145

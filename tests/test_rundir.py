@@ -321,18 +321,17 @@ def test_a_second_ctrl_c_while_closing_loses_nothing(tmp_path, scene, reference,
     """Ctrl-C at step 150, and again while the run writes its checkpoint: the checkpoint and
     a summary with status "interrupted" at step 150 are written all the same (it used to stay
     "running" at step 0), and --resume gives the straight run's files."""
-    import os
     import signal
 
     def ctrl_c(step, total, info):
         if step == 150:
-            os.kill(os.getpid(), signal.SIGINT)
+            signal.raise_signal(signal.SIGINT)  # to this thread: handled at once
 
     real = output.save_checkpoint
 
     def second_ctrl_c(out, step, *a, **k):
         if step == 150:
-            os.kill(os.getpid(), signal.SIGINT)  # lands while the run closes
+            signal.raise_signal(signal.SIGINT)  # lands while the run closes
         return real(out, step, *a, **k)
 
     monkeypatch.setattr(output, "save_checkpoint", second_ctrl_c)

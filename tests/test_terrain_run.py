@@ -333,7 +333,6 @@ def test_planar_dem_reproduces_the_plane_frame_and_turns_with_azimuth(tmp_path):
 def test_a_terrain_run_resumes_bit_identically(tmp_path):
     """Ctrl-C at step 1200 and --resume: every file of the straight run, the runout maps and the
     particles that left the domain (a hole across the run-out) included."""
-    import os
     import signal
 
     from coupling.run.driver import run
@@ -359,7 +358,7 @@ def test_a_terrain_run_resumes_bit_identically(tmp_path):
 
     def ctrl_c(step, total, info):
         if step == 1200:
-            os.kill(os.getpid(), signal.SIGINT)
+            signal.raise_signal(signal.SIGINT)  # to this thread: handled at once
 
     a = run(scene, tmp_path / "a")
     # a refused --resume (another rain, another scene) touches nothing: terrain.vtu keeps its
