@@ -317,33 +317,48 @@ def test_describe_os_error_names_the_directory_when_the_error_names_no_file(tmp_
 # ------------------------------------------------------------------------------------------
 # Ctrl-C, twice
 # ------------------------------------------------------------------------------------------
-def test_a_second_ctrl_c_while_closing_loses_nothing(tmp_path, scene, reference, monkeypatch):
+_TWICE = """
+import json, signal, sys
+from coupling.io import output
+from coupling.run.driver import run
+from coupling.scene.files import loads_scene
+
+def ctrl_c(step, total, info):
+    if step == 150:
+        signal.raise_signal(signal.SIGINT)
+
+real = output.save_checkpoint
+
+def second_ctrl_c(out, step, *a, **k):
+    if step == 150:
+        signal.raise_signal(signal.SIGINT)  # lands while the run closes
+    return real(out, step, *a, **k)
+
+output.save_checkpoint = second_ctrl_c
+before = signal.getsignal(signal.SIGINT)
+s = run(loads_scene(open(sys.argv[1]).read(), "tiny.toml"), sys.argv[2], progress=ctrl_c)
+print(json.dumps({"status": s["status"], "steps": s["steps"],
+                  "restored": signal.getsignal(signal.SIGINT) is before}))
+"""
+
+
+def test_a_second_ctrl_c_while_closing_loses_nothing(tmp_path, scene, reference):
     """Ctrl-C at step 150, and again while the run writes its checkpoint: the checkpoint and
     a summary with status "interrupted" at step 150 are written all the same (it used to stay
-    "running" at step 0), and --resume gives the straight run's files."""
-    import signal
-
-    def ctrl_c(step, total, info):
-        if step == 150:
-            signal.raise_signal(signal.SIGINT)  # to this thread: handled at once
-
-    real = output.save_checkpoint
-
-    def second_ctrl_c(out, step, *a, **k):
-        if step == 150:
-            signal.raise_signal(signal.SIGINT)  # lands while the run closes
-        return real(out, step, *a, **k)
-
-    monkeypatch.setattr(output, "save_checkpoint", second_ctrl_c)
+    "running" at step 0), and --resume gives the straight run's files. In a process of its own,
+    as a user's run: no other test's state (signal handlers, threads) shares its signals."""
+    (tmp_path / "tiny.toml").write_text(tiny())
     out = tmp_path / "twice"
-    s = run(scene, out, progress=ctrl_c)
-    monkeypatch.setattr(output, "save_checkpoint", real)
+    r = subprocess.run([sys.executable, "-c", _TWICE, str(tmp_path / "tiny.toml"), str(out)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    s = json.loads(r.stdout.strip().splitlines()[-1])
     on_disk = json.loads((out / "summary.json").read_text())
-    assert s["status"] == on_disk["status"] == "interrupted"
-    assert s["steps"] == on_disk["steps"] == 150
-    assert "--resume" in on_disk["message"]
+    assert s["status"] == on_disk["status"] == "interrupted", on_disk
+    assert s["steps"] == on_disk["steps"] == 150, on_disk
+    assert "--resume" in on_disk["message"], on_disk
+    assert s["restored"]  # the handler the run found is back
     assert output.list_checkpoints(out)[-1].name == "step_000000150.npz"
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
     assert run(scene, out, resume=True)["status"] == "completed"
     _same_as_reference(reference, out)
 
