@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -16,11 +16,21 @@ import hydro.rain
 from coupling.scene.keys import _SHOWN_AS, SCHEMA, SceneError, _fail, _refusal, _show, log
 from coupling.scene.rain import _rainfall
 
-if TYPE_CHECKING:
-    from coupling.scene.resolver import Scene
+
+class _Scene(Protocol):
+    """What building the hydrology reads and sets of a scene being resolved (a
+    :class:`coupling.scene.resolver.Scene`; this module sits below the resolver)."""
+
+    resolved: dict
+    extra: dict
+    problem: Any
+    noise: Any
+
+    @property
+    def seed(self) -> int: ...
 
 
-def _build_hydro(scene: Scene) -> None:
+def _build_hydro(scene: _Scene) -> None:
     h = scene.resolved["hydro"]
     rain = scene.resolved["rain"]
     if h["D"] is not None and (h["D0"] is not None or h["gamma"] is not None):
@@ -94,7 +104,7 @@ _FRACTAL_ONLY = ("alpha", "beta", "D", "D0", "gamma", "d", "d_rate")
 _WARNED: set[tuple[str, ...]] = set()  # the unused-keys warnings given in this process
 
 
-def _given(scene: Scene, section: str, key: str) -> bool:
+def _given(scene: _Scene, section: str, key: str) -> bool:
     """True when the scene sets ``section.key`` to other than its default (a resolved scene,
     which holds every default, resolves to itself)."""
     table = scene.extra["raw"].get(section, {})
@@ -102,7 +112,7 @@ def _given(scene: Scene, section: str, key: str) -> bool:
     return v is not None and v != SCHEMA[section][key].default
 
 
-def _check_richards_keys(scene: Scene) -> None:
+def _check_richards_keys(scene: _Scene) -> None:
     """The [soil] model and the richards keys of [hydro] go with hydro.method = 'richards'
     only (refused with another method, and left out of its resolved scene); with it,
     hydro.equation = 'fractional' is refused and the keys of the paper's
@@ -130,7 +140,7 @@ def _check_richards_keys(scene: Scene) -> None:
                     "not used", ", ".join(unused))
 
 
-def _build_richards(scene: Scene) -> None:
+def _build_richards(scene: _Scene) -> None:
     """scene.problem = the :class:`hydro.RichardsProblem` of [soil], [rain] and [hydro]
     (rain intensities as surface fluxes, length per model time unit), scene.noise its
     source delta(z, t); refusals by dotted key (docs/scenes.md)."""
@@ -188,7 +198,7 @@ ponding (soil.ponding_depth = 0) is warned about at load: most of the rain runs 
 storm in mm/h read as model units."""
 
 
-def _warn_rain_above_ks(scene: Scene, rain) -> None:
+def _warn_rain_above_ks(scene: _Scene, rain) -> None:
     s = scene.resolved["soil"]
     peak = max(i for _, i in rain.periods)
     if not (peak > RAIN_KS_WARN * s["K_s"] and s["ponding_depth"] == 0):
@@ -205,7 +215,7 @@ def _warn_rain_above_ks(scene: Scene, rain) -> None:
         log.warning("%s", msg)
 
 
-def _check_method(scene: Scene) -> None:
+def _check_method(scene: _Scene) -> None:
     """hydro.method must be one of hydro.methods(problem) for this scene's problem (its noise
     included) and run length; the refusal lists those and says why each other one does not
     apply."""
