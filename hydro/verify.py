@@ -597,7 +597,7 @@ def run_study(out_dir: str | os.PathLike, quick: bool = False, progress: bool = 
 
     Without ``problem``: the paper's cases (Figs. 2-3, eqs. (2)-(5)); writes ``fig2.png``,
     ``fig3.png``, ``convergence.png``, ``verify.md`` and ``verify.json``. With ``problem`` (a
-    user's, e.g. a hydro-only scene's, :func:`coupling.scene.load_scene`): that one case up to
+    user's, e.g. a hydro-only scene's, :func:`coupling.scene.files.load_scene`): that one case up to
     ``t_end`` (required then), with every backend of :func:`hydro.methods` for it, against the
     analytic solution if one applies, else against the most accurate backend's run at twice
     the finest nz; writes ``convergence.png``, ``verify.md``, ``verify.json``. Returns the

@@ -1,6 +1,6 @@
 """A TRIGRS project chunked over its cells on ``dask.distributed`` (issue 20):
 ``rainslide trigrs TR_IN --out DIR --workers N`` (an embedded ``LocalCluster``, as sweeps
-start it: :func:`coupling.sweep.dask_client`) or ``--scheduler ADDRESS`` (an existing
+start it: :func:`coupling.sweep.spec.dask_client`) or ``--scheduler ADDRESS`` (an existing
 cluster), ``--chunk CELLS`` cells per task (default :data:`DEFAULT_CHUNK`).
 
 TRIGRS's cells are independent columns (its MPI build splits them over ranks the same way):
@@ -62,7 +62,7 @@ IN_FLIGHT = 2
 
 @dataclasses.dataclass(frozen=True)
 class ChunkCells:
-    """What :func:`coupling.trigrs.run.factor_of_safety` and ``_minimum`` read of
+    """What :func:`coupling.trigrs.model.factor_of_safety` and ``_minimum`` read of
     :class:`coupling.trigrs.inputs.TrigrsInputs`, for one chunk's cells."""
 
     project: TrigrsProject
