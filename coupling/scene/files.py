@@ -100,17 +100,22 @@ def loads_scene(text: str, source: str = "") -> Scene:
     if not isinstance(text, str):
         raise SceneError(f"scene={where!r} is invalid: the scene text must be a str, not "
                          f"{type(text).__name__}")
+    return resolve(loads_toml(text, "scene", where, SceneError), source=source)
+
+
+def loads_toml(text: str, kind: str, where: str, error: type[Exception]) -> dict:
+    """The TOML of a ``kind`` file ("scene", "sweep") of at most :data:`MAX_SCENE_BYTES`
+    characters; anything else is refused as ``error("<kind>='<where>' is invalid: ...")``."""
     if len(text) > MAX_SCENE_BYTES:
-        raise SceneError(f"scene={where!r} is invalid: {len(text)} characters, more than a "
-                         f"scene file may have ({MAX_SCENE_BYTES})")
+        raise error(f"{kind}={where!r} is invalid: {len(text)} characters, more than a "
+                    f"{kind} file may have ({MAX_SCENE_BYTES})")
     try:
-        raw = tomllib.loads(text)
+        return tomllib.loads(text)
     except RecursionError:
-        raise SceneError(f"scene={where!r} is invalid: not valid TOML (nested too deeply)") \
+        raise error(f"{kind}={where!r} is invalid: not valid TOML (nested too deeply)") \
             from None
     except ValueError as err:  # TOMLDecodeError, and the int-str conversion limit
-        raise SceneError(f"scene={where!r} is invalid: not valid TOML ({err})") from None
-    return resolve(raw, source=source)
+        raise error(f"{kind}={where!r} is invalid: not valid TOML ({err})") from None
 
 
 def load_scene(path_or_name: str | Path, overrides: dict[str, Any] | None = None) -> Scene:

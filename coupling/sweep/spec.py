@@ -72,7 +72,7 @@ import numpy as np
 from coupling.io import output, rundir
 from coupling.io.output import versions
 from coupling.io.rundir import RunDirError
-from coupling.scene.files import loads_scene, packaged_scenes, scene_text
+from coupling.scene.files import loads_scene, loads_toml, packaged_scenes, scene_text
 from coupling.scene.keys import (
     MAX_SCENE_BYTES,
     SCHEMA,
@@ -84,11 +84,6 @@ from coupling.scene.keys import (
     particle_keys,
 )
 from coupling.sweep.worker import run_point
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
 
 log = logging.getLogger(__name__)
 
@@ -415,16 +410,7 @@ def loads_sweep(text: str, source: str = "", base_dir: Path | str | None = None)
     ``base_dir`` (default: the directory of ``source``, else the working directory). Every
     point is listed, not yet resolved (:meth:`SweepSpec.resolve_points`)."""
     where = source or "<text>"
-    if len(text) > MAX_SCENE_BYTES:
-        raise SweepError(f"sweep={where!r} is invalid: {len(text)} characters, more than a "
-                         f"sweep file may have ({MAX_SCENE_BYTES})")
-    try:
-        raw = tomllib.loads(text)
-    except RecursionError:
-        raise SweepError(f"sweep={where!r} is invalid: not valid TOML (nested too deeply)") \
-            from None
-    except ValueError as err:
-        raise SweepError(f"sweep={where!r} is invalid: not valid TOML ({err})") from None
+    raw = loads_toml(text, "sweep", where, SweepError)
     for sec in raw:
         if sec not in SECTIONS:
             p = key_path(sec)
