@@ -98,17 +98,19 @@ def cohesion(c_k: np.ndarray, theta: np.ndarray, config: DEMConfig) -> np.ndarra
 
 def mohr_coulomb_threshold(masses: np.ndarray, theta: np.ndarray, depth: np.ndarray,
                            c_k: np.ndarray, config: DEMConfig,
-                           cos_slope: np.ndarray | float | None = None) -> np.ndarray:
-    """tau_f,i = F_s,i + C' with F_s,i = (M_i g cos(phi) - p) tan(phi') (eqs. 7, 9).
+                           cos_slope: np.ndarray | float | None = None,
+                           p0: np.ndarray | float = 0.0) -> np.ndarray:
+    """tau_f,i = F_s,i + C' with F_s,i = (M_i g cos(phi) - p - p0_i) tan(phi') (eqs. 7, 9).
 
     F_s is clipped at 0: a pore pressure above the normal load leaves no frictional resistance
     (it cannot pull the particle down-slope).  ``cos_slope``: the cosine of the local slope
-    under each particle (a terrain, -g_hat . n); None: cos(phi) of the plane.
+    under each particle (a terrain, -g_hat . n); None: cos(phi) of the plane.  ``p0``: a fixed
+    pore-pressure force per particle (:meth:`dem.Simulation.set_pore_pressure`).
     """
     m_wet = wet_mass(masses, theta, config)
     p = pore_pressure(masses, theta, depth, config)
     cos = np.cos(config.slope) if cos_slope is None else np.asarray(cos_slope)
-    fs = np.maximum(m_wet * config.g * cos - p, 0.0) * np.tan(config.friction_angle)
+    fs = np.maximum(m_wet * config.g * cos - p - p0, 0.0) * np.tan(config.friction_angle)
     return fs + cohesion(c_k, theta, config)
 
 

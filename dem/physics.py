@@ -131,12 +131,13 @@ def wet_mass(i: ti.i32, th: ti.f64, const: ti.template()) -> ti.f64:
 @ti.func
 def friction_resistance(i: ti.i32, th: ti.f64, m_wet: ti.f64, cosl: ti.f64,
                         const: ti.template(), pm: ti.template()) -> ti.f64:
-    """F_s = max(M g cos - p, 0) tan(phi') with the pore pressure p = k_p theta m g z and
+    """F_s = max(M g cos - p - p0, 0) tan(phi') with the pore pressure p = k_p theta m g z,
     ``cosl`` the cosine of the local slope (cos(phi) on the plane; eqs. 7, 8; as
-    ``dem.forces``)."""
+    ``dem.forces``) and p0 a fixed pore-pressure force per particle (0 unless set by
+    :meth:`dem.Simulation.set_pore_pressure`)."""
     ci = const[i]
     p = pm.real[P.KP] * th * ci[0] * pm.real[P.G] * ci[1]
-    return ti.max(m_wet * pm.real[P.G] * cosl - p, 0.0) * pm.real[P.TANF]
+    return ti.max(m_wet * pm.real[P.G] * cosl - p - ci[3], 0.0) * pm.real[P.TANF]
 
 
 @ti.func
@@ -210,7 +211,8 @@ def at_rest(fshear: vec3, v: vec3, n: vec3, cosl: ti.f64, i: ti.i32, th: ti.f64,
 
     The threshold (eqs. 7, 8) is evaluated only for a particle slower than v_d, and not at all
     while the demand is below the host's lower bound of it (``water[i][2]``, valid up to step
-    ``water[i][3]``): the decision is the same, only the exp of C' is saved.
+    ``water[i][3]``): the decision is the same, only the exp of C' is saved. An infinite
+    bound holds the particle at rest at any speed up to its step (``dem.Simulation.hold``).
     """
     rest = 0
     if pm.switch[S.TRIG] != 0 and v.norm() < pm.real[P.VD]:
@@ -220,5 +222,9 @@ def at_rest(fshear: vec3, v: vec3, n: vec3, cosl: ti.f64, i: ti.i32, th: ti.f64,
         if ti.cast(step, ti.f64) <= wi[3] and fs < wi[2]:
             rest = 1
         elif fs < mc_threshold(i, th, m_wet, cosl, const, pm):
+            rest = 1
+    elif pm.switch[S.TRIG] != 0:  # a held particle rests at any speed (an infinite bound)
+        wi = water[i]
+        if wi[2] == ti.math.inf and ti.cast(step, ti.f64) <= wi[3]:
             rest = 1
     return rest

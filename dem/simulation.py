@@ -285,6 +285,8 @@ class Simulation:
         self._rate = np.zeros(n)  # d theta / dt after it
         self._wstep = 0
         self._until: int | None = None  # steps after wstep the threshold bound covers
+        self._hold: np.ndarray | None = None  # held at rest while the step is below this
+        self._p0: np.ndarray | None = None  # fixed pore-pressure force (eq. 7's F_s)
         self._rn1 = columns.column_uniform(x, config.column_spacing, self.seed)
         self._depth = columns.depth_below_surface(x, r, config.column_spacing)
 
@@ -397,7 +399,8 @@ class Simulation:
         self._bound_consts = (a, w * (a - c.k_p * self._masses * c.g * self._depth),
                               self._masses * c.g, self._masses * c.g * (1.0 + c.k_p * self._depth),
                               math.tan(c.friction_angle), w * c.k_c)
-        self._const.from_numpy(np.stack([self._masses, self._depth, self._ck], axis=1))
+        p0 = np.zeros(self.n) if self._p0 is None else self._p0
+        self._const.from_numpy(np.stack([self._masses, self._depth, self._ck, p0], axis=1))
         self._upload_water()
 
     def _threshold_bound(self) -> tuple[np.ndarray, np.ndarray]:
@@ -417,12 +420,18 @@ class Simulation:
         hi = np.maximum(lo + self._rate * (horizon * self.dt), 0.0)
         lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
         # F_s = max(a + b theta, 0) tan(phi'), a = m g cos(phi), b = a - k_p m g z
-        f_s = np.maximum(a + b * np.where(b >= 0, lo, hi), 0.0) * tanf
+        a_p = a if self._p0 is None else a - self._p0
+        f_s = np.maximum(a_p + b * np.where(b >= 0, lo, hi), 0.0) * tanf
         bound = f_s + self._ck * np.exp(-kc * hi)
         margin = 1e-12 * (self._ck + mg + mgk * hi)
         last = np.where(held, np.inf, -1.0 if self._until is None
                         else float(self._wstep + self._until))
-        return bound * (1.0 - 1e-9) - margin, last
+        bound = bound * (1.0 - 1e-9) - margin
+        if self._hold is not None:  # a held particle rests whatever its demand (hold())
+            on = self._hold > self._steps
+            bound = np.where(on, np.inf, bound)
+            last = np.where(on, self._hold - 1.0, last)
+        return bound, last
 
     def _upload_water(self) -> None:
         buf = getattr(self, "_water_buf", None)
@@ -512,6 +521,47 @@ class Simulation:
         self._cache.clear()
         if jump and self._int != K.EULER:
             self._refresh(set_mobility=False)
+
+    def hold(self, until_step: np.ndarray) -> None:
+        """Hold particle i at rest (x fixed, v = 0, not mobile) at every step evaluated before
+        ``until_step[i]`` whatever its forces; from that step on eq. (9) decides as for any
+        particle. 0 (or any step already passed): not held. Used for a release at a given time
+        (a failed cell's soil, coupling.trigrs.runout): a held particle still exerts its pair
+        forces, so it is an obstacle until released. Needs ``config.triggering`` (the rest test
+        of eq. 9 is what holds it). Stored in :meth:`state`."""
+        if not self.config.triggering:
+            raise ValueError("hold() needs config.triggering=True (eq. 9's rest test holds the "
+                             "particles)")
+        h = np.asarray(until_step)
+        if h.shape != (self.n,) or not np.issubdtype(h.dtype, np.integer) or (
+                h.size and h.min() < 0):
+            raise ValueError(f"until_step must be ({self.n},) integers >= 0 (got shape "
+                             f"{h.shape}, dtype {h.dtype})")
+        self._hold = h.astype(np.int64).copy()
+        self._upload_water()
+        self._refresh(set_mobility=True)  # a held particle's a(t) and mobility now
+
+    @property
+    def held_until(self) -> np.ndarray:
+        """The step from which each particle is free (:meth:`hold`; zeros: none held)."""
+        return np.zeros(self.n, dtype=np.int64) if self._hold is None else self._hold.copy()
+
+    def set_pore_pressure(self, p0: np.ndarray) -> None:
+        """A fixed pore-pressure force p0_i >= 0 per particle, subtracted from the normal load
+        in F_s of eq. (7): F_s = max(M g cos - k_p theta m g z - p0, 0) tan(phi'). Eq. (8)'s
+        pressure from theta still acts; p0 carries a pore pressure known from elsewhere (the
+        pressure head of a failed cell, coupling.trigrs.runout). Stored in :meth:`state`."""
+        p = _as_array("p0", p0, (self.n,))
+        if p.size and p.min() < 0:
+            raise ValueError(f"p0 has min {p.min()!r}, outside the valid range [0, inf)")
+        self._p0 = p.copy()
+        self._update_material()
+        self._cache.clear()
+
+    @property
+    def pore_pressure_force(self) -> np.ndarray:
+        """p0 of :meth:`set_pore_pressure` (zeros where none was set)."""
+        return np.zeros(self.n) if self._p0 is None else self._p0.copy()
 
     def set_depth(self, depth: np.ndarray) -> None:
         """Override the depth below the initial surface (pore pressure eq. 8, cohesion)."""
@@ -612,7 +662,7 @@ class Simulation:
             x = self.positions
             cos = self.config.terrain.normal(x[:, 0], x[:, 1])[:, 2]
         return forces.mohr_coulomb_threshold(self._masses, self.theta, self._depth, self._ck,
-                                             self.config, cos)
+                                             self.config, cos, self.pore_pressure_force)
 
     @property
     def left_domain(self) -> np.ndarray:
@@ -685,6 +735,8 @@ class Simulation:
             "depth": self.depth, "rn1": self._rn1.copy(), "steps": self._steps, "dt": self.dt,
             "seed": self.seed, "integrator": self.integrator,
             "rebuild_pending": int(self._pending), "left_domain": self.left_domain,
+            **({} if self._hold is None else {"hold_until": self._hold.copy()}),
+            **({} if self._p0 is None else {"pore_pressure": self._p0.copy()}),
         }
 
     _STATE_KEYS = ("positions", "velocities", "accelerations", "mobile", "trigger_times",
@@ -707,7 +759,8 @@ class Simulation:
         for key in ("radii", "masses"):
             _as_array(f"state[{key!r}]", state[key], (n,), positive=True)
         for key, lo, hi in (("theta", 0.0, math.inf), ("depth", 0.0, math.inf),
-                            ("rn1", 0.0, 1.0), ("theta_rate", -math.inf, math.inf)):
+                            ("rn1", 0.0, 1.0), ("theta_rate", -math.inf, math.inf),
+                            ("pore_pressure", 0.0, math.inf), ("hold_until", 0.0, math.inf)):
             if key not in state:  # theta_rate: optional (older states hold theta constant)
                 continue
             a = _as_array(f"state[{key!r}]", state[key], (n,))
@@ -784,6 +837,10 @@ class Simulation:
         self._until = None if until < 0 else until
         self._depth = np.asarray(state["depth"], dtype=np.float64).copy()
         self._rn1 = np.asarray(state["rn1"], dtype=np.float64).copy()
+        hold = state.get("hold_until")  # optional: a state without them holds none
+        self._hold = None if hold is None else np.asarray(hold, dtype=np.int64).copy()
+        p0 = state.get("pore_pressure")
+        self._p0 = None if p0 is None else np.asarray(p0, dtype=np.float64).copy()
         self._update_material()
         self._xref.from_numpy(np.asarray(state["reference_positions"], dtype=np.float64))
         self._nl.build(self._st, 0, from_xref=True)

@@ -75,7 +75,8 @@ STATE_ARRAYS: tuple[Array, ...] = (
     Array("water", vec4, lambda n, nh, nt: (n,),
           "(theta at step wstep, d theta / dt, lower bound lb of F_s + C', last step s_lb of "
           "the bound; -1, -1: none): theta is linear in time, lb <= F_s + C' up to s_lb"),
-    Array("const", vec3, lambda n, nh, nt: (n,), "(dry mass m, depth below the surface z, c_k)"),
+    Array("const", vec4, lambda n, nh, nt: (n,),
+          "(dry mass m, depth below the surface z, c_k, fixed pore-pressure force p0)"),
     Array("fcache", vec3, lambda n, nh, nt: (n,), "stored pair-force sum"),
     Array("ctime", ti.i64, lambda n, nh, nt: (n, 2),
           "(level the stored sum was computed at, level the particle last moved)"),
