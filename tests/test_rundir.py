@@ -561,3 +561,48 @@ def test_scenes_keys_is_the_key_reference(capsys):
     for key in ("hydro.method", "hydro.corrector", "dem.dt", "scene.mode", "output.write",
                 "scene.threads", "dem.k1", "particles.jitter"):
         assert f"| `{key}` |" in out, key
+
+
+def test_a_chain_lock_lets_its_own_tools_in_and_keeps_everyone_else_out(tmp_path):
+    """RunDirLock(chain=True): the tools a chain runs (coupling.trigrs.runout) enter the
+    directory again without a second flock; another lock on it, in this process or outside
+    it, is refused while the chain holds it, and taken once it is released."""
+    out = tmp_path / "run"
+    out.mkdir()
+    plain = rundir.RunDirLock(out, "first")
+    with plain, pytest.raises(RunDirError, match="first"), rundir.RunDirLock(out, "second"):
+        pass
+    with rundir.RunDirLock(out, "the chain", chain=True):
+        with rundir.RunDirLock(out, "a tool of the chain"):
+            with rundir.RunDirLock(out, "another tool"):
+                pass
+        code = ("import sys; from pathlib import Path; from coupling.io import rundir\n"
+                "try:\n    rundir.RunDirLock(Path(sys.argv[1])).__enter__()\n"
+                "except rundir.RunDirError as e:\n    print('refused', e)\n")
+        r = subprocess.run([sys.executable, "-c", code, str(out)], capture_output=True,
+                           text=True, timeout=60)
+        assert r.stdout.startswith("refused") and "the chain" in r.stdout
+    with rundir.RunDirLock(out, "after the chain"):  # released: an ordinary lock again
+        assert (out / rundir.LOCK_NAME).read_text().split()[1:] == ["after", "the", "chain"]
+
+
+def test_a_nested_run_directory_is_judged_by_its_own_manifest(tmp_path, scene, reference):
+    """A run inside a run directory (a runout chain's DIR/particles) is the outer directory's
+    own: --overwrite clears both, a foreign file inside it is named with its path, and a
+    hand-edited file inside it is caught."""
+    outer = tmp_path / "chain"
+    outer.mkdir()
+    output.atomic_write_bytes(outer / "released.asc", b"ncols 1\n")
+    inner = outer / "particles"
+    assert run(scene, inner).status == "completed"
+    assert rundir.nested_runs(outer) == [inner]
+    assert rundir.foreign_files(outer) == []
+    (inner / "mine.txt").write_text("x")
+    assert rundir.foreign_files(outer) == ["particles/mine.txt"]
+    (inner / "mine.txt").unlink()
+    ts = inner / "timeseries.csv"
+    ts.write_text(ts.read_text() + "edited\n")
+    assert "particles/timeseries.csv" in rundir.unwritten_files(outer)
+    ts.unlink()
+    n = rundir.clear_run_files(outer)
+    assert n > 3 and not inner.exists() and not (outer / "released.asc").exists()

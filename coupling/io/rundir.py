@@ -52,6 +52,10 @@ _WRITTEN = (
     # coupling.slope.outputs); a TRIGRS project (coupling.trigrs.run)
     "columns.nc", "maps/*.asc", "maps/*.tif", "maps/*.prj",
     "checkpoints/chunk_*.npz",  # the chunked run on dask (coupling.trigrs.chunks)
+    # the runout chain (coupling.trigrs.runout): its release maps, the particle run's inputs
+    # and the runout rasters in SI; the particle run itself is a nested run directory
+    "released.asc", "released.prj", "release_time.asc", "release_time.prj", "runout.png",
+    "particles_input/*.asc", "particles_input/*.prj", "particles_input/scene.toml",
 )
 
 
@@ -65,7 +69,7 @@ def _temporary(pattern: str) -> str:
 #: What a run owns: the files it writes and the temporaries of their atomic writes.
 OWN_FILES = _WRITTEN + tuple(_temporary(p) for p in _WRITTEN if not p.startswith("."))
 OWN_DIRS = ("snapshots", "snapshots_map", "checkpoints", "runout", "analysis/runout",
-            "analysis", "maps")  # subfolders first
+            "analysis", "maps", "particles_input")  # subfolders first
 
 
 class RunDirError(ValueError):
@@ -94,6 +98,8 @@ _ACTIVE: list[Path] = []
 #: manifest holds their names only.
 _MUTABLE = ("run.log", "columns.scratch.npy", "columns.balance.scratch.npy")
 _INTERNAL = (LOCK_NAME, RESERVE_NAME, MANIFEST_NAME)
+#: Directories locked by a chain (``RunDirLock(chain=True)``): entered again by the tools it runs.
+_CHAINED: list[Path] = []
 
 
 def note_written(path: Path) -> None:
@@ -149,12 +155,37 @@ def unwritten_files(out_dir: Path) -> list[str]:
             st = os.stat(out_dir / rel)
             if rec != (str(st.st_size), str(st.st_mtime_ns)):
                 bad.append(rel)
+    for sub in nested_runs(out_dir):
+        rel = sub.relative_to(out_dir).as_posix()
+        bad += [f"{rel}/{r}" for r in unwritten_files(sub)]
     return sorted(bad)
 
 
+def nested_runs(out_dir: Path) -> list[Path]:
+    """The run directories inside ``out_dir``: subfolders (not links) that hold a manifest of
+    their own (the particle run of a runout chain, ``coupling.trigrs.runout``). Each keeps its
+    own manifest; :func:`foreign_files`, :func:`unwritten_files` and :func:`clear_run_files`
+    judge its files by it."""
+    out = []
+    for root, dirs, _ in os.walk(out_dir):
+        keep = []
+        for d in dirs:
+            p = Path(root) / d
+            if not p.is_symlink() and (p / MANIFEST_NAME).is_file():
+                out.append(p)
+            else:
+                keep.append(d)
+        dirs[:] = keep
+    return out
+
+
 def _entries(out_dir: Path):
-    """(relative path, is a plain file) of every file, link and empty directory below."""
+    """(relative path, is a plain file) of every file, link and empty directory below, not
+    descending into nested run directories (:func:`nested_runs`)."""
+    nested = {p.resolve() for p in nested_runs(out_dir)}
     for root, dirs, files in os.walk(out_dir):  # never descends into linked directories
+        dirs[:] = [d for d in dirs if (Path(root) / d).resolve() not in nested
+                   or (Path(root) / d).is_symlink()]
         rel_root = Path(root).relative_to(out_dir)
         for name in files:
             yield (rel_root / name).as_posix(), not (Path(root) / name).is_symlink()
@@ -168,8 +199,13 @@ def _entries(out_dir: Path):
 def foreign_files(out_dir: Path) -> list[str]:
     """Entries under ``out_dir`` that no run writes (links and other folders' files included),
     as sorted relative paths."""
-    return sorted(rel for rel, plain in _entries(Path(out_dir))
-                  if not (plain and is_own(rel)) and rel[:-1] not in OWN_DIRS)
+    out_dir = Path(out_dir)
+    bad = [rel for rel, plain in _entries(out_dir)
+           if not (plain and is_own(rel)) and rel[:-1] not in OWN_DIRS]
+    for sub in nested_runs(out_dir):
+        rel = sub.relative_to(out_dir).as_posix()
+        bad += [f"{rel}/{r}" for r in foreign_files(sub)]
+    return sorted(bad)
 
 
 def clear_run_files(out_dir: Path) -> int:
@@ -177,6 +213,13 @@ def clear_run_files(out_dir: Path) -> int:
     returns the number of files removed."""
     out_dir = Path(out_dir)
     n = 0
+    for sub in nested_runs(out_dir):
+        n += clear_run_files(sub)
+        for name in (LOCK_NAME, RESERVE_NAME):
+            with contextlib.suppress(FileNotFoundError):
+                (sub / name).unlink()
+        with contextlib.suppress(OSError):
+            sub.rmdir()
     for rel, plain in list(_entries(out_dir)):
         if plain and is_own(rel) and rel not in (LOCK_NAME, RESERVE_NAME):
             (out_dir / rel).unlink()
@@ -242,13 +285,22 @@ def prepare(out_dir: Path, *, overwrite: bool = False, resume: bool = False) -> 
 class RunDirLock:
     """Exclusive ``flock`` on ``DIR/.rainslide.lock`` (the holder's pid written in it)."""
 
-    def __init__(self, out_dir: Path, what: str = "run"):
+    def __init__(self, out_dir: Path, what: str = "run", *, chain: bool = False):
         self.path = Path(out_dir) / LOCK_NAME
         self.what = what
+        self.chain = chain
         self._fd: int | None = None
+        self._inner = False
 
     def __enter__(self) -> RunDirLock:
+        """Take the lock. A ``chain`` lock (a chain of tools in one process,
+        ``coupling.trigrs.runout``) lets the tools it calls enter the same directory again
+        without a second lock; any other holder, this process included, is refused."""
         import fcntl
+
+        if self.path.parent.absolute() in _CHAINED:
+            self._inner = True
+            return self
 
         try:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
@@ -269,15 +321,22 @@ class RunDirLock:
         os.pwrite(fd, f"{os.getpid()} {self.what}\n".encode(), 0)
         self._fd = fd
         _ACTIVE.append(self.path.parent.absolute())
+        if self.chain:
+            _CHAINED.append(self.path.parent.absolute())
         return self
 
     def __exit__(self, *exc) -> bool:
+        if self._inner:
+            self._inner = False
+            return False
         if self._fd is not None:
             with contextlib.suppress(OSError):  # a released lock holds no pid: a refused run
                 os.ftruncate(self._fd, 0)  # leaves the file as it found it
             os.close(self._fd)  # closing the descriptor releases the flock
             self._fd = None
             _ACTIVE.remove(self.path.parent.absolute())
+            if self.chain:
+                _CHAINED.remove(self.path.parent.absolute())
         return False
 
 
