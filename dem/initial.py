@@ -447,7 +447,8 @@ def _column_and_depth(field, thk: np.ndarray, pos: np.ndarray) -> tuple[np.ndarr
 
 def on_terrain(field, thickness, release, *, spacing: float = 1.0, jitter: float = 0.2,
                radius: float = 0.5, m0: float = 0.007, mass_range: float = 0.4,
-               min_fraction: float = 0.7, seed: int = 0, max_particles: int = MAX_PARTICLES
+               min_fraction: float = 0.7, seed: int = 0, max_particles: int = MAX_PARTICLES,
+               fill_every_cell: bool = False
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Fill the soil layer between a terrain's surface z_b(x, y) and z_b + ``thickness`` in
     the cells where ``release`` is True with Simulation 1's particles (issue #14).
@@ -466,7 +467,11 @@ def on_terrain(field, thickness, release, *, spacing: float = 1.0, jitter: float
     is :func:`simulation1`'s grid turned with the plane
     (same node order, same masses and jitter for the same seed; only the container clip is
     gone).  Jittered centres closer than R to the surface are lifted vertically to R; one that
-    jitters out of the domain keeps its node.
+    jitters out of the domain keeps its node.  With ``fill_every_cell``, a release cell the
+    lattice leaves empty (a thin layer on a slope the release plane does not follow) gets one
+    particle at its centre,
+    mid-way up its layer, where the layer can hold one (:func:`_fill_empty_cells`; after the
+    lattice's particles, so those are unchanged).
 
     Returns (positions (N, 3), radii (N,), masses (N,), column (N,) = iy * nx + ix of the cell
     each particle starts in, depth (N,) = z_b + thickness - z, the vertical distance below the
@@ -490,5 +495,42 @@ def on_terrain(field, thickness, release, *, spacing: float = 1.0, jitter: float
     radii = np.full(n, float(radius))
     masses = m0 * (1.0 + _clipped_normal(rng, mass_range / 4.0, (n,)))
     pos = _jittered_on_terrain(field, nodes, frame, law, rng)
+    extra = _fill_empty_cells(field, rel, thk, pos, radius, min_fraction) \
+        if fill_every_cell else np.empty((0, 3))
+    if len(extra):
+        if n + len(extra) > max_particles:
+            raise ValueError(f"the release area would hold more than max_particles="
+                             f"{max_particles} particles ({n + len(extra)})")
+        pos = np.concatenate([pos, extra])
+        radii = np.full(len(pos), float(radius))
+        masses = np.concatenate([masses, m0 * (1.0 + _clipped_normal(
+            rng, mass_range / 4.0, (len(extra),)))])
     column, depth = _column_and_depth(field, thk, pos)
     return pos, radii, masses, column, depth
+
+
+def _fill_empty_cells(field, rel: np.ndarray, thk: np.ndarray, pos: np.ndarray, radius: float,
+                      min_fraction: float) -> np.ndarray:
+    """One particle (M, 3) at the centre of each release cell the lattice left empty whose
+    soil can hold one (vertical thickness >= 2 R / n_z, n_z the normal's z there: a sphere
+    between the surface and the layer's top), mid-way up the layer, where no particle is
+    closer than ``min_fraction`` D: a tilted lattice can miss a thin cell that holds a
+    particle, and every release cell should release soil."""
+    cix, ciy = field.cell_index(pos[:, 0], pos[:, 1])
+    has = np.zeros(rel.shape, dtype=bool)
+    inside = (cix >= 0) & (cix < field.nx) & (ciy >= 0) & (ciy < field.ny)
+    has[ciy[inside], cix[inside]] = True
+    iy, ix = np.nonzero(rel & ~has)
+    if not len(iy):
+        return np.empty((0, 3))
+    xc, yc = field.centres()
+    x, y = np.asarray(xc)[ix], np.asarray(yc)[iy]
+    nz = field.normal(x, y)[:, 2]
+    t = thk[iy, ix]
+    lo, hi = radius / nz, t - radius / nz
+    ok = hi >= lo
+    p = np.column_stack([x, y, field.height(x, y) + 0.5 * (lo + hi)])[ok]
+    if len(p) and len(pos):
+        near, _ = cKDTree(pos).query(p)
+        p = p[near >= min_fraction * 2.0 * radius]
+    return p

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 import dem
 from dem import effective, stability
@@ -344,3 +345,33 @@ def test_on_terrain_refusals():
     only_nodata[2, 2] = True
     with pytest.raises(ValueError, match="release area is empty"):
         dem.initial.on_terrain(masked, 2.0, only_nodata)
+
+
+def test_fill_every_cell_puts_a_particle_in_each_release_cell_the_lattice_misses():
+    """A thin layer on a curved slope: the lattice (in the release area's mean plane) leaves
+    some release cells empty; fill_every_cell adds one particle at the centre of each such
+    cell that holds a sphere, mid-way up its layer, after the lattice's own (which stay bit
+    for bit), and keeps every pair at least min_fraction D apart."""
+    y, x = np.mgrid[0:12, 0:16] * 2.0
+    z = 40.0 - 0.9 * x + 0.02 * (x - 16.0) ** 2 + 0.05 * (y - 11.0) ** 2
+    field = HeightField(0.0, 0.0, 2.0, z)
+    release = np.ones(field.shape, dtype=bool)
+    nz = field.normal(*np.meshgrid(*field.centres()))[..., 2].reshape(-1)
+    thick = np.full(field.shape, 1.3)  # one to two layers, as a runout chain's thin soils
+    base = dem.initial.on_terrain(field, thick, release, seed=3)
+    filled = dem.initial.on_terrain(field, thick, release, seed=3, fill_every_cell=True)
+    n = len(base[0])
+    for a, b in zip(base, filled, strict=True):
+        np.testing.assert_array_equal(b[:n], a)  # the lattice's particles are unchanged
+    empty_before = np.setdiff1d(np.arange(field.nx * field.ny), base[3])
+    holds = 1.3 >= 1.0 / nz  # a sphere of R = 0.5 fits between surface and top
+    assert empty_before.size and holds[empty_before].any()
+    column_after = set(filled[3].tolist())
+    assert all(c in column_after for c in empty_before[holds[empty_before]])
+    new = filled[0][n:]
+    assert len(new) == int(holds[empty_before].sum())
+    zb = field.height(new[:, 0], new[:, 1])
+    n_new = field.normal(new[:, 0], new[:, 1])[:, 2]
+    assert ((new[:, 2] - zb) * n_new >= 0.5 - 1e-12).all()  # R from the surface along n
+    assert (new[:, 2] <= zb + 1.3 - 0.5 / n_new + 1e-12).all()  # and below the layer's top
+    assert not len(cKDTree(filled[0]).query_pairs(0.7 * 1.0))

@@ -94,7 +94,7 @@ def test_terrain_scene_resolves_in_model_units(tmp_path):
     assert t.n_estimate == 3
     r = s.resolved
     assert r["terrain"] == {"file": "terrain.asc", "thickness": 3.0, "release": "release.asc",
-                            "scale": 2.0, "nodata": "wall"}
+                            "scale": 2.0, "nodata": "wall", "fill_every_cell": False}
     assert r["particles"]["nx"] is None and "terrain" not in r["dem"]
     json.dumps(r)  # the resolved scene stays plain JSON
 

@@ -443,7 +443,7 @@ class Run:
         cap = {} if avail is None else {"max_particles": max(1, int(avail // PARTICLE_BYTES))}
         pos, radii, masses, _column, _depth = dem.initial.on_terrain(
             tin.field, np.nan_to_num(tin.thickness, nan=0.0), tin.release,
-            seed=self.scene.seed, **kwargs, **cap)
+            seed=self.scene.seed, fill_every_cell=tin.fill_every_cell, **kwargs, **cap)
         # the column of eq. (2) and the depth of eqs. (2), (8): the release cell under the
         # particle and the depth below the top of its grain column, both along the local
         # normal (on a planar DEM the plane frame's; TerrainInput.columns_and_depth)

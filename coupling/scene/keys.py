@@ -562,6 +562,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
                       "metres; the model's unit is the particle diameter D = 1); with "
                       "scene.length_scale: that value (another one is refused)",
                       dim=units.Dim("metres per model length unit")),
+        "fill_every_cell": Key("bool", False,
+                               doc="true: a release cell the particle lattice leaves empty (a "
+                                   "thin layer on a slope the lattice's plane does not follow) "
+                                   "gets one particle at its centre, mid-way up its layer, "
+                                   "where the layer can hold one (dem.initial.on_terrain); "
+                                   "false: the lattice alone (a planar DEM reproduces "
+                                   "Simulation 1's lattice)"),
         "nodata": Key("str", "wall", choices=("wall", "hole"),
                       doc="a NODATA cell of the terrain is a vertical 'wall' (particles bounce "
                           "off its edge with dem.wall_stiffness) or a 'hole' (a particle over "

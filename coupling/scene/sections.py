@@ -249,6 +249,11 @@ class TerrainSection:
     #: = 1); with scene.length_scale: that value (another one is refused) [metres per model length
     #: unit]
     scale: float | None = None
+    #: true: a release cell the particle lattice leaves empty (a thin layer on a slope the
+    #: lattice's plane does not follow) gets one particle at its centre, mid-way up its layer,
+    #: where the layer can hold one (dem.initial.on_terrain); false: the lattice alone (a planar
+    #: DEM reproduces Simulation 1's lattice)
+    fill_every_cell: bool | None = None
     #: a NODATA cell of the terrain is a vertical 'wall' (particles bounce off its edge with
     #: dem.wall_stiffness) or a 'hole' (a particle over it leaves the domain); particles that leave
     #: the grid's extent leave the domain too (no longer integrated; summary.json left_domain)

@@ -80,6 +80,7 @@ class TerrainInput:
     scale: float
     n_estimate: int
     crs: str | None = None  # the terrain file's coordinate system (WKT), None: none given
+    fill_every_cell: bool = False  # terrain.fill_every_cell (dem.initial.on_terrain)
 
     @property
     def ncol(self) -> int:
@@ -241,7 +242,8 @@ def load_terrain(t: dict, source: str, spacing: float) -> TerrainInput:
              cells.size, float(np.nanmin(thick)) * scale, float(np.nanmax(thick)) * scale,
              n_est)
     return TerrainInput(terrain, field, thick, release, cells, scale, n_est,
-                        _crs(t, resolve_path(t["file"], source)))
+                        _crs(t, resolve_path(t["file"], source)),
+                        bool(t.get("fill_every_cell", False)))
 
 
 def _crs(t: dict, path: Path) -> str | None:
