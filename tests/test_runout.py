@@ -77,6 +77,30 @@ def test_maps_of_a_particle_sliding_across_two_cells():
     assert m.times.tolist() == [0.0, 1.0, 2.0, 3.0]
 
 
+def test_maps_with_the_volume_each_particle_stands_for():
+    """``volumes``: a particle counts its given volume (the runout chain's bulk soil), and one
+    of volume 0 counts in no map (the still grain of the sliding test, held as ground)."""
+    r = np.array([0.5, 0.5])
+    still = [5.0, 5.0, 0.5]
+    frames = [
+        Frame(0.0, np.array([[1.0, 1.0, 0.5], still]), r, np.zeros((2, 3))),
+        Frame(1.0, np.array([[3.0, 1.0, 0.5], still]), r, np.array([[0.5, 0, 0], [0, 0, 0]])),
+    ]
+    vol = np.array([2.5, 0.0])
+    m = runout_maps(GRID, frames, v_min=1e-3, volumes=vol)
+    fin = np.zeros((3, 4))
+    fin[0, 1] = 2.5 / GRID.cell_area
+    np.testing.assert_allclose(m.final_thickness, fin, rtol=1e-15)
+    assert m.max_thickness[0, 0] == 2.5 / GRID.cell_area and m.max_thickness[2, 2] == 0.0
+    assert np.isnan(m.max_speed[2, 2]) and m.max_speed[0, 1] == 0.5
+    rng = np.random.default_rng(2)
+    pos = rng.uniform(-2, 10, (300, 3))
+    v = rng.uniform(0, 3, 300)
+    h = deposit_thickness(GRID, pos, np.full(300, 0.5), volumes=v)
+    inside = (pos[:, 0] >= 0) & (pos[:, 0] < 8) & (pos[:, 1] >= 0) & (pos[:, 1] < 6)
+    assert h.sum() * GRID.cell_area == pytest.approx(v[inside].sum(), rel=1e-12)
+
+
 def test_maps_turn_with_the_particles():
     """Particles turned by +90 degrees about the centre of a square grid give the maps turned
     the same way (row 0 is south, so that is np.rot90(k=-1) of the array)."""

@@ -7,7 +7,9 @@ that holds its centre; a particle that left the domain belongs to none):
 - **deposit thickness** h = (sum of the volumes 4/3 pi R^3 of the particles in the cell) / cell
   area: the thickness of the solid grains spread evenly over the cell (no pore space; a bulk
   thickness is h / (1 - porosity)). So sum(h x cell area) = the volume of the particles inside
-  the grid's extent, exactly (tested);
+  the grid's extent, exactly (tested). With ``volumes`` each particle counts the volume it
+  stands for instead (the runout chain's bulk soil, coupling.trigrs.runout: a bulk thickness
+  then; a particle of volume 0 counts in no map);
 - **maximum deposit thickness**: the largest h of each cell over the frames;
 - **final deposit thickness**: h of the last frame;
 - **maximum particle speed**: the largest |v| of a particle in the cell over the frames (NaN
@@ -142,19 +144,25 @@ def _inside(grid: CellGrid, positions: np.ndarray,
 
 
 def deposit_thickness(grid: CellGrid, positions: np.ndarray, radii: np.ndarray,
-                      left_domain: np.ndarray | None = None) -> np.ndarray:
+                      left_domain: np.ndarray | None = None,
+                      volumes: np.ndarray | None = None) -> np.ndarray:
     """(ny, nx) solid thickness: sum of 4/3 pi R^3 of the particles whose centre is in the
     cell, over the cell area (particles that left the domain or lie outside the grid are not
-    counted)."""
+    counted); ``volumes`` (N,): the volume each particle stands for instead of its own (the
+    runout chain's bulk soil volumes; 0: a particle not counted)."""
     cell = _inside(grid, positions, left_domain)
-    vol = 4.0 / 3.0 * math.pi * np.asarray(radii, dtype=float) ** 3
+    vol = 4.0 / 3.0 * math.pi * np.asarray(radii, dtype=float) ** 3 if volumes is None \
+        else np.asarray(volumes, dtype=float)
     ok = cell >= 0
     h = np.bincount(cell[ok], weights=vol[ok], minlength=grid.nx * grid.ny)
     return (h / grid.cell_area).reshape(grid.shape)
 
 
-def runout_maps(grid: CellGrid, frames: Iterable[Frame], v_min: float = 1e-3) -> RunoutMaps:
-    """The maps of the module docstring over ``frames`` (in time order)."""
+def runout_maps(grid: CellGrid, frames: Iterable[Frame], v_min: float = 1e-3,
+                volumes: np.ndarray | None = None) -> RunoutMaps:
+    """The maps of the module docstring over ``frames`` (in time order); ``volumes``: as
+    :func:`deposit_thickness`'s (the speed and arrival maps then count only particles whose
+    volume is > 0)."""
     if not (math.isfinite(v_min) and v_min >= 0):
         raise ValueError(f"v_min={v_min!r} is invalid: v_min must be a finite number >= 0")
     n = grid.nx * grid.ny
@@ -170,10 +178,11 @@ def runout_maps(grid: CellGrid, frames: Iterable[Frame], v_min: float = 1e-3) ->
                              "(frames must be in time order)")
         last_t = f.time
         times.append(float(f.time))
-        h_last = deposit_thickness(grid, f.positions, f.radii, f.left_domain).ravel()
+        h_last = deposit_thickness(grid, f.positions, f.radii, f.left_domain,
+                                   volumes).ravel()
         np.maximum(h_max, h_last, out=h_max)
         cell = _inside(grid, f.positions, f.left_domain)
-        ok = cell >= 0
+        ok = cell >= 0 if volumes is None else (cell >= 0) & (np.asarray(volumes) > 0)
         speed = np.linalg.norm(np.asarray(f.velocities, dtype=float), axis=1)
         np.maximum.at(v_max, cell[ok], speed[ok])
         moving = ok & (speed > v_min)
