@@ -185,11 +185,23 @@ def _cmd_trigrs(args) -> int:
         progress(n, total, info)
 
     try:
-        summary = run_trigrs(Path(args.tr_in), Path(args.out), overwrite=args.overwrite,
-                             progress=tick, trigrs_quirks=not args.exact,
-                             resume=args.resume, workers=args.workers,
-                             scheduler=args.scheduler, chunk=args.chunk)
-    except (TrigrsInputError, GridError, RunDirError, OSError) as err:
+        if args.runout:
+            from coupling.trigrs.runout import RunoutOptions, run_runout
+
+            opts = RunoutOptions(diameter=args.diameter, duration=args.duration,
+                                 mechanism=args.mechanism,
+                                 damping_time=None if args.damping_time == 0
+                                 else args.damping_time)
+            summary = run_runout(Path(args.tr_in), Path(args.out), opts,
+                                 overwrite=args.overwrite, resume=args.resume, progress=tick,
+                                 trigrs_quirks=not args.exact, workers=args.workers,
+                                 scheduler=args.scheduler, chunk=args.chunk)
+        else:
+            summary = run_trigrs(Path(args.tr_in), Path(args.out), overwrite=args.overwrite,
+                                 progress=tick, trigrs_quirks=not args.exact,
+                                 resume=args.resume, workers=args.workers,
+                                 scheduler=args.scheduler, chunk=args.chunk)
+    except (TrigrsInputError, GridError, RunDirError, OSError, ValueError) as err:
         progress.close()
         _fail("trigrs", err)
         return EXIT_USAGE
@@ -201,12 +213,28 @@ def _cmd_trigrs(args) -> int:
     print(f"  method {summary['method']}, {summary['project']['cells']} cells x "
           f"{summary['nodes_per_cell']} nodes, wall {summary['wall_time']:.1f} s")
     print(f"  cells with FS < 1 per output time: {', '.join(map(str, below)) or 'none'}")
+    if "runout" in summary:
+        _print_runout(summary["runout"])
     print(f"  run directory: {args.out}")
     if summary["status"] == "interrupted":
         print(f"rainslide trigrs: interrupted; continue with: rainslide trigrs {args.tr_in} "
               f"--out {args.out} --resume", file=sys.stderr)
         return EXIT_INTERRUPTED
     return EXIT_OK
+
+
+def _print_runout(r: dict) -> None:
+    """The runout chain's lines of ``rainslide trigrs --runout``."""
+    if "particles" not in r:
+        print(f"  runout: {r.get('message', 'nothing released')}")
+        return
+    print(f"  runout ({r['mechanism']}): {r['particles_released']} of {r['particles']} "
+          f"particles of {r['diameter_m']:g} m released from {r['cells_released']} cells "
+          f"({r['cells_fs_below_1']} with FS < 1) in {len(r['epochs_s'])} epoch(s)")
+    print(f"  volume: released {r['released_volume_m3']:.6g} m3 = deposit "
+          f"{r['deposit_volume_m3']:.6g} + left the grid {r['left_domain_volume_m3']:.6g} "
+          f"(balance {r['volume_balance_error']:.1e}); particle run "
+          f"{r['particle_run']['status']}")
 
 
 def _report_start(summary: dict, command: str) -> bool:
@@ -564,6 +592,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the chunks on an existing Dask scheduler (e.g. tcp://host:8786)")
     t.add_argument("--chunk", type=int, default=None, metavar="CELLS",
                    help="cells per Dask task with --workers/--scheduler (default 50000)")
+    t.add_argument("--runout", action="store_true",
+                   help="then release the soil of the cells that fail as particles at their "
+                        "time of failure and run them out on the terrain (DIR/particles, "
+                        "DIR/runout, DIR/runout.png; docs/model/runout.md)")
+    t.add_argument("--diameter", type=float, default=None, metavar="M",
+                   help="with --runout: particle diameter in metres (default: a fifth of the "
+                        "cell size, at most the thinnest released soil)")
+    t.add_argument("--duration", type=float, default=30.0, metavar="S",
+                   help="with --runout: seconds of runout per failure epoch (default 30)")
+    t.add_argument("--mechanism", choices=("infinite-slope", "particle"),
+                   default="infinite-slope",
+                   help="with --runout: what fails: the cells with FS < 1 (default) or each "
+                        "particle by the paper's Mohr-Coulomb law on the same hydrology")
+    t.add_argument("--damping-time", type=float, default=6.0, metavar="S",
+                   help="with --runout: the particles' viscous damping time in seconds "
+                        "(eq. 12's gamma = M t0 / S; default 6; 0: no viscosity)")
     t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_trigrs)
 

@@ -49,29 +49,34 @@ def fields() -> dict[str, np.ndarray]:
             "depth": 0.6 * zmax}
 
 
-def write_grid(path: Path, values: np.ndarray) -> None:
-    head = [f"ncols         {NX}", f"nrows         {NY}", f"xllcorner     {XLL:.10g}",
-            f"yllcorner     {YLL:.10g}", f"cellsize      {CELL:.10g}", "NODATA_value  -9999"]
+def write_grid(path: Path, values: np.ndarray, xll: float = XLL, yll: float = YLL,
+               cell: float = CELL) -> None:
+    ny, nx = values.shape
+    head = [f"ncols         {nx}", f"nrows         {ny}", f"xllcorner     {xll:.10g}",
+            f"yllcorner     {yll:.10g}", f"cellsize      {cell:.10g}", "NODATA_value  -9999"]
     rows = [" ".join(f"{v:.6g}" for v in row) for row in values]
     path.write_text("\n".join(head + rows) + "\n")
 
 
-def tr_in() -> str:
-    """The tr_in text (TRIGRS 2.1's layout, USER_GUIDE Table 1)."""
+def tr_in(title: str = "rainslide synthetic hillslope with a hollow (saturated, finite depth)",
+          zones=ZONES, rain=RAIN, capt=CAPT, times=TIMES, suffix: str = "synth",
+          tx: int = 1) -> str:
+    """The tr_in text (TRIGRS 2.1's layout, USER_GUIDE Table 1); ``tx``: TRIGRS's time steps
+    per rain period (an output time falls on the nearest step: with 1, on a period's end)."""
     def row(*v):
         return ", ".join(f"{x:g}" if not isinstance(x, str) else x for x in v)
 
     lines = ["Name of project (up to 255 characters)",
-             "rainslide synthetic hillslope with a hollow (saturated, finite depth)",
-             "tx, nmax, mmax, zones", row(1, 30, 100, len(ZONES)),
-             "nzs, zmin, uww, nper, t", row(10, 0.001, 9810.0, len(RAIN), CAPT[-1]),
+             title,
+             "tx, nmax, mmax, zones", row(tx, 30, 100, len(zones)),
+             "nzs, zmin, uww, nper, t", row(10, 0.001, 9810.0, len(rain), capt[-1]),
              "zmax, depth, rizero, Min_Slope_Angle (degrees), Max_Slope_Angle (degrees)",
              row(-1, -1, 1.0e-8, 0.0, 90.0)]
-    for k, z in enumerate(ZONES, 1):
+    for k, z in enumerate(zones, 1):
         lines += [f"zone, {k}", "cohesion,phi,uws,diffus,K-sat,Theta-sat,Theta-res,Alpha",
                   row(*z)]
-    lines += ["cri(1), cri(2), ..., cri(nper)", row(*RAIN),
-              "capt(1), capt(2), ..., capt(n), capt(n+1)", row(*CAPT)]
+    lines += ["cri(1), cri(2), ..., cri(nper)", row(*rain),
+              "capt(1), capt(2), ..., capt(n), capt(n+1)", row(*capt)]
     files = [("slope angle grid (slofil)", "slope.asc"),
              ("digital elevation grid (elevfil)", "elev.asc"),
              ("property zone grid (zonfil)", "zones.asc"), ("depth grid (zfil)", "zmax.asc"),
@@ -80,7 +85,7 @@ def tr_in() -> str:
     for what, name in files:
         lines += [f"File name of {what}", name]
     lines.append("List of file name(s) of rainfall intensity for each period, (rifil())")
-    lines += ["none"] * len(RAIN)
+    lines += ["none"] * len(rain)
     for what in ("grid of D8 runoff receptor cell numbers (nxtfil)",
                  "list of cells defining runoff computation order (ndxfil)",
                  "list of all runoff receptor cells (dscfil)",
@@ -88,7 +93,7 @@ def tr_in() -> str:
         lines += [f"File name of {what}", "none"]
     yes, no = "T", "F"
     lines += ["Folder where output grid files will be stored (folder)", "./",
-              "Identification code to be added to names of output files (suffix)", "synth"]
+              "Identification code to be added to names of output files (suffix)", suffix]
     for q, a in (("runoff", no), ("minimum factor of safety", yes),
                  ("depth of minimum factor of safety", yes),
                  ("pressure head at depth of minimum factor of safety", yes)):
@@ -103,8 +108,8 @@ def tr_in() -> str:
               "-8 down-sampled xmdv, -7 full xmdv, -6 sparse ijz, -5 down-sampled ijz, -4 full "
               "ijz, -3 Z-P-Fs-saturation list -2 detailed Z-P-Fs, -1 Z-P-Fs list, 0 none). "
               "Enter flag value followed by down-sampling interval (integer).", "0,1",
-              "Number of times to save output grids and (or) ijz/xmdv files", str(len(TIMES)),
-              "Times of output grids and (or) ijz/xmdv files", row(*TIMES),
+              "Number of times to save output grids and (or) ijz/xmdv files", str(len(times)),
+              "Times of output grids and (or) ijz/xmdv files", row(*times),
               "Skip other timesteps? Enter T (.true.) or F (.false.)", no,
               "Use analytic solution for fillable porosity?  Enter T (.true.) or F (.false.)",
               yes,

@@ -184,3 +184,18 @@ def test_trigrs_synthetic_example_is_generated_and_runs(tmp_path):
     assert below[0] == 0 < below[1] < below[2] < 30 * 40  # the storm's 30 mm/h fails cells
     fs = read_asc(out / "maps" / "fs_min_3.asc").values
     assert fs.shape == (30, 40) and int(np.sum(fs < 1)) == below[2]
+
+
+def test_runout_hillslope_example_is_generated(tmp_path):
+    """examples/runout_hillslope/ is what examples/make_runout_hillslope.py writes (byte for
+    byte); the chain itself runs in tests/test_runout_chain.py on smaller projects."""
+    spec = importlib.util.spec_from_file_location(
+        "make_runout_hillslope", EXAMPLES / "make_runout_hillslope.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.write(tmp_path)
+    here = EXAMPLES / "runout_hillslope"
+    names = sorted(p.name for p in here.iterdir())
+    assert names == sorted(p.name for p in tmp_path.iterdir())
+    for n in names:
+        assert (here / n).read_bytes() == (tmp_path / n).read_bytes(), n

@@ -8,6 +8,7 @@ dimensionless ("we do not express the unit of measurement"), so axes say "model 
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import Sequence
 from pathlib import Path
@@ -28,6 +29,7 @@ from coupling.analysis.fits import (  # noqa: E402
     loglog_band,
 )
 from coupling.io import rundir  # noqa: E402
+from coupling.io.grids import read_asc  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -617,3 +619,53 @@ def runout_maps(z: np.ndarray, x0: float, y0: float, cellsize: float,
         fig.suptitle(title)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def runout_chain(out_dir: Path, elevation: np.ndarray, grid) -> Path:
+    """``DIR/runout.png`` of a runout chain (``rainslide trigrs --runout``): the factor of
+    safety at the time each cell fails (the last output time's where it never does) beside
+    the final deposit thickness, both over the terrain's hillshade in map coordinates
+    (metres), the released cells outlined (FS = 1)."""
+    out = Path(out_dir)
+    t_fail = read_asc(out / "time_of_failure.asc" if (out / "time_of_failure.asc").exists()
+                      else out / "maps" / "time_of_failure.asc").values
+    ks = sorted(int(p.stem.rsplit("_", 1)[1]) for p in (out / "maps").glob("fs_min_*.asc"))
+    fs = read_asc(out / "maps" / f"fs_min_{ks[-1]}.asc").values
+    times = json_times(out)
+    for k in ks:  # FS at the failure time of each failed cell
+        at = t_fail == times[k - 1]
+        fs = np.where(at, read_asc(out / "maps" / f"fs_min_{k}.asc").values, fs)
+    dep = read_asc(out / "runout" / "final_thickness.asc").values
+    released = read_asc(out / "released.asc").values > 0
+    c = grid.cellsize
+    ext = (grid.xll, grid.xll + grid.ncols * c, grid.yll, grid.yll + grid.nrows * c)
+    hs = hillshade(elevation, c)
+    aspect = grid.nrows / max(grid.ncols, 1)
+    fig, axes = plt.subplots(1, 2, figsize=(12.4, max(3.0, 5.4 * aspect) + 0.8))
+    for ax in axes:
+        ax.imshow(hs, origin="lower", extent=ext, cmap="gray", vmin=-0.6, vmax=1.1,
+                  interpolation="bilinear")
+        ax.contour(np.linspace(ext[0] + c / 2, ext[1] - c / 2, grid.ncols),
+                   np.linspace(ext[2] + c / 2, ext[3] - c / 2, grid.nrows),
+                   released.astype(float), levels=[0.5], colors="k", linewidths=1.2)
+        ax.set_xlabel("easting [m]")
+        ax.set_ylabel("northing [m]")
+        ax.ticklabel_format(useOffset=False, style="plain")
+    im = axes[0].imshow(np.ma.masked_invalid(fs), origin="lower", extent=ext, cmap="RdYlGn",
+                        vmin=0.5, vmax=1.5, alpha=0.8, interpolation="nearest")
+    fig.colorbar(im, ax=axes[0], label="factor of safety", shrink=0.85)
+    axes[0].set_title("infinite-slope FS at failure (outline: released cells)")
+    shown = np.ma.masked_where(~np.isfinite(dep) | (dep <= 0), dep)
+    if shown.count():
+        im = axes[1].imshow(shown, origin="lower", extent=ext, cmap="viridis", alpha=0.8,
+                            interpolation="nearest")
+        fig.colorbar(im, ax=axes[1], label="deposit thickness [m] (bulk soil)", shrink=0.85)
+    axes[1].set_title("final deposit")
+    fig.tight_layout()
+    return _save(fig, out / "runout.png")
+
+
+def json_times(out: Path) -> list[float]:
+    """The output times [s] of a TRIGRS run directory's summary.json."""
+    return [float(t) for t in json.loads((Path(out) / "summary.json").read_text())[
+        "output_times"]]
