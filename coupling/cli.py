@@ -598,7 +598,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "DIR/runout, DIR/runout.png; docs/model/runout.md)")
     t.add_argument("--diameter", type=float, default=None, metavar="M",
                    help="with --runout: particle diameter in metres (default: a fifth of the "
-                        "cell size, at most the thinnest released soil)")
+                        "cell size, at most 0.8 x the thinnest failed layer normal to the slope)")
     t.add_argument("--duration", type=float, default=30.0, metavar="S",
                    help="with --runout: seconds of runout per failure epoch (default 30)")
     t.add_argument("--mechanism", choices=("infinite-slope", "particle"),

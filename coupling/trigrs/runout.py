@@ -80,8 +80,8 @@ PAPER_M0, PAPER_K1 = 0.007, 0.006
 @dataclass(frozen=True)
 class RunoutOptions:
     """What the particle part of the chain runs: ``diameter`` d [m] (None: a fifth of the
-    cell size, at most the thinnest layer that turns into particles measured normal to the
-    slope, so each such cell holds one), ``duration`` [s] of particle time per
+    cell size, at most 0.8 x the thinnest layer that turns into particles measured normal to
+    the slope, so each such cell holds one), ``duration`` [s] of particle time per
     failure epoch, the failure ``mechanism`` (:data:`MECHANISMS`), the DEM step ``dt`` (model
     units), snapshots every ``snapshot_every`` seconds, the viscosity's damping time
     ``damping_time`` [s] (None: no viscosity), the lattice ``seed``."""
@@ -220,11 +220,12 @@ def _released_thickness(plan: FailurePlan, mechanism: str) -> np.ndarray:
 
 
 def _choose_diameter(plan: FailurePlan, mechanism: str) -> float:
-    """The default d: a fifth of the cell size, at most the thinnest layer that turns into
-    particles measured normal to the slope (Z cos(delta): a sphere of that diameter fits)."""
+    """The default d: a fifth of the cell size, at most 0.8 x the thinnest layer that turns
+    into particles measured normal to the slope (Z cos(delta): a sphere of that diameter fits
+    there; the fifth to spare covers the terrain's local slope, which is not the slope grid's)."""
     thick = _released_thickness(plan, mechanism) * np.cos(plan.slope)
     thin = float(np.nanmin(thick)) if np.isfinite(thick).any() else plan.grid.cellsize
-    return float(min(plan.grid.cellsize / 5.0, thin))
+    return float(min(plan.grid.cellsize / 5.0, 0.8 * thin))
 
 
 def _write_grid(path: Path, values: np.ndarray, grid: Grid, crs: str | None) -> Path:
