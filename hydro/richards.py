@@ -212,6 +212,18 @@ class Core:
         """(nz+1, ncol) pressure head on the nodes (a view)."""
         return self._h.T
 
+    @property
+    def psi(self) -> np.ndarray:
+        """(nz+1, ncol) pressure head on the nodes, :attr:`h` (the name every core that has a
+        pressure head gives it: :attr:`hydro.Stepper.pressure_head` reads it)."""
+        return self._h.T
+
+    @property
+    def nodes(self) -> np.ndarray:
+        """(ncol, nz+1) the depths of :attr:`psi` (the grid's z in every column; the
+        :class:`hydro.contract.PressureHead` member)."""
+        return np.broadcast_to(self.z, (self.ncol, self.z.size))
+
     def state(self) -> dict[str, Any]:
         """Head, time, next step, surface state, balance totals and counters (plain arrays)."""
         s: dict[str, Any] = {"h": self._h.copy(), "tstar": self.tstar, "dt_next": self.dt_next,

@@ -76,8 +76,14 @@ def _same_as_npz(ds, c, time_scale=1.0, length_scale=1.0):
         np.testing.assert_array_equal(ds["z_fs_min"].values, c["z_fs_min"] * length_scale)
     else:
         assert "factor_of_safety" not in ds
-    # no pressure head is recorded, and the file says so
-    assert "pressure_head" not in ds.data_vars and "theta only" in ds.attrs["pressure_head"]
+    if "pressure_head" in c:  # the backend's head, in the depth's units
+        assert ds["pressure_head"].dims == ("time", "cell", "depth")
+        np.testing.assert_array_equal(ds["pressure_head"].values, c["pressure_head"]
+                                      * length_scale)
+        assert ds["pressure_head"].attrs["units"] == ds["depth"].attrs["units"]
+        assert "pressure_head" not in ds.attrs
+    else:  # none recorded, and the file says why
+        assert "pressure_head" not in ds.data_vars and "theta only" in ds.attrs["pressure_head"]
     assert ds.attrs["Conventions"] == "CF-1.8"
     assert ds["depth"].attrs["positive"] == "down" and ds["time"].attrs["axis"] == "T"
 
@@ -121,6 +127,30 @@ def test_hydro_only_run_writes_columns_nc(tmp_path, text):
     _same_as_npz(ds, c)
     assert ds.sizes["cell"] == c["xy"].shape[0] and ds.attrs["mode"] == "hydro"
     np.testing.assert_array_equal(np.stack([ds["x"], ds["y"]], axis=1), c["xy"])
+
+
+def test_richards_run_records_the_pressure_head_on_its_retention_curve(tmp_path):
+    """A richards run's columns.nc carries its head h: at every node and frame the recorded
+    water content (above theta_r, k = 1) is van Genuchten's theta(h) - theta_r, eq. of
+    docs/model/richards.md; and a resumed run writes the straight run's heads."""
+    out = tmp_path / "h"
+    scene = loads_scene(RICHARDS, "h.toml")
+    assert run(scene, out)["status"] == "completed"
+    ds = _read(out)
+    h, th = ds["pressure_head"].values, ds["theta"].values
+    assert h.shape == th.shape and h.min() < -1.0 and np.isfinite(h).all()
+    a, n, tr, ts = 1.0, 2.0, 0.05, 0.45
+    se = np.where(h < 0, (1.0 + (a * np.abs(h)) ** n) ** -(1.0 - 1.0 / n), 1.0)
+    np.testing.assert_allclose(th, (ts - tr) * se, rtol=1e-10, atol=1e-12)
+    split = tmp_path / "split"
+
+    def ctrl_c(step, total, info):
+        if step == 10:
+            signal.raise_signal(signal.SIGINT)
+
+    assert run(scene, split, progress=ctrl_c)["status"] == "interrupted"
+    assert run(scene, split, resume=True)["status"] == "completed"
+    np.testing.assert_array_equal(_read(split)["pressure_head"].values, h)
 
 
 def test_resumed_and_overwritten_runs_write_the_straight_runs_content(tmp_path):

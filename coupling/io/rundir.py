@@ -40,6 +40,7 @@ _WRITTEN = (
     "summary.json", "run.log", "timeseries.csv", "triggers.csv", "particles.pvd",
     "columns.npz", "columns.xdmf", "columns.h5", "columns.scratch.npy",
     "columns.balance.scratch.npy",  # the water balance per frame (coupling.run.balance)
+    "columns.psi.scratch.npy",  # the pressure head per frame (coupling.run.balance)
     "snapshots/particles_*.vtu",
     "checkpoints/step_*.npz", "checkpoints/step_*.npz.sha256",
     "analysis/*.png", "analysis/report.md", "analysis/analysis.json",
@@ -96,7 +97,8 @@ def is_own(rel: str) -> bool:
 _ACTIVE: list[Path] = []
 #: Files a run rewrites in place as it goes (memory-mapped scratch, the appended log): the
 #: manifest holds their names only.
-_MUTABLE = ("run.log", "columns.scratch.npy", "columns.balance.scratch.npy")
+_MUTABLE = ("run.log", "columns.scratch.npy", "columns.balance.scratch.npy",
+            "columns.psi.scratch.npy")
 _INTERNAL = (LOCK_NAME, RESERVE_NAME, MANIFEST_NAME)
 #: Directories locked by a chain (``RunDirLock(chain=True)``): entered again by the tools it runs.
 _CHAINED: list[Path] = []

@@ -77,6 +77,7 @@ class BalanceColumnsRecorder(output.ColumnsRecorder):
         super().__init__(run_dir, every, total_steps, ncol, nz1, dt, resume=resume,
                          at_end=at_end)
         self.hyd = hyd
+        self._pm = self._head_record(Path(run_dir), ncol, nz1, resume)
         b = hyd.balance()
         self.terms = tuple(k for k in SAVED if b is not None and k in b)
         self._bm = None
@@ -101,9 +102,35 @@ class BalanceColumnsRecorder(output.ColumnsRecorder):
         new.replace(self.bpath)
         output.rundir.note_written(self.bpath)
 
+    def _head_record(self, run_dir: Path, ncol: int, nz1: int, resume: bool):
+        """The pressure head's frames (nframes, ncol, nz+1) where the backend has one
+        (``hydro.Stepper.pressure_head``: richards, iverson, srivastava-yeh), else None;
+        resumed from its scratch file or ``columns.npz``'s ``pressure_head``."""
+        if self.hyd.pressure_head is None:
+            return None
+        self.ppath = run_dir / "columns.psi.scratch.npy"
+        shape = (len(self.frame_steps), ncol, nz1)
+        old = None
+        if resume and self.ppath.exists():
+            old = np.load(self.ppath, mmap_mode="r")
+        elif resume and (run_dir / "columns.npz").exists():
+            with np.load(run_dir / "columns.npz") as f:
+                old = f["pressure_head"] if "pressure_head" in f.files else None
+        new = self.ppath.with_suffix(".tmp.npy")
+        pm = np.lib.format.open_memmap(new, mode="w+", dtype=np.float64, shape=shape)
+        if old is not None and old.shape[1:] == shape[1:]:
+            n = min(old.shape[0], shape[0])
+            pm[:n] = old[:n]
+        del old
+        new.replace(self.ppath)
+        output.rundir.note_written(self.ppath)
+        return pm
+
     def record(self, step: int, theta_cols: np.ndarray) -> None:
         super().record(step, theta_cols)
         i = self.index(step)
+        if self._pm is not None and i < self._pm.shape[0]:
+            self._pm[i] = self.hyd.pressure_head
         if self._bm is not None and i < self._bm.shape[0]:
             b = self.hyd.balance()
             self._bm[i] = np.stack([b[k] for k in self.terms])
@@ -112,6 +139,9 @@ class BalanceColumnsRecorder(output.ColumnsRecorder):
                extra: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
         """The column arrays with ``balance_<term>`` (nt, ncol) after the ``extra`` ones."""
         extra = dict(extra or {})
+        if self._pm is not None:
+            self._pm.flush()
+            extra["pressure_head"] = np.array(self._pm[:self.count(last_step)])
         if self._bm is not None:
             n = self.count(last_step)
             self._bm.flush()
@@ -121,6 +151,12 @@ class BalanceColumnsRecorder(output.ColumnsRecorder):
 
     def close(self, delete: bool = False) -> None:
         super().close(delete)
+        if self._pm is not None:
+            self._pm.flush()
+            self._pm = None
+            if delete:
+                with contextlib.suppress(FileNotFoundError):
+                    self.ppath.unlink()
         if self._bm is None:
             return
         self._bm.flush()

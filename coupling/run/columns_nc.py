@@ -25,8 +25,10 @@ arrays`: nothing is computed twice), with the conventions of a TRIGRS project's 
     row, col (cell) a terrain run only: the release cell, row 0 = the grid's top row (as in a
                    TRIGRS project's file and ESRI ASCII)
 
-No ``pressure_head``: the column record keeps theta only (the global attribute
-``pressure_head`` says so).
+    pressure_head    (time, cell, depth)  where the backend has one (richards; the infinite-slope
+                                          methods): its head h per node, depth's units (npz
+                                          pressure_head); else the global attribute
+                                          ``pressure_head`` says why there is none
 """
 
 from __future__ import annotations
@@ -51,8 +53,8 @@ MODEL_TIME = "model time unit"
 MODEL_LENGTH = "model length unit"
 """The length's ``units`` attribute of a scene without scene.length_scale (nor a terrain)."""
 
-NO_PRESSURE_HEAD = ("not written: the run's column record keeps theta only (no backend of "
-                    "`rainslide run` records a pressure head per frame)")
+NO_PRESSURE_HEAD = ("not written: the run's hydrology backend has no pressure head (the "
+                    "fractal and fractional equations are in theta only)")
 
 
 def _scales(scene) -> tuple[float | None, float | None]:
@@ -115,6 +117,11 @@ def columns_dataset(arrays: dict[str, np.ndarray], scene, *, balance_variables: 
         data["z_fs_min"] = ("cell", to_l(arrays["z_fs_min"]), {
             **{k: depth[k] for k in ("units", "positive")},
             "long_name": "depth of the least factor of safety at t_fs_below_1 (NaN: never)"})
+    if "pressure_head" in arrays:
+        data["pressure_head"] = (dims, to_l(arrays["pressure_head"]), {
+            **VAR_ATTRS["pressure_head"], "units": lu,
+            "comment": "the backend's pressure head h (hydro.Stepper.pressure_head), one per "
+                       "node; not k-scaled"})
     for name in (n for n in arrays if n.startswith("balance_")):
         data[name] = (("time", "cell"), arrays[name], {
             "units": MODEL_LENGTH,
@@ -131,7 +138,9 @@ def columns_dataset(arrays: dict[str, np.ndarray], scene, *, balance_variables: 
         coords["x"] = ("cell", xy[:, 0], {"units": lu, "long_name": "column centre x"})
         coords["y"] = ("cell", xy[:, 1], {"units": lu, "long_name": "column centre y"})
     attrs = global_attrs("coupling.run.columns_nc")
-    attrs.update(mode=scene.mode, scene=str(scene.name), pressure_head=NO_PRESSURE_HEAD)
+    attrs.update(mode=scene.mode, scene=str(scene.name))
+    if "pressure_head" not in arrays:
+        attrs["pressure_head"] = NO_PRESSURE_HEAD
     if on_terrain:
         g = scene.terrain.grid
         attrs.update(ncols=g.values.shape[1], nrows=g.values.shape[0], xllcorner=g.xll,
