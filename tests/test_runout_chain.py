@@ -312,3 +312,18 @@ def test_cli_runout_refuses_a_used_dir_and_overwrites_on_request(zoned, tmp_path
     again = json.loads((out / "summary.json").read_text())["runout"]
     assert again == first  # the same chain again, bit for bit
     assert cli.main(args[:-1] + ["--damping-time", "-1"]) != 0
+
+
+def test_a_toml_scene_of_the_project_runs_the_same_chain(zoned, tmp_path):
+    """The project as a rainslide TRIGRS scene (terrain, soil depth, zones and rain in SI units
+    with unit strings; ``rainslide trigrs TR_IN --to-toml``) runs the same chain, bit for bit."""
+    tr_in, _, chain, s = zoned
+    scene = tr_in.parent / "scene.toml"
+    assert cli.main(["trigrs", str(tr_in), "--to-toml", str(scene)]) == 0
+    again = run_runout(scene, tmp_path / "chain", RunoutOptions(diameter=1.0, duration=3.0))
+    a = {k: v for k, v in s["runout"].items() if k != "particle_run"}  # its dir differs
+    b = {k: v for k, v in again["runout"].items() if k != "particle_run"}
+    assert a == b
+    for name in ("released.asc", "release_time.asc", "runout/final_thickness.asc",
+                 "runout/arrival_time.asc"):
+        assert (chain / name).read_bytes() == (tmp_path / "chain" / name).read_bytes(), name
