@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 import pytest
+from helpers.crs import UTM10N_ESRI
 
 import dem.config
 from coupling.io.grids import Grid, read_asc, write_asc
@@ -16,13 +17,6 @@ from coupling.io.grids import Grid, read_asc, write_asc
 if "terrain" not in {f.name for f in dataclasses.fields(dem.config.DEMConfig)}:
     pytest.skip("dem.DEMConfig has no terrain field", allow_module_level=True)
 
-UTM10N_ESRI = (
-    'PROJCS["WGS_1984_UTM_Zone_10N",GEOGCS["GCS_WGS_1984",DATUM["D_WGS_1984",'
-    'SPHEROID["WGS_1984",6378137.0,298.257223563]],PRIMEM["Greenwich",0.0],'
-    'UNIT["Degree",0.0174532925199433]],PROJECTION["Transverse_Mercator"],'
-    'PARAMETER["False_Easting",500000.0],PARAMETER["False_Northing",0.0],'
-    'PARAMETER["Central_Meridian",-123.0],PARAMETER["Scale_Factor",0.9996],'
-    'PARAMETER["Latitude_Of_Origin",0.0],UNIT["Meter",1.0]]')
 XLL, YLL, CELL, SCALE = 512_340.0, 4_180_560.0, 2.0, 2.0
 RELEASE = ((2, 2), (2, 3), (3, 2), (3, 3))  # (iy, ix), row 0 south
 SCENE = """

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.crs import UTM10N_ESRI
 
 from coupling import cli
 from coupling.io import rundir
@@ -20,13 +21,6 @@ from coupling.trigrs import run as trigrs_run
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "trigrs_synthetic" / "tr_in.txt"  # 1200 cells, 2 zones
 DATA = Path(__file__).parent / "data" / "trigrs"
-UTM10N_ESRI = (
-    'PROJCS["WGS_1984_UTM_Zone_10N",GEOGCS["GCS_WGS_1984",DATUM["D_WGS_1984",'
-    'SPHEROID["WGS_1984",6378137.0,298.257223563]],PRIMEM["Greenwich",0.0],'
-    'UNIT["Degree",0.0174532925199433]],PROJECTION["Transverse_Mercator"],'
-    'PARAMETER["False_Easting",500000.0],PARAMETER["False_Northing",0.0],'
-    'PARAMETER["Central_Meridian",-123.0],PARAMETER["Scale_Factor",0.9996],'
-    'PARAMETER["Latitude_Of_Origin",0.0],UNIT["Meter",1.0]]')
 
 
 def _same_outputs(a: Path, b: Path) -> None:
