@@ -147,6 +147,24 @@ class _TrigrsProgress(_Progress):
                 f"{info.get('n_below_1', 0)} cells with FS < 1{left}")
 
 
+class _LazyProgress:
+    """A run's step progress (:class:`_Progress`) opened at its first call, when the total is
+    known (the runout chain's particle run is built after the hydrology)."""
+
+    def __init__(self, disable: bool):
+        self.disable = disable
+        self.bar: _Progress | None = None
+
+    def __call__(self, n: int, total: int, info: dict) -> None:
+        if self.bar is None:
+            self.bar = _Progress(total, disable=self.disable)
+        self.bar(n, total, info)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
 def _trigrs_to_toml(args) -> int:
     from coupling.io.grids import GridError
     from coupling.trigrs.inputs import TrigrsInputError
@@ -192,10 +210,15 @@ def _cmd_trigrs(args) -> int:
                                  mechanism=args.mechanism,
                                  damping_time=None if args.damping_time == 0
                                  else args.damping_time)
-            summary = run_runout(Path(args.tr_in), Path(args.out), opts,
-                                 overwrite=args.overwrite, resume=args.resume, progress=tick,
-                                 trigrs_quirks=not args.exact, workers=args.workers,
-                                 scheduler=args.scheduler, chunk=args.chunk)
+            particles = _LazyProgress(args.quiet)
+            try:
+                summary = run_runout(Path(args.tr_in), Path(args.out), opts,
+                                     overwrite=args.overwrite, resume=args.resume,
+                                     progress=tick, particle_progress=particles,
+                                     trigrs_quirks=not args.exact, workers=args.workers,
+                                     scheduler=args.scheduler, chunk=args.chunk)
+            finally:
+                particles.close()
         else:
             summary = run_trigrs(Path(args.tr_in), Path(args.out), overwrite=args.overwrite,
                                  progress=tick, trigrs_quirks=not args.exact,

@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -299,7 +300,10 @@ def test_cli_runout_refuses_a_used_dir_and_overwrites_on_request(zoned, tmp_path
     out = tmp_path / "run"
     args = ["trigrs", str(tr_in), "--out", str(out), "--runout", "--diameter", "1.0",
             "--duration", "0.5", "-q"]
-    assert cli.main(args) == 0
+    assert cli.main(args[:-1]) == 0  # with progress: the output times, then the steps
+    err = capsys.readouterr().err
+    assert "rainslide trigrs: output time" in err and "rainslide: step 0/" in err
+    assert re.search(r"rainslide: step (\d+)/\1 \(100\.0 %\)", err)
     first = json.loads((out / "summary.json").read_text())["runout"]
     assert cli.main(args) != 0
     assert "overwrite" in capsys.readouterr().err

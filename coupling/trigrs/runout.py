@@ -358,12 +358,14 @@ def _profiles(out: Path, inputs: TrigrsInputs):
 
 def run_runout(tr_in: str | Path, out_dir: str | Path, options: RunoutOptions | None = None,
                *, overwrite: bool = False, resume: bool = False,
-               progress: Callable | None = None, trigrs_quirks: bool = True,
-               **trigrs_options) -> dict:
+               progress: Callable | None = None,
+               particle_progress: Callable[[int, int, dict], None] | None = None,
+               trigrs_quirks: bool = True, **trigrs_options) -> dict:
     """The chain of the module docstring; returns ``DIR/summary.json``'s content (the
     hydrology run's, with a ``runout`` block). ``resume`` continues the hydrology from its
-    checkpoints and runs the particles again; ``trigrs_options`` (workers, scheduler, chunk)
-    go to :func:`coupling.trigrs.run.run_trigrs`."""
+    checkpoints and runs the particles again; ``progress`` is the hydrology's (per output
+    time), ``particle_progress`` the particle run's (per step, as ``coupling.run_scene``'s);
+    ``trigrs_options`` (workers, scheduler, chunk) go to :func:`coupling.trigrs.run.run_trigrs`."""
     opts = options or RunoutOptions()
     out = rundir.check_out_dir(Path(out_dir), create=not resume)
     t0 = time.perf_counter()
@@ -380,13 +382,13 @@ def run_runout(tr_in: str | Path, out_dir: str | Path, options: RunoutOptions | 
         if block["cells_fs_below_1"] == 0 and opts.mechanism == "infinite-slope":
             block["message"] = "no cell has FS < 1: nothing is released"
             return _finish(out, summary, block, t0)
-        block.update(_particles(out, inputs, plan, opts))
+        block.update(_particles(out, inputs, plan, opts, particle_progress))
         _figure(out, plan, block)
         return _finish(out, summary, block, t0)
 
 
-def _particles(out: Path, inputs: TrigrsInputs, plan: FailurePlan, opts: RunoutOptions
-               ) -> dict:
+def _particles(out: Path, inputs: TrigrsInputs, plan: FailurePlan, opts: RunoutOptions,
+               progress: Callable[[int, int, dict], None] | None = None) -> dict:
     """Place, release and run the particles (``DIR/particles``), then account for them."""
     d = float(opts.diameter or _choose_diameter(plan, opts.mechanism))
     pdir, idir = out / "particles", out / "particles_input"
@@ -404,7 +406,7 @@ def _particles(out: Path, inputs: TrigrsInputs, plan: FailurePlan, opts: RunoutO
 
     def built(steps: int):
         output.atomic_write_bytes(scene_path, _scene_text(b, opts, steps, snap).encode())
-        return build(load_scene(str(scene_path)), pdir, overwrite=True)
+        return build(load_scene(str(scene_path)), pdir, overwrite=True, progress=progress)
 
     state = built(per_epoch)
     flat, depth = _particle_cells(state, plan, d)
