@@ -18,7 +18,7 @@ d_rate = 1 unless stated) and reports what they measure, next to the range each 
 abm with its default corrector "solve", skfem with its default lumped mass. Writes
 ``benchmarks/results/verification_tests.json``.
 
-    python benchmarks/verification_tests.py [--docs]  # ~1-2 min on a loaded 2-core machine
+    python benchmarks/verification_tests.py [--docs]  # ~10 s on a loaded 2-core machine
 """
 
 from __future__ import annotations
