@@ -21,7 +21,7 @@ The runs go to ``benchmarks/results/terrain_runs/``; writes
 ``benchmarks/results/terrain_runs.json``. The full-block runs of the page (10^5 steps, 10-25 min
 each) are not run here.
 
-    python benchmarks/terrain_runs.py [--docs]  # ~1 min on a loaded 2-core machine
+    python benchmarks/terrain_runs.py [--docs]  # ~30 s on a loaded 2-core machine
 """
 
 from __future__ import annotations
