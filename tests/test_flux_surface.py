@@ -37,7 +37,8 @@ def _orders(errs):
 @pytest.mark.parametrize("method", ["abm", "caputo-abm"])
 def test_constant_flux_profile_converges_at_order_2(method):
     """alpha = 1, beta = 2: max error over the column at t = 0.2 against the erfc solution;
-    measured 0.235, 0.051, 0.0124 (nz = 20, 40, 80): order 2.2, 2.04 for both backends."""
+    orders about 2.2 and 2.04 for both backends (the errors:
+    docs/model/hydrology.md, table flux-surface-exact)."""
     P = FractalProblem if method == "abm" else FractionalProblem
     errs = []
     for nz in (20, 40, 80):

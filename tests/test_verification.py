@@ -297,7 +297,8 @@ def test_time_order(variant, alpha, window, lo, hi):
     n = 1280 (isolates the time error). Late window [T/2, T]: second order. Early window
     t <= T/10: alpha < 1 keeps order ~2 (steps uniform in t* = t^alpha are graded towards
     t = 0 in physical time); alpha = 1 loses order there to the incompatible corner data
-    (theta_t(0, 0) = a while theta(z, 0) = 0) -- measured 1.35 with the Rannacher start."""
+    (theta_t(0, 0) = a while theta(z, 0) = 0) -- about 1.36 with the Rannacher start
+    (docs/model/verification.md, table verification-tests)."""
     _, method, opts = variant
     p = fractal(alpha=alpha, d_rate=1.0)
     t_eval = LATE if window == "late" else EARLY
