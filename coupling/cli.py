@@ -204,12 +204,11 @@ def _cmd_trigrs(args) -> int:
 
     try:
         if args.runout:
-            from coupling.trigrs.runout import RunoutOptions, run_runout
+            from coupling.trigrs.runout import run_runout, runout_options
 
-            opts = RunoutOptions(diameter=args.diameter, duration=args.duration,
-                                 mechanism=args.mechanism,
-                                 damping_time=None if args.damping_time == 0
-                                 else args.damping_time)
+            opts = runout_options(Path(args.tr_in), diameter=args.diameter,
+                                  duration=args.duration, mechanism=args.mechanism,
+                                  damping_time=args.damping_time)
             particles = _LazyProgress(args.quiet)
             try:
                 summary = run_runout(Path(args.tr_in), Path(args.out), opts,
@@ -622,15 +621,17 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--diameter", type=float, default=None, metavar="M",
                    help="with --runout: particle diameter in metres (default: a fifth of the "
                         "cell size, at most 0.8 x the thinnest failed layer normal to the slope)")
-    t.add_argument("--duration", type=float, default=30.0, metavar="S",
-                   help="with --runout: seconds of runout per failure epoch (default 30)")
-    t.add_argument("--mechanism", choices=("infinite-slope", "particle"),
-                   default="infinite-slope",
+    t.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="with --runout: seconds of runout per failure epoch (default: the "
+                        "scene's [runout], else 30)")
+    t.add_argument("--mechanism", choices=("infinite-slope", "particle"), default=None,
                    help="with --runout: what fails: the cells with FS < 1 (default) or each "
-                        "particle by the paper's Mohr-Coulomb law on the same hydrology")
-    t.add_argument("--damping-time", type=float, default=6.0, metavar="S",
+                        "particle by the paper's Mohr-Coulomb law on the same hydrology "
+                        "(default: the scene's [runout], else infinite-slope)")
+    t.add_argument("--damping-time", type=float, default=None, metavar="S",
                    help="with --runout: the particles' viscous damping time in seconds "
-                        "(eq. 12's gamma = M t0 / S; default 6; 0: no viscosity)")
+                        "(eq. 12's gamma = M t0 / S; default: the scene's [runout], else 6; "
+                        "0: no viscosity)")
     t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_trigrs)
 

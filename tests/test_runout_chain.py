@@ -22,7 +22,13 @@ from coupling.io.grids import read_asc, read_crs
 from coupling.slope import infinite_slope as isl
 from coupling.terrain import runout as tro
 from coupling.trigrs.run import run_trigrs
-from coupling.trigrs.runout import RunoutOptions, bridge, particle_failure, run_runout
+from coupling.trigrs.runout import (
+    RunoutOptions,
+    bridge,
+    particle_failure,
+    run_runout,
+    runout_options,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 SLOPE = 35.0
@@ -331,3 +337,31 @@ def test_a_toml_scene_of_the_project_runs_the_same_chain(zoned, tmp_path):
     for name in ("released.asc", "release_time.asc", "runout/final_thickness.asc",
                  "runout/arrival_time.asc"):
         assert (chain / name).read_bytes() == (tmp_path / "chain" / name).read_bytes(), name
+
+
+def test_the_mechanism_is_the_scenes_choice(zoned, tmp_path, capsys):
+    """A TOML scene's [runout] table chooses the mechanism, diameter, duration and damping
+    (SI with units); the command line's options override it; a wrong key is one line naming
+    it."""
+    tr_in = zoned[0]
+    scene = tmp_path / "scene.toml"
+    assert cli.main(["trigrs", str(tr_in), "--to-toml", str(scene)]) == 0
+    text = scene.read_text()
+    scene.write_text(text + '\n[runout]\nmechanism = "particle"\ndiameter = "100 cm"\n'
+                     'duration = "0.5 s"\ndamping_time = "0 s"\n')
+    opts = runout_options(scene)
+    assert (opts.mechanism, opts.diameter, opts.duration, opts.damping_time) == (
+        "particle", 1.0, 0.5, None)
+    assert runout_options(scene, mechanism="infinite-slope", duration=2.0).mechanism \
+        == "infinite-slope"
+    assert runout_options(tr_in) == RunoutOptions()  # a tr_in has no [runout]
+    out = tmp_path / "run"
+    assert cli.main(["trigrs", str(scene), "--out", str(out), "--runout", "-q"]) == 0
+    r = json.loads((out / "summary.json").read_text())["runout"]
+    assert r["mechanism"] == "particle" and r["diameter_m"] == 1.0
+    ps = json.loads((out / "particles" / "summary.json").read_text())
+    assert ps["dem_config"]["gamma"] == 0.0
+    scene.write_text(text + '\n[runout]\nmechanism = "bingham"\n')
+    assert cli.main(["trigrs", str(scene), "--out", str(tmp_path / "bad"), "--runout",
+                     "-q"]) != 0
+    assert "runout.mechanism" in capsys.readouterr().err

@@ -64,13 +64,14 @@ from coupling.terrain.outputs import read_terrain
 from coupling.trigrs.inputs import TrigrsInputs
 from coupling.trigrs.model import load_project
 from coupling.trigrs.run import run_trigrs
+from coupling.trigrs.scene import RUNOUT_MECHANISMS, is_scene, runout_table
 
 log = logging.getLogger(__name__)
 
 __all__ = ["MECHANISMS", "RunoutOptions", "Bridge", "FailurePlan", "run_runout",
-           "particle_failure", "bridge"]
+           "runout_options", "particle_failure", "bridge"]
 
-MECHANISMS = ("infinite-slope", "particle")
+MECHANISMS = RUNOUT_MECHANISMS
 G_SI = 9.80665
 """Standard gravity [m/s^2]: the bridge's g (TRIGRS's unit weights are given with it)."""
 PAPER_M0, PAPER_K1 = 0.007, 0.006
@@ -115,6 +116,17 @@ class RunoutOptions:
         if self.damping_time is None or math.isinf(self.damping_time):
             return 0.0
         return PAPER_M0 * time_scale / float(self.damping_time)
+
+
+def runout_options(tr_in: str | Path, **given) -> RunoutOptions:
+    """The options of a chain on ``tr_in``: :class:`RunoutOptions`' defaults, then a TOML
+    scene's ``[runout]`` table (mechanism, diameter, duration, damping_time; SI, 0 s of
+    damping time: none), then the ``given`` ones that are not None (the command line's)."""
+    fields: dict = runout_table(tr_in) if is_scene(tr_in) else {}
+    fields.update({k: v for k, v in given.items() if v is not None})
+    if fields.get("damping_time") == 0:
+        fields["damping_time"] = None
+    return RunoutOptions(**fields)
 
 
 @dataclass(frozen=True)
@@ -365,8 +377,9 @@ def run_runout(tr_in: str | Path, out_dir: str | Path, options: RunoutOptions | 
     hydrology run's, with a ``runout`` block). ``resume`` continues the hydrology from its
     checkpoints and runs the particles again; ``progress`` is the hydrology's (per output
     time), ``particle_progress`` the particle run's (per step, as ``coupling.run_scene``'s);
-    ``trigrs_options`` (workers, scheduler, chunk) go to :func:`coupling.trigrs.run.run_trigrs`."""
-    opts = options or RunoutOptions()
+    ``trigrs_options`` (workers, scheduler, chunk) go to :func:`coupling.trigrs.run.run_trigrs`.
+    Without ``options``: :func:`runout_options` (a TOML scene's ``[runout]``)."""
+    opts = options or runout_options(tr_in)
     out = rundir.check_out_dir(Path(out_dir), create=not resume)
     t0 = time.perf_counter()
     with rundir.RunDirLock(out, "trigrs --runout", chain=True):

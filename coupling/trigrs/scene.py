@@ -68,6 +68,7 @@ FLOW_WORDS = {"gener": "general", "slope": "slope", "hydro": "hydrostatic"}
 DEEP_WORDS = {"zero": "zero", "flow": "flow", "hydr": "hydrostatic", "relh": "relative-height"}
 WT_WORDS = {"depth": "depth", "eleva": "elevation"}
 BASE_WORDS = ("finite", "infinite")
+RUNOUT_MECHANISMS = ("infinite-slope", "particle")
 
 KEYS: tuple[Key, ...] = (
     Key("format", "text", doc=f'"{FORMAT}" (this layout)'),
@@ -166,6 +167,16 @@ KEYS: tuple[Key, ...] = (
         tr_in="deepz"),
     Key("trigrs_output.deep_node_pressure", "word", doc="its pressure option",
         words=tuple(DEEP_WORDS.values()), tr_in="deepwat"),
+    # what `rainslide trigrs FILE --runout` runs (coupling.trigrs.runout; no tr_in field)
+    Key("runout.mechanism", "word", doc="with --runout: what fails, the cells with FS < 1 or "
+        "each particle by the paper's eqs. 6-7", words=RUNOUT_MECHANISMS, optional=True),
+    Key("runout.diameter", "quantity", "m", "with --runout: the particle diameter (default: "
+        "a fifth of the cell, at most 0.8 x the thinnest failed layer normal to the slope)",
+        optional=True),
+    Key("runout.duration", "quantity", "s", "with --runout: runout per failure epoch "
+        "(default 30 s)", optional=True),
+    Key("runout.damping_time", "quantity", "s", "with --runout: the particles' viscous "
+        "damping time (default 6 s; 0 s: none)", optional=True),
 )
 _BY_NAME = {k.name: k for k in KEYS}
 
@@ -418,7 +429,7 @@ def _parse(path: Path) -> tuple[_Scene, dict]:
     sc = _Scene(path, raw)
     top = {k.name for k in KEYS if "." not in k.name and "[" not in k.name}
     tables = {"model", "depth", "initial", "grids", "zones", "rain", "routing",
-              "trigrs_output"}
+              "trigrs_output", "runout"}
     for k in raw:
         if k not in top | tables:
             raise sc.error(k, "is not a key of a TRIGRS scene (docs/trigrs.md: "
@@ -702,6 +713,20 @@ def _rewrite(msg: str, tmp: Path, toml: Path, keys: dict[int, dict | str]) -> st
     else:
         key = k
     return f"{toml}: {key}: {rest}" if key else f"{toml}: {rest}"
+
+
+def runout_table(path: str | Path) -> dict:
+    """The checked ``[runout]`` table of the TOML scene ``path`` (SI floats, the keys it
+    gives: mechanism, diameter, duration, damping_time; {} without one). Raises
+    :class:`TrigrsSceneError` naming the key."""
+    sc, raw = _parse(Path(path))
+    r = _table(sc, raw, "runout", _leaves("runout"), optional=True)
+    out = {}
+    for k in _leaves("runout"):
+        v = sc.get(r, f"runout.{k}", f"runout.{k}")
+        if v is not None:
+            out[k] = v
+    return out
 
 
 def load(path: str | Path) -> tuple[TrigrsProject, TrigrsInputs]:
