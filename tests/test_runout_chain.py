@@ -365,3 +365,21 @@ def test_the_mechanism_is_the_scenes_choice(zoned, tmp_path, capsys):
     assert cli.main(["trigrs", str(scene), "--out", str(tmp_path / "bad"), "--runout",
                      "-q"]) != 0
     assert "runout.mechanism" in capsys.readouterr().err
+
+
+def test_particle_snapshots_are_indexed_on_the_projects_clock(zoned):
+    """DIR/runout_particles.pvd lists the map-frame snapshots at TRIGRS's times in seconds:
+    each failure epoch's from its time of failure to seconds_per_epoch after it."""
+    from coupling.io.output import read_pvd
+
+    _, _, chain, s = zoned
+    r = s["runout"]
+    entries = read_pvd(chain / "runout_particles.pvd")
+    times = np.array([t for t, _ in entries])
+    assert len(entries) == len(read_pvd(chain / "particles" / "particles_map.pvd")) > 4
+    assert all((chain / f).is_file() and "snapshots_map" in f for _, f in entries)
+    assert times[0] == r["epochs_s"][0] and (np.diff(times) > 0).all()
+    span = r["seconds_per_epoch"] + 1e-9
+    for e in r["epochs_s"]:
+        assert ((times >= e) & (times <= e + span)).any()
+    assert all(any(e <= t <= e + span for e in r["epochs_s"]) for t in times)

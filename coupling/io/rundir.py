@@ -56,6 +56,7 @@ _WRITTEN = (
     # the runout chain (coupling.trigrs.runout): its release maps, the particle run's inputs
     # and the runout rasters in SI; the particle run itself is a nested run directory
     "released.asc", "released.prj", "release_time.asc", "release_time.prj", "runout.png",
+    "runout_particles.pvd",
     "particles_input/*.asc", "particles_input/*.prj", "particles_input/scene.toml",
 )
 

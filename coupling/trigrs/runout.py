@@ -497,6 +497,7 @@ def _account(out: Path, pdir: Path, plan: FailurePlan, b: Bridge, opts: RunoutOp
             sp = np.linalg.norm(fr[0].velocities, axis=1)
             moving_at_next.append(int(np.sum(sp > sim.config.v_d)))
     fs_cells = np.isfinite(plan.t_fail)
+    _project_clock_pvd(out, pdir, b, epochs, per_epoch * opts.dt)
     return {
         "diameter_m": b.diameter, "time_scale_s": b.time_scale,
         "friction_angle_deg": math.degrees(math.atan(b.tan_phi)), "mu_D": b.mu_d,
@@ -515,6 +516,22 @@ def _account(out: Path, pdir: Path, plan: FailurePlan, b: Bridge, opts: RunoutOp
         "particle_run": {"status": result.status, "message": result.message,
                          "dir": str(pdir)},
     }
+
+
+def _project_clock_pvd(out: Path, pdir: Path, b: Bridge, epochs: np.ndarray,
+                       epoch_length: float) -> Path:
+    """``DIR/runout_particles.pvd``: the particle run's map-frame snapshots
+    (``DIR/particles/snapshots_map``, x, y, z in metres) on the project's clock in seconds
+    (epoch k's start t_k + the particle time since it, x t0), so ParaView's time is TRIGRS's;
+    point data stay in the particle model's units (speeds x d / t0 for m/s)."""
+    entries = []
+    for t, f in output.read_pvd(pdir / "particles_map.pvd"):
+        k = int(min(max(math.floor(t / epoch_length + 1e-9), 0), max(epochs.size - 1, 0)))
+        start = float(epochs[k]) if epochs.size else 0.0
+        entries.append((start + (t - k * epoch_length) * b.time_scale, f"particles/{f}"))
+    path = out / "runout_particles.pvd"
+    output.write_pvd(path, entries)
+    return path
 
 
 def _bulk_volumes(plan: FailurePlan, mechanism: str, flat: np.ndarray) -> np.ndarray:
