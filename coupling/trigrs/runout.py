@@ -444,60 +444,23 @@ def _particles(out: Path, inputs: TrigrsInputs, plan: FailurePlan, opts: RunoutO
 
 def _account(out: Path, pdir: Path, plan: FailurePlan, b: Bridge, opts: RunoutOptions, sim,
              flat, t_rel, epochs, per_epoch: int, result, cells) -> dict:
-    """The runout rasters in SI (DIR/runout), released.asc / release_time.asc and the volume
-    balance."""
-    g = plan.grid
+    """The release maps, the runout rasters in SI (DIR/runout), the project-clock index of
+    the snapshots and the volume balance: the ``runout`` block of summary.json."""
     released = np.isfinite(t_rel)
-    rel_cells = np.zeros(g.nrows * g.ncols, dtype=bool)
-    rel_cells[flat[released]] = True
-    rel_cells = rel_cells.reshape(g.shape)
-    rdir = out / "runout"
-    rdir.mkdir(parents=True, exist_ok=True)
-    _write_grid(out / "released.asc", rel_cells.astype(float), g, plan.crs)
-    rt = np.full(g.nrows * g.ncols, np.nan)
-    np.fmin.at(rt, flat[released], t_rel[released])
-    _write_grid(out / "release_time.asc", np.where(rel_cells, rt.reshape(g.shape), np.nan),
-                g, plan.crs)
-    t = read_terrain(pdir)
+    rel_cells = _release_maps(out, plan, flat, t_rel)
     frames = list(tro.snapshot_frames(pdir))
     vb = _bulk_volumes(plan, opts.mechanism, flat)
-    v_released = np.where(released, vb, 0.0)
-    maps = tro.runout_maps(tro.CellGrid.of(t), frames, float(sim.config.v_d), v_released)
-    # particle time -> seconds after each epoch's release -> the epoch's physical time
-    tau = maps.arrival_time * b.time_scale
-    k = np.clip(np.floor(np.nan_to_num(maps.arrival_time) / (per_epoch * opts.dt)), 0,
-                max(epochs.size - 1, 0)).astype(int)
-    start = epochs[k] if epochs.size else np.zeros_like(tau)
-    arrival = np.where(np.isfinite(tau), start + tau - k * per_epoch * opts.dt * b.time_scale,
-                       np.nan)
-    area = g.cellsize ** 2
-    to_m = tro.CellGrid.of(t).cell_area / area  # maps: m^3 over model-unit areas
-    si = {"max_thickness": maps.max_thickness * to_m,
-          "final_thickness": maps.final_thickness * to_m,
-          "max_speed": maps.max_speed * b.speed_scale, "arrival_time": arrival}
-    geotiff = tro._has_rasterio()
-    for name, v in si.items():
-        path = _write_grid(rdir / f"{name}.asc", v, g, plan.crs)
-        if geotiff:
-            write_geotiff(path.with_suffix(".tif"), Grid(v, g.xll, g.yll, g.cellsize, None,
-                                                         name), crs=plan.crs, nodata=-9999.0)
+    epoch_length = per_epoch * opts.dt  # model time units
+    grid = tro.CellGrid.of(read_terrain(pdir))
+    final = _runout_rasters(out, plan, b, grid, frames, np.where(released, vb, 0.0),
+                            float(sim.config.v_d), epochs, per_epoch, opts.dt)
+    _project_clock_pvd(out, pdir, b, epochs, per_epoch, opts.dt)
     left = np.asarray(sim.left_domain, dtype=bool)
-    final = frames[-1]
-    inside = tro.CellGrid.of(t).cell_of(final.positions[:, :2]) >= 0
+    inside = grid.cell_of(frames[-1].positions[:, :2]) >= 0
     v_rel = float(vb[released].sum())
     v_dep = float(vb[released & inside & ~left].sum())
     v_left = float(vb[released & (left | ~inside)].sum())
-    v_map = float(np.nansum(si["final_thickness"]) * area)
-    v_held = float(vb[~released].sum())
-    moving_at_next = []
-    for e in range(1, epochs.size):  # particles still moving when the next epoch starts
-        step = e * per_epoch
-        fr = [f for f in frames if abs(f.time / opts.dt - step) < 0.5]
-        if fr:
-            sp = np.linalg.norm(fr[0].velocities, axis=1)
-            moving_at_next.append(int(np.sum(sp > sim.config.v_d)))
     fs_cells = np.isfinite(plan.t_fail)
-    _project_clock_pvd(out, pdir, b, epochs, per_epoch * opts.dt)
     return {
         "diameter_m": b.diameter, "time_scale_s": b.time_scale,
         "friction_angle_deg": math.degrees(math.atan(b.tan_phi)), "mu_D": b.mu_d,
@@ -507,30 +470,96 @@ def _account(out: Path, pdir: Path, plan: FailurePlan, b: Bridge, opts: RunoutOp
         "cells_released_equal_fs_below_1": bool(np.array_equal(rel_cells, fs_cells)),
         "cells_fs_below_1_too_thin": int((fs_cells & ~cells).sum()),
         "cells_fs_below_1_not_released": int((fs_cells & ~rel_cells).sum()),
-        "epochs_s": [float(e) for e in epochs], "seconds_per_epoch": per_epoch * opts.dt
-        * b.time_scale, "moving_at_next_epoch": moving_at_next,
+        "epochs_s": [float(e) for e in epochs],
+        "seconds_per_epoch": epoch_length * b.time_scale,
+        "moving_at_next_epoch": _moving_at_epochs(frames, epochs, epoch_length,
+                                                  float(sim.config.v_d)),
         "released_volume_m3": v_rel, "deposit_volume_m3": v_dep,
         "left_domain_volume_m3": v_left,
         "volume_balance_error": abs(v_rel - v_dep - v_left) / v_rel if v_rel > 0 else 0.0,
-        "final_thickness_volume_m3": v_map, "resting_volume_m3": v_held,
+        "final_thickness_volume_m3": float(np.nansum(final) * plan.grid.cellsize ** 2),
+        "resting_volume_m3": float(vb[~released].sum()),
         "particle_run": {"status": result.status, "message": result.message,
                          "dir": str(pdir)},
     }
 
 
+def _release_maps(out: Path, plan: FailurePlan, flat: np.ndarray, t_rel: np.ndarray
+                  ) -> np.ndarray:
+    """``DIR/released.asc`` (1: the cell released soil) and ``DIR/release_time.asc`` [s];
+    returns the (ny, nx) released mask."""
+    g = plan.grid
+    released = np.isfinite(t_rel)
+    rel = np.zeros(g.nrows * g.ncols, dtype=bool)
+    rel[flat[released]] = True
+    rel = rel.reshape(g.shape)
+    _write_grid(out / "released.asc", rel.astype(float), g, plan.crs)
+    rt = np.full(g.nrows * g.ncols, np.nan)
+    np.fmin.at(rt, flat[released], t_rel[released])
+    _write_grid(out / "release_time.asc", np.where(rel, rt.reshape(g.shape), np.nan), g,
+                plan.crs)
+    return rel
+
+
+def _runout_rasters(out: Path, plan: FailurePlan, b: Bridge, grid, frames, volumes,
+                    v_min: float, epochs: np.ndarray, per_epoch: int, dt: float
+                    ) -> np.ndarray:
+    """``DIR/runout/{max_thickness,final_thickness,max_speed,arrival_time}`` in m, m/s and
+    s on the project's clock (.asc + .prj, .tif with rasterio); returns the final bulk
+    thickness [m]."""
+    g = plan.grid
+    maps = tro.runout_maps(grid, frames, v_min, volumes)
+    to_m = grid.cell_area / g.cellsize ** 2  # the maps: m^3 over model-unit areas
+    si = {"max_thickness": maps.max_thickness * to_m,
+          "final_thickness": maps.final_thickness * to_m,
+          "max_speed": maps.max_speed * b.speed_scale,
+          "arrival_time": _project_time(maps.arrival_time, epochs, per_epoch, dt,
+                                        b.time_scale)}
+    rdir = out / "runout"
+    rdir.mkdir(parents=True, exist_ok=True)
+    geotiff = tro._has_rasterio()
+    for name, v in si.items():
+        path = _write_grid(rdir / f"{name}.asc", v, g, plan.crs)
+        if geotiff:
+            write_geotiff(path.with_suffix(".tif"), Grid(v, g.xll, g.yll, g.cellsize, None,
+                                                         name), crs=plan.crs, nodata=-9999.0)
+    return si["final_thickness"]
+
+
+def _project_time(t: np.ndarray, epochs: np.ndarray, per_epoch: int, dt: float, t0: float
+                  ) -> np.ndarray:
+    """Particle time (model units, epochs of ``per_epoch`` steps of ``dt`` back to back) on
+    the project's clock [s]: epoch k's time of failure + t t0 - k per_epoch dt t0 (NaN stays)."""
+    t = np.asarray(t, dtype=float)
+    k = np.clip(np.floor(np.nan_to_num(t) / (per_epoch * dt)), 0,
+                max(epochs.size - 1, 0)).astype(int)
+    start = epochs[k] if epochs.size else np.zeros_like(t)
+    return np.where(np.isfinite(t), start + t * t0 - k * per_epoch * dt * t0, np.nan)
+
+
+def _moving_at_epochs(frames, epochs: np.ndarray, epoch_length: float, v_d: float
+                      ) -> list[int]:
+    """The particles still moving (|v| > v_d) when each later epoch starts."""
+    out = []
+    for e in range(1, epochs.size):
+        fr = [f for f in frames if abs(f.time - e * epoch_length) < 1e-6 * epoch_length]
+        if fr:
+            out.append(int(np.sum(np.linalg.norm(fr[0].velocities, axis=1) > v_d)))
+    return out
+
+
 def _project_clock_pvd(out: Path, pdir: Path, b: Bridge, epochs: np.ndarray,
-                       epoch_length: float) -> Path:
+                       per_epoch: int, dt: float) -> Path:
     """``DIR/runout_particles.pvd``: the particle run's map-frame snapshots
     (``DIR/particles/snapshots_map``, x, y, z in metres) on the project's clock in seconds
-    (epoch k's start t_k + the particle time since it, x t0), so ParaView's time is TRIGRS's;
-    point data stay in the particle model's units (speeds x d / t0 for m/s)."""
-    entries = []
-    for t, f in output.read_pvd(pdir / "particles_map.pvd"):
-        k = int(min(max(math.floor(t / epoch_length + 1e-9), 0), max(epochs.size - 1, 0)))
-        start = float(epochs[k]) if epochs.size else 0.0
-        entries.append((start + (t - k * epoch_length) * b.time_scale, f"particles/{f}"))
+    (:func:`_project_time`), so ParaView's time is TRIGRS's; point data stay in the particle
+    model's units (speeds x d / t0 for m/s)."""
+    entries = output.read_pvd(pdir / "particles_map.pvd")
+    times = _project_time(np.array([t for t, _ in entries]), epochs, per_epoch, dt,
+                          b.time_scale)
     path = out / "runout_particles.pvd"
-    output.write_pvd(path, entries)
+    output.write_pvd(path, [(float(t), f"particles/{f}") for t, (_, f) in zip(
+        times, entries, strict=True)])
     return path
 
 
