@@ -383,3 +383,21 @@ def test_particle_snapshots_are_indexed_on_the_projects_clock(zoned):
     for e in r["epochs_s"]:
         assert ((times >= e) & (times <= e + span)).any()
     assert all(any(e <= t <= e + span for e in r["epochs_s"]) for t in times)
+
+
+def test_nothing_fails_nothing_is_released(tmp_path, capsys):
+    tr_in = _project(tmp_path / "project", np.ones((4, 6), dtype=int), (STABLE,))
+    out = tmp_path / "run"
+    assert cli.main(["trigrs", str(tr_in), "--out", str(out), "--runout", "-q"]) == 0
+    assert "nothing is released" in capsys.readouterr().out
+    r = json.loads((out / "summary.json").read_text())["runout"]
+    assert r["cells_fs_below_1"] == 0 and "particles" not in r
+    assert not (out / "particles").exists() and not (out / "released.asc").exists()
+
+
+def test_resume_of_a_finished_chain_gives_the_same_runout(zoned, tmp_path):
+    tr_in = zoned[0]
+    opts = RunoutOptions(diameter=1.0, duration=1.0)
+    first = run_runout(tr_in, tmp_path / "r", opts)
+    again = run_runout(tr_in, tmp_path / "r", opts, resume=True)
+    assert again["status"] == "done" and again["runout"] == first["runout"]
