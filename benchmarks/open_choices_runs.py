@@ -27,8 +27,8 @@ The runs go to ``benchmarks/results/open_choices_runs/NAME/``; ``--runs DIR`` re
 directories made earlier (DIR/NAME, analysed, with eq18_terms.json) instead of running.
 Writes ``benchmarks/results/open_choices_runs.json``.
 
-    python benchmarks/open_choices_runs.py [--docs]  # ~15 min on a loaded 2-core machine
-    python benchmarks/open_choices_runs.py --quick   # the script on 1/10 of the steps (no --docs)
+    python benchmarks/open_choices_runs.py [--docs]  # ~6 min on a loaded 2-core machine
+    python benchmarks/open_choices_runs.py --quick   # 1/10 of the steps, ~2 min (no --docs)
 """
 
 from __future__ import annotations

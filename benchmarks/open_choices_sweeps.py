@@ -17,7 +17,7 @@ The sweeps run with this checkout's code (``python -m coupling sweep ... --worke
 folders made earlier (DIR/open_kp, DIR/open_alpha_beta) instead. Writes
 ``benchmarks/results/open_choices_sweeps.json``.
 
-    python benchmarks/open_choices_sweeps.py [--docs]  # ~5 min on a loaded 2-core machine
+    python benchmarks/open_choices_sweeps.py [--docs]  # ~1.5 min on a loaded 2-core machine
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ paper's side of the table (trend and fit as Sec. 3.3 states them) is fixed text 
 :data:`FIGURES`. Writes ``benchmarks/results/paper_sweeps.json``. ``--runs DIR`` reads sweep
 folders made earlier (DIR/NAME, analysed) instead of running.
 
-    python benchmarks/paper_sweeps.py [--docs]  # ~12 min on a loaded 2-core machine
+    python benchmarks/paper_sweeps.py [--docs]  # ~5 min on a loaded 2-core machine
     python benchmarks/paper_sweeps.py --only fig19 --only fig21  # a part (not for --docs)
 """
 
