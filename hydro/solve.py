@@ -11,11 +11,12 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 from typing import TypeGuard
 
 import numpy as np
 
-from .grid import MAX_STEPS, Recorder, make_grid, to_tstar
+from .grid import MAX_STEPS, Grid, Recorder, make_grid, to_tstar
 from .problems import FractalProblem, FractionalProblem
 from .registry import METHODS, backend, refuses, why_not
 from .result import Solution
@@ -151,14 +152,47 @@ def _drive(mod, problem, grid, t_end: float, dt: float, options: dict):
 
 
 def solve(problem: FractalProblem | FractionalProblem, t_end: float, method: str = "abm",
-          nz: int = 100, dt: float = 1e-3, t_eval=None, **options) -> Solution:
+          nz: int | None = None, dt: float | None = None, t_eval=None, *,
+          rtol: float | None = None, atol: float | None = None, **options) -> Solution:
     """Solve eq. (1) or eq. (2) for one column up to ``t_end`` with the backend ``method``.
+
+    Fixed resolution (``rtol`` and ``atol`` None): ``nz`` cells (default 100) and steps of
+    ``dt`` (default 1e-3). Error-controlled (``rtol`` and/or ``atol`` given, ``nz`` and ``dt``
+    not): the backend's resolution is refined until the error estimate is within
+    ``atol + rtol |theta|`` at every node and output time (:mod:`hydro.tolerance`; atol
+    defaults to rtol x max |theta|, the default tolerance is ``rtol=1e-4``); ``stats`` then
+    reports ``error_estimate``, ``nz``, ``dt``, ``refinements`` and the total ``wall_time``,
+    and a :class:`hydro.tolerance.ToleranceWarning` says when the finest resolution allowed
+    did not reach it. Without ``t_eval`` the outputs are 101 times in [0, t_end] then.
 
     ``options`` go to the backend (e.g. ``corrector=`` for ``"abm"``). Raises ``ValueError``
     naming the parameter for invalid input (``t_end``, ``nz``, ``dt`` with
-    ``0 < dt <= t_end`` and ``t_end/dt <= MAX_STEPS``, ``t_eval``) or a backend that does not
-    apply or would be too costly at these output times (``refuses``).
+    ``0 < dt <= t_end`` and ``t_end/dt <= MAX_STEPS``, ``t_eval``, ``rtol``, ``atol``, a
+    tolerance together with ``nz`` or ``dt``) or a backend that does not apply or would be
+    too costly at these output times (``refuses``).
     """
+    if rtol is not None or atol is not None:
+        from .tolerance import check_tolerance, solve_to_tolerance
+
+        r, a = check_tolerance(rtol, atol)
+        if nz is not None or dt is not None:
+            raise ValueError(f"nz={nz!r}, dt={dt!r} are invalid with rtol={rtol!r}, "
+                             f"atol={atol!r}: give a tolerance or a resolution, not both")
+        _check_t_end(t_end)
+        if t_eval is not None:
+            _check_t_eval(t_eval, float(t_end))
+        return solve_to_tolerance(
+            _solve_fixed,
+            problem, float(t_end), method, r, a, t_eval, options)
+    return _solve_fixed(problem, t_end, method, 100 if nz is None else nz,
+                        1e-3 if dt is None else dt, t_eval, options)
+
+
+def _solve_fixed(problem: FractalProblem | FractionalProblem, t_end: float, method: str,
+                 nz: int, dt: float, t_eval, options: dict,
+                 grade: Callable[[Grid], Grid] | None = None) -> Solution:
+    """:func:`solve` at the fixed resolution ``nz``, ``dt``; ``grade`` (the error-controlled
+    path only) a function of the grid returning it with graded steps."""
     from .richards_problem import RichardsProblem
     from .slope_problem import SlopeProblem
 
@@ -177,6 +211,8 @@ def solve(problem: FractalProblem | FractionalProblem, t_end: float, method: str
         raise ValueError(f"method={method!r} does not apply to this problem: {why}; "
                          f"applicable methods: {methods(problem, t_end, t_eval)}")
     grid = make_grid(problem, t_end, nz, dt, t_eval)
+    if grade is not None:
+        grid = grade(grid)
     why = refuses(mod, problem, grid.t_eval)
     if why is not None:
         raise ValueError(f"method={method!r} is invalid for this problem: {why}; "
