@@ -12,7 +12,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from typing import TypeGuard
+from typing import TYPE_CHECKING, TypeGuard
 
 import numpy as np
 
@@ -21,6 +21,9 @@ from .problems import FractalProblem, FractionalProblem
 from .registry import METHODS, backend, refuses, why_not
 from .result import Solution
 from .stepper import drive
+
+if TYPE_CHECKING:
+    from .tolerance import MethodCost
 
 log = logging.getLogger(__name__)
 
@@ -32,25 +35,38 @@ REFERENCE_T_END = 1.0
 
 
 def methods(problem: FractalProblem | FractionalProblem, t_end: float | None = None,
-            t_eval=None) -> list[str]:
+            t_eval=None, *, rtol: float | None = None, atol: float | None = None
+            ) -> list[str] | list[MethodCost]:
     """Names of the backends that can solve ``problem`` (up to ``t_end`` at ``t_eval``).
 
     A backend is listed when it applies to the problem and its cost at the output times is
     acceptable (the analytic series refuses problems needing too many Fourier terms). Without
     ``t_end`` the output times are ``solve``'s defaults for ``t_end = REFERENCE_T_END``
     (t = 0, 0.01, ..., 1); with ``t_end`` and no ``t_eval``, 101 times in [0, t_end].
+
+    With ``rtol`` and/or ``atol``: every such backend solves the problem to that tolerance
+    (``solve(..., rtol=, atol=)``, measured here) and the result is a list of
+    :class:`hydro.tolerance.MethodCost` ``(name, wall_time, nz, dt, error_estimate,
+    tolerance_met)``, those that reach the tolerance cheapest first, then the others.
     """
     if t_eval is None:
         t_end_ref = REFERENCE_T_END if t_end is None else _check_t_end(t_end)
         times = np.linspace(0.0, t_end_ref, 101)
     else:
+        t_end_ref = _check_t_end(t_end) if t_end is not None else REFERENCE_T_END
         times = _check_t_eval(t_eval, _check_t_end(t_end) if t_end is not None else math.inf)
     out = []
     for m in METHODS:
         mod = backend(m)
         if why_not(mod, problem) is None and refuses(mod, problem, times) is None:
             out.append(m)
-    return out
+    if rtol is None and atol is None:
+        return out
+    from .tolerance import check_tolerance, rank_methods
+
+    check_tolerance(rtol, atol)
+    t_end_ref = max(t_end_ref, float(times[-1]))
+    return rank_methods(problem, out, t_end_ref, rtol, atol, times)
 
 
 def _is_number(x: object) -> TypeGuard[int | float | np.integer | np.floating]:

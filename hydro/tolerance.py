@@ -55,12 +55,12 @@ import warnings
 from collections.abc import Callable
 from dataclasses import replace
 from functools import partial
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from .grid import MAX_STEPS, Grid, to_t, to_tstar
-from .problems import FractalProblem, FractionalProblem
+from .problems import FractionalProblem
 from .result import Solution
 
 log = logging.getLogger(__name__)
@@ -333,11 +333,25 @@ def solve_to_tolerance(solve_fixed: Callable[..., Solution], problem: Any, t_end
     return out
 
 
-def rank_methods(problem: FractalProblem | FractionalProblem | Any, names: list[str],
-                 t_end: float, rtol: float, atol: float | None, t_eval: Any
-                 ) -> list[tuple[str, float, bool]]:
-    """(method, cost [s], tolerance met) of each of ``names`` solving ``problem`` to the
-    tolerance, cheapest first among those that reach it, then those that do not."""
+class MethodCost(NamedTuple):
+    """One backend solving a problem to a tolerance (:func:`hydro.methods` with ``rtol``):
+    ``wall_time`` the cost [s] (every refinement level together), ``nz``/``dt`` the resolution
+    it chose, ``error_estimate`` its estimate (absolute), ``tolerance_met`` whether it reached
+    the tolerance within the limits."""
+
+    name: str
+    wall_time: float
+    nz: int
+    dt: float
+    error_estimate: float
+    tolerance_met: bool
+
+
+def rank_methods(problem: Any, names: list[str], t_end: float, rtol: float | None,
+                 atol: float | None, t_eval: Any) -> list[MethodCost]:
+    """Each of ``names`` solving ``problem`` to the tolerance, measured: those that reach it
+    cheapest first, then those that do not (cheapest first). A backend that refuses the
+    problem at these output times is left out."""
     from .solve import solve
 
     out = []
@@ -347,8 +361,10 @@ def rank_methods(problem: FractalProblem | FractionalProblem | Any, names: list[
             try:
                 s = solve(problem, t_end, method=m, t_eval=t_eval, rtol=rtol, atol=atol)
             except ValueError as err:
-                log.info("methods: %s refused at rtol=%g: %s", m, rtol, err)
+                log.info("methods: %s refused at rtol=%s: %s", m, rtol, err)
                 continue
-        out.append((m, float(s.stats["wall_time"]), bool(s.stats["tolerance_met"])))
-    out.sort(key=lambda r: (not r[2], r[1]))
+        st = s.stats
+        out.append(MethodCost(m, float(st["wall_time"]), int(st["nz"]), float(st["dt"]),
+                              float(st["error_estimate"]), bool(st["tolerance_met"])))
+    out.sort(key=lambda r: (not r.tolerance_met, r.wall_time))
     return out

@@ -153,3 +153,32 @@ def test_graded_steps_after_the_rain_end():
     assert new.size == 6 and np.all(new > s)
     steps = np.diff(np.concatenate([[s], new]))
     assert np.isclose(steps[0], steps[1]) and np.allclose(steps[2:] / steps[1:-1], 2.0)
+
+
+def test_methods_ranks_the_backends_by_measured_cost():
+    """hydro.methods(problem, rtol=...): every applicable backend solved to the tolerance,
+    those reaching it cheapest first; each entry's resolution and estimate are the ones its
+    own solve reports, and its true error is within 3x the tolerance."""
+    case = generate("fractal", 1, seed=41, rain_end=False)[0]
+    pb = case.problem
+    names = hydro.methods(pb, case.t_end)
+    ranked = hydro.methods(pb, case.t_end, rtol=1e-3)
+    assert sorted(r.name for r in ranked) == sorted(names)
+    met = [r for r in ranked if r.tolerance_met]
+    assert [r.wall_time for r in met] == sorted(r.wall_time for r in met)
+    assert ranked[: len(met)] == met
+    for r in ranked:
+        assert r.error_estimate >= 0.0 and r.nz >= 10
+        if r.name == "analytic":
+            continue
+        steps = int(round(case.t_end / r.dt))
+        sol = hydro.solve(pb, case.t_end, method=r.name, rtol=1e-3)
+        assert (sol.stats["nz"], int(round(case.t_end / sol.stats["dt"]))) == (r.nz, steps)
+        assert true_error(sol, pb, 1e-3, sol.stats["atol"]).ratio <= 3.0
+
+
+def test_methods_without_a_tolerance_is_the_list_of_names():
+    pb = hydro.FractionalProblem(L=1.0, D=1.0, alpha=0.7, beta=1.8, a=1.0)
+    assert hydro.methods(pb) == ["caputo-abm"]
+    with pytest.raises(ValueError, match="rtol"):
+        hydro.methods(pb, rtol=-1.0)
