@@ -11,6 +11,20 @@ dt = 1e-3, nz = 50) for 10^3 and 10^4 columns advanced together by
 ``hydro.columns.ColumnBatch``, with and without noise, beside its peer: looping single-column
 ``hydro.solve(..., method="abm")`` calls, timed on a subset of columns and scaled per column.
 
+Part 3 (``--tolerance``, alone): error control. (a) A sweep over rtol = 1e-2 .. 1e-5 for each
+backend (one generated beta != 2 fractal column, one fractional column with the
+Mittag-Leffler reference; :mod:`hydro.tolerance_cases`): the resolution ``hydro.solve(...,
+rtol=)`` chose, its true error against the exact solution, its wall time (every level), the
+cheapest fixed (nz, steps) of a ladder reaching the same true error, and today's default
+(nz = 100, dt = 1e-3). (b) The claim study: ``--cases`` generated problems per backend at
+rtol = 1e-4 (fractal: half with the rain ending inside the run; fractional: half with a
+bottom jump d > 0): the fraction within the tolerance, the largest true / tol and relative
+error. Writes ``benchmarks/results/hydro_tolerance.json``; ``--docs`` tables
+``hydro-tolerance`` and ``hydro-tolerance-claim`` of docs/model/hydrology.md.
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/hydro_tradeoff.py --tolerance --docs  # ~20 min
+    python benchmarks/hydro_tradeoff.py --tolerance --quick                        # smoke
+
 Writes ``benchmarks/results/hydro_tradeoff.json`` and ``hydro_tradeoff.png``; prints tables.
 The machine may be shared with other jobs: wall times are noisy (the script reports the best
 of the repeats, and each JSON record carries the load average at the time). On an overloaded
@@ -32,6 +46,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import platform
 import sys
@@ -51,6 +66,7 @@ TRADEOFF_HEADER = ["variant", "nz = 40: wall (error)", "nz = 320: wall (error)"]
 EXCHANGE_HEADER = ["columns", "batch", "per column-step", "against the loop"]
 
 RESULTS = Path(__file__).resolve().parent / "results"
+ROOT_DOCS = Path(__file__).resolve().parent.parent / "docs" / "model"
 
 # the Pareto problem: a Fig. 2-like case (alpha = 1/2) with a bottom that moves
 PROBLEM = hydro.FractalProblem(L=1.0, D=0.05, alpha=0.5, beta=2.0, a=0.04, d_rate=0.01)
@@ -217,13 +233,199 @@ def write_docs(out: dict, caption: str) -> None:
                                exchange_rows(out["exchange"]), EXCHANGE_HEADER, COMMAND, caption)
 
 
+# --- part 3: error control (hydro.solve(..., rtol=)) -----------------------------------------
+TOLERANCE_COMMAND = "OPENBLAS_NUM_THREADS=1 python benchmarks/hydro_tradeoff.py --tolerance --docs"
+TOLERANCE_HEADER = ["backend", "rtol", "nz × steps chosen", "true error / tol", "wall (levels)",
+                    "cheapest fixed at that error", "default nz = 100, dt = 1e-3"]
+CLAIM_HEADER = ["backend", "problems", "within tol", "max true / tol", "max true / estimate",
+                "max relative error", "tolerance met", "mean wall"]
+#: the sweep's problems: one generated column per kind (tolerance_cases, seeds fixed here)
+SWEEP_RTOLS = (1e-2, 1e-3, 1e-4, 1e-5)
+#: the fixed ladder searched for the cheapest resolution meeting an error (cells; steps per
+#: cell below)
+FIXED_NZ = (10, 20, 40, 80, 160, 320, 640, 1280, 2560)
+FIXED_STEPS_PER_CELL = (0.5, 1, 2, 4, 8)
+
+
+def _sweep_cases():
+    from hydro.tolerance_cases import generate
+
+    fractal = generate("fractal", 1, seed=101, rain_end=False)[0]
+    fractional = generate("fractional", 1, seed=102, bottom_jump=False)[0]
+    return [("abm", fractal), ("fipy", fractal), ("skfem", fractal), ("skfem-p2", fractal),
+            ("caputo-abm", fractional)]
+
+
+def _fixed(case, method, nz, steps, t_eval):
+    from hydro.tolerance_cases import true_error
+
+    t0 = time.perf_counter()
+    sol = hydro.solve(case.problem, case.t_end, method=method, nz=nz,
+                      dt=case.t_end / steps, t_eval=t_eval)
+    wall = time.perf_counter() - t0
+    return sol, wall, true_error(sol, case.problem, 0.0, 1.0).absolute
+
+
+def cheapest_fixed(case, method, target: float, t_eval, budget_s: float = 60.0) -> dict | None:
+    """The cheapest (wall time) fixed (nz, steps) of the ladder whose true max error is <=
+    ``target``: every nz of FIXED_NZ with steps = c nz, c in FIXED_STEPS_PER_CELL, stopping a
+    row at its first success (more steps only cost more)."""
+    best = None
+    spent = 0.0
+    for c in FIXED_STEPS_PER_CELL:
+        for nz in FIXED_NZ:
+            steps = max(1, int(round(c * nz)))
+            if nz * steps > 2.6e7 or spent > budget_s:
+                break
+            _, wall, err = _fixed(case, method, nz, steps, t_eval)
+            spent += wall
+            if err <= target:
+                if best is None or wall < best["wall_time"]:
+                    best = {"nz": nz, "steps": steps, "wall_time": wall, "error": err}
+                break
+    return best
+
+
+def tolerance_sweep(rtols=SWEEP_RTOLS) -> list[dict]:
+    """Per backend and rtol: the resolution solve chose, its true error against the exact
+    solution, its wall time, and the cheapest fixed resolution reaching the same true error."""
+    import warnings
+
+    from hydro.tolerance import ToleranceWarning
+    from hydro.tolerance_cases import true_error
+
+    rows = []
+    for method, case in _sweep_cases():
+        t_eval = np.linspace(0.0, case.t_end, 101)
+        _, dwall, derr = _fixed(case, method, 100, int(math.ceil(case.t_end / 1e-3 - 1e-9)),
+                                t_eval)
+        for rtol in rtols:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ToleranceWarning)
+                sol = hydro.solve(case.problem, case.t_end, method=method, rtol=rtol)
+            st = sol.stats
+            err = true_error(sol, case.problem, rtol, st["atol"])
+            best = cheapest_fixed(case, method, err.absolute, t_eval)
+            rows.append({"method": method, "rtol": rtol, "problem": _fields(case.problem),
+                         "t_end": case.t_end, "nz": st["nz"],
+                         "steps": st["refinements"][-1]["steps"],
+                         "levels": len(st["refinements"]), "wall_time": st["wall_time"],
+                         "tolerance_met": st["tolerance_met"],
+                         "error_estimate": st["error_estimate"], "atol": st["atol"],
+                         "true_ratio": err.ratio, "true_error": err.absolute,
+                         "true_relative": err.relative, "cheapest_fixed": best,
+                         "default": {"wall_time": dwall, "error": derr},
+                         "load": os.getloadavg()[0]})
+            r = rows[-1]
+            fixed = (f"{best['nz']}x{best['steps']} {best['wall_time']:.3f}s" if best
+                     else "none in the ladder")
+            print(f"{method:<11}{rtol:>8.0e}{r['nz']:>6}x{r['steps']:<7}"
+                  f"{r['true_ratio']:>8.2f}{r['true_error']:>10.2e}{r['wall_time']:>9.3f}s "
+                  f"({r['levels']})  fixed: {fixed}; default {derr:.2e} {dwall:.3f}s",
+                  flush=True)
+    return rows
+
+
+def claim_study(n: int, rtol: float = 1e-4) -> list[dict]:
+    """Per backend, ``n`` generated problems (fractal: half with the rain ending inside the
+    run; fractional: with and without a bottom jump) at ``rtol``: the fraction within the
+    tolerance, the largest true / tol, the largest relative error."""
+    import warnings
+
+    from hydro.tolerance import ToleranceWarning
+    from hydro.tolerance_cases import generate, true_error
+
+    fractal = generate("fractal", n, seed=201)
+    fractional = generate("fractional", n, seed=202)
+    rows = []
+    for method, cases in (("abm", fractal), ("skfem", fractal), ("fipy", fractal),
+                          ("skfem-p2", fractal), ("caputo-abm", fractional)):
+        ratios, rels, met, walls, honest = [], [], [], [], []
+        for case in cases:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ToleranceWarning)
+                sol = hydro.solve(case.problem, case.t_end, method=method, rtol=rtol)
+            err = true_error(sol, case.problem, rtol, sol.stats["atol"])
+            ratios.append(err.ratio)
+            rels.append(err.relative)
+            met.append(bool(sol.stats["tolerance_met"]))
+            honest.append(err.ratio / max(sol.stats["error_ratio"], 1e-300))
+            walls.append(sol.stats["wall_time"])
+        rows.append({"method": method, "rtol": rtol, "n": len(cases),
+                     "within": float(np.mean(np.array(ratios) <= 1.0)),
+                     "max_ratio": float(max(ratios)), "max_relative": float(max(rels)),
+                     "max_true_over_estimate": float(max(honest)),
+                     "met": float(np.mean(met)), "mean_wall": float(np.mean(walls)),
+                     "ratios": ratios, "load": os.getloadavg()[0]})
+        r = rows[-1]
+        print(f"{method:<11} n={r['n']:<3} within {r['within']:.0%}  max true/tol "
+              f"{r['max_ratio']:.2f}  true/est {r['max_true_over_estimate']:.2f}  max rel "
+              f"{r['max_relative']:.2e}  met {r['met']:.0%}  "
+              f"mean wall {r['mean_wall']:.2f}s", flush=True)
+    return rows
+
+
+def tolerance_rows(sweep: list[dict]) -> list[list[str]]:
+    out = []
+    for r in sweep:
+        b = r["cheapest_fixed"]
+        fixed = (f"{b['nz']} × {b['steps']}: {b['wall_time']:.2g} s" if b
+                 else "none up to 2560 cells")
+        d = r["default"]
+        out.append([r["method"], f"{r['rtol']:.0e}", f"{r['nz']} × {r['steps']}",
+                    f"{r['true_ratio']:.2f}" + ("" if r["tolerance_met"] else " (not met)"),
+                    f"{r['wall_time']:.2g} s ({r['levels']})", fixed,
+                    f"{d['error']:.1e} in {d['wall_time']:.2g} s"])
+    return out
+
+
+def claim_rows(claim: list[dict]) -> list[list[str]]:
+    return [[r["method"], str(r["n"]), f"{r['within']:.0%}", f"{r['max_ratio']:.2f}",
+             f"{r['max_true_over_estimate']:.2f}", f"{r['max_relative']:.1e}",
+             f"{r['met']:.0%}", f"{r['mean_wall']:.2g} s"]
+            for r in claim]
+
+
+def run_tolerance(args) -> int:
+    """Part 3 alone (``--tolerance``): the sweep and the claim study; JSON and tables."""
+    load = doc_tables.load_average()
+    rtols = (1e-2, 1e-4) if args.quick else SWEEP_RTOLS
+    n = 2 if args.quick else args.cases
+    print("Tolerance sweep: true error (at every output time t > 0, between the nodes) and "
+          "wall time against rtol; cheapest fixed resolution at the same true error")
+    sweep = tolerance_sweep(rtols)
+    print(f"\nClaim study: {n} generated problems per backend at rtol = 1e-4")
+    claim = claim_study(n)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
+           "quick": args.quick, "sweep": sweep, "claim": claim,
+           "note": "wall times measured on a shared machine: noisy"}
+    js = RESULTS / ("hydro_tolerance_quick.json" if args.quick else "hydro_tolerance.json")
+    js.write_text(json.dumps(out, indent=1, default=float))
+    print(f"\nwrote {js}")
+    if args.docs and not args.quick:
+        cap = doc_tables.caption("Measured", load=load)
+        doc = ROOT_DOCS / "hydrology.md"
+        doc_tables.write_table(doc, "hydro-tolerance", tolerance_rows(sweep), TOLERANCE_HEADER,
+                               TOLERANCE_COMMAND, cap)
+        doc_tables.write_table(doc, "hydro-tolerance-claim", claim_rows(claim), CLAIM_HEADER,
+                               TOLERANCE_COMMAND, cap)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="smoke run: coarse levels, 10^2 cols")
     ap.add_argument("--repeat", type=int, default=None, help="timing repeats (best is kept)")
+    ap.add_argument("--tolerance", action="store_true",
+                    help="part 3 alone: the rtol sweep and the claim study (minutes)")
+    ap.add_argument("--cases", type=int, default=20,
+                    help="generated problems per backend in the claim study (--tolerance)")
     doc_tables.add_docs_option(ap, from_json=True)
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
+    if args.tolerance:
+        return run_tolerance(args)
     if args.from_json:
         js = RESULTS / "hydro_tradeoff.json" if args.from_json is True else args.from_json
         out = json.loads(Path(js).read_text())
