@@ -222,8 +222,12 @@ def solve_to_tolerance(solve_fixed: Callable[..., Solution], problem: Any, t_end
         t_eval = np.linspace(0.0, t_end, N_OUTPUTS)
     t_eval = np.atleast_1d(np.asarray(t_eval, dtype=float))
     opts = dict(options)
+    # richards: fixed sub-steps equal to the driver's step, refined as for the others (a
+    # step-doubling controller was tried: on the Gardner column at nz = 40 its 179 and 703
+    # sub-steps left time errors of 8.0e-4 and 3.4e-4 where as many uniform steps leave 4.0e-4
+    # and 1.0e-4; not kept). A caller's own adapt or dt_init is kept.
     if method == "richards" and not ({"adapt", "dt_init"} & set(opts)):
-        opts["adapt"] = False  # fixed sub-steps: the driver's step is the time resolution
+        opts["adapt"] = False
     rho = 2.0**ps
     t_factor_known = 1.0 if pt is None else 2.0 ** (ps / pt)
     t_factor = min(t_factor_known, TIME_FACTOR_MAX)

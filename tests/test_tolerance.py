@@ -16,7 +16,7 @@ import pytest
 
 import hydro
 from hydro.tolerance import DEFAULT_RTOL, ToleranceWarning, graded_grid
-from hydro.tolerance_cases import exact, generate, true_error
+from hydro.tolerance_cases import Case, exact, generate, true_error
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -75,7 +75,7 @@ def test_rain_end_inside_the_run():
     Before the graded steps and the per-time order it stopped at nz = 80, 3.4x over."""
     pb = hydro.FractalProblem(L=1.2612, D=2.4321, alpha=0.6762, beta=2.5630, a=0.36694,
                               rain_duration=1.12209)
-    sol = solve_tol(generate("fractal", 1)[0].__class__(pb, 1.13104), "abm")
+    sol = solve_tol(Case(pb, 1.13104), "abm")
     err = true_error(sol, pb, DEFAULT_RTOL, sol.stats["atol"])
     assert err.ratio <= 1.0, err
 
@@ -182,3 +182,23 @@ def test_methods_without_a_tolerance_is_the_list_of_names():
     assert hydro.methods(pb) == ["caputo-abm"]
     with pytest.raises(ValueError, match="rtol"):
         hydro.methods(pb, rtol=-1.0)
+
+
+@pytest.mark.parametrize("bottom", ["free", 0.0])
+def test_richards_against_the_gardner_exact_solution(bottom):
+    """richards to rtol = 1e-3 against the exact Gardner infiltration (Kirchhoff transform,
+    hydro.richards_exact), between the nodes at every output time: within the tolerance."""
+    from hydro.richards_exact import GardnerInfiltration
+
+    soil = hydro.Gardner(theta_r=0.05, theta_s=0.45, alpha=2.0, Ks=1.0)
+    ex = GardnerInfiltration(soil, 1.0, 0.1, 0.9, bottom)
+    t_end, rtol = 0.25, 1e-3
+    sol = solve_tol(Case(ex.problem(), t_end), "richards", rtol)
+    assert sol.stats["tolerance_met"]
+    z = np.linspace(0.0, 1.0, 1001)
+    ratio = 0.0
+    for t in sol.t[1:]:
+        ref = ex.theta(z, float(t))
+        e = np.abs(sol.at(z, float(t)) - ref)
+        ratio = max(ratio, float(np.max(e / (sol.stats["atol"] + rtol * np.abs(ref)))))
+    assert ratio <= 1.0, ratio
