@@ -84,17 +84,20 @@ write = ["timeseries", "triggers", "snapshots", "columns"]
 """
 
 
-def plane_run() -> dict:
-    nx, ny, nz = BLOCK
+def plane_run(block: tuple[int, int, int] = BLOCK, steps: int = STEPS, out: Path = OUT
+              ) -> dict:
+    """tests/test_terrain_run.py::_plane_run (block and steps as given) into out/plane."""
+    nx, ny, nz = block
     text = RUN.format(L=float(nz), particles=f"nx = {nx}\nny = {ny}\nnz = {nz}",
-                      steps=STEPS, dem="slope_deg = 60.0", terrain="")
-    return run(loads_scene(text, "plane.toml"), OUT / "plane", overwrite=True)
+                      steps=steps, dem="slope_deg = 60.0", terrain="")
+    return run(loads_scene(text, "plane.toml"), out / "plane", overwrite=True)
 
 
-def terrain_run(turns: int) -> dict:
+def terrain_run(turns: int, block: tuple[int, int, int] = BLOCK, steps: int = STEPS,
+                out: Path = OUT) -> dict:
     """tests/test_terrain_run.py::_terrain_run: the block on a planar DEM at 60 degrees towards
-    +x, turned by turns x 90 degrees."""
-    nx, ny, nz = BLOCK
+    +x, turned by turns x 90 degrees (block and steps as given), into out/terrain{turns}/run."""
+    nx, ny, nz = block
     c, phi = 0.5, math.radians(60.0)
     rx, ry = int(round(nx * math.cos(phi) / c)), int(round(ny / c))
     gx, gy = 1 + rx + 2 * nx, ry + 2
@@ -102,13 +105,13 @@ def terrain_run(turns: int) -> dict:
     z[:, 0] = z[0, :] = z[-1, :] = np.nan
     rel = np.zeros((gy, gx))
     rel[1:-1, 1:1 + rx] = 1.0
-    d = OUT / f"terrain{turns}"
+    d = out / f"terrain{turns}"
     d.mkdir(parents=True, exist_ok=True)
     write_asc(d / "terrain.asc", Grid(np.rot90(z, -turns), 0.0, 0.0, c))
     write_asc(d / "release.asc", Grid(np.rot90(rel, -turns), 0.0, 0.0, c))
     terrain = ('[terrain]\nfile = "terrain.asc"\nrelease = "release.asc"\n'
                f"thickness = {nz / math.cos(phi) + 1e-9}\nscale = 1.0\n")
-    (d / "scene.toml").write_text(RUN.format(L=float(nz), particles="", steps=STEPS, dem="",
+    (d / "scene.toml").write_text(RUN.format(L=float(nz), particles="", steps=steps, dem="",
                                              terrain=terrain))
     return run(load_scene(d / "scene.toml"), d / "run", overwrite=True)
 
@@ -119,16 +122,21 @@ def planar() -> dict:
     for name, s in out.items():
         if s["status"] != "completed":
             raise SystemExit(f"{name}: {s['status']}: {s['message']}")
-    res = {}
-    for (name, s), fall in zip(out.items(), (None, (1.0, 0.0), (0.0, 1.0)), strict=True):
-        v = s["final_mean_velocity"]
-        down = v[0] if fall is None else \
-            (v[0] * fall[0] + v[1] * fall[1]) * 0.5 - v[2] * math.sqrt(3) / 2
-        res[name] = {"first_trigger_time": s["first_trigger_time"],
-                     "triggered_fraction": s["triggered_fraction"],
-                     "n_particles": s["n_particles"], "down_slope_velocity": float(down),
-                     "left_domain": s.get("left_domain", 0), "wall_time": s["wall_time"]}
-    return res
+    return {name: run_result(s, fall)
+            for (name, s), fall in zip(out.items(), (None, (1.0, 0.0), (0.0, 1.0)), strict=True)}
+
+
+def run_result(s: dict, fall: tuple[float, float] | None) -> dict:
+    """The numbers of one run's summary: the mean velocity down the slope at the end is the
+    plane frame's v_x (fall None), a DEM's along its fall line (the horizontal direction fall,
+    60 degrees below the horizontal)."""
+    v = s["final_mean_velocity"]
+    down = v[0] if fall is None else \
+        (v[0] * fall[0] + v[1] * fall[1]) * 0.5 - v[2] * math.sqrt(3) / 2
+    return {"first_trigger_time": s["first_trigger_time"],
+            "triggered_fraction": s["triggered_fraction"],
+            "n_particles": s["n_particles"], "down_slope_velocity": float(down),
+            "left_domain": s.get("left_domain", 0), "wall_time": s["wall_time"]}
 
 
 def planar_rows(res: dict) -> list[list[str]]:
