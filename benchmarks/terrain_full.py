@@ -23,6 +23,7 @@ previous call made there, only analyze them again); writes ``benchmarks/results/
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import math
 import resource
@@ -116,17 +117,16 @@ def _num(x, fmt: str) -> str:
 
 
 def analyze_rows(res: dict) -> list[list[str]]:
-    """The statistics of analysis.json, one row each, a column per run."""
+    """The statistics of each run's analysis.json, one row each, a column per run."""
     cols = [r["analysis"] for r in res.values()]
 
     def row(label: str, cell) -> list[str]:
         return [label, *(cell(a) for a in cols)]
 
     def exponent(a: dict) -> str:
-        e = _get(a, "trigger_intervals", "alpha")
-        err = _get(a, "trigger_intervals", "alpha_err")
-        return _num(e, ".2f") + (f" ± {err:.2f}" if isinstance(err, float) and
-                                 math.isfinite(err) else "")
+        e = _get(a, "trigger_intervals", "ml", "alpha")
+        err = _get(a, "trigger_intervals", "ml", "alpha_err")
+        return _num(e, ".2f") + ("" if _num(err, "") == "–" else f" ± {err:.2f}")
 
     return [
         row("trigger intervals: particles triggered / intervals",
@@ -134,16 +134,20 @@ def analyze_rows(res: dict) -> list[list[str]]:
                       f"{_num(_get(a, 'trigger_intervals', 'n_intervals'), 'd')}"),
         row("trigger intervals: ML power-law exponent", exponent),
         row("kinetic energy: peak (time)",
-            lambda a: f"{_num(_get(a, 'kinetic_energy', 'peak'), '.4g')} "
-                      f"({_num(_get(a, 'kinetic_energy', 'peak_time'), '.3g')})"),
-        row("kinetic energy: final", lambda a: _num(_get(a, "kinetic_energy", "final"), ".3g")),
-        row("eq. 19: t0, v0", lambda a: f"{_num(_get(a, 'eq19', 't0'), '.3g')}, "
-                                        f"{_num(_get(a, 'eq19', 'v0'), '.4f')}"),
+            lambda a: f"{_num(_get(a, 'kinetic_energy', 'peak_ke'), '.3e')} "
+                      f"({_num(_get(a, 'kinetic_energy', 't_peak'), '.3g')})"),
+        row("kinetic energy: final",
+            lambda a: _num(_get(a, "kinetic_energy", "final_ke"), ".2e")),
+        row("eq. 19: t0, v0", lambda a: f"{_num(_get(a, 'mean_velocity', 't0'), '.3g')}, "
+                                        f"{_num(_get(a, 'mean_velocity', 'v0'), '.4f')}"),
         row("eq. 19: final mean velocity, simulated / model",
-            lambda a: f"{_num(_get(a, 'eq19', 'v_final_sim'), '.4f')} / "
-                      f"{_num(_get(a, 'eq19', 'v_final_model'), '.4f')}"),
-        row("eq. 19: RMS gap", lambda a: _num(_get(a, "eq19", "rms"), ".3f")),
-        row("first column FS < 1", lambda a: _num(_get(a, "safety", "first_fs_below_1"), "g")),
+            lambda a: f"{_num(_get(a, 'mean_velocity', 'final_sim'), '.4f')} / "
+                      f"{_num(_get(a, 'mean_velocity', 'final_model'), '.4f')}"),
+        row("eq. 19: RMS gap", lambda a: _num(_get(a, "mean_velocity", "rms"), ".3f")),
+        row("first column FS < 1", lambda a: _num(_get(a, "factor_of_safety", "t_first"), "g")),
+        row("columns with FS < 1 / columns",
+            lambda a: f"{_num(_get(a, 'factor_of_safety', 'n_fail'), 'd')} / "
+                      f"{_num(_get(a, 'factor_of_safety', 'n_columns'), 'd')}"),
     ]
 
 
@@ -155,28 +159,39 @@ def main() -> None:
                          "again; default: run both scenes into " f"{OUT})")
     args = ap.parse_args()
     out = args.runs or OUT
-    load = doc_tables.load_average()
-    at = doc_tables.commit()
+    path = doc_tables.RESULTS / "terrain_full.json"
+    load, at, when = doc_tables.load_average(), doc_tables.commit(), None
     t0 = time.perf_counter()
     if args.runs is None:
         out.mkdir(parents=True, exist_ok=True)
         run_scenes(out)
+    else:  # the caption names the call that made the runs, where its JSON says
+        prev = json.loads(path.read_text()) if path.is_file() else {}
+        if Path(prev.get("runs_dir", OUT)).resolve() == out.resolve() and "commit" in prev:
+            load, at, when = prev["load"], prev["commit"], prev.get("date")
+        else:
+            load, at = json.loads((out / RUNS[0][1] / TIMES).read_text())["load_before"], \
+                "not recorded"
     res = analyze_runs(out)
     wall = time.perf_counter() - t0
     doc_tables.RESULTS.mkdir(parents=True, exist_ok=True)
-    path = doc_tables.RESULTS / "terrain_full.json"
+    when = when or datetime.date.fromtimestamp((out / RUNS[0][1] / TIMES).stat().st_mtime
+                                               ).isoformat()
     path.write_text(json.dumps({"runs": res, "wall_time_s": wall, "load": load, "commit": at,
-                                "reused": str(args.runs) if args.runs else None}, indent=1))
+                                "date": when, "runs_dir": str(out.resolve()),
+                                "reused": args.runs is not None}, indent=1))
     rrows, arows = run_rows(res), analyze_rows(res)
     print(doc_tables.markdown_table(RUN_HEADER, rrows))
     print()
     print(doc_tables.markdown_table(["statistic", *res], arows))
     print(f"\nwall time {wall:.0f} s; wrote {path}")
     if args.docs:
-        doc_tables.write_table(DOC, "terrain-full", rrows, RUN_HEADER, COMMAND,
-                               doc_tables.caption(load=load, at=at))
+        cap = doc_tables.caption(load=load, at=at, when=when)
+        if args.runs is not None:
+            cap = cap[:-1] + f" Analyzed again at `{doc_tables.commit()}` (`--runs`).*"
+        doc_tables.write_table(DOC, "terrain-full", rrows, RUN_HEADER, COMMAND, cap)
         doc_tables.write_table(DOC, "terrain-full-analyze", arows, ["statistic", *res], COMMAND,
-                               doc_tables.caption(load=load, at=at))
+                               cap)
 
 
 if __name__ == "__main__":
