@@ -18,8 +18,8 @@
   centre, the volume's share on the valley floor x > 30 m).
 
 The runs go to ``benchmarks/results/terrain_runs/``; writes
-``benchmarks/results/terrain_runs.json``. The full-block runs of the page (10^5 steps, 10-25 min
-each) are not run here.
+``benchmarks/results/terrain_runs.json``. The full-block runs of the page (3000 particles, 10^5
+steps) are ``benchmarks/terrain_full.py``'s (~3 min each at load ~3).
 
     python benchmarks/terrain_runs.py [--docs]  # ~30 s on a loaded 2-core machine
 """
