@@ -312,7 +312,7 @@ class Run:
     # --------------------------------------------------------------------------------------
     def _build_hydrology(self, ncol: int, t_end: float) -> Stepper:
         """The scene's columns; ``t_end`` is the last time the run advances them to."""
-        h = self.res["hydro"]
+        h = {**self.res["hydro"], **self.scene.hydro_resolution}  # (chosen by a tolerance)
         self.k = k_field(ncol, h["k_sigma"], self.scene.seed)
         return hydrology(self.scene.problem, self.k, h, self.scene.noise, t_end=t_end)
 
@@ -1013,6 +1013,9 @@ class Run:
             "dem_workers": (self.sim.workers.summary() if self.sim is not None
                             and hasattr(self.sim, "workers") else None),
             "water_balance": water_balance.summary(self.hyd),
+            # hydro.rtol / hydro.atol: the resolution chosen, its estimate and cost
+            **({"hydro_tolerance": self.scene.extra["hydro_tolerance"]}
+               if "hydro_tolerance" in self.scene.extra else {}),
             **({"left_domain": self.left_count}
                if self.scene.terrain is not None else {}),
         }

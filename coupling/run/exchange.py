@@ -170,6 +170,10 @@ def hydrology(problem, k: np.ndarray, h: dict, noise=None,
     """
     options = richards_options(h) if h["method"] == "richards" else \
         {"corrector": h["corrector"]} if h["method"] == "abm" else {}
+    if h["method"] == "richards" and (h.get("rtol") is not None or h.get("atol") is not None):
+        # the resolution a tolerance chose (coupling.scene.tolerance) is that of fixed
+        # sub-steps equal to hydro.dt, as hydro.solve ran it
+        options["adapt"] = False
     if h["method"] == "caputo-abm" and t_end is not None:
         # the memory kernel and step table for the longest run the scene allows, not this
         # run's end: a checkpoint resumed with more steps then repeats the straight run's bits

@@ -481,6 +481,21 @@ SCHEMA: dict[str, dict[str, Key]] = {
                    default_doc="dem.dt (coupled / first_trigger; richards: "
                                "coupling.exchange_interval x dem.dt, its own sub-steps adapt "
                                "inside), 1e-3 (hydro)"),
+        "rtol": _num("float", None, 0.0, 0.5, "relative tolerance of the hydrology: the run's "
+                     "hydro.nz and hydro.dt are chosen by hydro.solve(problem, t_end, "
+                     "rtol=, atol=) on the scene's column (no noise, k = 1) up to the "
+                     "hydrology's end, so that its error estimate is within hydro.atol + "
+                     "hydro.rtol |theta| at every node and output time; the choice and its "
+                     "estimate go into summary.json (hydro_tolerance). Not with hydro.nz / "
+                     "hydro.dt; hydro.corrector = 'solve' only. 1e-4 is the documented "
+                     "default tolerance (docs/model/hydrology.md, Error control)",
+                     lo_open=True, dim=units.DIMENSIONLESS,
+                     default_doc="none (the fixed hydro.nz, hydro.dt)"),
+        "atol": _num("float", None, 0.0, 1e3, "absolute tolerance of the hydrology (water "
+                     "content; with hydro.rtol, or alone), see hydro.rtol", lo_open=True,
+                     dim=units.DIMENSIONLESS,
+                     default_doc="none: hydro.rtol x max |theta| of the column (with "
+                                 "hydro.rtol)"),
         "noise": _owned("float", 0.0, ("Noise", "amplitude"), "amplitude of the stochastic "
                         "forcing delta(z, t) of eq. (2), one independent field per column",
                         hi=100.0, dim=units.Dim("1 / time^alpha (water content per t*)")),

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from coupling.scene import units
+from coupling.scene import tolerance, units
 from coupling.scene.checks import (
     _build_dem_config,
     _check_container,
@@ -357,6 +357,7 @@ def _resolve(raw: dict, source: str) -> Scene:
         raise SceneError(f"terrain={_show(raw['terrain'])} is invalid: scene.mode='hydro' has no "
                          "particles and no [terrain] (set scene.mode = 'coupled' or "
                          "'first_trigger')")
+    tolerance.check_keys(raw, res["hydro"])  # (a tolerance refuses hydro.nz / hydro.dt)
     if mode != "hydro":
         kind, tin = _resolve_particles(raw, res, source)
     else:
@@ -372,6 +373,12 @@ def _resolve(raw: dict, source: str) -> Scene:
         _build_dem(scene, kind, sc["seed"])
     scene.extra["raw"] = copy.deepcopy(raw)
     _build_hydro(scene)
+
+    def recheck(trial: dict) -> None:  # the chosen resolution through the same checks
+        _check_steps(trial, mode)
+        _check_memory(trial, mode, tin)
+
+    tolerance.choose(scene, mode, recheck)
     return scene
 
 
@@ -412,13 +419,24 @@ class Scene:
         if "dem" in self.resolved:
             return self.resolved["dem"]["steps"]
         h = self.resolved["hydro"]
-        return int(math.ceil(h["t_end"] / h["dt"] - 1e-9))
+        return int(math.ceil(h["t_end"] / self.hydro_resolution["dt"] - 1e-9))
 
     @property
     def dt(self) -> float:
         if "dem" in self.resolved:
             return self.resolved["dem"]["dt"]
-        return self.resolved["hydro"]["dt"]
+        return self.hydro_resolution["dt"]
+
+    @property
+    def hydro_resolution(self) -> dict[str, Any]:
+        """``{"nz", "dt"}`` of the run's hydrology: hydro.nz, hydro.dt, or those chosen by
+        hydro.rtol / hydro.atol (:mod:`coupling.scene.tolerance`; then the resolved scene
+        records them as None)."""
+        chosen = self.extra.get("hydro_resolution")
+        if chosen is not None:
+            return dict(chosen)
+        h = self.resolved["hydro"]
+        return {"nz": h["nz"], "dt": h["dt"]}
 
     @property
     def ncol_xy(self) -> tuple[int, int]:

@@ -157,6 +157,16 @@ class HydroSection:
     nz: int | None = None
     #: step of the hydrology in t* = t^alpha [time^alpha (t* = t^alpha; time with hydro.alpha = 1)]
     dt: float | None = None
+    #: relative tolerance of the hydrology: the run's hydro.nz and hydro.dt are chosen by
+    #: hydro.solve(problem, t_end, rtol=, atol=) on the scene's column (no noise, k = 1) up to the
+    #: hydrology's end, so that its error estimate is within hydro.atol + hydro.rtol |theta| at
+    #: every node and output time; the choice and its estimate go into summary.json
+    #: (hydro_tolerance). Not with hydro.nz / hydro.dt; hydro.corrector = 'solve' only. 1e-4 is the
+    #: documented default tolerance (docs/model/hydrology.md, Error control) [dimensionless]
+    rtol: float | None = None
+    #: absolute tolerance of the hydrology (water content; with hydro.rtol, or alone), see
+    #: hydro.rtol [dimensionless]
+    atol: float | None = None
     #: amplitude of the stochastic forcing delta(z, t) of eq. (2), one independent field per column
     #: [1 / time^alpha (water content per t*)]
     noise: float | None = None
