@@ -568,8 +568,11 @@ def _plot(cases, sols, analytic, names, path: Path, title: str, nz_plot: int) ->
     return path
 
 
-def _write(out: Path, rows, agreement, header: str, constants: dict) -> list[Path]:
+def _write(out: Path, rows, agreement, header: str, constants: dict,
+           tol_rows: list[dict] | None = None) -> list[Path]:
     table = format_table(rows, agreement)
+    if tol_rows:
+        table += "\n" + format_tolerance_table(tol_rows)
     md = out / "verify.md"
     md.write_text("# Verification study (rainslide verify)\n\n" + header + "\n\n" + table)
     js = out / "verify.json"
@@ -578,6 +581,7 @@ def _write(out: Path, rows, agreement, header: str, constants: dict) -> list[Pat
         "summary": summarize(rows, agreement),
         "rows": [asdict(r) for r in rows],
         "agreement": agreement,
+        **({"tolerance": tol_rows} if tol_rows else {}),
     }, indent=1, default=float))
     return [md, js]
 
@@ -654,6 +658,101 @@ def _user_header(problem, setup: Setup, name: str) -> str:
                if isinstance(problem, RichardsProblem) else ""))
 
 
+#: the tolerance of the error-control rows (:func:`tolerance_rows`): hydro.tolerance's default
+TOLERANCE_RTOL = 1e-4
+#: richards' tolerance under ``--quick`` (at 1e-4 it takes ~14 s: nz = 640, 20 480 sub-steps)
+TOLERANCE_RTOL_QUICK_RICHARDS = 1e-3
+#: the generated problems of the error-control rows (hydro.tolerance_cases; as
+#: tests/test_tolerance.py: one fractal column with beta != 2, one fractional column)
+TOLERANCE_SEEDS = {"fractal": 21, "fractional": 31}
+
+
+def tolerance_rows(quick: bool = False) -> list[dict]:
+    """Each backend solving a problem with an exact solution to a tolerance (``hydro.solve(...,
+    rtol=TOLERANCE_RTOL)``): the tolerance asked, the error measured against the exact
+    solution (between the nodes, at every output time t > 0: :func:`hydro.tolerance_cases.
+    true_error`; richards: the Gardner infiltration of :mod:`hydro.richards_exact` at 1001
+    depths), the estimate, the resolution chosen and the cost (every level's wall time).
+
+    Problems: a generated fractal column (beta != 2; ``abm``, ``fipy``, ``skfem``,
+    ``skfem-p2``, ``analytic``) against its series, a generated fractional column
+    (``caputo-abm``) against its Mittag-Leffler expansion, and the study's Gardner column
+    (``richards``). ``quick``: ``abm``, ``skfem``, ``caputo-abm`` and ``richards`` at
+    ``TOLERANCE_RTOL_QUICK_RICHARDS``."""
+    import time as _time
+    import warnings
+
+    from .richards_exact import GardnerInfiltration
+    from .richards_problem import Gardner
+    from .tolerance import ToleranceWarning
+    from .tolerance_cases import generate, true_error
+
+    fractal = generate("fractal", 1, seed=TOLERANCE_SEEDS["fractal"], rain_end=False)[0]
+    fractional = generate("fractional", 1, seed=TOLERANCE_SEEDS["fractional"],
+                          bottom_jump=False)[0]
+    fractal_methods = ("abm", "skfem") if quick else ("abm", "fipy", "skfem", "skfem-p2",
+                                                      "analytic")
+    fp = fractal.problem
+    jobs = [(f"fractal column (generated, beta={fp.beta:.3g}, alpha={fp.alpha:.3g})", fp,
+             fractal.t_end, m, TOLERANCE_RTOL) for m in fractal_methods]
+    jobs.append((f"fractional column (generated, alpha={fractional.problem.alpha:.3g})",
+                 fractional.problem, fractional.t_end, "caputo-abm", TOLERANCE_RTOL))
+    c = RICHARDS_CASE
+    ex = GardnerInfiltration(Gardner(**RICHARDS_SOIL), c["L"], c["qA"], c["qB"], "free")
+    jobs.append(("richards gardner (exact infiltration)", ex.problem(), float(max(c["times"])),
+                 "richards", TOLERANCE_RTOL_QUICK_RICHARDS if quick else TOLERANCE_RTOL))
+    rows = []
+    for name, problem, t_end, method, rtol in jobs:
+        t0 = _time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ToleranceWarning)
+            sol = solve(problem, t_end, method=method, rtol=rtol)
+        wall_all = _time.perf_counter() - t0
+        st = sol.stats
+        if method == "richards":
+            z = np.linspace(0.0, problem.L, 1001)
+            ratio = err = scale = 0.0
+            for t in sol.t[1:]:
+                ref = ex.theta(z, float(t))
+                e = np.abs(sol.at(z, float(t)) - ref)
+                ratio = max(ratio, float(np.max(e / (st["atol"] + rtol * np.abs(ref)))))
+                err = max(err, float(np.max(e)))
+                scale = max(scale, float(np.max(np.abs(ref))))
+            rel, reference = err / scale, "Gardner exact"
+        else:
+            te = true_error(sol, problem, rtol, st["atol"])
+            ratio, err, rel = te.ratio, te.absolute, te.relative
+            reference = "series" if isinstance(problem, FractalProblem) else "Mittag-Leffler"
+        rows.append({"problem": name, "backend": method, "rtol": rtol, "atol": st["atol"],
+                     "error_estimate": st["error_estimate"], "tolerance_met":
+                     bool(st["tolerance_met"]), "error": err, "error_relative": rel,
+                     "error_ratio": ratio, "reference": reference, "nz": int(st["nz"]),
+                     "dt": float(st["dt"]), "levels": len(st["refinements"]),
+                     "wall_time": float(st["wall_time"]), "wall_time_with_estimate": wall_all})
+        log.info("tolerance %s on %s: error %.3g (%.3g x the tolerance) in %.2f s", method,
+                 name, err, ratio, st["wall_time"])
+    return rows
+
+
+def format_tolerance_table(rows: list[dict]) -> str:
+    """The error-control rows (:func:`tolerance_rows`) as markdown text."""
+    lines = ["Error control (hydro.solve(..., rtol=...); atol = rtol x max |theta|): the "
+             "tolerance asked, the error measured against the exact solution (max between the "
+             "nodes and over the output times t > 0; x tol: max of |error| / (atol + rtol "
+             "|exact|), <= 1 within the tolerance), the estimate, the resolution chosen and "
+             "the cost (every refinement level together):", "",
+             "| problem | backend | rtol | error (max) | relative | x tol | estimate | met "
+             "| nz | dt | levels | cost [s] | vs |",
+             "|---|---|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---|"]
+    for r in rows:
+        lines.append(f"| {r['problem']} | {r['backend']} | {r['rtol']:g} | {r['error']:.2e} | "
+                     f"{r['error_relative']:.2e} | {r['error_ratio']:.2f} | "
+                     f"{r['error_estimate']:.2e} | {'yes' if r['tolerance_met'] else 'no'} | "
+                     f"{r['nz']} | {r['dt']:.3g} | {r['levels']} | {r['wall_time']:.2f} | "
+                     f"{r['reference']} |")
+    return "\n".join(lines) + "\n"
+
+
 def _paper_study(out: Path, nz_levels: tuple[int, ...], quick: bool,
                  progress: bool) -> list[Path]:
     """:func:`run_study` of the paper's cases: fig2.png, fig3.png, convergence.png,
@@ -677,12 +776,13 @@ def _paper_study(out: Path, nz_levels: tuple[int, ...], quick: bool,
     ]
     header = _paper_header(closure)
     rows = rows + rich
+    tol_rows = tolerance_rows(quick)
     constants = {"L": L, "D": D, "a": A, "t_end": T_END, "times": TIMES,
                  "richards": {"soil": RICHARDS_SOIL, **RICHARDS_CASE,
                               "balance_closure_relative_max": closure},
                  "dt_per_cell": DT_PER_CELL, "nz_levels": list(nz_levels),
                  "noise": asdict(NOISE), "power_law": asdict(POWER_LAW)}
-    paths += _write(out, rows, agreement, header, constants)
+    paths += _write(out, rows, agreement, header, constants, tol_rows)
     log.info("verification study written to %s", out)
     return paths
 

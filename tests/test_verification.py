@@ -531,6 +531,17 @@ def test_run_study_quick(tmp_path):
     assert 1.9 < rich["space"]["order"] < 2.1 and rich["space"]["error"] < 2e-4, rich
     assert 0.9 < rich["time"]["order"] < 1.1, rich
     assert data["constants"]["richards"]["balance_closure_relative_max"] < 1e-10
+    # error control: per backend the tolerance asked, the error against the exact solution
+    # and the cost; every row within its tolerance (the claim allows 3x; these are within)
+    tol = {r["backend"]: r for r in data["tolerance"]}
+    assert set(tol) == {"abm", "skfem", "caputo-abm", "richards"}
+    for r in tol.values():
+        assert r["rtol"] == (1e-3 if r["backend"] == "richards" else 1e-4), r
+        assert r["tolerance_met"] and r["error_ratio"] <= 1.0 and r["error_relative"] < 1e-3, r
+        assert r["wall_time"] > 0 and r["nz"] >= 40 and r["levels"] >= 3, r
+    text = (tmp_path / "verify.md").read_text()
+    assert "| problem | backend | rtol | error (max) |" in text
+    assert "| richards gardner (exact infiltration) | richards | 0.001 |" in text
 
 
 # --------------------------------------------------------------------------------------------
