@@ -149,3 +149,18 @@ def test_atol_alone(tmp_path):
     block = s.extra["hydro_tolerance"]
     assert block["rtol"] is None and block["atol"] == 1e-3 and block["atol_given"]
     _check_block(block, s, 1.0, None, 1e-3)
+
+
+def test_resume_with_another_chosen_resolution_is_refused(tmp_path):
+    """--steps changes the end, so the tolerance chooses again: a resolution other than the
+    checkpoint's is refused; the same scene resumes."""
+    from coupling.io.rundir import RunDirError
+
+    s = loads_scene(HYDRO.format(tol="rtol = 1e-2"), "h.toml")
+    short = s.with_steps(s.steps // 2)
+    assert short.hydro_resolution != s.hydro_resolution
+    assert run(short, tmp_path / "a").status == "completed"
+    with pytest.raises(RunDirError, match="differs from the scene"):
+        run(s, tmp_path / "a", resume=True)
+    assert run(s, tmp_path / "b").status == "completed"
+    assert run(s, tmp_path / "b", resume=True).status == "completed"

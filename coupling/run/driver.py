@@ -677,6 +677,8 @@ class Run:
         if "dem" in r:
             r["dem"].pop("steps", None)
         r["hydro"].pop("t_end", None)
+        if "hydro_resolution" in self.scene.extra:  # chosen by hydro.rtol / hydro.atol for
+            r["hydro"].update(self.scene.extra["hydro_resolution"])  # this end: must match
         for k in RESUMABLE_HYDRO_KEYS:  # richards' solver controls may change on --resume
             r["hydro"].pop(k, None)
         return r
