@@ -188,6 +188,9 @@ class Run:
         self.first_trigger_time: float | None = None
         self.fs_watch = None  # the first FS < 1 per column, at every node (coupling.run.safety)
         self.warnings: list[str] = []  # one line each, in the summary (the CLI prints them)
+        tol = scene.extra.get("hydro_tolerance")
+        if tol is not None and tol.get("warning"):  # hydro.rtol / hydro.atol not reached
+            self.warnings.append(f"hydro tolerance not reached: {tol['warning']}")
         # theta has no upper bound without [soil]: watched until it passes 1 (warned once)
         self.unbounded = not getattr(scene.problem, "bounded", True)
         # the particles and their columns (set when they are built: build())

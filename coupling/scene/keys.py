@@ -473,14 +473,16 @@ SCHEMA: dict[str, dict[str, Key]] = {
                     "column)", 1e-3, 1e6, dim=units.LENGTH,
                     default_doc="the deposit's thickness particles.nz x lattice spacing "
                                 "(coupled / first_trigger), 10 (hydro)"),
-        "nz": _num("int", 50, 2, None, "cells of each column", note=_MEM),
+        "nz": _num("int", 50, 2, None, "cells of each column", note=_MEM,
+                   default_doc="50 (chosen by hydro.rtol / hydro.atol where given: none then)"),
         "dt": _num("float", None, 1e-12, 1e6, "step of the hydrology in t* = t^alpha",
                    dim=units.Dim("time^alpha (t* = t^alpha; time with hydro.alpha = 1)"),
                    note=f"and at most {STEP_LIMIT} steps; 'pece' / 'iterate': within the "
                         "corrector's stability limit",
                    default_doc="dem.dt (coupled / first_trigger; richards: "
                                "coupling.exchange_interval x dem.dt, its own sub-steps adapt "
-                               "inside), 1e-3 (hydro)"),
+                               "inside), 1e-3 (hydro); chosen by hydro.rtol / hydro.atol "
+                               "where given (none then)"),
         "rtol": _num("float", None, 0.0, 0.5, "relative tolerance of the hydrology: the run's "
                      "hydro.nz and hydro.dt are chosen by hydro.solve(problem, t_end, "
                      "rtol=, atol=) on the scene's column (no noise, k = 1) up to the "

@@ -32,6 +32,7 @@ import warnings
 from typing import Any
 
 from coupling.scene.keys import SceneError, _fail, _show
+from coupling.scene.machine import _hydro_run_end
 
 log = logging.getLogger(__name__)
 
@@ -81,8 +82,6 @@ def choose(scene: Any, mode: str, recheck) -> None:
         h.pop("atol", None)
         return
     import hydro
-    from coupling.run.exchange import richards_options
-    from coupling.scene.machine import _hydro_run_end
     from hydro.registry import backend
     from hydro.stepper import time_power
     from hydro.tolerance import ToleranceWarning
@@ -90,7 +89,11 @@ def choose(scene: Any, mode: str, recheck) -> None:
     key_name = "hydro.rtol" if h["rtol"] is not None else "hydro.atol"
     t_end = float(_hydro_run_end(res, mode))
     method = h["method"]
-    options = richards_options(h) if method == "richards" else {}
+    # richards: the solver controls the run's Stepper gets (coupling.run.exchange.
+    # richards_options, the layer above this one)
+    options = ({"iteration": h.get("iteration", "newton"), "max_iter": h.get("max_iter", 25),
+                **({"dt_min": h["dt_min"]} if h.get("dt_min") is not None else {})}
+               if method == "richards" else {})
     cache_key = (repr(scene.problem), method, t_end, h["rtol"], h["atol"],
                  tuple(sorted(options.items())))
     block = _CHOSEN.get(cache_key)
