@@ -188,6 +188,9 @@ class Run:
         self.first_trigger_time: float | None = None
         self.fs_watch = None  # the first FS < 1 per column, at every node (coupling.run.safety)
         self.warnings: list[str] = []  # one line each, in the summary (the CLI prints them)
+        tol = scene.extra.get("hydro_tolerance")
+        if tol is not None and tol.get("warning"):  # hydro.rtol / hydro.atol not reached
+            self.warnings.append(f"hydro tolerance not reached: {tol['warning']}")
         # theta has no upper bound without [soil]: watched until it passes 1 (warned once)
         self.unbounded = not getattr(scene.problem, "bounded", True)
         # the particles and their columns (set when they are built: build())
@@ -312,7 +315,7 @@ class Run:
     # --------------------------------------------------------------------------------------
     def _build_hydrology(self, ncol: int, t_end: float) -> Stepper:
         """The scene's columns; ``t_end`` is the last time the run advances them to."""
-        h = self.res["hydro"]
+        h = {**self.res["hydro"], **self.scene.hydro_resolution}  # (chosen by a tolerance)
         self.k = k_field(ncol, h["k_sigma"], self.scene.seed)
         return hydrology(self.scene.problem, self.k, h, self.scene.noise, t_end=t_end)
 
@@ -677,6 +680,8 @@ class Run:
         if "dem" in r:
             r["dem"].pop("steps", None)
         r["hydro"].pop("t_end", None)
+        if "hydro_resolution" in self.scene.extra:  # chosen by hydro.rtol / hydro.atol for
+            r["hydro"].update(self.scene.extra["hydro_resolution"])  # this end: must match
         for k in RESUMABLE_HYDRO_KEYS:  # richards' solver controls may change on --resume
             r["hydro"].pop(k, None)
         return r
@@ -1013,6 +1018,9 @@ class Run:
             "dem_workers": (self.sim.workers.summary() if self.sim is not None
                             and hasattr(self.sim, "workers") else None),
             "water_balance": water_balance.summary(self.hyd),
+            # hydro.rtol / hydro.atol: the resolution chosen, its estimate and cost
+            **({"hydro_tolerance": self.scene.extra["hydro_tolerance"]}
+               if "hydro_tolerance" in self.scene.extra else {}),
             **({"left_domain": self.left_count}
                if self.scene.terrain is not None else {}),
         }
