@@ -22,7 +22,6 @@ and reported bounded or not. Writes ``benchmarks/results/abm_stability.json``.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -118,14 +117,10 @@ def main() -> None:
                                           "grows at 1e4 ×" for n in NZ)])
     print(doc_tables.markdown_table(header, rows))
     print(f"\nwall time {wall:.0f} s")
-    doc_tables.RESULTS.mkdir(parents=True, exist_ok=True)
-    path = doc_tables.RESULTS / "abm_stability.json"
-    path.write_text(json.dumps({"steps": STEPS, "growth": GROWTH, "tol": TOL, "nz": NZ,
-                                "limits": limits, "solve_bounded_at_1e4": solve,
-                                "theory_pece": {str(n): theory(n) for n in NZ},
-                                "wall_time_s": wall, "load": load,
-                                "commit": doc_tables.commit()}, indent=1))
-    print(f"wrote {path}")
+    doc_tables.save_json("abm_stability.json", {
+        "steps": STEPS, "growth": GROWTH, "tol": TOL, "nz": NZ, "limits": limits,
+        "solve_bounded_at_1e4": solve, "theory_pece": {str(n): theory(n) for n in NZ},
+        "wall_time_s": wall}, load)
     if args.docs:
         doc_tables.write_table(doc_tables.DOCS / "model" / "hydrology.md", "abm-stability",
                                rows, header, COMMAND, doc_tables.caption(load=load))

@@ -137,11 +137,8 @@ def main() -> None:
         rows.append(["wall time: run, analyze (this machine)",
                      *(f"{walls[s]['run']:.0f} s, {walls[s]['analyze']:.0f} s" for s in SCENES)])
     print(doc_tables.markdown_table(header, rows))
-    doc_tables.RESULTS.mkdir(parents=True, exist_ok=True)
-    path = doc_tables.RESULTS / "analysis_short.json"
-    path.write_text(json.dumps({"columns": cols, "wall_time_s": walls, "load": load,
-                                "commit": doc_tables.commit(), "runs": str(base)}, indent=1))
-    print(f"wrote {path}")
+    doc_tables.save_json("analysis_short.json", {"columns": cols, "wall_time_s": walls,
+                                                 "runs": str(base)}, load)
     if args.docs:
         if args.runs is None:
             cap = doc_tables.caption(load=load)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import json
 import os
 import re
 import subprocess
@@ -149,6 +150,16 @@ def stored_caption(paths: Path | list[Path], load: str | None = None, at: str | 
     where = f" at `{at}`" if at else ""
     state = f"load average {load}" if load else "load not recorded"
     return f"*From {shown} (measured {when}{where}; {state}), not rerun for this page.*"
+
+
+def save_json(name: str, payload: dict, load: str | None = None) -> Path:
+    """Write ``RESULTS/name`` (indent 1) with ``payload`` plus the ``load`` and this checkout's
+    ``commit``, and say so; the path."""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / name
+    path.write_text(json.dumps({**payload, "load": load, "commit": commit()}, indent=1))
+    print(f"wrote {path}")
+    return path
 
 
 def add_docs_option(parser: argparse.ArgumentParser, from_json: bool = False) -> None:

@@ -22,7 +22,6 @@ Writes ``benchmarks/results/flux_surface_exact.json``.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -166,11 +165,8 @@ def main() -> None:
     rows = rows_of(res)
     print(doc_tables.markdown_table(HEADER, rows))
     print(f"\nwall time {wall:.0f} s")
-    doc_tables.RESULTS.mkdir(parents=True, exist_ok=True)
-    path = doc_tables.RESULTS / "flux_surface_exact.json"
-    path.write_text(json.dumps({**res, "nz": NZ, "wall_time_s": wall, "load": load,
-                                "commit": doc_tables.commit()}, indent=1))
-    print(f"wrote {path}")
+    doc_tables.save_json("flux_surface_exact.json", {**res, "nz": NZ, "wall_time_s": wall},
+                         load)
     if args.docs:
         doc_tables.write_table(doc_tables.DOCS / "model" / "hydrology.md", "flux-surface-exact",
                                rows, HEADER, COMMAND, doc_tables.caption(load=load))

@@ -71,16 +71,12 @@ def main() -> None:
     rows = [row(name, summaries[scene]) for scene, name in SCENES.items()]
     print(doc_tables.markdown_table(HEADER, rows))
     print("\nwall time " + ", ".join(f"{k} {v:.0f} s" for k, v in walls.items()))
-    doc_tables.RESULTS.mkdir(parents=True, exist_ok=True)
-    path = doc_tables.RESULTS / "hyetograph_balance.json"
-    path.write_text(json.dumps({
+    doc_tables.save_json("hyetograph_balance.json", {
         scene: {"first_trigger_time": s["first_trigger_time"],
                 "triggered_fraction": s["triggered_fraction"], "steps": s["steps"],
                 "water_balance": {k: v for k, v in s["water_balance"].items()
                                   if k != "per_column"},
-                "wall_time_s": walls[scene]} for scene, s in summaries.items()}
-        | {"load": load, "commit": doc_tables.commit()}, indent=1))
-    print(f"wrote {path}")
+                "wall_time_s": walls[scene]} for scene, s in summaries.items()}, load)
     if args.docs:
         doc_tables.write_table(doc_tables.DOCS / "model" / "hydrology.md", "hyetograph-balance",
                                rows, HEADER, COMMAND, doc_tables.caption(load=load))

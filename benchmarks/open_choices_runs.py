@@ -276,12 +276,9 @@ def main() -> None:
     tabs = tables(base)
     for name, (header, rows) in tabs.items():
         print(f"\n{name}\n" + doc_tables.markdown_table(header, rows))
-    doc_tables.RESULTS.mkdir(parents=True, exist_ok=True)
-    path = doc_tables.RESULTS / ("open_choices_runs_quick.json" if args.quick
-                                 else "open_choices_runs.json")
-    path.write_text(json.dumps({"tables": tabs, "wall_time_s": walls, "load": load,
-                                "commit": doc_tables.commit(), "runs": str(base)}, indent=1))
-    print(f"wrote {path}")
+    doc_tables.save_json("open_choices_runs_quick.json" if args.quick
+                         else "open_choices_runs.json",
+                         {"tables": tabs, "wall_time_s": walls, "runs": str(base)}, load)
     if args.docs:
         if walls:
             what = f"Measured (all runs {walls['total']['wall'] / 60:.0f} min)"

@@ -146,11 +146,8 @@ def main() -> None:
         print(f"{name}: {len(pts)} points" + (f", {walls[name]:.0f} s" if walls else ""))
         print(doc_tables.markdown_table(header, rows))
         print(json.dumps(stats[name]))
-    path = doc_tables.RESULTS / "open_choices_sweeps.json"
-    doc_tables.RESULTS.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({"tables": tables, "stats": stats, "wall_time_s": walls,
-                                "load": load, "commit": doc_tables.commit()}, indent=1))
-    print(f"wrote {path}")
+    doc_tables.save_json("open_choices_sweeps.json", {"tables": tables, "stats": stats,
+                                                      "wall_time_s": walls}, load)
     if args.docs:
         for name in names:
             header, rows = tables[name]

@@ -208,11 +208,8 @@ def main() -> None:
         wall = f"{walls[name]['sweep']:.0f} s" if name in walls else "not rerun"
         rows.append([fig, varied, paper, trend, fit, wall])
     print(doc_tables.markdown_table(HEADER, rows))
-    doc_tables.RESULTS.mkdir(parents=True, exist_ok=True)
-    path = doc_tables.RESULTS / "paper_sweeps.json"
-    path.write_text(json.dumps({"rows": rows, "wall_time_s": walls, "load": load,
-                                "commit": doc_tables.commit(), "runs": str(base)}, indent=1))
-    print(f"wrote {path}")
+    doc_tables.save_json("paper_sweeps.json", {"rows": rows, "wall_time_s": walls,
+                                               "runs": str(base)}, load)
     if args.docs:
         what = ("Measured (one worker)" if walls else
                 f"Measured (the sweeps in `{base}` read, not rerun)")

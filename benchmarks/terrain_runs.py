@@ -204,10 +204,8 @@ def main() -> None:
     print()
     print(doc_tables.markdown_table(HILL_HEADER, hrows))
     print(f"\nwall time {wall:.0f} s")
-    path = doc_tables.RESULTS / "terrain_runs.json"
-    path.write_text(json.dumps({"planar": plan, "hillslope": hill, "wall_time_s": wall,
-                                "load": load, "commit": doc_tables.commit()}, indent=1))
-    print(f"wrote {path}")
+    doc_tables.save_json("terrain_runs.json", {"planar": plan, "hillslope": hill,
+                                               "wall_time_s": wall}, load)
     if args.docs:
         doc_tables.write_table(DOC, "terrain-planar", prows, PLANAR_HEADER, COMMAND,
                                doc_tables.caption(load=load_planar))

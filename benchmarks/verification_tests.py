@@ -24,7 +24,6 @@ abm with its default corrector "solve", skfem with its default lumped mass. Writ
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -134,11 +133,8 @@ def main() -> None:
                  "bottoms)", *(f"{res[m]['worst_error_over_h2']:.2f}" for m in BACKENDS), "≤ 1"])
     print(doc_tables.markdown_table(header, rows))
     print(f"\nwall time {wall:.0f} s")
-    doc_tables.RESULTS.mkdir(parents=True, exist_ok=True)
-    path = doc_tables.RESULTS / "verification_tests.json"
-    path.write_text(json.dumps({"results": res, "wall_time_s": wall, "load": load,
-                                "commit": doc_tables.commit()}, indent=1))
-    print(f"wrote {path}")
+    doc_tables.save_json("verification_tests.json", {"results": res, "wall_time_s": wall},
+                         load)
     if args.docs:
         doc_tables.write_table(doc_tables.DOCS / "model" / "verification.md",
                                "verification-tests", rows, header, COMMAND,
