@@ -207,6 +207,59 @@ def _scale(theta: np.ndarray) -> float:
     return float(np.max(np.abs(theta), initial=0.0))
 
 
+def _estimate(sols: list[Solution], levels: list[dict[str, Any]],
+              row_diffs: list[np.ndarray], problem: Any, t_end: float, rho: float,
+              known: bool, mod: Any, method: str, scale: float, tol: np.ndarray
+              ) -> tuple[np.ndarray, float, float, bool]:
+    """The error estimate of the finest of ``sols`` (module docstring): (est at its nodes
+    and output times, max est / tol, the convergence ratio used, whether the column converges
+    slower than its space order, SLOW_RATE). Records the level's difference, ratio and
+    estimate in ``levels[-1]`` and its per-output-time difference in ``row_diffs``."""
+    sol, level = sols[-1], levels[-1]
+    zz, tt = np.meshgrid(sol.z, sol.t)
+    live = sol.t > 0.0  # the initial state is data (exact at the nodes)
+    coarse_here = sols[-2].at(zz, tt)
+    diff = np.abs(coarse_here - sol.theta)
+    diff[~live] = 0.0
+    level["difference"] = float(np.max(diff))
+    rows = np.max(diff, axis=1)  # the difference at each output time
+    rows_before = row_diffs[-1] if row_diffs else None
+    row_diffs.append(rows)
+    # the ratio of the last two differences at each output time: where a time's convergence
+    # is pre-asymptotic (just after the rain ends, where the error first grows with the
+    # resolution) its own ratio, not the column's, sets its estimate
+    if rows_before is not None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rho_rows = np.where(rows > 0, rows_before / np.where(rows > 0, rows, 1.0), rho)
+    else:
+        rho_rows = np.full(rows.shape, rho if known else min(rho, 2.0))
+    rho_rows = np.clip(rho_rows, RHO_MIN, rho)
+    # an output time fewer than RESOLVED_STEPS coarse steps after a singular time is not yet
+    # resolved (its error may still grow with the resolution): order 1/2 assumed
+    h_coarse = float(to_tstar(problem, t_end)) / levels[-2]["steps"]
+    rho_rows[_unresolved(problem, sol.t, t_end, RESOLVED_STEPS * h_coarse)] = RHO_MIN
+    rho_eff = float(np.min(rho_rows[live])) if np.any(live) else rho
+    level["rho"] = rho_eff
+    prev = levels[-2]["difference"]
+    slow = len(sols) >= 3 and level["difference"] > 0 and math.isfinite(prev) and \
+        prev / level["difference"] < SLOW_RATE * rho
+    if len(sols) >= 3:
+        # the previous difference, reduced by one level, at every point: where the two finest
+        # levels agree by chance (an error that changes sign between levels) the estimate
+        # keeps what the level before measured there
+        before = np.abs(sols[-3].at(zz, tt) - coarse_here)
+        before[~live] = 0.0
+        diff = np.maximum(diff, before / rho_rows[:, None])
+    est = diff / (rho_rows[:, None] - 1.0)
+    truncation = getattr(mod, "TOL", 0.0) * scale if method == "analytic" else 0.0
+    est = est + truncation
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(tol > 0, est / np.where(tol > 0, tol, 1.0),
+                     np.where(est > 0, math.inf, 0.0))
+    level["estimate"] = float(np.max(est))
+    return est, float(np.max(r)), rho_eff, bool(slow)
+
+
 def solve_to_tolerance(solve_fixed: Callable[..., Solution], problem: Any, t_end: float,
                        method: str, rtol: float, atol: float | None, t_eval: Any,
                        options: dict[str, Any], nz_max: int = NZ_MAX) -> Solution:
@@ -257,52 +310,12 @@ def solve_to_tolerance(solve_fixed: Callable[..., Solution], problem: Any, t_end
         a = rtol * scale if atol is None else atol
         tol = a + rtol * np.abs(sol.theta)
         if len(sols) >= 2:
-            zz, tt = np.meshgrid(sol.z, sol.t)
-            live = sol.t > 0.0  # the initial state is data (exact at the nodes)
-            coarse_here = sols[-2].at(zz, tt)
-            diff = np.abs(coarse_here - sol.theta)
-            diff[~live] = 0.0
-            level["difference"] = float(np.max(diff))
-            rows = np.max(diff, axis=1)  # the difference at each output time
-            rows_before = row_diffs[-1] if row_diffs else None
-            row_diffs.append(rows)
-            # the ratio of the last two differences at each output time: where a time's
-            # convergence is pre-asymptotic (just after the rain ends, where the error first
-            # grows with the resolution) its own ratio, not the column's, sets its estimate
-            if rows_before is not None:
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    rho_rows = np.where(rows > 0, rows_before / np.where(rows > 0, rows, 1.0),
-                                        rho)
-            else:
-                rho_rows = np.full(rows.shape, rho if known else min(rho, 2.0))
-            rho_rows = np.clip(rho_rows, RHO_MIN, rho)
-            # an output time fewer than RESOLVED_STEPS coarse steps after a singular time is not
-            # yet resolved (its error may still grow with the resolution): order 1/2 assumed
-            h_coarse = float(to_tstar(problem, t_end)) / levels[-2]["steps"]
-            rho_rows[_unresolved(problem, sol.t, t_end, RESOLVED_STEPS * h_coarse)] = RHO_MIN
-            rho_eff = float(np.min(rho_rows[live])) if np.any(live) else rho
-            level["rho"] = rho_eff
-            prev = levels[-2]["difference"]
-            if len(sols) >= 3 and level["difference"] > 0 and math.isfinite(prev) and \
-                    prev / level["difference"] < SLOW_RATE * rho:
+            est, ratio, rho_eff, slow = _estimate(sols, levels, row_diffs, problem, t_end,
+                                                  rho, known, mod, method, scale, tol)
+            if slow:
                 # the column converges slower than its space order: the time error leads,
                 # refine the steps by the known orders from here on
                 t_factor = t_factor_known
-            if len(sols) >= 3:
-                # the previous difference, reduced by one level, at every point: where the two
-                # finest levels agree by chance (an error that changes sign between levels)
-                # the estimate keeps what the level before measured there
-                before = np.abs(sols[-3].at(zz, tt) - coarse_here)
-                before[~live] = 0.0
-                diff = np.maximum(diff, before / rho_rows[:, None])
-            est = diff / (rho_rows[:, None] - 1.0)
-            truncation = getattr(mod, "TOL", 0.0) * scale if method == "analytic" else 0.0
-            est = est + truncation
-            with np.errstate(divide="ignore", invalid="ignore"):
-                r = np.where(tol > 0, est / np.where(tol > 0, tol, 1.0),
-                             np.where(est > 0, math.inf, 0.0))
-            ratio = float(np.max(r))
-            level["estimate"] = float(np.max(est))
             log.debug("tolerance %s nz=%d steps=%d: est %.3g (ratio %.3g, rho %.3g)", method,
                       nz, steps, level["estimate"], ratio, rho_eff)
             if len(sols) >= MIN_LEVELS and ratio <= 1.0:
