@@ -12,7 +12,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, TypeGuard
+from typing import TypeGuard
 
 import numpy as np
 
@@ -21,9 +21,7 @@ from .problems import FractalProblem, FractionalProblem
 from .registry import METHODS, backend, refuses, why_not
 from .result import Solution
 from .stepper import drive
-
-if TYPE_CHECKING:
-    from .tolerance import MethodCost
+from .tolerance import MethodCost, check_tolerance, rank_methods, solve_to_tolerance
 
 log = logging.getLogger(__name__)
 
@@ -62,11 +60,9 @@ def methods(problem: FractalProblem | FractionalProblem, t_end: float | None = N
             out.append(m)
     if rtol is None and atol is None:
         return out
-    from .tolerance import check_tolerance, rank_methods
-
     check_tolerance(rtol, atol)
     t_end_ref = max(t_end_ref, float(times[-1]))
-    return rank_methods(problem, out, t_end_ref, rtol, atol, times)
+    return rank_methods(solve, problem, out, t_end_ref, rtol, atol, times)
 
 
 def _is_number(x: object) -> TypeGuard[int | float | np.integer | np.floating]:
@@ -188,8 +184,6 @@ def solve(problem: FractalProblem | FractionalProblem, t_end: float, method: str
     too costly at these output times (``refuses``).
     """
     if rtol is not None or atol is not None:
-        from .tolerance import check_tolerance, solve_to_tolerance
-
         r, a = check_tolerance(rtol, atol)
         if nz is not None or dt is not None:
             raise ValueError(f"nz={nz!r}, dt={dt!r} are invalid with rtol={rtol!r}, "

@@ -61,6 +61,7 @@ import numpy as np
 
 from .grid import MAX_STEPS, Grid, to_t, to_tstar
 from .problems import FractionalProblem
+from .registry import backend
 from .result import Solution
 
 log = logging.getLogger(__name__)
@@ -186,8 +187,6 @@ def orders(method: str, problem: Any) -> tuple[float, float | None, bool]:
     ``problem``: the module's own ``ORDERS`` (a tuple or a function of the problem) first,
     then :data:`ORDERS`; ``caputo-abm``: space 2 for beta = 2 (else beta/2, the Riesz boundary
     layer), time 2 - alpha (L1). Unknown: (2, 2, False), the order is then measured."""
-    from .registry import backend
-
     mod = backend(method)
     own = getattr(mod, "ORDERS", None)
     if callable(own):
@@ -266,8 +265,6 @@ def solve_to_tolerance(solve_fixed: Callable[..., Solution], problem: Any, t_end
     """The finest of a sequence of ``solve_fixed(problem, t_end, method, nz, dt, t_eval,
     options)`` runs refined until the error estimate meets ``atol + rtol |theta|`` (module
     docstring). ``solve_fixed`` is :func:`hydro.solve`'s fixed-resolution path."""
-    from .registry import backend
-
     mod = backend(method)
     exact = bool(mod.EXACT)
     ps, pt, known = orders(method, problem)
@@ -364,13 +361,12 @@ class MethodCost(NamedTuple):
     tolerance_met: bool
 
 
-def rank_methods(problem: Any, names: list[str], t_end: float, rtol: float | None,
-                 atol: float | None, t_eval: Any) -> list[MethodCost]:
-    """Each of ``names`` solving ``problem`` to the tolerance, measured: those that reach it
-    cheapest first, then those that do not (cheapest first). A backend that refuses the
-    problem at these output times is left out."""
-    from .solve import solve
-
+def rank_methods(solve: Callable[..., Solution], problem: Any, names: list[str],
+                 t_end: float, rtol: float | None, atol: float | None, t_eval: Any
+                 ) -> list[MethodCost]:
+    """Each of ``names`` solving ``problem`` to the tolerance with ``solve`` (:func:`hydro.
+    solve`), measured: those that reach it cheapest first, then those that do not (cheapest
+    first). A backend that refuses the problem at these output times is left out."""
     out = []
     for m in names:
         with warnings.catch_warnings():
