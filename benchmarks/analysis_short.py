@@ -20,10 +20,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -38,11 +35,7 @@ STEPS = 10000
 
 def cli(*args: str) -> float:
     """``python -m coupling ARGS`` with this checkout's code; its wall time."""
-    env = {**os.environ, "PYTHONPATH": str(doc_tables.ROOT)}
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "coupling", *args], cwd=doc_tables.ROOT, env=env,
-                   check=True)
-    return time.perf_counter() - t0
+    return doc_tables.run_python("-m", "coupling", *args)
 
 
 def run(scene: str, out: Path) -> dict[str, float]:

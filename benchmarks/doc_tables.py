@@ -25,7 +25,9 @@ import json
 import os
 import re
 import subprocess
+import sys
 import tempfile
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -150,6 +152,16 @@ def stored_caption(paths: Path | list[Path], load: str | None = None, at: str | 
     where = f" at `{at}`" if at else ""
     state = f"load average {load}" if load else "load not recorded"
     return f"*From {shown} (measured {when}{where}; {state}), not rerun for this page.*"
+
+
+def run_python(*args: str, stdout=None) -> float:
+    """``python ARGS`` in the checkout (its root the working directory, its code first on
+    the path), checked; the wall time [s]. ``run_python("-m", "coupling", "run", ...)`` runs
+    ``rainslide`` as this checkout has it."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, *args], cwd=ROOT, env=env, check=True, stdout=stdout)
+    return time.perf_counter() - t0
 
 
 def save_json(name: str, payload: dict, load: str | None = None) -> Path:

@@ -14,10 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -33,11 +30,8 @@ HEADER = ["scene", "first trigger", "triggered fraction", "offered", "infiltrate
 def run(scene: str) -> tuple[dict, float]:
     """``rainslide run examples/SCENE.toml`` with this checkout's code; (summary, wall time)."""
     out = OUT / scene
-    env = {**os.environ, "PYTHONPATH": str(doc_tables.ROOT)}
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "coupling", "run", f"examples/{scene}.toml", "--out",
-                    str(out), "--overwrite", "-q"], cwd=doc_tables.ROOT, env=env, check=True)
-    wall = time.perf_counter() - t0
+    wall = doc_tables.run_python("-m", "coupling", "run", f"examples/{scene}.toml", "--out",
+                                 str(out), "--overwrite", "-q")
     return json.loads((out / "summary.json").read_text()), wall
 
 

@@ -36,10 +36,8 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import re
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -92,10 +90,7 @@ KE_ROWS = [("s1_every", "rows", "Sim. 1, every step, rows"),
 
 def py(*args: str) -> float:
     """``python ARGS`` in the checkout with its code on the path; the wall time."""
-    env = {**os.environ, "PYTHONPATH": str(doc_tables.ROOT)}
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, *args], cwd=doc_tables.ROOT, env=env, check=True)
-    return time.perf_counter() - t0
+    return doc_tables.run_python(*args)
 
 
 def make(name: str, out: Path, scale: float) -> dict[str, float]:

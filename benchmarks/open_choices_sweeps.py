@@ -24,11 +24,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -46,14 +43,10 @@ T_END = 5.0
 
 def sweep(name: str, out: Path) -> float:
     """``rainslide sweep examples/sweeps/NAME.toml --out OUT --workers 1``; its wall time."""
-    env = {**os.environ, "PYTHONPATH": str(doc_tables.ROOT)}
     if out.exists():  # rainslide sweep refuses a used folder (its --resume would mix)
         shutil.rmtree(out)
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "coupling", "sweep", f"examples/sweeps/{name}.toml",
-                    "--out", str(out), "--workers", "1", "-q"], cwd=doc_tables.ROOT, env=env,
-                   check=True)
-    return time.perf_counter() - t0
+    return doc_tables.run_python("-m", "coupling", "sweep", f"examples/sweeps/{name}.toml",
+                                 "--out", str(out), "--workers", "1", "-q")
 
 
 def pct(x: float) -> str:

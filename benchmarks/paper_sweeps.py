@@ -22,11 +22,8 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import shutil
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -61,11 +58,7 @@ HEADER = ["figure", "varied (fixed)", "paper: trend, fit", "ours: trend",
 
 def cli(*args: str) -> float:
     """``python -m coupling ARGS`` with this checkout's code; its wall time."""
-    env = {**os.environ, "PYTHONPATH": str(doc_tables.ROOT)}
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "coupling", *args], cwd=doc_tables.ROOT, env=env,
-                   check=True)
-    return time.perf_counter() - t0
+    return doc_tables.run_python("-m", "coupling", *args)
 
 
 def g(x: float, digits: int = 4) -> str:

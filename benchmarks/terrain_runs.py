@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import resource
 import subprocess
 import sys
@@ -153,14 +152,10 @@ def planar_rows(res: dict) -> list[list[str]]:
 def hillslope() -> dict:
     """rainslide run examples/hillslope.toml, timed as a child process."""
     out = OUT / "hill"
-    env = {**os.environ, "PYTHONPATH": str(doc_tables.ROOT)}
     load = doc_tables.load_average()
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "coupling", "run", "examples/hillslope.toml",
-                    "--out", str(out), "--overwrite", "-q"], cwd=doc_tables.ROOT, env=env,
-                   check=True, stdout=subprocess.DEVNULL)
-    wall = time.perf_counter() - t0
+    wall = doc_tables.run_python("-m", "coupling", "run", "examples/hillslope.toml", "--out",
+                                 str(out), "--overwrite", "-q", stdout=subprocess.DEVNULL)
     user = resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime - before.ru_utime
     s = json.loads((out / "summary.json").read_text())
     g = read_asc(out / "runout" / "final_thickness.asc")
