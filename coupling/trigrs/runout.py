@@ -421,13 +421,16 @@ def _particles(out: Path, inputs: TrigrsInputs, plan: FailurePlan, opts: RunoutO
         output.atomic_write_bytes(scene_path, _scene_text(b, opts, steps, snap).encode())
         return build(load_scene(str(scene_path)), pdir, overwrite=True, progress=progress)
 
-    state = built(per_epoch)
+    # one window of particle time per failure epoch: the infinite slope's epochs are the
+    # failed cells' times (the particle law's are known once the particles are placed)
+    guess = np.unique(plan.t_fail[cells]).size if opts.mechanism == "infinite-slope" else 1
+    state = built(per_epoch * max(1, guess))
     flat, depth = _particle_cells(state, plan, d)
     prof = _profiles(out, inputs) if opts.mechanism == "particle" else None
     t_rel, r_u = _release_times(plan, opts.mechanism, flat, depth, prof, d)
     epochs = np.unique(t_rel[np.isfinite(t_rel)])
     total = per_epoch * max(1, epochs.size)
-    if total != per_epoch:  # one window of particle time per failure epoch
+    if total != per_epoch * max(1, guess):
         state = built(total)
     k = np.searchsorted(epochs, np.nan_to_num(t_rel, nan=np.inf))
     hold = np.where(np.isfinite(t_rel), k * per_epoch, total + 1).astype(np.int64)
