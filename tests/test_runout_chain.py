@@ -274,7 +274,7 @@ def test_particle_law_of_diameter_z_cos_delta_is_the_infinite_slope_at_that_dept
     fs = isl.factor_of_safety(z, psi, slope_deg=slope, phi_deg=phi, cohesion=c,
                               unit_weight=gam, gamma_w=9810.0, ignore_negative_pressure=True)
     d = z * np.cos(np.radians(slope))
-    fails = np.array([particle_failure(None, psi[i], math.radians(slope[i]),
+    fails = np.array([particle_failure(psi[i], math.radians(slope[i]),
                                        math.tan(math.radians(phi[i])), c[i], gam[i], 9810.0,
                                        d[i]) for i in range(n)])
     clear = np.abs(fs - 1.0) > 1e-9

@@ -627,8 +627,7 @@ def runout_chain(out_dir: Path, elevation: np.ndarray, grid) -> Path:
     the final deposit thickness, both over the terrain's hillshade in map coordinates
     (metres), the released cells outlined (FS = 1)."""
     out = Path(out_dir)
-    t_fail = read_asc(out / "time_of_failure.asc" if (out / "time_of_failure.asc").exists()
-                      else out / "maps" / "time_of_failure.asc").values
+    t_fail = read_asc(out / "maps" / "time_of_failure.asc").values
     ks = sorted(int(p.stem.rsplit("_", 1)[1]) for p in (out / "maps").glob("fs_min_*.asc"))
     fs = read_asc(out / "maps" / f"fs_min_{ks[-1]}.asc").values
     times = json_times(out)

@@ -44,7 +44,6 @@ simulated; ``summary.json`` counts the particles still moving when the next epoc
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
@@ -207,12 +206,11 @@ def failure_plan(out: Path, inputs: TrigrsInputs, times: list[float]) -> Failure
                        float(inputs.project.uww), inputs.prj)
 
 
-def particle_failure(depth: np.ndarray, psi: np.ndarray, slope: np.ndarray, tan_phi,
+def particle_failure(psi: np.ndarray, slope: np.ndarray, tan_phi,
                      cohesion, unit_weight, uww: float, diameter: float) -> np.ndarray:
     """Eqs. (6)-(7) per particle in SI: True where W sin(d) > (W cos(d) - u A) tan(phi) + c A
-    with W = gamma_s d^3, A = d^2, u = gamma_w max(psi, 0) (``depth`` is not used by the law
-    itself: the pressure head ``psi`` is the one at the particle's depth)."""
-    del depth
+    with W = gamma_s d^3, A = d^2, u = gamma_w max(psi, 0), ``psi`` the pressure head at the
+    particle's depth (the law sees its depth only through it)."""
     w = np.asarray(unit_weight) * diameter ** 3
     a = diameter ** 2
     u = uww * np.maximum(np.asarray(psi), 0.0)
@@ -342,7 +340,7 @@ def _release_times(plan: FailurePlan, mechanism: str, flat: np.ndarray, depth: n
         for c in np.unique(col):
             at = col == c
             p[at] = np.interp(depth[at], node_depth[c], psi[k, c])
-        fail = particle_failure(depth, p, sl, plan.tan_phi.ravel()[flat],
+        fail = particle_failure(p, sl, plan.tan_phi.ravel()[flat],
                                 plan.cohesion.ravel()[flat], gam, plan.uww, d)
         new = fail & np.isnan(t_rel)
         t_rel[new] = t
@@ -396,7 +394,7 @@ def run_runout(tr_in: str | Path, out_dir: str | Path, options: RunoutOptions | 
             block["message"] = "no cell has FS < 1: nothing is released"
             return _finish(out, summary, block, t0)
         block.update(_particles(out, inputs, plan, opts, particle_progress))
-        _figure(out, plan, block)
+        runout_chain(out, plan.elevation, plan.grid)  # DIR/runout.png
         return _finish(out, summary, block, t0)
 
 
@@ -576,20 +574,7 @@ def _bulk_volumes(plan: FailurePlan, mechanism: str, flat: np.ndarray) -> np.nda
     return thick[flat] * plan.grid.cellsize ** 2 / count[flat]
 
 
-def _figure(out: Path, plan: FailurePlan, block: dict) -> None:
-    """``DIR/runout.png``: the factor of safety at failure beside the final deposit, over a
-    hillshade (coupling.analysis.figures.runout_chain)."""
-    runout_chain(out, plan.elevation, plan.grid)
-
-
 def _finish(out: Path, summary: dict, block: dict, t0: float) -> dict:
     summary = {**summary, "runout": block, "wall_time": time.perf_counter() - t0}
     output.write_summary(out / "summary.json", summary)
     return summary
-
-
-def read_summary(out: str | Path) -> dict:
-    """``DIR/summary.json`` of a runout chain."""
-    return json.loads((Path(out) / "summary.json").read_text())
-
-
