@@ -185,10 +185,9 @@ def nested_runs(out_dir: Path) -> list[Path]:
 def _entries(out_dir: Path):
     """(relative path, is a plain file) of every file, link and empty directory below, not
     descending into nested run directories (:func:`nested_runs`)."""
-    nested = {p.resolve() for p in nested_runs(out_dir)}
     for root, dirs, files in os.walk(out_dir):  # never descends into linked directories
-        dirs[:] = [d for d in dirs if (Path(root) / d).resolve() not in nested
-                   or (Path(root) / d).is_symlink()]
+        dirs[:] = [d for d in dirs if (Path(root) / d).is_symlink()
+                   or not (Path(root) / d / MANIFEST_NAME).is_file()]
         rel_root = Path(root).relative_to(out_dir)
         for name in files:
             yield (rel_root / name).as_posix(), not (Path(root) / name).is_symlink()
