@@ -84,23 +84,13 @@ class BalanceColumnsRecorder(output.ColumnsRecorder):
         if not self.terms:
             return
         self.bpath = Path(run_dir) / "columns.balance.scratch.npy"
-        nframes = len(self.frame_steps)
-        shape = (nframes, len(self.terms), ncol)
-        old = None
-        if resume and self.bpath.exists():
-            old = np.load(self.bpath, mmap_mode="r")
-        elif resume and (Path(run_dir) / "columns.npz").exists():
-            with np.load(Path(run_dir) / "columns.npz") as f:
-                if all(f"balance_{k}" in f.files for k in self.terms):
-                    old = np.stack([f[f"balance_{k}"] for k in self.terms], axis=1)
-        new = self.bpath.with_suffix(".tmp.npy")
-        self._bm = np.lib.format.open_memmap(new, mode="w+", dtype=np.float64, shape=shape)
-        if old is not None and old.shape[1:] == shape[1:]:
-            n = min(old.shape[0], nframes)
-            self._bm[:n] = old[:n]
-        del old
-        new.replace(self.bpath)
-        output.rundir.note_written(self.bpath)
+
+        def stored(f) -> np.ndarray | None:
+            if all(f"balance_{k}" in f.files for k in self.terms):
+                return np.stack([f[f"balance_{k}"] for k in self.terms], axis=1)
+            return None
+
+        self._bm = self._scratch(self.bpath, (len(self.terms), ncol), stored, resume)
 
     def _head_record(self, run_dir: Path, ncol: int, nz1: int, resume: bool):
         """The pressure head's frames (nframes, ncol, nz+1) where the backend has one
@@ -109,22 +99,29 @@ class BalanceColumnsRecorder(output.ColumnsRecorder):
         if self.hyd.pressure_head is None:
             return None
         self.ppath = run_dir / "columns.psi.scratch.npy"
-        shape = (len(self.frame_steps), ncol, nz1)
+        return self._scratch(self.ppath, (ncol, nz1), lambda f: f["pressure_head"]
+                             if "pressure_head" in f.files else None, resume)
+
+    def _scratch(self, path: Path, frame: tuple[int, ...], stored, resume: bool):
+        """A scratch record (nframes, *frame) at ``path``; resumed from the scratch file, else
+        from ``stored(columns.npz)`` (None: nothing stored), the frames that fit."""
+        shape = (len(self.frame_steps), *frame)
         old = None
-        if resume and self.ppath.exists():
-            old = np.load(self.ppath, mmap_mode="r")
-        elif resume and (run_dir / "columns.npz").exists():
-            with np.load(run_dir / "columns.npz") as f:
-                old = f["pressure_head"] if "pressure_head" in f.files else None
-        new = self.ppath.with_suffix(".tmp.npy")
-        pm = np.lib.format.open_memmap(new, mode="w+", dtype=np.float64, shape=shape)
+        npz = path.parent / "columns.npz"
+        if resume and path.exists():
+            old = np.load(path, mmap_mode="r")
+        elif resume and npz.exists():
+            with np.load(npz) as f:
+                old = stored(f)
+        new = path.with_suffix(".tmp.npy")
+        mm = np.lib.format.open_memmap(new, mode="w+", dtype=np.float64, shape=shape)
         if old is not None and old.shape[1:] == shape[1:]:
             n = min(old.shape[0], shape[0])
-            pm[:n] = old[:n]
+            mm[:n] = old[:n]
         del old
-        new.replace(self.ppath)
-        output.rundir.note_written(self.ppath)
-        return pm
+        new.replace(path)
+        output.rundir.note_written(path)
+        return mm
 
     def record(self, step: int, theta_cols: np.ndarray) -> None:
         super().record(step, theta_cols)
